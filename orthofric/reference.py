@@ -56,8 +56,14 @@ def solve_tresca_clarabel(
     F1: float | np.ndarray = 0.0,
     F2: float | np.ndarray = 0.0,
     tol: float = 1e-10,
+    polygon: int | None = None,
 ) -> ReferenceSolution:
     """Solve the Tresca (or, with slip None, frictionless) contact problem by Clarabel.
+
+    With ``polygon = p`` the friction ellipse is replaced by the inscribed p-gon with vertices
+    s_r F_r (cos θ_j, sin θ_j), θ_j = 2πj/p: the polygonal approximation of the friction cone
+    that the paper replaces (linear constraints τ_r ≥ (cos θ_j, sin θ_j)·F_r u_t instead of a
+    second-order cone).
 
     Args:
         K: symmetric positive definite stiffness (Dirichlet dofs eliminated), n x n.
@@ -66,6 +72,7 @@ def solve_tresca_clarabel(
         slip: nodal slip bounds s_r = ω_r g_r ≥ 0, (m,); None for the frictionless problem.
         F1, F2: friction coefficients along t1, t2 (scalars or (m,)).
         tol: Clarabel's feasibility and gap tolerances.
+        polygon: number of facets of the polygonal approximation (≥ 3), or None (exact).
     """
     import clarabel
 
@@ -81,6 +88,8 @@ def solve_tresca_clarabel(
             raise ValueError(f"slip must be a finite non-negative array of shape ({m},)")
         if T1 is None or T2 is None:
             raise ValueError("T1 and T2 are required for a frictional problem")
+    if polygon is not None and (int(polygon) != polygon or polygon < 3):
+        raise ValueError(f"polygon must be an integer number of facets >= 3, got {polygon!r}")
     F1 = np.broadcast_to(np.asarray(F1, dtype=float), (m,))
     F2 = np.broadcast_to(np.asarray(F2, dtype=float), (m,))
 
@@ -92,7 +101,16 @@ def solve_tresca_clarabel(
     q = np.concatenate([-f / (kscale * u_scale), slip / (kscale * u_scale) if frictional else []])
     rows = [sp.hstack([N, sp.csc_matrix((m, nt))])]
     cones = [clarabel.NonnegativeConeT(m)]
-    if frictional:
+    if frictional and polygon is not None:
+        # Facet j of contact r: τ_r - c_j·(F1 T1_r u, F2 T2_r u) ≥ 0, rows r*p + j.
+        theta = 2.0 * np.pi * np.arange(polygon) / polygon
+        cos, sin = np.cos(theta), np.sin(theta)
+        rep = sp.kron(sp.eye(m), np.ones((polygon, 1)), format="csr")  # (m p) x m
+        c1 = sp.diags(np.tile(cos, m)) @ rep @ sp.diags(F1) @ T1
+        c2 = sp.diags(np.tile(sin, m)) @ rep @ sp.diags(F2) @ T2
+        rows.append(sp.hstack([c1 + c2, -rep]))
+        cones.append(clarabel.NonnegativeConeT(m * polygon))
+    elif frictional:
         # Each cone r: (τ_r, F1 T1_r u, F2 T2_r u) with rows interleaved per contact pair.
         tau = sp.csc_matrix((-np.ones(m), (3 * np.arange(m), np.arange(m))), shape=(3 * m, m))
         perm1 = sp.csc_matrix((np.ones(m), (3 * np.arange(m) + 1, np.arange(m))), shape=(3 * m, m))
@@ -118,7 +136,12 @@ def solve_tresca_clarabel(
     u = x[:n] * u_scale
     lam_n = z[:m].copy()
     lam_t = np.zeros((m, 2))
-    if frictional:
+    if frictional and polygon is not None:
+        # λ_t,r = Σ_j z_rj F_r c_j (stationarity in u).
+        zj = z[m:].reshape(m, polygon)
+        lam_t[:, 0] = F1 * (zj @ cos)
+        lam_t[:, 1] = F2 * (zj @ sin)
+    elif frictional:
         w = z[m:].reshape(m, 3)
         # Stationarity in u: K u - f + Nᵀλ_ν - Σ (T1ᵀ F1 w1 + T2ᵀ F2 w2) = 0 (the cone rows
         # carry a minus sign), so the tangential multipliers of (M(g)) are λ_t = -F_r (w1, w2).

@@ -51,3 +51,18 @@ def test_bad_slip_rejected():
     K, f, N, T1, T2 = _random_contact()
     with pytest.raises(ValueError, match="slip"):
         solve_tresca_clarabel(K, f, N, T1, T2, slip=-np.ones(N.shape[0]), F1=0.1, F2=0.1)
+
+
+def test_polygon_approaches_ellipse():
+    """The p-gon approximation converges to the exact cone as O(1/p^2) in the multipliers."""
+    K, f, N, T1, T2 = _random_contact(seed=2)
+    slip = np.full(N.shape[0], 1.5)
+    exact = solve_tresca_clarabel(K, f, N, T1, T2, slip=slip, F1=0.5, F2=0.1)
+    errs = []
+    for p in (8, 16, 32):
+        poly = solve_tresca_clarabel(K, f, N, T1, T2, slip=slip, F1=0.5, F2=0.1, polygon=p)
+        res = K @ poly.u - f + N.T @ poly.lam_n + T1.T @ poly.lam_t[:, 0] + T2.T @ poly.lam_t[:, 1]
+        assert np.abs(res).max() < 1e-7 * np.abs(f).max()
+        errs.append(np.linalg.norm(poly.u - exact.u) / np.linalg.norm(exact.u))
+    assert errs[2] < errs[1] < errs[0]
+    assert errs[2] < 0.02
