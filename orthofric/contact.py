@@ -1,0 +1,124 @@
+"""The contact interface Γc: node pairs, normal ν, cubature weights ω_r, operators N, T1, T2.
+
+Both bodies share the nodes of Γc in the conforming mesh; contact pair r couples the copy of
+mesh node ``mesh_node[r]`` in Ω¹ (``primal1[r]``) with its copy in Ω² (``primal2[r]``). The
+relative displacements of the paper (Section 3) are u_ν = (u¹ - u²)·ν, u_tj = (u¹ - u²)·t_j,
+with ν the outward unit normal of Ω¹, and the non-penetration condition is N u ≤ 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering
+from orthofric.problem import BODY_BOXES, check_axes
+
+
+def facet_node_weights(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
+    """∫ φ_i ds over the facets for every node i (lumped cubature weights), (n_nodes,).
+
+    Exact for triangles (area / 3 per vertex) and parallelogram quadrilaterals (area / 4),
+    which is what the two-beam meshes have. Facets in dolfinx vertex order.
+    """
+    p = points[facets]
+    if facets.shape[1] == 3:
+        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    elif facets.shape[1] == 4:  # tensor-product order: 0-1 and 0-2 span the parallelogram
+        area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    else:
+        raise ValueError(f"facets must have 3 or 4 vertices, got {facets.shape[1]}")
+    w = np.zeros(len(points))
+    np.add.at(w, facets.ravel(), np.repeat(area / facets.shape[1], facets.shape[1]))
+    return w
+
+
+def _nodal_normals(points: np.ndarray, facets: np.ndarray, towards: np.ndarray) -> np.ndarray:
+    """Area-weighted unit normals at the facet nodes, oriented along ``towards``."""
+    p = points[facets]
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    n *= np.where(n @ towards >= 0.0, 1.0, -1.0)[:, None]
+    acc = np.zeros_like(points)
+    np.add.at(acc, facets.ravel(), np.repeat(n, facets.shape[1], axis=0))
+    norm = np.linalg.norm(acc, axis=1)
+    return np.divide(acc, norm[:, None], out=np.zeros_like(acc), where=norm[:, None] > 0)
+
+
+@dataclass(frozen=True)
+class ContactInterface:
+    """Contact node pairs of Γc in contact-pair numbering r = 0..m-1.
+
+    Attributes:
+        mesh_node: (m,) node of the conforming mesh at pair r.
+        primal1, primal2: (m,) two-body primal node of the Ω¹ and Ω² copy.
+        points: (m, 3) coordinates a_r.
+        normal: (m, 3) unit outward normal ν of Ω¹.
+        weights: (m,) cubature weights ω_r = ∫_Γc φ_r ds.
+        faces: (n_faces, 4 or 3) contact face cells in pair numbering (for output).
+    """
+
+    mesh_node: np.ndarray
+    primal1: np.ndarray
+    primal2: np.ndarray
+    points: np.ndarray
+    normal: np.ndarray
+    weights: np.ndarray
+    faces: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """Number of contact pairs m."""
+        return len(self.mesh_node)
+
+    def axes(self, t1: np.ndarray | None = None,
+             t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Orthotropy axes per pair, (m, 3) each, checked orthonormal and in the contact plane.
+
+        Args:
+            t1, t2: (3,) (the same at every pair) or (m, 3); default e1, e2.
+        """
+        t1 = np.array([1.0, 0.0, 0.0]) if t1 is None else np.asarray(t1, dtype=float)
+        t2 = np.array([0.0, 1.0, 0.0]) if t2 is None else np.asarray(t2, dtype=float)
+        t1, t2 = (np.broadcast_to(t, (self.size, 3)).copy() for t in (t1, t2))
+        check_axes(self.normal, t1, t2)
+        return t1, t2
+
+    def operators(self, n_primal_nodes: int, t1: np.ndarray | None = None,
+                  t2: np.ndarray | None = None) -> tuple[sp.csr_matrix, ...]:
+        """N, T1, T2 (m x 3 n_primal_nodes, scipy CSR) on the two-body dofs 3 p + c."""
+        t1, t2 = self.axes(t1, t2)
+        rows = np.repeat(np.arange(self.size), 6)
+        cols = np.concatenate([3 * self.primal1[:, None] + np.arange(3),
+                               3 * self.primal2[:, None] + np.arange(3)], axis=1).ravel()
+        shape = (self.size, 3 * n_primal_nodes)
+        return tuple(sp.csr_matrix((np.concatenate([d, -d], axis=1).ravel(), (rows, cols)),
+                                   shape=shape) for d in (self.normal, t1, t2))
+
+    def jumps(self, u: np.ndarray, t1: np.ndarray | None = None,
+              t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Relative displacements (N u, T1 u, T2 u) at the pairs from primal nodal u (n_p, 3)."""
+        t1, t2 = self.axes(t1, t2)
+        jump = u[self.primal1] - u[self.primal2]
+        return tuple(np.sum(jump * d, axis=1) for d in (self.normal, t1, t2))
+
+
+def contact_interface(mesh: TwoBeamMesh, numbering: TwoBodyNumbering) -> ContactInterface:
+    """Pair the Ω¹ and Ω² copies of every Γc node, with normals and cubature weights."""
+    facets = mesh.facets["contact"]
+    nodes = np.unique(facets)
+    weights = facet_node_weights(mesh.points, facets)[nodes]
+    towards = mesh.points[mesh.cells[mesh.cell_body == 2]].mean(axis=(0, 1)) - \
+        mesh.points[mesh.cells[mesh.cell_body == 1]].mean(axis=(0, 1))
+    normal = _nodal_normals(mesh.points, facets, towards)[nodes]
+    b1, b2 = sorted(BODY_BOXES)
+    return ContactInterface(
+        mesh_node=nodes,
+        primal1=numbering.primal_node(b1, nodes),
+        primal2=numbering.primal_node(b2, nodes),
+        points=mesh.points[nodes],
+        normal=normal,
+        weights=weights,
+        faces=np.searchsorted(nodes, facets),
+    )

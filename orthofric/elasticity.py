@@ -1,0 +1,260 @@
+"""dolfinx assembly of linear elasticity: stiffness K, traction load f, rigid-body modes R.
+
+Meshes are given as arrays (``geometry.TwoBeamMesh`` or one subdomain of it); each call builds
+a serial dolfinx mesh (``MPI.COMM_SELF``) from them, assembles with Q1/P1 vector elements and
+returns scipy/numpy objects in the *caller's* node numbering, dof 3 n + c for component c of
+node n. This is what TFETI needs: per-subdomain matrices in a local ordering of our choosing.
+
+Also here, for independent checks by other modules: the untorn two-body primal problem
+(``assemble_primal``) and a single-mesh dolfinx solve of the two bodies glued at Γc
+(``solve_glued``).
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import basix.ufl
+import dolfinx
+import numpy as np
+import scipy.sparse as sp
+import ufl
+
+from orthofric.contact import ContactInterface, contact_interface
+from orthofric.geometry import TwoBeamMesh, two_body_numbering
+from orthofric.problem import BODY_BOXES, Configuration
+
+log = logging.getLogger(__name__)
+
+_PLANE_TOL = 1e-9
+
+
+def create_dolfinx_mesh(
+    cell_type: str, points: np.ndarray, cells: np.ndarray, comm: MPI.Comm = MPI.COMM_SELF
+) -> dolfinx.mesh.Mesh:
+    """A degree-1 dolfinx mesh from node coordinates and cells (dolfinx vertex order).
+
+    Collective over ``comm``; with COMM_SELF (the default) every node and cell is local.
+    """
+    element = basix.ufl.element("Lagrange", cell_type, 1, shape=(3,))
+    return dolfinx.mesh.create_mesh(comm, np.asarray(cells, dtype=np.int64),
+                                    np.asarray(points, dtype=np.float64), ufl.Mesh(element))
+
+
+def node_dofs(msh: dolfinx.mesh.Mesh, space: dolfinx.fem.FunctionSpace, n_nodes: int) -> np.ndarray:
+    """Block dof of ``space`` (degree-1 Lagrange) at each input node 0..n_nodes-1 (serial mesh).
+
+    For degree 1 the geometry nodes and the dofs of a cell are listed in the same order, so the
+    input index of a geometry node (``input_global_indices``) names its dof.
+    """
+    inputs = np.asarray(msh.geometry.input_global_indices, dtype=np.int64)
+    out = np.full(n_nodes, -1, dtype=np.int64)
+    out[inputs[msh.geometry.dofmap.ravel()]] = space.dofmap.list.ravel()
+    if np.any(out < 0):
+        raise ValueError("node_dofs: some input nodes are not vertices of any cell")
+    return out
+
+
+def _blocked(dofs: np.ndarray) -> np.ndarray:
+    """Scalar dof indices 3 d + c of block dofs d, ordered node-major."""
+    return (3 * dofs[:, None] + np.arange(3)).ravel()
+
+
+def _sigma(u: ufl.core.expr.Expr, config: Configuration) -> ufl.core.expr.Expr:
+    mu, lmbda = config.lame
+    eps = ufl.sym(ufl.grad(u))
+    return 2.0 * mu * eps + lmbda * ufl.tr(eps) * ufl.Identity(3)
+
+
+def _face_marker(body: int, face: str):
+    """Marker of the points on one face plane of one body box (with the box's extent)."""
+    lo, hi = (np.asarray(c) for c in BODY_BOXES[body])
+    axis, value = "xyz".index(face[0]), (lo, hi)[int(face[1])]["xyz".index(face[0])]
+
+    def marker(x: np.ndarray) -> np.ndarray:
+        inside = np.all((x.T >= lo - _PLANE_TOL) & (x.T <= hi + _PLANE_TOL), axis=1)
+        return inside & np.isclose(x[axis], value, atol=_PLANE_TOL)
+
+    return marker
+
+
+@dataclass(frozen=True)
+class _Space:
+    """A serial dolfinx vector P1/Q1 space with the dof permutation to the caller's nodes."""
+
+    mesh: dolfinx.mesh.Mesh
+    space: dolfinx.fem.FunctionSpace
+    dofs: np.ndarray  # scalar dof of (node n, component c) at 3 n + c
+
+    @classmethod
+    def create(cls, cell_type: str, points: np.ndarray, cells: np.ndarray) -> _Space:
+        msh = create_dolfinx_mesh(cell_type, points, cells)
+        space = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
+        return cls(msh, space, _blocked(node_dofs(msh, space, len(points))))
+
+
+def _stiffness(sp_: _Space, config: Configuration) -> sp.csr_matrix:
+    u, v = ufl.TrialFunction(sp_.space), ufl.TestFunction(sp_.space)
+    form = dolfinx.fem.form(ufl.inner(_sigma(u, config), ufl.sym(ufl.grad(v))) * ufl.dx)
+    k = dolfinx.fem.assemble_matrix(form).to_scipy().tocsr()
+    return k[sp_.dofs][:, sp_.dofs].tocsr()
+
+
+def _traction_load(sp_: _Space, config: Configuration,
+                   bodies: np.ndarray | None = None) -> np.ndarray:
+    """Load vector of the configuration's tractions on the faces present in this mesh."""
+    msh, tdim = sp_.mesh, sp_.mesh.topology.dim
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    v = ufl.TestFunction(sp_.space)
+    f = np.zeros(len(sp_.dofs))
+    for tr in config.tractions:
+        if bodies is not None and tr.body not in bodies:
+            continue
+        facets = dolfinx.mesh.locate_entities_boundary(msh, tdim - 1,
+                                                       _face_marker(tr.body, tr.face))
+        if len(facets) == 0:
+            continue
+        tags = dolfinx.mesh.meshtags(msh, tdim - 1, np.sort(facets).astype(np.int32),
+                                     np.ones(len(facets), dtype=np.int32))
+        ds = ufl.Measure("ds", domain=msh, subdomain_data=tags)
+        t = dolfinx.fem.Constant(msh, np.asarray(tr.vector, dtype=PETSc.ScalarType))
+        vec = dolfinx.fem.assemble_vector(dolfinx.fem.form(ufl.inner(t, v) * ds(1)))
+        f += vec.array[sp_.dofs]
+    return f
+
+
+def assemble_stiffness(
+    cell_type: str, points: np.ndarray, cells: np.ndarray, config: Configuration
+) -> sp.csr_matrix:
+    """Stiffness K (3n x 3n, scipy CSR) of the mesh (points, cells), dof 3 node + component."""
+    return _stiffness(_Space.create(cell_type, points, cells), config)
+
+
+def assemble_load(
+    cell_type: str, points: np.ndarray, cells: np.ndarray, config: Configuration,
+    bodies: Sequence[int] | None = None,
+) -> np.ndarray:
+    """Load f (3n,) of the configuration's tractions on the faces of this mesh.
+
+    Boundary facets on a loaded face plane (within its body box) carry the traction. Pass
+    ``bodies`` to restrict to the tractions of the given bodies (a subdomain lies in one body).
+    """
+    return _traction_load(_Space.create(cell_type, points, cells), config,
+                          None if bodies is None else np.asarray(bodies))
+
+
+def rigid_body_modes(points: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (3n x 6) of rigid-body displacements of the nodes.
+
+    Three translations and three rotations about the centroid, orthonormalised by QR. For
+    translates with the same local node order the basis is the same (it uses relative
+    coordinates only).
+    """
+    x = points - points.mean(axis=0)
+    n = len(points)
+    r = np.zeros((n, 3, 6))
+    r[:, 0, 0] = r[:, 1, 1] = r[:, 2, 2] = 1.0
+    # rotations ω x x about e1, e2, e3
+    r[:, 1, 3], r[:, 2, 3] = -x[:, 2], x[:, 1]
+    r[:, 0, 4], r[:, 2, 4] = x[:, 2], -x[:, 0]
+    r[:, 0, 5], r[:, 1, 5] = -x[:, 1], x[:, 0]
+    q, _ = np.linalg.qr(r.reshape(3 * n, 6))
+    return q
+
+
+@dataclass(frozen=True)
+class PrimalProblem:
+    """The untorn two-body primal problem on the two-body node numbering (Γc doubled).
+
+    u = 0 on ``dirichlet_dofs``; K u = f elsewhere up to contact; contact rows N, T1, T2 give
+    the relative displacements (u¹ - u²)·ν, ·t1, ·t2 at the contact pairs. Dof 3 p + c.
+    """
+
+    K: sp.csr_matrix
+    f: np.ndarray
+    dirichlet_dofs: np.ndarray
+    N: sp.csr_matrix
+    T1: sp.csr_matrix
+    T2: sp.csr_matrix
+    points: np.ndarray
+    contact: ContactInterface
+
+    @property
+    def free_dofs(self) -> np.ndarray:
+        """Dofs not fixed by the Dirichlet condition."""
+        return np.setdiff1d(np.arange(len(self.f)), self.dirichlet_dofs)
+
+
+def clamped_mesh_nodes(mesh: TwoBeamMesh, config: Configuration, body: int) -> np.ndarray:
+    """Mesh nodes of ``body`` on its clamped faces."""
+    faces = [mesh.face_nodes(b, face) for b, face in config.clamped if b == body]
+    return np.unique(np.concatenate(faces)) if faces else np.zeros(0, dtype=np.int64)
+
+
+def assemble_primal(
+    mesh: TwoBeamMesh,
+    config: Configuration,
+    t1: np.ndarray | None = None,
+    t2: np.ndarray | None = None,
+) -> PrimalProblem:
+    """Assemble the untorn two-body problem with dolfinx in one piece (serial, for checks).
+
+    Args:
+        mesh: the two-beam mesh.
+        config: boundary conditions, load and material.
+        t1, t2: orthotropy axes, (3,) or (m, 3); default e1, e2.
+    """
+    numbering = two_body_numbering(mesh)
+    points = mesh.points[numbering.mesh_node]
+    space = _Space.create(mesh.cell_type, points, numbering.cells)
+    k = _stiffness(space, config)
+    f = _traction_load(space, config)
+    dirichlet = [numbering.primal_node(b, clamped_mesh_nodes(mesh, config, b))
+                 for b in sorted(BODY_BOXES)]
+    dirichlet_dofs = _blocked(np.unique(np.concatenate(dirichlet)))
+    contact = contact_interface(mesh, numbering)
+    n, t1_op, t2_op = contact.operators(len(points), t1, t2)
+    return PrimalProblem(k, f, dirichlet_dofs, n, t1_op, t2_op, points, contact)
+
+
+def direct_solve(matrix: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
+    """Solve a sparse SPD system with PETSc's MUMPS Cholesky (serial, COMM_SELF)."""
+    a = sp.csr_matrix(matrix)
+    mat = PETSc.Mat().createAIJ(size=a.shape, csr=(a.indptr, a.indices, a.data),
+                                comm=PETSc.COMM_SELF)
+    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+    ksp.setOperators(mat)
+    ksp.setType("preonly")
+    ksp.getPC().setType("cholesky")
+    ksp.getPC().setFactorSolverType("mumps")
+    b = PETSc.Vec().createWithArray(np.ascontiguousarray(rhs, dtype=float), comm=PETSc.COMM_SELF)
+    x = b.duplicate()
+    ksp.solve(b, x)
+    if (reason := ksp.getConvergedReason()) <= 0:
+        raise RuntimeError(f"direct_solve: KSP did not converge (reason {reason})")
+    out = x.getArray().copy()
+    for obj in (ksp, mat, b, x):
+        obj.destroy()
+    return out
+
+
+def solve_glued(mesh: TwoBeamMesh, config: Configuration) -> np.ndarray:
+    """Displacement (n_nodes, 3) of the two bodies glued at Γc: one untorn solve (serial).
+
+    dolfinx assembles K and f on the conforming mesh as is (Γc nodes shared), the clamped dofs
+    are eliminated, and MUMPS solves the rest. Independent of the TFETI path (for checks).
+    """
+    space = _Space.create(mesh.cell_type, mesh.points, mesh.cells)
+    k = _stiffness(space, config)
+    f = _traction_load(space, config)
+    fixed = _blocked(np.unique(np.concatenate([mesh.face_nodes(b, face)
+                                               for b, face in config.clamped])))
+    free = np.setdiff1d(np.arange(len(f)), fixed)
+    u = np.zeros(len(f))
+    u[free] = direct_solve(k[free][:, free], f[free])
+    return u.reshape(-1, 3)

@@ -1,0 +1,270 @@
+"""gmsh geometry and meshes of the two-beam benchmark, decomposed into cubic subdomains.
+
+Each body (``problem.BODY_BOXES``) is cut into 2k x k x k cubes of edge H = 1/k; every cube is
+its own gmsh volume and physical group, so subdomains, clamped faces, loaded faces and the
+contact face Γc are all named in the model. Two meshes are offered:
+
+- structured (``build_mesh(k)``): 10 x 10 x 10 trilinear hexahedra per cube (transfinite,
+  recombined), H/h = 10, the paper's discretisation (Table 1);
+- unstructured (``build_mesh(k, h=...)``): P1 tetrahedra of size about h, the paper's
+  formulation.
+
+All cubes of both bodies are fragmented together, so the mesh is conforming at subdomain
+interfaces and at Γc: the two bodies share the nodes of Γc. The two-body (torn at Γc) node
+numbering is derived from it by ``two_body_numbering``. gmsh runs on rank 0 only; the arrays are
+broadcast (collective).
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from orthofric.problem import BODY_BOXES, CONTACT_FACES, FACE_NAMES
+
+log = logging.getLogger(__name__)
+
+STRUCTURED_LEVELS = (1, 2, 3, 4)
+"""Decomposition levels k of the paper (Table 1)."""
+CELLS_PER_EDGE = 10
+"""Hexahedra per subdomain edge in the structured mesh (H/h = 10)."""
+
+_GMSH_HEX, _GMSH_TET, _GMSH_QUAD, _GMSH_TRI = 5, 4, 3, 2
+# gmsh -> dolfinx vertex order (dolfinx uses tensor-product order for quadrilaterals/hexahedra)
+_HEX_PERM = np.array([0, 1, 3, 2, 4, 5, 7, 6])
+_QUAD_PERM = np.array([0, 1, 3, 2])
+
+
+@dataclass(frozen=True)
+class TwoBeamMesh:
+    """A conforming mesh of both bodies with subdomain and face labels (replicated arrays).
+
+    Attributes:
+        level: decomposition level k (subdomain edge H = 1/k).
+        cell_type: "hexahedron" or "tetrahedron".
+        points: (n_nodes, 3) node coordinates (m); nodes on Γc are shared by both bodies here.
+        cells: (n_cells, 8 or 4) node indices in dolfinx vertex order.
+        cell_subdomain: (n_cells,) subdomain index of each cell; body 1 subdomains come first.
+        subdomain_body: (n_subdomains,) body (1 or 2) of each subdomain.
+        facets: boundary faces by name, (n_facets, 4 or 3) node indices in dolfinx order:
+            "<body><face>" (e.g. "1x0", "2z1") for the outer faces and "contact" for Γc.
+    """
+
+    level: int
+    cell_type: str
+    points: np.ndarray
+    cells: np.ndarray
+    cell_subdomain: np.ndarray
+    subdomain_body: np.ndarray
+    facets: dict[str, np.ndarray]
+
+    @property
+    def n_subdomains(self) -> int:
+        """Number of subdomains (cubes) of both bodies."""
+        return len(self.subdomain_body)
+
+    @property
+    def cell_body(self) -> np.ndarray:
+        """(n_cells,) body (1 or 2) of each cell."""
+        return self.subdomain_body[self.cell_subdomain]
+
+    @property
+    def facet_type(self) -> str:
+        """Cell type of the boundary faces ("quadrilateral" or "triangle")."""
+        return "quadrilateral" if self.cell_type == "hexahedron" else "triangle"
+
+    def face_nodes(self, body: int, face: str) -> np.ndarray:
+        """Sorted node indices (conforming mesh) on one face of one body."""
+        name = "contact" if (body, face) in CONTACT_FACES else f"{body}{face}"
+        return np.unique(self.facets[name])
+
+
+@dataclass(frozen=True)
+class TwoBodyNumbering:
+    """Node numbering of the two bodies torn apart at Γc (the primal, untorn-by-TFETI mesh).
+
+    Primal node p is mesh node ``mesh_node[p]`` of body ``body[p]``; body 1 nodes come first.
+    Nodes of Γc appear twice, once per body. Primal dof of component c at node p is 3 p + c.
+    """
+
+    mesh_node: np.ndarray
+    body: np.ndarray
+    cells: np.ndarray
+
+    def primal_node(self, body: int, mesh_nodes: np.ndarray) -> np.ndarray:
+        """Primal node indices of the given mesh nodes as nodes of ``body``."""
+        sel = np.flatnonzero(self.body == body)
+        pos = np.searchsorted(self.mesh_node[sel], mesh_nodes)
+        if np.any(pos >= len(sel)) or np.any(self.mesh_node[sel][np.minimum(pos, len(sel) - 1)]
+                                             != mesh_nodes):
+            raise ValueError(f"mesh_nodes: some nodes do not belong to body {body}")
+        return sel[pos]
+
+
+def two_body_numbering(mesh: TwoBeamMesh) -> TwoBodyNumbering:
+    """Tear the conforming mesh at Γc: each body gets its own copy of the shared nodes."""
+    cell_body = mesh.cell_body
+    mesh_node, body, cells = [], [], np.empty_like(mesh.cells)
+    offset = 0
+    for b in sorted(BODY_BOXES):
+        sel = cell_body == b
+        nodes, inverse = np.unique(mesh.cells[sel], return_inverse=True)
+        cells[sel] = inverse.reshape(-1, mesh.cells.shape[1]) + offset
+        mesh_node.append(nodes)
+        body.append(np.full(len(nodes), b, dtype=np.int32))
+        offset += len(nodes)
+    return TwoBodyNumbering(np.concatenate(mesh_node), np.concatenate(body), cells)
+
+
+def _check_level(level: int, structured: bool) -> None:
+    if not isinstance(level, int | np.integer) or isinstance(level, bool):
+        raise ValueError(f"level must be an integer, got {level!r}")
+    if structured and level not in STRUCTURED_LEVELS:
+        raise ValueError(f"level k must be one of {STRUCTURED_LEVELS} for the structured "
+                         f"hexahedral mesh, got {level}")
+    if level < 1:
+        raise ValueError(f"level k must be >= 1, got {level}")
+
+
+def _subdomain_boxes(level: int) -> list[tuple[int, tuple[float, float, float]]]:
+    """(body, lower corner) of every cube, body 1 first, x fastest."""
+    edge = 1.0 / level
+    boxes = []
+    for b in sorted(BODY_BOXES):
+        lo, hi = BODY_BOXES[b]
+        nx, ny, nz = (round((hi[i] - lo[i]) * level) for i in range(3))
+        for iz in range(nz):
+            for iy in range(ny):
+                for ix in range(nx):
+                    boxes.append((b, (lo[0] + ix * edge, lo[1] + iy * edge, lo[2] + iz * edge)))
+    return boxes
+
+
+def _face_box(body: int, face: str, eps: float) -> tuple[float, ...]:
+    lo, hi = (list(c) for c in BODY_BOXES[body])
+    axis, side = "xyz".index(face[0]), int(face[1])
+    value = (lo, hi)[side][axis]
+    lo[axis] = hi[axis] = value
+    return (*(v - eps for v in lo), *(v + eps for v in hi))
+
+
+def _generate(level: int, h: float | None, msh_path: Path | None) -> dict[str, object]:
+    """Build and mesh the gmsh model (rank 0 only); return the mesh arrays."""
+    import gmsh
+
+    structured = h is None
+    edge = 1.0 / level
+    eps = 1e-6 * edge
+    initialised_here = not gmsh.isInitialized()
+    if initialised_here:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("two_beams")
+        occ = gmsh.model.occ
+        boxes = _subdomain_boxes(level)
+        tags = [occ.addBox(*corner, edge, edge, edge) for _, corner in boxes]
+        _, out_map = occ.fragment([(3, tags[0])], [(3, t) for t in tags[1:]])
+        occ.synchronize()
+        volumes = [m[0][1] for m in out_map]
+        body_of = np.array([b for b, _ in boxes], dtype=np.int32)
+        for s, v in enumerate(volumes):
+            gmsh.model.addPhysicalGroup(3, [v], tag=s + 1, name=f"subdomain_{s}")
+        face_tags: dict[str, list[int]] = {}
+        for b in sorted(BODY_BOXES):
+            for face in FACE_NAMES:
+                name = "contact" if (b, face) in CONTACT_FACES else f"{b}{face}"
+                if name in face_tags:
+                    continue
+                ents = gmsh.model.getEntitiesInBoundingBox(*_face_box(b, face, eps), dim=2)
+                face_tags[name] = [t for _, t in ents]
+        for i, (name, surfs) in enumerate(sorted(face_tags.items())):
+            gmsh.model.addPhysicalGroup(2, surfs, tag=i + 1, name=name)
+
+        if structured:
+            for _, c in gmsh.model.getEntities(1):
+                gmsh.model.mesh.setTransfiniteCurve(c, CELLS_PER_EDGE + 1)
+            for _, s in gmsh.model.getEntities(2):
+                gmsh.model.mesh.setTransfiniteSurface(s)
+                gmsh.model.mesh.setRecombine(2, s)
+            for _, v in gmsh.model.getEntities(3):
+                gmsh.model.mesh.setTransfiniteVolume(v)
+        else:
+            gmsh.option.setNumber("Mesh.MeshSizeMin", h)
+            gmsh.option.setNumber("Mesh.MeshSizeMax", h)
+        gmsh.model.mesh.generate(3)
+        if msh_path is not None:
+            msh_path.parent.mkdir(parents=True, exist_ok=True)
+            gmsh.write(str(msh_path))
+
+        node_tags, coords, _ = gmsh.model.mesh.getNodes()
+        index = np.zeros(int(node_tags.max()) + 1, dtype=np.int64)
+        index[node_tags.astype(np.int64)] = np.arange(len(node_tags))
+        points = coords.reshape(-1, 3)
+        cell_type, vtype, ftype = (("hexahedron", _GMSH_HEX, _GMSH_QUAD) if structured
+                                   else ("tetrahedron", _GMSH_TET, _GMSH_TRI))
+        cells, cell_sub = [], []
+        for s, v in enumerate(volumes):
+            nodes = gmsh.model.mesh.getElementsByType(vtype, v)[1]
+            c = index[nodes.astype(np.int64)].reshape(-1, 8 if structured else 4)
+            cells.append(c[:, _HEX_PERM] if structured else c)
+            cell_sub.append(np.full(len(c), s, dtype=np.int32))
+        facets = {}
+        for name, surfs in face_tags.items():
+            parts = [index[gmsh.model.mesh.getElementsByType(ftype, t)[1].astype(np.int64)]
+                     for t in surfs]
+            f = np.concatenate(parts).reshape(-1, 4 if structured else 3)
+            facets[name] = f[:, _QUAD_PERM] if structured else f
+    finally:
+        if initialised_here:
+            gmsh.finalize()
+    used = np.unique(np.concatenate([c.ravel() for c in cells]))
+    renumber = np.full(len(points), -1, dtype=np.int64)
+    renumber[used] = np.arange(len(used))
+    return dict(
+        level=level,
+        cell_type=cell_type,
+        points=points[used],
+        cells=renumber[np.concatenate(cells)],
+        cell_subdomain=np.concatenate(cell_sub),
+        subdomain_body=body_of,
+        facets={k: renumber[v] for k, v in facets.items()},
+    )
+
+
+def build_mesh(
+    level: int,
+    h: float | None = None,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    msh_path: Path | str | None = None,
+) -> TwoBeamMesh:
+    """Mesh the two beams decomposed at level k (collective; gmsh runs on rank 0).
+
+    Args:
+        level: decomposition level k; each body is cut into 2k x k x k cubes of edge 1/k.
+        h: None for the structured Q1 mesh (10^3 hexahedra per cube, k in 1..4); a positive
+            size for unstructured P1 tetrahedra.
+        comm: communicator over which the arrays are broadcast.
+        msh_path: optional path to write the gmsh .msh file (with physical groups).
+
+    Returns:
+        The replicated mesh arrays.
+    """
+    _check_level(level, structured=h is None)
+    if h is not None and not (np.isfinite(h) and 0.0 < h <= 1.0 / level):
+        raise ValueError(f"h must be a positive mesh size <= the subdomain edge 1/k = "
+                         f"{1.0 / level:g}, got {h!r}")
+    data = None
+    if comm.rank == 0:
+        start = time.perf_counter()
+        data = _generate(level, h, None if msh_path is None else Path(msh_path))
+        log.info("gmsh: level %d, %d nodes, %d %s cells in %.2f s", level, len(data["points"]),
+                 len(data["cells"]), data["cell_type"], time.perf_counter() - start)
+    data = comm.bcast(data, root=0)
+    return TwoBeamMesh(**data)

@@ -1,0 +1,302 @@
+"""TFETI tearing: subdomains, groups of identical stiffness, the constraint matrix B, K⁺.
+
+Every subdomain gets its own copy of the nodes it touches; the rows of B are
+
+- gluing: a node with c copies gets c - 1 conditions per component (a chain over the copies
+  sorted by subdomain), so B has full row rank on the gluing block;
+- Dirichlet: one row per clamped two-body node and component, on its first copy;
+- contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless scene) of
+  (u¹ - u²) taken on the first copies; a pair whose two nodes are both clamped is redundant with
+  the Dirichlet rows and kept unless the scene drops it (Table 1 counts it).
+
+B acts only on the dofs of each subdomain's surface Γ_s (its boundary nodes), so columns are
+numbered in the "Γ space": subdomain s owns columns offset[s] .. offset[s+1], 3 per surface node.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg
+
+from orthofric.contact import ContactInterface, contact_interface
+from orthofric.elasticity import clamped_mesh_nodes
+from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, two_body_numbering
+from orthofric.problem import BODY_BOXES, Configuration, FrictionCase
+
+log = logging.getLogger(__name__)
+
+# faces of a cell in dolfinx vertex order
+_CELL_FACES = {
+    "hexahedron": np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 4, 5], [2, 3, 6, 7],
+                            [0, 2, 4, 6], [1, 3, 5, 7]]),
+    "tetrahedron": np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]),
+}
+_KEY_RESOLUTION = 1e-7
+"""Coordinates are compared at this fraction of the subdomain size when grouping."""
+
+
+@dataclass(frozen=True)
+class SubdomainGroup:
+    """Subdomains that are translates of each other with the same local mesh: identical K_s.
+
+    Attributes:
+        members: subdomain indices, ascending.
+        points: (n, 3) local node coordinates of the first member, canonical order.
+        cells: local cells (dolfinx vertex order).
+        surface: (n_Γ,) sorted local nodes on the subdomain boundary (the dofs B touches).
+    """
+
+    members: np.ndarray
+    points: np.ndarray
+    cells: np.ndarray
+    surface: np.ndarray
+
+    @property
+    def n_dofs(self) -> int:
+        """Dofs of one member."""
+        return 3 * len(self.points)
+
+    @property
+    def surface_dofs(self) -> np.ndarray:
+        """Local dofs 3 n + c of the surface nodes, node-major."""
+        return (3 * self.surface[:, None] + np.arange(3)).ravel()
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """The mesh cut into subdomains with canonical local node orderings and groups.
+
+    Attributes:
+        mesh: the conforming two-beam mesh.
+        numbering: two-body node numbering (Γc doubled).
+        contact: the contact pairs of Γc.
+        local_nodes: per subdomain, (n_s,) two-body primal node of each local node.
+        group_of: (n_subdomains,) group index of each subdomain.
+        groups: the groups of identical subdomains.
+    """
+
+    mesh: TwoBeamMesh
+    numbering: TwoBodyNumbering
+    contact: ContactInterface
+    local_nodes: list[np.ndarray]
+    group_of: np.ndarray
+    groups: list[SubdomainGroup]
+
+    @property
+    def n_subdomains(self) -> int:
+        """Number of subdomains."""
+        return len(self.group_of)
+
+    @property
+    def n_primal_dofs(self) -> int:
+        """Dofs of the torn problem (Table 1 "primal variables")."""
+        return int(sum(3 * len(n) for n in self.local_nodes))
+
+    @property
+    def surface_offsets(self) -> np.ndarray:
+        """(n_subdomains + 1,) start of each subdomain's columns in the Γ space."""
+        sizes = [3 * len(self.groups[g].surface) for g in self.group_of]
+        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+
+def _surface_nodes(cells: np.ndarray, cell_type: str) -> np.ndarray:
+    faces = np.sort(cells[:, _CELL_FACES[cell_type]].reshape(-1, _CELL_FACES[cell_type].shape[1]),
+                    axis=1)
+    uniq, counts = np.unique(faces, axis=0, return_counts=True)
+    return np.unique(uniq[counts == 1])
+
+
+def decompose(mesh: TwoBeamMesh) -> Decomposition:
+    """Cut the mesh into its subdomains and group identical ones (serial, replicated).
+
+    Local nodes are ordered canonically (lexicographically by coordinates relative to the
+    subdomain's lower corner), so translates with the same mesh get the same local ordering
+    and the same key: relative coordinates at ``_KEY_RESOLUTION`` and the sorted cells.
+    """
+    numbering = two_body_numbering(mesh)
+    keys: dict[bytes, int] = {}
+    members: list[list[int]] = []
+    reps: list[tuple[np.ndarray, np.ndarray]] = []
+    local_nodes, group_of = [], []
+    order = np.argsort(mesh.cell_subdomain, kind="stable")
+    bounds = np.searchsorted(mesh.cell_subdomain[order], np.arange(mesh.n_subdomains + 1))
+    for s in range(mesh.n_subdomains):
+        primal_cells = numbering.cells[order[bounds[s]:bounds[s + 1]]]
+        nodes = np.unique(primal_cells)
+        x = mesh.points[numbering.mesh_node[nodes]]
+        rel = x - x.min(axis=0)
+        q = np.rint(rel / (_KEY_RESOLUTION * np.ptp(x, axis=0).max())).astype(np.int64)
+        perm = np.lexsort((q[:, 0], q[:, 1], q[:, 2]))
+        nodes, q = nodes[perm], q[perm]
+        lookup = np.full(nodes.max() + 1, -1, dtype=np.int64)
+        lookup[nodes] = np.arange(len(nodes))
+        cells = lookup[primal_cells]
+        canon = np.sort(cells, axis=1)
+        canon = canon[np.lexsort(canon.T[::-1])]
+        key = mesh.cell_type.encode() + q.tobytes() + canon.tobytes()
+        if key not in keys:
+            keys[key] = len(members)
+            members.append([])
+            reps.append((mesh.points[numbering.mesh_node[nodes]], cells))
+        group_of.append(keys[key])
+        members[keys[key]].append(s)
+        local_nodes.append(nodes)
+    groups = [SubdomainGroup(np.array(m), pts, cells, _surface_nodes(cells, mesh.cell_type))
+              for m, (pts, cells) in zip(members, reps, strict=True)]
+    log.info("decompose: %d subdomains in %d group(s) of identical stiffness",
+             mesh.n_subdomains, len(groups))
+    return Decomposition(mesh, numbering, contact_interface(mesh, numbering), local_nodes,
+                         np.array(group_of), groups)
+
+
+@dataclass(frozen=True)
+class ContactScene:
+    """Which contact rows a dual has: ν only (frictionless) or ν, t1, t2, and the axes.
+
+    Attributes:
+        frictional: include the tangential rows t1, t2.
+        t1, t2: orthotropy axes, (3,) or (m, 3) per contact pair; default e1, e2.
+        drop_clamped_pairs: leave out pairs whose two nodes are both clamped (redundant rows).
+    """
+
+    frictional: bool = True
+    t1: tuple[float, ...] | np.ndarray | None = None
+    t2: tuple[float, ...] | np.ndarray | None = None
+    drop_clamped_pairs: bool = False
+
+    @classmethod
+    def from_friction_case(cls, case: FrictionCase, drop_clamped_pairs: bool = False
+                           ) -> ContactScene:
+        """The scene of a friction case: no tangential rows when it is frictionless."""
+        return cls(not case.frictionless, case.t1, case.t2, drop_clamped_pairs)
+
+
+@dataclass(frozen=True)
+class Tearing:
+    """The rows of B in Γ-space columns (replicated COO triplets) and their meaning.
+
+    λ = [gluing | Dirichlet | contact]; the contact block is pair-major: rows
+    ``contact_start + width * i + (0: ν, 1: t1, 2: t2)`` for kept pair i, ``width`` 3 or 1.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    vals: np.ndarray
+    n_gluing: int
+    n_dirichlet: int
+    pairs: np.ndarray  # kept contact pair indices r (contact-interface numbering)
+    width: int
+    t1: np.ndarray  # (n_pairs, 3) axes of the kept pairs
+    t2: np.ndarray
+    n_columns: int
+    counts: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def contact_start(self) -> int:
+        """First contact row."""
+        return self.n_gluing + self.n_dirichlet
+
+    @property
+    def n_rows(self) -> int:
+        """Dual dimension."""
+        return self.contact_start + self.width * len(self.pairs)
+
+    def matrix(self) -> sp.csr_matrix:
+        """B as a scipy CSR matrix (n_rows x n_columns), for serial checks."""
+        return sp.csr_matrix((self.vals, (self.rows, self.cols)),
+                             shape=(self.n_rows, self.n_columns))
+
+
+def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> Tearing:
+    """Build B = [gluing; Dirichlet; contact] for a configuration and contact scene."""
+    offsets = decomp.surface_offsets
+    n_primal = len(decomp.numbering.mesh_node)
+    # every copy of a surface node: (primal node, subdomain, first Γ column)
+    prim, col = [], []
+    for s, nodes in enumerate(decomp.local_nodes):
+        surface = decomp.groups[decomp.group_of[s]].surface
+        prim.append(nodes[surface])
+        col.append(offsets[s] + 3 * np.arange(len(surface)))
+    prim, col = np.concatenate(prim), np.concatenate(col)
+    order = np.lexsort((col, prim))  # by node, then by subdomain (columns grow with s)
+    prim, col = prim[order], col[order]
+    same = prim[1:] == prim[:-1]
+    first_col = np.full(n_primal, -1, dtype=np.int64)
+    first_col[prim[np.r_[True, ~same]]] = col[np.r_[True, ~same]]
+
+    comp = np.arange(3)
+    # gluing: chain over the copies of each node
+    a, b = col[:-1][same], col[1:][same]
+    n_glue = 3 * len(a)
+    g_rows = np.arange(n_glue)
+    rows = [g_rows, g_rows]
+    cols = [(a[:, None] + comp).ravel(), (b[:, None] + comp).ravel()]
+    vals = [np.ones(n_glue), -np.ones(n_glue)]
+    # Dirichlet: first copy of each clamped node
+    clamped = np.unique(np.concatenate([
+        decomp.numbering.primal_node(body, clamped_mesh_nodes(decomp.mesh, config, body))
+        for body in sorted(BODY_BOXES)]))
+    n_dir = 3 * len(clamped)
+    rows.append(n_glue + np.arange(n_dir))
+    cols.append((first_col[clamped][:, None] + comp).ravel())
+    vals.append(np.ones(n_dir))
+    # contact: pair-major (ν, t1, t2) rows on the first copies
+    contact = decomp.contact
+    t1, t2 = contact.axes(scene.t1, scene.t2)
+    pairs = np.arange(contact.size)
+    if scene.drop_clamped_pairs:
+        is_clamped = np.zeros(n_primal, dtype=bool)
+        is_clamped[clamped] = True
+        pairs = pairs[~(is_clamped[contact.primal1] & is_clamped[contact.primal2])]
+    directions = [contact.normal[pairs]] + ([t1[pairs], t2[pairs]] if scene.frictional else [])
+    width = len(directions)
+    start = n_glue + n_dir
+    c1 = first_col[contact.primal1[pairs]]
+    c2 = first_col[contact.primal2[pairs]]
+    for j, direction in enumerate(directions):
+        r = np.repeat(start + width * np.arange(len(pairs)) + j, 3)
+        rows += [r, r]
+        cols += [(c1[:, None] + comp).ravel(), (c2[:, None] + comp).ravel()]
+        vals += [direction.ravel(), -direction.ravel()]
+    counts = {"gluing": n_glue, "dirichlet": n_dir, "contact": width * len(pairs),
+              "pairs": len(pairs)}
+    return Tearing(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n_glue,
+                   n_dir, pairs, width, t1[pairs], t2[pairs], int(offsets[-1]), counts)
+
+
+class GeneralisedInverse:
+    """K⁺ = (K + ρ E Eᵀ)⁻¹ for a floating subdomain, E = six unit columns ("fixing dofs").
+
+    Why this one: it is sparse (one LU of a matrix with K's pattern), SPD, and an exact
+    generalised inverse. With the six dofs chosen so that EᵀR is non-singular (pivoted QR of
+    Rᵀ picks the best conditioned ones), A = K + ρEEᵀ is SPD and A R = ρ E EᵀR, hence
+    Eᵀ A⁻¹ E = I/ρ and K A⁻¹ K = A - 2ρEEᵀ + ρ² E (EᵀA⁻¹E) Eᵀ = K. ρ is the mean diagonal
+    of K so that A is as well scaled as K.
+    """
+
+    def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray) -> None:
+        if kernel.shape[1] == 0:
+            raise ValueError("kernel: a floating subdomain needs its rigid-body modes")
+        _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
+        self.fixing_dofs = np.sort(piv[: kernel.shape[1]])
+        rho = float(stiffness.diagonal().mean())
+        n = stiffness.shape[0]
+        reg = sp.csc_matrix((np.full(len(self.fixing_dofs), rho),
+                             (self.fixing_dofs, self.fixing_dofs)), shape=(n, n))
+        self._lu = scipy.sparse.linalg.splu(sp.csc_matrix(stiffness) + reg)
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """K⁺ rhs for a vector (n,) or a block of columns (n, k)."""
+        return self._lu.solve(np.asarray(rhs, dtype=float))
+
+    def surface_block(self, dofs: np.ndarray) -> np.ndarray:
+        """The dense block S = (K⁺)[dofs, dofs] (symmetrised)."""
+        rhs = np.zeros((self._lu.shape[0], len(dofs)))
+        rhs[dofs, np.arange(len(dofs))] = 1.0
+        s = self.solve(rhs)[dofs]
+        return 0.5 * (s + s.T)
