@@ -296,7 +296,7 @@ def plot_contact_field(
         plotter = _new_plotter(title)
         plotter.add_mesh(
             face, scalars=label, cmap="viridis", show_edges=True, edge_color="#606060",
-            line_width=0.5, scalar_bar_args=_scalar_bar(label),
+            line_width=0.5, lighting=False, scalar_bar_args=_scalar_bar(label),
         )
         _finish_top_view(plotter, face.bounds, png)
 
@@ -455,7 +455,7 @@ def plot_friction_ellipses(
             label = "|F^-1 lambda_t| / lambda_n   (1 = slip)"
             glyphs.cell_data[label] = np.repeat(slip[with_arrow], 2)
             plotter.add_mesh(
-                glyphs, scalars=label, cmap=_slip_colormap(), clim=(0.0, 1.0),
+                glyphs, scalars=label, cmap=_slip_colormap(), clim=(0.0, 1.0), lighting=False,
                 scalar_bar_args=_scalar_bar(label),
             )
         # Room for the ellipses of the outermost nodes.
