@@ -182,8 +182,8 @@ def condense_contact(
 ) -> CondensedProblem:
     """Condense the primal contact problem onto the contact unknowns in FCLIB's form.
 
-    Factorises K once (scipy's SuperLU in symmetric mode) and solves for the columns of Hᵀ in blocks, so W is
-    dense: fine for m up to a few thousand contacts. Serial, process-local.
+    Factorises K once (scipy's SuperLU in symmetric mode) and solves for the columns of Hᵀ in
+    blocks; W is dense, fine for m up to a few thousand contacts. Serial, process-local.
 
     Args:
         K: symmetric positive definite stiffness, Dirichlet dofs eliminated, n x n.
