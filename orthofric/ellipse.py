@@ -13,7 +13,8 @@ ellipse with centre c and semi-axes e_i = g a_i. Two methods are provided:
   foot point satisfies p_i <= |y_i|; on that bracket the root is unique (mu >= 0), which is
   how the right one of the up to four roots of (2.5) is recognised.
 
-Both return points inside the set unchanged (bit-exactly) and the centre for g = 0.
+Both return points inside the set (up to a relative 8 eps in the squared radius) unchanged,
+bit-exactly, so projecting twice is exactly idempotent; g = 0 gives the centre.
 All functions are process-local (pure numpy, no communication).
 """
 
@@ -28,6 +29,8 @@ logger = logging.getLogger(__name__)
 
 METHODS = ("mu", "angle")
 _EPS = float(np.finfo(float).eps)
+#: Points with ||(x - c)/(g a)||^2 <= 1 + _INSIDE_RTOL are returned unchanged.
+_INSIDE_RTOL = 8 * _EPS
 
 
 @dataclass(frozen=True)
@@ -188,7 +191,8 @@ def project_ellipse(
     p1[zero], p2[zero] = c1[zero], c2[zero]
     with np.errstate(divide="ignore", invalid="ignore"):
         r2 = (y1 / (a1 * g)) ** 2 + (y2 / (a2 * g)) ** 2
-    out = np.flatnonzero(~zero & (r2 > 1.0))
+    # points within round-off of the boundary count as inside: exact idempotence
+    out = np.flatnonzero(~zero & (r2 > 1.0 + _INSIDE_RTOL))
     its = np.zeros(0, dtype=np.int64)
     bis = np.zeros(0, dtype=np.int64)
     if out.size:
@@ -232,7 +236,7 @@ def project_circle(
         raise ValueError("radius: expected finite non-negative values")
     y1, y2 = x1 - c1, x2 - c2
     nrm = np.hypot(y1, y2)
-    out = nrm > radius
+    out = nrm > radius * (1.0 + 4 * _EPS)
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(out, radius / nrm, 1.0)
     p1 = np.where(out, c1 + scale * y1, x1)

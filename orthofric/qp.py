@@ -1,0 +1,240 @@
+"""The QP problem object of (2.1) with optional equality constraints G x = e.
+
+min ½ xᵀA x - bᵀx  subject to  x ∈ Λ (bounds, circles, ellipses),  G x = e.
+
+A is any PETSc Mat (AIJ, dense or shell), applied only through ``A.mult``. G is given by its
+transpose Gt, a PETSc AIJ Mat with n rows distributed like x and n_eq columns; e is a numpy
+array replicated on every rank. The circular transformation of Remark 2.1 is a wrapper that
+builds the transformed problem and maps solutions back.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from orthofric.sets import BoundSet, CircleSet, ConvexSet, EllipseSet, ProductSet
+
+logger = logging.getLogger(__name__)
+
+
+def _check_finite_vec(v: PETSc.Vec, name: str) -> None:
+    bad = int(np.count_nonzero(~np.isfinite(v.getArray(readonly=True))))
+    if v.getComm().tompi4py().allreduce(bad, op=MPI.SUM):
+        raise ValueError(f"{name}: expected finite entries, found non-finite values")
+
+
+class EqualityConstraints:
+    """G x = e with G given by its transpose Gt; G Gᵀ factorised once (small, replicated).
+
+    Collective. Provides G x (replicated numpy), Gᵀ y (local numpy), the orthonormalised
+    Ĝ = L⁻¹ G with G Gᵀ = L Lᵀ, and the projector P = I - Gᵀ(G Gᵀ)⁻¹G onto ker G.
+    """
+
+    def __init__(self, Gt: PETSc.Mat, e: np.ndarray) -> None:
+        comm = Gt.getComm().tompi4py()
+        self.comm = comm
+        n_eq = Gt.getSize()[1]
+        e = np.asarray(e, dtype=float)
+        if e.shape != (n_eq,):
+            raise ValueError(f"e: expected a replicated array of shape ({n_eq},), got {e.shape}")
+        if not np.all(np.isfinite(e)):
+            raise ValueError("e: expected finite entries")
+        self.e = e.copy()
+        self.n_eq = n_eq
+        if Gt.getType() in (PETSc.Mat.Type.DENSE, PETSc.Mat.Type.SEQDENSE, PETSc.Mat.Type.MPIDENSE):
+            Gt = Gt.convert(PETSc.Mat.Type.AIJ)
+        ai, aj, av = Gt.getValuesCSR()
+        nloc = Gt.getLocalSize()[0]
+        self.Gt_loc = sp.csr_matrix((av, aj, ai), shape=(nloc, n_eq))
+        if not np.all(np.isfinite(self.Gt_loc.data)):
+            raise ValueError("Gt: expected finite entries")
+        GGt = np.asarray((self.Gt_loc.T @ self.Gt_loc).todense())
+        GGt = comm.allreduce(GGt, op=MPI.SUM)
+        try:
+            self.L = np.linalg.cholesky(GGt)
+        except np.linalg.LinAlgError as err:
+            raise ValueError("Gt: G Gᵀ is singular, expected G of full row rank") from err
+
+    def G(self, x: np.ndarray) -> np.ndarray:
+        """G x, replicated (collective)."""
+        return self.comm.allreduce(self.Gt_loc.T @ x, op=MPI.SUM)
+
+    def Gt(self, y: np.ndarray) -> np.ndarray:
+        """Gᵀ y for replicated y, local part."""
+        return self.Gt_loc @ y
+
+    def solve_GGt(self, y: np.ndarray) -> np.ndarray:
+        """(G Gᵀ)⁻¹ y (replicated, process-local work)."""
+        z = np.linalg.solve(self.L, y)
+        return np.linalg.solve(self.L.T, z)
+
+    def G_hat(self, x: np.ndarray) -> np.ndarray:
+        """Ĝ x = L⁻¹ G x, replicated (collective)."""
+        return np.linalg.solve(self.L, self.G(x))
+
+    def G_hat_t(self, mu: np.ndarray) -> np.ndarray:
+        """Ĝᵀ μ = Gᵀ L⁻ᵀ μ, local part."""
+        return self.Gt(np.linalg.solve(self.L.T, mu))
+
+    def Q(self, x: np.ndarray) -> np.ndarray:
+        """Q x = Gᵀ(G Gᵀ)⁻¹ G x, the projector onto range Gᵀ (collective)."""
+        return self.Gt(self.solve_GGt(self.G(x)))
+
+    def least_norm(self) -> np.ndarray:
+        """λ_im = Gᵀ(G Gᵀ)⁻¹ e, the least-norm solution of G x = e (local part)."""
+        return self.Gt(self.solve_GGt(self.e))
+
+
+class QPProblem:
+    """QP data: A (PETSc Mat), b (PETSc Vec), constraint blocks, optional Gt and e.
+
+    Collective (validates that all input is finite).
+
+    Args:
+        A: symmetric positive (semi)definite operator, applied with ``A.mult``.
+        b: linear term.
+        blocks: constraint blocks on local indices of b's layout (or a ProductSet).
+        Gt: transpose of the equality matrix G (n x n_eq, rows distributed like b), or None.
+        e: right-hand side of G x = e (replicated numpy); zeros if None and Gt is given.
+    """
+
+    def __init__(
+        self,
+        A: PETSc.Mat,
+        b: PETSc.Vec,
+        blocks: Sequence[ConvexSet] | ProductSet = (),
+        Gt: PETSc.Mat | None = None,
+        e: np.ndarray | None = None,
+    ) -> None:
+        n_loc = b.getLocalSize()
+        if A.getLocalSize() != (n_loc, n_loc):
+            raise ValueError(
+                f"A: expected local size ({n_loc}, {n_loc}) matching b, got {A.getLocalSize()}"
+            )
+        _check_finite_vec(b, "b")
+        self.A, self.b = A, b
+        self.comm = b.getComm().tompi4py()
+        self.sets = blocks if isinstance(blocks, ProductSet) else ProductSet(blocks, n_loc)
+        if self.sets.n_local != n_loc:
+            raise ValueError("blocks: ProductSet built for a different local size than b")
+        if e is not None and Gt is None:
+            raise ValueError("e: given without Gt")
+        self.Gt = Gt
+        self.eq: EqualityConstraints | None = None
+        if Gt is not None:
+            if Gt.getLocalSize()[0] != n_loc:
+                raise ValueError("Gt: expected rows distributed like b")
+            self.eq = EqualityConstraints(Gt, np.zeros(Gt.getSize()[1]) if e is None else e)
+
+    def create_vec(self) -> PETSc.Vec:
+        """A zero vector in the layout of b."""
+        v = self.b.duplicate()
+        v.set(0.0)
+        return v
+
+
+class _ScaledOperator:
+    """Shell context for D A D with D diagonal (a PETSc Vec)."""
+
+    def __init__(self, A: PETSc.Mat, D: PETSc.Vec) -> None:
+        self.A, self.D = A, D
+        self.work = D.duplicate()
+
+    def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        self.work.pointwiseMult(self.D, x)
+        self.A.mult(self.work, y)
+        y.pointwiseMult(y, self.D)
+
+
+class CircularTransform:
+    """Remark 2.1: y = D⁻¹x with D = diag(1, ..., a) turns ellipses into circles.
+
+    The transformed problem has Hessian D A D (a shell Mat), linear term D b, Gt scaled to
+    D Gt, bounds unchanged and circles of radius g (shared with the original ellipses, so
+    radius changes propagate) centred at c/a. Collective.
+
+    Args:
+        qp: the problem with ellipse blocks.
+    """
+
+    def __init__(self, qp: QPProblem) -> None:
+        self.original = qp
+        D = qp.create_vec()
+        D.set(1.0)
+        d = D.array
+        blocks: list[ConvexSet] = []
+        for blk in qp.sets.blocks:
+            if isinstance(blk, EllipseSet) and not isinstance(blk, CircleSet):
+                d[blk.idx1], d[blk.idx2] = blk.a1, blk.a2
+                circ = CircleSet(blk.idx1, blk.idx2, 0.0, blk.c1 / blk.a1, blk.c2 / blk.a2)
+                circ.g = blk.g
+                blocks.append(circ)
+            elif isinstance(blk, (BoundSet, CircleSet)):
+                blocks.append(blk)
+            else:
+                raise ValueError(f"qp: block type {type(blk).__name__} has no circular form")
+        self.D = D
+        A = PETSc.Mat().createPython(
+            (qp.A.getSizes()[0], qp.A.getSizes()[1]), _ScaledOperator(qp.A, D), comm=qp.A.comm
+        )
+        A.setUp()
+        b = qp.b.duplicate()
+        b.pointwiseMult(qp.b, D)
+        Gt = None
+        if qp.Gt is not None:
+            Gt = qp.Gt.copy()
+            Gt.diagonalScale(L=D)
+        e = qp.eq.e if qp.eq is not None else None
+        self.problem = QPProblem(A, b, ProductSet(blocks, qp.sets.n_local), Gt, e)
+
+    def to_original(self, y: PETSc.Vec, x: PETSc.Vec) -> None:
+        """x = D y."""
+        x.pointwiseMult(self.D, y)
+
+    def to_transformed(self, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        """y = D⁻¹ x."""
+        y.pointwiseDivide(x, self.D)
+
+
+def estimate_norm(mult, template: PETSc.Vec, max_it: int = 50, rtol: float = 1e-4) -> tuple[
+    float, int
+]:
+    """Estimate ||A|| = λ_max of a symmetric PSD operator by power iteration.
+
+    Collective. Starts from a deterministic pseudo-random vector (same on any number of
+    ranks). Returns the estimate and the number of operator applications.
+
+    Args:
+        mult: callable mult(x, y) computing y = A x.
+        template: a vector in the layout of A.
+        max_it: iteration limit.
+        rtol: stop when the Rayleigh quotient changes by less than rtol (relative).
+    """
+    x = template.duplicate()
+    y = template.duplicate()
+    lo, hi = x.getOwnershipRange()
+    x.array[:] = 1.0 + 0.5 * np.sin(np.arange(lo, hi) * 1.2345 + 0.1)
+    x.scale(1.0 / x.norm())
+    lam, its = 0.0, 0
+    for its in range(1, max_it + 1):  # noqa: B007
+        mult(x, y)
+        new = x.dot(y)
+        ny = y.norm()
+        if ny == 0.0:
+            return 0.0, its
+        y.copy(x)
+        x.scale(1.0 / ny)
+        if abs(new - lam) <= rtol * abs(new):
+            lam = new
+            break
+        lam = new
+    x.destroy()
+    y.destroy()
+    return float(lam), its

@@ -1,0 +1,212 @@
+"""SMALSE-M: semimonotonic augmented Lagrangians for the equality constraints G x = e.
+
+The problem min ½xᵀF x - dᵀx, x ∈ Λ, G x = e is first homogenised, x = x̃ + x_im with
+x_im = Gᵀ(GGᵀ)⁻¹e (this shifts the bound limits and ellipse centres, b̃ = d - F x_im), then
+solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LLᵀ, factorised once):
+
+    L(x̃, μ, ρ) = ½x̃ᵀ(PFP + ρQ)x̃ - x̃ᵀ(P b̃ - Ĝᵀμ),   P = I - Q,  Q = Gᵀ(GGᵀ)⁻¹G,
+
+with the inner minimisation over Λ by KPRGP to ||r^red|| <= min(M ||Ĝx̃||, η), the update
+μ ← μ + ρ Ĝx̃, and M ← M/β when L did not increase by at least ρ/2 ||Ĝx̃||² (Dostál).
+Stopping: ||r^red|| <= rtol ||d|| and ||G x - e|| <= rtol ||d||.
+
+Collective. The change of μ only shifts the gradient by ρ Q x̃, so no extra F application.
+"""
+
+from __future__ import annotations
+
+from petsc4py import PETSc
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
+from orthofric.qp import EqualityConstraints, QPProblem
+
+logger = logging.getLogger(__name__)
+
+
+class _AugmentedHessian:
+    """Shell context for PFP + ρQ (one application of F each; KPRGP counts them)."""
+
+    def __init__(self, F: PETSc.Mat, eq: EqualityConstraints, rho: float) -> None:
+        self.F, self.eq, self.rho = F, eq, rho
+        self.work, self.out = F.createVecRight(), F.createVecLeft()
+
+    def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        xa = x.getArray(readonly=True)
+        qx = self.eq.Q(xa)
+        self.work.array[:] = xa - qx
+        self.F.mult(self.work, self.out)
+        oa = self.out.getArray(readonly=True)
+        y.array[:] = oa - self.eq.Q(oa) + self.rho * qx
+
+
+@dataclass
+class SMALSEMParameters:
+    """Parameters of SMALSE-M (absolute values, see solver.py for the scaled defaults).
+
+    Attributes:
+        rho: penalty ρ > 0.
+        M: initial M > 0 of the inner stopping test.
+        eta: η > 0 of the inner stopping test.
+        beta: divisor β > 1 of M.
+        alpha: fixed KPRGP step α in (0, 2/||PFP + ρQ||).
+        gamma: proportioning constant Γ.
+    """
+
+    rho: float
+    M: float
+    eta: float
+    beta: float
+    alpha: float
+    gamma: float
+
+
+class SMALSEM:
+    """SMALSE-M with KPRGP inside on a :class:`QPProblem` with equality constraints.
+
+    Collective. Keeps its state (x̃, gradient, μ, M) between calls so that a solve can be
+    warm-started, continued, or advanced by exactly one outer iteration (:meth:`step`).
+
+    Args:
+        qp: the problem (must have Gt).
+        params: SMALSE-M parameters.
+        rtol: relative KKT tolerance (on ||d||).
+        counters: work counters, updated in place.
+        inner_monitor: per-KPRGP-iteration monitor(it, step, norm_red, norm_eq).
+        outer_monitor: per-outer-iteration monitor(k, norm_red, norm_eq, M, inner_its).
+    """
+
+    def __init__(
+        self,
+        qp: QPProblem,
+        params: SMALSEMParameters,
+        rtol: float,
+        counters: Counters,
+        inner_monitor: Callable | None = None,
+        outer_monitor: Callable | None = None,
+    ) -> None:
+        if qp.eq is None:
+            raise ValueError("qp: SMALSE-M needs equality constraints (Gt)")
+        self.qp, self.params, self.rtol, self.counters = qp, params, rtol, counters
+        self.inner_monitor, self.outer_monitor = inner_monitor, outer_monitor
+        eq = qp.eq
+        self.eq = eq
+        self.norm_b = qp.b.norm()
+        # homogenisation x = x̃ + x_im
+        self.x_im = qp.create_vec()
+        self.x_im.array[:] = eq.least_norm()
+        self.sets = qp.sets.shifted(-self.x_im.getArray(readonly=True))
+        self.b_tilde = qp.b.copy()
+        if self.x_im.norm() > 0:
+            tmp = qp.create_vec()
+            qp.A.mult(self.x_im, tmp)
+            counters.hessian += 1
+            self.b_tilde.axpy(-1.0, tmp)
+            tmp.destroy()
+        pb = self.b_tilde.getArray(readonly=True)
+        self.Pb = pb - eq.Q(pb)
+        self.H = PETSc.Mat().createPython(
+            (qp.A.getSizes()[0], qp.A.getSizes()[1]),
+            _AugmentedHessian(qp.A, eq, params.rho),
+            comm=qp.A.comm,
+        )
+        self.H.setUp()
+        self.b_mu = qp.create_vec()
+        self.mu = np.zeros(eq.n_eq)
+        self.M = params.M
+        self.state = KPRGPState(qp.create_vec(), qp.create_vec())
+        self.L_prev: float | None = None
+        self.norm_red = np.inf
+        self.norm_eq = np.inf
+        self._set_b_mu()
+
+    def _set_b_mu(self) -> None:
+        self.b_mu.array[:] = self.Pb - self.eq.G_hat_t(self.mu)
+
+    def set_radius_changed(self) -> None:
+        """Note that the radii of Λ changed (the gradient stays valid; x is re-projected)."""
+        self.L_prev = None
+
+    def initialise(self, x0: PETSc.Vec | None = None, mu0: np.ndarray | None = None) -> None:
+        """Set the starting point x0 (original variables) and multipliers μ0 (warm start)."""
+        x = self.state.x
+        if x0 is None:
+            x.set(0.0)
+        else:
+            x0.copy(x)
+            x.axpy(-1.0, self.x_im)
+        if mu0 is not None:
+            mu0 = np.asarray(mu0, dtype=float)
+            if mu0.shape != (self.eq.n_eq,) or not np.all(np.isfinite(mu0)):
+                raise ValueError(f"mu0: expected finite array of shape ({self.eq.n_eq},)")
+            self.mu = mu0.copy()
+        else:
+            self.mu = np.zeros(self.eq.n_eq)
+        self._set_b_mu()
+        self.M = self.params.M
+        self.state.r_valid = False
+        self.L_prev = None
+
+    def solution(self, x: PETSc.Vec) -> None:
+        """Write the current iterate in the original variables, x = x̃ + x_im."""
+        self.state.x.copy(x)
+        x.axpy(1.0, self.x_im)
+
+    def step(self, max_inner: int) -> ConvergedReason:
+        """One outer SMALSE-M iteration: inner KPRGP, convergence test, μ and M updates.
+
+        Returns CONVERGED_RTOL when the KKT test passed (μ is then left unchanged),
+        ITERATING otherwise, or the inner failure reason (non-finite, unbounded).
+        """
+        p, eq, st = self.params, self.eq, self.state
+        tol = self.rtol * self.norm_b
+        it0 = self.counters.iterations
+
+        def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
+            xa = x.getArray(readonly=True)
+            gx = eq.G(xa)
+            self.norm_eq = float(np.linalg.norm(gx))
+            ghat = float(np.linalg.norm(np.linalg.solve(eq.L, gx)))
+            if norm_red <= tol and self.norm_eq <= tol:
+                return ConvergedReason.CONVERGED_RTOL
+            if norm_red <= min(self.M * ghat, p.eta):
+                return ConvergedReason.CONVERGED_INNER
+            return ConvergedReason.ITERATING
+
+        def monitor(it: int, step: str, norm_red: float) -> None:
+            if self.inner_monitor is not None:
+                xa = st.x.getArray(readonly=True)
+                self.inner_monitor(it, step, norm_red, float(np.linalg.norm(eq.G(xa))))
+
+        reason = kprgp(
+            self.H, self.b_mu, self.sets, st, p.alpha, p.gamma, stop, max_inner,
+            self.counters, monitor,
+        )  # fmt: skip
+        self.norm_red = st.norm_red
+        self.counters.outer += 1
+        if self.outer_monitor is not None:
+            self.outer_monitor(
+                self.counters.outer, self.norm_red, self.norm_eq, self.M,
+                self.counters.iterations - it0,
+            )  # fmt: skip
+        if reason == ConvergedReason.CONVERGED_RTOL or reason < 0:
+            return reason
+        # augmented Lagrangian value L(x̃, μ, ρ) = ½ x̃ᵀ(r - b_μ)
+        xa, ra = st.x.getArray(readonly=True), st.r.getArray(readonly=True)
+        comm = self.qp.comm
+        L = 0.5 * comm.allreduce(float(np.dot(xa, ra - self.b_mu.getArray(readonly=True))))
+        ghat = np.linalg.solve(eq.L, eq.G(xa))
+        if self.L_prev is not None and L < self.L_prev + 0.5 * p.rho * float(ghat @ ghat):
+            self.M /= p.beta
+        # μ ← μ + ρ Ĝx̃ ; b_μ and the gradient shift by ρ Q x̃ (no F application)
+        self.mu = self.mu + p.rho * ghat
+        shift = p.rho * eq.G_hat_t(ghat)
+        self.b_mu.array[:] -= shift
+        st.r.array[:] += shift
+        self.L_prev = L
+        return ConvergedReason.ITERATING if reason != ConvergedReason.DIVERGED_ITS else reason
