@@ -65,39 +65,41 @@ _QUAD_CCW_TO_DOLFINX = np.array([0, 1, 3, 2])
 # ---------------------------------------------------------------------------------------
 
 
-def _check_face(points: npt.ArrayLike, cells: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Validate contact-face points (m, 3) and cells (n, 3|4) and return them as arrays."""
-    points = np.asarray(points, dtype=np.float64)
-    cells = np.asarray(cells, dtype=np.int64)
-    if points.size == 0:
-        points = points.reshape(0, 3)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points must have shape (m, 3), got {points.shape}")
-    if cells.size == 0 and cells.ndim != 2:
-        raise ValueError(f"cells must have shape (n_cells, 3) or (n_cells, 4), got {cells.shape}")
-    if cells.ndim != 2 or cells.shape[1] not in (3, 4):
-        raise ValueError(f"cells must have shape (n_cells, 3) or (n_cells, 4), got {cells.shape}")
-    if cells.size and cells.min() < 0:
-        raise ValueError("cells must hold non-negative contact-node indices")
-    return points, cells
+def _raise_on_all(comm: MPI.Comm, error: str | None) -> None:
+    """Raise ValueError on every rank if any rank found an error (collective).
 
-
-def _check_quads_ccw(points: np.ndarray, cells: np.ndarray) -> None:
-    """Raise ValueError if quads are not ordered round the cell (e.g. given lexicographically).
-
-    Checked on the rows of ``points`` this rank holds (all of them in the rank-0 convention).
+    Input checks that look at rank-local data must fail everywhere, or the other ranks would
+    hang in the next collective call.
     """
-    if cells.shape[1] != 4 or cells.size == 0 or cells.max() >= len(points):
-        return
-    p = points[cells]  # (n, 4, 3)
-    edges = np.roll(p, -1, axis=1) - p
-    corner_normals = np.cross(edges, np.roll(edges, -1, axis=1))  # (n, 4, 3)
-    ref = corner_normals.sum(axis=1, keepdims=True)
-    if np.any(np.einsum("nki,nki->nk", corner_normals, np.broadcast_to(ref, p.shape)) <= 0.0):
-        raise ValueError(
-            "cells: quadrilaterals must list their vertices round the cell (counter-clockwise, "
-            "as VTK/gmsh do), not in tensor-product order"
-        )
+    errors = [e for e in comm.allgather(error) if e]
+    if errors:
+        raise ValueError(errors[0])
+
+
+def _face_error(points: np.ndarray, cells: np.ndarray) -> str | None:
+    """What is wrong with rank-local contact-face points (m, 3) and cells (n, 3|4), if anything.
+
+    Quads must go round the cell: consecutive corner normals all agree, which fails for the
+    tensor-product order dolfinx uses internally. Checked where this rank holds the points.
+    """
+    if points.ndim != 2 or points.shape[1] != 3:
+        return f"points must have shape (m, 3), got {points.shape}"
+    if cells.size == 0:
+        return None
+    if cells.ndim != 2 or cells.shape[1] not in (3, 4):
+        return f"cells must have shape (n_cells, 3) or (n_cells, 4), got {cells.shape}"
+    if cells.min() < 0:
+        return "cells must hold non-negative contact-node indices"
+    if cells.shape[1] == 4 and cells.max() < len(points):
+        p = points[cells]  # (n, 4, 3)
+        edges = np.roll(p, -1, axis=1) - p
+        normals = np.cross(edges, np.roll(edges, -1, axis=1))  # (n, 4, 3)
+        if np.any(np.einsum("nki,ni->nk", normals, normals.sum(axis=1)) <= 0.0):
+            return (
+                "cells: quadrilaterals must list their vertices round the cell "
+                "(counter-clockwise, as VTK/gmsh do), not in tensor-product order"
+            )
+    return None
 
 
 def contact_face_mesh(
@@ -115,20 +117,29 @@ def contact_face_mesh(
     Raises:
         ValueError: on badly shaped or inconsistent ``points``/``cells``.
     """
-    points, cells = _check_face(points, cells)
+    points = np.asarray(points, dtype=np.float64)
+    cells = np.asarray(cells, dtype=np.int64)
+    if points.size == 0:
+        points = points.reshape(0, 3)
+    if cells.size == 0:
+        cells = cells.reshape(0, cells.shape[-1] if cells.ndim == 2 else 0)
+    _raise_on_all(comm, _face_error(points, cells))
     n_vertices = comm.allreduce(cells.shape[1] if cells.size else 0, op=MPI.MAX)
     if n_vertices == 0:
         raise ValueError("cells: the contact face has no cells on any rank")
-    if cells.size and cells.shape[1] != n_vertices:
-        raise ValueError("cells: all ranks must pass the same cell type (3 or 4 vertices)")
+    if cells.size == 0:
+        cells = cells.reshape(0, n_vertices)
+    _raise_on_all(
+        comm,
+        "cells: all ranks must pass the same cell type (3 or 4 vertices)"
+        if cells.shape[1] != n_vertices else None,
+    )
     m = comm.allreduce(len(points), op=MPI.SUM)
     if comm.allreduce(int(cells.max()) if cells.size else -1, op=MPI.MAX) >= m:
         raise ValueError(f"cells refer to contact nodes beyond the {m} given points")
-    _check_quads_ccw(points, cells)
     cell_type = "quadrilateral" if n_vertices == 4 else "triangle"
     if n_vertices == 4:
         cells = cells[:, _QUAD_CCW_TO_DOLFINX]
-    cells = cells.reshape(-1, n_vertices)
     domain = ufl.Mesh(basix.ufl.element("Lagrange", cell_type, 1, shape=(3,)))
     mesh = dolfinx.mesh.create_mesh(comm, cells, points, domain)
     mesh.name = "contact_face"
@@ -168,13 +179,18 @@ def contact_face_functions(
     functions = []
     for name, local in fields.items():
         local = np.asarray(local, dtype=dolfinx.default_scalar_type)
-        if local.size == 0:
-            local = local.reshape((0,) + local.shape[1:]) if local.ndim > 1 else local.reshape(0)
-        if local.ndim not in (1, 2) or (local.ndim == 2 and local.shape[1] != 3):
-            raise ValueError(f"fields[{name!r}] must have shape (m,) or (m, 3), got {local.shape}")
-        bs = 1 if local.ndim == 1 else 3
-        if comm.allreduce(bs, op=MPI.MAX) != bs or comm.allreduce(bs, op=MPI.MIN) != bs:
-            raise ValueError(f"fields[{name!r}]: ranks disagree on scalar vs vector")
+        error = None
+        if local.size and (local.ndim not in (1, 2) or (local.ndim == 2 and local.shape[1] != 3)):
+            error = f"fields[{name!r}] must have shape (m,) or (m, 3), got {local.shape}"
+        _raise_on_all(comm, error)
+        # Empty arrays (ranks without data) take the value shape of the others.
+        bs_local = 0 if local.size == 0 else (1 if local.ndim == 1 else 3)
+        bs = comm.allreduce(bs_local, op=MPI.MAX) or 1
+        _raise_on_all(
+            comm,
+            f"fields[{name!r}]: ranks disagree on scalar vs vector"
+            if bs_local not in (0, bs) else None,
+        )
         values = _gather_rows(comm, local.reshape(-1, bs))
         if len(values) != m:
             raise ValueError(f"fields[{name!r}] has {len(values)} rows, the face has {m} nodes")

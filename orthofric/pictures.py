@@ -373,9 +373,10 @@ def plot_friction_ellipses(
     As the paper's Figs. 8, 13, 14: at each contact node with λ_ν > 0 an ellipse with
     semi-axes F1·λ_ν along t1 and F2·λ_ν along t2 (a circle when F1 = F2) and the tangential
     stress λ_t as an arrow from the node. Ellipses and arrows share one scale factor, chosen
-    so that the largest of them reaches 0.45 of the node spacing; arrows are coloured by
-    ‖F⁻¹λ_t‖/λ_ν (1: on the ellipse, slip; below 1: stick). Nodes with λ_ν = 0 (no contact)
-    show as grey dots only. Not collective (call on one rank with all the data).
+    so that the largest of them reaches 0.45 of the (median nearest-neighbour) node spacing;
+    arrows are coloured by ‖F⁻¹λ_t‖/λ_ν (1: on the ellipse, slip; below 1: stick). Nodes
+    with λ_ν = 0 (no contact) show as grey dots only. Not collective (call on one rank with
+    all the data).
 
     Args:
         png: Output PNG file.

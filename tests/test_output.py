@@ -136,6 +136,26 @@ def test_contact_rows_split_over_ranks():
     np.testing.assert_allclose(f.x.array, scalar_field(xs), atol=1e-12)
 
 
+@pytest.mark.mpi
+def test_contact_errors_raise_on_every_rank():
+    """Bad data on rank 0 only must raise everywhere (no rank left waiting); plain empty
+    arrays elsewhere take the shape of rank 0's."""
+    points, cells = face_grid("quad")
+    pts, cls = on_rank0(points, cells[:, [0, 1, 3, 2]])
+    with pytest.raises(ValueError, match="counter-clockwise"):
+        output.contact_face_mesh(COMM, pts, cls)
+    pts, cls = on_rank0(points, cells)
+    mesh = output.contact_face_mesh(COMM, pts, [] if COMM.rank else cls)
+    bad = np.zeros((len(pts), 2))
+    with pytest.raises(ValueError, match="shape"):
+        output.contact_face_functions(mesh, {"t": bad})
+    (f,) = output.contact_face_functions(
+        mesh, {"t": vector_field(points) if COMM.rank == 0 else []}
+    )
+    x = f.function_space.tabulate_dof_coordinates()
+    np.testing.assert_allclose(f.x.array.reshape(-1, 3), vector_field(x), atol=1e-12)
+
+
 def test_contact_bad_input():
     points, cells = face_grid("quad", permute=False)
     with pytest.raises(ValueError, match="points"):
