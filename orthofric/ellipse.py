@@ -70,7 +70,7 @@ def _mu_newton(
     ey1, ey2 = e1 * y1, e2 * y2
     mu = np.maximum(0.0, np.maximum(ey1 - e1s, ey2 - e2s))
     # upper bound: h(mu) <= ||e*y|| / (min(e)^2 + mu) <= 1
-    hi = np.maximum(mu, np.hypot(ey1, ey2) - np.minimum(e1s, e2s))
+    hi = np.maximum(mu, np.hypot(ey1, ey2) - np.minimum(e1s, e2s)) * (1.0 + 1e-10)
     lo = mu.copy()
     its = np.zeros(y1.shape, dtype=np.int64)
     work = np.arange(y1.size)
