@@ -190,9 +190,9 @@ def project_ellipse(
     zero = g == 0.0
     p1[zero], p2[zero] = c1[zero], c2[zero]
     with np.errstate(divide="ignore", invalid="ignore"):
-        r2 = (y1 / (a1 * g)) ** 2 + (y2 / (a2 * g)) ** 2
+        r = np.hypot(y1 / (a1 * g), y2 / (a2 * g))
     # points within round-off of the boundary count as inside: exact idempotence
-    out = np.flatnonzero(~zero & (r2 > 1.0 + _INSIDE_RTOL))
+    out = np.flatnonzero(~zero & (r > 1.0 + 0.5 * _INSIDE_RTOL))
     its = np.zeros(0, dtype=np.int64)
     bis = np.zeros(0, dtype=np.int64)
     if out.size:
