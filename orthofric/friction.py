@@ -1,0 +1,260 @@
+"""Tresca and orthotropic Coulomb friction on the TFETI dual.
+
+The contact dual of :class:`orthofric.dual.DualProblem` is a QP with λ_ν ≥ 0 and, at every
+contact pair r, the friction set ‖F_r⁻¹ λ_t^r‖ ≤ s_r of radius s_r = ω_r g_r (Tresca with slip
+bound g). Each scene gets only the sets it needs:
+
+- frictionless: bounds only (the dual has no tangential multipliers at all);
+- isotropic (F1 = F2): discs ‖λ_t‖ ≤ F s, closed-form projection (2.4);
+- orthotropic: exact ellipses with semi-axis factors (F1, F2) and radius s, or, with
+  ``constraints="circle"``, the circular transformation of Remark 2.1 (solver option).
+
+Coulomb friction is the fixed point of the successive approximations (3.2), g⁰ = 0,
+g^{k+1} = λ_ν(g^k). With nodal multipliers ω_r g_r^{k+1} = λ_ν,r^k, so the radii are simply the
+current normal multipliers and the cubature weights cancel. Two variants:
+
+- ``exact``: each Tresca problem is solved by SMALSE-M to its tolerance, warm started from the
+  previous λ and μ; stops when ‖λ_ν^{k} - s^{k}‖ ≤ rtol ‖λ_ν^{k}‖ (s^k the radii used).
+- ``inexact`` (the paper's Remark 3.4): one SMALSE-M outer iteration per update of the radii,
+  so both loops are one loop; stops when SMALSE-M's KKT test and the slip test both pass.
+
+The SMALSE-M set-up (norm estimate, projector, factorisations of the dual) is done once per
+scene, not per fixed-point step.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orthofric.kprgp import ConvergedReason
+from orthofric.problem import FrictionCase
+from orthofric.qp import QPProblem
+from orthofric.sets import BoundSet, CircleSet, EllipseSet
+from orthofric.solver import QPResult, QPSolver
+
+log = logging.getLogger(__name__)
+
+CONSTRAINTS = ("ellipse", "circle")
+VARIANTS = ("exact", "inexact")
+
+
+@dataclass(frozen=True)
+class FrictionResult:
+    """Outcome of a Tresca or Coulomb solve on the dual.
+
+    Attributes:
+        converged: True when the last QP solve and the fixed-point test both passed.
+        reason: a short text: the converged reason, or why it stopped.
+        steps: updates of the slip bound (1 for Tresca and frictionless scenes).
+        outer_iterations: SMALSE-M outer iterations over all steps.
+        iterations: KPRGP iterations over all steps.
+        hessian_multiplications: applications of F over all steps (Table 1's unit), without
+            the set-up's norm estimate.
+        hessian_multiplications_setup: applications of F in the set-up (norm estimate).
+        slip_change: last relative change ‖λ_ν - s‖ / ‖λ_ν‖ of the fixed point.
+        last: the last QP result (KKT residuals, step counts).
+        history: per step (step, outer its, Hessian mults, ‖r_red‖, ‖Gλ-e‖, slip change).
+        wall_time: seconds.
+    """
+
+    converged: bool
+    reason: str
+    steps: int
+    outer_iterations: int
+    iterations: int
+    hessian_multiplications: int
+    hessian_multiplications_setup: int
+    slip_change: float
+    last: QPResult
+    history: tuple = field(default=())
+    wall_time: float = 0.0
+
+
+class ContactQP:
+    """The dual contact QP of one scene and one friction case, with settable radii.
+
+    Collective.
+
+    Args:
+        dual: the TFETI dual (its tangential rows must match the case).
+        case: friction coefficients and axes.
+        constraints: ``"ellipse"`` (exact) or ``"circle"`` (Remark 2.1) for orthotropic cases;
+            isotropic cases always use discs, frictionless cases no cone at all.
+        prefix: PETSc options prefix of the QP solver.
+    """
+
+    def __init__(self, dual, case: FrictionCase, constraints: str = "ellipse",
+                 prefix: str = "") -> None:
+        if constraints not in CONSTRAINTS:
+            raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
+        if case.frictionless != (dual.tangent_idx is None):
+            raise ValueError("case: the dual's tangential rows do not match the friction case "
+                             f"{case.name!r} (build the dual with its ContactScene)")
+        self.dual, self.case = dual, case
+        self.comm: MPI.Comm = dual.comm
+        blocks: list = [BoundSet(dual.normal_idx, 0.0)]
+        self.cone: EllipseSet | None = None
+        if case.frictionless:
+            self.kind = "none"
+        elif case.isotropic:
+            self.kind = "circle"
+            self.cone = CircleSet(dual.tangent_idx[:, 0], dual.tangent_idx[:, 1], 0.0)
+        else:
+            self.kind = constraints
+            self.cone = EllipseSet(dual.tangent_idx[:, 0], dual.tangent_idx[:, 1],
+                                   case.f1, case.f2, 0.0)
+        blocks += [self.cone] if self.cone is not None else []
+        self.qp = QPProblem(dual.F, dual.d, blocks, dual.Gt, dual.e)
+        self.solver = QPSolver(self.qp, prefix)
+        self.solver.set_from_options()
+        if self.kind == "circle" and not case.isotropic:
+            self.solver.circular = True
+        self._set_up = False
+
+    @property
+    def m_local(self) -> int:
+        """Contact pairs owned by this rank."""
+        return len(self.dual.normal_idx)
+
+    def set_slip(self, s: np.ndarray) -> None:
+        """Set the nodal slip bounds s_r = ω_r g_r ≥ 0 of the local pairs (radius of the sets)."""
+        if self.cone is None:
+            return
+        s = np.asarray(s, dtype=float)
+        if s.shape != (self.m_local,) or not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise ValueError(f"slip bounds: expected {self.m_local} finite values >= 0")
+        self.cone.set_radius(self.case.f1 * s if self.kind == "circle" and self.case.isotropic
+                             else s)
+        if self.solver._smalsem is not None:
+            self.solver._smalsem.set_radius_changed()
+
+    def normal(self, lam: PETSc.Vec) -> np.ndarray:
+        """λ_ν of the local pairs."""
+        return lam.getArray(readonly=True)[self.dual.normal_idx].copy()
+
+    def tangential(self, lam: PETSc.Vec) -> np.ndarray:
+        """(λ_t1, λ_t2) of the local pairs, (m_local, 2); zeros if frictionless."""
+        if self.dual.tangent_idx is None:
+            return np.zeros((self.m_local, 2))
+        return lam.getArray(readonly=True)[self.dual.tangent_idx].copy()
+
+    def set_up(self) -> None:
+        """Norm estimate, projector, SMALSE-M state: once per scene. Collective."""
+        if not self._set_up:
+            self.solver.set_up()
+            self._set_up = True
+
+    def _norm(self, a: np.ndarray) -> float:
+        return float(np.sqrt(self.comm.allreduce(float(a @ a), op=MPI.SUM)))
+
+    def active_counts(self, lam: PETSc.Vec, rtol: float = 1e-8) -> tuple[int, int]:
+        """(active bounds, active cones) over all ranks, as in Table 1.
+
+        A bound is active where λ_ν ≤ rtol max λ_ν; a cone where the pair lies on its
+        boundary (within the set's active tolerance), including degenerate cones (s = 0).
+        """
+        ln = self.normal(lam)
+        scale = self.comm.allreduce(float(np.max(np.abs(ln), initial=0.0)), op=MPI.MAX)
+        nb = int(np.count_nonzero(ln <= rtol * scale))
+        nc = 0
+        if self.cone is not None:
+            mask = np.zeros(lam.getLocalSize(), dtype=bool)
+            self.cone.active(lam.getArray(readonly=True), mask)
+            nc = int(np.count_nonzero(mask[self.cone.idx1]))
+        return self.comm.allreduce(nb, op=MPI.SUM), self.comm.allreduce(nc, op=MPI.SUM)
+
+    # ------------------------------------------------------------------ solves
+    def solve_tresca(self, lam: PETSc.Vec, slip: np.ndarray | None = None,
+                     x0: PETSc.Vec | None = None) -> FrictionResult:
+        """One Tresca (or frictionless) problem with nodal slip bounds s = ω g. Collective."""
+        t0 = time.perf_counter()
+        self.set_up()
+        if slip is not None:
+            self.set_slip(slip)
+        elif self.cone is not None:
+            raise ValueError("slip: required for a frictional scene")
+        res = self.solver.solve(lam, x0=x0)
+        return FrictionResult(
+            converged=res.converged, reason=res.reason.name, steps=1,
+            outer_iterations=res.outer_iterations, iterations=res.iterations,
+            hessian_multiplications=res.hessian_mults,
+            hessian_multiplications_setup=res.hessian_mults_setup, slip_change=0.0, last=res,
+            history=((1, res.outer_iterations, res.hessian_mults, res.norm_reduced_gradient,
+                      res.norm_equality, 0.0),),
+            wall_time=time.perf_counter() - t0,
+        )
+
+    def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
+                      max_steps: int = 200, monitor: bool = True) -> FrictionResult:
+        """Coulomb friction by successive approximations (3.2) from g⁰ = 0. Collective.
+
+        Args:
+            lam: output (and nothing else: the iteration starts from λ = 0, g = 0).
+            variant: ``"exact"`` or ``"inexact"`` (one SMALSE-M outer iteration per step).
+            rtol: relative tolerance of the slip test (the SMALSE-M KKT tolerance is the
+                solver's own ``-qps_rtol``).
+            max_steps: most updates of the slip bound (exact) or outer iterations (inexact).
+            monitor: print one line per fixed-point step on rank 0.
+        """
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if not (np.isfinite(rtol) and rtol > 0):
+            raise ValueError(f"rtol must be a positive tolerance, got {rtol!r}")
+        if self.cone is None:
+            return self.solve_tresca(lam)
+        t0 = time.perf_counter()
+        self.set_up()
+        s = np.zeros(self.m_local)
+        outer = its = mults = 0
+        history = []
+        converged, reason, change, res = False, "DIVERGED_MAX_STEPS", np.inf, None
+        if variant == "inexact":
+            lam.set(0.0)
+            self.set_slip(s)
+            self.solver.initialise(None, None)
+        for step in range(1, max_steps + 1):
+            self.set_slip(s)
+            if variant == "exact":
+                res = self.solver.solve(lam, x0=lam if step > 1 else None,
+                                        mu0=res.mu if res is not None else None)
+            else:
+                res = self.solver.step(lam)
+            outer += res.outer_iterations
+            its += res.iterations
+            mults += res.hessian_mults
+            ln = self.normal(lam)
+            change = self._norm(ln - s) / max(self._norm(ln), np.finfo(float).tiny)
+            history.append((step, res.outer_iterations, res.hessian_mults,
+                            res.norm_reduced_gradient, res.norm_equality, change))
+            if monitor:
+                PETSc.Sys.Print(
+                    f"Coulomb {variant} step {step:3d}: outer {res.outer_iterations:3d}  "
+                    f"F-mults {res.hessian_mults:5d}  ||r_red|| {res.norm_reduced_gradient:.3e}"
+                    f"  ||Gλ-e|| {res.norm_equality:.3e}  |Δλ_ν|/|λ_ν| {change:.3e}",
+                    comm=self.comm)
+            if res.reason < 0:
+                reason = f"QP solver failed: {res.reason.name}"
+                break
+            qp_ok = res.converged if variant == "exact" else (
+                res.reason == ConvergedReason.CONVERGED_RTOL)
+            if variant == "exact" and not qp_ok:
+                reason = f"QP solver failed: {res.reason.name}"
+                break
+            if qp_ok and change <= rtol:
+                converged, reason = True, "CONVERGED_FIXED_POINT"
+                break
+            s = np.maximum(ln, 0.0)
+        return FrictionResult(
+            converged=converged, reason=reason, steps=len(history), outer_iterations=outer,
+            iterations=its, hessian_multiplications=mults,
+            hessian_multiplications_setup=res.hessian_mults_setup if res else 0,
+            slip_change=float(change), last=res, history=tuple(history),
+            wall_time=time.perf_counter() - t0,
+        )
