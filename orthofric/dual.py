@@ -1,0 +1,319 @@
+"""The TFETI dual problem as PETSc objects: F = B K⁺ Bᵀ, d = B K⁺ f, Gᵀ = B R, e = Rᵀ f.
+
+Set-up is split in two so that the expensive part is done once per study:
+
+- ``SubdomainSolvers`` (collective): subdomains distributed over ranks in contiguous blocks;
+  per group of identical subdomains one assembly of K_s, one factorisation of K⁺ and one dense
+  block S = (K⁺)_{ΓΓ} on the surface dofs; per local subdomain its load f_s and K⁺ f_s.
+- ``DualProblem.build(solvers, scene)`` (collective): B for a contact scene, the shell F, d,
+  Gᵀ, e and the λ layout (see docs/INTERFACES.md).
+
+F is applied as ``B (S (Bᵀ λ))``: Bᵀ λ and B z are PETSc AIJ products (the scatters between
+ranks), S is applied per group as one dense product over all local members.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+import scipy.linalg.blas
+import scipy.sparse as sp
+
+from orthofric.elasticity import assemble_load, assemble_stiffness, rigid_body_modes
+from orthofric.problem import Configuration
+from orthofric.tearing import (
+    ContactScene,
+    Decomposition,
+    GeneralisedInverse,
+    Tearing,
+    tear,
+)
+
+log = logging.getLogger(__name__)
+
+
+def _block_ranges(n: int, size: int) -> np.ndarray:
+    """(size + 1,) starts of ``size`` contiguous nearly equal blocks of range(n)."""
+    return np.array([(n * r) // size for r in range(size + 1)], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class _GroupOperators:
+    """What one rank keeps for one group of identical subdomains."""
+
+    kplus: GeneralisedInverse
+    kernel: np.ndarray  # R (n_dofs, 6), orthonormal
+    surface_dofs: np.ndarray  # local dofs of Γ
+    schur: np.ndarray  # S = (K⁺)_{ΓΓ}, dense
+    local_members: np.ndarray  # member subdomains owned by this rank
+
+
+class SubdomainSolvers:
+    """Factorisations, surface blocks and loads of the subdomains of this rank (collective).
+
+    Args:
+        decomp: the decomposition (replicated).
+        config: material and load.
+        comm: communicator; subdomain s lives on the rank r with
+            ``ranges[r] <= s < ranges[r + 1]``.
+    """
+
+    def __init__(self, decomp: Decomposition, config: Configuration,
+                 comm: MPI.Comm = MPI.COMM_WORLD) -> None:
+        start = time.perf_counter()
+        self.decomp, self.config, self.comm = decomp, config, comm
+        self.ranges = _block_ranges(decomp.n_subdomains, comm.size)
+        self.local = np.arange(self.ranges[comm.rank], self.ranges[comm.rank + 1])
+        self.groups: dict[int, _GroupOperators] = {}
+        for g in np.unique(decomp.group_of[self.local]):
+            grp = decomp.groups[g]
+            k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
+            r = rigid_body_modes(grp.points)
+            kplus = GeneralisedInverse(k, r)
+            dofs = grp.surface_dofs
+            self.groups[int(g)] = _GroupOperators(
+                kplus, r, dofs, kplus.surface_block(dofs),
+                self.local[decomp.group_of[self.local] == g])
+        self.load = {int(s): self._subdomain_load(int(s)) for s in self.local}
+        self.kplus_load = {s: self.group_of(s).kplus.solve(f) for s, f in self.load.items()}
+        e_local = np.concatenate([self.group_of(s).kernel.T @ self.load[s] for s in self.local]
+                                 + [np.zeros(0)])
+        self.e = np.concatenate(comm.allgather(e_local))
+        log.info("SubdomainSolvers: %d local subdomains, %d group(s) factorised in %.2f s",
+                 len(self.local), len(self.groups), time.perf_counter() - start)
+
+    def group_of(self, s: int) -> _GroupOperators:
+        """The operators of the group of local subdomain s."""
+        return self.groups[int(self.decomp.group_of[s])]
+
+    def _subdomain_load(self, s: int) -> np.ndarray:
+        decomp = self.decomp
+        nodes = decomp.local_nodes[s]
+        grp = decomp.groups[decomp.group_of[s]]
+        body = int(decomp.mesh.subdomain_body[s])
+        loaded = [decomp.mesh.face_nodes(t.body, t.face) for t in self.config.tractions
+                  if t.body == body]
+        mesh_nodes = decomp.numbering.mesh_node[nodes]
+        if not loaded or not np.isin(mesh_nodes, np.concatenate(loaded)).any():
+            return np.zeros(3 * len(nodes))
+        return assemble_load(decomp.mesh.cell_type, decomp.mesh.points[mesh_nodes], grp.cells,
+                             self.config, bodies=[body])
+
+
+def _lambda_ranges(tearing: Tearing, size: int) -> np.ndarray:
+    """Contiguous ownership of λ that never splits the rows of one contact pair."""
+    ranges = _block_ranges(tearing.n_rows, size)
+    c0, w = tearing.contact_start, tearing.width
+    inside = ranges > c0
+    ranges[inside] = c0 + -(-(ranges[inside] - c0) // w) * w
+    ranges[-1] = tearing.n_rows
+    return np.maximum.accumulate(ranges)
+
+
+def _aij(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, row_range: tuple[int, int],
+         shape: tuple[int, int], local_cols: int, comm: MPI.Comm) -> PETSc.Mat:
+    """A distributed AIJ matrix from replicated COO triplets (each rank inserts its rows)."""
+    r0, r1 = row_range
+    mine = (rows >= r0) & (rows < r1)
+    a = sp.csr_matrix((vals[mine], (rows[mine] - r0, cols[mine])), shape=(r1 - r0, shape[1]))
+    a.sum_duplicates()
+    mat = PETSc.Mat().createAIJ(
+        size=((r1 - r0, shape[0]), (local_cols, shape[1])),
+        csr=(a.indptr.astype(PETSc.IntType), a.indices.astype(PETSc.IntType), a.data),
+        comm=comm)
+    mat.assemble()
+    return mat
+
+
+class _FShell:
+    """Python context of the shell matrix F: λ -> B S Bᵀ λ."""
+
+    def __init__(self, b: PETSc.Mat, blocks: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        self.b = b
+        self.blocks = blocks  # (S, idx (n_members, n_Γ) into the local Γ array)
+        self.w, self.z = b.createVecRight(), b.createVecRight()
+        self.count = 0
+
+    def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        self.b.multTranspose(x, self.w)
+        w = self.w.getArray(readonly=True)
+        z = self.z.getArray()
+        for schur, idx in self.blocks:  # S symmetric, Fortran order: one BLAS-3 dsymm
+            z[idx] = scipy.linalg.blas.dsymm(1.0, schur, w[idx].T).T
+        self.b.mult(self.z, y)
+        self.count += 1
+
+
+class DualProblem:
+    """The TFETI dual of one contact scene: min ½λᵀFλ - λᵀd s.t. Gλ = e and contact sets.
+
+    Attributes (see docs/INTERFACES.md): ``F`` (shell), ``d``, ``Gt`` (AIJ, rows as λ),
+    ``e`` (replicated), ``GGt`` (dense, replicated), ``normal_idx``, ``tangent_idx`` (local
+    indices), ``contact_pairs`` (global contact index r of each local pair), ``contact_weights``,
+    ``contact_points``, ``contact_t1``, ``contact_t2``, ``contact_normal``; ``counts`` and
+    ``tearing`` describe λ = [gluing | Dirichlet | contact].
+    """
+
+    def __init__(self, solvers: SubdomainSolvers, scene: ContactScene) -> None:
+        start = time.perf_counter()
+        comm, decomp = solvers.comm, solvers.decomp
+        self.solvers, self.scene, self.comm = solvers, scene, comm
+        self.tearing = t = tear(decomp, solvers.config, scene)
+        self.counts = dict(t.counts, dual=t.n_rows, primal=decomp.n_primal_dofs,
+                           equality=6 * decomp.n_subdomains, subdomains=decomp.n_subdomains)
+        self.ranges = _lambda_ranges(t, comm.size)
+        self.row_range = (int(self.ranges[comm.rank]), int(self.ranges[comm.rank + 1]))
+        offsets = decomp.surface_offsets
+        sub0, sub1 = solvers.local[0], solvers.local[-1] + 1 if len(solvers.local) else 0
+        col_range = (int(offsets[sub0]), int(offsets[sub1])) if len(solvers.local) else (0, 0)
+        self.col_range = col_range
+        self.B = _aij(t.rows, t.cols, t.vals, self.row_range, (t.n_rows, t.n_columns),
+                      col_range[1] - col_range[0], comm)
+
+        # F: per group, the local Γ positions of each local member
+        blocks = []
+        for op in solvers.groups.values():
+            n_gamma = len(op.surface_dofs)
+            idx = (offsets[op.local_members] - col_range[0])[:, None] + np.arange(n_gamma)
+            blocks.append((np.asfortranarray(op.schur), idx))
+        self._shell = _FShell(self.B, blocks)
+        self.F = PETSc.Mat().createPython(
+            ((self.row_range[1] - self.row_range[0], t.n_rows),) * 2, self._shell, comm=comm)
+        self.F.setUp()
+
+        # d = B K⁺ f
+        self.d = self.B.createVecLeft()
+        self._gamma = self.B.createVecRight()
+        self._gamma.getArray()[:] = self._surface_values(solvers.kplus_load)
+        self.B.mult(self._gamma, self.d)
+
+        # Gᵀ = B R (rows as λ), e = Rᵀ f, G Gᵀ on all rows and on the equality rows only
+        sub_of_col = np.searchsorted(offsets, t.cols, side="right") - 1
+        local_col = t.cols - offsets[sub_of_col]
+        r_gamma = self._kernel_on_surface()
+        g_vals = t.vals[:, None] * r_gamma[decomp.group_of[sub_of_col], local_col]
+        g_rows = np.repeat(t.rows, 6)
+        g_cols = (6 * sub_of_col[:, None] + np.arange(6)).ravel()
+        n_eq = 6 * decomp.n_subdomains
+        self.Gt = _aij(g_rows, g_cols, g_vals.ravel(), self.row_range, (t.n_rows, n_eq),
+                       6 * len(solvers.local), comm)
+        self.e = solvers.e
+        gt = sp.csr_matrix((g_vals.ravel(), (g_rows, g_cols)), shape=(t.n_rows, n_eq))
+        self.GGt = (gt.T @ gt).toarray()
+        gt_eq = gt[: t.contact_start]
+        self._ggt_eq = scipy.linalg.cho_factor((gt_eq.T @ gt_eq).toarray())
+
+        # contact data of the local pairs, in the INTERFACES.md layout
+        r0, r1 = self.row_range
+        first = t.contact_start + t.width * np.arange(len(t.pairs))
+        mine = (first >= r0) & (first < r1)
+        self.normal_idx = (first[mine] - r0).astype(np.int32)
+        self.tangent_idx = (np.stack([self.normal_idx + 1, self.normal_idx + 2], axis=1)
+                            if t.width == 3 else None)
+        interface = decomp.contact
+        self.contact_pairs = t.pairs[mine]
+        self.contact_weights = interface.weights[self.contact_pairs]
+        self.contact_points = interface.points[self.contact_pairs]
+        self.contact_normal = interface.normal[self.contact_pairs]
+        self.contact_t1, self.contact_t2 = t.t1[mine], t.t2[mine]
+        log.info("DualProblem: %d dual dofs (%s) built in %.2f s", t.n_rows, t.counts,
+                 time.perf_counter() - start)
+
+    # ---- helpers ----------------------------------------------------------------------------
+    def _kernel_on_surface(self) -> np.ndarray:
+        """R restricted to Γ for every group, stacked (n_groups, max n_Γ dofs, 6)."""
+        decomp = self.solvers.decomp
+        n_max = max(3 * len(g.surface) for g in decomp.groups)
+        out = np.zeros((len(decomp.groups), n_max, 6))
+        for gi, grp in enumerate(decomp.groups):
+            out[gi, : 3 * len(grp.surface)] = rigid_body_modes(grp.points)[grp.surface_dofs]
+        return out
+
+    def _surface_values(self, per_subdomain: dict[int, np.ndarray]) -> np.ndarray:
+        """Concatenate the Γ parts of local per-subdomain vectors (local Γ array)."""
+        parts = [per_subdomain[s][self.solvers.group_of(s).surface_dofs]
+                 for s in self.solvers.local]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    @property
+    def hessian_multiplications(self) -> int:
+        """Applications of F so far (the unit of Table 1)."""
+        return self._shell.count
+
+    @property
+    def n_equality_rows(self) -> int:
+        """Rows of the gluing and Dirichlet blocks (the leading part of λ)."""
+        return self.tearing.contact_start
+
+    def create_vec(self) -> PETSc.Vec:
+        """A zero vector with the layout of λ."""
+        v = self.B.createVecLeft()
+        v.set(0.0)
+        return v
+
+    # ---- primal recovery --------------------------------------------------------------------
+    def rigid_coefficients(self, lam: PETSc.Vec) -> np.ndarray:
+        """α (n_eq,) of u = K⁺(f - Bᵀλ) + Rα from the gluing and Dirichlet rows (collective).
+
+        Those rows hold with equality at any solution, so B_E u = 0 gives
+        α = (G_E G_Eᵀ)⁻¹ G_E (Fλ - d)_E exactly; G_E has full rank since each body is clamped.
+        """
+        r = self.create_vec()
+        self.F.mult(lam, r)
+        r.axpy(-1.0, self.d)
+        arr = r.getArray()
+        r0 = self.row_range[0]
+        arr[max(0, self.n_equality_rows - r0):] = 0.0
+        c = self.Gt.createVecRight()
+        self.Gt.multTranspose(r, c)
+        rhs = np.concatenate(self.comm.allgather(c.getArray()))
+        return scipy.linalg.cho_solve(self._ggt_eq, rhs)
+
+    def recover(self, lam: PETSc.Vec) -> np.ndarray:
+        """Primal displacement u (n_primal_nodes, 3) on the two-body nodes (collective).
+
+        u_s = K⁺(f_s - B_sᵀλ) + R_s α_s per subdomain, averaged over the copies of each node
+        (the copies agree where the gluing holds); replicated on every rank.
+        """
+        alpha = self.rigid_coefficients(lam)
+        self.B.multTranspose(lam, self._gamma)
+        btl = self._gamma.getArray(readonly=True)
+        decomp = self.solvers.decomp
+        offsets = decomp.surface_offsets
+        n_nodes = len(decomp.numbering.mesh_node)
+        acc = np.zeros((n_nodes, 3))
+        hits = np.zeros(n_nodes)
+        c0 = self.col_range[0]
+        for s in self.solvers.local:
+            op = self.solvers.group_of(s)
+            rhs = self.solvers.load[s].copy()
+            rhs[op.surface_dofs] -= btl[offsets[s] - c0: offsets[s + 1] - c0]
+            u_s = op.kplus.solve(rhs) + op.kernel @ alpha[6 * s: 6 * s + 6]
+            nodes = decomp.local_nodes[s]
+            acc[nodes] += u_s.reshape(-1, 3)
+            hits[nodes] += 1.0
+        self.comm.Allreduce(MPI.IN_PLACE, acc)
+        self.comm.Allreduce(MPI.IN_PLACE, hits)
+        return acc / hits[:, None]
+
+    @property
+    def primal_points(self) -> np.ndarray:
+        """(n_primal_nodes, 3) coordinates of the two-body nodes (order of ``recover``)."""
+        decomp = self.solvers.decomp
+        return decomp.mesh.points[decomp.numbering.mesh_node]
+
+    def contact_jumps(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N u, T1 u, T2 u) at all contact pairs (contact-interface numbering) from ``recover``."""
+        return self.solvers.decomp.contact.jumps(u, self.scene.t1, self.scene.t2)
+
+    def destroy(self) -> None:
+        """Free the PETSc objects (collective)."""
+        for obj in (self.F, self.B, self.Gt, self.d, self._gamma, self._shell.w, self._shell.z):
+            obj.destroy()
