@@ -171,9 +171,12 @@ def kprgp(
                 reason = ConvergedReason.DIVERGED_ITS
                 break
             r_free = np.where(active, 0.0, ra)
-            if _global_dot(comm, psi, ra) <= gamma * _global_dot(comm, phi, ra) and (
-                _global_dot(comm, r_free, r_free) > 0.0
-            ):
+            # (2.3) with ψᵀr, φᵀr floored by their theoretical lower bounds α||ψ||², α||φ||²
+            # (projection property); without the floor, round-off on very eccentric active
+            # ellipses can make ψᵀr slightly negative and stall KPRGP in empty CG steps.
+            psi_r = max(_global_dot(comm, psi, ra), alpha * _global_dot(comm, psi, psi))
+            phi_r = max(_global_dot(comm, phi, ra), alpha * _global_dot(comm, phi, phi))
+            if psi_r <= gamma * phi_r and _global_dot(comm, r_free, r_free) > 0.0:
                 # ---- conjugate gradient step on the face
                 pa = p.array
                 if cg_on:

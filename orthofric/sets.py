@@ -203,10 +203,10 @@ class EllipseSet(ConvexSet):
         return float(np.min(np.maximum(alpha, 0.0)))
 
     def violation(self, x: np.ndarray) -> float:
-        # distance-like measure: (||(x - c)/a|| - g)_+ scaled back by the larger semi-axis factor
-        amax = np.maximum(self.a1, self.a2)
+        # (||(x - c)/a|| - g)_+ min(a): a lower bound of the distance to the ellipse
+        amin = np.minimum(self.a1, self.a2)
         rn = np.hypot((x[self.idx1] - self.c1) / self.a1, (x[self.idx2] - self.c2) / self.a2)
-        return float(np.max(np.maximum(rn - self.g, 0.0) * amax, initial=0.0))
+        return float(np.max(np.maximum(rn - self.g, 0.0) * amin, initial=0.0))
 
     def shifted(self, shift: np.ndarray) -> EllipseSet:
         new = EllipseSet(

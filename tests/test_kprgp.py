@@ -1,0 +1,149 @@
+"""KPRGP against Clarabel on random strictly convex QPs with bounds and ellipses/circles."""
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import gc
+
+import numpy as np
+import pytest
+from qp_reference import clarabel_solve, gather, objective, random_qp, to_petsc
+
+from orthofric.kprgp import ConvergedReason
+from orthofric.solver import QPSolver
+
+
+@pytest.fixture(autouse=True)
+def _collect():
+    yield
+    gc.collect()
+    MPI.COMM_WORLD.barrier()
+
+
+def _solve(gq, rtol=1e-8, method="mu", **attrs):
+    qp = to_petsc(gq, method=method)
+    solver = QPSolver(qp)
+    solver.rtol = rtol
+    for k, v in attrs.items():
+        setattr(solver, k, v)
+    x = qp.create_vec()
+    res = solver.solve(x)
+    return gather(x), res, solver
+
+
+CASES = {
+    "mild-circle": dict(n_free=60, m=40, cond=10.0, circle=True),
+    "mild-ecc1e6": dict(n_free=60, m=40, cond=10.0, ecc=1e6),
+    "harsh-ecc1e3": dict(n_free=60, m=40, cond=1e3, ecc=1e3),
+    "harsh-ecc1e6": dict(n_free=40, m=30, cond=1e3, ecc=1e6),
+    "sparse-2000": dict(n_free=400, m=200, cond=1e3, ecc=1e4, sparse=True),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_against_clarabel(name):
+    gq = random_qp(seed=11, **CASES[name])
+    ref = clarabel_solve(gq)
+    x, res, _ = _solve(gq)
+    assert res.reason == ConvergedReason.CONVERGED_RTOL
+    assert res.norm_reduced_gradient <= 1e-8 * res.norm_b
+    assert res.violation <= 1e-12 * np.abs(x).max()
+    assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
+    assert objective(gq, x) <= objective(gq, ref) + 1e-9 * abs(objective(gq, ref))
+    # one A per CG and proportioning step, two per expansion (the failed CG trial's A p is
+    # used for the half step to the boundary), one for the initial gradient
+    assert res.hessian_mults == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
+    assert res.iterations == res.n_cg + res.n_expansion + res.n_proportioning
+
+
+@pytest.mark.parametrize("method", ["mu", "angle"])
+def test_circular_transform_and_angle_method(method):
+    gq = random_qp(seed=12, n_free=40, m=30, cond=10.0, ecc=1e2)
+    ref = clarabel_solve(gq)
+    x, res, _ = _solve(gq, method=method)
+    xc, resc, _ = _solve(gq, method=method, circular=True)
+    for sol, r in ((x, res), (xc, resc)):
+        assert r.converged
+        assert np.linalg.norm(sol - ref) <= 1e-6 * np.linalg.norm(ref)
+
+
+def test_semidefinite():
+    """A with a 20-dimensional kernel: x is not unique, but A x and the KKT residual are."""
+    gq = random_qp(seed=13, n_free=40, m=30, cond=10.0, ecc=10.0, rank_def=20)
+    ref = clarabel_solve(gq)
+    x, res, _ = _solve(gq)
+    assert res.converged
+    assert res.norm_reduced_gradient <= 1e-8 * res.norm_b
+    Ax, Aref = gq.A @ x, gq.A @ ref
+    assert np.linalg.norm(Ax - Aref) <= 1e-6 * np.linalg.norm(Aref)
+    assert abs(objective(gq, x) - objective(gq, ref)) <= 1e-8 * abs(objective(gq, ref))
+
+
+def test_warm_start_and_iteration_limit():
+    gq = random_qp(seed=14, n_free=40, m=30, cond=100.0, ecc=1e3)
+    x, res, solver = _solve(gq)
+    assert res.converged
+    x0 = solver.qp.create_vec()
+    lo, hi = x0.getOwnershipRange()
+    x0.array[:] = x[lo:hi]
+    out = solver.qp.create_vec()
+    warm = solver.solve(out, x0=x0)
+    assert warm.converged and warm.iterations <= 2
+    solver.max_it = 3
+    short = solver.solve(out)
+    assert short.reason == ConvergedReason.DIVERGED_ITS and short.iterations == 3
+
+
+def test_options_database_and_monitor(capsys):
+    gq = random_qp(seed=15, n_free=10, m=5, cond=10.0, ecc=10.0)
+    qp = to_petsc(gq)
+    opts = PETSc.Options()
+    opts["t1_qps_rtol"] = 1e-9
+    opts["t1_qps_kprgp_gamma"] = 2.0
+    opts["t1_qps_monitor"] = True
+    try:
+        solver = QPSolver(qp, prefix="t1_")
+        solver.set_from_options()
+    finally:
+        for k in ("t1_qps_rtol", "t1_qps_kprgp_gamma", "t1_qps_monitor"):
+            opts.delValue(k)
+    assert solver.rtol == 1e-9 and solver.gamma == 2.0 and solver.monitor
+    res = solver.solve(qp.create_vec())
+    solver.view()
+    out = capsys.readouterr().out
+    if MPI.COMM_WORLD.rank == 0:
+        assert "||r_red||" in out and "CONVERGED_RTOL" in out and "QPSolver" in out
+    assert res.converged and res.norm_reduced_gradient <= 1e-9 * res.norm_b
+
+
+def test_bad_input():
+    gq = random_qp(seed=16, n_free=5, m=3)
+    qp = to_petsc(gq)
+    solver = QPSolver(qp)
+    solver.alpha_factor = 2.5
+    with pytest.raises(ValueError, match="qps_kprgp_alpha"):
+        solver.set_up()
+    solver.alpha_factor = 1.9
+    x0 = qp.create_vec()
+    x0.set(np.nan)
+    with pytest.raises(ValueError, match="x0"):
+        solver.solve(qp.create_vec(), x0=x0)
+    qp.b.array[0] = np.inf
+    with pytest.raises(ValueError, match="b:"):
+        to_petsc_b = type(qp)(qp.A, qp.b, qp.sets)  # noqa: F841
+
+
+@pytest.mark.mpi
+def test_distributed_equals_serial():
+    """Under mpirun -n 2 the distributed solve reproduces the serial one."""
+    gq = random_qp(seed=17, n_free=30, m=20, cond=100.0, ecc=1e4)
+    x, res, _ = _solve(gq, rtol=1e-10)
+    comm = MPI.COMM_SELF
+    qp = to_petsc(gq, comm=comm)
+    serial = QPSolver(qp)
+    serial.rtol = 1e-10
+    xs = qp.create_vec()
+    rs = serial.solve(xs)
+    assert res.converged and rs.converged
+    np.testing.assert_allclose(x, xs.getArray(), rtol=0, atol=1e-9 * np.abs(x).max())
+    assert abs(res.iterations - rs.iterations) <= 2
