@@ -93,8 +93,13 @@ class ContactInterface:
         cols = np.concatenate([3 * self.primal1[:, None] + np.arange(3),
                                3 * self.primal2[:, None] + np.arange(3)], axis=1).ravel()
         shape = (self.size, 3 * n_primal_nodes)
-        return tuple(sp.csr_matrix((np.concatenate([d, -d], axis=1).ravel(), (rows, cols)),
-                                   shape=shape) for d in (self.normal, t1, t2))
+        ops = []
+        for d in (self.normal, t1, t2):
+            op = sp.csr_matrix((np.concatenate([d, -d], axis=1).ravel(), (rows, cols)),
+                               shape=shape)
+            op.eliminate_zeros()
+            ops.append(op)
+        return tuple(ops)
 
     def jumps(self, u: np.ndarray, t1: np.ndarray | None = None,
               t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,128 @@
+"""Tests of the gmsh two-beam meshes and of the benchmark data (orthofric.geometry, .problem)."""
+
+from mpi4py import MPI
+
+import numpy as np
+import pytest
+
+from orthofric.contact import contact_interface, facet_node_weights
+from orthofric.geometry import build_mesh, two_body_numbering
+from orthofric.problem import (
+    CONFIGURATIONS,
+    FRICTION_CASES,
+    Configuration,
+    FrictionCase,
+    Traction,
+    check_axes,
+    get_configuration,
+    get_friction_case,
+)
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("level", [1, 2])
+def test_structured_mesh_sizes(level):
+    mesh = build_mesh(level)
+    n = 10 * level
+    assert mesh.cell_type == "hexahedron"
+    assert mesh.n_subdomains == 4 * level**3
+    assert len(mesh.cells) == 1000 * mesh.n_subdomains
+    assert len(mesh.points) == (2 * n + 1) * (n + 1) * (2 * n + 1)  # conforming, Γc shared
+    assert np.array_equal(np.bincount(mesh.cell_subdomain), np.full(mesh.n_subdomains, 1000))
+    assert np.array_equal(np.bincount(mesh.subdomain_body)[1:], [2 * level**3] * 2)
+    numbering = two_body_numbering(mesh)
+    assert len(numbering.mesh_node) == 2 * (2 * n + 1) * (n + 1) ** 2  # Γc doubled
+    # every face is where it should be, with its area
+    for name, facets in mesh.facets.items():
+        x = mesh.points[facets]
+        axis = {"x": 0, "y": 1, "z": 2}[name[1]] if name != "contact" else 2
+        assert np.ptp(x[..., axis]) < 1e-12, name
+        area = facet_node_weights(mesh.points, facets).sum()
+        expected = {"x": 1.0, "y": 2.0, "z": 2.0}[name[1]] if name != "contact" else 2.0
+        assert area == pytest.approx(expected, rel=1e-12), name
+    # cells are positively oriented cubes of edge h = 1/(10 k) in dolfinx vertex order
+    p = mesh.points[mesh.cells]
+    jac = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 4] - p[:, 0]], axis=1)
+    assert np.allclose(np.linalg.det(jac), (0.1 / level) ** 3, rtol=1e-9)
+    # identical on every rank
+    assert MPI.COMM_WORLD.allreduce(float(mesh.points.sum()), MPI.MAX) == pytest.approx(
+        float(mesh.points.sum()), abs=0)
+
+
+def test_tetrahedral_mesh_conforming():
+    mesh = build_mesh(1, h=0.25)
+    assert mesh.cell_type == "tetrahedron" and mesh.n_subdomains == 4
+    p = mesh.points[mesh.cells]
+    vol = np.abs(np.linalg.det(np.stack([p[:, i] - p[:, 0] for i in (1, 2, 3)], axis=1))) / 6
+    assert vol.sum() == pytest.approx(4.0, rel=1e-12)
+    numbering = two_body_numbering(mesh)
+    contact = contact_interface(mesh, numbering)
+    assert contact.weights.sum() == pytest.approx(2.0, rel=1e-12)
+    assert np.allclose(contact.normal, [0.0, 0.0, 1.0])
+    # both copies sit at the same point (matching meshes at Γc)
+    pts = mesh.points[numbering.mesh_node]
+    assert np.array_equal(pts[contact.primal1], pts[contact.primal2])
+    assert set(numbering.body[contact.primal1]) == {1}
+    assert set(numbering.body[contact.primal2]) == {2}
+
+
+@pytest.mark.parametrize("kwargs", [dict(level=0), dict(level=5), dict(level=2.0),
+                                    dict(level=1, h=-0.1), dict(level=2, h=0.8),
+                                    dict(level=1, h=float("nan"))])
+def test_bad_mesh_parameters(kwargs):
+    with pytest.raises(ValueError, match="level|h must"):
+        build_mesh(**kwargs)
+
+
+def test_configurations_are_data():
+    a = get_configuration()
+    assert a.name == "A" and a.young == 2.1e11 and a.poisson == 0.3
+    assert set(CONFIGURATIONS) >= {"A", "B"}
+    assert get_configuration("B", p=2.0).tractions[0].p == 2.0
+    mu, lmbda = a.lame
+    assert mu == pytest.approx(2.1e11 / 2.6) and lmbda == pytest.approx(2.1e11 * 0.3 / 0.52)
+    # a new configuration is a new entry, no code
+    c = Configuration("C", clamped=((1, "x0"), (2, "x0"), (2, "x1")),
+                      tractions=(Traction(1, "y0", (0.0, 1.0, 0.0), 5.0),))
+    assert c.tractions[0].vector.tolist() == [0.0, 5.0, 0.0]
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    (dict(young=-1.0), "young"), (dict(young=0.0), "young"), (dict(poisson=0.5), "poisson"),
+    (dict(poisson=-1.0), "poisson"), (dict(poisson=float("nan")), "poisson"),
+    (dict(clamped=((1, "x0"),)), "body 2"), (dict(clamped=((1, "z1"), (2, "x0"))), "contact"),
+    (dict(clamped=((1, "w0"), (2, "x0"))), "face"), (dict(clamped=((3, "x0"),)), "body"),
+])
+def test_bad_configuration(kwargs, match):
+    base = dict(name="X", clamped=((1, "x0"), (2, "x0")), tractions=())
+    with pytest.raises(ValueError, match=match):
+        Configuration(**(base | kwargs))
+
+
+@pytest.mark.parametrize("p", [float("inf"), float("nan")])
+def test_bad_load(p):
+    with pytest.raises(ValueError, match="p must be a finite"):
+        get_configuration("A", p=p)
+    with pytest.raises(ValueError, match="direction"):
+        Traction(2, "z1", (0.0, 0.0, 0.0), 1.0)
+
+
+def test_friction_cases_and_axes():
+    assert set(FRICTION_CASES) == {"a", "b", "c", "d"}
+    assert get_friction_case("a").frictionless and get_friction_case("b").isotropic
+    d = get_friction_case("d")
+    assert np.dot(d.t1, d.t2) == pytest.approx(0.0, abs=1e-15)
+    nu = np.array([0.0, 0.0, 1.0])
+    with pytest.raises(ValueError, match="unit length"):
+        check_axes(nu, np.array([2.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    with pytest.raises(ValueError, match="orthogonal"):
+        s = np.sqrt(0.5)
+        check_axes(nu, np.array([1.0, 0.0, 0.0]), np.array([s, s, 0.0]))
+    with pytest.raises(ValueError, match="contact plane"):
+        check_axes(nu, np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]))
+    with pytest.raises(ValueError, match="contact plane"):
+        FrictionCase("x", 0.5, 0.1, t1=(0.0, 0.0, 1.0), t2=(0.0, 1.0, 0.0))
+    with pytest.raises(ValueError, match="f1"):
+        FrictionCase("x", -0.5, 0.1)
+    with pytest.raises(ValueError, match="friction case"):
+        get_friction_case("e")

@@ -1,0 +1,122 @@
+"""Tests of the TFETI tearing: Table 1 counts, groups, B, K⁺ (orthofric.tearing, .elasticity)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from orthofric.elasticity import assemble_primal, assemble_stiffness, rigid_body_modes
+from orthofric.geometry import build_mesh
+from orthofric.problem import get_configuration
+from orthofric.tearing import ContactScene, GeneralisedInverse, decompose, tear
+
+# Table 1 of the paper (../shared/paper/table1.csv) and its dual split (../shared/DESIGN.md §1)
+TABLE1 = {
+    1: dict(subdomains=4, primal=15_972, dual=2_145, equality=24, pairs=231,
+            gluing=726, dirichlet=726, contact=693),
+    2: dict(subdomains=32, primal=127_776, dual=24_519, equality=192, pairs=861,
+            gluing=19_290, dirichlet=2_646, contact=2_583),
+}
+
+
+@pytest.fixture(scope="module")
+def decomp1():
+    return decompose(build_mesh(1))
+
+
+@pytest.mark.parametrize("level", [1, 2])
+def test_table1_counts(level):
+    decomp = decompose(build_mesh(level))
+    t = tear(decomp, get_configuration("A"), ContactScene())
+    expected = TABLE1[level]
+    assert decomp.n_subdomains == expected["subdomains"]
+    assert decomp.n_primal_dofs == expected["primal"]
+    assert t.n_rows == expected["dual"]
+    assert 6 * decomp.n_subdomains == expected["equality"]
+    assert len(t.pairs) == expected["pairs"]
+    for block in ("gluing", "dirichlet", "contact"):
+        assert t.counts[block] == expected[block], block
+    assert len(decomp.groups) == 1  # all cubes are translates: one factorisation
+
+
+def test_scenes_and_redundant_pairs(decomp1):
+    config = get_configuration("A")
+    frictionless = tear(decomp1, config, ContactScene(frictional=False))
+    assert frictionless.counts["contact"] == 231 and frictionless.n_rows == 2145 - 462
+    # configuration A: the 11 pairs on the clamped edge x = 0 have both nodes clamped
+    dropped = tear(decomp1, config, ContactScene(drop_clamped_pairs=True))
+    assert len(dropped.pairs) == 220
+    assert np.all(decomp1.contact.points[np.setdiff1d(np.arange(231), dropped.pairs), 0] == 0.0)
+    # configuration B clamps Ω² at x = 2: no pair has both nodes clamped
+    assert len(tear(decomp1, get_configuration("B"),
+                    ContactScene(drop_clamped_pairs=True)).pairs) == 231
+    with pytest.raises(ValueError, match="contact plane"):
+        tear(decomp1, config, ContactScene(t1=(0.0, 0.0, 1.0), t2=(0.0, 1.0, 0.0)))
+    with pytest.raises(ValueError, match="unit length"):
+        tear(decomp1, config, ContactScene(t1=(1.0, 1.0, 0.0), t2=(0.0, 1.0, 0.0)))
+
+
+def test_b_structure(decomp1):
+    t = tear(decomp1, get_configuration("A"), ContactScene(t1=(np.sqrt(0.5), -np.sqrt(0.5), 0),
+                                                           t2=(np.sqrt(0.5), np.sqrt(0.5), 0)))
+    b = t.matrix()
+    gram = (b @ b.T).toarray()
+    # gluing + Dirichlet rows are linearly independent (non-redundant); here even orthogonal
+    cs = t.contact_start
+    assert np.allclose(gram[:cs, :cs],
+                       np.diag(np.r_[np.full(t.n_gluing, 2.0), np.ones(t.n_dirichlet)]))
+    # each contact triple is (ν, t1, t2) of (u¹ - u²): rows of norm √2, mutually orthogonal
+    triples = gram[cs:, cs:].reshape(len(t.pairs), 3, len(t.pairs), 3)
+    diag = triples[np.arange(len(t.pairs)), :, np.arange(len(t.pairs)), :]
+    assert np.allclose(diag, 2.0 * np.eye(3))
+
+
+def test_groups_have_identical_stiffness(decomp1):
+    """Two members of a group, each assembled from its own coordinates, give the same K."""
+    config = get_configuration("A")
+    mesh, grp = decomp1.mesh, decomp1.groups[0]
+    ks = []
+    for s in (0, 3):
+        nodes = decomp1.numbering.mesh_node[decomp1.local_nodes[s]]
+        ks.append(assemble_stiffness(mesh.cell_type, mesh.points[nodes], grp.cells, config))
+    assert abs(ks[0] - ks[1]).max() <= 1e-12 * abs(ks[0]).max()
+
+
+@pytest.mark.parametrize("tet", [False, True])
+def test_generalised_inverse(tet):
+    """K R = 0 to round-off and K K⁺ K = K on each distinct block (structured and tet)."""
+    config = get_configuration("A")
+    decomp = decompose(build_mesh(1, h=0.3)) if tet else decompose(build_mesh(1))
+    assert len(decomp.groups) == 1 or tet
+    for grp in decomp.groups[:2]:
+        k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
+        r = rigid_body_modes(grp.points)
+        assert np.allclose(r.T @ r, np.eye(6), atol=1e-12)
+        scale = abs(k).max()
+        assert abs(k @ r).max() <= 1e-12 * scale
+        kplus = GeneralisedInverse(k, r)
+        # K K⁺ K = K, probed on random vectors (an identity of linear maps)
+        kx = k @ np.random.default_rng(0).standard_normal((k.shape[0], 12))
+        assert np.abs(k @ kplus.solve(kx) - kx).max() <= 1e-10 * np.abs(kx).max()
+        # K⁺ is symmetric positive definite
+        y = kplus.solve(kx)
+        assert np.allclose(kx.T @ y, y.T @ kx, rtol=1e-10, atol=0)
+        assert np.linalg.eigvalsh(kx.T @ y).min() > 0.0
+
+
+def test_assemble_primal_matches_tearing(decomp1):
+    """The untorn primal K is the sum of the subdomain K_s; loads sum to the total traction."""
+    config = get_configuration("B", p=3.0)
+    primal = assemble_primal(decomp1.mesh, config)
+    grp = decomp1.groups[0]
+    k_s = assemble_stiffness(decomp1.mesh.cell_type, grp.points, grp.cells, config)
+    n = len(primal.f)
+    total = sp.csr_matrix((n, n))
+    for nodes in decomp1.local_nodes:
+        dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
+        p = sp.csr_matrix((np.ones(len(dofs)), (dofs, np.arange(len(dofs)))),
+                          shape=(n, len(dofs)))
+        total = total + p @ k_s @ p.T
+    assert abs(total - primal.K).max() <= 1e-12 * abs(primal.K).max()
+    assert primal.f.reshape(-1, 3).sum(axis=0) == pytest.approx([0.0, 0.0, -6.0], abs=1e-12)
+    assert len(primal.dirichlet_dofs) == 726
+    assert primal.N.shape == (231, n) and primal.T1.nnz == 231 * 2  # t1 = e1: one entry per body
