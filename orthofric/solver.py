@@ -316,12 +316,13 @@ class QPSolver:
     def _bind_counters(self) -> None:
         self._smalsem.counters = self.counters
 
-    def step(self) -> QPResult:
+    def step(self, x: PETSc.Vec | None = None) -> QPResult:
         """Exactly one SMALSE-M outer iteration from the current state (one-loop Coulomb).
 
         Call :meth:`solve` (or :meth:`initialise`) once first, or rely on the state left by
         set_up (x = 0, μ = 0). The returned result has the reason ITERATING (0) unless the
-        KKT test passed or the inner solver failed.
+        KKT test passed or the inner solver failed. The iterate (original variables) is
+        written into ``x`` when given.
         """
         if not self._ready:
             self.set_up()
@@ -332,7 +333,8 @@ class QPSolver:
         self._bind_counters()
         self._smalsem.state.history = []
         reason = self._smalsem.step(self.max_it)
-        x = self.qp.create_vec()
+        if x is None:
+            x = self.qp.create_vec()
         return self._finish(x, reason, self._smalsem.state.history, time.perf_counter() - t0)
 
     def initialise(self, x0: PETSc.Vec | None = None, mu0: np.ndarray | None = None) -> None:
