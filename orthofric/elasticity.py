@@ -222,23 +222,38 @@ def assemble_primal(
     return PrimalProblem(k, f, dirichlet_dofs, n, t1_op, t2_op, points, contact)
 
 
-def direct_solve(matrix: sp.spmatrix, rhs: np.ndarray) -> np.ndarray:
-    """Solve a sparse SPD system with PETSc's MUMPS Cholesky (serial, COMM_SELF)."""
+def solve_elasticity(matrix: sp.spmatrix, rhs: np.ndarray, points: np.ndarray,
+                     rtol: float = 1e-13) -> np.ndarray:
+    """Solve an SPD elasticity system (3 dofs per node) by CG + GAMG (serial, COMM_SELF).
+
+    GAMG gets the rigid-body modes of ``points`` (one row per node of the system) as near
+    null space; the stopping test is on the true (unpreconditioned) residual, relative rtol.
+    A sparse direct solve is not used: with this machine's reference BLAS it takes minutes at
+    100k dofs, where this takes seconds.
+    """
     a = sp.csr_matrix(matrix)
-    mat = PETSc.Mat().createAIJ(size=a.shape, csr=(a.indptr, a.indices, a.data),
-                                comm=PETSc.COMM_SELF)
+    if a.shape[0] != 3 * len(points):
+        raise ValueError(f"points: expected {a.shape[0] // 3} nodes, got {len(points)}")
+    mat = PETSc.Mat().createAIJ(size=a.shape, bsize=3,
+                                csr=(a.indptr, a.indices, a.data), comm=PETSc.COMM_SELF)
+    modes = rigid_body_modes(points)
+    vecs = [PETSc.Vec().createWithArray(modes[:, i].copy(), comm=PETSc.COMM_SELF)
+            for i in range(6)]
+    nullspace = PETSc.NullSpace().create(vectors=vecs, comm=PETSc.COMM_SELF)
+    mat.setNearNullSpace(nullspace)
     ksp = PETSc.KSP().create(PETSc.COMM_SELF)
     ksp.setOperators(mat)
-    ksp.setType("preonly")
-    ksp.getPC().setType("cholesky")
-    ksp.getPC().setFactorSolverType("mumps")
+    ksp.setType("cg")
+    ksp.getPC().setType("gamg")
+    ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+    ksp.setTolerances(rtol=rtol, atol=0.0, max_it=5000)
     b = PETSc.Vec().createWithArray(np.ascontiguousarray(rhs, dtype=float), comm=PETSc.COMM_SELF)
     x = b.duplicate()
     ksp.solve(b, x)
     if (reason := ksp.getConvergedReason()) <= 0:
-        raise RuntimeError(f"direct_solve: KSP did not converge (reason {reason})")
+        raise RuntimeError(f"solve_elasticity: KSP did not converge (reason {reason})")
     out = x.getArray().copy()
-    for obj in (ksp, mat, b, x):
+    for obj in (ksp, mat, nullspace, b, x, *vecs):
         obj.destroy()
     return out
 
@@ -247,7 +262,8 @@ def solve_glued(mesh: TwoBeamMesh, config: Configuration) -> np.ndarray:
     """Displacement (n_nodes, 3) of the two bodies glued at Γc: one untorn solve (serial).
 
     dolfinx assembles K and f on the conforming mesh as is (Γc nodes shared), the clamped dofs
-    are eliminated, and MUMPS solves the rest. Independent of the TFETI path (for checks).
+    are eliminated, and CG + GAMG solves the rest to a relative residual of 1e-13.
+    Independent of the TFETI path (for checks).
     """
     space = _Space.create(mesh.cell_type, mesh.points, mesh.cells)
     k = _stiffness(space, config)
@@ -256,5 +272,5 @@ def solve_glued(mesh: TwoBeamMesh, config: Configuration) -> np.ndarray:
                                                for b, face in config.clamped])))
     free = np.setdiff1d(np.arange(len(f)), fixed)
     u = np.zeros(len(f))
-    u[free] = direct_solve(k[free][:, free], f[free])
+    u[free] = solve_elasticity(k[free][:, free], f[free], mesh.points[free[::3] // 3])
     return u.reshape(-1, 3)

@@ -1,0 +1,138 @@
+"""Tests of the TFETI dual (orthofric.dual) with projected CG (orthofric.pcg).
+
+The check of the tearing: with the contact rows acting as bilateral gluing of the two bodies,
+the equality-constrained dual solved by projected CG must give the displacement of one untorn
+dolfinx solve of the glued bodies (orthofric.elasticity.solve_glued), on 1 and on 2 ranks.
+"""
+
+from mpi4py import MPI
+
+import gc
+
+import numpy as np
+import pytest
+
+from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.elasticity import solve_glued
+from orthofric.geometry import build_mesh
+from orthofric.pcg import CoarseProjector, projected_cg
+from orthofric.problem import get_configuration
+from orthofric.tearing import ContactScene, decompose
+
+COMM = MPI.COMM_WORLD
+
+
+@pytest.fixture(autouse=True)
+def _collect():
+    yield
+    gc.collect()
+    COMM.Barrier()
+
+
+@pytest.fixture(scope="module")
+def solvers_a1():
+    return SubdomainSolvers(decompose(build_mesh(1)), get_configuration("A"), COMM)
+
+
+def _bilateral_error(solvers, scene):
+    dual = DualProblem(solvers, scene)
+    projector = CoarseProjector(dual.Gt, dual.GGt, COMM)
+    lam = dual.create_vec()
+    result = projected_cg(dual.F, dual.d, projector, dual.e, lam, rtol=1e-11)
+    assert result.reason > 0, result
+    u = dual.recover(lam)
+    decomp = solvers.decomp
+    reference = None
+    if COMM.rank == 0:
+        reference = solve_glued(decomp.mesh, solvers.config)[decomp.numbering.mesh_node]
+    reference = COMM.bcast(reference, root=0)
+    error = np.linalg.norm(u - reference) / np.linalg.norm(reference)
+    jumps = max(np.abs(j).max() for j in dual.contact_jumps(u))
+    projector.destroy()
+    dual.destroy()
+    return error, jumps / np.abs(reference).max()
+
+
+@pytest.mark.mpi
+def test_bilateral_gluing_level1(solvers_a1):
+    error, jumps = _bilateral_error(solvers_a1, ContactScene())
+    assert error < 1e-8 and jumps < 1e-8
+
+
+@pytest.mark.mpi
+def test_bilateral_gluing_level1_b_dropped_pairs():
+    solvers = SubdomainSolvers(decompose(build_mesh(1)), get_configuration("B", p=5e5), COMM)
+    error, jumps = _bilateral_error(solvers, ContactScene(drop_clamped_pairs=True))
+    assert error < 1e-8 and jumps < 1e-8
+
+
+@pytest.mark.mpi
+def test_bilateral_gluing_level2():
+    solvers = SubdomainSolvers(decompose(build_mesh(2)), get_configuration("A"), COMM)
+    error, jumps = _bilateral_error(solvers, ContactScene())
+    assert error < 1e-8 and jumps < 1e-8
+
+
+@pytest.mark.mpi
+def test_bilateral_gluing_tetrahedra():
+    solvers = SubdomainSolvers(decompose(build_mesh(1, h=0.34)), get_configuration("A"), COMM)
+    error, jumps = _bilateral_error(solvers, ContactScene())
+    assert error < 1e-8 and jumps < 1e-8
+
+
+def _probe(dual):
+    """A deterministic λ (same on any number of ranks) and F λ, gathered."""
+    x = dual.create_vec()
+    lo, hi = x.getOwnershipRange()
+    x.getArray()[:] = np.sin(np.arange(lo, hi) + 0.5)
+    y = dual.create_vec()
+    dual.F.mult(x, y)
+    return x, y
+
+
+@pytest.mark.mpi
+def test_dual_layout_and_symmetry(solvers_a1):
+    dual = DualProblem(solvers_a1, ContactScene(t1=(0.0, 1.0, 0.0), t2=(-1.0, 0.0, 0.0)))
+    assert dual.counts["dual"] == 2145 and dual.counts["equality"] == len(dual.e) == 24
+    m = COMM.allreduce(len(dual.normal_idx))
+    assert m == 231
+    assert np.array_equal(dual.tangent_idx, dual.normal_idx[:, None] + [1, 2])
+    assert np.array_equal(np.sort(np.concatenate(COMM.allgather(dual.contact_pairs))),
+                          np.arange(231))
+    assert np.allclose(dual.contact_t1, [0.0, 1.0, 0.0]) and np.allclose(dual.contact_normal,
+                                                                          [0, 0, 1])
+    assert COMM.allreduce(dual.contact_weights.sum()) == pytest.approx(2.0, rel=1e-12)
+    x, fx = _probe(dual)
+    y = dual.create_vec()
+    y.getArray()[:] = np.cos(np.arange(*y.getOwnershipRange()))
+    fy = dual.create_vec()
+    dual.F.mult(y, fy)
+    assert x.dot(fy) == pytest.approx(y.dot(fx), rel=1e-12)
+    assert x.dot(fx) > 0.0
+    frictionless = DualProblem(solvers_a1, ContactScene(frictional=False))
+    assert frictionless.tangent_idx is None and frictionless.counts["dual"] == 2145 - 462
+    for v in (x, y, fx, fy):
+        v.destroy()
+    dual.destroy()
+    frictionless.destroy()
+
+
+@pytest.mark.mpi
+def test_same_numbers_on_any_number_of_ranks(solvers_a1):
+    """F λ, d, Gᵀλ and e of the distributed dual equal those of a serial (COMM_SELF) dual."""
+    scene = ContactScene()
+    dual = DualProblem(solvers_a1, scene)
+    serial = DualProblem(SubdomainSolvers(solvers_a1.decomp, solvers_a1.config, MPI.COMM_SELF),
+                         scene)
+    values = []
+    for d in (dual, serial):
+        x, fx = _probe(d)
+        gx = d.Gt.createVecRight()
+        d.Gt.multTranspose(x, gx)
+        gather = (lambda v: np.concatenate(d.comm.allgather(v.getArray()))) if d is dual else \
+            (lambda v: v.getArray().copy())
+        values.append((gather(fx), gather(d.d), gather(gx), d.e))
+    for parallel, ref in zip(*values, strict=True):
+        assert np.allclose(parallel, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    dual.destroy()
+    serial.destroy()
