@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import basix.ufl
 import dolfinx
+import dolfinx.graph
 import numpy as np
 import scipy.sparse as sp
 import ufl
@@ -58,6 +59,44 @@ def node_dofs(msh: dolfinx.mesh.Mesh, space: dolfinx.fem.FunctionSpace, n_nodes:
     if np.any(out < 0):
         raise ValueError("node_dofs: some input nodes are not vertices of any cell")
     return out
+
+
+def tagged_dolfinx_mesh(
+    mesh: TwoBeamMesh,
+) -> tuple[dolfinx.mesh.Mesh, dolfinx.mesh.MeshTags, dolfinx.mesh.MeshTags, dict[str, int]]:
+    """The two-body mesh (torn at Γc) as a serial dolfinx mesh with subdomain and face tags.
+
+    Cells are tagged subdomain + 1; facets by face name, tag i + 1 for the i-th name in sorted
+    order (returned as a legend); "contact" facets are those of Ω¹'s side of Γc. Node order
+    of the input is ``two_body_numbering(mesh)``.
+    """
+    numbering = two_body_numbering(mesh)
+    msh = create_dolfinx_mesh(mesh.cell_type, mesh.points[numbering.mesh_node], numbering.cells)
+    tdim = msh.topology.dim
+    cell_tags = dolfinx.mesh.meshtags(
+        msh, tdim, np.arange(len(mesh.cells), dtype=np.int32),
+        (mesh.cell_subdomain[np.asarray(msh.topology.original_cell_index)] + 1).astype(np.int32))
+    # input node -> dolfinx vertex (degree 1: geometry node and vertex share the cell position)
+    msh.topology.create_connectivity(tdim, 0)
+    vertex_of_geom = np.empty(msh.geometry.x.shape[0], dtype=np.int32)
+    cell_vertices = msh.topology.connectivity(tdim, 0).array.reshape(len(mesh.cells), -1)
+    vertex_of_geom[msh.geometry.dofmap.ravel()] = cell_vertices.ravel()
+    vertex = np.empty(len(numbering.mesh_node), dtype=np.int32)
+    vertex[np.asarray(msh.geometry.input_global_indices)] = vertex_of_geom
+    names = sorted(mesh.facets)
+    entities, values = [], []
+    for i, name in enumerate(names):
+        body = 1 if name == "contact" else int(name[0])
+        facets = mesh.facets[name]
+        primal = numbering.primal_node(body, facets.ravel()).reshape(facets.shape)
+        entities.append(vertex[primal])
+        values.append(np.full(len(facets), i + 1, dtype=np.int32))
+    msh.topology.create_connectivity(tdim - 1, 0)
+    facet_tags = dolfinx.mesh.meshtags_from_entities(
+        msh, tdim - 1, dolfinx.graph.adjacencylist(np.concatenate(entities).astype(np.int32)),
+        np.concatenate(values))
+    cell_tags.name, facet_tags.name = "subdomains", "faces"
+    return msh, cell_tags, facet_tags, {name: i + 1 for i, name in enumerate(names)}
 
 
 def _blocked(dofs: np.ndarray) -> np.ndarray:
