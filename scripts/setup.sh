@@ -21,6 +21,7 @@ APT_PACKAGES=(
   python3-dolfinx-real python3-petsc4py-real python3-mpi4py python3-gmsh python3-pyvista
   python3-pytest python3-scipy python3-h5py python3-matplotlib python3-venv python3-pip
   python3-setuptools openmpi-bin libopenmpi-dev xvfb
+  libopenblas0-pthread  # optimised BLAS: Debian's default reference BLAS makes dense F ~20x slower
 )
 
 system_ready() {
@@ -32,7 +33,13 @@ PY
 }
 
 # ---- step 1: system packages ------------------------------------------------------------
-if system_ready && command -v mpirun >/dev/null; then
+packages_installed() {
+  local n
+  n=$(dpkg-query -W -f='${Status}\n' "${APT_PACKAGES[@]}" 2>/dev/null | grep -c "install ok installed")
+  [ "$n" -eq "${#APT_PACKAGES[@]}" ]
+}
+
+if system_ready && command -v mpirun >/dev/null && packages_installed; then
   say "system packages: already installed (dolfinx $(/usr/bin/python3 -c 'import dolfinx; print(dolfinx.__version__)'))"
 else
   version="$(cut -d. -f1 /etc/debian_version 2>/dev/null || echo unknown)"
