@@ -139,7 +139,7 @@ def kprgp(
         r.axpy(-1.0, b)
         counters.hessian += 1
         state.r_valid = True
-    elif not np.array_equal(old, xa):
+    elif comm.allreduce(int(not np.array_equal(old, xa)), op=MPI.MAX):
         d.array[:] = xa - old
         A.mult(d, Ap)
         r.axpy(1.0, Ap)
