@@ -63,31 +63,43 @@ class SubdomainSolvers:
         config: material and load.
         comm: communicator; subdomain s lives on the rank r with
             ``ranges[r] <= s < ranges[r + 1]``.
+        reuse: solvers of the same decomposition and material (another load, or another
+            communicator) whose factorisations and S blocks are shared instead of recomputed.
     """
 
     def __init__(self, decomp: Decomposition, config: Configuration,
-                 comm: MPI.Comm = MPI.COMM_WORLD) -> None:
+                 comm: MPI.Comm = MPI.COMM_WORLD, reuse: SubdomainSolvers | None = None) -> None:
         start = time.perf_counter()
+        if reuse is not None and (reuse.decomp is not decomp
+                                  or (reuse.config.young, reuse.config.poisson)
+                                  != (config.young, config.poisson)):
+            raise ValueError("reuse: solvers must share the decomposition and the material "
+                             "(E, ν) of config")
         self.decomp, self.config, self.comm = decomp, config, comm
         self.ranges = _block_ranges(decomp.n_subdomains, comm.size)
         self.local = np.arange(self.ranges[comm.rank], self.ranges[comm.rank + 1])
+        self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
-        for g in np.unique(decomp.group_of[self.local]):
-            grp = decomp.groups[g]
-            k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
-            r = rigid_body_modes(grp.points)
-            kplus = GeneralisedInverse(k, r)
-            dofs = grp.surface_dofs
-            self.groups[int(g)] = _GroupOperators(
-                kplus, r, dofs, kplus.surface_block(dofs),
-                self.local[decomp.group_of[self.local] == g])
+        for g in map(int, np.unique(decomp.group_of[self.local])):
+            if g not in self._factorised:
+                self._factorised[g] = self._factorise(g)
+            self.groups[g] = _GroupOperators(*self._factorised[g],
+                                             self.local[decomp.group_of[self.local] == g])
         self.load = {int(s): self._subdomain_load(int(s)) for s in self.local}
         self.kplus_load = {s: self.group_of(s).kplus.solve(f) for s, f in self.load.items()}
         e_local = np.concatenate([self.group_of(s).kernel.T @ self.load[s] for s in self.local]
                                  + [np.zeros(0)])
         self.e = np.concatenate(comm.allgather(e_local))
-        log.info("SubdomainSolvers: %d local subdomains, %d group(s) factorised in %.2f s",
+        log.info("SubdomainSolvers: %d local subdomains, %d group(s) set up in %.2f s",
                  len(self.local), len(self.groups), time.perf_counter() - start)
+
+    def _factorise(self, g: int) -> tuple[GeneralisedInverse, np.ndarray, np.ndarray, np.ndarray]:
+        """K⁺, R, the surface dofs and S = (K⁺)_{ΓΓ} of group g (the expensive part)."""
+        grp = self.decomp.groups[g]
+        k = assemble_stiffness(self.decomp.mesh.cell_type, grp.points, grp.cells, self.config)
+        r = rigid_body_modes(grp.points)
+        kplus = GeneralisedInverse(k, r)
+        return kplus, r, grp.surface_dofs, kplus.surface_block(grp.surface_dofs)
 
     def group_of(self, s: int) -> _GroupOperators:
         """The operators of the group of local subdomain s."""
@@ -171,9 +183,8 @@ class DualProblem:
         self.ranges = _lambda_ranges(t, comm.size)
         self.row_range = (int(self.ranges[comm.rank]), int(self.ranges[comm.rank + 1]))
         offsets = decomp.surface_offsets
-        sub0, sub1 = solvers.local[0], solvers.local[-1] + 1 if len(solvers.local) else 0
-        col_range = (int(offsets[sub0]), int(offsets[sub1])) if len(solvers.local) else (0, 0)
-        self.col_range = col_range
+        sub_range = solvers.ranges[comm.rank: comm.rank + 2]
+        self.col_range = col_range = (int(offsets[sub_range[0]]), int(offsets[sub_range[1]]))
         self.B = _aij(t.rows, t.cols, t.vals, self.row_range, (t.n_rows, t.n_columns),
                       col_range[1] - col_range[0], comm)
 

@@ -125,3 +125,16 @@ def projected_cg(
     log.info("projected_cg: reason %d, %d iterations, relative residual %.2e", reason, it,
              result.residual)
     return result
+
+
+def solve_equality_dual(dual, rtol: float = 1e-10, max_it: int = 2000
+                        ) -> tuple[PETSc.Vec, PCGResult]:
+    """Solve a ``dual.DualProblem`` with every row as an equality (contact rows = gluing).
+
+    Collective. Returns λ and the CG record; u follows from ``dual.recover(λ)``.
+    """
+    projector = CoarseProjector(dual.Gt, dual.GGt, dual.comm)
+    lam = dual.create_vec()
+    result = projected_cg(dual.F, dual.d, projector, dual.e, lam, rtol=rtol, max_it=max_it)
+    projector.destroy()
+    return lam, result

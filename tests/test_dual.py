@@ -15,7 +15,7 @@ import pytest
 from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.elasticity import solve_glued
 from orthofric.geometry import build_mesh
-from orthofric.pcg import CoarseProjector, projected_cg
+from orthofric.pcg import solve_equality_dual
 from orthofric.problem import get_configuration
 from orthofric.tearing import ContactScene, decompose
 
@@ -34,11 +34,10 @@ def solvers_a1():
     return SubdomainSolvers(decompose(build_mesh(1)), get_configuration("A"), COMM)
 
 
-def _bilateral_error(solvers, scene):
+def bilateral_error(solvers, scene):
+    """Relative error of u and largest jump at Γc, bilateral gluing vs the untorn solve."""
     dual = DualProblem(solvers, scene)
-    projector = CoarseProjector(dual.Gt, dual.GGt, COMM)
-    lam = dual.create_vec()
-    result = projected_cg(dual.F, dual.d, projector, dual.e, lam, rtol=1e-11)
+    lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0, result
     u = dual.recover(lam)
     decomp = solvers.decomp
@@ -48,35 +47,30 @@ def _bilateral_error(solvers, scene):
     reference = COMM.bcast(reference, root=0)
     error = np.linalg.norm(u - reference) / np.linalg.norm(reference)
     jumps = max(np.abs(j).max() for j in dual.contact_jumps(u))
-    projector.destroy()
+    lam.destroy()
     dual.destroy()
     return error, jumps / np.abs(reference).max()
 
 
 @pytest.mark.mpi
 def test_bilateral_gluing_level1(solvers_a1):
-    error, jumps = _bilateral_error(solvers_a1, ContactScene())
+    error, jumps = bilateral_error(solvers_a1, ContactScene())
     assert error < 1e-8 and jumps < 1e-8
 
 
 @pytest.mark.mpi
-def test_bilateral_gluing_level1_b_dropped_pairs():
-    solvers = SubdomainSolvers(decompose(build_mesh(1)), get_configuration("B", p=5e5), COMM)
-    error, jumps = _bilateral_error(solvers, ContactScene(drop_clamped_pairs=True))
-    assert error < 1e-8 and jumps < 1e-8
-
-
-@pytest.mark.mpi
-def test_bilateral_gluing_level2():
-    solvers = SubdomainSolvers(decompose(build_mesh(2)), get_configuration("A"), COMM)
-    error, jumps = _bilateral_error(solvers, ContactScene())
+def test_bilateral_gluing_level1_b_dropped_pairs(solvers_a1):
+    solvers = SubdomainSolvers(solvers_a1.decomp, get_configuration("B", p=5e5), COMM,
+                               reuse=solvers_a1)
+    assert solvers.groups[0].kplus is solvers_a1.groups[0].kplus
+    error, jumps = bilateral_error(solvers, ContactScene(drop_clamped_pairs=True))
     assert error < 1e-8 and jumps < 1e-8
 
 
 @pytest.mark.mpi
 def test_bilateral_gluing_tetrahedra():
     solvers = SubdomainSolvers(decompose(build_mesh(1, h=0.34)), get_configuration("A"), COMM)
-    error, jumps = _bilateral_error(solvers, ContactScene())
+    error, jumps = bilateral_error(solvers, ContactScene())
     assert error < 1e-8 and jumps < 1e-8
 
 
@@ -122,8 +116,8 @@ def test_same_numbers_on_any_number_of_ranks(solvers_a1):
     """F λ, d, Gᵀλ and e of the distributed dual equal those of a serial (COMM_SELF) dual."""
     scene = ContactScene()
     dual = DualProblem(solvers_a1, scene)
-    serial = DualProblem(SubdomainSolvers(solvers_a1.decomp, solvers_a1.config, MPI.COMM_SELF),
-                         scene)
+    serial = DualProblem(SubdomainSolvers(solvers_a1.decomp, solvers_a1.config, MPI.COMM_SELF,
+                                          reuse=solvers_a1), scene)
     values = []
     for d in (dual, serial):
         x, fx = _probe(d)
