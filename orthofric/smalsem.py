@@ -8,7 +8,7 @@ solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LL�
 
 with the inner minimisation over Λ by KPRGP to ||r^red|| <= min(M ||Ĝx̃||, η), the update
 μ ← μ + ρ Ĝx̃, and M ← M/β when L did not increase by at least ρ/2 ||Ĝx̃||² (Dostál).
-Stopping: ||r^red|| <= rtol ||d|| and ||G x - e|| <= rtol ||d||.
+Stopping: ||r^red|| <= rtol ||d|| and ||F|| ||G x - e|| <= rtol ||d|| (unit-consistent).
 
 Collective. The change of μ only shifts the gradient by ρ Q x̃, so no extra F application.
 """
@@ -56,6 +56,9 @@ class SMALSEMParameters:
         beta: divisor β > 1 of M.
         alpha: fixed KPRGP step α in (0, 2/||PFP + ρQ||).
         gamma: proportioning constant Γ.
+        norm_A: ||PFP||, the scale that makes the equality test unit-consistent: F maps
+            forces to displacements, so ||Gx - e|| (a force) is compared with rtol ||d|| / ||F||
+            (equivalently, ||F|| ||Gx - e|| with rtol ||d||), as if F were scaled to norm 1.
     """
 
     rho: float
@@ -64,6 +67,7 @@ class SMALSEMParameters:
     beta: float
     alpha: float
     gamma: float
+    norm_A: float = 1.0
 
 
 class SMALSEM:
@@ -172,9 +176,14 @@ class SMALSEM:
             gx = eq.G(xa)
             self.norm_eq = float(np.linalg.norm(gx))
             ghat = float(np.linalg.norm(np.linalg.solve(eq.L, gx)))
-            if norm_red <= tol and self.norm_eq <= tol:
+            eq_ok = self.norm_eq * p.norm_A <= tol
+            if norm_red <= tol and eq_ok:
                 return ConvergedReason.CONVERGED_RTOL
-            if norm_red <= min(self.M * ghat, p.eta):
+            # Once G x = e holds to the final tolerance a μ update has nothing left to fix:
+            # finish the inner solve instead of stopping it on M ||Ĝx|| (with M large that
+            # would give many outer iterations of zero inner iterations, each moving μ by a
+            # negligible ρ Ĝx).
+            if not eq_ok and norm_red <= min(self.M * ghat, p.eta):
                 return ConvergedReason.CONVERGED_INNER
             return ConvergedReason.ITERATING
 

@@ -7,7 +7,7 @@ Lifecycle: ``QPSolver(qp, prefix)`` → ``set_from_options()`` → ``set_up()`` 
 option                  meaning                                                      default
 ======================  ===========================================================  =======
 qps_type                ``kprgp`` or ``smalsem`` (``auto``: smalsem iff Gt given)      auto
-qps_rtol                ||r^red|| <= rtol ||b|| and ||Gx - e|| <= rtol ||b||          1e-6
+qps_rtol                ||r^red|| <= rtol ||b||, ||A|| ||Gx - e|| <= rtol ||b||        1e-6
 qps_atol                absolute floor of both tests                                  0
 qps_max_it              total KPRGP iterations                                        10000
 qps_max_outer           SMALSE-M outer iterations                                     1000
@@ -200,6 +200,7 @@ class QPSolver:
                 beta=self.beta,
                 alpha=self.alpha,
                 gamma=self.gamma,
+                norm_A=norm_pfp,
             )
             self._smalsem = SMALSEM(
                 qp,

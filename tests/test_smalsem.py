@@ -141,3 +141,36 @@ def test_distributed_equals_serial():
     rs = serial.solve(xs)
     assert res.converged and rs.converged
     np.testing.assert_allclose(xg, xs.getArray(), rtol=0, atol=1e-8 * np.abs(xg).max())
+
+
+def test_two_beams_frictionless_level1():
+    """SMALSE-M + KPRGP on the frictionless TFETI dual at k = 1 against a primal Clarabel solve."""
+    from orthofric.dual import DualProblem, SubdomainSolvers
+    from orthofric.elasticity import assemble_primal
+    from orthofric.geometry import build_mesh
+    from orthofric.problem import get_configuration
+    from orthofric.qp import QPProblem
+    from orthofric.reference import solve_tresca_clarabel
+    from orthofric.sets import BoundSet
+    from orthofric.tearing import ContactScene, decompose
+
+    comm = MPI.COMM_WORLD
+    mesh, config = build_mesh(1), get_configuration("A")
+    dual = DualProblem(SubdomainSolvers(decompose(mesh), config, comm), ContactScene(False))
+    qp = QPProblem(dual.F, dual.d, [BoundSet(dual.normal_idx, 0.0)], dual.Gt, dual.e)
+    solver = QPSolver(qp)
+    solver.rtol = 1e-10
+    lam = dual.create_vec()
+    res = solver.solve(lam)
+    assert res.reason == ConvergedReason.CONVERGED_RTOL
+    u = dual.recover(lam)
+    primal = assemble_primal(mesh, config)
+    free = primal.free_dofs
+    ref = solve_tresca_clarabel(
+        primal.K[free][:, free], primal.f[free], primal.N[:, free], tol=1e-12
+    )
+    u_ref = np.zeros(len(primal.f))
+    u_ref[free] = ref.u
+    u_ref = u_ref.reshape(-1, 3)
+    assert np.linalg.norm(u - u_ref) <= 1e-6 * np.linalg.norm(u_ref)
+    dual.destroy()
