@@ -126,3 +126,24 @@ def test_friction_cases_and_axes():
         FrictionCase("x", -0.5, 0.1)
     with pytest.raises(ValueError, match="friction case"):
         get_friction_case("e")
+
+
+def test_tagged_mesh_and_study(tmp_path):
+    """The dolfinx mesh carries subdomain and face tags; the study writes XDMF and a summary."""
+    import json
+    import runpy
+    from pathlib import Path
+
+    from orthofric.elasticity import tagged_dolfinx_mesh
+
+    mesh = build_mesh(1)
+    _, cell_tags, facet_tags, legend = tagged_dolfinx_mesh(mesh)
+    assert np.array_equal(np.bincount(cell_tags.values), [0, 1000, 1000, 1000, 1000])
+    counts = np.bincount(facet_tags.values, minlength=len(legend) + 1)
+    for name, tag in legend.items():
+        assert counts[tag] == len(mesh.facets[name]), name
+    study = runpy.run_path(str(Path(__file__).parents[1] / "studies" / "discretisation.py"))
+    assert study["main"](["--levels", "1", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["levels"]["1"]["counts"]["dual dofs"] == 2145
+    assert (tmp_path / "mesh_level1.xdmf").is_file()
