@@ -88,10 +88,11 @@ class ContactQP:
         constraints: ``"ellipse"`` (exact) or ``"circle"`` (Remark 2.1) for orthotropic cases;
             isotropic cases always use discs, frictionless cases no cone at all.
         prefix: PETSc options prefix of the QP solver.
+        qp_rtol: relative KKT tolerance of SMALSE-M unless ``-<prefix>qps_rtol`` is given.
     """
 
     def __init__(self, dual, case: FrictionCase, constraints: str = "ellipse",
-                 prefix: str = "") -> None:
+                 prefix: str = "", qp_rtol: float | None = None) -> None:
         if constraints not in CONSTRAINTS:
             raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
         if case.frictionless != (dual.tangent_idx is None):
@@ -114,6 +115,8 @@ class ContactQP:
         self.qp = QPProblem(dual.F, dual.d, blocks, dual.Gt, dual.e)
         self.solver = QPSolver(self.qp, prefix)
         self.solver.set_from_options()
+        if qp_rtol is not None and not PETSc.Options(prefix).hasName("qps_rtol"):
+            self.solver.rtol = qp_rtol
         if self.kind == "circle" and not case.isotropic:
             self.solver.circular = True
         self._set_up = False

@@ -87,8 +87,28 @@ class EqualityConstraints:
         """Q x = Gᵀ(G Gᵀ)⁻¹ G x, the projector onto range Gᵀ (collective)."""
         return self.Gt(self.solve_GGt(self.G(x)))
 
-    def least_norm(self) -> np.ndarray:
-        """λ_im = Gᵀ(G Gᵀ)⁻¹ e, the least-norm solution of G x = e (local part)."""
+    def least_norm(self, free: np.ndarray | None = None) -> np.ndarray:
+        """λ_im = Gᵀ(G Gᵀ)⁻¹ e, the least-norm solution of G x = e (local part).
+
+        With a local boolean mask ``free`` (the unconstrained entries), the least-norm solution
+        supported on those entries only, G_fᵀ(G_f G_fᵀ)⁻¹ e, when G_f has full row rank (for the
+        TFETI dual: the gluing and Dirichlet multipliers). Then λ_im has zero contact part,
+        the homogenisation shifts no bound or ellipse centre, and x̃ = 0 is feasible for every
+        set containing 0. Falls back to the full least-norm solution otherwise. Collective.
+        """
+        if free is not None:
+            gf = self.Gt_loc[np.flatnonzero(free)]
+            ggt = self.comm.allreduce(np.asarray((gf.T @ gf).todense()), op=MPI.SUM)
+            try:
+                chol = np.linalg.cholesky(ggt)
+                cond_ok = np.min(np.diag(chol)) > 1e-8 * np.max(np.diag(chol))
+            except np.linalg.LinAlgError:
+                cond_ok = False
+            if cond_ok:
+                y = np.linalg.solve(chol.T, np.linalg.solve(chol, self.e))
+                out = np.zeros(self.Gt_loc.shape[0])
+                out[np.flatnonzero(free)] = gf @ y
+                return out
         return self.Gt(self.solve_GGt(self.e))
 
 

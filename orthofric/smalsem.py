@@ -1,7 +1,9 @@
 """SMALSE-M: semimonotonic augmented Lagrangians for the equality constraints G x = e.
 
 The problem min ½xᵀF x - dᵀx, x ∈ Λ, G x = e is first homogenised, x = x̃ + x_im with
-x_im = Gᵀ(GGᵀ)⁻¹e (this shifts the bound limits and ellipse centres, b̃ = d - F x_im), then
+x_im the least-norm solution of G x = e supported on the unconstrained entries where possible
+(then no bound or centre moves and x̃ = 0 is feasible; otherwise x_im = Gᵀ(GGᵀ)⁻¹e shifts the
+bound limits and ellipse centres), b̃ = d - F x_im, then
 solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LLᵀ, factorised once):
 
     L(x̃, μ, ρ) = ½x̃ᵀ(PFP + ρQ)x̃ - x̃ᵀ(P b̃ - Ĝᵀμ),   P = I - Q,  Q = Gᵀ(GGᵀ)⁻¹G,
@@ -56,6 +58,11 @@ class SMALSEMParameters:
         beta: divisor β > 1 of M.
         alpha: fixed KPRGP step α in (0, 2/||PFP + ρQ||).
         gamma: proportioning constant Γ.
+        eta_decay: adaptive inner precision (the paper's "adaptive values of ε depend on the
+            precision achieved in the outer loop"): outer iteration k+1 stops its inner solve
+            at ||r^red|| <= min(M ||Ĝx||, η_k) with η_{k+1} = eta_decay * ||r^red_k||, η_0 = η.
+            Without it (eta_decay = 1) a loose η lets many outer iterations pass with no inner
+            work, each moving μ along a stale ρ Ĝx; 1 gives Dostál's plain SMALSE-M.
         norm_A: ||PFP||, the scale that makes the equality test unit-consistent: F maps
             forces to displacements, so ||Gx - e|| (a force) is compared with rtol ||d|| / ||F||
             (equivalently, ||F|| ||Gx - e|| with rtol ||d||), as if F were scaled to norm 1.
@@ -68,6 +75,7 @@ class SMALSEMParameters:
     alpha: float
     gamma: float
     norm_A: float = 1.0
+    eta_decay: float = 0.1
 
 
 class SMALSEM:
@@ -103,7 +111,10 @@ class SMALSEM:
         self.norm_b = qp.b.norm()
         # homogenisation x = x̃ + x_im
         self.x_im = qp.create_vec()
-        self.x_im.array[:] = eq.least_norm()
+        free = np.ones(qp.b.getLocalSize(), dtype=bool)
+        for blk in qp.sets.blocks:
+            free[blk.indices] = False
+        self.x_im.array[:] = eq.least_norm(free)
         self.sets = qp.sets.shifted(-self.x_im.getArray(readonly=True))
         self.b_tilde = qp.b.copy()
         if self.x_im.norm() > 0:
@@ -123,6 +134,7 @@ class SMALSEM:
         self.b_mu = qp.create_vec()
         self.mu = np.zeros(eq.n_eq)
         self.M = params.M
+        self.eta_k = params.eta
         self.state = KPRGPState(qp.create_vec(), qp.create_vec())
         self.L_prev: float | None = None
         self.norm_red = np.inf
@@ -153,6 +165,7 @@ class SMALSEM:
             self.mu = np.zeros(self.eq.n_eq)
         self._set_b_mu()
         self.M = self.params.M
+        self.eta_k = self.params.eta
         self.state.r_valid = False
         self.L_prev = None
 
@@ -183,7 +196,7 @@ class SMALSEM:
             # finish the inner solve instead of stopping it on M ||Ĝx|| (with M large that
             # would give many outer iterations of zero inner iterations, each moving μ by a
             # negligible ρ Ĝx).
-            if not eq_ok and norm_red <= min(self.M * ghat, p.eta):
+            if not eq_ok and norm_red <= min(self.M * ghat, self.eta_k):
                 return ConvergedReason.CONVERGED_INNER
             return ConvergedReason.ITERATING
 
@@ -197,6 +210,7 @@ class SMALSEM:
             self.counters, monitor,
         )  # fmt: skip
         self.norm_red = st.norm_red
+        self.eta_k = min(self.eta_k, max(p.eta_decay * self.norm_red, tol))
         self.counters.outer += 1
         if self.outer_monitor is not None:
             self.outer_monitor(

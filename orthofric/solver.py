@@ -17,6 +17,7 @@ qps_smalsem_rho         ρ / ||PFP||                                            
 qps_smalsem_M           M₀ / ||PFP||                                                  100
 qps_smalsem_eta         η / ||b||                                                     0.1
 qps_smalsem_beta        divisor β of M                                                2
+qps_smalsem_eta_decay   η_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off)  0.1
 qps_circular            solve in the circular variables of Remark 2.1                 false
 qps_monitor             print one line per iteration on rank 0                        false
 qps_norm_its            power iterations for ||A||                                    50
@@ -104,6 +105,7 @@ class QPSolver:
         self.max_it, self.max_outer = 10000, 1000
         self.alpha_factor, self.gamma = 1.9, 1.0
         self.rho_factor, self.M_factor, self.eta_factor, self.beta = 1.1, 100.0, 0.1, 2.0
+        self.eta_decay = 0.1
         self.circular = False
         self.monitor = False
         self.norm_its = 50
@@ -126,6 +128,7 @@ class QPSolver:
         self.M_factor = opts.getReal("qps_smalsem_M", self.M_factor)
         self.eta_factor = opts.getReal("qps_smalsem_eta", self.eta_factor)
         self.beta = opts.getReal("qps_smalsem_beta", self.beta)
+        self.eta_decay = opts.getReal("qps_smalsem_eta_decay", self.eta_decay)
         self.circular = opts.getBool("qps_circular", self.circular)
         self.monitor = opts.getBool("qps_monitor", self.monitor)
         self.norm_its = opts.getInt("qps_norm_its", self.norm_its)
@@ -145,6 +148,7 @@ class QPSolver:
             "qps_smalsem_M": self.M_factor > 0,
             "qps_smalsem_eta": self.eta_factor > 0,
             "qps_smalsem_beta": self.beta > 1,
+            "qps_smalsem_eta_decay": 0 < self.eta_decay <= 1,
             "qps_norm_its": self.norm_its >= 1,
         }
         for name, ok in checks.items():
@@ -201,6 +205,7 @@ class QPSolver:
                 alpha=self.alpha,
                 gamma=self.gamma,
                 norm_A=norm_pfp,
+                eta_decay=self.eta_decay,
             )
             self._smalsem = SMALSEM(
                 qp,

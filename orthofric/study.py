@@ -86,7 +86,10 @@ def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     dual = DualProblem(scene.solvers, ContactScene.from_friction_case(fc, drop_clamped_pairs))
-    cqp = ContactQP(dual, fc, constraints, prefix)
+    # The exact variant needs Tresca solves tighter than its fixed-point test; the one-loop
+    # variant and frictionless scenes stop on the final tolerance itself, as in the paper.
+    qp_rtol = 0.1 * rtol if (variant == "exact" and not fc.frictionless) else rtol
+    cqp = ContactQP(dual, fc, constraints, prefix, qp_rtol=qp_rtol)
     lam = dual.create_vec()
     result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor)
     return CaseRun(fc, cqp.kind, dual, cqp, lam, result)
