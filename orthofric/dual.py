@@ -26,7 +26,7 @@ import scipy.linalg
 import scipy.linalg.blas
 import scipy.sparse as sp
 
-from orthofric.elasticity import assemble_load, assemble_stiffness, rigid_body_modes
+from orthofric.elasticity import assemble_load, assemble_stiffness
 from orthofric.problem import Configuration
 from orthofric.tearing import (
     ContactScene,
@@ -97,9 +97,8 @@ class SubdomainSolvers:
         """K⁺, R, the surface dofs and S = (K⁺)_{ΓΓ} of group g (the expensive part)."""
         grp = self.decomp.groups[g]
         k = assemble_stiffness(self.decomp.mesh.cell_type, grp.points, grp.cells, self.config)
-        r = rigid_body_modes(grp.points)
-        kplus = GeneralisedInverse(k, r)
-        return kplus, r, grp.surface_dofs, kplus.surface_block(grp.surface_dofs)
+        kplus = GeneralisedInverse(k, grp.kernel)
+        return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(grp.surface_dofs)
 
     def group_of(self, s: int) -> _GroupOperators:
         """The operators of the group of local subdomain s."""
@@ -244,7 +243,7 @@ class DualProblem:
         n_max = max(3 * len(g.surface) for g in decomp.groups)
         out = np.zeros((len(decomp.groups), n_max, 6))
         for gi, grp in enumerate(decomp.groups):
-            out[gi, : 3 * len(grp.surface)] = rigid_body_modes(grp.points)[grp.surface_dofs]
+            out[gi, : 3 * len(grp.surface)] = grp.kernel[grp.surface_dofs]
         return out
 
     def _surface_values(self, per_subdomain: dict[int, np.ndarray]) -> np.ndarray:
@@ -285,6 +284,8 @@ class DualProblem:
         c = self.Gt.createVecRight()
         self.Gt.multTranspose(r, c)
         rhs = np.concatenate(self.comm.allgather(c.getArray()))
+        r.destroy()
+        c.destroy()
         return scipy.linalg.cho_solve(self._ggt_eq, rhs)
 
     def recover(self, lam: PETSc.Vec) -> np.ndarray:

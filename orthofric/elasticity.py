@@ -123,7 +123,7 @@ def _face_marker(body: int, face: str):
 
 
 @dataclass(frozen=True)
-class _Space:
+class _VectorSpace:
     """A serial dolfinx vector P1/Q1 space with the dof permutation to the caller's nodes."""
 
     mesh: dolfinx.mesh.Mesh
@@ -131,26 +131,26 @@ class _Space:
     dofs: np.ndarray  # scalar dof of (node n, component c) at 3 n + c
 
     @classmethod
-    def create(cls, cell_type: str, points: np.ndarray, cells: np.ndarray) -> _Space:
+    def create(cls, cell_type: str, points: np.ndarray, cells: np.ndarray) -> _VectorSpace:
         msh = create_dolfinx_mesh(cell_type, points, cells)
         space = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
         return cls(msh, space, _blocked(node_dofs(msh, space, len(points))))
 
 
-def _stiffness(sp_: _Space, config: Configuration) -> sp.csr_matrix:
-    u, v = ufl.TrialFunction(sp_.space), ufl.TestFunction(sp_.space)
+def _stiffness(vs: _VectorSpace, config: Configuration) -> sp.csr_matrix:
+    u, v = ufl.TrialFunction(vs.space), ufl.TestFunction(vs.space)
     form = dolfinx.fem.form(ufl.inner(_sigma(u, config), ufl.sym(ufl.grad(v))) * ufl.dx)
     k = dolfinx.fem.assemble_matrix(form).to_scipy().tocsr()
-    return k[sp_.dofs][:, sp_.dofs].tocsr()
+    return k[vs.dofs][:, vs.dofs].tocsr()
 
 
-def _traction_load(sp_: _Space, config: Configuration,
+def _traction_load(vs: _VectorSpace, config: Configuration,
                    bodies: np.ndarray | None = None) -> np.ndarray:
     """Load vector of the configuration's tractions on the faces present in this mesh."""
-    msh, tdim = sp_.mesh, sp_.mesh.topology.dim
+    msh, tdim = vs.mesh, vs.mesh.topology.dim
     msh.topology.create_connectivity(tdim - 1, tdim)
-    v = ufl.TestFunction(sp_.space)
-    f = np.zeros(len(sp_.dofs))
+    v = ufl.TestFunction(vs.space)
+    f = np.zeros(len(vs.dofs))
     for tr in config.tractions:
         if bodies is not None and tr.body not in bodies:
             continue
@@ -163,7 +163,7 @@ def _traction_load(sp_: _Space, config: Configuration,
         ds = ufl.Measure("ds", domain=msh, subdomain_data=tags)
         t = dolfinx.fem.Constant(msh, np.asarray(tr.vector, dtype=PETSc.ScalarType))
         vec = dolfinx.fem.assemble_vector(dolfinx.fem.form(ufl.inner(t, v) * ds(1)))
-        f += vec.array[sp_.dofs]
+        f += vec.array[vs.dofs]
     return f
 
 
@@ -171,7 +171,7 @@ def assemble_stiffness(
     cell_type: str, points: np.ndarray, cells: np.ndarray, config: Configuration
 ) -> sp.csr_matrix:
     """Stiffness K (3n x 3n, scipy CSR) of the mesh (points, cells), dof 3 node + component."""
-    return _stiffness(_Space.create(cell_type, points, cells), config)
+    return _stiffness(_VectorSpace.create(cell_type, points, cells), config)
 
 
 def assemble_load(
@@ -183,7 +183,7 @@ def assemble_load(
     Boundary facets on a loaded face plane (within its body box) carry the traction. Pass
     ``bodies`` to restrict to the tractions of the given bodies (a subdomain lies in one body).
     """
-    return _traction_load(_Space.create(cell_type, points, cells), config,
+    return _traction_load(_VectorSpace.create(cell_type, points, cells), config,
                           None if bodies is None else np.asarray(bodies))
 
 
@@ -250,7 +250,7 @@ def assemble_primal(
     """
     numbering = two_body_numbering(mesh)
     points = mesh.points[numbering.mesh_node]
-    space = _Space.create(mesh.cell_type, points, numbering.cells)
+    space = _VectorSpace.create(mesh.cell_type, points, numbering.cells)
     k = _stiffness(space, config)
     f = _traction_load(space, config)
     dirichlet = [numbering.primal_node(b, clamped_mesh_nodes(mesh, config, b))
@@ -304,11 +304,11 @@ def solve_glued(mesh: TwoBeamMesh, config: Configuration) -> np.ndarray:
     are eliminated, and CG + GAMG solves the rest to a relative residual of 1e-13.
     Independent of the TFETI path (for checks).
     """
-    space = _Space.create(mesh.cell_type, mesh.points, mesh.cells)
+    space = _VectorSpace.create(mesh.cell_type, mesh.points, mesh.cells)
     k = _stiffness(space, config)
     f = _traction_load(space, config)
-    fixed = _blocked(np.unique(np.concatenate([mesh.face_nodes(b, face)
-                                               for b, face in config.clamped])))
+    fixed = _blocked(np.unique(np.concatenate([clamped_mesh_nodes(mesh, config, b)
+                                               for b in sorted(BODY_BOXES)])))
     free = np.setdiff1d(np.arange(len(f)), fixed)
     u = np.zeros(len(f))
     u[free] = solve_elasticity(k[free][:, free], f[free], mesh.points[free[::3] // 3])

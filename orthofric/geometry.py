@@ -100,9 +100,8 @@ class TwoBodyNumbering:
     def primal_node(self, body: int, mesh_nodes: np.ndarray) -> np.ndarray:
         """Primal node indices of the given mesh nodes as nodes of ``body``."""
         sel = np.flatnonzero(self.body == body)
-        pos = np.searchsorted(self.mesh_node[sel], mesh_nodes)
-        if np.any(pos >= len(sel)) or np.any(self.mesh_node[sel][np.minimum(pos, len(sel) - 1)]
-                                             != mesh_nodes):
+        pos = np.minimum(np.searchsorted(self.mesh_node[sel], mesh_nodes), max(len(sel) - 1, 0))
+        if len(mesh_nodes) and (len(sel) == 0 or np.any(self.mesh_node[sel][pos] != mesh_nodes)):
             raise ValueError(f"mesh_nodes: some nodes do not belong to body {body}")
         return sel[pos]
 

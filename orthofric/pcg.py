@@ -14,8 +14,13 @@ import logging
 import time
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.linalg
+
+if TYPE_CHECKING:
+    from orthofric.dual import DualProblem
 
 log = logging.getLogger(__name__)
 
@@ -127,7 +132,7 @@ def projected_cg(
     return result
 
 
-def solve_equality_dual(dual, rtol: float = 1e-10, max_it: int = 2000
+def solve_equality_dual(dual: DualProblem, rtol: float = 1e-10, max_it: int = 2000
                         ) -> tuple[PETSc.Vec, PCGResult]:
     """Solve a ``dual.DualProblem`` with every row as an equality (contact rows = gluing).
 

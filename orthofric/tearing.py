@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -24,7 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg
 
 from orthofric.contact import ContactInterface, contact_interface
-from orthofric.elasticity import clamped_mesh_nodes
+from orthofric.elasticity import clamped_mesh_nodes, rigid_body_modes
 from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, two_body_numbering
 from orthofric.problem import BODY_BOXES, Configuration, FrictionCase
 
@@ -65,6 +66,11 @@ class SubdomainGroup:
     def surface_dofs(self) -> np.ndarray:
         """Local dofs 3 n + c of the surface nodes, node-major."""
         return (3 * self.surface[:, None] + np.arange(3)).ravel()
+
+    @cached_property
+    def kernel(self) -> np.ndarray:
+        """Orthonormal rigid-body modes R (n_dofs x 6), the same for every member."""
+        return rigid_body_modes(self.points)
 
 
 @dataclass(frozen=True)
