@@ -56,19 +56,23 @@ def main(argv: list[str] | None = None) -> int:
     for level in args.levels:
         scene = build_scene(level, args.config, comm=comm)
         col = level - 1
-        first = True
+        size_at = len(rows)
         for label, ex, case, constraints in EXAMPLES:
             run = run_case(scene, case, constraints, args.variant, args.rtol, monitor=False)
             s = summarise(scene, run, None, run.result.wall_time)
             run.dual.destroy()
             records.append(dict(example=label, **s))
             ok &= s["converged"]
-            if first:
+            if label.startswith("Example 2"):  # a frictional scene: the sizes of Table 1
                 for q, key in (("subdomains", "subdomains"), ("primal_variables", "primal_dofs"),
                                ("dual_variables", "dual_dofs"),
                                ("equality_constraints", "equality_constraints")):
-                    rows.append((f"k={level}", "all", q, s[key], paper[("all", "", q)][col]))
-                first = False
+                    rows.insert(size_at, (f"k={level}", "all", q, s[key],
+                                          paper[("all", "", q)][col]))
+                    size_at += 1
+            elif case == "a":
+                rows.append((f"k={level}", label, "dual variables (no tangential rows)",
+                             s["dual_dofs"], ""))
             ctag = "none" if case == "a" else ("circle" if constraints == "circle" else
                                                "ellipse")
 
@@ -91,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
                          ref("outer_iterations")))
             rows.append((f"k={level}", label, "Hessian multiplications" + tag,
                          s["hessian_multiplications"], ref("hessian_multiplications")))
+            rows.append((f"k={level}", label, "  + ||F|| estimate in set-up",
+                         s["hessian_multiplications_setup"], ""))
             if comm.rank == 0:
                 print(f"[table1] k={level} {label}: {s['outer_iterations']} outer, "
                       f"{s['hessian_multiplications']} F-mults, {s['fixed_point_steps']} steps,"
