@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 import dolfinx.io
-import numpy as np
 
 from orthofric import output
 from orthofric.dual import DualProblem, SubdomainSolvers
@@ -71,7 +70,11 @@ def main(argv: list[str]) -> int:
                         format="%(name)s: %(message)s")
     out = Path(args.out)
     config = get_configuration(args.config)
-    paper = output.paper_table1()
+    try:
+        paper = output.paper_table1()
+    except FileNotFoundError as err:  # a clone without ../shared/paper: print ours only
+        log.warning("%s", err)
+        paper = {}
     quantities = [("subdomains", "subdomains"), ("primal dofs", "primal_variables"),
                   ("dual dofs", "dual_variables"), ("  gluing", None), ("  Dirichlet", None),
                   ("  contact", None), ("equality constraints", "equality_constraints"),
@@ -124,7 +127,7 @@ def main(argv: list[str]) -> int:
             row: list[object] = [label]
             for k in args.levels:
                 example = ("1", "none") if key == "bound_constraints" else ("all", "")
-                ref = paper[(*example, key)][k - 1] if key else None
+                ref = paper[(*example, key)][k - 1] if (*example, key) in paper else None
                 row += [levels[k]["counts"][label], ref]
             rows.append(row)
         print(f"Two beams, configuration {config.name}, ranks {COMM.size}")
@@ -137,7 +140,8 @@ def main(argv: list[str]) -> int:
                       f" one F application {1e3 * info['F_seconds']:.1f} ms")
         match = all(row[1 + 2 * i] == row[2 + 2 * i] for row in rows
                     for i in range(len(args.levels)) if row[2 + 2 * i] is not None)
-        print("all counts equal Table 1" if match else "COUNTS DIFFER FROM TABLE 1")
+        if paper:
+            print("all counts equal Table 1" if match else "COUNTS DIFFER FROM TABLE 1")
     output.write_summary(out / "summary.json",
                          dict(config=config.name, ranks=COMM.size,
                               levels={str(k): v for k, v in levels.items()}), COMM)
