@@ -161,6 +161,9 @@ class _FShell:
         self.b.mult(self.z, y)
         self.count += 1
 
+    def multTranspose(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:  # noqa: N802
+        self.mult(mat, x, y)  # F is symmetric
+
 
 class DualProblem:
     """The TFETI dual of one contact scene: min ½λᵀFλ - λᵀd s.t. Gλ = e and contact sets.
@@ -197,6 +200,7 @@ class DualProblem:
         self.F = PETSc.Mat().createPython(
             ((self.row_range[1] - self.row_range[0], t.n_rows),) * 2, self._shell, comm=comm)
         self.F.setUp()
+        self.F.setOption(PETSc.Mat.Option.SYMMETRIC, True)
 
         # d = B K⁺ f
         self.d = self.B.createVecLeft()

@@ -87,7 +87,7 @@ def test_generalised_inverse(tet):
     config = get_configuration("A")
     decomp = decompose(build_mesh(1, h=0.3)) if tet else decompose(build_mesh(1))
     assert len(decomp.groups) == 1 or tet
-    for grp in decomp.groups[:2]:
+    for grp in decomp.groups:
         k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
         r = rigid_body_modes(grp.points)
         assert np.allclose(r.T @ r, np.eye(6), atol=1e-12)
