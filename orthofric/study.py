@@ -100,16 +100,15 @@ def _gather(comm: MPI.Comm, a: np.ndarray) -> np.ndarray | None:
     return np.concatenate(parts) if comm.rank == 0 else None
 
 
-def contact_fields(run: CaseRun) -> dict[str, np.ndarray] | None:
+def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     """Contact quantities at all pairs in contact-pair numbering (rank 0; None elsewhere).
 
     Keys: pairs, points, weights, t1, t2, lam_n, lam_t (in t1, t2 components), and the
     fields of the XDMF file (normal_stress, tangential_stress (xyz),
     tangential_stress_norm, scaled_tangential_stress_norm, relative_tangential_displacement_norm)
-    plus relative_normal_displacement. Collective.
+    plus relative_normal_displacement. ``u`` is ``run.dual.recover(run.lam)``. Collective.
     """
     dual, cqp, comm = run.dual, run.contact, run.dual.comm
-    u = dual.recover(run.lam)
     un, ut1, ut2 = dual.contact_jumps(u)
     local = dict(pairs=dual.contact_pairs, lam_n=cqp.normal(run.lam),
                  lam_t=cqp.tangential(run.lam), t1=dual.contact_t1, t2=dual.contact_t2)
@@ -138,13 +137,13 @@ def contact_fields(run: CaseRun) -> dict[str, np.ndarray] | None:
     )
 
 
-def summarise(scene: Scene, run: CaseRun, fields: dict | None, wall_time: float) -> dict:
-    """The summary record of one run (the keys of issue 5; rank 0 has the contact data)."""
+def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> dict:
+    """The summary record of one run (the keys of issue 5), from ``u = run.dual.recover(run.lam)``
+    (replicated). Collective: the active counts reduce over the ranks."""
     dual, res, comm = run.dual, run.result, run.dual.comm
     nb, nc = run.contact.active_counts(run.lam)
     m = len(dual.tearing.pairs)
     counts = dual.counts
-    u = fields["u"] if fields is not None else dual.recover(run.lam)
     last = res.last
     summary = dict(
         level=scene.level, subdomains=counts["subdomains"], case=run.case.name,
@@ -234,8 +233,9 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     say(f"  scene built in {scene.setup_time:.2f} s "
         f"({scene.decomp.n_subdomains} subdomains, {scene.decomp.n_primal_dofs} primal dofs)")
     run = run_case(scene, case, constraints, variant, rtol, drop_clamped_pairs)
-    fields = contact_fields(run)
-    summary = summarise(scene, run, fields, time.perf_counter() - t0)
+    u = run.dual.recover(run.lam)
+    fields = contact_fields(run, u)
+    summary = summarise(scene, run, u, time.perf_counter() - t0)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         for stale in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",

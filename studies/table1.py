@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         size_at = len(rows)
         for label, ex, case, constraints in EXAMPLES:
             run = run_case(scene, case, constraints, args.variant, args.rtol, monitor=False)
-            s = summarise(scene, run, None, run.result.wall_time)
+            s = summarise(scene, run, run.dual.recover(run.lam), run.result.wall_time)
             run.dual.destroy()
             records.append(dict(example=label, **s))
             ok &= s["converged"]

@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     # 1. calibrate p on case (a) (linear in p: frictionless, zero gap)
     probe = build_scene(args.level, args.config, DEFAULT_P, comm=comm)
     run = run_case(probe, "a", args.constraints, args.variant, args.rtol, monitor=False)
-    s = summarise(probe, run, None, run.result.wall_time)
+    s = summarise(probe, run, run.dual.recover(run.lam), run.result.wall_time)
     if not s["converged"]:
         say(f"[table2] calibration run (case a) did NOT converge: {s['reason']}")
         return 2
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     results, ok = {}, True
     for case in "abcd":
         run = run_case(scene, case, args.constraints, args.variant, args.rtol, monitor=False)
-        results[case] = summarise(scene, run, None, run.result.wall_time)
+        results[case] = summarise(scene, run, run.dual.recover(run.lam), run.result.wall_time)
         run.dual.destroy()
         ok &= results[case]["converged"]
         say(f"[table2] case {case}: {results[case]['reason']}, "
