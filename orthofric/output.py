@@ -345,18 +345,18 @@ def write_summary(
 
 
 def paper_dir() -> Path:
-    """Folder of the paper's data: $ORTHOFRIC_PAPER_DIR, else ``<repo root>/../shared/paper``.
+    """Folder of the paper's tables: $ORTHOFRIC_PAPER_DIR if set, else the copy shipped in
+    ``orthofric/data`` (table1.csv and table2.csv of ``../shared/paper``, verbatim).
 
     Raises:
-        FileNotFoundError: if the folder does not exist.
+        FileNotFoundError: if $ORTHOFRIC_PAPER_DIR names a folder that does not exist.
     """
     env = os.environ.get("ORTHOFRIC_PAPER_DIR")
-    folder = Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "paper"
+    folder = Path(env) if env else Path(__file__).resolve().parent / "data"
     if not folder.is_dir():
-        how = "ORTHOFRIC_PAPER_DIR" if env else "<repo root>/../shared/paper"
         raise FileNotFoundError(
-            f"paper data folder {folder} ({how}) not found; set ORTHOFRIC_PAPER_DIR to the "
-            "folder holding table1.csv and table2.csv"
+            f"paper data folder {folder} (ORTHOFRIC_PAPER_DIR) not found; set "
+            "ORTHOFRIC_PAPER_DIR to the folder holding table1.csv and table2.csv"
         )
     return folder
 

@@ -72,7 +72,7 @@ def main(argv: list[str]) -> int:
     config = get_configuration(args.config)
     try:
         paper = output.paper_table1()
-    except FileNotFoundError as err:  # a clone without ../shared/paper: print ours only
+    except FileNotFoundError as err:  # ORTHOFRIC_PAPER_DIR names a missing folder: ours only
         log.warning("%s", err)
         paper = {}
     quantities = [("subdomains", "subdomains"), ("primal dofs", "primal_variables"),

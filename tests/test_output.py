@@ -5,6 +5,7 @@ from mpi4py import MPI
 import gc
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -382,3 +383,13 @@ def test_no_xvfb_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(pictures, "_vtk_needs_x", lambda: True)
     with pytest.raises(RuntimeError, match="Xvfb"), pictures.offscreen_display():
         pass
+
+
+def test_shipped_paper_tables_match_the_paper_folder(monkeypatch):
+    """orthofric/data holds verbatim copies of ../shared/paper/table*.csv (when that exists)."""
+    monkeypatch.delenv("ORTHOFRIC_PAPER_DIR", raising=False)
+    shared = Path(output.__file__).resolve().parents[2] / "shared" / "paper"
+    if not shared.is_dir():
+        pytest.skip("no ../shared/paper beside this checkout")
+    for name in ("table1.csv", "table2.csv"):
+        assert (output.paper_dir() / name).read_bytes() == (shared / name).read_bytes()
