@@ -85,8 +85,14 @@ class SubdomainSolvers:
                 self._factorised[g] = self._factorise(g)
             self.groups[g] = _GroupOperators(*self._factorised[g],
                                              self.local[decomp.group_of[self.local] == g])
+        self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
+        t0 = time.perf_counter()
+        self._load_cache: dict[tuple[int, bytes], np.ndarray] = {}
         self.load = {int(s): self._subdomain_load(int(s)) for s in self.local}
-        self.kplus_load = {s: self.group_of(s).kplus.solve(f) for s, f in self.load.items()}
+        self.timings["load"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        self.kplus_load = self.apply_kplus(self.load)
+        self.timings["kplus_load"] = time.perf_counter() - t0
         e_local = np.concatenate([self.group_of(s).kernel.T @ self.load[s] for s in self.local]
                                  + [np.zeros(0)])
         self.e = np.concatenate(comm.allgather(e_local))
@@ -94,11 +100,31 @@ class SubdomainSolvers:
                  len(self.local), len(self.groups), time.perf_counter() - start)
 
     def _factorise(self, g: int) -> tuple[GeneralisedInverse, np.ndarray, np.ndarray, np.ndarray]:
-        """K⁺, R, the surface dofs and S = (K⁺)_{ΓΓ} of group g (the expensive part)."""
+        """K⁺, R, the surface dofs and S = (K⁺)_{ΓΓ} of group g (the expensive part).
+
+        One factorisation of K + ρEEᵀ with the surface dofs ordered last gives S from its
+        trailing block, and serves K⁺f (d) and primal recovery: one consistent K⁺.
+        """
         grp = self.decomp.groups[g]
         k = assemble_stiffness(self.decomp.mesh.cell_type, grp.points, grp.cells, self.config)
-        kplus = GeneralisedInverse(k, grp.kernel)
-        return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(grp.surface_dofs)
+        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
+        return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block()
+
+    def apply_kplus(self, vectors: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
+        """K⁺_s v_s for local subdomains s (dict s -> v_s); one multi-column solve per group,
+        zero vectors skipped."""
+        out: dict[int, np.ndarray] = {}
+        by_group: dict[int, list[int]] = {}
+        for s, v in vectors.items():
+            if not np.any(v):
+                out[s] = np.zeros_like(v, dtype=float)
+            else:
+                by_group.setdefault(int(self.decomp.group_of[s]), []).append(s)
+        for g, members in by_group.items():
+            x = self.groups[g].kplus.solve(np.stack([vectors[s] for s in members], axis=1))
+            for j, s in enumerate(members):
+                out[s] = x[:, j].copy()
+        return out
 
     def group_of(self, s: int) -> _GroupOperators:
         """The operators of the group of local subdomain s."""
@@ -112,10 +138,17 @@ class SubdomainSolvers:
         loaded = [decomp.mesh.face_nodes(t.body, t.face) for t in self.config.tractions
                   if t.body == body]
         mesh_nodes = decomp.numbering.mesh_node[nodes]
-        if not loaded or not np.isin(mesh_nodes, np.concatenate(loaded)).any():
+        on_loaded = np.isin(mesh_nodes, np.concatenate(loaded)) if loaded else None
+        if on_loaded is None or not on_loaded.any():
             return np.zeros(3 * len(nodes))
-        return assemble_load(decomp.mesh.cell_type, decomp.mesh.points[mesh_nodes], grp.cells,
-                             self.config, bodies=[body])
+        # translates of a group with the same loaded nodes get the same load (the tractions
+        # are constant vectors): assemble once per (group, body, loaded-node pattern)
+        key = (int(decomp.group_of[s]), body, np.packbits(on_loaded).tobytes())
+        if key not in self._load_cache:
+            self._load_cache[key] = assemble_load(decomp.mesh.cell_type,
+                                                  decomp.mesh.points[mesh_nodes], grp.cells,
+                                                  self.config, bodies=[body])
+        return self._load_cache[key].copy()
 
 
 def _lambda_ranges(tearing: Tearing, size: int) -> np.ndarray:
@@ -307,11 +340,15 @@ class DualProblem:
         acc = np.zeros((n_nodes, 3))
         hits = np.zeros(n_nodes)
         c0 = self.col_range[0]
+        rhs = {}
         for s in self.solvers.local:
             op = self.solvers.group_of(s)
-            rhs = self.solvers.load[s].copy()
-            rhs[op.surface_dofs] -= btl[offsets[s] - c0: offsets[s + 1] - c0]
-            u_s = op.kplus.solve(rhs) + op.kernel @ alpha[6 * s: 6 * s + 6]
+            rhs[s] = self.solvers.load[s].copy()
+            rhs[s][op.surface_dofs] -= btl[offsets[s] - c0: offsets[s + 1] - c0]
+        sol = self.solvers.apply_kplus(rhs)
+        for s in self.solvers.local:
+            op = self.solvers.group_of(s)
+            u_s = sol[s] + op.kernel @ alpha[6 * s: 6 * s + 6]
             nodes = decomp.local_nodes[s]
             acc[nodes] += u_s.reshape(-1, 3)
             hits[nodes] += 1.0

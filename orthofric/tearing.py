@@ -275,34 +275,165 @@ def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> T
                    n_dir, pairs, width, t1[pairs], t2[pairs], int(offsets[-1]), counts)
 
 
+DENSE_MAX_DOFS = 6000
+"""Subdomains up to this many dofs are factorised densely (LAPACK Cholesky, BLAS-3): for the
+3,993-dof cube that is ~1 s where a sparse multi-right-hand-side solve took tens of seconds.
+Larger ones use a sparse Cholesky of the interior block (MUMPS via PETSc) and a dense Schur
+complement on the surface."""
+
+
 class GeneralisedInverse:
     """K⁺ = (K + ρ E Eᵀ)⁻¹ for a floating subdomain, E = six unit columns ("fixing dofs").
 
-    Why this one: it is sparse (one LU of a matrix with K's pattern), SPD, and an exact
-    generalised inverse. With the six dofs chosen so that EᵀR is non-singular (pivoted QR of
-    Rᵀ picks the best conditioned ones), A = K + ρEEᵀ is SPD and A R = ρ E EᵀR, hence
-    Eᵀ A⁻¹ E = I/ρ and K A⁻¹ K = A - 2ρEEᵀ + ρ² E (EᵀA⁻¹E) Eᵀ = K. ρ is the mean diagonal
-    of K so that A is as well scaled as K.
+    Why this one: it is SPD and an exact generalised inverse. With the six dofs chosen so that
+    EᵀR is non-singular (pivoted QR of Rᵀ picks the best conditioned ones), A = K + ρEEᵀ is
+    SPD and A R = ρ E EᵀR, hence Eᵀ A⁻¹ E = I/ρ and K A⁻¹ K = A - 2ρEEᵀ + ρ² E (EᵀA⁻¹E) Eᵀ = K.
+    ρ is the mean diagonal of K so that A is as well scaled as K.
+
+    One factorisation of A serves everything (the S block, K⁺f for d, and primal recovery), with
+    the ``surface`` dofs ordered last, A = [[A_II, A_IΓ], [A_ΓI, A_ΓΓ]]:
+
+    - dense (n ≤ ``DENSE_MAX_DOFS``): A = L Lᵀ (LAPACK); the trailing block L_ΓΓ of L gives
+      S = (A⁻¹)_ΓΓ = (L_ΓΓ L_ΓΓᵀ)⁻¹ (``dpotri``), and K⁺ b = L⁻ᵀ L⁻¹ b;
+    - sparse: a Cholesky of A_II (MUMPS), the Schur complement C = A_ΓΓ - A_ΓI A_II⁻¹ A_IΓ
+      (dense, by multi-right-hand-side solves) and its Cholesky; S = C⁻¹, and K⁺ b by block
+      elimination with the same two factors.
+
+    Args:
+        stiffness: K (n x n, sparse, symmetric positive semidefinite).
+        kernel: orthonormal basis R (n x k, k ≥ 1) of the kernel of K.
+        surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``);
+            S rows are in this order.
+        method: "dense", "sparse" or "auto" (dense up to ``DENSE_MAX_DOFS`` dofs).
     """
 
-    def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray) -> None:
+    def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray,
+                 surface: np.ndarray | None = None, method: str = "auto") -> None:
         if kernel.shape[1] == 0:
             raise ValueError("kernel: a floating subdomain needs its rigid-body modes")
+        if method not in ("auto", "dense", "sparse"):
+            raise ValueError(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")
         _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
         self.fixing_dofs = np.sort(piv[: kernel.shape[1]])
         rho = float(stiffness.diagonal().mean())
         n = stiffness.shape[0]
-        reg = sp.csc_matrix((np.full(len(self.fixing_dofs), rho),
+        self.n = n
+        reg = sp.csr_matrix((np.full(len(self.fixing_dofs), rho),
                              (self.fixing_dofs, self.fixing_dofs)), shape=(n, n))
-        self._lu = scipy.sparse.linalg.splu(sp.csc_matrix(stiffness) + reg)
+        a = sp.csr_matrix(stiffness) + reg
+        self.surface = (np.zeros(0, dtype=np.int64) if surface is None
+                        else np.asarray(surface, dtype=np.int64))
+        is_surface = np.zeros(n, dtype=bool)
+        is_surface[self.surface] = True
+        if is_surface.sum() != len(self.surface):
+            raise ValueError("surface: dofs must be distinct")
+        self._interior = np.flatnonzero(~is_surface)
+        self._perm = np.concatenate([self._interior, self.surface])
+        self.method = ("dense" if n <= DENSE_MAX_DOFS else "sparse") if method == "auto" \
+            else method
+        m = len(self.surface)
+        if self.method == "dense":
+            ap = a[self._perm][:, self._perm].toarray()
+            self._chol, info = scipy.linalg.lapack.dpotrf(ap, lower=1, overwrite_a=1, clean=1)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"K + ρEEᵀ not positive definite (dpotrf {info})")
+            if m:
+                s, info = scipy.linalg.lapack.dpotri(self._chol[n - m:, n - m:], lower=1)
+                self._schur_inv = s
+        else:
+            ii = a[self._interior][:, self._interior].tocsr()
+            self._a_gi = a[self.surface][:, self._interior].tocsr()
+            self._interior_factor = _SparseCholesky(ii)
+            if m:
+                c = a[self.surface][:, self.surface].toarray()
+                chunk = max(1, min(m, 2**27 // max(1, 8 * len(self._interior))))
+                for j in range(0, m, chunk):  # C -= A_ΓI A_II⁻¹ A_IΓ, a block of columns at a time
+                    x = self._interior_factor.solve(self._a_gi[j:j + chunk].T.toarray())
+                    c[:, j:j + chunk] -= self._a_gi @ x
+                c = 0.5 * (c + c.T)
+                self._schur_chol = scipy.linalg.cho_factor(c, lower=True)
+                self._schur_inv = scipy.linalg.cho_solve(self._schur_chol, np.eye(m))
+        if m:
+            s = np.tril(self._schur_inv)
+            self._schur_inv = s + np.tril(s, -1).T  # full symmetric (dpotri fills one triangle)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """K⁺ rhs for a vector (n,) or a block of columns (n, k)."""
-        return self._lu.solve(np.asarray(rhs, dtype=float))
+        b = np.asarray(rhs, dtype=float)
+        bp = b[self._perm]
+        if self.method == "dense":
+            xp, info = scipy.linalg.lapack.dpotrs(self._chol, bp, lower=1)
+        else:
+            n_i = len(self._interior)
+            y = self._interior_factor.solve(bp[:n_i])
+            if len(self.surface):
+                xg = scipy.linalg.cho_solve(self._schur_chol, bp[n_i:] - self._a_gi @ y)
+                y = self._interior_factor.solve(bp[:n_i] - self._a_gi.T @ xg)
+                xp = np.concatenate([y, xg])
+            else:
+                xp = y
+        out = np.empty_like(b)
+        out[self._perm] = xp
+        return out
 
-    def surface_block(self, dofs: np.ndarray) -> np.ndarray:
-        """The dense block S = (K⁺)[dofs, dofs] (symmetrised)."""
-        rhs = np.zeros((self._lu.shape[0], len(dofs)))
+    def surface_block(self, dofs: np.ndarray | None = None) -> np.ndarray:
+        """The dense block S = (K⁺)[dofs, dofs], symmetric; from the factorisation when ``dofs``
+        is the construction's ``surface`` (the default), else by solves with unit columns."""
+        if dofs is None or np.array_equal(np.asarray(dofs), self.surface):
+            if len(self.surface) == 0:
+                return np.zeros((0, 0))
+            return self._schur_inv
+        rhs = np.zeros((self.n, len(dofs)))
         rhs[dofs, np.arange(len(dofs))] = 1.0
         s = self.solve(rhs)[dofs]
         return 0.5 * (s + s.T)
+
+
+class _SparseCholesky:
+    """A sparse SPD factorisation (PETSc Cholesky by MUMPS, serial) with multi-column solves."""
+
+    def __init__(self, a: sp.csr_matrix) -> None:
+        from petsc4py import PETSc
+
+        self._PETSc = PETSc
+        self.n = a.shape[0]
+        self._mat = PETSc.Mat().createAIJ(size=a.shape, csr=(
+            a.indptr.astype(PETSc.IntType), a.indices.astype(PETSc.IntType), a.data),
+            comm=PETSc.COMM_SELF)
+        self._mat.setOption(PETSc.Mat.Option.SPD, True)
+        self._pc = PETSc.PC().create(PETSc.COMM_SELF)
+        self._pc.setOperators(self._mat)
+        self._pc.setType("cholesky")
+        self._pc.setFactorSolverType("mumps")
+        self._pc.setUp()
+        self._factor = self._pc.getFactorMatrix()
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """A⁻¹ rhs for a vector or a block of columns."""
+        PETSc = self._PETSc
+        b = np.asarray(rhs, dtype=float)
+        if b.ndim == 1:
+            x = np.empty_like(b)
+            bv = PETSc.Vec().createWithArray(np.ascontiguousarray(b), comm=PETSc.COMM_SELF)
+            xv = PETSc.Vec().createWithArray(x, comm=PETSc.COMM_SELF)
+            self._factor.solve(bv, xv)
+            bv.destroy()
+            xv.destroy()
+            return x
+        if b.shape[1] == 0:
+            return np.zeros_like(b)
+        bf = np.asfortranarray(b)
+        xf = np.zeros_like(bf, order="F")
+        bm = PETSc.Mat().createDense(bf.shape, array=bf, comm=PETSc.COMM_SELF)
+        xm = PETSc.Mat().createDense(xf.shape, array=xf, comm=PETSc.COMM_SELF)
+        self._factor.matSolve(bm, xm)
+        out = xm.getDenseArray().copy()
+        bm.destroy()
+        xm.destroy()
+        return out
+
+    def __del__(self) -> None:
+        for name in ("_pc", "_mat"):
+            obj = getattr(self, name, None)
+            if obj is not None:
+                obj.destroy()
