@@ -80,11 +80,15 @@ class SubdomainSolvers:
         self.local = np.arange(self.ranges[comm.rank], self.ranges[comm.rank + 1])
         self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
-        for g in map(int, np.unique(decomp.group_of[self.local])):
-            if g not in self._factorised:
-                self._factorised[g] = self._factorise(g)
-            self.groups[g] = _GroupOperators(*self._factorised[g],
-                                             self.local[decomp.group_of[self.local] == g])
+        BLAS_THREADS.set(BLAS_THREADS.dense)
+        try:
+            for g in map(int, np.unique(decomp.group_of[self.local])):
+                if g not in self._factorised:
+                    self._factorised[g] = self._factorise(g)
+                self.groups[g] = _GroupOperators(*self._factorised[g],
+                                                 self.local[decomp.group_of[self.local] == g])
+        finally:
+            BLAS_THREADS.set(1)  # see _BlasThreads: one thread outside the dense kernels
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
         t0 = time.perf_counter()
         self._load_cache: dict[tuple[int, bytes], np.ndarray] = {}
@@ -176,22 +180,100 @@ def _aij(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, row_range: tuple[
     return mat
 
 
+class _BlasThreads:
+    """OpenBLAS thread count: all cores for the dense F product and the factorisation, one
+    thread elsewhere (level-1 BLAS on vectors of 1e5 entries gains nothing from threads and
+    loses badly when the cores are shared). ``ORTHOFRIC_BLAS_THREADS`` overrides the dense
+    count; under MPI the cores are split between the ranks. No-op without OpenBLAS."""
+
+    def __init__(self) -> None:
+        import ctypes
+        import ctypes.util
+        import os
+
+        self._set = None
+        for name in ("openblas", "openblasp-r0.3.29", "blas"):
+            try:
+                lib = ctypes.CDLL(ctypes.util.find_library(name) or f"lib{name}.so")
+                self._set = lib.openblas_set_num_threads
+                break
+            except (OSError, AttributeError, TypeError):
+                continue
+        if self._set is None:  # the library numpy/scipy already loaded (Debian openblas-pthread)
+            try:
+                with open("/proc/self/maps") as fh:
+                    paths = {ln.split()[-1] for ln in fh if "openblas" in ln and ".so" in ln}
+                for p in sorted(paths):
+                    self._set = ctypes.CDLL(p).openblas_set_num_threads
+                    break
+            except (OSError, AttributeError):
+                self._set = None
+        env = os.environ.get("ORTHOFRIC_BLAS_THREADS")
+        n_local = max(1, MPI.COMM_WORLD.Split_type(MPI.COMM_TYPE_SHARED).size)
+        self.dense = int(env) if env else max(1, (os.cpu_count() or 1) // n_local)
+
+    def set(self, n: int) -> None:
+        if self._set is not None:
+            self._set(int(n))
+
+
+BLAS_THREADS = _BlasThreads()
+
+
 class _FShell:
-    """Python context of the shell matrix F: λ -> B S Bᵀ λ."""
+    """Python context of the shell matrix F: λ -> B S Bᵀ λ.
+
+    Per group of identical subdomains, the local members' Γ blocks are contiguous rows of
+    W = (Bᵀλ) viewed as (n_members, n_Γ), so S is applied as one GEMM Z = W S (S symmetric)
+    straight into the Γ array, no gather or scatter. ``time`` accumulates the wall time of
+    each part (Bᵀ, dense, B) for the benchmarks.
+    """
 
     def __init__(self, b: PETSc.Mat, blocks: list[tuple[np.ndarray, np.ndarray]]) -> None:
         self.b = b
-        self.blocks = blocks  # (S, idx (n_members, n_Γ) into the local Γ array)
         self.w, self.z = b.createVecRight(), b.createVecRight()
+        self.blocks = []  # (S (C order, symmetric), start, n_members, n_Γ) or idx for the rest
+        n_local = self.w.getLocalSize()
+        covered = np.zeros(n_local, dtype=bool)
+        for schur, idx in blocks:
+            schur = np.ascontiguousarray(schur)
+            n_members, n_gamma = idx.shape
+            start = int(idx[0, 0]) if n_members else 0
+            contiguous = n_members == 0 or np.array_equal(
+                idx, start + np.arange(n_members * n_gamma).reshape(n_members, n_gamma))
+            self.blocks.append((schur, start, n_members, n_gamma, None if contiguous else idx))
+            covered[idx.ravel()] = True
+        self.uncovered = np.flatnonzero(~covered)
         self.count = 0
+        self.time = {"Bt": 0.0, "dense": 0.0, "B": 0.0}
+        self.flops = sum(2.0 * m * n * n for _, _, m, n, _ in self.blocks)
 
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        t0 = time.perf_counter()
         self.b.multTranspose(x, self.w)
+        t1 = time.perf_counter()
         w = self.w.getArray(readonly=True)
         z = self.z.getArray()
-        for schur, idx in self.blocks:  # S symmetric, Fortran order: one BLAS-3 dsymm
-            z[idx] = scipy.linalg.blas.dsymm(1.0, schur, w[idx].T).T
+        BLAS_THREADS.set(BLAS_THREADS.dense)
+        try:
+            for schur, start, m, n, idx in self.blocks:
+                if m == 0:
+                    continue
+                if idx is None:
+                    np.matmul(w[start:start + m * n].reshape(m, n), schur,
+                              out=z[start:start + m * n].reshape(m, n))
+                else:
+                    z[idx] = w[idx] @ schur
+        finally:
+            BLAS_THREADS.set(1)
+        if len(self.uncovered):
+            z[self.uncovered] = 0.0
+        t2 = time.perf_counter()
         self.b.mult(self.z, y)
+        t3 = time.perf_counter()
+        self.time["Bt"] += t1 - t0
+        self.time["dense"] += t2 - t1
+        self.time["B"] += t3 - t2
         self.count += 1
 
     def multTranspose(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:  # noqa: N802
@@ -228,7 +310,7 @@ class DualProblem:
         for op in solvers.groups.values():
             n_gamma = len(op.surface_dofs)
             idx = (offsets[op.local_members] - col_range[0])[:, None] + np.arange(n_gamma)
-            blocks.append((np.asfortranarray(op.schur), idx))
+            blocks.append((op.schur, idx))
         self._shell = _FShell(self.B, blocks)
         self.F = PETSc.Mat().createPython(
             ((self.row_range[1] - self.row_range[0], t.n_rows),) * 2, self._shell, comm=comm)

@@ -17,6 +17,7 @@ import logging
 from collections.abc import Sequence
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 
 from orthofric.sets import BoundSet, CircleSet, ConvexSet, EllipseSet, ProductSet
@@ -70,18 +71,26 @@ class EqualityConstraints:
         """Gᵀ y for replicated y, local part."""
         return self.Gt_loc @ y
 
+    def solve_L(self, y: np.ndarray) -> np.ndarray:
+        """L⁻¹ y (triangular solve; process-local work)."""
+        return scipy.linalg.solve_triangular(self.L, y, lower=True, check_finite=False)
+
+    def solve_Lt(self, y: np.ndarray) -> np.ndarray:
+        """L⁻ᵀ y (triangular solve; process-local work)."""
+        return scipy.linalg.solve_triangular(self.L, y, lower=True, trans="T",
+                                             check_finite=False)
+
     def solve_GGt(self, y: np.ndarray) -> np.ndarray:
         """(G Gᵀ)⁻¹ y (replicated, process-local work)."""
-        z = np.linalg.solve(self.L, y)
-        return np.linalg.solve(self.L.T, z)
+        return self.solve_Lt(self.solve_L(y))
 
     def G_hat(self, x: np.ndarray) -> np.ndarray:
         """Ĝ x = L⁻¹ G x, replicated (collective)."""
-        return np.linalg.solve(self.L, self.G(x))
+        return self.solve_L(self.G(x))
 
     def G_hat_t(self, mu: np.ndarray) -> np.ndarray:
         """Ĝᵀ μ = Gᵀ L⁻ᵀ μ, local part."""
-        return self.Gt(np.linalg.solve(self.L.T, mu))
+        return self.Gt(self.solve_Lt(mu))
 
     def Q(self, x: np.ndarray) -> np.ndarray:
         """Q x = Gᵀ(G Gᵀ)⁻¹ G x, the projector onto range Gᵀ (collective)."""
@@ -105,7 +114,7 @@ class EqualityConstraints:
             except np.linalg.LinAlgError:
                 cond_ok = False
             if cond_ok:
-                y = np.linalg.solve(chol.T, np.linalg.solve(chol, self.e))
+                y = scipy.linalg.cho_solve((chol, True), self.e)
                 out = np.zeros(self.Gt_loc.shape[0])
                 out[np.flatnonzero(free)] = gf @ y
                 return out

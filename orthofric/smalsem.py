@@ -188,7 +188,7 @@ class SMALSEM:
             xa = x.getArray(readonly=True)
             gx = eq.G(xa)
             self.norm_eq = float(np.linalg.norm(gx))
-            ghat = float(np.linalg.norm(np.linalg.solve(eq.L, gx)))
+            ghat = float(np.linalg.norm(eq.solve_L(gx)))
             eq_ok = self.norm_eq * p.norm_A <= tol
             if norm_red <= tol and eq_ok:
                 return ConvergedReason.CONVERGED_RTOL
@@ -223,7 +223,7 @@ class SMALSEM:
         xa, ra = st.x.getArray(readonly=True), st.r.getArray(readonly=True)
         comm = self.qp.comm
         L = 0.5 * comm.allreduce(float(np.dot(xa, ra - self.b_mu.getArray(readonly=True))))
-        ghat = np.linalg.solve(eq.L, eq.G(xa))
+        ghat = eq.solve_L(eq.G(xa))
         if self.L_prev is not None and L < self.L_prev + 0.5 * p.rho * float(ghat @ ghat):
             self.M /= p.beta
         # μ ← μ + ρ Ĝx̃ ; b_μ and the gradient shift by ρ Q x̃ (no F application)
