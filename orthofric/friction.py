@@ -36,7 +36,7 @@ import numpy as np
 from orthofric.kprgp import ConvergedReason
 from orthofric.problem import FrictionCase
 from orthofric.qp import QPProblem
-from orthofric.sets import BoundSet, CircleSet, EllipseSet
+from orthofric.sets import ACTIVE_RTOL, BoundSet, CircleSet, EllipseSet
 from orthofric.solver import QPResult, QPSolver
 
 log = logging.getLogger(__name__)
@@ -157,11 +157,14 @@ class ContactQP:
     def _norm(self, a: np.ndarray) -> float:
         return float(np.sqrt(self.comm.allreduce(float(a @ a), op=MPI.SUM)))
 
-    def active_counts(self, lam: PETSc.Vec, rtol: float = 1e-8) -> tuple[int, int]:
+    def active_counts(self, lam: PETSc.Vec, rtol: float = 1e-8,
+                      cone_rtol: float = ACTIVE_RTOL) -> tuple[int, int]:
         """(active bounds, active cones) over all ranks, as in Table 1.
 
         A bound is active where λ_ν ≤ rtol max λ_ν; a cone where the pair lies on its
-        boundary (within the set's active tolerance), including degenerate cones (s = 0).
+        boundary within the relative distance ``cone_rtol`` (default: to round-off, as the
+        algorithm's active set), including degenerate cones (s = 0). The count is sensitive
+        to ``cone_rtol``: many pairs sit just inside their ellipse, at the solver tolerance.
         """
         ln = self.normal(lam)
         scale = self.comm.allreduce(float(np.max(np.abs(ln), initial=0.0)), op=MPI.MAX)
@@ -169,7 +172,7 @@ class ContactQP:
         nc = 0
         if self.cone is not None:
             mask = np.zeros(lam.getLocalSize(), dtype=bool)
-            self.cone.active(lam.getArray(readonly=True), mask)
+            self.cone.active(lam.getArray(readonly=True), mask, cone_rtol)
             nc = int(np.count_nonzero(mask[self.cone.idx1]))
         return self.comm.allreduce(nb, op=MPI.SUM), self.comm.allreduce(nc, op=MPI.SUM)
 

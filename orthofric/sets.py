@@ -54,8 +54,9 @@ class ConvexSet(ABC):
         """Project the local array x onto the set, in place."""
 
     @abstractmethod
-    def active(self, x: np.ndarray, mask: np.ndarray) -> None:
-        """Set mask[i] = True for every index i of an active block at feasible x."""
+    def active(self, x: np.ndarray, mask: np.ndarray, rtol: float = ACTIVE_RTOL) -> None:
+        """Set mask[i] = True for every index i of an active block at feasible x (within the
+        relative distance ``rtol`` of the boundary, where the set has a scale)."""
 
     @abstractmethod
     def feasible_step(self, x: np.ndarray, p: np.ndarray) -> float:
@@ -89,8 +90,8 @@ class BoundSet(ConvexSet):
     def project(self, x: np.ndarray) -> None:
         x[self.idx] = np.maximum(x[self.idx], self.lower)
 
-    def active(self, x: np.ndarray, mask: np.ndarray) -> None:
-        mask[self.idx] = x[self.idx] <= self.lower
+    def active(self, x: np.ndarray, mask: np.ndarray, rtol: float = ACTIVE_RTOL) -> None:
+        mask[self.idx] = x[self.idx] <= self.lower  # no scale of its own: exact
 
     def feasible_step(self, x: np.ndarray, p: np.ndarray) -> float:
         pi = p[self.idx]
@@ -176,8 +177,8 @@ class EllipseSet(ConvexSet):
     def project(self, x: np.ndarray) -> None:
         x[self.idx1], x[self.idx2] = self._project_pairs(x[self.idx1], x[self.idx2])
 
-    def active(self, x: np.ndarray, mask: np.ndarray) -> None:
-        act = (self.g == 0) | (self._radius2(x) >= (1.0 - ACTIVE_RTOL) ** 2)
+    def active(self, x: np.ndarray, mask: np.ndarray, rtol: float = ACTIVE_RTOL) -> None:
+        act = (self.g == 0) | (self._radius2(x) >= (1.0 - rtol) ** 2)
         mask[self.idx1] = act
         mask[self.idx2] = act
 

@@ -6,9 +6,12 @@ factorisations); ``run_case`` builds the dual of one friction case on it and sol
 them. ``run_two_beams`` chains the three for ``studies/two_beams.py``.
 
 Units: SI inside (m, Pa, N); the summary reports displacements in mm, as Table 2 does.
-Contact stresses are nodal multipliers divided by the cubature weights, σ ≈ λ_r / ω_r (Pa):
-``normal_stress`` is the contact pressure -σ_ν ≥ 0, ``tangential_stress`` the vector
-(λ_t1 t1 + λ_t2 t2)/ω acting on Ω¹.
+Contact stresses are nodal multipliers divided by the cubature weights, σ ≈ λ_r / ω_r (Pa),
+both with the sign of the multipliers (B's contact rows are (u¹ - u²)·(ν, t1, t2), so the
+traction on Ω¹ is -(λ_ν ν + λ_t1 t1 + λ_t2 t2)/ω): ``normal_stress`` is the contact pressure
+-σ_ν ≥ 0, ``tangential_stress`` the vector (λ_t1 t1 + λ_t2 t2)/ω = -σ_t(Ω¹), i.e. the
+tangential traction acting on Ω². At a slipping node F⁻¹λ_t = λ_ν F u_t / ‖F u_t‖ (Remark
+3.2), so the friction on Ω¹ opposes F u_t.
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ log = logging.getLogger(__name__)
 
 MM = 1.0e3
 """Metres to millimetres."""
+NEAR_ACTIVE_RTOL = 1e-4
+"""Relative distance to the ellipse within which ``cone_near_active`` counts a pair as on it
+(the paper's tolerance; ``cone_active`` counts pairs on it to round-off)."""
 
 
 @dataclass
@@ -142,6 +148,7 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
     (replicated). Collective: the active counts reduce over the ranks."""
     dual, res, comm = run.dual, run.result, run.dual.comm
     nb, nc = run.contact.active_counts(run.lam)
+    nc_near = run.contact.active_counts(run.lam, cone_rtol=NEAR_ACTIVE_RTOL)[1]
     m = len(dual.tearing.pairs)
     counts = dual.counts
     last = res.last
@@ -156,6 +163,7 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         bound_constraints=m, bound_active=nb,
         cone_constraints=0 if run.contact.cone is None else m,
         cone_active=nc if run.contact.cone is not None else 0,
+        cone_near_active=nc_near if run.contact.cone is not None else 0,
         fixed_point_steps=res.steps, outer_iterations=res.outer_iterations,
         kprgp_iterations=res.iterations, hessian_multiplications=res.hessian_multiplications,
         hessian_multiplications_setup=res.hessian_multiplications_setup,
@@ -219,17 +227,32 @@ def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True) 
 def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
                   config: str = "A", load_p: float | None = None, variant: str = "exact",
                   rtol: float = 1e-4, drop_clamped_pairs: bool = False, pictures: bool = True,
-                  out: str | Path = "output/two_beams", comm: MPI.Comm = MPI.COMM_WORLD) -> dict:
+                  out: str | Path = "output/two_beams", comm: MPI.Comm = MPI.COMM_WORLD,
+                  scene: Scene | None = None) -> dict:
     """One run of the two-beam study; writes ``out/summary.json`` and, if converged, XDMF and
-    pictures. Returns the summary (collective)."""
+    pictures (stale ones from an earlier run in ``out`` are removed first). Returns the
+    summary (collective).
+
+    ``scene``: a scene built before (``build_scene``) to run on instead of building one; its
+    level, configuration, load and communicator are used and ``level``, ``config``, ``load_p``
+    and ``comm`` must then be left at their defaults or agree with it.
+    """
     from orthofric.output import write_summary
 
     t0 = time.perf_counter()
     out = Path(out)
+    if scene is not None:
+        comm = scene.solvers.comm
+        name = config if isinstance(config, str) else config.name
+        if (scene.level, scene.config.name) != (level, name) or load_p is not None:
+            raise ValueError(f"scene: built for level {scene.level}, config "
+                             f"{scene.config.name!r}; got level {level}, config {name!r}, "
+                             f"load_p {load_p!r} (leave them at the scene's values)")
     say = (lambda msg: PETSc.Sys.Print(msg, comm=comm))
     say(f"two_beams: level {level}, case {case}, constraints {constraints}, config {config}, "
         f"variant {variant}, {comm.size} rank(s)")
-    scene = build_scene(level, config, load_p, comm)
+    if scene is None:
+        scene = build_scene(level, config, load_p, comm)
     say(f"  scene built in {scene.setup_time:.2f} s "
         f"({scene.decomp.n_subdomains} subdomains, {scene.decomp.n_primal_dofs} primal dofs)")
     run = run_case(scene, case, constraints, variant, rtol, drop_clamped_pairs)

@@ -91,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append((f"k={level}", label, "cone constraints (active)",
                              f"{s['cone_constraints']} ({s['cone_active']})",
                              f"{ref('cone_constraints')} ({ref('cone_active')})"))
+                rows.append((f"k={level}", label, "  cones on the ellipse within 1e-4",
+                             s["cone_near_active"], ""))
             rows.append((f"k={level}", label, "outer iterations", s["outer_iterations"],
                          ref("outer_iterations")))
             rows.append((f"k={level}", label, "Hessian multiplications" + tag,
