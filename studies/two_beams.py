@@ -10,21 +10,74 @@ start with ``-qps_`` (or any other single-dash PETSc option) go to the PETSc opt
 e.g. ``-qps_monitor`` or ``-qps_rtol 1e-6``.
 
 Exit code 0 when the run converged, 2 when it did not (its summary then says why, with
-``converged: false``, and no pictures or XDMF are written).
+``converged: false``, and no pictures or XDMF are written, stale ones are removed), 1 when an
+input is refused (one line on stderr naming the parameter; ``--debug`` shows the traceback).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from typing import NoReturn
 
 from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, DEFAULT_P, FRICTION_CASES
 
 
+EXIT_NOT_CONVERGED = 2
+"""Exit code of a run that did not converge (its summary says why)."""
+EXIT_BAD_INPUT = 1
+"""Exit code of a refused parameter (one line on stderr naming it, no traceback)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Refuses bad input with one line naming the parameter and exit code 1 (2 is reserved
+    for a run that did not converge)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _petsc_option(text: str) -> bool:
+    """A single-dash option that is not a (negative) number: a PETSc option name."""
+    return text.startswith("-") and not text.startswith("--") and not _is_number(text)
+
+
+def split_petsc(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split argv into our options and the PETSc ones (``-name [value]``).
+
+    A token that parses as a number is a value, never an option name, so ``--load -1`` and
+    ``-qps_atol -1`` keep their values.
+    """
+    petsc: list[str] = []
+    rest: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if _petsc_option(a):
+            petsc.append(a)
+            if i + 1 < len(argv) and not argv[i + 1].startswith("--") and not _petsc_option(
+                    argv[i + 1]):
+                petsc.append(argv[i + 1])
+                i += 1
+        else:
+            rest.append(a)
+        i += 1
+    return rest, petsc
+
+
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
-    """Split our options from the PETSc ones (single dash) and parse ours."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    """Split our options from the PETSc ones (single dash), parse and check ours."""
+    parser = _Parser(prog="two_beams.py", description=__doc__.split("\n\n")[0],
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--level", type=int, default=1, choices=(1, 2, 3, 4),
                         help="decomposition level k: 2k x k x k cubes per body (default 1)")
     parser.add_argument("--case", default="d", choices=sorted(FRICTION_CASES),
@@ -36,36 +89,30 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     parser.add_argument("--config", default=DEFAULT_CONFIGURATION, choices=sorted(CONFIGURATIONS),
                         help=f"clamping and load configuration (default {DEFAULT_CONFIGURATION})")
     parser.add_argument("--load", type=float, default=DEFAULT_P, metavar="P",
-                        help=f"traction magnitude p in Pa on the loaded face (default {DEFAULT_P:g})")
+                        help="traction magnitude p > 0 in Pa on the loaded face "
+                             f"(default {DEFAULT_P:g})")
     parser.add_argument("--variant", default="exact", choices=("exact", "inexact"),
                         help="Coulomb fixed point: each Tresca problem solved to tolerance "
                              "(exact) or one SMALSE-M outer iteration per step (inexact, the "
                              "paper's one loop) (default exact)")
     parser.add_argument("--rtol", type=float, default=1e-4,
-                        help="final relative stopping tolerance (default 1e-4, as in the paper)")
+                        help="final relative stopping tolerance in (0, 1) (default 1e-4, as "
+                             "in the paper)")
     parser.add_argument("--drop-clamped-pairs", action="store_true",
                         help="drop contact pairs whose two nodes are both clamped (Table 1 "
                              "keeps them)")
     parser.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
     parser.add_argument("--out", default="output/two_beams", help="output folder")
-    ours = [a for a in argv if not (a.startswith("-") and not a.startswith("--"))]
-    # PETSc options and their values: everything from the first single-dash option on that is
-    # not one of ours.
-    petsc: list[str] = []
-    rest: list[str] = []
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if a.startswith("-") and not a.startswith("--"):
-            petsc.append(a)
-            if i + 1 < len(argv) and not argv[i + 1].startswith("-"):
-                petsc.append(argv[i + 1])
-                i += 1
-        else:
-            rest.append(a)
-        i += 1
-    del ours
-    return parser.parse_args(rest), petsc
+    parser.add_argument("--debug", action="store_true",
+                        help="show the Python traceback of a refused input")
+    rest, petsc = split_petsc(argv)
+    args = parser.parse_args(rest)
+    if not (math.isfinite(args.load) and args.load > 0):
+        parser.error(f"argument --load: expected a positive finite traction in Pa, "
+                     f"got {args.load!r}")
+    if not (math.isfinite(args.rtol) and 0 < args.rtol < 1):
+        parser.error(f"argument --rtol: expected a tolerance in (0, 1), got {args.rtol!r}")
+    return args, petsc
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,19 +122,28 @@ def main(argv: list[str] | None = None) -> int:
     petsc4py.init([sys.argv[0], *petsc_args])
     from orthofric.study import run_two_beams
 
-    summary = run_two_beams(
-        level=args.level,
-        case=args.case,
-        constraints=args.constraints,
-        config=args.config,
-        load_p=args.load,
-        variant=args.variant,
-        rtol=args.rtol,
-        drop_clamped_pairs=args.drop_clamped_pairs,
-        pictures=not args.no_pictures,
-        out=args.out,
-    )
-    return 0 if summary["converged"] else 2
+    try:
+        summary = run_two_beams(
+            level=args.level,
+            case=args.case,
+            constraints=args.constraints,
+            config=args.config,
+            load_p=args.load,
+            variant=args.variant,
+            rtol=args.rtol,
+            drop_clamped_pairs=args.drop_clamped_pairs,
+            pictures=not args.no_pictures,
+            out=args.out,
+        )
+    except ValueError as exc:  # refused input found later, e.g. a -qps_* option out of range
+        if args.debug:
+            raise
+        from mpi4py import MPI
+
+        if MPI.COMM_WORLD.rank == 0:
+            print(f"two_beams.py: error: {exc} (--debug shows the traceback)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return 0 if summary["converged"] else EXIT_NOT_CONVERGED
 
 
 if __name__ == "__main__":

@@ -1,0 +1,122 @@
+"""Shared helpers of test_friction.py and test_study.py (issue 5): solve a friction case on a
+two-beam scene and collect everything the checks need, replicated on every rank, and an
+independent primal Clarabel reference of the same discrete Coulomb problem.
+
+All arrays returned here are replicated on every rank (contact-pair numbering of
+``decomp.contact``), so assertions on them agree across ranks under MPI.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from orthofric.dual import DualProblem
+from orthofric.friction import ContactQP, FrictionResult
+from orthofric.problem import FrictionCase
+from orthofric.study import CaseRun, Scene, summarise
+from orthofric.tearing import ContactScene
+
+COMM = MPI.COMM_WORLD
+
+
+@dataclass
+class Solved:
+    """A solved case, every array replicated on all ranks (contact-pair numbering)."""
+
+    case: FrictionCase
+    result: FrictionResult
+    summary: dict
+    u: np.ndarray  # (n_primal_nodes, 3), two-body numbering
+    lam_n: np.ndarray  # (m,)
+    lam_t: np.ndarray  # (m, 2) in (t1, t2)
+    un: np.ndarray  # (m,) (u¹ - u²)·ν
+    ut: np.ndarray  # (m, 2) (u¹ - u²)·t1, ·t2
+    weights: np.ndarray  # (m,) cubature weights ω_r
+    points: np.ndarray  # (m, 3)
+
+
+def allgather_pairs(comm: MPI.Comm, pairs: np.ndarray, values: np.ndarray, m: int) -> np.ndarray:
+    """Scatter the rank-local per-pair values into a replicated (m, ...) array."""
+    parts = comm.allgather((np.asarray(pairs), np.asarray(values)))
+    out = np.zeros((m,) + np.asarray(values).shape[1:])
+    for p, v in parts:
+        out[p] = v
+    return out
+
+
+def collect(scene: Scene, run: CaseRun) -> Solved:
+    """Recover u and gather the contact data of a solved run (collective)."""
+    dual, cqp, comm = run.dual, run.contact, run.dual.comm
+    u = dual.recover(run.lam)
+    summary = comm.bcast(summarise(scene, run, u, 0.0), root=0)
+    interface = scene.decomp.contact
+    m = interface.size
+    un, ut1, ut2 = dual.contact_jumps(u)
+    return Solved(run.case, run.result, summary, u,
+                  allgather_pairs(comm, dual.contact_pairs, cqp.normal(run.lam), m),
+                  allgather_pairs(comm, dual.contact_pairs, cqp.tangential(run.lam), m),
+                  np.asarray(un), np.stack([ut1, ut2], axis=1), interface.weights,
+                  interface.points)
+
+
+def solve_case(scene: Scene, case: FrictionCase, constraints: str = "ellipse",
+               variant: str = "exact", rtol: float = 1e-4, qp_rtol: float | None = None,
+               monitor: bool = False) -> Solved:
+    """Coulomb friction (or frictionless) on a scene with explicit tolerances (collective).
+
+    ``rtol`` is the fixed-point tolerance, ``qp_rtol`` SMALSE-M's KKT tolerance (default as
+    in ``study.run_case``: 0.1 rtol for the exact variant, rtol otherwise).
+    """
+    dual = DualProblem(scene.solvers, ContactScene.from_friction_case(case))
+    if qp_rtol is None:
+        qp_rtol = 0.1 * rtol if (variant == "exact" and not case.frictionless) else rtol
+    cqp = ContactQP(dual, case, constraints, qp_rtol=qp_rtol)
+    lam = dual.create_vec()
+    result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor)
+    out = collect(scene, CaseRun(case, cqp.kind, dual, cqp, lam, result))
+    lam.destroy()
+    dual.destroy()
+    return out
+
+
+@dataclass
+class Reference:
+    """Primal Clarabel solution, replicated on every rank."""
+
+    u: np.ndarray  # (n_primal_nodes, 3)
+    lam_n: np.ndarray
+    lam_t: np.ndarray
+    steps: int
+
+
+def clarabel_coulomb(scene: Scene, case: FrictionCase, rtol: float = 1e-8,
+                     comm: MPI.Comm = COMM) -> Reference:
+    """Coulomb by successive approximations, every Tresca step by Clarabel on the untorn
+    dolfinx-assembled K (rank 0, then broadcast). Shares no code with TFETI/KPRGP/SMALSE-M."""
+    from orthofric.elasticity import assemble_primal
+    from orthofric.reference import solve_coulomb_clarabel, solve_tresca_clarabel
+
+    ref = None
+    if comm.rank == 0:
+        primal = assemble_primal(scene.decomp.mesh, scene.config, np.array(case.t1),
+                                 np.array(case.t2))
+        fr = primal.free_dofs
+        K, f = primal.K[fr][:, fr], primal.f[fr]
+        N, T1, T2 = primal.N[:, fr], primal.T1[:, fr], primal.T2[:, fr]
+        if case.frictionless:
+            sol = solve_tresca_clarabel(K, f, N, tol=1e-11)
+        else:
+            sol = solve_coulomb_clarabel(K, f, N, T1, T2, case.f1, case.f2, rtol=rtol)
+        u = np.zeros(len(primal.f))
+        u[fr] = sol.u
+        ref = Reference(u.reshape(-1, 3), sol.lam_n, sol.lam_t, sol.steps)
+    return comm.bcast(ref, root=0)
+
+
+def rel_max(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b| / max |b| over all entries."""
+    return float(np.abs(a - b).max() / np.abs(b).max())

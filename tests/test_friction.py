@@ -1,0 +1,227 @@
+"""Coulomb friction on the level-1 two-beam TFETI dual (issue 5), against an independent
+solver and against the discrete friction law.
+
+- Case (b) (isotropic F = 0.3) in configuration B (Ω¹ clamped at x = 0, Ω² at x = 2), where
+  friction changes the normal forces: the exact fixed point (each Tresca problem by SMALSE-M
+  to a tight tolerance, warm started) agrees with solve_coulomb_clarabel (Clarabel, primal, on
+  the untorn dolfinx-assembled K, on every Tresca step of the same fixed point) to 1e-5 in
+  max_nodes |u - u_ref| / max |u_ref|; the one-loop (inexact) variant reaches the same u
+  within its tolerance; B needs several fixed-point updates while the mirror-symmetric
+  configuration A (normal and tangential parts decouple, DESIGN.md §1) stops after one.
+- The discrete Signorini and friction conditions of Remark 3.2 at every contact node: in the
+  circular variables μ = F⁻¹λ_t, w = F u_t (u_t = (u¹ - u²)·(t1, t2), the rows of B), a node
+  inside its ellipse sticks (w = 0), a slipping node lies on it with μ = λ_ν w / ‖w‖: the
+  tangential stress on Ω¹, -λ_t/ω, opposes F u_t. For case (b) and the orthotropic case (d)
+  (rotated axes) with exact ellipses and with the circular transformation, which agree.
+
+The level-1 scene (15,972 primal dofs, 4 subdomains) is set up once per module; configuration
+A reuses its factorisations (TFETI's subdomain matrices do not depend on the clamping).
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+import gc
+
+import numpy as np
+import pytest
+from friction_helpers import Solved, clarabel_coulomb, rel_max, solve_case
+
+from orthofric.dual import SubdomainSolvers
+from orthofric.problem import get_configuration, get_friction_case
+from orthofric.study import Scene, build_scene
+
+COMM = MPI.COMM_WORLD
+FP_RTOL = 1e-7
+"""Fixed-point tolerance of the tight solves (relative change of λ_ν)."""
+QP_RTOL = 1e-9
+"""SMALSE-M KKT tolerance of the tight exact solves."""
+
+
+@pytest.fixture(autouse=True)
+def _collect():
+    yield
+    gc.collect()
+    COMM.Barrier()
+
+
+def _say(msg: str) -> None:
+    if COMM.rank == 0:
+        print(f"\n[friction] {msg}")
+
+
+@pytest.fixture(scope="module")
+def scene_b() -> Scene:
+    return build_scene(1, "B", comm=COMM)
+
+
+@pytest.fixture(scope="module")
+def scene_a(scene_b) -> Scene:
+    cfg = get_configuration("A")
+    solvers = SubdomainSolvers(scene_b.decomp, cfg, COMM, reuse=scene_b.solvers)
+    return Scene(1, cfg, scene_b.decomp, solvers, 0.0)
+
+
+@pytest.fixture(scope="module")
+def exact_b(scene_b) -> Solved:
+    """Case (b), configuration B, exact variant, tight tolerances."""
+    return solve_case(scene_b, get_friction_case("b"), rtol=FP_RTOL, qp_rtol=QP_RTOL)
+
+
+@pytest.fixture(scope="module")
+def clarabel_b(scene_b):
+    return clarabel_coulomb(scene_b, get_friction_case("b"), rtol=1e-8)
+
+
+@pytest.fixture(scope="module")
+def orthotropic_d(scene_b) -> dict[str, Solved]:
+    """Case (d) (F1 = 0.5, F2 = 0.1, axes rotated by -45°) in configuration B, both forms."""
+    case = get_friction_case("d")
+    return {c: solve_case(scene_b, case, constraints=c, rtol=1e-6) for c in ("ellipse", "circle")}
+
+
+# --------------------------------------------------------------------------- checks
+def assert_coulomb_conditions(out: Solved, tol: float, slip_tol: float, label: str) -> dict:
+    """Signorini and the Coulomb friction law with slip bound g = λ_ν at every contact node.
+
+    tol: relative tolerance of the force conditions (scale max λ_ν) and of the
+    complementarity; slip_tol: relative size (of max ‖F u_t‖) below which a node counts as
+    sticking. Returns the measured worst values.
+    """
+    f = np.array([out.case.f1, out.case.f2])
+    ln, lt, un, ut = out.lam_n, out.lam_t, out.un, out.ut
+    scale_l = np.abs(ln).max()
+    scale_u = np.abs(out.u).max()
+    mu = lt / f  # circular variables of Remark 2.1
+    w = ut * f
+    g = np.linalg.norm(mu, axis=1)
+    slip = np.linalg.norm(w, axis=1)
+    slip_max = slip.max()
+    # Signorini: λ_ν ≥ 0, u_ν ≤ 0, λ_ν u_ν = 0
+    assert ln.min() >= -tol * scale_l, f"{label}: λ_ν < 0: {ln.min():.3e}"
+    assert un.max() <= tol * scale_u, f"{label}: penetration u_ν = {un.max():.3e}"
+    compl = np.abs(ln * un).max() / (scale_l * scale_u)
+    assert compl <= tol, f"{label}: λ_ν u_ν = {compl:.3e}"
+    # friction set ‖F⁻¹λ_t‖ ≤ λ_ν (separated nodes: λ_t = 0)
+    excess = (g - ln).max() / scale_l
+    assert excess <= tol, f"{label}: outside the ellipse by {excess:.3e} max λ_ν"
+    # stick: strictly inside the ellipse ⇒ no relative tangential displacement
+    contact = ln > 1e-3 * scale_l
+    inside = contact & (g < (1.0 - 1e-3) * ln)
+    stick_slip = slip[inside].max(initial=0.0) / slip_max
+    assert stick_slip <= slip_tol, f"{label}: a node inside its ellipse slips ({stick_slip:.2e})"
+    # slip: on the ellipse, and μ = λ_ν w / ‖w‖ (Remark 3.2; the stress -λ_t/ω on Ω¹
+    # opposes F u_t)
+    slipping = contact & (slip > 10 * slip_tol * slip_max)
+    assert np.any(slipping), f"{label}: no slipping node: nothing tested"
+    on = np.abs(g[slipping] - ln[slipping]).max() / scale_l
+    assert on <= tol, f"{label}: slipping node off its ellipse by {on:.3e}"
+    what = mu[slipping] - ln[slipping, None] * w[slipping] / slip[slipping, None]
+    law = (np.linalg.norm(what, axis=1) / ln[slipping]).max()
+    # the direction of w is known to ~ (error of u) / ‖w‖
+    assert law <= 1e-2, f"{label}: ‖μ - λ_ν w/‖w‖‖ / λ_ν = {law:.3e}"
+    separated = ln <= 1e-3 * scale_l
+    stats = dict(contact=int(contact.sum()), inside=int(inside.sum()),
+                 slipping=int(slipping.sum()), separated=int(separated.sum()),
+                 complementarity=compl, outside=excess, off_ellipse=on, law=law,
+                 stick_slip=stick_slip)
+    _say(f"{label}: friction law {stats}")
+    return stats
+
+
+# --------------------------------------------------------------------------- case (b)
+@pytest.mark.mpi
+def test_coulomb_b_against_clarabel(exact_b, clarabel_b):
+    """Exact fixed point on the dual = Clarabel's fixed point on the primal, to 1e-5."""
+    res, ref = exact_b.result, clarabel_b
+    assert res.converged, f"{res.reason}, history {res.history}"
+    assert res.reason == "CONVERGED_FIXED_POINT"
+    d_u = rel_max(exact_b.u, ref.u)
+    norm, norm_ref = (np.linalg.norm(v, axis=1).max() for v in (exact_b.u, ref.u))
+    d_norm = abs(norm - norm_ref) / norm_ref
+    scale = np.abs(ref.lam_n).max()
+    d_n = np.abs(exact_b.lam_n - ref.lam_n).max() / scale
+    d_t = np.abs(exact_b.lam_t - ref.lam_t).max() / scale
+    _say(f"case b, config B: dual {res.steps} fixed-point steps, {res.outer_iterations} outer, "
+         f"{res.hessian_multiplications} F-mults; Clarabel {ref.steps} steps; "
+         f"max|Δu|/max|u| {d_u:.2e}, Δmax|u| {d_norm:.2e}, max|Δλ_ν| {d_n:.2e}, "
+         f"max|Δλ_t| {d_t:.2e} (of max λ_ν)")
+    assert d_u <= 1e-5
+    assert d_norm <= 1e-5
+    assert d_n <= 1e-4 and d_t <= 1e-4
+    # friction matters here: the frictionless contact would be far away
+    assert np.abs(ref.lam_t).max() > 0.1 * 0.3 * scale
+    # the same number of updates of the slip bound (within 3: the dual stops on its own test)
+    assert res.steps > 2 and ref.steps > 2
+    # friction redistributes the normal forces in B: the first step (s = 0, frictionless
+    # tangential behaviour) differs from the fixed point by far more than the tolerance
+    assert res.history[1][-1] > 1e-2
+
+
+@pytest.mark.mpi
+def test_coulomb_b_friction_law(exact_b):
+    stats = assert_coulomb_conditions(exact_b, tol=1e-6, slip_tol=1e-4, label="case b, B")
+    # B separates part of the face and has both stick and slip nodes
+    assert stats["separated"] > 0 and stats["slipping"] > 0
+    s = exact_b.summary
+    assert s["converged"] is True and s["cone_constraints"] == 231 and s["constraints"] == "circle"
+
+
+def test_inexact_variant_same_solution(scene_b, exact_b, clarabel_b):
+    """The paper's one-loop variant (one SMALSE-M outer iteration per update) converges to
+    the same u within its tolerance."""
+    out = {}
+    for rtol in (1e-4, 1e-6):
+        o = out[rtol] = solve_case(scene_b, get_friction_case("b"), variant="inexact", rtol=rtol)
+        r = o.result
+        d = rel_max(o.u, clarabel_b.u)
+        _say(f"inexact rtol {rtol:g}: {r.reason}, {r.steps} steps = outer its "
+             f"{r.outer_iterations}, {r.hessian_multiplications} F-mults; max|Δu|/max|u| vs "
+             f"Clarabel {d:.2e}, vs exact {rel_max(o.u, exact_b.u):.2e}")
+        assert r.converged and r.reason == "CONVERGED_FIXED_POINT"
+        assert r.steps == r.outer_iterations  # one loop: one outer iteration per update
+        assert d <= 100 * rtol
+    # tightening the tolerance brings it closer
+    assert rel_max(out[1e-6].u, clarabel_b.u) < rel_max(out[1e-4].u, clarabel_b.u)
+    assert_coulomb_conditions(out[1e-6], tol=1e-4, slip_tol=1e-2, label="inexact 1e-6")
+
+
+def test_configuration_a_decouples(scene_a, exact_b):
+    """A is mirror-symmetric about z = 1: friction does not change λ_ν, so the fixed point
+    stops after one update (two Tresca solves: g = 0, then g = λ_ν), while B needs more."""
+    a = solve_case(scene_a, get_friction_case("b"), rtol=1e-6)
+    r = a.result
+    _say(f"config A case b: {r.reason}, {r.steps} steps, history "
+         f"{[h[-1] for h in r.history]}; config B: {exact_b.result.steps} steps")
+    assert r.converged
+    assert r.steps == 2
+    assert exact_b.result.steps > 2
+    assert_coulomb_conditions(a, tol=1e-5, slip_tol=1e-3, label="case b, A")
+
+
+# --------------------------------------------------------------------------- case (d)
+@pytest.mark.mpi
+@pytest.mark.parametrize("constraints", ["ellipse", "circle"])
+def test_orthotropic_friction_law(orthotropic_d, constraints):
+    out = orthotropic_d[constraints]
+    assert out.result.converged, out.result.reason
+    assert out.summary["constraints"] == constraints
+    assert out.summary["cone_constraints"] == 231
+    assert_coulomb_conditions(out, tol=1e-5, slip_tol=1e-3, label=f"case d, B, {constraints}")
+    # orthotropy: the friction force along t2 never exceeds F2 λ_ν (F2 = 0.1 < F1 = 0.5)
+    assert np.all(np.abs(out.lam_t[:, 1]) <= 0.1 * out.lam_n * (1 + 1e-6) + 1e-9)
+
+
+@pytest.mark.mpi
+def test_orthotropic_ellipse_equals_circle(orthotropic_d):
+    """Exact ellipses and the circular transformation of Remark 2.1 solve the same problem."""
+    e, c = orthotropic_d["ellipse"], orthotropic_d["circle"]
+    d = rel_max(c.u, e.u)
+    scale = np.abs(e.lam_n).max()
+    dl = max(np.abs(c.lam_n - e.lam_n).max(), np.abs(c.lam_t - e.lam_t).max()) / scale
+    _say(f"case d ellipse vs circle: max|Δu|/max|u| {d:.2e}, max|Δλ| {dl:.2e}; steps "
+         f"{e.result.steps}/{c.result.steps}, F-mults {e.result.hessian_multiplications}/"
+         f"{c.result.hessian_multiplications}")
+    assert d <= 1e-4
+    assert dl <= 1e-3

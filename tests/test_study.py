@@ -1,0 +1,279 @@
+"""The two-beam study of issue 5 end to end: ``run_two_beams`` and the ``studies/two_beams.py``
+CLI at level 1 (summary keys and Table 1 sizes, XDMF contents, pictures, which constraint sets
+each scene carries, non-convergence, refused input, the same results under MPI).
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+import gc
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.friction import ContactQP
+from orthofric.problem import get_friction_case
+from orthofric.study import Scene, build_scene, run_case, run_two_beams, summarise
+from orthofric.tearing import ContactScene
+
+COMM = MPI.COMM_WORLD
+ROOT = Path(__file__).resolve().parents[1]
+CLI = ROOT / "studies" / "two_beams.py"
+M = 231
+"""Contact pairs at level 1 (21 x 11)."""
+TABLE1_LEVEL1 = dict(primal_dofs=15972, dual_dofs=2145, equality_constraints=24,
+                     bound_constraints=M)
+SUMMARY_KEYS = ("level", "subdomains", "case", "constraints", "config", "load_p", "ranks",
+                "primal_dofs", "dual_dofs", "equality_constraints", "bound_constraints",
+                "bound_active", "cone_constraints", "cone_active", "outer_iterations",
+                "hessian_multiplications", "max_u1", "max_u2", "max_u3", "max_norm_u",
+                "converged", "reason", "wall_time_s")
+OUTPUTS = ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
+           "tangential_stress_norm.png", "contact_zone.png")
+MPI_RTOL = 1e-6
+"""Fixed-point tolerance of the serial/parallel comparison (SMALSE-M: 0.1 of it)."""
+
+
+@pytest.fixture(autouse=True)
+def _collect():
+    yield
+    gc.collect()
+    COMM.Barrier()
+
+
+def _say(msg: str) -> None:
+    if COMM.rank == 0:
+        print(f"\n[study] {msg}")
+
+
+@pytest.fixture(scope="module")
+def scene_b() -> Scene:
+    return build_scene(1, "B", comm=COMM)
+
+
+@pytest.fixture
+def out_dir(tmp_path_factory) -> Path:
+    """One folder, the same on every rank."""
+    path = tmp_path_factory.mktemp("study") if COMM.rank == 0 else None
+    return Path(COMM.bcast(str(path) if path else None, root=0))
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    for k in [k for k in env if k.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_ess"))]:
+        env.pop(k)  # a serial child of an mpirun rank must not join the parent's job
+    return env
+
+
+def _cli(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(CLI), *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, env=_env())
+
+
+def _read_summary(path: Path) -> dict:
+    return json.loads((path / "summary.json").read_text())
+
+
+# --------------------------------------------------------------------------- in process
+@pytest.mark.mpi
+def test_summary_xdmf_isotropic(scene_b, out_dir):
+    """Case (b) on B: every summary key, Table 1 sizes, discs, XDMF fields on Γc."""
+    import h5py
+
+    s = run_two_beams(level=1, case="b", config="B", pictures=False, out=out_dir,
+                      scene=scene_b)
+    on_disk = COMM.bcast(_read_summary(out_dir) if COMM.rank == 0 else None, root=0)
+    for summary in (s, on_disk):
+        missing = [k for k in SUMMARY_KEYS if k not in summary]
+        assert not missing, f"summary lacks {missing}"
+    assert on_disk["converged"] is True and on_disk["reason"] == "CONVERGED_FIXED_POINT"
+    for k, v in TABLE1_LEVEL1.items():
+        assert on_disk[k] == v, (k, on_disk[k], v)
+    assert on_disk["level"] == 1 and on_disk["subdomains"] == 4 and on_disk["case"] == "b"
+    assert on_disk["config"] == "B" and on_disk["load_p"] == 1e6
+    assert on_disk["ranks"] == COMM.size
+    assert on_disk["constraints"] == "circle"  # isotropic: discs, closed-form projection
+    assert on_disk["cone_constraints"] == M and on_disk["dual_contact"] == 3 * M
+    assert 0 < on_disk["bound_active"] < M and 0 < on_disk["cone_active"] <= M
+    assert on_disk["outer_iterations"] > 0 and on_disk["hessian_multiplications"] > 0
+    assert on_disk["fixed_point_steps"] > 2 and on_disk["wall_time_s"] > 0
+    assert on_disk["max_norm_u"] >= max(on_disk[f"max_u{i}"] for i in (1, 2, 3)) > 0
+    if COMM.rank == 0:
+        for name in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5"):
+            assert (out_dir / name).is_file(), name
+        assert not any((out_dir / p).exists() for p in OUTPUTS if p.endswith(".png"))
+        with h5py.File(out_dir / "contact.h5", "r") as h5:
+            x = h5["Mesh/contact_face/geometry"][:]
+            assert x.shape == (M, 3) and np.allclose(x[:, 2], 1.0)
+            assert h5["Mesh/contact_face/topology"][:].shape == (200, 4)
+            fields = {}
+            for name in ("normal_stress", "tangential_stress", "tangential_stress_norm",
+                         "scaled_tangential_stress_norm",
+                         "relative_tangential_displacement_norm"):
+                v = fields[name] = h5[f"Function/{name}/0"][:]
+                assert v.shape == ((M, 3) if name == "tangential_stress" else (M, 1)), name
+                assert np.all(np.isfinite(v)), name
+        sn, tv = fields["normal_stress"].ravel(), fields["tangential_stress"]
+        tn = fields["tangential_stress_norm"].ravel()
+        assert sn.min() >= -1e-6 * sn.max() and sn.max() > 0
+        np.testing.assert_allclose(tn, np.linalg.norm(tv, axis=1), atol=1e-9 * tn.max())
+        assert np.abs(tv[:, 2]).max() <= 1e-12 * tn.max()  # in the contact plane (ν = e3)
+        # isotropic: ‖F⁻¹σ_t‖ = ‖σ_t‖ / F ≤ σ_ν
+        np.testing.assert_allclose(fields["scaled_tangential_stress_norm"].ravel(), tn / 0.3,
+                                   atol=1e-9 * tn.max())
+        assert np.all(tn <= 0.3 * sn * (1 + 1e-6) + 1e-9 * sn.max())
+        assert fields["relative_tangential_displacement_norm"].max() > 0
+        with h5py.File(out_dir / "u.h5", "r") as h5:
+            u = h5["Function/displacement/0"][:]
+        assert u.shape == (15972 // 3, 3) and np.all(np.isfinite(u))
+        # the summary's maxima are those of the written displacement (mm)
+        for i in range(3):
+            assert np.isclose(np.abs(u[:, i]).max() * 1e3, on_disk[f"max_u{i + 1}"], rtol=1e-12)
+        assert np.isclose(np.linalg.norm(u, axis=1).max() * 1e3, on_disk["max_norm_u"],
+                          rtol=1e-12)
+
+
+@pytest.mark.mpi
+def test_frictionless_scene_has_no_tangential_rows(scene_b, out_dir):
+    """Case (a): 231 contact rows (not 693), no cones, no contact-zone picture."""
+    s = run_two_beams(level=1, case="a", config="B", pictures=False, out=out_dir,
+                      scene=scene_b)
+    assert s["converged"] is True
+    assert s["cone_constraints"] == 0 and s["cone_active"] == 0
+    assert s["dual_contact"] == M and s["dual_dofs"] == 2145 - 2 * M
+    assert s["constraints"] == "none" and s["fixed_point_steps"] == 1
+    assert s["primal_dofs"] == 15972 and s["equality_constraints"] == 24
+    assert s["bound_constraints"] == M
+
+
+@pytest.mark.parametrize("case_name,constraints,kind", [
+    ("a", "ellipse", "none"), ("b", "ellipse", "circle"), ("b", "circle", "circle"),
+    ("c", "ellipse", "ellipse"), ("d", "ellipse", "ellipse"), ("d", "circle", "circle")])
+def test_constraint_sets_per_scene(scene_b, case_name, constraints, kind):
+    """Each scene carries only what it needs: frictionless no cone, isotropic discs,
+    orthotropic ellipses or (option) the circular transformation of Remark 2.1."""
+    from orthofric.sets import CircleSet, EllipseSet
+
+    case = get_friction_case(case_name)
+    dual = DualProblem(scene_b.solvers, ContactScene.from_friction_case(case))
+    cqp = ContactQP(dual, case, constraints)
+    assert cqp.kind == kind
+    assert (dual.tangent_idx is None) == case.frictionless
+    assert dual.counts["contact"] == (M if case.frictionless else 3 * M)
+    if kind == "none":
+        assert cqp.cone is None
+    elif case.isotropic:
+        assert type(cqp.cone) is CircleSet and not cqp.solver.circular
+    else:
+        assert type(cqp.cone) is EllipseSet
+        assert cqp.solver.circular == (constraints == "circle")
+    dual.destroy()
+
+
+@pytest.mark.mpi
+def test_parallel_equals_serial(scene_b, out_dir):
+    """run_two_beams on all ranks = run_case on one rank (COMM_SELF, rank 0), to the solver
+    tolerance; the summary records the number of ranks."""
+    ref = None
+    if COMM.rank == 0:
+        solvers = SubdomainSolvers(scene_b.decomp, scene_b.config, MPI.COMM_SELF,
+                                   reuse=scene_b.solvers)
+        serial = Scene(1, scene_b.config, scene_b.decomp, solvers, 0.0)
+        run = run_case(serial, "b", rtol=MPI_RTOL, monitor=False)
+        ref = summarise(serial, run, run.dual.recover(run.lam), 0.0)
+        run.lam.destroy()
+        run.dual.destroy()
+        del run, serial, solvers
+        gc.collect()
+    ref = COMM.bcast(ref, root=0)
+    s = run_two_beams(level=1, case="b", config="B", rtol=MPI_RTOL, pictures=False,
+                      out=out_dir, scene=scene_b)
+    assert ref["ranks"] == 1 and s["ranks"] == COMM.size
+    assert ref["converged"] and s["converged"]
+    d = {k: abs(s[k] - ref[k]) / ref["max_norm_u"]
+         for k in ("max_u1", "max_u2", "max_u3", "max_norm_u")}
+    _say(f"{COMM.size} ranks vs serial: {d}; active bounds {s['bound_active']} / "
+         f"{ref['bound_active']}, cones {s['cone_active']} / {ref['cone_active']}; steps "
+         f"{s['fixed_point_steps']} / {ref['fixed_point_steps']}, F-mults "
+         f"{s['hessian_multiplications']} / {ref['hessian_multiplications']}")
+    assert max(d.values()) <= 1e-4
+    assert s["bound_active"] == ref["bound_active"]
+    assert s["cone_active"] == ref["cone_active"]
+    assert abs(s["fixed_point_steps"] - ref["fixed_point_steps"]) <= 1
+    for k in ("primal_dofs", "dual_dofs", "equality_constraints", "bound_constraints",
+              "cone_constraints"):
+        assert s[k] == ref[k]
+
+
+# --------------------------------------------------------------------------- the CLI
+def _plant_stale(out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for name in OUTPUTS:
+        (out / name).write_text("stale output of an earlier run\n")
+
+
+def test_cli_not_converged(tmp_path):
+    """A run stopped by the iteration limit: exit code 2, converged false with a reason in
+    the summary, and no XDMF or picture (stale ones of an earlier run removed)."""
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    out = tmp_path / "fail"
+    _plant_stale(out)
+    proc = _cli("--level", "1", "--case", "b", "--config", "B", "--out", str(out),
+                "-qps_max_it", "5")
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert "NOT CONVERGED" in proc.stdout
+    summary = _read_summary(out)
+    assert summary["converged"] is False
+    assert summary["reason"] and "DIVERGED" in summary["reason"]
+    for k in SUMMARY_KEYS:
+        assert k in summary, k
+    left = [name for name in OUTPUTS if (out / name).exists()]
+    assert not left, f"outputs of a failed run (or stale ones) left: {left}"
+
+
+def test_cli_converged_with_pictures(tmp_path):
+    """The CLI on case (d), configuration A: exit code 0, ellipses, XDMF and all pictures."""
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    out = tmp_path / "d"
+    proc = _cli("--level", "1", "--case", "d", "--out", str(out), "--load", "2e6")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = _read_summary(out)
+    assert summary["converged"] is True and summary["constraints"] == "ellipse"
+    assert summary["case"] == "d" and summary["config"] == "A" and summary["load_p"] == 2e6
+    assert summary["cone_constraints"] == M and summary["dual_dofs"] == 2145
+    assert summary["ranks"] == 1
+    for name in OUTPUTS:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    for name in (n for n in OUTPUTS if n.endswith(".png")):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    # progress on rank 0: one line per fixed-point step
+    assert "Coulomb exact step   1" in proc.stdout
+
+
+@pytest.mark.parametrize("args,name", [
+    (("--level", "5"), "--level"), (("--case", "z"), "--case"),
+    (("--constraints", "foo"), "--constraints"), (("--config", "NOPE"), "--config"),
+    (("--load", "nan"), "--load"), (("--load", "-1"), "--load"), (("--load", "0"), "--load"),
+    (("--rtol", "0"), "--rtol"), (("--rtol", "inf"), "--rtol"), (("--level", "x"), "--level"),
+])
+def test_cli_refuses_bad_input(tmp_path, args, name):
+    """Exit code 1 (not 2: that means 'not converged'), one line naming the parameter, no
+    traceback, nothing written."""
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    proc = _cli(*args, "--out", str(tmp_path / "bad"), timeout=120)
+    assert proc.returncode == 1, (proc.returncode, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and "Traceback" not in proc.stderr, lines
+    assert not (tmp_path / "bad").exists()
