@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 
 CONSTRAINTS = ("ellipse", "circle")
 VARIANTS = ("exact", "inexact")
+STEP_TYPES = ("cg", "expansion", "proportioning")
+"""KPRGP step types counted in :attr:`FrictionResult.step_types`."""
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,9 @@ class FrictionResult:
             the set-up's norm estimate.
         hessian_multiplications_setup: applications of F in the set-up (norm estimate).
         slip_change: last relative change ‖λ_ν - s‖ / ‖λ_ν‖ of the fixed point.
-        last: the last QP result (KKT residuals, step counts).
+        last: the last QP result (KKT residuals).
+        step_types: KPRGP steps of each type over all steps: ``{"cg", "expansion",
+            "proportioning"}`` -> count.
         history: per step (step, outer its, Hessian mults, ‖r_red‖, ‖Gλ-e‖, slip change).
         wall_time: seconds.
     """
@@ -75,6 +79,7 @@ class FrictionResult:
     last: QPResult
     history: tuple = field(default=())
     wall_time: float = 0.0
+    step_types: dict = field(default_factory=dict)
 
 
 class ContactQP:
@@ -195,6 +200,7 @@ class ContactQP:
             history=((1, res.outer_iterations, res.hessian_mults, res.norm_reduced_gradient,
                       res.norm_equality, 0.0),),
             wall_time=time.perf_counter() - t0,
+            step_types={k: getattr(res, f"n_{k}") for k in STEP_TYPES},
         )
 
     def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
@@ -219,6 +225,7 @@ class ContactQP:
         self.set_up()
         s = np.zeros(self.m_local)
         outer = its = mults = 0
+        types = dict.fromkeys(STEP_TYPES, 0)
         history = []
         converged, reason, change, res = False, "DIVERGED_MAX_STEPS", np.inf, None
         if variant == "inexact":
@@ -235,6 +242,8 @@ class ContactQP:
             outer += res.outer_iterations
             its += res.iterations
             mults += res.hessian_mults
+            for k in STEP_TYPES:
+                types[k] += getattr(res, f"n_{k}")
             ln = self.normal(lam)
             change = self._norm(ln - s) / max(self._norm(ln), np.finfo(float).tiny)
             history.append((step, res.outer_iterations, res.hessian_mults,
@@ -262,5 +271,5 @@ class ContactQP:
             iterations=its, hessian_multiplications=mults,
             hessian_multiplications_setup=res.hessian_mults_setup if res else 0,
             slip_change=float(change), last=res, history=tuple(history),
-            wall_time=time.perf_counter() - t0,
+            wall_time=time.perf_counter() - t0, step_types=types,
         )
