@@ -1,0 +1,449 @@
+"""Scaling benchmark: Example 4 (and other rows) at levels k = 1..4 beside the paper's Table 1.
+
+    .venv/bin/python studies/benchmark_scaling.py --levels 1 2 3 4 --ranks 1 2
+    .venv/bin/python studies/benchmark_scaling.py --levels 1 2 --cases b d --ranks 1
+
+For every level, case and rank count, one run of the two-beam study (``run_two_beams``, the
+path of ``studies/two_beams.py``, no pictures) in a fresh process (``mpirun -n R`` for R > 1,
+so every run starts with clean memory), with cheap timers (``time.perf_counter``) wrapped
+around its pieces:
+
+- set-up: gmsh mesh, decomposition, assembly + factorisation + S blocks, loads + K⁺f, the
+  dual (B, F, d, G, GGᵀ), the QP set-up (norm estimate: its F applications are counted here);
+- solve: F applications (Bᵀ, dense S product, B), the coarse problem / projector (G x, Gᵀy,
+  (GGᵀ)⁻¹), projections and other work on the constraint sets, and the rest (vector
+  operations, recurrences, reductions), exclusive times (a piece called inside another is
+  counted once, in the inner one);
+- output: primal recovery, contact fields, summary, XDMF.
+
+Beside every run: the dense-BLAS bound of one F application, a numpy GEMM of the same shapes
+(n_local_members x n_Γ by n_Γ x n_Γ per group) timed in the same process, with the same thread
+setting; the machine load (``os.getloadavg``) before and after. Writes ``runs/*.json`` (one
+per run), ``scaling.json``, ``scaling.csv``, ``profile.csv`` and ``scaling.png`` to ``--out``
+(default output/benchmarks/scaling). Exit code 2 when a run failed or did not converge.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+EXAMPLE_OF_CASE = {"a": ("1", "none"), "b": ("2", "circle"), "c": ("3", None), "d": ("4", None)}
+PROFILE_KEYS = (
+    ("setup_mesh", "set-up: gmsh mesh"),
+    ("setup_decompose", "set-up: decomposition"),
+    ("setup_factorise", "set-up: assembly, factorisation, S"),
+    ("setup_load", "set-up: loads, K⁺f"),
+    ("setup_dual", "set-up: dual (B, F, d, G, GGᵀ)"),
+    ("setup_qp", "set-up: QP (norm estimate, projector)"),
+    ("solve_F", "solve: F applications"),
+    ("solve_coarse", "solve: coarse problem / projector"),
+    ("solve_sets", "solve: projections, constraint sets"),
+    ("solve_other", "solve: vector operations, rest"),
+    ("output", "output: recovery, fields, summary, XDMF"),
+)
+
+
+def _repo_python() -> str:
+    return sys.executable
+
+
+# ---- worker: one run, in its own process ---------------------------------------------------
+
+class _Timers:
+    """Exclusive wall time per category of nested timed calls (rank-local)."""
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = {}
+        self._stack: list[list] = []  # [category, start, time of children]
+
+    def wrap(self, owner, name: str, category: str) -> None:
+        func = getattr(owner, name)
+        timers = self
+
+        def timed(*args, **kwargs):
+            timers._stack.append([category, time.perf_counter(), 0.0])
+            try:
+                return func(*args, **kwargs)
+            finally:
+                cat, start, children = timers._stack.pop()
+                elapsed = time.perf_counter() - start
+                timers.total[cat] = timers.total.get(cat, 0.0) + elapsed - children
+                if timers._stack:
+                    timers._stack[-1][2] += elapsed
+
+        timed.__wrapped__ = func
+        setattr(owner, name, timed)
+
+
+def _gemm_bound(solvers, repeats: int = 7) -> dict:
+    """Time numpy GEMMs of the shapes of one F application (this rank's groups)."""
+    import numpy as np
+
+    from orthofric.dual import BLAS_THREADS
+
+    shapes = [(len(op.local_members), op.schur.shape[0]) for op in solvers.groups.values()]
+    rng = np.random.default_rng(0)
+    mats = [(rng.standard_normal((m, n)), np.ascontiguousarray(op.schur), np.empty((m, n)))
+            for (m, n), op in zip(shapes, solvers.groups.values(), strict=True)]
+    counts = sorted({1, BLAS_THREADS.max_dense} if BLAS_THREADS.fixed is None
+                    else {BLAS_THREADS.fixed})
+    times: dict[int, list[float]] = {n: [] for n in counts}
+    try:
+        for _ in range(repeats):
+            for n in counts:
+                BLAS_THREADS.set(n)
+                t0 = time.perf_counter()
+                for w, s, z in mats:
+                    np.matmul(w, s, out=z)
+                times[n].append(time.perf_counter() - t0)
+    finally:
+        BLAS_THREADS.set(1)
+    flops = sum(2.0 * m * n * n for m, n in shapes)
+    best = min(counts, key=lambda n: min(times[n]))
+    return dict(shapes=shapes, flops=flops, min_s=min(times[best]),
+                median_s=float(np.median(times[best])), threads=best,
+                by_threads={n: min(ts) for n, ts in times.items()})
+
+
+def worker(args: argparse.Namespace) -> int:
+    import petsc4py
+
+    petsc4py.init([sys.argv[0]])
+    from mpi4py import MPI
+
+    import numpy as np
+
+    from orthofric import dual as dual_mod, friction, qp, sets, study
+    from orthofric.geometry import build_mesh
+    from orthofric.problem import get_configuration
+    from orthofric.tearing import decompose
+
+    comm = MPI.COMM_WORLD
+    load_before = os.getloadavg()
+    timers = _Timers()
+    timers.wrap(dual_mod._FShell, "mult", "solve_F")
+    for name in ("G", "Gt", "solve_GGt", "G_hat", "G_hat_t", "Q", "least_norm", "solve_L",
+                 "solve_Lt"):
+        if hasattr(qp.EqualityConstraints, name):
+            timers.wrap(qp.EqualityConstraints, name, "solve_coarse")
+    for name in ("project", "active_mask", "feasible_step", "violation", "projected_step",
+                 "reduced_gradient", "split", "shifted"):
+        if hasattr(sets.ProductSet, name):
+            timers.wrap(sets.ProductSet, name, "solve_sets")
+    timers.wrap(dual_mod.DualProblem, "__init__", "setup_dual")
+    timers.wrap(friction.ContactQP, "__init__", "setup_qp")
+    timers.wrap(friction.ContactQP, "set_up", "setup_qp")
+    timers.wrap(friction.ContactQP, "solve_coulomb", "solve_other")
+    for name in ("contact_fields", "summarise", "write_outputs"):
+        timers.wrap(study, name, "output")
+    timers.wrap(dual_mod.DualProblem, "recover", "output")
+
+    t_start = time.perf_counter()
+    cfg = get_configuration(args.config)
+    t0 = time.perf_counter()
+    mesh = build_mesh(args.level, comm=comm)
+    t_mesh = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    decomp = decompose(mesh)
+    t_decomp = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    solvers = dual_mod.SubdomainSolvers(decomp, cfg, comm)
+    t_solvers = time.perf_counter() - t0
+    scene = study.Scene(args.level, cfg, decomp, solvers, time.perf_counter() - t_start)
+    out_dir = Path(args.out) / "runs" / f"{args.tag}"
+    # norm estimate and friction set-up run inside solve_coulomb: their F applications are
+    # timed as set-up (the QP set-up wrapper's children are subtracted from solve_other)
+    n_f_setup = {}
+
+    orig_set_up = friction.ContactQP.set_up
+
+    def set_up_counting(self, *a, **k):
+        f0 = self.dual.hessian_multiplications
+        t_f0 = dict(timers.total)
+        try:
+            return orig_set_up(self, *a, **k)
+        finally:
+            n_f_setup["n"] = self.dual.hessian_multiplications - f0
+            n_f_setup["F_time"] = timers.total.get("solve_F", 0.0) - t_f0.get("solve_F", 0.0)
+
+    friction.ContactQP.set_up = set_up_counting
+    captured = {}
+    orig_run_case = study.run_case
+
+    def run_case_capture(*a, **k):
+        run = orig_run_case(*a, **k)
+        captured["run"] = run
+        return run
+
+    study.run_case = run_case_capture
+    summary = study.run_two_beams(level=args.level, case=args.case, constraints=args.constraints,
+                                  config=args.config, variant=args.variant, rtol=args.rtol,
+                                  pictures=False, out=out_dir, comm=comm, scene=scene)
+    t_total = time.perf_counter() - t_start
+    run = captured["run"]
+    shell = run.dual._shell
+    bound = _gemm_bound(solvers)
+    load_after = os.getloadavg()
+
+    tot = dict(timers.total)
+    # move the F applications of the set-up (norm estimate) into the set-up
+    f_setup_time = n_f_setup.get("F_time", 0.0)
+    tot["solve_F"] = tot.get("solve_F", 0.0) - f_setup_time
+    tot["setup_qp"] = tot.get("setup_qp", 0.0) + f_setup_time
+    fact = solvers.timings
+    prof = dict(setup_mesh=t_mesh, setup_decompose=t_decomp,
+                setup_factorise=fact.get("factorise", t_solvers),
+                setup_load=t_solvers - fact.get("factorise", t_solvers))
+    prof.update({k: tot.get(k, 0.0) for k in ("setup_dual", "setup_qp", "solve_F",
+                                              "solve_coarse", "solve_sets", "solve_other",
+                                              "output")})
+    prof["unaccounted"] = t_total - sum(prof.values())
+    # rank maxima (the slowest rank sets the pace)
+    prof = {k: comm.allreduce(v, op=MPI.MAX) for k, v in prof.items()}
+    n_f = shell.count
+    f_parts = {k: comm.allreduce(v, op=MPI.MAX) / max(n_f, 1) for k, v in shell.time.items()}
+    bound_min = comm.allreduce(bound["min_s"], op=MPI.MAX)
+    bound_med = comm.allreduce(bound["median_s"], op=MPI.MAX)
+    import resource
+
+    rss_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+                            op=MPI.SUM)
+    record = dict(
+        level=args.level, case=args.case, constraints=args.constraints, variant=args.variant,
+        config=args.config, rtol=args.rtol, ranks=comm.size,
+        converged=summary["converged"], reason=summary["reason"],
+        primal_dofs=summary["primal_dofs"], dual_dofs=summary["dual_dofs"],
+        subdomains=summary["subdomains"],
+        hessian_multiplications=summary["hessian_multiplications"],
+        hessian_multiplications_setup=summary.get("hessian_multiplications_setup"),
+        outer_iterations=summary["outer_iterations"],
+        fixed_point_steps=summary["fixed_point_steps"],
+        max_u3_mm=summary["max_u3"], max_norm_u_mm=summary["max_norm_u"],
+        wall_total_s=t_total,
+        wall_setup_s=sum(v for k, v in prof.items() if k.startswith("setup")),
+        wall_solve_s=sum(v for k, v in prof.items() if k.startswith("solve")),
+        wall_output_s=prof["output"],
+        profile_s=prof,
+        f_applications_total=n_f,
+        f_apply_s=sum(f_parts.values()), f_apply_parts_s=f_parts,
+        gemm_bound_min_s=bound_min, gemm_bound_median_s=bound_med,
+        gemm_shapes_rank0=bound["shapes"], gemm_flops_rank0=bound["flops"],
+        blas_threads_bound=bound["threads"], gemm_bound_by_threads=bound["by_threads"],
+        blas_threads_f=shell._threads,
+        f_over_bound=sum(f_parts.values()) / bound_min if bound_min > 0 else None,
+        dense_over_bound=f_parts["dense"] / bound_min if bound_min > 0 else None,
+        max_rss_mb_sum_ranks=rss_mb,
+        loadavg_before=load_before, loadavg_after=load_after,
+    )
+    if comm.rank == 0:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "record.json").write_text(json.dumps(record, indent=1))
+        print(json.dumps({k: record[k] for k in ("level", "ranks", "case", "wall_total_s",
+                                                "wall_setup_s", "wall_solve_s",
+                                                "hessian_multiplications", "f_apply_s",
+                                                "gemm_bound_min_s")}), flush=True)
+    del np
+    return 0 if summary["converged"] else 2
+
+
+# ---- driver ------------------------------------------------------------------------------
+
+def _machine() -> dict:
+    def run(cmd: str) -> str:
+        try:
+            return subprocess.run(cmd, shell=True, capture_output=True, text=True,
+                                  timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    return dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                debian=run("cat /etc/debian_version"),
+                cpu=run("lscpu | grep 'Model name'").split(":", 1)[-1].strip(),
+                cores=os.cpu_count(), mem=run("free -g | awk '/Mem:/ {print $2\" GiB\"}'"))
+
+
+def _paper_counts(case: str, constraints: str, level: int) -> tuple[int | None, int | None]:
+    try:
+        from orthofric.output import paper_table1
+
+        table = paper_table1()
+    except (ImportError, FileNotFoundError, OSError):
+        return None, None
+    ex, cons = EXAMPLE_OF_CASE[case]
+    cons = cons or constraints
+    h = table.get((ex, cons, "hessian_multiplications"))
+    o = table.get((ex, cons, "outer_iterations"))
+    return (h[level - 1] if h else None), (o[level - 1] if o else None)
+
+
+def _plot(records: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8))
+    keys = sorted({(r["case"], r["constraints"], r["variant"]) for r in records})
+    ranks = sorted({r["ranks"] for r in records})
+    ax = axes[0, 0]
+    for case, cons, var in keys:
+        rs = sorted((r for r in records if (r["case"], r["constraints"], r["variant"])
+                     == (case, cons, var) and r["ranks"] == ranks[0]), key=lambda r: r["level"])
+        lv = [r["level"] for r in rs]
+        ax.plot(lv, [r["hessian_multiplications"] for r in rs], "o-",
+                label=f"ours {case}/{cons}/{var}")
+        paper = [r["paper_hessian_multiplications"] for r in rs]
+        if any(p is not None for p in paper):
+            ax.plot(lv, paper, "s--", label=f"paper {case}/{cons}")
+    ax.set(xlabel="level k", ylabel="Hessian multiplications", title="F applications (solve)")
+    ax.legend(fontsize=7)
+    ax = axes[0, 1]
+    for case, cons, var in keys:
+        rs = sorted((r for r in records if (r["case"], r["constraints"], r["variant"])
+                     == (case, cons, var) and r["ranks"] == ranks[0]), key=lambda r: r["level"])
+        lv = [r["level"] for r in rs]
+        ax.plot(lv, [r["outer_iterations"] for r in rs], "o-", label=f"ours {case}/{cons}/{var}")
+        paper = [r["paper_outer_iterations"] for r in rs]
+        if any(p is not None for p in paper):
+            ax.plot(lv, paper, "s--", label=f"paper {case}/{cons}")
+    ax.set(xlabel="level k", ylabel="outer iterations", title="SMALSE-M outer iterations")
+    ax.legend(fontsize=7)
+    ax = axes[1, 0]
+    for n in ranks:
+        for case, cons, var in keys:
+            rs = sorted((r for r in records if (r["case"], r["constraints"], r["variant"])
+                         == (case, cons, var) and r["ranks"] == n), key=lambda r: r["level"])
+            if not rs:
+                continue
+            dofs = [r["primal_dofs"] for r in rs]
+            ax.loglog(dofs, [r["wall_total_s"] for r in rs], "o-", label=f"total, {n} rank(s)")
+            ax.loglog(dofs, [r["wall_setup_s"] for r in rs], "^:", label=f"set-up, {n} rank(s)")
+            ax.loglog(dofs, [r["wall_solve_s"] for r in rs], "v--", label=f"solve, {n} rank(s)")
+    ax.axhline(180.0, color="k", lw=0.8, ls="--", label="3 min goal")
+    ax.set(xlabel="primal dofs", ylabel="wall time (s)", title="Wall time")
+    ax.legend(fontsize=7)
+    ax = axes[1, 1]
+    for n in ranks:
+        rs = sorted((r for r in records if r["ranks"] == n), key=lambda r: r["level"])
+        if not rs:
+            continue
+        lv = [r["level"] for r in rs]
+        ax.semilogy(lv, [1e3 * r["f_apply_s"] for r in rs], "o-", label=f"F apply, {n} rank(s)")
+        ax.semilogy(lv, [1e3 * r["gemm_bound_min_s"] for r in rs], "s--",
+                    label=f"GEMM bound, {n} rank(s)")
+    ax.set(xlabel="level k", ylabel="ms", title="One F application vs dense-BLAS bound")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def driver(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    script = str(Path(__file__).resolve())
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    env.setdefault("OMPI_MCA_btl", "self,sm")
+    records, ok = [], True
+    for level in args.levels:
+        for case in args.cases:
+            constraints = "circle" if case == "b" else args.constraints
+            for n in args.ranks:
+                tag = f"k{level}_{case}_{constraints}_{args.variant}_np{n}"
+                cmd = [_repo_python(), script, "--worker", "--level", str(level), "--case", case,
+                       "--constraints", constraints, "--variant", args.variant, "--rtol",
+                       str(args.rtol), "--config", args.config, "--out", str(out), "--tag", tag]
+                if n > 1:
+                    cmd = ["mpirun", "-n", str(n), *cmd]
+                print(f"[{time.strftime('%H:%M:%S')}] {' '.join(cmd[-16:])}  "
+                      f"(load {os.getloadavg()[0]:.2f})", flush=True)
+                t0 = time.perf_counter()
+                proc = subprocess.run(["/usr/bin/time", "-v", *cmd], env=env, text=True,
+                                      capture_output=True, timeout=args.timeout)
+                wall = time.perf_counter() - t0
+                rss = next((int(ln.split(":")[1]) for ln in proc.stderr.splitlines()
+                            if "Maximum resident set size" in ln), None)
+                rec_path = out / "runs" / tag / "record.json"
+                if proc.returncode not in (0, 2) or not rec_path.exists():
+                    print(proc.stdout[-2000:], proc.stderr[-4000:], file=sys.stderr)
+                    ok = False
+                    continue
+                rec = json.loads(rec_path.read_text())
+                rec["process_wall_s"] = wall
+                rec["time_v_max_rss_mb"] = None if rss is None else rss / 1024.0
+                rec["paper_hessian_multiplications"], rec["paper_outer_iterations"] = \
+                    _paper_counts(case, constraints, level)
+                rec["command"] = " ".join(cmd)
+                ok &= bool(rec["converged"])
+                records.append(rec)
+                print(f"    total {rec['wall_total_s']:.1f} s (set-up {rec['wall_setup_s']:.1f}, "
+                      f"solve {rec['wall_solve_s']:.1f}, output {rec['wall_output_s']:.1f}); "
+                      f"{rec['hessian_multiplications']} F (paper "
+                      f"{rec['paper_hessian_multiplications']}), {rec['outer_iterations']} outer "
+                      f"(paper {rec['paper_outer_iterations']}); F {1e3 * rec['f_apply_s']:.1f} "
+                      f"ms vs GEMM {1e3 * rec['gemm_bound_min_s']:.1f} ms; max RSS "
+                      f"{rec['time_v_max_rss_mb']} MB", flush=True)
+    # speed-up of n ranks over one
+    for rec in records:
+        base = next((r for r in records if r["ranks"] == 1 and
+                     (r["level"], r["case"], r["constraints"]) ==
+                     (rec["level"], rec["case"], rec["constraints"])), None)
+        for key in ("wall_total_s", "wall_setup_s", "wall_solve_s"):
+            rec[f"speedup_{key[5:-2]}"] = (base[key] / rec[key]) if base and rec[key] else None
+    result = dict(machine=_machine(), argv=sys.argv, records=records)
+    (out / "scaling.json").write_text(json.dumps(result, indent=1))
+    cols = ["level", "case", "constraints", "variant", "ranks", "primal_dofs", "dual_dofs",
+            "hessian_multiplications", "paper_hessian_multiplications", "outer_iterations",
+            "paper_outer_iterations", "wall_total_s", "wall_setup_s", "wall_solve_s",
+            "wall_output_s", "f_apply_s", "gemm_bound_min_s", "f_over_bound",
+            "dense_over_bound", "speedup_total", "speedup_solve", "speedup_setup",
+            "time_v_max_rss_mb", "converged"]
+    with open(out / "scaling.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in records:
+            w.writerow([r.get(c) for c in cols])
+    with open(out / "profile.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["level", "case", "ranks", "part", "seconds", "share"])
+        for r in records:
+            total = r["wall_total_s"]
+            for key, label in (*PROFILE_KEYS, ("unaccounted", "imports, other")):
+                v = r["profile_s"].get(key, 0.0)
+                w.writerow([r["level"], r["case"], r["ranks"], label, f"{v:.3f}",
+                            f"{v / total:.3f}"])
+    if records:
+        _plot(records, out / "scaling.png")
+    print(f"wrote {out / 'scaling.json'}, scaling.csv, profile.csv, scaling.png")
+    return 0 if ok else 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4], choices=(1, 2, 3, 4))
+    p.add_argument("--cases", nargs="+", default=["d"], choices=("a", "b", "c", "d"),
+                   help="friction cases (default d, Example 4); case b uses circles")
+    p.add_argument("--constraints", default="ellipse", choices=("ellipse", "circle"))
+    p.add_argument("--variant", default="exact", choices=("exact", "inexact"))
+    p.add_argument("--rtol", type=float, default=1e-4)
+    p.add_argument("--config", default="A")
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")
+    p.add_argument("--out", default="output/benchmarks/scaling")
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--level", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--case", help=argparse.SUPPRESS)
+    p.add_argument("--tag", help=argparse.SUPPRESS)
+    args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    return worker(args) if args.worker else driver(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
