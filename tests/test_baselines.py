@@ -1,0 +1,101 @@
+"""Baselines of the work-precision benchmark: SPG and FISTA inside QPSolver / SMALSE-M against
+Clarabel on random small QPs; the condensed-dual Clarabel solve against the primal one."""
+
+from mpi4py import MPI
+
+import gc
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from qp_reference import clarabel_solve, gather, random_qp, to_petsc
+
+import orthofric.smalsem
+from orthofric.baselines import (
+    coulomb_fixed_point,
+    fista,
+    inner_solver,
+    solve_condensed_clarabel,
+    spg,
+)
+from orthofric.kprgp import ConvergedReason, kprgp
+from orthofric.solver import QPSolver
+
+
+@pytest.fixture(autouse=True)
+def _collect():
+    yield
+    gc.collect()
+    MPI.COMM_WORLD.barrier()
+
+
+@pytest.mark.parametrize("inner", ["spg", "fista"])
+@pytest.mark.parametrize("n_eq", [0, 5], ids=["kprgp-slot", "smalsem"])
+def test_first_order_against_clarabel(inner, n_eq):
+    gq = random_qp(n_free=30, m=20, seed=3, cond=30.0, ecc=10.0, n_eq=n_eq)
+    ref = clarabel_solve(gq)
+    qp = to_petsc(gq)
+    solver = QPSolver(qp)
+    solver.rtol = 1e-9
+    solver.max_it = 200000
+    x = qp.create_vec()
+    with inner_solver(inner):
+        res = solver.solve(x)
+    assert orthofric.smalsem.kprgp is kprgp  # restored
+    assert res.reason == ConvergedReason.CONVERGED_RTOL
+    assert res.n_cg == res.n_proportioning == 0 and res.n_expansion == res.iterations
+    xg = gather(x)
+    assert np.linalg.norm(xg - ref) <= 1e-6 * np.linalg.norm(ref)
+
+
+def test_inner_solver_signature_and_restore():
+    with pytest.raises(ValueError, match="inner solver"):
+        with inner_solver("cg"):
+            pass
+    with inner_solver("spg"):
+        assert orthofric.smalsem.kprgp is spg
+    with inner_solver("fista"):
+        assert orthofric.smalsem.kprgp is fista
+    assert orthofric.smalsem.kprgp is kprgp
+
+
+def _random_contact(n=40, m=6, seed=0):
+    rng = np.random.default_rng(seed)
+    Q = rng.standard_normal((n, n))
+    K = sp.csc_matrix(Q @ Q.T + n * np.eye(n))
+    f = rng.standard_normal(n)
+    N, T1, T2 = (sp.csr_matrix(rng.standard_normal((m, n))) for _ in range(3))
+    return K, f, N, T1, T2
+
+
+@pytest.mark.parametrize("polygon", [None, 8])
+def test_condensed_dual_matches_primal(polygon):
+    from orthofric.fclib import condense_contact
+    from orthofric.reference import solve_tresca_clarabel
+
+    K, f, N, T1, T2 = _random_contact()
+    m = N.shape[0]
+    slip = np.linspace(0.2, 2.0, m)
+    F1, F2 = 0.5, 0.1
+    primal = solve_tresca_clarabel(K, f, N, T1, T2, slip=slip, F1=F1, F2=F2, polygon=polygon)
+    cp = condense_contact(K, f, N, T1, T2, F1, F2)
+    dual = solve_condensed_clarabel(cp.W_unscaled, cp.q_unscaled, slip, F1, F2, tol=1e-10,
+                                    polygon=polygon)
+    assert "Solved" in dual.status
+    scale = np.abs(primal.lam_n).max()
+    np.testing.assert_allclose(dual.lam_n, primal.lam_n, atol=1e-5 * scale)  # interior-point accuracy of both
+    np.testing.assert_allclose(dual.lam_t, primal.lam_t, atol=1e-5 * scale)  # interior-point accuracy of both
+
+
+def test_coulomb_fixed_point_contraction():
+    """A scalar contraction λ_ν(s) = 1 + s/2 has the fixed point 2; the cap is honoured."""
+
+    class Sol:
+        def __init__(self, s):
+            self.lam_n = 1.0 + 0.5 * s
+
+    out = coulomb_fixed_point(Sol, 3, rtol=1e-10)
+    assert out.converged and not out.capped
+    np.testing.assert_allclose(out.solution.lam_n, 2.0, rtol=1e-9)
+    capped = coulomb_fixed_point(Sol, 3, rtol=1e-10, time_limit=0.0)
+    assert capped.capped and not capped.converged and capped.steps == 1
