@@ -82,12 +82,16 @@ def orthotropic_d(scene_b) -> dict[str, Solved]:
 
 
 # --------------------------------------------------------------------------- checks
-def assert_coulomb_conditions(out: Solved, tol: float, slip_tol: float, label: str) -> dict:
+def assert_coulomb_conditions(out: Solved, u_tol: float, slip_tol: float, label: str,
+                              law_tol: float = 1e-2) -> dict:
     """Signorini and the Coulomb friction law with slip bound g = λ_ν at every contact node.
 
-    tol: relative tolerance of the force conditions (scale max λ_ν) and of the
-    complementarity; slip_tol: relative size (of max ‖F u_t‖) below which a node counts as
-    sticking. Returns the measured worst values.
+    The multipliers are feasible by construction (projections), so λ_ν ≥ 0 and
+    ‖F⁻¹λ_t‖ ≤ λ_ν are checked to round-off (1e-9 max λ_ν). The conditions that involve u
+    hold to the accuracy of u: u_tol is that accuracy relative to max|u| (penetration,
+    complementarity, distance of a slipping node to its ellipse); slip_tol the relative size
+    (of max ‖F u_t‖) below which a node sticks; law_tol bounds ‖μ/λ_ν - w/‖w‖‖ at the
+    slipping nodes. Returns the measured worst values.
     """
     f = np.array([out.case.f1, out.case.f2])
     ln, lt, un, ut = out.lam_n, out.lam_t, out.un, out.ut
@@ -99,13 +103,14 @@ def assert_coulomb_conditions(out: Solved, tol: float, slip_tol: float, label: s
     slip = np.linalg.norm(w, axis=1)
     slip_max = slip.max()
     # Signorini: λ_ν ≥ 0, u_ν ≤ 0, λ_ν u_ν = 0
-    assert ln.min() >= -tol * scale_l, f"{label}: λ_ν < 0: {ln.min():.3e}"
-    assert un.max() <= tol * scale_u, f"{label}: penetration u_ν = {un.max():.3e}"
+    assert ln.min() >= -1e-9 * scale_l, f"{label}: λ_ν < 0: {ln.min():.3e}"
+    pen = un.max() / scale_u
+    assert pen <= u_tol, f"{label}: penetration u_ν = {pen:.3e} max|u|"
     compl = np.abs(ln * un).max() / (scale_l * scale_u)
-    assert compl <= tol, f"{label}: λ_ν u_ν = {compl:.3e}"
+    assert compl <= u_tol, f"{label}: λ_ν u_ν = {compl:.3e}"
     # friction set ‖F⁻¹λ_t‖ ≤ λ_ν (separated nodes: λ_t = 0)
     excess = (g - ln).max() / scale_l
-    assert excess <= tol, f"{label}: outside the ellipse by {excess:.3e} max λ_ν"
+    assert excess <= 1e-9, f"{label}: outside the ellipse by {excess:.3e} max λ_ν"
     # stick: strictly inside the ellipse ⇒ no relative tangential displacement
     contact = ln > 1e-3 * scale_l
     inside = contact & (g < (1.0 - 1e-3) * ln)
@@ -116,22 +121,23 @@ def assert_coulomb_conditions(out: Solved, tol: float, slip_tol: float, label: s
     slipping = contact & (slip > 10 * slip_tol * slip_max)
     assert np.any(slipping), f"{label}: no slipping node: nothing tested"
     on = np.abs(g[slipping] - ln[slipping]).max() / scale_l
-    assert on <= tol, f"{label}: slipping node off its ellipse by {on:.3e}"
-    what = mu[slipping] - ln[slipping, None] * w[slipping] / slip[slipping, None]
-    law = (np.linalg.norm(what, axis=1) / ln[slipping]).max()
-    # the direction of w is known to ~ (error of u) / ‖w‖
-    assert law <= 1e-2, f"{label}: ‖μ - λ_ν w/‖w‖‖ / λ_ν = {law:.3e}"
+    assert on <= u_tol, f"{label}: slipping node off its ellipse by {on:.3e}"
+    what = mu[slipping] / ln[slipping, None] - w[slipping] / slip[slipping, None]
+    law = np.linalg.norm(what, axis=1).max()
+    # (the direction of w is known to ~ (error of u) / ‖w‖)
+    assert law <= law_tol, f"{label}: ‖μ/λ_ν - w/‖w‖‖ = {law:.3e}"
     separated = ln <= 1e-3 * scale_l
+    assert np.all(g[separated] <= 1e-3 * scale_l)
     stats = dict(contact=int(contact.sum()), inside=int(inside.sum()),
                  slipping=int(slipping.sum()), separated=int(separated.sum()),
-                 complementarity=compl, outside=excess, off_ellipse=on, law=law,
-                 stick_slip=stick_slip)
+                 penetration=f"{pen:.1e}", complementarity=f"{compl:.1e}",
+                 outside=f"{excess:.1e}", off_ellipse=f"{on:.1e}", law=f"{law:.1e}",
+                 stick_slip=f"{stick_slip:.1e}")
     _say(f"{label}: friction law {stats}")
     return stats
 
 
 # --------------------------------------------------------------------------- case (b)
-@pytest.mark.mpi
 def test_coulomb_b_against_clarabel(exact_b, clarabel_b):
     """Exact fixed point on the dual = Clarabel's fixed point on the primal, to 1e-5."""
     res, ref = exact_b.result, clarabel_b
@@ -149,55 +155,66 @@ def test_coulomb_b_against_clarabel(exact_b, clarabel_b):
          f"max|Δλ_t| {d_t:.2e} (of max λ_ν)")
     assert d_u <= 1e-5
     assert d_norm <= 1e-5
-    assert d_n <= 1e-4 and d_t <= 1e-4
+    assert d_n <= 1e-5 and d_t <= 1e-5
     # friction matters here: the frictionless contact would be far away
     assert np.abs(ref.lam_t).max() > 0.1 * 0.3 * scale
-    # the same number of updates of the slip bound (within 3: the dual stops on its own test)
-    assert res.steps > 2 and ref.steps > 2
+    # both fixed points need several updates of the slip bound (B couples ν and t)
+    assert res.steps > 2 and ref.steps > 2 and abs(res.steps - ref.steps) <= 3
     # friction redistributes the normal forces in B: the first step (s = 0, frictionless
     # tangential behaviour) differs from the fixed point by far more than the tolerance
     assert res.history[1][-1] > 1e-2
 
 
-@pytest.mark.mpi
 def test_coulomb_b_friction_law(exact_b):
-    stats = assert_coulomb_conditions(exact_b, tol=1e-6, slip_tol=1e-4, label="case b, B")
+    stats = assert_coulomb_conditions(exact_b, u_tol=1e-5, slip_tol=1e-4, label="case b, B",
+                                      law_tol=1e-3)
     # B separates part of the face and has both stick and slip nodes
-    assert stats["separated"] > 0 and stats["slipping"] > 0
+    assert stats["separated"] > 0 and stats["slipping"] > 0 and stats["inside"] > 0
     s = exact_b.summary
     assert s["converged"] is True and s["cone_constraints"] == 231 and s["constraints"] == "circle"
 
 
-def test_inexact_variant_same_solution(scene_b, exact_b, clarabel_b):
-    """The paper's one-loop variant (one SMALSE-M outer iteration per update) converges to
-    the same u within its tolerance."""
-    out = {}
-    for rtol in (1e-4, 1e-6):
-        o = out[rtol] = solve_case(scene_b, get_friction_case("b"), variant="inexact", rtol=rtol)
+def test_inexact_variant_same_solution(scene_b, clarabel_b):
+    """The paper's one-loop variant (one SMALSE-M outer iteration per update of the slip
+    bound) converges to the same u: its error shrinks with its tolerance like the exact
+    variant's (the KKT test is relative to ‖d‖; at level 1 in B, max|Δu|/max|u| is about
+    2e3 rtol for both variants)."""
+    err = {}
+    for rtol in (1e-6, 1e-8):
+        o = solve_case(scene_b, get_friction_case("b"), variant="inexact", rtol=rtol)
         r = o.result
-        d = rel_max(o.u, clarabel_b.u)
+        d = err[rtol] = rel_max(o.u, clarabel_b.u)
         _say(f"inexact rtol {rtol:g}: {r.reason}, {r.steps} steps = outer its "
              f"{r.outer_iterations}, {r.hessian_multiplications} F-mults; max|Δu|/max|u| vs "
-             f"Clarabel {d:.2e}, vs exact {rel_max(o.u, exact_b.u):.2e}")
+             f"Clarabel {d:.2e}")
         assert r.converged and r.reason == "CONVERGED_FIXED_POINT"
         assert r.steps == r.outer_iterations  # one loop: one outer iteration per update
-        assert d <= 100 * rtol
-    # tightening the tolerance brings it closer
-    assert rel_max(out[1e-6].u, clarabel_b.u) < rel_max(out[1e-4].u, clarabel_b.u)
-    assert_coulomb_conditions(out[1e-6], tol=1e-4, slip_tol=1e-2, label="inexact 1e-6")
+        assert r.steps > 2
+        assert d <= 1e4 * rtol
+        if rtol == 1e-8:
+            assert_coulomb_conditions(o, u_tol=1e-4, slip_tol=1e-3, label="inexact 1e-8")
+    assert err[1e-8] <= 1e-4
+    assert err[1e-8] <= 0.1 * err[1e-6]
 
 
 def test_configuration_a_decouples(scene_a, exact_b):
     """A is mirror-symmetric about z = 1: friction does not change λ_ν, so the fixed point
-    stops after one update (two Tresca solves: g = 0, then g = λ_ν), while B needs more."""
-    a = solve_case(scene_a, get_friction_case("b"), rtol=1e-6)
+    stops after one update (two Tresca solves: g = 0, then g = λ_ν), while B needs several.
+    (A: fixed-point rtol 1e-4 with Tresca solves to 1e-8, so that the solver's own error
+    in λ_ν stays below the fixed-point test.)"""
+    b = get_friction_case("b")
+    a = solve_case(scene_a, b, rtol=1e-4, qp_rtol=1e-8)
     r = a.result
-    _say(f"config A case b: {r.reason}, {r.steps} steps, history "
-         f"{[h[-1] for h in r.history]}; config B: {exact_b.result.steps} steps")
+    changes = [h[-1] for h in r.history]
+    changes_b = [h[-1] for h in exact_b.result.history]
+    _say(f"config A case b: {r.reason}, {r.steps} steps, |Δλ_ν|/|λ_ν| {changes}; config B: "
+         f"{exact_b.result.steps} steps, {changes_b}")
     assert r.converged
-    assert r.steps == 2
+    assert r.steps == 2  # g = 0, then one update g = λ_ν that changes nothing
+    assert changes[1] <= 1e-4
     assert exact_b.result.steps > 2
-    assert_coulomb_conditions(a, tol=1e-5, slip_tol=1e-3, label="case b, A")
+    assert changes_b[1] > 1e-2  # in B the first update moves λ_ν by far more
+    assert_coulomb_conditions(a, u_tol=1e-4, slip_tol=1e-3, label="case b, A")
 
 
 # --------------------------------------------------------------------------- case (d)
@@ -208,7 +225,8 @@ def test_orthotropic_friction_law(orthotropic_d, constraints):
     assert out.result.converged, out.result.reason
     assert out.summary["constraints"] == constraints
     assert out.summary["cone_constraints"] == 231
-    assert_coulomb_conditions(out, tol=1e-5, slip_tol=1e-3, label=f"case d, B, {constraints}")
+    assert_coulomb_conditions(out, u_tol=1e-3, slip_tol=1e-2,
+                              label=f"case d, B, {constraints}")
     # orthotropy: the friction force along t2 never exceeds F2 λ_ν (F2 = 0.1 < F1 = 0.5)
     assert np.all(np.abs(out.lam_t[:, 1]) <= 0.1 * out.lam_n * (1 + 1e-6) + 1e-9)
 
@@ -223,5 +241,6 @@ def test_orthotropic_ellipse_equals_circle(orthotropic_d):
     _say(f"case d ellipse vs circle: max|Δu|/max|u| {d:.2e}, max|Δλ| {dl:.2e}; steps "
          f"{e.result.steps}/{c.result.steps}, F-mults {e.result.hessian_multiplications}/"
          f"{c.result.hessian_multiplications}")
-    assert d <= 1e-4
-    assert dl <= 1e-3
+    # both solved to fixed-point rtol 1e-6 (KKT 1e-7 relative to ‖d‖): u to ~2e-4
+    assert d <= 1e-3
+    assert dl <= 3e-3
