@@ -425,6 +425,49 @@ def driver(args: argparse.Namespace) -> int:
     return 0 if ok else 2
 
 
+def markdown(path: Path) -> str:
+    """Markdown tables of a ``scaling.json`` (for BENCHMARKS.md)."""
+    data = json.loads(Path(path).read_text())
+    recs = sorted(data["records"], key=lambda r: (r["case"], r["level"], r["ranks"]))
+    m = data["machine"]
+    lines = [f"Machine: Debian {m['debian']}, {m['cpu']}, {m['cores']} cores, {m['mem']}; "
+             f"written {m['date']}.", "",
+             "| k | case | ranks | primal dofs | dual dofs | F mults (paper) | outer (paper) "
+             "| set-up s | solve s | output s | total s | speed-up total/solve | F ms | "
+             "GEMM bound ms | F/bound | max RSS MB | load before/after |",
+             "|" + "---|" * 17]
+    for r in recs:
+        sp_t = r.get("speedup_total")
+        sp_s = r.get("speedup_solve")
+        speed = "" if r["ranks"] == 1 or sp_t is None else f"{sp_t:.2f} / {sp_s:.2f}"
+        lines.append(
+            f"| {r['level']} | {r['case']} {r['constraints']} {r['variant']} | {r['ranks']} | "
+            f"{r['primal_dofs']:,} | {r['dual_dofs']:,} | {r['hessian_multiplications']} "
+            f"({r['paper_hessian_multiplications']}) | {r['outer_iterations']} "
+            f"({r['paper_outer_iterations']}) | {r['wall_setup_s']:.1f} | "
+            f"{r['wall_solve_s']:.1f} | {r['wall_output_s']:.1f} | {r['wall_total_s']:.1f} | "
+            f"{speed} | {1e3 * r['f_apply_s']:.1f} | {1e3 * r['gemm_bound_min_s']:.1f} | "
+            f"{r['f_over_bound']:.2f} | {r["time_v_max_rss_mb"] or 0:.0f} | "
+            f"{r['loadavg_before'][0]:.1f} / {r['loadavg_after'][0]:.1f} |")
+    lines += ["", "Profile (seconds, slowest rank; share of the run's wall time):", "",
+              "| part | " + " | ".join(f"k={r['level']} np{r['ranks']}" for r in recs) + " |",
+              "|---|" + "---|" * len(recs)]
+    for key, label in (*PROFILE_KEYS, ("unaccounted", "imports, other")):
+        cells = [f"{r['profile_s'].get(key, 0.0):.1f} ({100 * r['profile_s'].get(key, 0.0) / r['wall_total_s']:.0f}%)"
+                 for r in recs]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines += ["", "F application parts (ms per application, slowest rank):", "",
+              "| k | ranks | Bᵀλ | dense S product | B z | dense threads | GEMM bound by threads (ms) |",
+              "|---|---|---|---|---|---|---|"]
+    for r in recs:
+        p = r["f_apply_parts_s"]
+        by = ", ".join(f"{n}: {1e3 * t:.1f}" for n, t in r.get("gemm_bound_by_threads", {}).items())
+        lines.append(f"| {r['level']} | {r['ranks']} | {1e3 * p['Bt']:.2f} | "
+                     f"{1e3 * p['dense']:.1f} | {1e3 * p['B']:.2f} | {r.get('blas_threads_f')} | "
+                     f"{by} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4], choices=(1, 2, 3, 4))
@@ -437,11 +480,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")
     p.add_argument("--out", default="output/benchmarks/scaling")
+    p.add_argument("--markdown", metavar="JSON", help="print Markdown tables of a scaling.json "
+                   "and exit")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--level", type=int, help=argparse.SUPPRESS)
     p.add_argument("--case", help=argparse.SUPPRESS)
     p.add_argument("--tag", help=argparse.SUPPRESS)
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.markdown:
+        print(markdown(Path(args.markdown)))
+        return 0
     return worker(args) if args.worker else driver(args)
 
 
