@@ -373,19 +373,57 @@ def plot(rows: list, out: Path) -> list[Path]:
                     for r, ti, ei in zip(pts, t, e):
                         if not r["converged"]:
                             ax.plot(ti, ei, "x", color="k", ms=8)
+                        ax.annotate(f"{r['param']:g}", (ti, ei), fontsize=5, alpha=0.7,
+                                    xytext=(2, 2), textcoords="offset points")
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_xlabel("wall time (s)")
             ax.set_ylabel(label)
             ax.grid(True, which="both", alpha=0.3)
         axes[1].legend(fontsize=7, ncol=1, loc="center left", bbox_to_anchor=(1.0, 0.5))
-        fig.suptitle(f"Example {ex} ({problem}): work-precision (x: not converged)")
+        fig.suptitle(f"Example {ex} ({problem}): work-precision; labels: rtol / tol / facets; "
+                     "x: not converged")
         fig.tight_layout()
         path = out / f"work_precision_ex{ex}_{problem}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
         written.append(path)
     return written
+
+
+THRESHOLDS = (1e-3, 1e-5, 1e-7)
+
+
+def time_to_accuracy(rows: list) -> str:
+    """Markdown table: per example, level, problem and method the least wall time of a
+    converged point with max(err_lambda, err_u) <= each threshold (- if none), and the best
+    error reached; capped runs are listed as such."""
+    lines = ["| Ex | k | problem | method | " + " | ".join(f"t(err ≤ {t:g}) s"
+                                                      for t in THRESHOLDS)
+             + " | best max(err_λ, err_u) (at s) |",
+             "|---|---|---|---|" + "---|" * (len(THRESHOLDS) + 1)]
+    keys = sorted({(r["example"], r["level"], r["problem"]) for r in rows})
+    for ex, level, problem in keys:
+        sel = [r for r in rows if (r["example"], r["level"], r["problem"]) == (ex, level,
+                                                                               problem)]
+        for m in sorted({r["method"] for r in sel}):
+            pts = [r for r in sel if r["method"] == m]
+            ok = [r for r in pts if r["err_lambda"] is not None and r["converged"]]
+            cells = []
+            for t in THRESHOLDS:
+                hit = [r["wall_time"] for r in ok if max(r["err_lambda"], r["err_u"]) <= t]
+                cells.append(f"{min(hit):.1f}" if hit else "-")
+            if ok:
+                b = min(ok, key=lambda r: max(r["err_lambda"], r["err_u"]))
+                best = f"{max(b['err_lambda'], b['err_u']):.1e} ({b['wall_time']:.1f})"
+            else:
+                best = "-"
+            capped = [r for r in pts if r["capped"]]
+            if capped:
+                best += f"; capped at {capped[0]['wall_time']:.0f} s"
+            lines.append(f"| {ex} | {level} | {problem} | {m} | " + " | ".join(cells)
+                         + f" | {best} |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -428,7 +466,8 @@ def main(argv: list[str] | None = None) -> int:
             w.writeheader()
             w.writerows(rows)
         written = plot(rows, out)
-        _say(f"merged {len(rows)} rows into {out}, {len(written)} PNG")
+        (out / "time_to_accuracy.md").write_text(time_to_accuracy(rows))
+        _say(f"merged {len(rows)} rows into {out}, {len(written)} PNG, time_to_accuracy.md")
         return 0
     import petsc4py
 
@@ -476,6 +515,7 @@ def main(argv: list[str] | None = None) -> int:
             plot(rows, out)
     flush()
     written = plot(rows, out)
+    (out / "time_to_accuracy.md").write_text(time_to_accuracy(rows))
     _say(f"wrote {out}/work_precision.json, .csv and {len(written)} PNG in "
          f"{time.perf_counter() - t_all:.0f} s")
     return 0
