@@ -44,6 +44,7 @@ import contextlib
 import csv
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -392,6 +393,28 @@ def plot(rows: list, out: Path) -> list[Path]:
 
 
 THRESHOLDS = (1e-3, 1e-5, 1e-7)
+_LINE = re.compile(r"k=(\d+) Ex(\d+) (\w+)\s+(\S+)\s+(\S+)\s+([\d.]+) s  mults\s+(\S+)\s+(.*)$")
+
+
+def rows_from_log(path: Path) -> list:
+    """The records of a run's progress lines (for a run stopped before writing its JSON)."""
+    rows = []
+    for line in path.read_text().splitlines():
+        mt = _LINE.search(line)
+        if not mt:
+            continue
+        level, ex, problem, method, param, wall, mults, rest = mt.groups()
+        errs = re.findall(r"err_\S+ (\S+)", rest)
+        p = float(param)
+        rows.append(dict(method=method, example=int(ex), level=int(level), problem=problem,
+                         param=int(p) if "polygon" in method else p, wall_time=float(wall),
+                         hessian_mults=None if mults == "None" else int(mults),
+                         err_lambda=float(errs[0]) if errs else None,
+                         err_u=float(errs[1]) if errs else None,
+                         converged="NOT CONVERGED" not in rest and not rest.startswith("cap"),
+                         capped=rest.startswith("capped"), steps=None, note="from log",
+                         load=None))
+    return rows
 
 
 def time_to_accuracy(rows: list) -> str:
@@ -454,10 +477,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.merge:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        rows, metas = [], {}
+        rows, metas, seen = [], {}, set()
         for d in args.merge:
-            data = json.loads((Path(d) / "work_precision.json").read_text())
-            rows += data["rows"]
+            if str(d).endswith(".log"):  # a run stopped before its JSON: its progress lines
+                data = dict(meta=dict(log=str(d)), rows=rows_from_log(Path(d)))
+            else:
+                data = json.loads((Path(d) / "work_precision.json").read_text())
+            for r in data["rows"]:
+                key = (r["method"], r["example"], r["level"], r["problem"], r["param"])
+                if key not in seen:
+                    seen.add(key)
+                    rows.append(r)
             metas[str(d)] = data["meta"]
         (out / "work_precision.json").write_text(json.dumps(dict(meta=metas, rows=rows),
                                                             indent=1))
