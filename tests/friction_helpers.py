@@ -120,3 +120,60 @@ def clarabel_coulomb(scene: Scene, case: FrictionCase, rtol: float = 1e-8,
 def rel_max(a: np.ndarray, b: np.ndarray) -> float:
     """max |a - b| / max |b| over all entries."""
     return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def assert_coulomb_conditions(out: Solved, u_tol: float, slip_tol: float, label: str,
+                              law_tol: float = 1e-2) -> dict:
+    """Signorini and the Coulomb friction law with slip bound g = λ_ν at every contact node.
+
+    λ_ν ≥ 0 holds by construction (projection) and is checked to round-off. The other
+    conditions hold to the accuracy of the solution: u_tol is that accuracy relative to
+    max|u| and max λ_ν (penetration, complementarity, ‖F⁻¹λ_t‖ - λ_ν, distance of a slipping
+    node to its ellipse); slip_tol the relative size
+    (of max ‖F u_t‖) below which a node sticks; law_tol bounds ‖μ/λ_ν - w/‖w‖‖ at the
+    slipping nodes. Returns the measured worst values.
+    """
+    f = np.array([out.case.f1, out.case.f2])
+    ln, lt, un, ut = out.lam_n, out.lam_t, out.un, out.ut
+    scale_l = np.abs(ln).max()
+    scale_u = np.abs(out.u).max()
+    mu = lt / f  # circular variables of Remark 2.1
+    w = ut * f
+    g = np.linalg.norm(mu, axis=1)
+    slip = np.linalg.norm(w, axis=1)
+    slip_max = slip.max()
+    # Signorini: λ_ν ≥ 0, u_ν ≤ 0, λ_ν u_ν = 0
+    assert ln.min() >= -1e-9 * scale_l, f"{label}: λ_ν < 0: {ln.min():.3e}"
+    pen = un.max() / scale_u
+    assert pen <= u_tol, f"{label}: penetration u_ν = {pen:.3e} max|u|"
+    compl = np.abs(ln * un).max() / (scale_l * scale_u)
+    assert compl <= u_tol, f"{label}: λ_ν u_ν = {compl:.3e}"
+    # friction set ‖F⁻¹λ_t‖ ≤ λ_ν (separated nodes: λ_t = 0); the radius of the last solve
+    # is the previous λ_ν, which the fixed-point test makes equal to λ_ν within its tolerance
+    excess = (g - ln).max() / scale_l
+    assert excess <= u_tol, f"{label}: outside the ellipse by {excess:.3e} max λ_ν"
+    # stick: strictly inside the ellipse ⇒ no relative tangential displacement
+    contact = ln > 1e-3 * scale_l
+    inside = contact & (g < (1.0 - 1e-3) * ln)
+    stick_slip = slip[inside].max(initial=0.0) / slip_max
+    assert stick_slip <= slip_tol, f"{label}: a node inside its ellipse slips ({stick_slip:.2e})"
+    # slip: on the ellipse, and μ = λ_ν w / ‖w‖ (Remark 3.2; the stress -λ_t/ω on Ω¹
+    # opposes F u_t)
+    slipping = contact & (slip > 10 * slip_tol * slip_max)
+    assert np.any(slipping), f"{label}: no slipping node: nothing tested"
+    on = np.abs(g[slipping] - ln[slipping]).max() / scale_l
+    assert on <= u_tol, f"{label}: slipping node off its ellipse by {on:.3e}"
+    what = mu[slipping] / ln[slipping, None] - w[slipping] / slip[slipping, None]
+    law = np.linalg.norm(what, axis=1).max()
+    # (the direction of w is known to ~ (error of u) / ‖w‖)
+    assert law <= law_tol, f"{label}: ‖μ/λ_ν - w/‖w‖‖ = {law:.3e}"
+    separated = ln <= 1e-3 * scale_l
+    assert np.all(g[separated] <= 1e-3 * scale_l)
+    stats = dict(contact=int(contact.sum()), inside=int(inside.sum()),
+                 slipping=int(slipping.sum()), separated=int(separated.sum()),
+                 penetration=f"{pen:.1e}", complementarity=f"{compl:.1e}",
+                 outside=f"{excess:.1e}", off_ellipse=f"{on:.1e}", law=f"{law:.1e}",
+                 stick_slip=f"{stick_slip:.1e}")
+    if COMM.rank == 0:
+        print(f"\n[friction] {label}: friction law {stats}")
+    return stats

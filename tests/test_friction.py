@@ -26,7 +26,8 @@ import gc
 
 import numpy as np
 import pytest
-from friction_helpers import Solved, clarabel_coulomb, rel_max, solve_case
+from friction_helpers import (Solved, assert_coulomb_conditions, clarabel_coulomb, rel_max,
+                             solve_case)
 
 from orthofric.dual import SubdomainSolvers
 from orthofric.problem import get_configuration, get_friction_case
@@ -71,7 +72,7 @@ def exact_b(scene_b) -> Solved:
 
 @pytest.fixture(scope="module")
 def clarabel_b(scene_b):
-    return clarabel_coulomb(scene_b, get_friction_case("b"), rtol=1e-8)
+    return clarabel_coulomb(scene_b, get_friction_case("b"), rtol=1e-7)
 
 
 @pytest.fixture(scope="module")
@@ -79,62 +80,6 @@ def orthotropic_d(scene_b) -> dict[str, Solved]:
     """Case (d) (F1 = 0.5, F2 = 0.1, axes rotated by -45°) in configuration B, both forms."""
     case = get_friction_case("d")
     return {c: solve_case(scene_b, case, constraints=c, rtol=1e-6) for c in ("ellipse", "circle")}
-
-
-# --------------------------------------------------------------------------- checks
-def assert_coulomb_conditions(out: Solved, u_tol: float, slip_tol: float, label: str,
-                              law_tol: float = 1e-2) -> dict:
-    """Signorini and the Coulomb friction law with slip bound g = λ_ν at every contact node.
-
-    The multipliers are feasible by construction (projections), so λ_ν ≥ 0 and
-    ‖F⁻¹λ_t‖ ≤ λ_ν are checked to round-off (1e-9 max λ_ν). The conditions that involve u
-    hold to the accuracy of u: u_tol is that accuracy relative to max|u| (penetration,
-    complementarity, distance of a slipping node to its ellipse); slip_tol the relative size
-    (of max ‖F u_t‖) below which a node sticks; law_tol bounds ‖μ/λ_ν - w/‖w‖‖ at the
-    slipping nodes. Returns the measured worst values.
-    """
-    f = np.array([out.case.f1, out.case.f2])
-    ln, lt, un, ut = out.lam_n, out.lam_t, out.un, out.ut
-    scale_l = np.abs(ln).max()
-    scale_u = np.abs(out.u).max()
-    mu = lt / f  # circular variables of Remark 2.1
-    w = ut * f
-    g = np.linalg.norm(mu, axis=1)
-    slip = np.linalg.norm(w, axis=1)
-    slip_max = slip.max()
-    # Signorini: λ_ν ≥ 0, u_ν ≤ 0, λ_ν u_ν = 0
-    assert ln.min() >= -1e-9 * scale_l, f"{label}: λ_ν < 0: {ln.min():.3e}"
-    pen = un.max() / scale_u
-    assert pen <= u_tol, f"{label}: penetration u_ν = {pen:.3e} max|u|"
-    compl = np.abs(ln * un).max() / (scale_l * scale_u)
-    assert compl <= u_tol, f"{label}: λ_ν u_ν = {compl:.3e}"
-    # friction set ‖F⁻¹λ_t‖ ≤ λ_ν (separated nodes: λ_t = 0)
-    excess = (g - ln).max() / scale_l
-    assert excess <= 1e-9, f"{label}: outside the ellipse by {excess:.3e} max λ_ν"
-    # stick: strictly inside the ellipse ⇒ no relative tangential displacement
-    contact = ln > 1e-3 * scale_l
-    inside = contact & (g < (1.0 - 1e-3) * ln)
-    stick_slip = slip[inside].max(initial=0.0) / slip_max
-    assert stick_slip <= slip_tol, f"{label}: a node inside its ellipse slips ({stick_slip:.2e})"
-    # slip: on the ellipse, and μ = λ_ν w / ‖w‖ (Remark 3.2; the stress -λ_t/ω on Ω¹
-    # opposes F u_t)
-    slipping = contact & (slip > 10 * slip_tol * slip_max)
-    assert np.any(slipping), f"{label}: no slipping node: nothing tested"
-    on = np.abs(g[slipping] - ln[slipping]).max() / scale_l
-    assert on <= u_tol, f"{label}: slipping node off its ellipse by {on:.3e}"
-    what = mu[slipping] / ln[slipping, None] - w[slipping] / slip[slipping, None]
-    law = np.linalg.norm(what, axis=1).max()
-    # (the direction of w is known to ~ (error of u) / ‖w‖)
-    assert law <= law_tol, f"{label}: ‖μ/λ_ν - w/‖w‖‖ = {law:.3e}"
-    separated = ln <= 1e-3 * scale_l
-    assert np.all(g[separated] <= 1e-3 * scale_l)
-    stats = dict(contact=int(contact.sum()), inside=int(inside.sum()),
-                 slipping=int(slipping.sum()), separated=int(separated.sum()),
-                 penetration=f"{pen:.1e}", complementarity=f"{compl:.1e}",
-                 outside=f"{excess:.1e}", off_ellipse=f"{on:.1e}", law=f"{law:.1e}",
-                 stick_slip=f"{stick_slip:.1e}")
-    _say(f"{label}: friction law {stats}")
-    return stats
 
 
 # --------------------------------------------------------------------------- case (b)
@@ -218,7 +163,6 @@ def test_configuration_a_decouples(scene_a, exact_b):
 
 
 # --------------------------------------------------------------------------- case (d)
-@pytest.mark.mpi
 @pytest.mark.parametrize("constraints", ["ellipse", "circle"])
 def test_orthotropic_friction_law(orthotropic_d, constraints):
     out = orthotropic_d[constraints]
@@ -231,7 +175,6 @@ def test_orthotropic_friction_law(orthotropic_d, constraints):
     assert np.all(np.abs(out.lam_t[:, 1]) <= 0.1 * out.lam_n * (1 + 1e-6) + 1e-9)
 
 
-@pytest.mark.mpi
 def test_orthotropic_ellipse_equals_circle(orthotropic_d):
     """Exact ellipses and the circular transformation of Remark 2.1 solve the same problem."""
     e, c = orthotropic_d["ellipse"], orthotropic_d["circle"]

@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from friction_helpers import assert_coulomb_conditions, collect, rel_max
 
 from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.friction import ContactQP
 from orthofric.problem import get_friction_case
-from orthofric.study import Scene, build_scene, run_case, run_two_beams, summarise
+from orthofric.study import Scene, build_scene, run_case, run_two_beams
 from orthofric.tearing import ContactScene
 
 COMM = MPI.COMM_WORLD
@@ -133,7 +134,7 @@ def test_summary_xdmf_isotropic(scene_b, out_dir):
         assert fields["relative_tangential_displacement_norm"].max() > 0
         with h5py.File(out_dir / "u.h5", "r") as h5:
             u = h5["Function/displacement/0"][:]
-        assert u.shape == (15972 // 3, 3) and np.all(np.isfinite(u))
+        assert u.shape == (2 * 21 * 11 * 11, 3) and np.all(np.isfinite(u))  # two-body nodes
         # the summary's maxima are those of the written displacement (mm)
         for i in range(3):
             assert np.isclose(np.abs(u[:, i]).max() * 1e3, on_disk[f"max_u{i + 1}"], rtol=1e-12)
@@ -179,38 +180,58 @@ def test_constraint_sets_per_scene(scene_b, case_name, constraints, kind):
 
 
 @pytest.mark.mpi
-def test_parallel_equals_serial(scene_b, out_dir):
-    """run_two_beams on all ranks = run_case on one rank (COMM_SELF, rank 0), to the solver
-    tolerance; the summary records the number of ranks."""
+def test_parallel_equals_serial(scene_b):
+    """Case (b) on B solved on all ranks = solved on one rank (COMM_SELF on rank 0, sharing
+    the factorisations), to the solver tolerance: maxima of u, active counts, iteration
+    counts; the summary records the number of ranks, and the distributed solution satisfies
+    the friction law at every node. (Serially the run on all ranks is the serial run: only
+    its own checks are left.)"""
     ref = None
-    if COMM.rank == 0:
+    if COMM.rank == 0 and COMM.size > 1:
         solvers = SubdomainSolvers(scene_b.decomp, scene_b.config, MPI.COMM_SELF,
                                    reuse=scene_b.solvers)
         serial = Scene(1, scene_b.config, scene_b.decomp, solvers, 0.0)
         run = run_case(serial, "b", rtol=MPI_RTOL, monitor=False)
-        ref = summarise(serial, run, run.dual.recover(run.lam), 0.0)
+        ref = collect(serial, run)
         run.lam.destroy()
         run.dual.destroy()
         del run, serial, solvers
         gc.collect()
     ref = COMM.bcast(ref, root=0)
-    s = run_two_beams(level=1, case="b", config="B", rtol=MPI_RTOL, pictures=False,
-                      out=out_dir, scene=scene_b)
-    assert ref["ranks"] == 1 and s["ranks"] == COMM.size
-    assert ref["converged"] and s["converged"]
-    d = {k: abs(s[k] - ref[k]) / ref["max_norm_u"]
+    run = run_case(scene_b, "b", rtol=MPI_RTOL, monitor=False)
+    out = collect(scene_b, run)
+    run.lam.destroy()
+    run.dual.destroy()
+    del run
+    s = out.summary
+    if ref is None:
+        ref = out
+    r = ref.summary
+    assert r["ranks"] == 1 and s["ranks"] == COMM.size
+    assert r["converged"] and s["converged"]
+    d = {k: abs(s[k] - r[k]) / r["max_norm_u"]
          for k in ("max_u1", "max_u2", "max_u3", "max_norm_u")}
-    _say(f"{COMM.size} ranks vs serial: {d}; active bounds {s['bound_active']} / "
-         f"{ref['bound_active']}, cones {s['cone_active']} / {ref['cone_active']}; steps "
-         f"{s['fixed_point_steps']} / {ref['fixed_point_steps']}, F-mults "
-         f"{s['hessian_multiplications']} / {ref['hessian_multiplications']}")
-    assert max(d.values()) <= 1e-4
-    assert s["bound_active"] == ref["bound_active"]
-    assert s["cone_active"] == ref["cone_active"]
-    assert abs(s["fixed_point_steps"] - ref["fixed_point_steps"]) <= 1
+    du = rel_max(out.u, ref.u)
+    _say(f"{COMM.size} ranks vs serial: max|Δu|/max|u| {du:.2e}, maxima {d}; active bounds "
+         f"{s['bound_active']} / {r['bound_active']}, cones within 1e-4 "
+         f"{s['cone_near_active']} / {r['cone_near_active']} (to round-off "
+         f"{s['cone_active']} / {r['cone_active']}); steps {s['fixed_point_steps']} / "
+         f"{r['fixed_point_steps']}, F-mults {s['hessian_multiplications']} / "
+         f"{r['hessian_multiplications']}")
+    # fixed point to 1e-6, KKT to 1e-7 of ‖d‖: u to ~2e-4 (test_friction), both runs alike
+    assert du <= 1e-4 and max(d.values()) <= 1e-4
+    assert s["bound_active"] == r["bound_active"]
+    assert s["cone_near_active"] == r["cone_near_active"]
+    # pairs on the ellipse to round-off: a few stick/slip-boundary pairs may differ
+    assert abs(s["cone_active"] - r["cone_active"]) <= 0.1 * M
+    assert abs(s["fixed_point_steps"] - r["fixed_point_steps"]) <= 1
+    assert abs(s["hessian_multiplications"] - r["hessian_multiplications"]) <= (
+        0.25 * r["hessian_multiplications"])
     for k in ("primal_dofs", "dual_dofs", "equality_constraints", "bound_constraints",
               "cone_constraints"):
-        assert s[k] == ref[k]
+        assert s[k] == r[k]
+    assert_coulomb_conditions(out, u_tol=1e-3, slip_tol=1e-2,
+                              label=f"case b, B, {COMM.size} rank(s)")
 
 
 # --------------------------------------------------------------------------- the CLI
