@@ -218,8 +218,9 @@ def test_parallel_equals_serial(scene_b):
          f"{s['cone_active']} / {r['cone_active']}); steps {s['fixed_point_steps']} / "
          f"{r['fixed_point_steps']}, F-mults {s['hessian_multiplications']} / "
          f"{r['hessian_multiplications']}")
-    # fixed point to 1e-6, KKT to 1e-7 of ‖d‖: u to ~2e-4 (test_friction), both runs alike
-    assert du <= 1e-4 and max(d.values()) <= 1e-4
+    # fixed point to 1e-6, KKT to 1e-7 of ‖d‖: each run has u to ~2e-4 (test_friction:
+    # ellipse vs circle, inexact vs Clarabel); measured 2 ranks vs 1: 7e-5, maxima 1e-5
+    assert du <= 5e-4 and max(d.values()) <= 2e-4
     assert s["bound_active"] == r["bound_active"]
     assert s["cone_near_active"] == r["cone_near_active"]
     # pairs on the ellipse to round-off: a few stick/slip-boundary pairs may differ
