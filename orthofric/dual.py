@@ -244,11 +244,11 @@ class _FShell:
         self.time = {"Bt": 0.0, "dense": 0.0, "B": 0.0}
         self.flops = sum(2.0 * m * n * n for _, _, m, n, _ in self.blocks)
         # threads of the dense product: a fixed count, or the faster of 1 and max_dense timed
-        # on alternate applications (re-checked every ``_RECHECK`` applications)
+        # on alternate applications (re-checked every ``_RECHECK`` = 250 applications)
         self._threads = BLAS_THREADS.fixed or 1
         self._trial: dict[int, list[float]] = {}
 
-    _RECHECK = 100
+    _RECHECK = 250
 
     def _choose_threads(self) -> int:
         if BLAS_THREADS.fixed or BLAS_THREADS.max_dense == 1:

@@ -351,6 +351,9 @@ def driver(args: argparse.Namespace) -> int:
     script = str(Path(__file__).resolve())
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     env.setdefault("OMPI_MCA_btl", "self,sm")
+    # waiting ranks yield the core instead of busy-polling: on cores shared with other jobs
+    # busy-polling ranks starve their partner (level 2, 2 ranks: 46 s busy-polling, 31 s yielding)
+    env.setdefault("OMPI_MCA_mpi_yield_when_idle", "1")
     records, ok = [], True
     for level in args.levels:
         for case in args.cases:
