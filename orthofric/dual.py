@@ -80,7 +80,7 @@ class SubdomainSolvers:
         self.local = np.arange(self.ranges[comm.rank], self.ranges[comm.rank + 1])
         self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
-        BLAS_THREADS.set(BLAS_THREADS.factorise)
+        BLAS_THREADS.set(BLAS_THREADS.dense)
         try:
             for g in map(int, np.unique(decomp.group_of[self.local])):
                 if g not in self._factorised:
@@ -181,12 +181,13 @@ def _aij(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, row_range: tuple[
 
 
 class _BlasThreads:
-    """OpenBLAS thread count. One thread by default: level-1 BLAS on vectors of 1e5 entries
-    gains nothing from threads, and on shared cores threaded OpenBLAS loses badly (measured
-    here with other jobs running: a 225k-entry axpy + dot 36x slower with 2 threads, the
-    1806 x 1806 x 256 GEMM 1.3x slower). The dense F product may use ``max_dense`` threads
-    (cores per rank) and picks the faster count itself (``_FShell``). ``ORTHOFRIC_BLAS_THREADS``
-    fixes the count of the dense kernels (factorisation and F). No-op without OpenBLAS."""
+    """OpenBLAS thread count. One thread by default, everywhere: level-1 BLAS on vectors of
+    1e5 entries gains nothing from threads, and on shared cores threaded OpenBLAS loses badly
+    (measured here with other jobs running: a 225k-entry axpy + dot 36x slower with 2 threads,
+    the 1806 x 1806 x 256 GEMM of F 1.3x slower). ``ORTHOFRIC_BLAS_THREADS=n`` gives the dense
+    kernels (factorisation, the F product) n threads, e.g. on an idle machine; the count is
+    fixed, not chosen by timing, because it changes the rounding of the GEMM and with it the
+    iteration counts. No-op without OpenBLAS."""
 
     def __init__(self) -> None:
         import ctypes
@@ -203,10 +204,7 @@ class _BlasThreads:
         except (OSError, AttributeError):
             self._set = None
         env = os.environ.get("ORTHOFRIC_BLAS_THREADS")
-        self.fixed = int(env) if env else None
-        n_local = max(1, MPI.COMM_WORLD.Split_type(MPI.COMM_TYPE_SHARED).size)
-        self.max_dense = self.fixed or max(1, (os.cpu_count() or 1) // n_local)
-        self.factorise = self.fixed or 1
+        self.dense = max(1, int(env)) if env else 1
 
     def set(self, n: int) -> None:
         if self._set is not None:
@@ -243,24 +241,7 @@ class _FShell:
         self.count = 0
         self.time = {"Bt": 0.0, "dense": 0.0, "B": 0.0}
         self.flops = sum(2.0 * m * n * n for _, _, m, n, _ in self.blocks)
-        # threads of the dense product: a fixed count, or the faster of 1 and max_dense timed
-        # on alternate applications (re-checked every ``_RECHECK`` = 250 applications)
-        self._threads = BLAS_THREADS.fixed or 1
-        self._trial: dict[int, list[float]] = {}
-
-    _RECHECK = 250
-
-    def _choose_threads(self) -> int:
-        if BLAS_THREADS.fixed or BLAS_THREADS.max_dense == 1:
-            return BLAS_THREADS.fixed or 1
-        phase = self.count % self._RECHECK
-        if phase < 4:  # trial: 1, max, 1, max
-            return 1 if phase % 2 == 0 else BLAS_THREADS.max_dense
-        if phase == 4 and self._trial:
-            best = {n: min(ts) for n, ts in self._trial.items()}
-            self._threads = min(best, key=best.get)
-            self._trial = {}
-        return self._threads
+        self._threads = BLAS_THREADS.dense
 
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
         t0 = time.perf_counter()
@@ -268,8 +249,7 @@ class _FShell:
         t1 = time.perf_counter()
         w = self.w.getArray(readonly=True)
         z = self.z.getArray()
-        threads = self._choose_threads()
-        BLAS_THREADS.set(threads)
+        BLAS_THREADS.set(self._threads)
         try:
             for schur, start, m, n, idx in self.blocks:
                 if m == 0:
@@ -284,8 +264,6 @@ class _FShell:
         if len(self.uncovered):
             z[self.uncovered] = 0.0
         t2 = time.perf_counter()
-        if self.count % self._RECHECK < 4:
-            self._trial.setdefault(threads, []).append(t2 - t1)
         self.b.mult(self.z, y)
         t3 = time.perf_counter()
         self.time["Bt"] += t1 - t0

@@ -92,8 +92,11 @@ def _gemm_bound(solvers, repeats: int = 7) -> dict:
     rng = np.random.default_rng(0)
     mats = [(rng.standard_normal((m, n)), np.ascontiguousarray(op.schur), np.empty((m, n)))
             for (m, n), op in zip(shapes, solvers.groups.values(), strict=True)]
-    counts = sorted({1, BLAS_THREADS.max_dense} if BLAS_THREADS.fixed is None
-                    else {BLAS_THREADS.fixed})
+    from mpi4py import MPI
+
+    ranks_here = MPI.COMM_WORLD.Split_type(MPI.COMM_TYPE_SHARED).size
+    per_rank = max(1, (os.cpu_count() or 1) // ranks_here)
+    counts = sorted({1, per_rank, BLAS_THREADS.dense})
     times: dict[int, list[float]] = {n: [] for n in counts}
     try:
         for _ in range(repeats):
@@ -106,9 +109,9 @@ def _gemm_bound(solvers, repeats: int = 7) -> dict:
     finally:
         BLAS_THREADS.set(1)
     flops = sum(2.0 * m * n * n for m, n in shapes)
-    best = min(counts, key=lambda n: min(times[n]))
-    return dict(shapes=shapes, flops=flops, min_s=min(times[best]),
-                median_s=float(np.median(times[best])), threads=best,
+    used = BLAS_THREADS.dense  # the bound at the thread count F uses
+    return dict(shapes=shapes, flops=flops, min_s=min(times[used]),
+                median_s=float(np.median(times[used])), threads=used,
                 by_threads={n: min(ts) for n, ts in times.items()})
 
 
