@@ -343,6 +343,9 @@ def _plot(records: list[dict], path: Path) -> None:
                     label=f"GEMM bound, {n} rank(s)")
     ax.set(xlabel="level k", ylabel="ms", title="One F application vs dense-BLAS bound")
     ax.legend(fontsize=7)
+    levels = sorted({r["level"] for r in records})
+    for ax in (axes[0, 0], axes[0, 1], axes[1, 1]):
+        ax.set_xticks(levels)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
