@@ -275,8 +275,8 @@ def run_example(ex: Example, args, sweeps: dict, rows: list, meta: dict) -> None
         if primal_ok and (problem == "tresca" or args.clarabel_coulomb_primal):
             variants = [("clarabel-primal", t, None) for t in sweeps["clarabel"]]
             variants += [("clarabel-primal-polygon", 1e-8, p) for p in sweeps["polygons"]]
-            if level > 1:  # one tolerance, exact cone only: minutes per solve
-                variants = [("clarabel-primal", 1e-8, None)]
+            if level > 1 or args.quick:  # one tolerance, exact cone only: minutes per solve
+                variants = [("clarabel-primal", sweeps["clarabel"][-1], None)]
             for method, tol, poly in variants:
                 param = poly if poly is not None else tol
                 t0 = time.perf_counter()
@@ -514,6 +514,8 @@ def main(argv: list[str] | None = None) -> int:
         args.levels = [1]
         args.no_crosscheck = True
         args.time_limit = min(args.time_limit, 30.0)
+        args.ref_rtol = max(args.ref_rtol, 1e-8)
+        args.first_order_max_it = min(args.first_order_max_it, 2000)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list = []
