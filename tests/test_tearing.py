@@ -120,3 +120,28 @@ def test_assemble_primal_matches_tearing(decomp1):
     assert primal.f.reshape(-1, 3).sum(axis=0) == pytest.approx([0.0, 0.0, -6.0], abs=1e-12)
     assert len(primal.dirichlet_dofs) == 726
     assert primal.N.shape == (231, n) and primal.T1.nnz == 231 * 2  # t1 = e1: one entry per body
+
+
+def test_generalised_inverse_methods_agree():
+    """Dense Cholesky and MUMPS interior + Schur give the same K⁺ and S = (K⁺)_ΓΓ; S is the
+    block of the solve (one consistent K⁺)."""
+    config = get_configuration("A")
+    decomp = decompose(build_mesh(1, h=0.3))
+    grp = decomp.groups[0]
+    k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
+    dofs = grp.surface_dofs
+    dense = GeneralisedInverse(k, grp.kernel, dofs, method="dense")
+    sparse = GeneralisedInverse(k, grp.kernel, dofs, method="sparse")
+    s_dense, s_sparse = dense.surface_block(), sparse.surface_block()
+    assert np.array_equal(s_dense, s_dense.T)
+    assert np.abs(s_dense - s_sparse).max() <= 1e-10 * np.abs(s_dense).max()
+    kx = k @ np.random.default_rng(1).standard_normal((k.shape[0], 3))
+    for kplus in (dense, sparse):
+        assert np.abs(k @ kplus.solve(kx) - kx).max() <= 1e-10 * np.abs(kx).max()
+        assert np.abs(k @ kplus.solve(kx[:, 0]) - kx[:, 0]).max() <= 1e-10 * np.abs(kx).max()
+        cols = kplus.solve(np.eye(k.shape[0])[:, dofs[:5]])[dofs]
+        assert np.abs(cols - kplus.surface_block()[:, :5]).max() <= 1e-10 * np.abs(s_dense).max()
+    # another set of dofs: by solves with unit columns
+    other = dofs[::7]
+    scale = np.abs(s_dense).max()
+    assert np.abs(dense.surface_block(other) - s_dense[::7, ::7]).max() <= 1e-10 * scale
