@@ -477,6 +477,48 @@ def markdown(path: Path) -> str:
     return "\n".join(lines)
 
 
+def kplus_before_after(commit: str = "4602655") -> int:
+    """Set-up of K⁺ and S of the level-1 cube: ``GeneralisedInverse`` of ``commit`` (SuperLU
+    of K + ρEEᵀ, S by 1806 right-hand sides; read with ``git show``) against the current one
+    (dense Cholesky, S from the trailing block), same process, one BLAS thread."""
+    import importlib.util
+    import tempfile
+
+    import numpy as np
+
+    from orthofric.dual import BLAS_THREADS
+    from orthofric.elasticity import assemble_stiffness
+    from orthofric.geometry import build_mesh
+    from orthofric.problem import get_configuration
+    from orthofric.tearing import GeneralisedInverse, decompose
+
+    root = Path(__file__).resolve().parents[1]
+    src = subprocess.run(["git", "-C", str(root), "show", f"{commit}:orthofric/tearing.py"],
+                         capture_output=True, text=True, check=True).stdout
+    with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as fh:
+        fh.write(src)
+    spec = importlib.util.spec_from_file_location("old_tearing", fh.name)
+    old = importlib.util.module_from_spec(spec)
+    sys.modules["old_tearing"] = old
+    spec.loader.exec_module(old)
+    decomp = decompose(build_mesh(1))
+    grp = decomp.groups[0]
+    k = assemble_stiffness("hexahedron", grp.points, grp.cells, get_configuration("A"))
+    BLAS_THREADS.set(1)
+    print(f"load {os.getloadavg()[0]:.2f}, {k.shape[0]} dofs, {len(grp.surface_dofs)} surface")
+    t0 = time.perf_counter()
+    s_new = GeneralisedInverse(k, grp.kernel, grp.surface_dofs).surface_block()
+    t_new = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    s_old = old.GeneralisedInverse(k, grp.kernel).surface_block(grp.surface_dofs)
+    t_old = time.perf_counter() - t0
+    print(f"before ({commit}, SuperLU + {len(grp.surface_dofs)} solves): {t_old:.2f} s")
+    print(f"after  (dense Cholesky, S from the trailing block): {t_new:.2f} s")
+    print(f"|S_before - S_after| / |S| = {np.abs(s_old - s_new).max() / np.abs(s_new).max():.1e}")
+    os.unlink(fh.name)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4], choices=(1, 2, 3, 4))
@@ -491,11 +533,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="output/benchmarks/scaling")
     p.add_argument("--markdown", metavar="JSON", help="print Markdown tables of a scaling.json "
                    "and exit")
+    p.add_argument("--kplus-before-after", action="store_true",
+                   help="time the K⁺/S set-up of the level-1 cube before (commit 4602655) and "
+                   "after the dense Cholesky, and exit")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--level", type=int, help=argparse.SUPPRESS)
     p.add_argument("--case", help=argparse.SUPPRESS)
     p.add_argument("--tag", help=argparse.SUPPRESS)
     args = p.parse_args(sys.argv[1:] if argv is None else argv)
+    if args.kplus_before_after:
+        return kplus_before_after()
     if args.markdown:
         print(markdown(Path(args.markdown)))
         return 0
