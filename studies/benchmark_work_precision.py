@@ -1,7 +1,7 @@
 """Work-precision benchmark (issue 6): error in λ and u against wall time, all methods.
 
     .venv/bin/python studies/benchmark_work_precision.py --levels 1 2 --out output/benchmarks/work_precision
-    .venv/bin/python studies/benchmark_work_precision.py --quick      # level 1, few points
+    .venv/bin/python studies/benchmark_work_precision.py --quick      # level 1, Example 3, few points
 
 For Examples 2, 3, 4 (friction cases b, c, d of Table 1) and each level, the reference is our
 solver (exact ellipses, Coulomb exact variant) at rtol 1e-9 (SMALSE-M at 1e-10); at level 1 it
@@ -452,8 +452,8 @@ def time_to_accuracy(rows: list) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--levels", type=int, nargs="+", default=[1, 2])
-    parser.add_argument("--examples", type=int, nargs="+", default=[2, 3, 4],
-                        choices=sorted(EXAMPLES))
+    parser.add_argument("--examples", type=int, nargs="+", default=None,
+                        choices=sorted(EXAMPLES), help="default 2 3 4 (--quick: 3)")
     parser.add_argument("--problems", nargs="+", default=["tresca", "coulomb"],
                         choices=("tresca", "coulomb"))
     parser.add_argument("--quick", action="store_true", help="level 1, few points (< 2 min)")
@@ -510,6 +510,8 @@ def main(argv: list[str] | None = None) -> int:
     if MPI.COMM_WORLD.size != 1:
         raise SystemExit("benchmark_work_precision: run on one rank (Clarabel is serial)")
     sweeps = QUICK if args.quick else FULL
+    if args.examples is None:
+        args.examples = [3] if args.quick else [2, 3, 4]
     if args.quick:
         args.levels = [1]
         args.no_crosscheck = True
