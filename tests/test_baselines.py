@@ -1,10 +1,6 @@
 """Baselines of the work-precision benchmark: SPG and FISTA inside QPSolver / SMALSE-M against
 Clarabel on random small QPs; the condensed-dual Clarabel solve against the primal one."""
 
-from mpi4py import MPI
-
-import gc
-
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -20,13 +16,6 @@ from orthofric.baselines import (
 )
 from orthofric.kprgp import ConvergedReason, kprgp
 from orthofric.solver import QPSolver
-
-
-@pytest.fixture(autouse=True)
-def _collect():
-    yield
-    gc.collect()
-    MPI.COMM_WORLD.barrier()
 
 
 @pytest.mark.parametrize("inner", ["spg", "fista"])

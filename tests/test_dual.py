@@ -7,7 +7,6 @@ dolfinx solve of the glued bodies (orthofric.elasticity.solve_glued), on 1 and o
 
 from mpi4py import MPI
 
-import gc
 
 import numpy as np
 import pytest
@@ -20,13 +19,6 @@ from orthofric.problem import get_configuration
 from orthofric.tearing import ContactScene, decompose
 
 COMM = MPI.COMM_WORLD
-
-
-@pytest.fixture(autouse=True)
-def _collect():
-    yield
-    gc.collect()
-    COMM.Barrier()
 
 
 @pytest.fixture(scope="module")

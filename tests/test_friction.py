@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
-import gc
 
 import numpy as np
 import pytest
@@ -38,13 +37,6 @@ FP_RTOL = 1e-7
 """Fixed-point tolerance of the tight solves (relative change of λ_ν)."""
 QP_RTOL = 1e-9
 """SMALSE-M KKT tolerance of the tight exact solves."""
-
-
-@pytest.fixture(autouse=True)
-def _collect():
-    yield
-    gc.collect()
-    COMM.Barrier()
 
 
 def _say(msg: str) -> None:

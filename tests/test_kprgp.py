@@ -3,7 +3,6 @@
 from mpi4py import MPI
 from petsc4py import PETSc
 
-import gc
 
 import numpy as np
 import pytest
@@ -11,13 +10,6 @@ from qp_reference import clarabel_solve, gather, objective, random_qp, to_petsc
 
 from orthofric.kprgp import ConvergedReason
 from orthofric.solver import QPSolver
-
-
-@pytest.fixture(autouse=True)
-def _collect():
-    yield
-    gc.collect()
-    MPI.COMM_WORLD.barrier()
 
 
 def _solve(gq, rtol=1e-8, method="mu", **attrs):

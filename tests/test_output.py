@@ -2,7 +2,6 @@
 
 from mpi4py import MPI
 
-import gc
 import json
 import os
 from pathlib import Path
@@ -19,14 +18,6 @@ from orthofric import output, pictures
 
 COMM = MPI.COMM_WORLD
 NX, NY = 21, 11  # level-1 contact face: 21 x 11 nodes on [0,2]x[0,1], z = 1
-
-
-@pytest.fixture(autouse=True)
-def _collect_and_barrier():
-    """PETSc/dolfinx destructors are collective: collect garbage and sync after each test."""
-    yield
-    gc.collect()
-    COMM.barrier()
 
 
 @pytest.fixture

@@ -2,7 +2,6 @@
 
 from mpi4py import MPI
 
-import gc
 
 import numpy as np
 import pytest
@@ -10,13 +9,6 @@ from qp_reference import clarabel_solve, gather, objective, random_qp, to_petsc
 
 from orthofric.kprgp import ConvergedReason
 from orthofric.solver import QPSolver
-
-
-@pytest.fixture(autouse=True)
-def _collect():
-    yield
-    gc.collect()
-    MPI.COMM_WORLD.barrier()
 
 
 def _solver(gq, rtol=1e-8, **attrs):

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
-import gc
 import math
 from dataclasses import dataclass, replace
 
@@ -45,13 +44,6 @@ H = 0.5
 """Mesh size of the coarse tetrahedral mesh (level 1)."""
 RTOL = 1e-4
 """Fixed-point tolerance of the Coulomb runs (SMALSE-M gets 0.1 RTOL, as in study.run_case)."""
-
-
-@pytest.fixture(autouse=True)
-def _collect():
-    yield
-    gc.collect()
-    COMM.Barrier()
 
 
 @pytest.fixture(scope="module")

@@ -42,13 +42,6 @@ MPI_RTOL = 1e-6
 """Fixed-point tolerance of the serial/parallel comparison (SMALSE-M: 0.1 of it)."""
 
 
-@pytest.fixture(autouse=True)
-def _collect():
-    yield
-    gc.collect()
-    COMM.Barrier()
-
-
 def _say(msg: str) -> None:
     if COMM.rank == 0:
         print(f"\n[study] {msg}")
