@@ -27,7 +27,7 @@ import scipy.sparse as sp
 import ufl
 
 from orthofric.contact import ContactInterface, contact_interface
-from orthofric.geometry import TwoBeamMesh, two_body_numbering
+from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, two_body_numbering
 from orthofric.problem import BODY_BOXES, Configuration
 
 log = logging.getLogger(__name__)
@@ -235,6 +235,13 @@ def clamped_mesh_nodes(mesh: TwoBeamMesh, config: Configuration, body: int) -> n
     return np.unique(np.concatenate(faces)) if faces else np.zeros(0, dtype=np.int64)
 
 
+def clamped_primal_nodes(mesh: TwoBeamMesh, numbering: TwoBodyNumbering,
+                         config: Configuration) -> np.ndarray:
+    """Sorted two-body primal nodes clamped by the configuration (both bodies)."""
+    return np.unique(np.concatenate([
+        numbering.primal_node(b, clamped_mesh_nodes(mesh, config, b)) for b in sorted(BODY_BOXES)]))
+
+
 def assemble_primal(
     mesh: TwoBeamMesh,
     config: Configuration,
@@ -253,9 +260,7 @@ def assemble_primal(
     space = _VectorSpace.create(mesh.cell_type, points, numbering.cells)
     k = _stiffness(space, config)
     f = _traction_load(space, config)
-    dirichlet = [numbering.primal_node(b, clamped_mesh_nodes(mesh, config, b))
-                 for b in sorted(BODY_BOXES)]
-    dirichlet_dofs = _blocked(np.unique(np.concatenate(dirichlet)))
+    dirichlet_dofs = _blocked(clamped_primal_nodes(mesh, numbering, config))
     contact = contact_interface(mesh, numbering)
     n, t1_op, t2_op = contact.operators(len(points), t1, t2)
     return PrimalProblem(k, f, dirichlet_dofs, n, t1_op, t2_op, points, contact)

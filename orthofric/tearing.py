@@ -25,9 +25,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg
 
 from orthofric.contact import ContactInterface, contact_interface
-from orthofric.elasticity import clamped_mesh_nodes, rigid_body_modes
+from orthofric.elasticity import clamped_primal_nodes, rigid_body_modes
 from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, two_body_numbering
-from orthofric.problem import BODY_BOXES, Configuration, FrictionCase
+from orthofric.problem import Configuration, FrictionCase
 
 log = logging.getLogger(__name__)
 
@@ -218,6 +218,22 @@ class Tearing:
                              shape=(self.n_rows, self.n_columns))
 
 
+def clamped_pairs(decomp: Decomposition, config: Configuration,
+                  clamped: np.ndarray | None = None) -> np.ndarray:
+    """(m,) mask of the contact pairs whose two nodes are both clamped.
+
+    Their contact rows are redundant with the Dirichlet rows, so λ is not unique there (u is);
+    ``ContactScene.drop_clamped_pairs`` leaves them out. ``clamped``: the clamped primal nodes,
+    if already known.
+    """
+    if clamped is None:
+        clamped = clamped_primal_nodes(decomp.mesh, decomp.numbering, config)
+    is_clamped = np.zeros(len(decomp.numbering.mesh_node), dtype=bool)
+    is_clamped[clamped] = True
+    contact = decomp.contact
+    return is_clamped[contact.primal1] & is_clamped[contact.primal2]
+
+
 def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> Tearing:
     """Build B = [gluing; Dirichlet; contact] for a configuration and contact scene."""
     offsets = decomp.surface_offsets
@@ -244,9 +260,7 @@ def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> T
     cols = [(a[:, None] + comp).ravel(), (b[:, None] + comp).ravel()]
     vals = [np.ones(n_glue), -np.ones(n_glue)]
     # Dirichlet: first copy of each clamped node
-    clamped = np.unique(np.concatenate([
-        decomp.numbering.primal_node(body, clamped_mesh_nodes(decomp.mesh, config, body))
-        for body in sorted(BODY_BOXES)]))
+    clamped = clamped_primal_nodes(decomp.mesh, decomp.numbering, config)
     n_dir = 3 * len(clamped)
     rows.append(n_glue + np.arange(n_dir))
     cols.append((first_col[clamped][:, None] + comp).ravel())
@@ -256,9 +270,7 @@ def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> T
     t1, t2 = contact.axes(scene.t1, scene.t2)
     pairs = np.arange(contact.size)
     if scene.drop_clamped_pairs:
-        is_clamped = np.zeros(n_primal, dtype=bool)
-        is_clamped[clamped] = True
-        pairs = pairs[~(is_clamped[contact.primal1] & is_clamped[contact.primal2])]
+        pairs = pairs[~clamped_pairs(decomp, config, clamped)]
     directions = [contact.normal[pairs]] + ([t1[pairs], t2[pairs]] if scene.frictional else [])
     width = len(directions)
     start = n_glue + n_dir

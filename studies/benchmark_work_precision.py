@@ -101,16 +101,16 @@ class Example:
         from orthofric.dual import DualProblem
         from orthofric.elasticity import assemble_primal
         from orthofric.problem import get_friction_case
-        from orthofric.tearing import ContactScene
+        from orthofric.tearing import ContactScene, clamped_pairs
 
         self.scene, self.number, self.args = scene, number, args
         self.case = get_friction_case(EXAMPLES[number])
         self.dual = DualProblem(scene.solvers, ContactScene.from_friction_case(self.case, False))
         self.pairs = self.dual.contact_pairs
         self.m = scene.decomp.contact.size
-        # pairs off the clamped edge x = 0: there both nodes are clamped, the contact row is
-        # redundant with the Dirichlet rows and λ is not unique (u is); λ errors skip them
-        self.unique = scene.decomp.contact.points[:, 0] > 1e-9
+        # where both nodes of a pair are clamped its contact row is redundant with the
+        # Dirichlet rows and λ is not unique (u is); λ errors skip those pairs
+        self.unique = ~clamped_pairs(scene.decomp, scene.config)
         t0 = time.perf_counter()
         fc = self.case
         primal = assemble_primal(scene.decomp.mesh, scene.config, np.array(fc.t1),

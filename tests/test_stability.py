@@ -37,7 +37,7 @@ from orthofric.friction import ContactQP, FrictionResult
 from orthofric.geometry import build_mesh
 from orthofric.problem import FrictionCase, Traction, get_configuration, get_friction_case
 from orthofric.study import CaseRun, Scene, summarise
-from orthofric.tearing import ContactScene, decompose
+from orthofric.tearing import ContactScene, clamped_pairs, decompose
 
 COMM = MPI.COMM_WORLD
 H = 0.5
@@ -384,9 +384,8 @@ def test_young_scaling(solvers, reference_c, young):
 
 
 def _unique_pairs(solvers: SubdomainSolvers) -> np.ndarray:
-    """Contact pairs off the clamped edge x = 0: there both nodes are clamped, the contact row
-    is redundant with the Dirichlet rows and λ is not unique (u is)."""
-    return solvers.decomp.contact.points[:, 0] > 1e-9
+    """Contact pairs where λ is unique: not both nodes clamped (see ``clamped_pairs``)."""
+    return ~clamped_pairs(solvers.decomp, solvers.config)
 
 
 def _assert_counts_close(out: Outcome, ref: Outcome) -> None:
