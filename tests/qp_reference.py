@@ -184,3 +184,14 @@ def clarabel_solve(gq: GlobalQP, tol: float = 1e-11) -> np.ndarray:
 def objective(gq: GlobalQP, x: np.ndarray) -> float:
     """q(x) = ½xᵀAx - bᵀx."""
     return float(0.5 * x @ (gq.A @ x) - gq.b @ x)
+
+
+def random_contact(n=40, m=6, seed=0):
+    """A random primal contact problem: SPD K (n x n, CSC), f, and dense-random N, T1, T2
+    (m x n, CSR), for the primal Clarabel solvers."""
+    rng = np.random.default_rng(seed)
+    Q = rng.standard_normal((n, n))
+    K = sp.csc_matrix(Q @ Q.T + n * np.eye(n))
+    f = rng.standard_normal(n)
+    N, T1, T2 = (sp.csr_matrix(rng.standard_normal((m, n))) for _ in range(3))
+    return K, f, N, T1, T2

@@ -3,8 +3,7 @@ Clarabel on random small QPs; the condensed-dual Clarabel solve against the prim
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
-from qp_reference import clarabel_solve, gather, random_qp, to_petsc
+from qp_reference import clarabel_solve, gather, random_contact, random_qp, to_petsc
 
 import orthofric.smalsem
 from orthofric.baselines import (
@@ -48,21 +47,12 @@ def test_inner_solver_signature_and_restore():
     assert orthofric.smalsem.kprgp is kprgp
 
 
-def _random_contact(n=40, m=6, seed=0):
-    rng = np.random.default_rng(seed)
-    Q = rng.standard_normal((n, n))
-    K = sp.csc_matrix(Q @ Q.T + n * np.eye(n))
-    f = rng.standard_normal(n)
-    N, T1, T2 = (sp.csr_matrix(rng.standard_normal((m, n))) for _ in range(3))
-    return K, f, N, T1, T2
-
-
 @pytest.mark.parametrize("polygon", [None, 8])
 def test_condensed_dual_matches_primal(polygon):
     from orthofric.fclib import condense_contact
     from orthofric.reference import solve_tresca_clarabel
 
-    K, f, N, T1, T2 = _random_contact()
+    K, f, N, T1, T2 = random_contact()
     m = N.shape[0]
     slip = np.linspace(0.2, 2.0, m)
     F1, F2 = 0.5, 0.1

@@ -2,23 +2,14 @@
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from qp_reference import random_contact
 
 from orthofric.reference import solve_coulomb_clarabel, solve_tresca_clarabel
 
 
-def _random_contact(n=40, m=6, seed=0):
-    rng = np.random.default_rng(seed)
-    Q = rng.standard_normal((n, n))
-    K = sp.csc_matrix(Q @ Q.T + n * np.eye(n))
-    f = rng.standard_normal(n)
-    N, T1, T2 = (sp.csr_matrix(rng.standard_normal((m, n))) for _ in range(3))
-    return K, f, N, T1, T2
-
-
 @pytest.mark.parametrize("F", [(0.3, 0.3), (0.5, 0.1), (1e-3, 2.0)])
 def test_tresca_kkt(F):
-    K, f, N, T1, T2 = _random_contact()
+    K, f, N, T1, T2 = random_contact()
     m = N.shape[0]
     slip = np.linspace(0.0, 2.0, m)  # includes a zero slip bound
     sol = solve_tresca_clarabel(K, f, N, T1, T2, slip=slip, F1=F[0], F2=F[1])
@@ -41,21 +32,21 @@ def test_tresca_kkt(F):
 
 
 def test_coulomb_fixed_point():
-    K, f, N, T1, T2 = _random_contact(seed=1)
+    K, f, N, T1, T2 = random_contact(seed=1)
     sol = solve_coulomb_clarabel(K, f, N, T1, T2, F1=0.2, F2=0.1)
     again = solve_tresca_clarabel(K, f, N, T1, T2, slip=sol.lam_n, F1=0.2, F2=0.1)
     assert np.allclose(again.lam_n, sol.lam_n, rtol=1e-6, atol=1e-8 * np.abs(f).max())
 
 
 def test_bad_slip_rejected():
-    K, f, N, T1, T2 = _random_contact()
+    K, f, N, T1, T2 = random_contact()
     with pytest.raises(ValueError, match="slip"):
         solve_tresca_clarabel(K, f, N, T1, T2, slip=-np.ones(N.shape[0]), F1=0.1, F2=0.1)
 
 
 def test_polygon_approaches_ellipse():
     """The p-gon approximation converges to the exact cone as O(1/p^2) in the multipliers."""
-    K, f, N, T1, T2 = _random_contact(seed=2)
+    K, f, N, T1, T2 = random_contact(seed=2)
     slip = np.full(N.shape[0], 1.5)
     exact = solve_tresca_clarabel(K, f, N, T1, T2, slip=slip, F1=0.5, F2=0.1)
     errs = []
