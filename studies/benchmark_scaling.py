@@ -295,34 +295,29 @@ def _plot(records: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(2, 2, figsize=(11, 8))
     keys = sorted({(r["case"], r["constraints"], r["variant"]) for r in records})
     ranks = sorted({r["ranks"] for r in records})
-    ax = axes[0, 0]
-    for case, cons, var in keys:
-        rs = sorted((r for r in records if (r["case"], r["constraints"], r["variant"])
-                     == (case, cons, var) and r["ranks"] == ranks[0]), key=lambda r: r["level"])
-        lv = [r["level"] for r in rs]
-        ax.plot(lv, [r["hessian_multiplications"] for r in rs], "o-",
-                label=f"ours {case}/{cons}/{var}")
-        paper = [r["paper_hessian_multiplications"] for r in rs]
-        if any(p is not None for p in paper):
-            ax.plot(lv, paper, "s--", label=f"paper {case}/{cons}")
-    ax.set(xlabel="level k", ylabel="Hessian multiplications", title="F applications (solve)")
-    ax.legend(fontsize=7)
-    ax = axes[0, 1]
-    for case, cons, var in keys:
-        rs = sorted((r for r in records if (r["case"], r["constraints"], r["variant"])
-                     == (case, cons, var) and r["ranks"] == ranks[0]), key=lambda r: r["level"])
-        lv = [r["level"] for r in rs]
-        ax.plot(lv, [r["outer_iterations"] for r in rs], "o-", label=f"ours {case}/{cons}/{var}")
-        paper = [r["paper_outer_iterations"] for r in rs]
-        if any(p is not None for p in paper):
-            ax.plot(lv, paper, "s--", label=f"paper {case}/{cons}")
-    ax.set(xlabel="level k", ylabel="outer iterations", title="SMALSE-M outer iterations")
-    ax.legend(fontsize=7)
+
+    def runs(key: tuple, n: int) -> list[dict]:
+        """The runs of one (case, constraints, variant) on n ranks, by level."""
+        return sorted((r for r in records if (r["case"], r["constraints"], r["variant"]) == key
+                       and r["ranks"] == n), key=lambda r: r["level"])
+
+    for ax, count, ylabel, title in (
+            (axes[0, 0], "hessian_multiplications", "Hessian multiplications",
+             "F applications (solve)"),
+            (axes[0, 1], "outer_iterations", "outer iterations", "SMALSE-M outer iterations")):
+        for key in keys:
+            rs = runs(key, ranks[0])
+            lv = [r["level"] for r in rs]
+            ax.plot(lv, [r[count] for r in rs], "o-", label="ours " + "/".join(key))
+            paper = [r["paper_" + count] for r in rs]
+            if any(p is not None for p in paper):
+                ax.plot(lv, paper, "s--", label=f"paper {key[0]}/{key[1]}")
+        ax.set(xlabel="level k", ylabel=ylabel, title=title)
+        ax.legend(fontsize=7)
     ax = axes[1, 0]
     for n in ranks:
-        for case, cons, var in keys:
-            rs = sorted((r for r in records if (r["case"], r["constraints"], r["variant"])
-                         == (case, cons, var) and r["ranks"] == n), key=lambda r: r["level"])
+        for key in keys:
+            rs = runs(key, n)
             if not rs:
                 continue
             dofs = [r["primal_dofs"] for r in rs]
