@@ -1,27 +1,8 @@
 """QP solver object in the style of PETSc's KSP / PermonQP's QPS.
 
 Lifecycle: ``QPSolver(qp, prefix)`` → ``set_from_options()`` → ``set_up()`` → ``solve()`` →
-``view()``. Options (all under ``-<prefix>``):
-
-======================  ===========================================================  =======
-option                  meaning                                                      default
-======================  ===========================================================  =======
-qps_type                ``kprgp`` or ``smalsem`` (``auto``: smalsem iff Gt given)      auto
-qps_rtol                ||r^red|| <= rtol ||b||, ||A|| ||Gx - e|| <= rtol ||b||        1e-6
-qps_atol                absolute floor of both tests                                  0
-qps_max_it              total KPRGP iterations                                        10000
-qps_max_outer           SMALSE-M outer iterations                                     1000
-qps_kprgp_alpha         α ||A|| (α in (0, 2/||A||))                                    1.9
-qps_kprgp_gamma         Γ of the proportioning test (2.3)                             1
-qps_smalsem_rho         ρ / ||PFP||                                                   1.1
-qps_smalsem_M           M₀ / ||PFP||                                                  100
-qps_smalsem_eta         η / ||b||                                                     0.1
-qps_smalsem_beta        divisor β of M                                                2
-qps_smalsem_eta_decay   η_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off)  0.1
-qps_circular            solve in the circular variables of Remark 2.1                 false
-qps_monitor             print one line per iteration on rank 0                        false
-qps_norm_its            power iterations for ||A||                                    50
-======================  ===========================================================  =======
+``view()``. Options (all under ``-<prefix>``) are the entries of :data:`OPTIONS`;
+:func:`options_help` prints them with their defaults.
 
 ``solve`` never raises on non-convergence: the reason is in the returned :class:`QPResult`
 (positive converged, negative diverged). Non-finite input is refused with ValueError.
@@ -34,6 +15,7 @@ from petsc4py import PETSc
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +27,79 @@ from orthofric.smalsem import SMALSEM, SMALSEMParameters
 logger = logging.getLogger(__name__)
 
 TYPES = ("auto", "kprgp", "smalsem")
+
+
+@dataclass(frozen=True)
+class Option:
+    """One solver option: ``-<prefix><name>``, stored as attribute ``attr`` of the solver.
+
+    Attributes:
+        name: option name without the prefix (``qps_rtol``).
+        attr: attribute of :class:`QPSolver` that holds the value.
+        kind: str, float, int or bool.
+        default: default value.
+        help: one line: what it means.
+        expected: what a valid value is (for the error message); None if any value is.
+        valid: predicate on the value, or None.
+        choices: the allowed values of a string option, or None.
+    """
+
+    name: str
+    attr: str
+    kind: type
+    default: object
+    help: str
+    expected: str | None = None
+    valid: Callable[[object], bool] | None = None
+    choices: tuple[str, ...] | None = None
+
+
+OPTIONS: tuple[Option, ...] = (
+    Option("qps_type", "type", str, "auto", "kprgp or smalsem (auto: smalsem iff Gt given)",
+           choices=TYPES),
+    Option("qps_rtol", "rtol", float, 1e-6,
+           "relative KKT tolerance: ||r^red|| <= rtol ||b||, ||A|| ||Gx - e|| <= rtol ||b||",
+           ">= 0", lambda v: v >= 0),
+    Option("qps_atol", "atol", float, 0.0, "absolute floor of both tests", ">= 0",
+           lambda v: v >= 0),
+    Option("qps_max_it", "max_it", int, 10000, "total KPRGP iterations", ">= 0",
+           lambda v: v >= 0),
+    Option("qps_max_outer", "max_outer", int, 1000, "SMALSE-M outer iterations", ">= 1",
+           lambda v: v >= 1),
+    Option("qps_kprgp_alpha", "alpha_factor", float, 1.9, "alpha ||A|| (alpha in (0, 2/||A||))",
+           "a value in (0, 2)", lambda v: 0 < v < 2),
+    Option("qps_kprgp_gamma", "gamma", float, 1.0, "Gamma of the proportioning test (2.3)",
+           "> 0", lambda v: v > 0),
+    Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
+           lambda v: v > 0),
+    Option("qps_smalsem_M", "M_factor", float, 100.0, "initial M / ||PFP||", "> 0",
+           lambda v: v > 0),
+    Option("qps_smalsem_eta", "eta_factor", float, 0.1, "eta / ||b|| of the inner stopping test",
+           "> 0", lambda v: v > 0),
+    Option("qps_smalsem_beta", "beta", float, 2.0, "divisor beta of M", "> 1",
+           lambda v: v > 1),
+    Option("qps_smalsem_eta_decay", "eta_decay", float, 0.1,
+           "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off)",
+           "a value in (0, 1]", lambda v: 0 < v <= 1),
+    Option("qps_circular", "circular", bool, False,
+           "solve in the circular variables of Remark 2.1"),
+    Option("qps_monitor", "monitor", bool, False, "print one line per iteration on rank 0"),
+    Option("qps_norm_its", "norm_its", int, 50, "power iterations for ||A||", ">= 1",
+           lambda v: v >= 1),
+)
+"""The options of :class:`QPSolver`, read under its prefix; the one table behind
+``set_from_options``, the validation and :func:`options_help`."""
+
+
+def options_help(prefix: str = "") -> str:
+    """The option table as text (for ``--help`` and ``-help`` of the studies)."""
+    width = max(len(prefix) + len(o.name) for o in OPTIONS) + 2
+    lines = [f"QP solver options (PETSc options database, prefix '{prefix}'):"]
+    for o in OPTIONS:
+        default = str(o.default).lower() if o.kind is bool else f"{o.default:g}" if o.kind in (
+            float, int) else o.default
+        lines.append(f"  -{prefix + o.name:<{width}} {o.help} (default {default})")
+    return "\n".join(lines)
 
 
 @dataclass(frozen=True)
@@ -100,60 +155,29 @@ class QPSolver:
         self.qp = qp
         self.prefix = prefix
         self.comm: MPI.Comm = qp.comm
-        self.type = "auto"
-        self.rtol, self.atol = 1e-6, 0.0
-        self.max_it, self.max_outer = 10000, 1000
-        self.alpha_factor, self.gamma = 1.9, 1.0
-        self.rho_factor, self.M_factor, self.eta_factor, self.beta = 1.1, 100.0, 0.1, 2.0
-        self.eta_decay = 0.1
-        self.circular = False
-        self.monitor = False
-        self.norm_its = 50
+        for opt in OPTIONS:
+            setattr(self, opt.attr, opt.default)
         self._ready = False
         self._smalsem: SMALSEM | None = None
         self.norm_A: float | None = None
 
     # ------------------------------------------------------------------ options
     def set_from_options(self) -> None:
-        """Read the options database under the prefix."""
+        """Read the options database under the prefix (every entry of :data:`OPTIONS`)."""
         opts = PETSc.Options(self.prefix)
-        self.type = opts.getString("qps_type", self.type)
-        self.rtol = opts.getReal("qps_rtol", self.rtol)
-        self.atol = opts.getReal("qps_atol", self.atol)
-        self.max_it = opts.getInt("qps_max_it", self.max_it)
-        self.max_outer = opts.getInt("qps_max_outer", self.max_outer)
-        self.alpha_factor = opts.getReal("qps_kprgp_alpha", self.alpha_factor)
-        self.gamma = opts.getReal("qps_kprgp_gamma", self.gamma)
-        self.rho_factor = opts.getReal("qps_smalsem_rho", self.rho_factor)
-        self.M_factor = opts.getReal("qps_smalsem_M", self.M_factor)
-        self.eta_factor = opts.getReal("qps_smalsem_eta", self.eta_factor)
-        self.beta = opts.getReal("qps_smalsem_beta", self.beta)
-        self.eta_decay = opts.getReal("qps_smalsem_eta_decay", self.eta_decay)
-        self.circular = opts.getBool("qps_circular", self.circular)
-        self.monitor = opts.getBool("qps_monitor", self.monitor)
-        self.norm_its = opts.getInt("qps_norm_its", self.norm_its)
+        getters = {str: opts.getString, float: opts.getReal, int: opts.getInt,
+                   bool: opts.getBool}
+        for opt in OPTIONS:
+            setattr(self, opt.attr, getters[opt.kind](opt.name, getattr(self, opt.attr)))
         self._ready = False
 
     def _validate(self) -> None:
-        if self.type not in TYPES:
-            raise ValueError(f"qps_type: expected one of {TYPES}, got {self.type!r}")
-        checks = {
-            "qps_rtol": self.rtol >= 0,
-            "qps_atol": self.atol >= 0,
-            "qps_max_it": self.max_it >= 0,
-            "qps_max_outer": self.max_outer >= 1,
-            "qps_kprgp_alpha": 0 < self.alpha_factor < 2,
-            "qps_kprgp_gamma": self.gamma > 0,
-            "qps_smalsem_rho": self.rho_factor > 0,
-            "qps_smalsem_M": self.M_factor > 0,
-            "qps_smalsem_eta": self.eta_factor > 0,
-            "qps_smalsem_beta": self.beta > 1,
-            "qps_smalsem_eta_decay": 0 < self.eta_decay <= 1,
-            "qps_norm_its": self.norm_its >= 1,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f"{name}: value out of range (see orthofric.solver docs)")
+        for opt in OPTIONS:
+            value = getattr(self, opt.attr)
+            if opt.choices is not None and value not in opt.choices:
+                raise ValueError(f"{opt.name}: expected one of {opt.choices}, got {value!r}")
+            if opt.valid is not None and not opt.valid(value):
+                raise ValueError(f"{opt.name}: expected {opt.expected}, got {value!r}")
         if self.rtol == 0 and self.atol == 0:
             raise ValueError("qps_rtol, qps_atol: expected at least one positive tolerance")
 
