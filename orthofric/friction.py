@@ -44,6 +44,10 @@ log = logging.getLogger(__name__)
 CONSTRAINTS = ("ellipse", "circle")
 VARIANTS = ("exact", "inexact")
 STEP_TYPES = ("cg", "expansion", "proportioning")
+ADAPTIVE_FACTOR = 0.03
+"""Exact variant: step k is solved to max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1)."""
+ADAPTIVE_MAX_RTOL = 1e-2
+"""...and never looser than this (the first step, whose slip change is 1 by definition)."""
 """KPRGP step types counted in :attr:`FrictionResult.step_types`."""
 
 
@@ -82,6 +86,51 @@ class FrictionResult:
     step_types: dict = field(default_factory=dict)
 
 
+STOPPING = ("error", "paper")
+QP_RTOL_PER_ERROR = 0.1
+"""KKT tolerance per unit of target error (stopping "error"): calibrated by the work-precision
+study (studies/benchmark_work_precision.py --calibrate), where a KKT residual ||r^red|| <= τ ||P b̃||
+gave a relative error in u of 0.5-30 τ at levels 1 and 2, configurations A and B, cases a-d."""
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """The stopping tests of one contact solve, derived from one user tolerance.
+
+    Attributes:
+        qp_rtol: SMALSE-M's relative KKT tolerance (``qps_rtol``).
+        rtol_norm: what it is relative to (``qps_rtol_norm``: ``projected`` or ``b``).
+        fixed_point: tolerance of the slip test ||λ_ν - s|| <= fixed_point ||λ_ν||.
+        adaptive: exact variant: early Tresca solves to a tolerance tied to the slip change.
+    """
+
+    qp_rtol: float
+    rtol_norm: str
+    fixed_point: float
+    adaptive: bool
+
+
+def tolerances(rtol: float, variant: str = "exact", frictionless: bool = False,
+               stopping: str = "error") -> Tolerances:
+    """The stopping tests that make ``rtol`` mean what ``stopping`` says.
+
+    - ``"error"`` (default): rtol is the target relative error in u (max over nodes of
+      ||u - u*|| / max ||u*||); KKT tests relative to ||P b̃|| at QP_RTOL_PER_ERROR · rtol, the
+      slip test at rtol, adaptive inner tolerances.
+    - ``"paper"``: the paper's test, KKT relative to ||d|| at rtol (exact variant: 0.1 rtol,
+      tighter than its slip test), no adaptive tolerances; for Table 1 like for like. Its
+      error in u can be 10-3000 rtol (BENCHMARKS.md).
+    """
+    if stopping not in STOPPING:
+        raise ValueError(f"stopping: expected one of {STOPPING}, got {stopping!r}")
+    if not (np.isfinite(rtol) and 0 < rtol < 1):
+        raise ValueError(f"rtol: expected a tolerance in (0, 1), got {rtol!r}")
+    if stopping == "error":
+        return Tolerances(QP_RTOL_PER_ERROR * rtol, "projected", rtol, True)
+    qp = 0.1 * rtol if (variant == "exact" and not frictionless) else rtol
+    return Tolerances(qp, "b", rtol, False)
+
+
 class ContactQP:
     """The dual contact QP of one scene and one friction case, with settable radii.
 
@@ -94,10 +143,12 @@ class ContactQP:
             isotropic cases always use discs, frictionless cases no cone at all.
         prefix: PETSc options prefix of the QP solver.
         qp_rtol: relative KKT tolerance of SMALSE-M unless ``-<prefix>qps_rtol`` is given.
+        rtol_norm: what it is relative to unless ``-<prefix>qps_rtol_norm`` is given.
     """
 
     def __init__(self, dual, case: FrictionCase, constraints: str = "ellipse",
-                 prefix: str = "", qp_rtol: float | None = None) -> None:
+                 prefix: str = "", qp_rtol: float | None = None,
+                 rtol_norm: str | None = None) -> None:
         if constraints not in CONSTRAINTS:
             raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
         if case.frictionless != (dual.tangent_idx is None):
@@ -122,6 +173,8 @@ class ContactQP:
         self.solver.set_from_options()
         if qp_rtol is not None and not PETSc.Options(prefix).hasName("qps_rtol"):
             self.solver.rtol = qp_rtol
+        if rtol_norm is not None and not PETSc.Options(prefix).hasName("qps_rtol_norm"):
+            self.solver.rtol_norm = rtol_norm
         if self.kind == "circle" and not case.isotropic:
             self.solver.circular = True
         self._set_up = False
@@ -204,7 +257,8 @@ class ContactQP:
         )
 
     def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
-                      max_steps: int = 200, monitor: bool = True) -> FrictionResult:
+                      max_steps: int = 200, monitor: bool = True,
+                      adaptive: bool = True) -> FrictionResult:
         """Coulomb friction by successive approximations (3.2) from g⁰ = 0. Collective.
 
         Args:
@@ -214,13 +268,12 @@ class ContactQP:
                 solver's own ``-qps_rtol``).
             max_steps: most updates of the slip bound (exact) or outer iterations (inexact).
             monitor: print one line per fixed-point step on rank 0.
+            adaptive: (exact variant) solve step k only to the KKT tolerance
+                max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1): early Tresca
+                problems, whose slip bounds are still far from the fixed point, are not solved
+                to the final tolerance. The fixed point only stops after a step solved to
+                qps_rtol itself, so the final test is the same as without it.
         """
-        if variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
-        if not (np.isfinite(rtol) and rtol > 0):
-            raise ValueError(f"rtol must be a positive tolerance, got {rtol!r}")
-        if self.cone is None:
-            return self.solve_tresca(lam)
         t0 = time.perf_counter()
         self.set_up()
         s = np.zeros(self.m_local)
@@ -232,11 +285,20 @@ class ContactQP:
             lam.set(0.0)
             self.set_slip(s)
             self.solver.initialise(None, None)
+        final_rtol = self.solver.rtol
+        step_rtol = max(final_rtol, ADAPTIVE_MAX_RTOL)
         for step in range(1, max_steps + 1):
             self.set_slip(s)
             if variant == "exact":
-                res = self.solver.solve(lam, x0=lam if step > 1 else None,
-                                        mu0=res.mu if res is not None else None)
+                # never looser than the step before (a loose solve's slip change is noisy)
+                step_rtol = min(step_rtol, max(final_rtol, ADAPTIVE_FACTOR * change)) \
+                    if adaptive else final_rtol
+                self.solver.rtol = step_rtol
+                try:
+                    res = self.solver.solve(lam, x0=lam if step > 1 else None,
+                                            mu0=res.mu if res is not None else None)
+                finally:
+                    self.solver.rtol = final_rtol
             else:
                 res = self.solver.step(lam)
             outer += res.outer_iterations
@@ -262,7 +324,7 @@ class ContactQP:
             if variant == "exact" and not qp_ok:
                 reason = f"QP solver failed: {res.reason.name}"
                 break
-            if qp_ok and change <= rtol:
+            if qp_ok and change <= rtol and (variant == "inexact" or step_rtol <= final_rtol):
                 converged, reason = True, "CONVERGED_FIXED_POINT"
                 break
             s = np.maximum(ln, 0.0)

@@ -10,7 +10,10 @@ solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LL�
 
 with the inner minimisation over Λ by KPRGP to ||r^red|| <= min(M ||Ĝx̃||, η), the update
 μ ← μ + ρ Ĝx̃, and M ← M/β when L did not increase by at least ρ/2 ||Ĝx̃||² (Dostál).
-Stopping: ||r^red|| <= rtol ||d|| and ||F|| ||G x - e|| <= rtol ||d|| (unit-consistent).
+Stopping: ||r^red|| <= rtol s and ||PFP|| ||G x - e|| <= rtol s (unit-consistent: F maps
+forces to displacements), with the scale s = ||P b̃|| (``rtol_norm="projected"``, the default:
+the part of the load that determines x in ker G, invariant to the arbitrary rigid-body part of
+d = B K⁺ f) or s = ||d|| (``rtol_norm="b"``, the paper's test, for Table 1 like for like).
 
 Collective. The change of μ only shifts the gradient by ρ Q x̃, so no extra F application.
 """
@@ -54,7 +57,7 @@ class SMALSEMParameters:
     Attributes:
         rho: penalty ρ > 0.
         M: initial M > 0 of the inner stopping test.
-        eta: η > 0 of the inner stopping test.
+        eta: η / s > 0 of the inner stopping test (relative to the scale s of the tests).
         beta: divisor β > 1 of M.
         alpha: fixed KPRGP step α in (0, 2/||PFP + ρQ||).
         gamma: proportioning constant Γ.
@@ -78,6 +81,10 @@ class SMALSEMParameters:
     eta_decay: float = 0.1
 
 
+RTOL_NORMS = ("projected", "b")
+"""What the relative tests are relative to: ||P b̃|| after homogenisation, or ||b|| (paper)."""
+
+
 class SMALSEM:
     """SMALSE-M with KPRGP inside on a :class:`QPProblem` with equality constraints.
 
@@ -87,10 +94,14 @@ class SMALSEM:
     Args:
         qp: the problem (must have Gt).
         params: SMALSE-M parameters.
-        rtol: relative KKT tolerance (on ||d||).
+        rtol: relative KKT tolerance (on the scale s, see ``rtol_norm``).
         counters: work counters, updated in place.
         inner_monitor: per-KPRGP-iteration monitor(it, step, norm_red, norm_eq).
         outer_monitor: per-outer-iteration monitor(k, norm_red, norm_eq, M, inner_its).
+        rtol_norm: ``"projected"`` (s = ||P b̃||) or ``"b"`` (s = ||b||, the paper's).
+
+    Attributes:
+        scale: s, the norm the tests are relative to (||b|| if ||P b̃|| = 0).
     """
 
     def __init__(
@@ -101,7 +112,10 @@ class SMALSEM:
         counters: Counters,
         inner_monitor: Callable | None = None,
         outer_monitor: Callable | None = None,
+        rtol_norm: str = "projected",
     ) -> None:
+        if rtol_norm not in RTOL_NORMS:
+            raise ValueError(f"rtol_norm: expected one of {RTOL_NORMS}, got {rtol_norm!r}")
         if qp.eq is None:
             raise ValueError("qp: SMALSE-M needs equality constraints (Gt)")
         self.qp, self.params, self.rtol, self.counters = qp, params, rtol, counters
@@ -125,6 +139,8 @@ class SMALSEM:
             tmp.destroy()
         pb = self.b_tilde.getArray(readonly=True)
         self.Pb = pb - eq.Q(pb)
+        norm_pb = float(np.sqrt(qp.comm.allreduce(float(self.Pb @ self.Pb))))
+        self.scale = norm_pb if rtol_norm == "projected" and norm_pb > 0 else self.norm_b
         self.H = PETSc.Mat().createPython(
             (qp.A.getSizes()[0], qp.A.getSizes()[1]),
             _AugmentedHessian(qp.A, eq, params.rho),
@@ -134,7 +150,7 @@ class SMALSEM:
         self.b_mu = qp.create_vec()
         self.mu = np.zeros(eq.n_eq)
         self.M = params.M
-        self.eta_k = params.eta
+        self.eta_k = params.eta * self.scale
         self.state = KPRGPState(qp.create_vec(), qp.create_vec())
         self.L_prev: float | None = None
         self.norm_red = np.inf
@@ -165,7 +181,7 @@ class SMALSEM:
             self.mu = np.zeros(self.eq.n_eq)
         self._set_b_mu()
         self.M = self.params.M
-        self.eta_k = self.params.eta
+        self.eta_k = self.params.eta * self.scale
         self.state.r_valid = False
         self.L_prev = None
 
@@ -181,7 +197,7 @@ class SMALSEM:
         ITERATING otherwise, or the inner failure reason (non-finite, unbounded).
         """
         p, eq, st = self.params, self.eq, self.state
-        tol = self.rtol * self.norm_b
+        tol = self.rtol * self.scale
         it0 = self.counters.iterations
 
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:

@@ -22,7 +22,7 @@ import numpy as np
 
 from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
 from orthofric.qp import CircularTransform, QPProblem, _check_finite_vec, estimate_norm
-from orthofric.smalsem import SMALSEM, SMALSEMParameters
+from orthofric.smalsem import RTOL_NORMS, SMALSEM, SMALSEMParameters
 
 logger = logging.getLogger(__name__)
 
@@ -58,8 +58,11 @@ OPTIONS: tuple[Option, ...] = (
     Option("qps_type", "type", str, "auto", "kprgp or smalsem (auto: smalsem iff Gt given)",
            choices=TYPES),
     Option("qps_rtol", "rtol", float, 1e-6,
-           "relative KKT tolerance: ||r^red|| <= rtol ||b||, ||A|| ||Gx - e|| <= rtol ||b||",
+           "relative KKT tolerance: ||r^red|| <= rtol s, ||PFP|| ||Gx - e|| <= rtol s",
            ">= 0", lambda v: v >= 0),
+    Option("qps_rtol_norm", "rtol_norm", str, "projected",
+           "the scale s: projected = ||P b~|| after homogenisation, b = ||b|| (the paper's)",
+           choices=RTOL_NORMS),
     Option("qps_atol", "atol", float, 0.0, "absolute floor of both tests", ">= 0",
            lambda v: v >= 0),
     Option("qps_max_it", "max_it", int, 10000, "total KPRGP iterations", ">= 0",
@@ -74,7 +77,7 @@ OPTIONS: tuple[Option, ...] = (
            lambda v: v > 0),
     Option("qps_smalsem_M", "M_factor", float, 100.0, "initial M / ||PFP||", "> 0",
            lambda v: v > 0),
-    Option("qps_smalsem_eta", "eta_factor", float, 0.1, "eta / ||b|| of the inner stopping test",
+    Option("qps_smalsem_eta", "eta_factor", float, 0.1, "eta / s of the inner stopping test",
            "> 0", lambda v: v > 0),
     Option("qps_smalsem_beta", "beta", float, 2.0, "divisor beta of M", "> 1",
            lambda v: v > 1),
@@ -115,7 +118,8 @@ class QPResult:
         n_cg, n_expansion, n_proportioning: steps of each type.
         norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M).
         norm_equality: final ||G x - e|| (0 without equality constraints).
-        norm_b: ||b||, the scale of the relative tests.
+        norm_b: ||b||.
+        scale: s, the norm the relative tests are relative to (||P b̃|| or ||b||).
         violation: largest violation of Λ by x (round-off).
         wall_time: seconds spent in solve.
         history: tuple of (step type, ||r^red||) per KPRGP iteration.
@@ -133,6 +137,7 @@ class QPResult:
     norm_reduced_gradient: float
     norm_equality: float
     norm_b: float
+    scale: float
     violation: float
     wall_time: float
     history: tuple
@@ -198,6 +203,7 @@ class QPSolver:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
         self.norm_b = qp.b.norm()
+        self.scale = self.norm_b  # SMALSE-M replaces it by ||P b̃|| (qps_rtol_norm projected)
         self.counters = Counters()
         if kind == "kprgp":
             self.norm_A, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
@@ -218,13 +224,14 @@ class QPSolver:
 
             norm_pfp, its = estimate_norm(pfp, qp.b, self.norm_its)
             self.counters_setup.hessian += its
+            self._norm_pfp = norm_pfp
             rho = self.rho_factor * norm_pfp
             self.norm_A = max(norm_pfp, rho)
             self.alpha = self.alpha_factor / self.norm_A
             params = SMALSEMParameters(
                 rho=rho,
                 M=self.M_factor * norm_pfp,
-                eta=self.eta_factor * self.norm_b,
+                eta=self.eta_factor,
                 beta=self.beta,
                 alpha=self.alpha,
                 gamma=self.gamma,
@@ -238,7 +245,9 @@ class QPSolver:
                 self.counters_setup,
                 inner_monitor=self._inner_monitor if self.monitor else None,
                 outer_monitor=self._outer_monitor if self.monitor else None,
+                rtol_norm=self.rtol_norm,
             )
+            self.scale = self._smalsem.scale
             self._smalsem.initialise()
         self._ready = True
         logger.info("set up %s: ||A|| ~ %.4e, alpha = %.4e", kind, self.norm_A, self.alpha)
@@ -247,18 +256,23 @@ class QPSolver:
     def _print(self, msg: str) -> None:
         PETSc.Sys.Print(msg, comm=self.comm)
 
+    def _relative(self, norm_red: float, norm_eq: float) -> str:
+        """The two residuals of the stopping test, relative to its scale s."""
+        s = self.scale if self.scale > 0 else 1.0
+        eq = f"  ||PFP|| ||Gx-e||/s {self._norm_pfp * norm_eq / s:.3e}" if self.kind == "smalsem" \
+            else ""
+        return f"||r_red||/s {norm_red / s:.3e}{eq}"
+
     def _inner_monitor(self, it: int, step: str, norm_red: float, norm_eq: float) -> None:
-        self._print(f"  {it:5d} {step:>13s}  ||r_red|| {norm_red:.6e}  ||Gx-e|| {norm_eq:.6e}")
+        self._print(f"  {it:5d} {step:>13s}  {self._relative(norm_red, norm_eq)}")
 
     def _outer_monitor(self, k: int, norm_red: float, norm_eq: float, M: float, its: int) -> None:
-        self._print(
-            f"SMALSE-M outer {k:4d}: ||r_red|| {norm_red:.6e}  ||Gx-e|| {norm_eq:.6e}  "
-            f"M {M:.3e}  inner its {its}"
-        )
+        self._print(f"SMALSE-M outer {k:4d}: {self._relative(norm_red, norm_eq)}  "
+                    f"M/||PFP|| {M / self._norm_pfp:.3e}  inner its {its}")
 
     # ------------------------------------------------------------------ solve
     def _tolerance(self) -> float:
-        return max(self.rtol * self.norm_b, self.atol)
+        return max(self.rtol * self.scale, self.atol)
 
     def solve(
         self,
@@ -305,7 +319,7 @@ class QPSolver:
         st.r_valid = False
         st.history = []
         tol = self._tolerance()
-        rel = self.rtol * self.norm_b >= self.atol
+        rel = self.rtol * self.scale >= self.atol
 
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
             if norm_red <= tol:
@@ -328,7 +342,7 @@ class QPSolver:
         self._bind_counters()
         if restart:
             sm.initialise(self._to_work(x0), mu0)
-        sm.rtol = self._tolerance() / self.norm_b if self.norm_b > 0 else self.rtol
+        sm.rtol = self._tolerance() / self.scale if self.scale > 0 else self.rtol
         sm.state.history = []
         reason = ConvergedReason.DIVERGED_ITS
         for _ in range(self.max_outer):
@@ -411,6 +425,7 @@ class QPSolver:
             norm_reduced_gradient=float(norm_red),
             norm_equality=norm_eq,
             norm_b=float(self.norm_b),
+            scale=float(self.scale),
             violation=float(violation),
             wall_time=wall,
             history=tuple(history),
@@ -420,7 +435,8 @@ class QPSolver:
             self._print(
                 f"QPSolver {self.kind}: {res.reason.name} after {res.iterations} its "
                 f"({res.outer_iterations} outer), {res.hessian_mults} Hessian mults, "
-                f"||r_red|| {norm_red:.3e}, ||Gx-e|| {norm_eq:.3e}"
+                f"{self._relative(norm_red, norm_eq)} (s = {self.rtol_norm} norm "
+                f"{self.scale:.3e})"
             )
         del st
         return res
@@ -431,7 +447,7 @@ class QPSolver:
             f"QPSolver (prefix '{self.prefix}'): type {self.type}, rtol {self.rtol:g}, "
             f"atol {self.atol:g}, max_it {self.max_it}, alpha*||A|| {self.alpha_factor:g}, "
             f"Gamma {self.gamma:g}, rho/||PFP|| {self.rho_factor:g}, M0/||PFP|| "
-            f"{self.M_factor:g}, eta/||b|| {self.eta_factor:g}, beta {self.beta:g}, "
-            f"circular {self.circular}"
+            f"{self.M_factor:g}, eta/s {self.eta_factor:g}, beta {self.beta:g}, "
+            f"circular {self.circular}, rtol relative to the {self.rtol_norm} norm"
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from orthofric.dual import DualProblem, SubdomainSolvers
-from orthofric.friction import CONSTRAINTS, VARIANTS, ContactQP, FrictionResult
+from orthofric.friction import CONSTRAINTS, VARIANTS, ContactQP, FrictionResult, tolerances
 from orthofric.geometry import STRUCTURED_LEVELS, build_mesh
 from orthofric.problem import Configuration, FrictionCase, get_configuration, get_friction_case
 from orthofric.tearing import ContactScene, Decomposition, decompose
@@ -84,20 +84,22 @@ class CaseRun:
 
 def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse",
              variant: str = "exact", rtol: float = 1e-4, drop_clamped_pairs: bool = False,
-             prefix: str = "", monitor: bool = True) -> CaseRun:
-    """Build the dual of one friction case on a scene and solve it (collective)."""
+             prefix: str = "", monitor: bool = True, stopping: str = "error") -> CaseRun:
+    """Build the dual of one friction case on a scene and solve it (collective).
+
+    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.tolerances`: by default rtol is
+    the target relative error in u."""
     fc = case if isinstance(case, FrictionCase) else get_friction_case(case)
     if constraints not in CONSTRAINTS:
         raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    tol = tolerances(rtol, variant, fc.frictionless, stopping)
     dual = DualProblem(scene.solvers, ContactScene.from_friction_case(fc, drop_clamped_pairs))
-    # The exact variant needs Tresca solves tighter than its fixed-point test; the one-loop
-    # variant and frictionless scenes stop on the final tolerance itself, as in the paper.
-    qp_rtol = 0.1 * rtol if (variant == "exact" and not fc.frictionless) else rtol
-    cqp = ContactQP(dual, fc, constraints, prefix, qp_rtol=qp_rtol)
+    cqp = ContactQP(dual, fc, constraints, prefix, qp_rtol=tol.qp_rtol, rtol_norm=tol.rtol_norm)
     lam = dual.create_vec()
-    result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor)
+    result = cqp.solve_coulomb(lam, variant=variant, rtol=tol.fixed_point, monitor=monitor,
+                               adaptive=tol.adaptive)
     return CaseRun(fc, cqp.kind, dual, cqp, lam, result)
 
 
@@ -173,6 +175,8 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         norm_reduced_gradient=last.norm_reduced_gradient if last else None,
         norm_equality=last.norm_equality if last else None,
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
+        stopping_scale=last.scale if last else None,
+        stopping_scale_norm=run.contact.solver.rtol_norm,
         max_u1=float(np.abs(u[:, 0]).max() * MM), max_u2=float(np.abs(u[:, 1]).max() * MM),
         max_u3=float(np.abs(u[:, 2]).max() * MM),
         max_norm_u=float(np.linalg.norm(u, axis=1).max() * MM),
@@ -229,7 +233,7 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
                   config: str = "A", load_p: float | None = None, variant: str = "exact",
                   rtol: float = 1e-4, drop_clamped_pairs: bool = False, pictures: bool = True,
                   out: str | Path = "output/two_beams", comm: MPI.Comm = MPI.COMM_WORLD,
-                  scene: Scene | None = None) -> dict:
+                  scene: Scene | None = None, stopping: str = "error") -> dict:
     """One run of the two-beam study; writes ``out/summary.json`` and, if converged, XDMF and
     pictures (stale ones from an earlier run in ``out`` are removed first). Returns the
     summary (collective).
@@ -256,10 +260,12 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
         scene = build_scene(level, config, load_p, comm)
     say(f"  scene built in {scene.setup_time:.2f} s "
         f"({scene.decomp.n_subdomains} subdomains, {scene.decomp.n_primal_dofs} primal dofs)")
-    run = run_case(scene, case, constraints, variant, rtol, drop_clamped_pairs)
+    run = run_case(scene, case, constraints, variant, rtol, drop_clamped_pairs,
+                   stopping=stopping)
     u = run.dual.recover(run.lam)
     fields = contact_fields(run, u)
     summary = summarise(scene, run, u, time.perf_counter() - t0)
+    summary.update(rtol=rtol, stopping=stopping, variant=variant)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         for stale in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",

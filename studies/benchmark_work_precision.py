@@ -149,13 +149,12 @@ class Example:
     def run_ours(self, problem: str, constraints: str, tol: float, variant: str = "exact",
                  inner: str = "kprgp", max_it: int | None = None):
         from orthofric.baselines import inner_solver
-        from orthofric.friction import ContactQP
+        from orthofric.friction import ContactQP, tolerances
 
-        if problem == "tresca":
-            qp_rtol = tol
-        else:
-            qp_rtol = 0.1 * tol if variant == "exact" else tol
-        cqp = ContactQP(self.dual, self.case, constraints, qp_rtol=qp_rtol)
+        stop = tolerances(tol, variant)
+        qp_rtol = tol if problem == "tresca" else stop.qp_rtol
+        cqp = ContactQP(self.dual, self.case, constraints, qp_rtol=qp_rtol,
+                        rtol_norm=stop.rtol_norm)
         if max_it is not None:
             cqp.solver.max_it = max_it
         lam = self.dual.create_vec()
@@ -163,7 +162,8 @@ class Example:
             if problem == "tresca":
                 res = cqp.solve_tresca(lam, self.slip_ref[self.pairs])
             else:
-                res = cqp.solve_coulomb(lam, variant=variant, rtol=tol, monitor=False)
+                res = cqp.solve_coulomb(lam, variant=variant, rtol=stop.fixed_point, monitor=False,
+                                        adaptive=stop.adaptive)
         lam_c, u = self.ours(cqp, lam)
         lam.destroy()
         return res, lam_c, u

@@ -96,8 +96,14 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                              "(exact) or one SMALSE-M outer iteration per step (inexact, the "
                              "paper's one loop) (default exact)")
     parser.add_argument("--rtol", type=float, default=1e-4,
-                        help="final relative stopping tolerance in (0, 1) (default 1e-4, as "
-                             "in the paper)")
+                        help="tolerance in (0, 1) (default 1e-4). With --stopping error: the "
+                             "target relative error in u, max over nodes of |u - u*| / max|u*| "
+                             "(calibrated: measured errors are at most 10 rtol); with "
+                             "--stopping paper: the paper's KKT test relative to ||d||")
+    parser.add_argument("--stopping", default="error", choices=("error", "paper"),
+                        help="what --rtol means: error (default; KKT tests relative to "
+                             "||P b~||, the load that determines u) or paper (relative to "
+                             "||d||, as in Table 1; up to 3%% error at 1e-4)")
     parser.add_argument("--drop-clamped-pairs", action="store_true",
                         help="drop contact pairs whose two nodes are both clamped (Table 1 "
                              "keeps them)")
@@ -131,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
             load_p=args.load,
             variant=args.variant,
             rtol=args.rtol,
+            stopping=args.stopping,
             drop_clamped_pairs=args.drop_clamped_pairs,
             pictures=not args.no_pictures,
             out=args.out,

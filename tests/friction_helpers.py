@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orthofric.dual import DualProblem
-from orthofric.friction import ContactQP, FrictionResult
+from orthofric.friction import ContactQP, FrictionResult, tolerances
 from orthofric.problem import FrictionCase
 from orthofric.study import CaseRun, Scene, summarise
 from orthofric.tearing import ContactScene
@@ -65,18 +65,21 @@ def collect(scene: Scene, run: CaseRun) -> Solved:
 
 def solve_case(scene: Scene, case: FrictionCase, constraints: str = "ellipse",
                variant: str = "exact", rtol: float = 1e-4, qp_rtol: float | None = None,
-               monitor: bool = False) -> Solved:
+               monitor: bool = False, adaptive: bool = True) -> Solved:
     """Coulomb friction (or frictionless) on a scene with explicit tolerances (collective).
 
-    ``rtol`` is the fixed-point tolerance, ``qp_rtol`` SMALSE-M's KKT tolerance (default as
-    in ``study.run_case``: 0.1 rtol for the exact variant, rtol otherwise).
+    ``rtol`` is the fixed-point tolerance, ``qp_rtol`` SMALSE-M's KKT tolerance relative to
+    ||P b̃|| (default as in ``study.run_case``: ``friction.tolerances(rtol)``); ``adaptive``
+    False solves every Tresca problem of the exact variant to ``qp_rtol`` (the plain
+    successive approximations, for tests of the fixed point itself).
     """
     dual = DualProblem(scene.solvers, ContactScene.from_friction_case(case))
     if qp_rtol is None:
-        qp_rtol = 0.1 * rtol if (variant == "exact" and not case.frictionless) else rtol
+        qp_rtol = tolerances(rtol, variant, case.frictionless).qp_rtol
     cqp = ContactQP(dual, case, constraints, qp_rtol=qp_rtol)
     lam = dual.create_vec()
-    result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor)
+    result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor,
+                               adaptive=adaptive)
     out = collect(scene, CaseRun(case, cqp.kind, dual, cqp, lam, result))
     lam.destroy()
     dual.destroy()

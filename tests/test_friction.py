@@ -59,7 +59,8 @@ def scene_a(scene_b) -> Scene:
 @pytest.fixture(scope="module")
 def exact_b(scene_b) -> Solved:
     """Case (b), configuration B, exact variant, tight tolerances."""
-    return solve_case(scene_b, get_friction_case("b"), rtol=FP_RTOL, qp_rtol=QP_RTOL)
+    return solve_case(scene_b, get_friction_case("b"), rtol=FP_RTOL, qp_rtol=QP_RTOL,
+                      adaptive=False)
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +141,7 @@ def test_configuration_a_decouples(scene_a, exact_b):
     (A: fixed-point rtol 1e-4 with Tresca solves to 1e-8, so that the solver's own error
     in λ_ν stays below the fixed-point test.)"""
     b = get_friction_case("b")
-    a = solve_case(scene_a, b, rtol=1e-4, qp_rtol=1e-8)
+    a = solve_case(scene_a, b, rtol=1e-4, qp_rtol=1e-8, adaptive=False)
     r = a.result
     changes = [h[-1] for h in r.history]
     changes_b = [h[-1] for h in exact_b.result.history]

@@ -44,8 +44,8 @@ def test_against_clarabel(name):
     res = solver.solve(x)
     xg = gather(x)
     assert res.reason == ConvergedReason.CONVERGED_RTOL
-    assert res.norm_reduced_gradient <= 1e-8 * res.norm_b
-    assert res.norm_equality <= 1e-8 * res.norm_b
+    assert res.norm_reduced_gradient <= 1e-8 * res.scale  # the test is relative to ||P b~||
+    assert res.norm_equality <= 1e-8 * res.scale
     assert res.outer_iterations >= 1
     if CASES[name].get("rank_def"):
         Ax, Aref = gq.A @ xg, gq.A @ ref

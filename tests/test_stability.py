@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 
 from orthofric.dual import DualProblem, SubdomainSolvers
-from orthofric.friction import ContactQP, FrictionResult
+from orthofric.friction import ContactQP, FrictionResult, tolerances
 from orthofric.geometry import build_mesh
 from orthofric.problem import FrictionCase, Traction, get_configuration, get_friction_case
 from orthofric.study import CaseRun, Scene, summarise
@@ -95,7 +95,7 @@ def solve(solvers: SubdomainSolvers, case: FrictionCase, constraints: str = "ell
     scene = scene or ContactScene.from_friction_case(case)
     dual = DualProblem(solvers, scene)
     if qp_rtol is None:
-        qp_rtol = 0.1 * rtol if not case.frictionless else rtol
+        qp_rtol = tolerances(rtol, "exact", case.frictionless).qp_rtol
     cqp = ContactQP(dual, case, constraints, qp_rtol=qp_rtol)
     lam = dual.create_vec()
     if slip is None:

@@ -1,0 +1,165 @@
+"""Calibration of the stopping tests: what error in u does ``--rtol`` give? (issue 9)
+
+    .venv/bin/python studies/calibrate_stopping.py --levels 1 --out output/benchmarks/calibration
+    .venv/bin/python studies/calibrate_stopping.py --levels 2 --rtols 1e-3 1e-4 1e-6
+
+For each level, configuration (A, B), friction case (a-d), Coulomb variant (exact, inexact)
+and stopping rule (``error``: the default, rtol is the target relative error in u; ``paper``:
+the KKT test relative to ||d||), a sweep of rtol; each run is compared with a tight run of the
+same discrete problem (the exact variant at ``--ref-rtol``, error stopping), cached as .npy in
+``--out``. Errors, as the issue defines them:
+
+- ``err_u`` = max over nodes ||u - u*|| / max ||u*||,
+- ``err_max_ui`` = max over i of |max|u_i| - max|u*_i|| / max|u*_i| (each component's own
+  scale, so the small u2 is the hardest),
+
+beside the F applications (Table 1's unit) and the wall time of the solve. The claim to check:
+with ``error`` stopping, err_u <= 10 rtol everywhere. Serial (one rank).
+
+Outputs in ``--out``: calibration.json, calibration.csv, calibration.png (err_u / rtol against
+rtol, and err_u against F applications, one line per configuration/case/variant/stopping).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+CASES = ("a", "b", "c", "d")
+
+
+def errors(u: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    """(err_u, err_max_ui) of u against the reference u* (see the module docstring)."""
+    scale = np.linalg.norm(ref, axis=1).max()
+    err_u = float(np.linalg.norm(u - ref, axis=1).max() / scale)
+    top, top_ref = np.abs(u).max(axis=0), np.abs(ref).max(axis=0)
+    return err_u, float(np.max(np.abs(top - top_ref) / top_ref))
+
+
+def reference(scene, case: str, rtol: float, out: Path) -> np.ndarray:
+    """u of the tight run (cached in ``out``)."""
+    from orthofric.study import run_case
+
+    path = out / f"ref_k{scene.level}_{scene.config.name}_{case}_{rtol:.0e}.npy"
+    if path.exists():
+        return np.load(path)
+    t0 = time.perf_counter()
+    run = run_case(scene, case, rtol=rtol, variant="exact", monitor=False)
+    if not run.result.converged:
+        raise RuntimeError(f"reference k{scene.level} {scene.config.name} {case}: "
+                           f"{run.result.reason}")
+    u = run.dual.recover(run.lam)
+    np.save(path, u)
+    print(f"  reference {scene.config.name}{case}: {run.result.hessian_multiplications} F mults,"
+          f" {time.perf_counter() - t0:.1f} s", flush=True)
+    return u
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """err_u / rtol against rtol, and err_u against F applications."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
+    keys = sorted({(r["level"], r["config"], r["case"], r["variant"], r["stopping"])
+                   for r in rows})
+    for key in keys:
+        sel = [r for r in rows if (r["level"], r["config"], r["case"], r["variant"],
+                                   r["stopping"]) == key and r["converged"]]
+        if not sel:
+            continue
+        label = "k{} {}{} {} {}".format(*key)
+        style = "-" if key[4] == "error" else ":"
+        rt = np.array([r["rtol"] for r in sel])
+        eu = np.array([max(r["err_u"], 1e-16) for r in sel])
+        ax1.loglog(rt, eu / rt, style, marker="o", ms=3, label=label)
+        ax2.loglog([r["hessian_multiplications"] for r in sel], eu, style, marker="o", ms=3,
+                   label=label)
+    ax1.axhline(10.0, color="k", lw=1.5, label="10 (the promise)")
+    ax1.set(xlabel="rtol", ylabel="err_u / rtol",
+            title="max‖u − u*‖ / max‖u*‖ per unit of rtol")
+    ax2.set(xlabel="F applications", ylabel="err_u", title="error against work")
+    for ax in (ax1, ax2):
+        ax.grid(True, which="major", alpha=0.3)
+    ax1.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--levels", type=int, nargs="+", default=[1])
+    parser.add_argument("--configs", nargs="+", default=["A", "B"])
+    parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    parser.add_argument("--variants", nargs="+", default=["exact", "inexact"],
+                        choices=("exact", "inexact"))
+    parser.add_argument("--stopping", nargs="+", default=["error", "paper"],
+                        choices=("error", "paper"))
+    parser.add_argument("--rtols", type=float, nargs="+",
+                        default=[1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7])
+    parser.add_argument("--ref-rtol", type=float, default=1e-10)
+    parser.add_argument("--out", default="output/benchmarks/calibration")
+    args, petsc = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    import petsc4py
+
+    petsc4py.init([sys.argv[0], *petsc])
+    from orthofric.study import build_scene, run_case
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    for level in args.levels:
+        for config in args.configs:
+            scene = build_scene(level, config)
+            for case in args.cases:
+                ref = reference(scene, case, args.ref_rtol, out)
+                for variant in args.variants:
+                    if case == "a" and variant == "inexact":
+                        continue  # frictionless: one QP, no fixed point
+                    for stopping in args.stopping:
+                        for rtol in args.rtols:
+                            t0 = time.perf_counter()
+                            run = run_case(scene, case, rtol=rtol, variant=variant,
+                                           monitor=False, stopping=stopping)
+                            wall = time.perf_counter() - t0
+                            res = run.result
+                            err_u, err_ui = errors(run.dual.recover(run.lam), ref)
+                            row = dict(level=level, config=config, case=case, variant=variant,
+                                       stopping=stopping, rtol=rtol, converged=res.converged,
+                                       reason=res.reason,
+                                       hessian_multiplications=res.hessian_multiplications,
+                                       fixed_point_steps=res.steps,
+                                       outer_iterations=res.outer_iterations, wall_time_s=wall,
+                                       err_u=err_u, err_max_ui=err_ui)
+                            rows.append(row)
+                            print(f"k{level} {config}{case} {variant:7s} {stopping:5s} rtol "
+                                  f"{rtol:.0e}: {res.hessian_multiplications:5d} F mults "
+                                  f"{wall:6.1f} s  err_u {err_u:.2e} ({err_u / rtol:7.1f} rtol)"
+                                  f"  err_max_ui {err_ui:.2e}  {res.reason}", flush=True)
+                            run.dual.destroy()
+                (out / "calibration.json").write_text(json.dumps(rows, indent=1))
+    with open(out / "calibration.csv", "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    plot(rows, out / "calibration.png")
+    bad = [r for r in rows if r["stopping"] == "error" and r["err_u"] > 10 * r["rtol"]]
+    print(f"error stopping: {len(bad)} of "
+          f"{sum(r['stopping'] == 'error' for r in rows)} runs above 10 rtol"
+          + "".join(f"\n  k{r['level']} {r['config']}{r['case']} {r['variant']} rtol "
+                    f"{r['rtol']:.0e}: {r['err_u']:.2e}" for r in bad))
+    print(f"wrote {out / 'calibration.json'}, calibration.csv, calibration.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
