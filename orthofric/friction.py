@@ -68,7 +68,8 @@ class FrictionResult:
         last: the last QP result (KKT residuals).
         step_types: KPRGP steps of each type over all steps: ``{"cg", "expansion",
             "proportioning"}`` -> count.
-        history: per step (step, outer its, Hessian mults, ‖r_red‖, ‖Gλ-e‖, slip change).
+        history: per QP solve (step, outer its, Hessian mults, ‖r_red‖, ‖Gλ-e‖, slip change);
+            a step has two entries where its loose solve was continued to the final tolerance.
         wall_time: seconds.
     """
 
@@ -269,11 +270,18 @@ class ContactQP:
             max_steps: most updates of the slip bound (exact) or outer iterations (inexact).
             monitor: print one line per fixed-point step on rank 0.
             adaptive: (exact variant) solve step k only to the KKT tolerance
-                max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1): early Tresca
-                problems, whose slip bounds are still far from the fixed point, are not solved
-                to the final tolerance. The fixed point only stops after a step solved to
-                qps_rtol itself, so the final test is the same as without it.
+                max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1), never looser than
+                step k-1: early Tresca problems, whose slip bounds are still far from the
+                fixed point, are not solved to the final tolerance. When the slip test passes
+                on a loose solve, that solve is continued to qps_rtol with the same slip bound
+                (the same step), so the final test is the same as without it.
         """
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if not (np.isfinite(rtol) and rtol > 0):
+            raise ValueError(f"rtol must be a positive tolerance, got {rtol!r}")
+        if self.cone is None:
+            return self.solve_tresca(lam)
         t0 = time.perf_counter()
         self.set_up()
         s = np.zeros(self.m_local)
@@ -287,15 +295,21 @@ class ContactQP:
             self.solver.initialise(None, None)
         final_rtol = self.solver.rtol
         step_rtol = max(final_rtol, ADAPTIVE_MAX_RTOL)
-        for step in range(1, max_steps + 1):
-            self.set_slip(s)
+        step = 0
+        tighten = False  # re-solve the same slip bound to the final tolerance
+        for _ in range(max_steps):
+            if not tighten:
+                step += 1
+                self.set_slip(s)
             if variant == "exact":
                 # never looser than the step before (a loose solve's slip change is noisy)
-                step_rtol = min(step_rtol, max(final_rtol, ADAPTIVE_FACTOR * change)) \
-                    if adaptive else final_rtol
+                if not adaptive:
+                    step_rtol = final_rtol
+                elif not tighten:
+                    step_rtol = min(step_rtol, max(final_rtol, ADAPTIVE_FACTOR * change))
                 self.solver.rtol = step_rtol
                 try:
-                    res = self.solver.solve(lam, x0=lam if step > 1 else None,
+                    res = self.solver.solve(lam, x0=lam if res is not None else None,
                                             mu0=res.mu if res is not None else None)
                 finally:
                     self.solver.rtol = final_rtol
@@ -311,10 +325,12 @@ class ContactQP:
             history.append((step, res.outer_iterations, res.hessian_mults,
                             res.norm_reduced_gradient, res.norm_equality, change))
             if monitor:
+                kkt = "" if variant == "inexact" else f" (to {step_rtol:.1e})"
                 PETSc.Sys.Print(
                     f"Coulomb {variant} step {step:3d}: outer {res.outer_iterations:3d}  "
-                    f"F-mults {res.hessian_mults:5d}  ||r_red|| {res.norm_reduced_gradient:.3e}"
-                    f"  ||Gλ-e|| {res.norm_equality:.3e}  |Δλ_ν|/|λ_ν| {change:.3e}",
+                    f"F-mults {res.hessian_mults:5d}  ||r_red||/s "
+                    f"{res.norm_reduced_gradient / res.scale:.3e}{kkt}  "
+                    f"|Δλ_ν|/|λ_ν| {change:.3e}  (s = {self.solver.rtol_norm} norm)",
                     comm=self.comm)
             if res.reason < 0:
                 reason = f"QP solver failed: {res.reason.name}"
@@ -327,9 +343,14 @@ class ContactQP:
             if qp_ok and change <= rtol and (variant == "inexact" or step_rtol <= final_rtol):
                 converged, reason = True, "CONVERGED_FIXED_POINT"
                 break
-            s = np.maximum(ln, 0.0)
+            # the slip test passed on a loose solve: finish that solve (same slip bound)
+            tighten = variant == "exact" and qp_ok and change <= rtol
+            if tighten:
+                step_rtol = final_rtol
+            else:
+                s = np.maximum(ln, 0.0)
         return FrictionResult(
-            converged=converged, reason=reason, steps=len(history), outer_iterations=outer,
+            converged=converged, reason=reason, steps=step, outer_iterations=outer,
             iterations=its, hessian_multiplications=mults,
             hessian_multiplications_setup=res.hessian_mults_setup if res else 0,
             slip_change=float(change), last=res, history=tuple(history),

@@ -17,7 +17,9 @@ beside the F applications (Table 1's unit) and the wall time of the solve. The c
 with ``error`` stopping, err_u <= 10 rtol everywhere. Serial (one rank).
 
 Outputs in ``--out``: calibration.json, calibration.csv, calibration.png (err_u / rtol against
-rtol, and err_u against F applications, one line per configuration/case/variant/stopping).
+rtol, and err_u against F applications, one line per configuration/case/variant/stopping),
+time_to_accuracy.md (F applications and wall time to reach err_u 1e-3, 1e-6, 1e-9).
+``--markdown DIR/calibration.json ...`` prints that table for runs done before.
 """
 
 from __future__ import annotations
@@ -95,6 +97,30 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+TARGETS = (1e-3, 1e-6, 1e-9)
+
+
+def time_to_accuracy(rows: list[dict]) -> str:
+    """Markdown table: per run series, the F applications and wall time of the cheapest
+    converged run whose err_u reached each of TARGETS ("-" where none did), and its rtol."""
+    keys = sorted({(r["level"], r["config"], r["case"], r["variant"], r["stopping"])
+                   for r in rows})
+    head = "| level | config | case | variant | stopping | " + " | ".join(
+        f"err_u ≤ {t:.0e}: F mults / s (rtol)" for t in TARGETS) + " |"
+    lines = [head, "|" + "---|" * (5 + len(TARGETS))]
+    for key in keys:
+        sel = [r for r in rows if (r["level"], r["config"], r["case"], r["variant"],
+                                   r["stopping"]) == key and r["converged"]]
+        cells = []
+        for t in TARGETS:
+            ok = [r for r in sel if r["err_u"] <= t]
+            best = min(ok, key=lambda r: r["hessian_multiplications"], default=None)
+            cells.append("-" if best is None else f"{best['hessian_multiplications']} / "
+                         f"{best['wall_time_s']:.1f} ({best['rtol']:.0e})")
+        lines.append("| " + " | ".join(str(k) for k in key) + " | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--levels", type=int, nargs="+", default=[1])
@@ -108,7 +134,13 @@ def main(argv: list[str] | None = None) -> int:
                         default=[1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7])
     parser.add_argument("--ref-rtol", type=float, default=1e-10)
     parser.add_argument("--out", default="output/benchmarks/calibration")
+    parser.add_argument("--markdown", nargs="+", metavar="JSON", default=None,
+                        help="only print the time-to-accuracy table of calibration.json files")
     args, petsc = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
+    if args.markdown:
+        rows = [r for path in args.markdown for r in json.loads(Path(path).read_text())]
+        print(time_to_accuracy(rows))
+        return 0
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc])
@@ -152,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         writer.writeheader()
         writer.writerows(rows)
     plot(rows, out / "calibration.png")
+    (out / "time_to_accuracy.md").write_text(time_to_accuracy(rows) + "\n")
     bad = [r for r in rows if r["stopping"] == "error" and r["err_u"] > 10 * r["rtol"]]
     print(f"error stopping: {len(bad)} of "
           f"{sum(r['stopping'] == 'error' for r in rows)} runs above 10 rtol"

@@ -39,6 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variant", default="inexact", choices=("exact", "inexact"),
                         help="Coulomb variant (default inexact, the paper's one loop)")
     parser.add_argument("--rtol", type=float, default=1e-4)
+    parser.add_argument("--stopping", default="paper", choices=("error", "paper"),
+                        help="what --rtol means: the target error in u (error) or the paper's "
+                             "KKT test relative to ||d|| (paper) (default paper)")
     parser.add_argument("--out", default="output/table1")
     args, petsc_args = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
     import petsc4py
@@ -58,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
         col = level - 1
         size_at = len(rows)
         for label, ex, case, constraints in EXAMPLES:
-            run = run_case(scene, case, constraints, args.variant, args.rtol, monitor=False)
+            run = run_case(scene, case, constraints, args.variant, args.rtol, monitor=False,
+                           stopping=args.stopping)
             s = summarise(scene, run, run.dual.recover(run.lam), run.result.wall_time)
             run.dual.destroy()
             records.append(dict(example=label, **s))
@@ -116,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             w.writerows(rows)
         print(f"[table1] wrote {out}/table1.txt, table1.csv, table1.json")
     write_summary(out / "table1.json", dict(variant=args.variant, config=args.config,
+                                            stopping=args.stopping, rtol=args.rtol,
                                             converged=ok, runs=records), comm=comm)
     return 0 if ok else 2
 

@@ -30,6 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--constraints", default="ellipse", choices=("ellipse", "circle"))
     parser.add_argument("--variant", default="exact", choices=("exact", "inexact"))
     parser.add_argument("--rtol", type=float, default=1e-4)
+    parser.add_argument("--stopping", default="error", choices=("error", "paper"),
+                        help="what --rtol means: the target error in u (error) or the paper's "
+                             "KKT test relative to ||d|| (paper) (default error)")
     parser.add_argument("--out", default="output/table2")
     args, petsc_args = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
     import petsc4py
@@ -48,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # 1. calibrate p on case (a) (linear in p: frictionless, zero gap)
     probe = build_scene(args.level, args.config, DEFAULT_P, comm=comm)
-    run = run_case(probe, "a", args.constraints, args.variant, args.rtol, monitor=False)
+    run = run_case(probe, "a", args.constraints, args.variant, args.rtol, monitor=False,
+                           stopping=args.stopping)
     s = summarise(probe, run, run.dual.recover(run.lam), run.result.wall_time)
     if not s["converged"]:
         say(f"[table2] calibration run (case a) did NOT converge: {s['reason']}")
@@ -61,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     scene = build_scene(args.level, args.config, p_cal, comm=comm)
     results, ok = {}, True
     for case in "abcd":
-        run = run_case(scene, case, args.constraints, args.variant, args.rtol, monitor=False)
+        run = run_case(scene, case, args.constraints, args.variant, args.rtol, monitor=False,
+                           stopping=args.stopping)
         results[case] = summarise(scene, run, run.dual.recover(run.lam), run.result.wall_time)
         run.dual.destroy()
         ok &= results[case]["converged"]

@@ -1,0 +1,112 @@
+"""A tolerance that means error (issue 9): ``rtol`` ε of the study gives a relative error in u
+of at most 10 ε against a tight run of the same discrete problem; the default (ε = 1e-4)
+is accurate to 1e-3 in u and in every max|u_i|; serial and ``mpirun -n 2`` agree to 1e-4 at
+the default. Level 1, configurations A and B, cases a (frictionless) and d (Example 4).
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+import gc
+
+import numpy as np
+import pytest
+from friction_helpers import collect
+
+from orthofric.dual import SubdomainSolvers
+from orthofric.study import Scene, build_scene, run_case
+
+COMM = MPI.COMM_WORLD
+TIGHT = 1e-9
+"""rtol of the reference runs (error stopping)."""
+
+
+def _say(msg: str) -> None:
+    if COMM.rank == 0:
+        print(f"\n[accuracy] {msg}")
+
+
+def errors(u: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    """(max over nodes ||u - u*|| / max ||u*||, worst relative error of a max|u_i|)."""
+    scale = np.linalg.norm(ref, axis=1).max()
+    top, top_ref = np.abs(u).max(axis=0), np.abs(ref).max(axis=0)
+    return (float(np.linalg.norm(u - ref, axis=1).max() / scale),
+            float(np.max(np.abs(top - top_ref) / top_ref)))
+
+
+@pytest.fixture(scope="module")
+def scenes() -> dict[str, Scene]:
+    scene_b = build_scene(1, "B", comm=COMM)
+    from orthofric.problem import get_configuration
+
+    cfg = get_configuration("A")
+    solvers = SubdomainSolvers(scene_b.decomp, cfg, COMM, reuse=scene_b.solvers)
+    return {"A": Scene(1, cfg, scene_b.decomp, solvers, 0.0), "B": scene_b}
+
+
+def _u(scene: Scene, case: str, **kw) -> tuple[np.ndarray, object]:
+    run = run_case(scene, case, monitor=False, **kw)
+    u = run.dual.recover(run.lam)
+    res = run.result
+    run.lam.destroy()
+    run.dual.destroy()
+    return u, res
+
+
+@pytest.mark.parametrize("config", ["A", "B"])
+@pytest.mark.parametrize("case", ["a", "d"])
+def test_rtol_bounds_the_error(scenes, config, case):
+    """err_u <= 10 rtol for rtol 1e-3, the default 1e-4 and 1e-6; at the default also every
+    max|u_i| to 1e-3. The paper's test at its 1e-4 is far looser in B (kept as an option)."""
+    scene = scenes[config]
+    ref, ref_res = _u(scene, case, rtol=TIGHT)
+    assert ref_res.converged
+    for rtol in (1e-3, None, 1e-6):
+        u, res = _u(scene, case) if rtol is None else _u(scene, case, rtol=rtol)
+        err_u, err_ui = errors(u, ref)
+        eps = 1e-4 if rtol is None else rtol
+        _say(f"{config}{case} rtol {eps:.0e}{' (default)' if rtol is None else ''}: "
+             f"{res.hessian_multiplications} F mults, err_u {err_u:.2e} = "
+             f"{err_u / eps:.2f} rtol, worst max|u_i| {err_ui:.2e}")
+        assert res.converged
+        assert err_u <= 10 * eps
+        if rtol is None:
+            assert err_u <= 1e-3 and err_ui <= 1e-3
+    if config == "B":
+        u, res = _u(scene, case, rtol=1e-4, stopping="paper")
+        err_u = errors(u, ref)[0]
+        _say(f"{config}{case} paper stopping 1e-4: {res.hessian_multiplications} F mults, "
+             f"err_u {err_u:.2e}")
+        assert res.converged and err_u > 10 * 1e-4  # why the default changed
+
+
+@pytest.mark.mpi
+def test_parallel_equals_serial_at_default(scenes):
+    """Example 4 on B at the default settings: all ranks = one rank (COMM_SELF on rank 0,
+    sharing the factorisations) to 1e-4 in u node-wise and in every max|u_i|."""
+    scene_b = scenes["B"]
+    ref = None
+    if COMM.rank == 0 and COMM.size > 1:
+        solvers = SubdomainSolvers(scene_b.decomp, scene_b.config, MPI.COMM_SELF,
+                                   reuse=scene_b.solvers)
+        serial = Scene(1, scene_b.config, scene_b.decomp, solvers, 0.0)
+        run = run_case(serial, "d", monitor=False)
+        ref = collect(serial, run)
+        run.lam.destroy()
+        run.dual.destroy()
+        del run, serial, solvers
+        gc.collect()
+    ref = COMM.bcast(ref, root=0)
+    run = run_case(scene_b, "d", monitor=False)
+    out = collect(scene_b, run)
+    run.lam.destroy()
+    run.dual.destroy()
+    if ref is None:
+        ref = out
+    err_u, err_ui = errors(out.u, ref.u)
+    _say(f"{COMM.size} ranks vs serial at the default, B d: err_u {err_u:.2e}, worst "
+         f"max|u_i| {err_ui:.2e}; F mults {out.summary['hessian_multiplications']} / "
+         f"{ref.summary['hessian_multiplications']}")
+    assert out.summary["converged"] and ref.summary["converged"]
+    assert err_u <= 1e-4 and err_ui <= 1e-4
