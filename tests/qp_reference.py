@@ -171,14 +171,20 @@ def clarabel_solve(gq: GlobalQP, tol: float = 1e-11) -> np.ndarray:
         blocks_b.append(np.array([g[j], -c1[j] / a1[j], -c2[j] / a2[j]]))
         cones.append(clarabel.SecondOrderConeT(3))
     Amat = sp.vstack(rows).tocsc()
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = tol
-    settings.tol_feas = settings.tol_ktratio = tol
-    settings.max_iter = 400
-    solver = clarabel.DefaultSolver(P, q, Amat, np.concatenate(blocks_b), cones, settings)
-    sol = solver.solve()
-    return np.asarray(sol.x)
+    # Clarabel 0.11 may stop at the tightest tolerances with "AlmostSolved", returning an
+    # earlier, ~1e-8 accurate iterate: take the tightest tolerance that is really "Solved".
+    for t in (tol, 10 * tol, 100 * tol, 1000 * tol):
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.tol_gap_abs = settings.tol_gap_rel = t
+        settings.tol_feas = settings.tol_ktratio = t
+        settings.max_iter = 400
+        solver = clarabel.DefaultSolver(P, q, Amat, np.concatenate(blocks_b), cones, settings)
+        sol = solver.solve()
+        if str(sol.status) == "Solved":
+            return np.asarray(sol.x)
+    raise RuntimeError(f"clarabel_solve: no tolerance down to {tol:g} gave Solved "
+                       f"(last status {sol.status})")
 
 
 def objective(gq: GlobalQP, x: np.ndarray) -> float:

@@ -120,10 +120,12 @@ def test_summary_xdmf_isotropic(scene_b, out_dir):
         assert sn.min() >= -1e-6 * sn.max() and sn.max() > 0
         np.testing.assert_allclose(tn, np.linalg.norm(tv, axis=1), atol=1e-9 * tn.max())
         assert np.abs(tv[:, 2]).max() <= 1e-12 * tn.max()  # in the contact plane (ν = e3)
-        # isotropic: ‖F⁻¹σ_t‖ = ‖σ_t‖ / F ≤ σ_ν
+        # isotropic: ‖F⁻¹σ_t‖ = ‖σ_t‖ / F ≤ σ_ν, up to the fixed-point tolerance (1e-4 by
+        # default): the last Tresca solve bounds σ_t by F times the slip bound it was given,
+        # the σ_ν of the step before
         np.testing.assert_allclose(fields["scaled_tangential_stress_norm"].ravel(), tn / 0.3,
                                    atol=1e-9 * tn.max())
-        assert np.all(tn <= 0.3 * sn * (1 + 1e-6) + 1e-9 * sn.max())
+        assert np.all(tn <= 0.3 * (sn + 1e-4 * sn.max()))
         assert fields["relative_tangential_displacement_norm"].max() > 0
         with h5py.File(out_dir / "u.h5", "r") as h5:
             u = h5["Function/displacement/0"][:]
