@@ -53,6 +53,7 @@ CONTACT_FIELDS = (
     "tangential_stress_norm",
     "scaled_tangential_stress_norm",  # ||F^{-1} lambda_t||
     "relative_tangential_displacement_norm",
+    "contact_status",  # 0 open, 1 stick, 2 slip (orthofric.study.contact_status)
 )
 
 #: dolfinx orders the vertices of a quadrilateral lexicographically (tensor product);

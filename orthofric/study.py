@@ -37,6 +37,14 @@ log = logging.getLogger(__name__)
 
 MM = 1.0e3
 """Metres to millimetres."""
+STATUS_OPEN, STATUS_STICK, STATUS_SLIP = 0, 1, 2
+"""Values of the ``contact_status`` field."""
+OPEN_RTOL = 1e-8
+"""A node is open where λ_ν ≤ OPEN_RTOL · max λ_ν (the bound count of Table 1)."""
+SLIP_RTOL = 1e-2
+"""A contact node slips where ‖F⁻¹λ_t‖ ≥ (1 - SLIP_RTOL) λ_ν, i.e. it lies on its ellipse to
+within 1 %, the node-wise accuracy of a solve at the default tolerance 1e-4 (nodes
+well inside their ellipse slip by about 1e-2 of the largest slip there); otherwise it sticks."""
 NEAR_ACTIVE_RTOL = 1e-4
 """Relative distance to the ellipse within which ``cone_near_active`` counts a pair as on it
 (the paper's tolerance; ``cone_active`` counts pairs on it to round-off)."""
@@ -101,18 +109,65 @@ def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse
     return CaseRun(fc, cqp.kind, dual, cqp, lam, result)
 
 
+def face_cells(faces: np.ndarray, pairs: np.ndarray, m: int) -> np.ndarray:
+    """The contact-face cells spanned by the kept ``pairs`` (sorted), numbered by position in
+    ``pairs`` and listed counter-clockwise (VTK/gmsh order).
+
+    ``faces`` are the interface's cells in pair numbering (dolfinx order) over all ``m``
+    pairs. With ``drop_clamped_pairs`` a cell touching a dropped pair is left out: the face
+    written is that of the pairs in the problem (the strip along the clamped edge is missing).
+
+    Raises:
+        RuntimeError: if a kept pair lies in no kept cell (it would vanish from the files).
+    """
+    position = np.full(m, -1, dtype=np.int64)
+    position[pairs] = np.arange(len(pairs))
+    cells = position[faces]
+    cells = cells[(cells >= 0).all(axis=1)]
+    if cells.shape[1] == 4:  # dolfinx tensor-product order -> round the cell (VTK/gmsh)
+        cells = cells[:, [0, 1, 3, 2]]
+    lonely = np.setdiff1d(np.arange(len(pairs)), cells)
+    if lonely.size:
+        raise RuntimeError(f"contact pairs {pairs[lonely][:5].tolist()} lie in no contact-face "
+                           "cell of the kept pairs; cannot write the contact face")
+    return cells
+
+
+def contact_status(lam_n: np.ndarray, lam_t: np.ndarray, f: np.ndarray,
+                   scale: float | None = None) -> np.ndarray:
+    """Per-node contact status from the multipliers: 0 open, 1 stick, 2 slip (int8).
+
+    open: λ_ν ≤ OPEN_RTOL · max λ_ν (no contact pressure; the bounds Table 1 counts as
+    active); slip: in contact and ‖F⁻¹λ_t‖ ≥ (1 - SLIP_RTOL) λ_ν (on the friction ellipse;
+    every contact node of a frictionless case); stick: in contact, strictly inside the
+    ellipse. ``f`` = (F1, F2); ``lam_t`` in (t1, t2) components; ``scale``: max λ_ν over
+    all pairs when ``lam_n`` holds only some of them (default: max of ``lam_n``).
+    """
+    if scale is None:
+        scale = float(np.max(lam_n, initial=0.0))
+    in_contact = lam_n > OPEN_RTOL * scale
+    if np.all(f > 0):
+        on_ellipse = np.hypot(lam_t[:, 0] / f[0], lam_t[:, 1] / f[1]) >= (1 - SLIP_RTOL) * lam_n
+    else:
+        on_ellipse = np.ones(len(lam_n), dtype=bool)
+    status = np.where(in_contact, np.where(on_ellipse, STATUS_SLIP, STATUS_STICK), STATUS_OPEN)
+    return status.astype(np.int8)
+
+
 def _gather(comm: MPI.Comm, a: np.ndarray) -> np.ndarray | None:
     parts = comm.gather(np.asarray(a), root=0)
     return np.concatenate(parts) if comm.rank == 0 else None
 
 
 def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
-    """Contact quantities at all pairs in contact-pair numbering (rank 0; None elsewhere).
+    """Contact quantities at the pairs of the problem, sorted by pair (rank 0; None elsewhere).
 
-    Keys: pairs, points, weights, t1, t2, lam_n, lam_t (in t1, t2 components), and the
-    fields of the XDMF file (normal_stress, tangential_stress (xyz),
-    tangential_stress_norm, scaled_tangential_stress_norm, relative_tangential_displacement_norm)
-    plus relative_normal_displacement. ``u`` is ``run.dual.recover(run.lam)``. Collective.
+    Keys: pairs (their contact-pair numbers; all m unless clamped pairs were dropped),
+    points, faces (``face_cells``), weights, t1, t2, lam_n, lam_t (in t1, t2 components), u,
+    and the fields of the contact files (``output.CONTACT_FIELDS``: normal_stress,
+    tangential_stress (xyz), tangential_stress_norm, scaled_tangential_stress_norm,
+    relative_tangential_displacement_norm, contact_status) plus relative_normal_displacement.
+    ``u`` is ``run.dual.recover(run.lam)``. Collective.
     """
     dual, cqp, comm = run.dual, run.contact, run.dual.comm
     un, ut1, ut2 = dual.contact_jumps(u)
@@ -125,6 +180,7 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     order = np.argsort(g["pairs"])
     g = {k: v[order] for k, v in g.items()}
     pairs = g["pairs"]
+    faces = face_cells(interface.faces, pairs, interface.size)
     w = interface.weights[pairs]
     f = np.array([run.case.f1, run.case.f2])
     lam_t = g["lam_t"]
@@ -132,8 +188,9 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     with np.errstate(divide="ignore", invalid="ignore"):
         scaled = np.where(f > 0, lam_t / np.where(f > 0, f, 1.0), 0.0)
     return dict(
-        pairs=pairs, points=interface.points[pairs], weights=w, t1=g["t1"], t2=g["t2"],
-        lam_n=g["lam_n"], lam_t=lam_t, u=u,
+        pairs=pairs, points=interface.points[pairs], faces=faces, weights=w, t1=g["t1"],
+        t2=g["t2"], lam_n=g["lam_n"], lam_t=lam_t, u=u,
+        contact_status=contact_status(g["lam_n"], lam_t, f),
         normal_stress=g["lam_n"] / w,
         tangential_stress=tvec,
         tangential_stress_norm=np.linalg.norm(tvec, axis=1),
@@ -150,6 +207,10 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
     nb, nc = run.contact.active_counts(run.lam)
     nc_near = run.contact.active_counts(run.lam, cone_rtol=NEAR_ACTIVE_RTOL)[1]
     m = len(dual.tearing.pairs)
+    ln, lt = run.contact.normal(run.lam), run.contact.tangential(run.lam)
+    scale = comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
+    status = contact_status(ln, lt, np.array([run.case.f1, run.case.f2]), scale)
+    n_status = comm.allreduce(np.bincount(status, minlength=3), op=MPI.SUM)
     counts = dual.counts
     last = res.last
     summary = dict(
@@ -164,6 +225,8 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         cone_constraints=0 if run.contact.cone is None else m,
         cone_active=nc if run.contact.cone is not None else 0,
         cone_near_active=nc_near if run.contact.cone is not None else 0,
+        n_open=int(n_status[STATUS_OPEN]), n_stick=int(n_status[STATUS_STICK]),
+        n_slip=int(n_status[STATUS_SLIP]),
         fixed_point_steps=res.steps, outer_iterations=res.outer_iterations,
         kprgp_iterations=res.iterations, hessian_multiplications=res.hessian_multiplications,
         hessian_multiplications_setup=res.hessian_multiplications_setup,
@@ -200,9 +263,7 @@ def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True) 
     uh.x.array.reshape(-1, 3)[dofs] = fields["u"]
     output.write_displacement_xdmf(out / "u.xdmf", uh)
     written.append(out / "u.xdmf")
-    faces = decomp.contact.faces
-    if faces.shape[1] == 4:  # dolfinx tensor-product order -> round the cell (VTK/gmsh)
-        faces = faces[:, [0, 1, 3, 2]]
+    faces = fields["faces"]
     xdmf_fields = {k: fields[k] for k in output.CONTACT_FIELDS}
     output.write_contact_xdmf(out / "contact.xdmf", MPI.COMM_SELF, fields["points"], faces,
                               xdmf_fields)

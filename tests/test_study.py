@@ -21,7 +21,8 @@ from friction_helpers import assert_coulomb_conditions, collect, rel_max
 from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.friction import ContactQP
 from orthofric.problem import get_friction_case
-from orthofric.study import Scene, build_scene, run_case, run_two_beams
+from orthofric.study import (OPEN_RTOL, SLIP_RTOL, STATUS_OPEN, STATUS_SLIP, STATUS_STICK,
+                              Scene, build_scene, contact_fields, run_case, run_two_beams)
 from orthofric.tearing import ContactScene
 
 COMM = MPI.COMM_WORLD
@@ -228,6 +229,50 @@ def test_parallel_equals_serial(scene_b):
                               label=f"case b, B, {COMM.size} rank(s)")
 
 
+@pytest.mark.mpi
+def test_contact_status_follows_the_friction_law(scene_b):
+    """contact_status and n_open/n_stick/n_slip against the friction law at each node (case
+    c on B at rtol 1e-6, where open, sticking and slipping nodes all occur): open nodes carry
+    no stress, sticking ones are strictly inside their ellipse and do not slip, slipping ones
+    are on it and move against the friction (Remark 3.2)."""
+    run = run_case(scene_b, "c", rtol=1e-6, monitor=False)
+    out = collect(scene_b, run)
+    fields = contact_fields(run, out.u)
+    run.lam.destroy()
+    run.dual.destroy()
+    del run
+    s = out.summary
+    f = np.array([out.case.f1, out.case.f2])
+    ln, lt = out.lam_n, out.lam_t
+    g = np.linalg.norm(lt / f, axis=1)
+    w = out.ut * f
+    slip = np.linalg.norm(w, axis=1)
+    is_open = ln <= OPEN_RTOL * ln.max()
+    on_ellipse = ~is_open & (g >= (1 - SLIP_RTOL) * ln)
+    sticks = ~is_open & ~on_ellipse
+    counts = dict(n_open=int(is_open.sum()), n_stick=int(sticks.sum()),
+                  n_slip=int(on_ellipse.sum()))
+    _say(f"case c on B: {counts}, summary {[s[k] for k in counts]}")
+    assert {k: s[k] for k in counts} == counts
+    assert min(counts.values()) > 0, "a status that never occurs is not tested"
+    assert s["n_open"] == s["bound_active"]
+    if COMM.rank == 0:
+        status = fields["contact_status"]
+        assert fields["pairs"].tolist() == list(range(M))
+        assert np.array_equal(status == STATUS_OPEN, is_open)
+        assert np.array_equal(status == STATUS_STICK, sticks)
+        assert np.array_equal(status == STATUS_SLIP, on_ellipse)
+    # the law at each node, to the accuracy of the solve at 1e-6
+    assert np.all(g[is_open] <= 1e-6 * ln.max())  # no friction without pressure
+    assert out.un[is_open].max() <= 1e-6 * np.abs(out.u).max()  # no penetration
+    assert slip[sticks].max() <= 1e-3 * slip.max(), "a sticking node slips"
+    moving = on_ellipse & (slip > 1e-2 * slip.max())
+    assert moving.sum() >= 0.5 * on_ellipse.sum()
+    law = np.linalg.norm(lt[moving] / f / ln[moving, None] - w[moving] / slip[moving, None],
+                         axis=1)
+    assert law.max() <= 1e-2, f"slipping nodes off the friction law by {law.max():.2e}"
+
+
 # --------------------------------------------------------------------------- the CLI
 def _plant_stale(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
@@ -274,6 +319,32 @@ def test_cli_converged_with_pictures(tmp_path):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     # progress on rank 0: one line per fixed-point step
     assert "Coulomb exact step   1" in proc.stdout
+
+
+def test_cli_drop_clamped_pairs(tmp_path):
+    """--drop-clamped-pairs end to end (configuration A, case d): exit code 0, 220 pairs, and
+    the contact files hold the face of those pairs (the strip along the clamped edge left
+    out) with every field on each of its nodes."""
+    import h5py
+
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    out = tmp_path / "drop"
+    proc = _cli("--level", "1", "--case", "d", "--drop-clamped-pairs", "--out", str(out))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = _read_summary(out)
+    kept = M - 11  # the 11 pairs on the clamped edge x = 0
+    assert summary["converged"] is True and summary["contact_pairs"] == kept
+    assert summary["bound_constraints"] == kept and summary["dual_contact"] == 3 * kept
+    assert summary["n_open"] + summary["n_stick"] + summary["n_slip"] == kept
+    for name in OUTPUTS:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    with h5py.File(out / "contact.h5", "r") as h5:
+        x = h5["Mesh/contact_face/geometry"][:]
+        assert x.shape == (kept, 3) and x[:, 0].min() > 0.05  # no node on x = 0
+        assert h5["Mesh/contact_face/topology"][:].shape == (200 - 10, 4)
+        for name in ("normal_stress", "contact_status"):
+            assert h5[f"Function/{name}/0"].shape == (kept, 1), name
 
 
 @pytest.mark.parametrize("args,name", [
