@@ -1,7 +1,7 @@
 """Output of the friction studies: XDMF for ParaView, a JSON summary, the paper's tables.
 
-Units: everything written to files is SI (metres, pascals). Studies convert to millimetres
-only in the printed tables, where the paper does.
+Units: every field file is SI (metres, pascals). Millimetres appear only where the paper
+uses them: the printed tables and the summary's displacement maxima (keys ending in ``_mm``).
 
 Pictures (pyvista, off-screen) live in :mod:`orthofric.pictures`.
 """

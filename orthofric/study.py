@@ -5,7 +5,9 @@ factorisations); ``run_case`` builds the dual of one friction case on it and sol
 ``postprocess`` turns λ into the quantities of the paper's Table 2 and Figs. 4-20 and writes
 them. ``run_two_beams`` chains the three for ``studies/two_beams.py``.
 
-Units: SI inside (m, Pa, N); the summary reports displacements in mm, as Table 2 does.
+Units: SI inside and in every field file (m, Pa, N); the summary reports the displacement
+maxima in mm, as Table 2 does, under keys ending in ``_mm`` (its ``units`` entry lists the
+unit of every dimensional key: ``SUMMARY_UNITS``).
 Contact stresses are nodal multipliers divided by the cubature weights, σ ≈ λ_r / ω_r (Pa),
 both with the sign of the multipliers (B's contact rows are (u¹ - u²)·(ν, t1, t2), so the
 traction on Ω¹ is -(λ_ν ν + λ_t1 t1 + λ_t2 t2)/ω): ``normal_stress`` is the contact pressure
@@ -45,6 +47,15 @@ SLIP_RTOL = 1e-2
 """A contact node slips where ‖F⁻¹λ_t‖ ≥ (1 - SLIP_RTOL) λ_ν, i.e. it lies on its ellipse to
 within 1 %, the node-wise accuracy of a solve at the default tolerance 1e-4 (nodes
 well inside their ellipse slip by about 1e-2 of the largest slip there); otherwise it sticks."""
+SUMMARY_UNITS = {
+    **{f"max_{q}_mm": "mm" for q in ("u1", "u2", "u3", "norm_u")},
+    "load_p": "Pa", "max_normal_stress_Pa": "Pa", "normal_contact_force_N": "N",
+    "solve_time_s": "s", "setup_time_s": "s", "wall_time_s": "s",
+    "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
+}
+"""The ``units`` entry of the summary: the unit of each dimensional key, and of the field
+files. max_*_mm are maxima over the nodes of both bodies (Table 2), max_normal_stress_Pa the
+largest λ_ν/ω, normal_contact_force_N the total normal contact force Σ λ_ν."""
 NEAR_ACTIVE_RTOL = 1e-4
 """Relative distance to the ellipse within which ``cone_near_active`` counts a pair as on it
 (the paper's tolerance; ``cone_active`` counts pairs on it to round-off)."""
@@ -236,11 +247,16 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         norm_reduced_gradient=last.norm_reduced_gradient if last else None,
         norm_equality=last.norm_equality if last else None,
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
-        max_u1=float(np.abs(u[:, 0]).max() * MM), max_u2=float(np.abs(u[:, 1]).max() * MM),
-        max_u3=float(np.abs(u[:, 2]).max() * MM),
-        max_norm_u=float(np.linalg.norm(u, axis=1).max() * MM),
+        max_u1_mm=float(np.abs(u[:, 0]).max() * MM),
+        max_u2_mm=float(np.abs(u[:, 1]).max() * MM),
+        max_u3_mm=float(np.abs(u[:, 2]).max() * MM),
+        max_norm_u_mm=float(np.linalg.norm(u, axis=1).max() * MM),
+        normal_contact_force_N=comm.allreduce(float(np.sum(ln)), op=MPI.SUM),
+        max_normal_stress_Pa=comm.allreduce(
+            float(np.max(ln / dual.contact_weights, initial=0.0)), op=MPI.MAX),
         converged=bool(res.converged), reason=res.reason,
         solve_time_s=res.wall_time, setup_time_s=scene.setup_time, wall_time_s=wall_time,
+        units=SUMMARY_UNITS,
     )
     return summary
 
@@ -336,7 +352,7 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
         say(f"  converged ({summary['reason']}): {summary['fixed_point_steps']} fixed-point "
             f"steps, {summary['outer_iterations']} outer its, "
             f"{summary['hessian_multiplications']} Hessian mults; max|u| "
-            f"{summary['max_norm_u']:.5f} mm, max u3 {summary['max_u3']:.5f} mm")
+            f"{summary['max_norm_u_mm']:.5f} mm, max u3 {summary['max_u3_mm']:.5f} mm")
         say(f"  wrote {out / 'summary.json'}" + "".join(f", {p.name}" for p in written))
     else:
         say(f"  NOT CONVERGED: {summary['reason']}; last ||r_red|| "

@@ -228,7 +228,7 @@ def worker(args: argparse.Namespace) -> int:
         hessian_multiplications_setup=summary.get("hessian_multiplications_setup"),
         outer_iterations=summary["outer_iterations"],
         fixed_point_steps=summary["fixed_point_steps"],
-        max_u3_mm=summary["max_u3"], max_norm_u_mm=summary["max_norm_u"],
+        max_u3_mm=summary["max_u3_mm"], max_norm_u_mm=summary["max_norm_u_mm"],
         wall_total_s=t_total,
         wall_setup_s=sum(v for k, v in prof.items() if k.startswith("setup")),
         wall_solve_s=sum(v for k, v in prof.items() if k.startswith("solve")),

@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 
 QUANTITIES = ("max_u1", "max_u2", "max_u3", "max_norm_u")
+"""Table 2's columns (the paper's names); our summaries hold them in mm as ``<name>_mm``."""
 TARGET_U3 = 3.64374  # mm, Table 2 case (a)
 
 
@@ -53,9 +54,9 @@ def main(argv: list[str] | None = None) -> int:
     if not s["converged"]:
         say(f"[table2] calibration run (case a) did NOT converge: {s['reason']}")
         return 2
-    p_cal = DEFAULT_P * TARGET_U3 / s["max_u3"]
+    p_cal = DEFAULT_P * TARGET_U3 / s["max_u3_mm"]
     say(f"[table2] level {args.level}, config {args.config}: calibrated p = {p_cal:.6e} Pa "
-        f"(case a at p = {DEFAULT_P:g} Pa gave max u3 = {s['max_u3']:.6e} mm)")
+        f"(case a at p = {DEFAULT_P:g} Pa gave max u3 = {s['max_u3_mm']:.6e} mm)")
 
     # 2. all four cases at the calibrated load (factorisations shared with the probe)
     scene = build_scene(args.level, args.config, p_cal, comm=comm)
@@ -74,16 +75,16 @@ def main(argv: list[str] | None = None) -> int:
         r = results[case]
         tag = "" if r["converged"] else "  NOT CONVERGED"
         for q in QUANTITIES:
-            rows.append((f"case ({case}){tag}", q + " [mm]", f"{r[q]:.5f}",
+            rows.append((f"case ({case}){tag}", q + " [mm]", f"{r[q + '_mm']:.5f}",
                          f"{paper[case][q]:.5f}"))
     for case in "bcd":
         for q in QUANTITIES:
-            ours = results[case][q] / results["a"][q]
+            ours = results[case][q + "_mm"] / results["a"][q + "_mm"]
             theirs = paper[case][q] / paper["a"][q]
             rows.append((f"case ({case})/(a)", q, f"{ours:.4f}", f"{theirs:.4f}"))
     for case in "abcd":
         for q in ("max_u1", "max_u2"):
-            ours = results[case][q] / results[case]["max_u3"]
+            ours = results[case][q + "_mm"] / results[case]["max_u3_mm"]
             theirs = paper[case][q] / paper[case]["max_u3"]
             rows.append((f"case ({case})", f"{q}/max_u3", f"{ours:.4f}", f"{theirs:.4f}"))
     headers = ("case", "quantity", "orthofric", "paper")

@@ -185,7 +185,7 @@ def _report(label: str, out: Outcome) -> None:
               f"{r.outer_iterations}, KPRGP its {r.iterations}, F-mults "
               f"{r.hessian_multiplications}, ||r_red|| {r.last.norm_reduced_gradient:.2e}, "
               f"||Gλ-e|| {r.last.norm_equality:.2e}, slip change {r.slip_change:.2e}, "
-              f"max|u| {out.summary['max_norm_u']:.4e} mm, active bounds "
+              f"max|u| {out.summary['max_norm_u_mm']:.4e} mm, active bounds "
               f"{out.summary['bound_active']}, cones {out.summary['cone_active']}")
 
 

@@ -35,7 +35,8 @@ TABLE1_LEVEL1 = dict(primal_dofs=15972, dual_dofs=2145, equality_constraints=24,
 SUMMARY_KEYS = ("level", "subdomains", "case", "constraints", "config", "load_p", "ranks",
                 "primal_dofs", "dual_dofs", "equality_constraints", "bound_constraints",
                 "bound_active", "cone_constraints", "cone_active", "outer_iterations",
-                "hessian_multiplications", "max_u1", "max_u2", "max_u3", "max_norm_u",
+                "hessian_multiplications", "max_u1_mm", "max_u2_mm", "max_u3_mm", "max_norm_u_mm",
+                "n_open", "n_stick", "n_slip", "normal_contact_force_N", "units",
                 "converged", "reason", "wall_time_s")
 OUTPUTS = ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
            "tangential_stress_norm.png", "contact_zone.png")
@@ -100,7 +101,7 @@ def test_summary_xdmf_isotropic(scene_b, out_dir):
     assert 0 < on_disk["bound_active"] < M and 0 < on_disk["cone_active"] <= M
     assert on_disk["outer_iterations"] > 0 and on_disk["hessian_multiplications"] > 0
     assert on_disk["fixed_point_steps"] > 2 and on_disk["wall_time_s"] > 0
-    assert on_disk["max_norm_u"] >= max(on_disk[f"max_u{i}"] for i in (1, 2, 3)) > 0
+    assert on_disk["max_norm_u_mm"] >= max(on_disk[f"max_u{i}_mm"] for i in (1, 2, 3)) > 0
     if COMM.rank == 0:
         for name in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5"):
             assert (out_dir / name).is_file(), name
@@ -131,8 +132,9 @@ def test_summary_xdmf_isotropic(scene_b, out_dir):
         assert u.shape == (2 * 21 * 11 * 11, 3) and np.all(np.isfinite(u))  # two-body nodes
         # the summary's maxima are those of the written displacement (mm)
         for i in range(3):
-            assert np.isclose(np.abs(u[:, i]).max() * 1e3, on_disk[f"max_u{i + 1}"], rtol=1e-12)
-        assert np.isclose(np.linalg.norm(u, axis=1).max() * 1e3, on_disk["max_norm_u"],
+            assert np.isclose(np.abs(u[:, i]).max() * 1e3, on_disk[f"max_u{i + 1}_mm"],
+                              rtol=1e-12)
+        assert np.isclose(np.linalg.norm(u, axis=1).max() * 1e3, on_disk["max_norm_u_mm"],
                           rtol=1e-12)
 
 
@@ -203,8 +205,8 @@ def test_parallel_equals_serial(scene_b):
     r = ref.summary
     assert r["ranks"] == 1 and s["ranks"] == COMM.size
     assert r["converged"] and s["converged"]
-    d = {k: abs(s[k] - r[k]) / r["max_norm_u"]
-         for k in ("max_u1", "max_u2", "max_u3", "max_norm_u")}
+    d = {k: abs(s[k] - r[k]) / r["max_norm_u_mm"]
+         for k in ("max_u1_mm", "max_u2_mm", "max_u3_mm", "max_norm_u_mm")}
     du = rel_max(out.u, ref.u)
     _say(f"{COMM.size} ranks vs serial: max|Δu|/max|u| {du:.2e}, maxima {d}; active bounds "
          f"{s['bound_active']} / {r['bound_active']}, cones within 1e-4 "
@@ -256,6 +258,8 @@ def test_contact_status_follows_the_friction_law(scene_b):
     assert {k: s[k] for k in counts} == counts
     assert min(counts.values()) > 0, "a status that never occurs is not tested"
     assert s["n_open"] == s["bound_active"]
+    assert np.isclose(s["normal_contact_force_N"], ln.sum(), rtol=1e-12)
+    assert np.isclose(s["max_normal_stress_Pa"], (ln / out.weights).max(), rtol=1e-12)
     if COMM.rank == 0:
         status = fields["contact_status"]
         assert fields["pairs"].tolist() == list(range(M))
