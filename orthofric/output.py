@@ -1,4 +1,10 @@
-"""Output of the friction studies: XDMF for ParaView, a JSON summary, the paper's tables.
+"""Output of the friction studies: XDMF for ParaView and the same fields as VTK (.pvd) for
+pyvista, a JSON summary, the paper's tables.
+
+Debian's VTK (9.3) has no XDMF reader (``vtkmodules.vtkIOXdmf2`` is missing), and meshio's
+XDMF reader returns only the last field of a file. So every field file is written twice: XDMF
++ HDF5 for ParaView, and VTK XML (``<stem>.pvd`` -> ``<stem>000000.pvtu`` -> one ``.vtu`` per
+rank, through ``dolfinx.io.VTKFile``) that ``pyvista.read`` reads with every field and node.
 
 Units: every field file is SI (metres, pascals). Millimetres appear only where the paper
 uses them: the printed tables and the summary's displacement maxima (keys ending in ``_mm``).
@@ -37,6 +43,7 @@ __all__ = [
     "contact_face_functions",
     "write_contact_xdmf",
     "write_displacement_xdmf",
+    "field_files",
     "write_summary",
     "paper_dir",
     "paper_table1",
@@ -207,6 +214,29 @@ def contact_face_functions(
     return functions
 
 
+def field_files(path: str | os.PathLike) -> list[Path]:
+    """The files the writers below make for ``path`` (``<stem>.xdmf``) that exist now: the
+    XDMF, its HDF5 and the VTK set (.pvd, .pvtu, .vtu), e.g. to remove stale ones."""
+    path = Path(path)
+    stem = path.with_suffix("")
+    found = [p for p in (path, stem.with_suffix(".h5"), stem.with_suffix(".pvd")) if p.exists()]
+    return found + sorted(path.parent.glob(f"{stem.name}[0-9]*.pvtu")) + sorted(
+        path.parent.glob(f"{stem.name}_p[0-9]*_[0-9]*.vtu"))
+
+
+def _write_files(path: Path, mesh: dolfinx.mesh.Mesh,
+                 functions: Sequence[dolfinx.fem.Function]) -> None:
+    """XDMF (+ HDF5) and VTK (.pvd) of Functions on one mesh, at time 0 (collective)."""
+    with dolfinx.io.XDMFFile(mesh.comm, str(path), "w") as xdmf:
+        xdmf.write_mesh(mesh)
+        for f in functions:
+            xdmf.write_function(f, 0.0)
+    with dolfinx.io.VTKFile(mesh.comm, str(path.with_suffix(".pvd")), "w") as vtk:
+        vtk.write_function(list(functions), 0.0)
+    logger.info("wrote %s and %s (%d fields)", path, path.with_suffix(".pvd").name,
+                len(functions))
+
+
 def write_contact_xdmf(
     path: str | os.PathLike,
     comm: MPI.Comm,
@@ -214,7 +244,8 @@ def write_contact_xdmf(
     cells: npt.ArrayLike,
     fields: Mapping[str, npt.ArrayLike],
 ) -> None:
-    """Write the contact face and its nodal fields to XDMF (+ HDF5) for ParaView (collective).
+    """Write the contact face and its nodal fields to XDMF (+ HDF5) for ParaView and to VTK
+    (``<stem>.pvd``, see the module docstring) for pyvista (collective).
 
     Data convention: as :func:`contact_face_mesh` and :func:`contact_face_functions`; all data
     on rank 0 and empty arrays on the other ranks is the preferred way. Field names used by the
@@ -234,18 +265,14 @@ def write_contact_xdmf(
         path.parent.mkdir(parents=True, exist_ok=True)
     comm.barrier()
     mesh = contact_face_mesh(comm, points, cells)
-    functions = contact_face_functions(mesh, fields)
-    with dolfinx.io.XDMFFile(comm, str(path), "w") as xdmf:
-        xdmf.write_mesh(mesh)
-        for f in functions:
-            xdmf.write_function(f, 0.0)
-    logger.info("wrote %s (%d fields)", path, len(functions))
+    _write_files(path, mesh, contact_face_functions(mesh, fields))
 
 
 def write_displacement_xdmf(
     path: str | os.PathLike, u: dolfinx.fem.Function, name: str = "displacement"
 ) -> None:
-    """Write a displacement Function and its mesh to XDMF (collective over ``u``'s mesh).
+    """Write a displacement Function and its mesh to XDMF and VTK (``<stem>.pvd``)
+    (collective over ``u``'s mesh).
 
     Values are written as given: the solver works in SI units, so the file holds metres
     (ParaView's "Warp By Vector" then needs a scale factor to make deformation visible).
@@ -276,10 +303,7 @@ def write_displacement_xdmf(
     else:
         out = dolfinx.fem.Function(u.function_space, name=name)
         out.x.array[:] = u.x.array
-    with dolfinx.io.XDMFFile(comm, str(path), "w") as xdmf:
-        xdmf.write_mesh(mesh)
-        xdmf.write_function(out, 0.0)
-    logger.info("wrote %s", path)
+    _write_files(path, mesh, [out])
 
 
 # ---------------------------------------------------------------------------------------

@@ -56,6 +56,11 @@ SUMMARY_UNITS = {
 """The ``units`` entry of the summary: the unit of each dimensional key, and of the field
 files. max_*_mm are maxima over the nodes of both bodies (Table 2), max_normal_stress_Pa the
 largest λ_ν/ω, normal_contact_force_N the total normal contact force Σ λ_ν."""
+PICTURES = ("deformed.png", "normal_stress.png", "tangential_stress_norm.png",
+            "contact_status.png", "contact_zone.png")
+"""The pictures a run writes (removed before a run, so that none is stale)."""
+EXPLODE = 1.2
+"""Metres the upper body is lifted in deformed.png, so that the contact face shows."""
 NEAR_ACTIVE_RTOL = 1e-4
 """Relative distance to the ellipse within which ``cone_near_active`` counts a pair as on it
 (the paper's tolerance; ``cone_active`` counts pairs on it to round-off)."""
@@ -99,6 +104,7 @@ class CaseRun:
     contact: ContactQP
     lam: PETSc.Vec
     result: FrictionResult
+    variant: str = "exact"
 
 
 def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse",
@@ -117,7 +123,7 @@ def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse
     cqp = ContactQP(dual, fc, constraints, prefix, qp_rtol=qp_rtol)
     lam = dual.create_vec()
     result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor)
-    return CaseRun(fc, cqp.kind, dual, cqp, lam, result)
+    return CaseRun(fc, cqp.kind, dual, cqp, lam, result, variant)
 
 
 def face_cells(faces: np.ndarray, pairs: np.ndarray, m: int) -> np.ndarray:
@@ -261,8 +267,32 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
     return summary
 
 
-def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True) -> list[Path]:
-    """XDMF of u and of the contact fields, and PNG pictures (call on rank 0 only)."""
+EXAMPLE = {"a": 1, "b": 2, "c": 3, "d": 4}
+"""The paper's example of each friction case."""
+MPA = 1.0e-6
+"""Pascals to megapascals (pictures only; the field files stay in Pa)."""
+
+
+def picture_title(scene: Scene, run: CaseRun, what: str) -> str:
+    """Two-line title: the quantity, then case, level, configuration, load and variant."""
+    fc, config = run.case, scene.config
+    p = config.tractions[0].p if config.tractions else 0.0
+    variant = "frictionless" if fc.frictionless else (
+        f"{run.variant} Coulomb, {run.constraints}s")
+    return (f"{what}\nExample {EXAMPLE.get(fc.name, '?')} (case {fc.name}), level "
+            f"{scene.level}, configuration {config.name}, p = {p * MPA:.4g} MPa, {variant}")
+
+
+def write_outputs(out: Path, scene: Scene, run: CaseRun, fields: dict, pictures: bool = True,
+                  zoom: tuple[float, float, float, float] | None = None) -> list[Path]:
+    """XDMF and VTK of u and of the contact fields, and PNG pictures (call on rank 0 only).
+
+    Pictures (``PICTURES``; titles by ``picture_title``):
+    deformed.png (both bodies, warped by the factor in its title, coloured by ‖u‖, the upper
+    body lifted by ``EXPLODE`` m so that the contact face shows), normal_stress.png,
+    tangential_stress_norm.png, contact_status.png, and with friction contact_zone.png
+    (friction ellipses; ``zoom`` = (xmin, xmax, ymin, ymax) in m restricts it to a window).
+    """
     from orthofric import output, pictures as pics
     from orthofric.elasticity import create_dolfinx_mesh, node_dofs
 
@@ -278,27 +308,44 @@ def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True) 
     dofs = node_dofs(msh, V, len(fields["u"]))
     uh.x.array.reshape(-1, 3)[dofs] = fields["u"]
     output.write_displacement_xdmf(out / "u.xdmf", uh)
-    written.append(out / "u.xdmf")
+    written += [out / "u.xdmf", out / "u.pvd"]
     faces = fields["faces"]
     xdmf_fields = {k: fields[k] for k in output.CONTACT_FIELDS}
     output.write_contact_xdmf(out / "contact.xdmf", MPI.COMM_SELF, fields["points"], faces,
                               xdmf_fields)
-    written.append(out / "contact.xdmf")
-    if pictures:
-        pts = fields["points"]
-        with pics.offscreen_display():
-            pics.plot_contact_field(out / "normal_stress.png", pts, faces,
-                                    fields["normal_stress"], "Normal contact stress",
-                                    "contact pressure (Pa)")
-            pics.plot_contact_field(out / "tangential_stress_norm.png", pts, faces,
-                                    fields["tangential_stress_norm"],
-                                    "Norm of the tangential contact stress", "|σ_t| (Pa)")
-            written += [out / "normal_stress.png", out / "tangential_stress_norm.png"]
-            if run.contact.cone is not None:
-                pics.plot_friction_ellipses(out / "contact_zone.png", pts, fields["lam_n"],
-                                            fields["lam_t"], fields["t1"], fields["t2"],
-                                            run.case.f1, run.case.f2)
-                written.append(out / "contact_zone.png")
+    written += [out / "contact.xdmf", out / "contact.pvd"]
+    if not pictures:
+        return written
+
+    def title(what: str) -> str:
+        return picture_title(scene, run, what)
+
+    pts = fields["points"]
+    factor = pics.warp_factor(run.dual.primal_points, fields["u"])
+    with pics.offscreen_display():
+        pics.render(out / "u.pvd", "displacement", out / "deformed.png", warp="displacement",
+                    factor=factor, explode=EXPLODE, scale=MM, label="‖u‖ (mm)",
+                    title=title(f"Deformed bodies: displacement × {factor:g}, upper body "
+                                f"lifted {EXPLODE:g} m to show $Γ_c$"))
+        pics.plot_contact_field(out / "normal_stress.png", pts, faces, fields["normal_stress"],
+                                title("Contact pressure $-σ_ν$ on $Γ_c$"), "$-σ_ν$ (MPa)",
+                                scale=MPA)
+        pics.plot_contact_field(out / "tangential_stress_norm.png", pts, faces,
+                                fields["tangential_stress_norm"],
+                                title("Tangential contact stress $‖σ_t‖$ on $Γ_c$"),
+                                "$‖σ_t‖$ (MPa)", scale=MPA)
+        pics.plot_contact_status(out / "contact_status.png", pts, faces,
+                                 fields["contact_status"],
+                                 title(f"Contact status on $Γ_c$ (slip: $‖F^{{-1}}λ_t‖ ≥ "
+                                       f"{1 - SLIP_RTOL:g}\\,λ_ν$)"))
+        written += [out / n for n in PICTURES if n != "contact_zone.png"]
+        if run.contact.cone is not None:
+            pics.plot_friction_ellipses(out / "contact_zone.png", pts, fields["lam_n"],
+                                        fields["lam_t"], fields["t1"], fields["t2"],
+                                        run.case.f1, run.case.f2, zone=zoom,
+                                        weights=fields["weights"],
+                                        title=title("Friction ellipses and tangential stress"))
+            written.append(out / "contact_zone.png")
     return written
 
 
@@ -306,16 +353,18 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
                   config: str = "A", load_p: float | None = None, variant: str = "exact",
                   rtol: float = 1e-4, drop_clamped_pairs: bool = False, pictures: bool = True,
                   out: str | Path = "output/two_beams", comm: MPI.Comm = MPI.COMM_WORLD,
-                  scene: Scene | None = None) -> dict:
+                  scene: Scene | None = None,
+                  zoom: tuple[float, float, float, float] | None = None) -> dict:
     """One run of the two-beam study; writes ``out/summary.json`` and, if converged, XDMF and
     pictures (stale ones from an earlier run in ``out`` are removed first). Returns the
     summary (collective).
 
+    ``zoom``: window (xmin, xmax, ymin, ymax) in m of the friction-ellipse picture.
     ``scene``: a scene built before (``build_scene``) to run on instead of building one; its
     level, configuration, load and communicator are used and ``level``, ``config``, ``load_p``
     and ``comm`` must then be left at their defaults or agree with it.
     """
-    from orthofric.output import write_summary
+    from orthofric import output
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -339,15 +388,16 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     summary = summarise(scene, run, u, time.perf_counter() - t0)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-        for stale in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
-                      "tangential_stress_norm.png", "contact_zone.png"):
-            (out / stale).unlink(missing_ok=True)
+        for stale in [*output.field_files(out / "u.xdmf"),
+                      *output.field_files(out / "contact.xdmf"),
+                      *(out / name for name in PICTURES)]:
+            stale.unlink(missing_ok=True)
     comm.barrier()
     written = []
     if summary["converged"] and comm.rank == 0:
-        written = write_outputs(out, run, fields, pictures)
+        written = write_outputs(out, scene, run, fields, pictures, zoom)
     summary["wall_time_s"] = time.perf_counter() - t0
-    write_summary(out / "summary.json", summary, comm=comm)
+    output.write_summary(out / "summary.json", summary, comm=comm)
     if summary["converged"]:
         say(f"  converged ({summary['reason']}): {summary['fixed_point_steps']} fixed-point "
             f"steps, {summary['outer_iterations']} outer its, "

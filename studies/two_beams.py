@@ -102,6 +102,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                         help="drop contact pairs whose two nodes are both clamped (Table 1 "
                              "keeps them)")
     parser.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    parser.add_argument("--zoom", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+                        help="window of the friction-ellipse picture contact_zone.png, in m "
+                             "(default: the whole contact face)")
     parser.add_argument("--out", default="output/two_beams", help="output folder")
     parser.add_argument("--debug", action="store_true",
                         help="show the Python traceback of a refused input")
@@ -110,6 +113,11 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     if not (math.isfinite(args.load) and args.load > 0):
         parser.error(f"argument --load: expected a positive finite traction in Pa, "
                      f"got {args.load!r}")
+    if args.zoom is not None and not (all(map(math.isfinite, args.zoom))
+                                      and args.zoom[0] < args.zoom[1]
+                                      and args.zoom[2] < args.zoom[3]):
+        parser.error(f"argument --zoom: expected XMIN < XMAX and YMIN < YMAX in m, "
+                     f"got {args.zoom}")
     if not (math.isfinite(args.rtol) and 0 < args.rtol < 1):
         parser.error(f"argument --rtol: expected a tolerance in (0, 1), got {args.rtol!r}")
     return args, petsc
@@ -134,6 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             drop_clamped_pairs=args.drop_clamped_pairs,
             pictures=not args.no_pictures,
             out=args.out,
+            zoom=None if args.zoom is None else tuple(args.zoom),
         )
     except ValueError as exc:  # refused input found later, e.g. a -qps_* option out of range
         if args.debug:
