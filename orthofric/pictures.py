@@ -553,12 +553,12 @@ def plot_friction_ellipses(
             q = ax.quiver(x[contact], y[contact], arrows[contact, 0], arrows[contact, 1],
                           ratio[contact], cmap=_slip_colormap(), clim=(0.0, 1.0),
                           angles="xy", scale_units="xy", scale=1.0 / scale, units="xy",
-                          width=0.025 * spacing, headwidth=3.5, headlength=4.0,
+                          width=0.035 * spacing, headwidth=3.5, headlength=4.0,
                           headaxislength=3.6, minlength=0.0, pivot="tail", zorder=4)
             _colorbar(fig, ax, q, "$‖F^{-1}λ_t‖\\,/\\,λ_ν$   (1: slip)")
             bar = _round_value(largest * per_unit)
             note = (f"ellipses: semi-axes $F_1σ_ν$, $F_2σ_ν$; arrows: $σ_t$; one scale, "
-                    f"{scale * bar / per_unit:.3g} m ≙ {bar:g} {unit}")
+                    f"{scale * bar / per_unit:.3g} m ≙ {bar:.3g} {unit}")
             if weights is None:
                 note = note.replace("σ", "λ")
         _top_view(ax, bounds, pad)
@@ -609,8 +609,9 @@ _GHOST = "vtkGhostType"
 def _tidy(grid: pyvista.DataSet) -> pyvista.DataSet:
     """One copy of every node and linear cells: the pieces of a file written on several ranks
     repeat the nodes they share, marked as ghosts (``vtkGhostType`` 1) and numbered by
-    ``vtkOriginalPointIds``; those are merged into their owner. Degree-1 Lagrange cells become
-    linear cells. Point and cell fields are kept (without the ghost markers)."""
+    ``vtkOriginalPointIds``; those are merged into their owner, and a cell held by several
+    pieces is kept once. Degree-1 Lagrange cells become linear cells. Point and cell fields
+    are kept (without the ghost markers)."""
     pv = _pyvista()
     if not isinstance(grid, pv.UnstructuredGrid) or grid.n_cells == 0:
         return grid
@@ -631,13 +632,17 @@ def _tidy(grid: pyvista.DataSet) -> pyvista.DataSet:
         new_index = owner[ids]
         if np.any(new_index < 0):
             return grid  # a ghost without its owner: leave the file as read
-    out = pv.UnstructuredGrid({cell_type: new_index[conn[:, 1:]]}, grid.points[keep])
+    cells = new_index[conn[:, 1:]]
+    # a cell that several pieces hold (ghost cells) once
+    _, first = np.unique(np.sort(cells, axis=1), axis=0, return_index=True)
+    first = np.sort(first)
+    out = pv.UnstructuredGrid({cell_type: cells[first]}, grid.points[keep])
     for name in grid.point_data.keys():
         if name != _GHOST:
             out.point_data[name] = np.asarray(grid.point_data[name])[keep]
     for name in grid.cell_data.keys():
         if name != _GHOST:
-            out.cell_data[name] = grid.cell_data[name]
+            out.cell_data[name] = np.asarray(grid.cell_data[name])[first]
     return out
 
 

@@ -114,6 +114,18 @@ def test_write_contact_xdmf_reads_back(kind, shared_tmp):
         text = path.read_text()
         assert "Quadrilateral" in text if kind == "quad" else "Triangle" in text
         assert 'Name="tangential_stress" AttributeType="Vector"' in text
+        # the same fields as VTK, through the reader the README names (one piece per rank,
+        # the nodes they share merged): every node once, every field at its node
+        grid = pictures.read_grid(path.with_suffix(".pvd"))
+        assert grid.n_points == NX * NY and grid.n_cells == len(cells)
+        assert set(fields) <= set(grid.point_data.keys())
+        np.testing.assert_allclose(grid.point_data["normal_stress"], scalar_field(grid.points),
+                                   atol=1e-12)
+        np.testing.assert_allclose(grid.point_data["tangential_stress"],
+                                   vector_field(grid.points), atol=1e-12)
+        assert len(list(path.parent.glob(f"face_{kind}_p*_000000.vtu"))) == COMM.size
+        assert {p.name for p in output.field_files(path)} >= {
+            f"face_{kind}.xdmf", f"face_{kind}.h5", f"face_{kind}.pvd"}
 
 
 @pytest.mark.mpi
@@ -192,6 +204,10 @@ def test_write_displacement_xdmf(degree, shared_tmp):
             values = h5["Function/displacement/0"][:]
         assert x.shape == (5 * 3 * 3, 3)
         np.testing.assert_allclose(values, exact(x.T).T, atol=1e-15)
+        grid = pictures.read_grid(path.with_suffix(".pvd"))
+        assert grid.n_points == 5 * 3 * 3 and grid.n_cells == 4 * 2 * 2
+        np.testing.assert_allclose(grid.point_data["displacement"], exact(grid.points.T).T,
+                                   atol=1e-15)
 
 
 # ---------------------------------------------------------------------------------------
@@ -285,67 +301,112 @@ def read_png(path) -> np.ndarray:
     return matplotlib.image.imread(str(path))[..., :3]
 
 
-def colour_at(img: np.ndarray, x: float, y: float) -> np.ndarray:
-    """Median colour of a 9 x 9 pixel patch at the data point (x, y) of the 2 x 1 face, with
-    the layout of the pictures: the face spans 80 % of the width, centred, and sits at
-    27-87 % of the height."""
-    h, w = img.shape[:2]
-    scale = max(0.5 / 0.60, 1.0 * h / w / 0.80)  # world half-height of the window
-    col = w / 2 + (x - 1.0) / scale * h / 2
-    row = h / 2 - (y - 0.5 + 0.14 * scale) / scale * h / 2
-    r, c = int(row), int(col)
-    return np.median(img[r - 4 : r + 5, c - 4 : c + 5].reshape(-1, 3), axis=0)
+def colour_at(img: np.ndarray, pic: pictures.Picture, x: float, y: float) -> np.ndarray:
+    """Median colour of a 7 x 7 pixel patch at the face point (x, y) of a top-view picture."""
+    row, col = (int(round(v)) for v in pic.pixel(x, y))
+    return np.median(img[row - 3 : row + 4, col - 3 : col + 4].reshape(-1, 3), axis=0)
+
+
+def ink_near(img: np.ndarray, pic: pictures.Picture, x: float, y: float, r: int = 9) -> float:
+    """Fraction of not-white pixels within r pixels of the face point (x, y)."""
+    row, col = (int(round(v)) for v in pic.pixel(x, y))
+    patch = img[row - r : row + r + 1, col - r : col + r + 1]
+    return float(np.mean(np.any(patch < 0.9, axis=2)))
+
+
+def hex_rgb(colour: str) -> np.ndarray:
+    return np.array([int(colour[i : i + 2], 16) for i in (1, 3, 5)]) / 255.0
+
+
+SIZE = (round(pictures.FIGSIZE[1] * pictures.DPI), round(pictures.FIGSIZE[0] * pictures.DPI))
 
 
 @pytest.mark.parametrize("kind", ["quad", "triangle"])
 def test_plot_contact_field(kind, tmp_path):
     points, cells = face_grid(kind)
     png = tmp_path / f"field_{kind}.png"
-    display = os.environ.get("DISPLAY")
-    pictures.plot_contact_field(png, points, cells, points[:, 0], "normal stress", "x (m)")
-    assert os.environ.get("DISPLAY") == display  # a private Xvfb is gone again
+    pic = pictures.plot_contact_field(png, points, cells, 1e6 * points[:, 0], "σ_ν, ‖σ_t‖",
+                                      "x (MPa)", scale=1e-6)
     img = read_png(png)
-    assert img.shape == (800, 1400, 3)
+    assert img.shape[:2] == SIZE == pic.size
     # viridis: dark purple at the low end (x = 0), yellow at the high end (x = 2).
-    low, high = colour_at(img, 0.15, 0.55), colour_at(img, 1.85, 0.55)
+    low, high = colour_at(img, pic, 0.1, 0.55), colour_at(img, pic, 1.9, 0.55)
     assert low[2] > low[1] and high[0] > 0.6 and high[1] > 0.6 and high[2] < 0.4
-    assert np.mean(np.all(img > 0.99, axis=2)) < 0.7  # not an empty picture
+    assert np.all(colour_at(img, pic, 1.0, 1.3) > 0.99)  # white outside the face
+
+
+def test_plot_contact_status(tmp_path):
+    points, cells = face_grid("quad")
+    x = points[:, 0]
+    status = np.where(x < 0.55, 0, np.where(x < 1.25, 1, 2))
+    pic = pictures.plot_contact_status(tmp_path / "s.png", points, cells, status, "status")
+    img = read_png(pic.path)
+    assert pic.info["counts"] == {"open": 6 * NY, "stick": 7 * NY, "slip": 8 * NY}
+    for xs, colour in zip((0.25, 0.9, 1.65), pictures.STATUS_COLOURS, strict=True):
+        np.testing.assert_allclose(colour_at(img, pic, xs, 0.55), hex_rgb(colour), atol=0.03)
+    with pytest.raises(ValueError, match="status"):
+        pictures.plot_contact_status(tmp_path / "t.png", points, cells, status + 1, "status")
+
+
+def fine_face(nx: int = 61, ny: int = 31) -> np.ndarray:
+    """Contact nodes of the level-3 face (61 x 31 on [0,2]x[0,1])."""
+    x, y = np.meshgrid(np.linspace(0.0, 2.0, nx), np.linspace(0.0, 1.0, ny), indexing="ij")
+    return np.c_[x.ravel(), y.ravel(), np.ones(nx * ny)]
 
 
 def test_plot_friction_ellipses(tmp_path):
-    points, _ = face_grid("quad")
+    """Level-3 face: 1 node in 3 drawn (at most 24 across), the largest ellipse semi-axis at
+    0.45 of the drawn spacing; with a zoom window every node; separated nodes draw no ellipse,
+    and stresses (λ/ω) rather than multipliers are drawn when weights are given."""
+    points = fine_face()
+    h = 2.0 / 60
     lam_n = np.where(points[:, 0] < 1.5, 1e6 * (2.0 - points[:, 0]), 0.0)
     F1, F2 = 0.5, 0.1
     lam_t = np.c_[0.5 * F1 * lam_n, np.zeros(len(points))]
     t1 = np.array([np.sqrt(0.5), -np.sqrt(0.5), 0.0])
     t2 = np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0])
-    with pictures.offscreen_display():
-        pictures.plot_friction_ellipses(tmp_path / "e.png", points, lam_n, lam_t, t1, t2, F1, F2)
-        pictures.plot_friction_ellipses(
-            tmp_path / "z.png", points, lam_n, lam_t, np.tile(t1, (len(points), 1)), t2,
-            np.full(len(points), F1), F2, zone=(0.0, 0.6, 0.0, 0.5),
-        )
-        pictures.plot_friction_ellipses(
-            tmp_path / "c.png", points, lam_n, lam_t * 0.3 / F1, [1, 0, 0], [0, 1, 0], 0.3, 0.3
-        )
-    for name in ("e", "z", "c"):
-        img = read_png(tmp_path / f"{name}.png")
-        dark = np.all(img < 0.3, axis=2).mean()  # ellipse outlines and axes
-        assert 0.002 < dark < 0.2, name
-    # Separated nodes (x >= 1.5) show no ellipse: the area around them is white.
-    img = read_png(tmp_path / "c.png")
-    assert np.all(colour_at(img, 1.85, 0.55) > 0.95)
+    pic = pictures.plot_friction_ellipses(tmp_path / "e.png", points, lam_n, lam_t, t1, t2,
+                                          F1, F2)
+    assert pic.info["stride"] == 3 and pic.info["drawn"] == 21 * 11
+    largest = F1 * lam_n.max()
+    assert pic.info["scale_m_per_unit"] * largest == pytest.approx(0.45 * 3 * h)
+    zoom = pictures.plot_friction_ellipses(
+        tmp_path / "z.png", points, lam_n, lam_t, np.tile(t1, (len(points), 1)), t2,
+        np.full(len(points), F1), F2, zone=(0.0, 0.6, 0.0, 0.5), weights=np.full(len(points), 2.0))
+    assert zoom.info["stride"] == 1 and zoom.info["drawn"] == 19 * 16
+    assert zoom.info["scale_m_per_unit"] * largest / 2.0 == pytest.approx(0.45 * h)
+    circle = pictures.plot_friction_ellipses(tmp_path / "c.png", points, lam_n,
+                                             lam_t * 0.3 / F1, [1, 0, 0], [0, 1, 0], 0.3, 0.3)
+    for p in (pic, zoom, circle):
+        img = read_png(p.path)
+        assert img.shape[:2] == SIZE
+        dark = np.all(img < 0.3, axis=2).mean()  # ellipse outlines, text and axes
+        assert 0.002 < dark < 0.2, p.path.name
+    img = read_png(circle.path)
+    assert ink_near(img, circle, 1.85, 0.55) == 0.0  # separated: no ellipse
+    assert ink_near(img, circle, 1.0, 0.5) > 0.02  # in contact: the ellipse and the arrow
 
 
-def test_plot_friction_ellipses_scale():
-    """The largest ellipse semi-axis reaches 0.45 of the node spacing."""
-    points, _ = face_grid("quad", permute=False)
-    assert pictures._node_spacing(points) == pytest.approx(0.1)
-    pts, lines = pictures._ellipse_lines(
-        points[:1], np.array([[0.045, 0.0, 0.0]]), np.array([[0.0, 0.01, 0.0]])
-    )
-    assert lines[0] == pictures._ELLIPSE_SEGMENTS + 1 and lines[1] == lines[-1] == 0
-    np.testing.assert_allclose(np.ptp(pts, axis=0)[:2], [0.09, 0.02], rtol=1e-2)
+def test_render_a_field_file(tmp_path):
+    """render(): the 3D view of a .pvd, warped by a 1-2-5 factor (10 % of the diagonal), two
+    bodies lifted apart; bad field names refused with the names the file has."""
+    mesh = dolfinx.mesh.create_box(MPI.COMM_SELF, [[0.0, 0.0, 0.0], [2.0, 1.0, 1.0]],
+                                   [4, 2, 2], dolfinx.mesh.CellType.hexahedron)
+    V = dolfinx.fem.functionspace(mesh, ("Lagrange", 1, (3,)))
+    u = dolfinx.fem.Function(V, name="u")
+    u.interpolate(lambda x: np.vstack([0 * x[0], 0 * x[0], -1e-4 * x[0] ** 2]))
+    output.write_displacement_xdmf(tmp_path / "u.xdmf", u)
+    assert pictures.warp_factor(mesh.geometry.x, [[0, 0, 4e-4]]) == 500.0  # 0.1·2.449/4e-4
+    pic = pictures.render(tmp_path / "u.pvd", "displacement", tmp_path / "u.png",
+                          warp="displacement", scale=1e3, label="‖u‖ (mm)", title="u")
+    assert pic.info["factor"] == 500.0 and pic.size == SIZE
+    img = read_png(pic.path)
+    assert img.shape[:2] == SIZE and np.mean(np.all(img > 0.99, axis=2)) < 0.9
+    with pytest.raises(ValueError, match=r"'stress' is not a point field .*'displacement'"):
+        pictures.render(tmp_path / "u.pvd", "stress", tmp_path / "x.png")
+    with pytest.raises(ValueError, match="XDMF"):
+        pictures.render(tmp_path / "u.xdmf", "displacement", tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()
 
 
 def test_plot_bad_input(tmp_path):
@@ -365,6 +426,8 @@ def test_plot_bad_input(tmp_path):
         pictures.plot_friction_ellipses(*args, 1.0, 1.0, zone=(1.0, 0.0, 0.0, 1.0))
     with pytest.raises(ValueError, match="no contact node"):
         pictures.plot_friction_ellipses(*args, 1.0, 1.0, zone=(5.0, 6.0, 0.0, 1.0))
+    with pytest.raises(ValueError, match="weights"):
+        pictures.plot_friction_ellipses(*args, 1.0, 1.0, weights=np.zeros(m))
     assert not png.exists()
 
 
