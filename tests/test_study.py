@@ -38,8 +38,12 @@ SUMMARY_KEYS = ("level", "subdomains", "case", "constraints", "config", "load_p"
                 "hessian_multiplications", "max_u1_mm", "max_u2_mm", "max_u3_mm", "max_norm_u_mm",
                 "n_open", "n_stick", "n_slip", "normal_contact_force_N", "units",
                 "converged", "reason", "wall_time_s")
-OUTPUTS = ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
-           "tangential_stress_norm.png", "contact_zone.png")
+OUTPUTS = ("u.xdmf", "u.h5", "u.pvd", "u000000.pvtu", "u_p0_000000.vtu", "contact.xdmf",
+           "contact.h5", "contact.pvd", "contact000000.pvtu", "contact_p0_000000.vtu",
+           "deformed.png", "normal_stress.png", "tangential_stress_norm.png",
+           "contact_status.png", "contact_zone.png")
+N_NODES = 2 * 21 * 11 * 11
+"""Nodes of the two bodies at level 1 (the contact nodes twice)."""
 MPI_RTOL = 1e-6
 """Fixed-point tolerance of the serial/parallel comparison (SMALSE-M: 0.1 of it)."""
 
@@ -305,12 +309,23 @@ def test_cli_not_converged(tmp_path):
     assert not left, f"outputs of a failed run (or stale ones) left: {left}"
 
 
-def test_cli_converged_with_pictures(tmp_path):
-    """The CLI on case (d), configuration A: exit code 0, ellipses, XDMF and all pictures."""
+@pytest.fixture(scope="module")
+def example4(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
+    """One CLI run of Example 4 (case d, configuration A) at level 1 with pictures."""
     if COMM.rank != 0:
         pytest.skip("serial CLI run (rank 0 only)")
-    out = tmp_path / "d"
-    proc = _cli("--level", "1", "--case", "d", "--out", str(out), "--load", "2e6")
+    out = tmp_path_factory.mktemp("example4") / "d"
+    return _cli("--level", "1", "--case", "d", "--out", str(out), "--load", "2e6"), out
+
+
+def test_cli_converged_with_pictures(example4):
+    """The CLI on case (d), configuration A: exit code 0, ellipses, XDMF, VTK and all
+    pictures; each field file reads back through pictures.read_grid with every field at
+    every node."""
+    from orthofric.output import CONTACT_FIELDS
+    from orthofric.pictures import read_grid
+
+    proc, out = example4
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     summary = _read_summary(out)
     assert summary["converged"] is True and summary["constraints"] == "ellipse"
@@ -323,6 +338,41 @@ def test_cli_converged_with_pictures(tmp_path):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     # progress on rank 0: one line per fixed-point step
     assert "Coulomb exact step   1" in proc.stdout
+    face, bodies = read_grid(out / "contact.pvd"), read_grid(out / "u.pvd")
+    assert face.n_points == M and face.n_cells == 200
+    assert set(CONTACT_FIELDS) <= set(face.point_data.keys())
+    assert bodies.n_points == N_NODES and bodies.n_cells == 2 * 20 * 10 * 10
+    assert "displacement" in bodies.point_data.keys()
+    norm = np.linalg.norm(bodies.point_data["displacement"], axis=1)
+    assert np.isclose(norm.max() * 1e3, summary["max_norm_u_mm"], rtol=1e-12)
+    status = face.point_data["contact_status"]
+    assert [int(np.sum(status == k)) for k in (0, 1, 2)] == [
+        summary["n_open"], summary["n_stick"], summary["n_slip"]]
+
+
+def _readme_block(heading: str) -> str:
+    """The first python code block of a README section."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_readme_viewing_recipe(example4, tmp_path):
+    """The README's viewing recipe runs as written, off-screen, without a display, on the
+    files of an Example 4 run (placed where the README expects them)."""
+    proc, out = example4
+    assert proc.returncode == 0
+    (tmp_path / "output").mkdir()
+    (tmp_path / "output" / "example4").symlink_to(out)
+    env = _env()
+    env.pop("DISPLAY", None)
+    run = subprocess.run([sys.executable, "-c", _readme_block("Viewing the output")],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert run.stdout.split()[0] == str(M) and "contact_status" in run.stdout
+    for name in ("normal_stress_3d.png", "deformed_view.png", "contact_status_pyvista.png"):
+        png = tmp_path / name
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
 
 
 def test_cli_drop_clamped_pairs(tmp_path):
