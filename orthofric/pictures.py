@@ -434,11 +434,11 @@ def _lattice_nodes(points: np.ndarray, bounds: tuple[float, float, float, float]
 
 
 def _slip_colormap() -> Any:
-    """plasma without its pale yellow end, so that every arrow shows on white."""
-    from matplotlib import colormaps
-    from matplotlib.colors import ListedColormap
+    """From the stick colour (‖F⁻¹λ_t‖/λ_ν = 0) to the slip colour (1) of the status picture,
+    both dark enough to show on white."""
+    from matplotlib.colors import LinearSegmentedColormap
 
-    return ListedColormap(colormaps["plasma"](np.linspace(0.0, 0.85, 256)), name="slip")
+    return LinearSegmentedColormap.from_list("slip", STATUS_COLOURS[1:], N=256)
 
 
 def _round_value(x: float) -> float:
