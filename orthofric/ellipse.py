@@ -3,8 +3,8 @@
 The set of one block is {x in R^2 : ((x1 - c1)/a1)^2 + ((x2 - c2)/a2)^2 <= g^2}, i.e. an
 ellipse with centre c and semi-axes e_i = g a_i. Two methods are provided:
 
-- ``"mu"``: Newton in the Lagrange multiplier mu of the projection (DESIGN.md §3). With
-  y = x - c the projection is p_i = e_i^2 y_i / (e_i^2 + mu), mu >= 0 the root of
+- ``"mu"``: Newton in the Lagrange multiplier mu of the projection (docs/DESIGN.md §3).
+  With y = x - c the projection is p_i = e_i^2 y_i / (e_i^2 + mu), mu >= 0 the root of
   h(mu) = ||(e_i y_i / (e_i^2 + mu))_i|| = 1. Newton on q(mu) = 1/h(mu) - 1 is exact in one
   step for a circle and monotone from mu_lo = max(0, max_i(e_i |y_i| - e_i^2)).
 - ``"angle"``: the paper's Newton + bisection in the angle t of the parametrisation

@@ -6,7 +6,7 @@ Adding a configuration or a case is adding an entry to a dictionary, never new c
 
 Faces are named by body (1 = lower Ω¹ = [0,2]x[0,1]x[0,1], 2 = upper Ω² = [0,2]x[0,1]x[1,2])
 and by side: ``"x0"`` is the face x = x_min of that body, ``"x1"`` is x = x_max, and so on.
-See ``../shared/DESIGN.md`` §1 for why A is the default.
+See ``docs/DESIGN.md`` §1 for why A is the default.
 """
 
 from __future__ import annotations

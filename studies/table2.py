@@ -2,8 +2,8 @@
 
     .venv/bin/python studies/table2.py --level 2 --out output/table2
 
-The paper's load and units are lost (DESIGN.md §1). Zero-gap contact with Coulomb friction is
-positively homogeneous in the load, so we calibrate the traction p so that case (a) gives
+The paper's load and units are lost (docs/DESIGN.md §1). Zero-gap contact with Coulomb friction
+is positively homogeneous in the load, so we calibrate the traction p so that case (a) gives
 max(u3) = 3.64374 mm, as in Table 2, then run cases (b), (c), (d) at that p. The table prints
 max(u1), max(u2), max(u3), max|u| (mm) beside the paper's, and the load-independent ratios
 (case / case (a), and max(u1)/max(u3), max(u2)/max(u3)) beside the paper's ratios.

@@ -7,7 +7,7 @@ solver and against the discrete friction law.
   the untorn dolfinx-assembled K, on every Tresca step of the same fixed point) to 1e-5 in
   max_nodes |u - u_ref| / max |u_ref|; the one-loop (inexact) variant reaches the same u
   within its tolerance; B needs several fixed-point updates while the mirror-symmetric
-  configuration A (normal and tangential parts decouple, DESIGN.md §1) stops after one.
+  configuration A (normal and tangential parts decouple, docs/DESIGN.md §1) stops after one.
 - The discrete Signorini and friction conditions of Remark 3.2 at every contact node: in the
   circular variables μ = F⁻¹λ_t, w = F u_t (u_t = (u¹ - u²)·(t1, t2), the rows of B), a node
   inside its ellipse sticks (w = 0), a slipping node lies on it with μ = λ_ν w / ‖w‖: the
