@@ -30,8 +30,6 @@ from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, get_configu
 from orthofric.tearing import ContactScene, decompose, tear
 
 COMM = MPI.COMM_WORLD
-MESHES = Path(__file__).resolve().parents[1] / "meshes"
-"""Where ``--msh`` writes gmsh meshes (not committed, see .gitignore)."""
 log = logging.getLogger("discretisation")
 
 
@@ -47,7 +45,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="F applications to time with --setup (default %(default)s)")
     parser.add_argument("--no-xdmf", action="store_true", help="skip the mesh XDMF files")
     parser.add_argument("--msh", action="store_true",
-                        help="also write gmsh's own mesh to meshes/two_beams_k<K>.msh")
+                        help="also write gmsh's own mesh to <out>/two_beams_k<K>.msh")
     parser.add_argument("--out", default="output/discretisation", help="output folder")
     return parser.parse_args(argv)
 
@@ -88,7 +86,7 @@ def main(argv: list[str]) -> int:
     for k in args.levels:
         # ---- mesh and tearing ----------------------------------------------------------------
         start = time.perf_counter()
-        msh_path = MESHES / f"two_beams_k{k}.msh" if args.msh else None
+        msh_path = out / f"two_beams_k{k}.msh" if args.msh else None
         mesh = build_mesh(k, comm=COMM, msh_path=msh_path)
         decomp = decompose(mesh)
         tearing = tear(decomp, config, ContactScene())

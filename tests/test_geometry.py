@@ -129,7 +129,8 @@ def test_friction_cases_and_axes():
 
 
 def test_tagged_mesh_and_study(tmp_path):
-    """The dolfinx mesh carries subdomain and face tags; the study writes XDMF and a summary."""
+    """The dolfinx mesh carries subdomain and face tags; the study writes XDMF, a summary and
+    (--msh) gmsh's mesh, all under --out (nothing into the repository's meshes/)."""
     import json
     import runpy
     from pathlib import Path
@@ -142,8 +143,12 @@ def test_tagged_mesh_and_study(tmp_path):
     counts = np.bincount(facet_tags.values, minlength=len(legend) + 1)
     for name, tag in legend.items():
         assert counts[tag] == len(mesh.facets[name]), name
-    study = runpy.run_path(str(Path(__file__).parents[1] / "studies" / "discretisation.py"))
-    assert study["main"](["--levels", "1", "--out", str(tmp_path)]) == 0
+    root = Path(__file__).parents[1]
+    before = sorted((root / "meshes").iterdir())
+    study = runpy.run_path(str(root / "studies" / "discretisation.py"))
+    assert study["main"](["--levels", "1", "--msh", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "two_beams_k1.msh").stat().st_size > 0
+    assert sorted((root / "meshes").iterdir()) == before
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["levels"]["1"]["counts"]["dual dofs"] == 2145
     assert (tmp_path / "mesh_level1.xdmf").is_file()

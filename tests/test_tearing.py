@@ -9,7 +9,7 @@ from orthofric.geometry import build_mesh
 from orthofric.problem import get_configuration
 from orthofric.tearing import ContactScene, GeneralisedInverse, decompose, tear
 
-# Table 1 of the paper (../shared/paper/table1.csv) and its dual split (docs/DESIGN.md §1)
+# Table 1 of the paper (orthofric/data/table1.csv) and its dual split (docs/DESIGN.md §1)
 TABLE1 = {
     1: dict(subdomains=4, primal=15_972, dual=2_145, equality=24, pairs=231,
             gluing=726, dirichlet=726, contact=693),
