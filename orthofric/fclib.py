@@ -57,6 +57,7 @@ scalar fixed-length null-terminated C strings (as H5LTmake_dataset_string writes
     /orthofric/scale              float64 (n_c, 3) diag of S_r   (orthofric only)
     /orthofric/q                  float64 (3 n_c,) unscaled q    (orthofric only)
     /orthofric/W                  float64 dense    unscaled W, only if some scale is zero
+    /orthofric/metadata/<key>     string or float64 what the problem is (load, case, points)
 
 Note that the vectors live in the ``vectors`` subgroup, not directly under ``/fclib_local``,
 and W is compressed by columns (FCLIB's merit function multiplies with it as a CSparse
@@ -67,10 +68,12 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import h5py
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -126,10 +129,18 @@ class CondensedProblem:
         r = self.unscale(r_hat).reshape(-1, 3)
         return r[:, 0].copy(), -r[:, 1:]
 
+    def free_contacts(self) -> np.ndarray:
+        """(n_c,) mask of the contacts whose three rows of Ŵ and q̂ are zero: the problem
+        leaves their reaction free (e.g. pairs whose two nodes are clamped)."""
+        rows = (~self.W.any(axis=1) & (self.q == 0.0)).reshape(-1, 3)
+        return rows.all(axis=1)
+
     def from_multipliers(self, lam_n: np.ndarray, lam_t: np.ndarray) -> np.ndarray:
         """FCLIB reaction r̂ = S⁻¹ (λ_ν, -λ_t) of orthofric's multipliers.
 
-        Where a friction coefficient is zero, r̂_t is set to zero (any value maps to r_t = 0).
+        Where a friction coefficient is zero, r̂_t is set to zero (any value maps to r_t = 0);
+        at the ``free_contacts`` the whole r̂ is set to zero (any cone point solves the
+        problem there; zero is the one choice that does not depend on the solver's path).
         """
         nc = self.n_contacts
         lam_n = _check_vector(lam_n, nc, "lam_n")
@@ -139,6 +150,7 @@ class CondensedProblem:
         r = np.column_stack([lam_n, -lam_t])
         with np.errstate(divide="ignore", invalid="ignore"):
             r_hat = np.where(self.scale > 0, r / self.scale, 0.0)
+        r_hat[self.free_contacts()] = 0.0
         return r_hat.ravel()
 
 
@@ -276,6 +288,7 @@ def write_fclib_local(
     solution: np.ndarray | None = None,
     info: FclibInfo | None = None,
     matrix_info: bool = True,
+    metadata: Mapping[str, str | float | npt.ArrayLike] | None = None,
 ) -> None:
     """Write the problem as an FCLIB local problem (file created or truncated).
 
@@ -286,6 +299,9 @@ def write_fclib_local(
         info: title, description and math_info; a default description if None.
         matrix_info: also write W's comment, conditioning, determinant and rank (costs an
             eigen-decomposition of W).
+        metadata: what the problem is, written under ``/orthofric/metadata`` (strings as
+            strings, numbers and arrays as float64), e.g. the load, configuration, case and
+            the contact points; :func:`read_fclib_metadata` reads it back.
     """
     nc = problem.n_contacts
     n3 = 3 * nc
@@ -335,6 +351,12 @@ def write_fclib_local(
         _write_double(g, "q", problem.q_unscaled)
         if np.any(problem.scale == 0):
             _write_double(g, "W", problem.W_unscaled)
+        meta = g.create_group("metadata")
+        for key, value in (metadata or {}).items():
+            if isinstance(value, str):
+                _write_string(meta, key, value)
+            else:
+                _write_double(meta, key, value)
     log.info("wrote FCLIB local problem with %d contacts, %d entries of W, to %s",
              nc, Wc.nnz, path)
 
@@ -391,6 +413,17 @@ def read_fclib_local(path: str | os.PathLike) -> CondensedProblem:
             W_unscaled, q_unscaled = W.copy(), q.copy()
     return CondensedProblem(W=W, q=q, mu=mu, scale=scale, W_unscaled=W_unscaled,
                             q_unscaled=q_unscaled)
+
+
+def read_fclib_metadata(path: str | os.PathLike) -> dict[str, str | np.ndarray]:
+    """The ``metadata`` a file was written with (empty for files from elsewhere)."""
+    out: dict[str, str | np.ndarray] = {}
+    with h5py.File(path, "r") as h5:
+        meta = h5.get("orthofric/metadata")
+        for key in meta or ():
+            out[key] = (_read_string(meta, key) if meta[key].dtype.kind == "S"
+                        else meta[key][:])
+    return out
 
 
 def read_fclib_solution(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray] | None:

@@ -10,7 +10,10 @@ Any FCLIB-reading solver (Siconos fc3d, ...) can then be run on exactly our prob
 
     .venv/bin/python studies/export_fclib.py --levels 1 2 --case d --out output/fclib
 
-Writes ``two_beams_k<K>_<case>.hdf5`` and ``export.json`` (sizes, times, residuals). Serial.
+Writes ``two_beams_k<K>_<config>_<case>.hdf5`` (the load, configuration, case, friction
+axes and the coordinates of every contact pair recorded under ``/orthofric/metadata``; the
+stored reaction is zero at the contacts the problem leaves free, the zero rows of W and q) and
+``export.json`` (sizes, times, residuals). Serial.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from orthofric.fclib import (
     condense_contact,
     fclib_residual,
     read_fclib_local,
+    read_fclib_metadata,
     read_fclib_solution,
     write_fclib_local,
 )
@@ -76,17 +80,30 @@ def export_level(level: int, case_name: str, config: str, rtol: float, out: Path
     lam_t[fields["pairs"]] = fields["lam_t"]
     r_hat = problem.from_multipliers(lam_n, lam_t)
     # ---- write, read back --------------------------------------------------------------------
-    path = out / f"two_beams_k{level}_{case_name}.hdf5"
+    path = out / f"two_beams_k{level}_{config}_{case_name}.hdf5"
+    load_p = scene.config.tractions[0].p if scene.config.tractions else 0.0
+    metadata = dict(level=float(level), configuration=config,
+                    configuration_description=scene.config.description, case=case_name,
+                    case_description=case.description, load_p_Pa=load_p, F1=case.f1,
+                    F2=case.f2, t1=np.array(case.t1), t2=np.array(case.t2),
+                    contact_points_m=scene.decomp.contact.points,
+                    rtol_of_solution=rtol)
     t0 = time.perf_counter()
-    write_fclib_local(path, problem, solution=r_hat, info=FclibInfo(
-        title=f"orthofric two beams, level {level}, case ({case_name}), configuration {config}"))
+    write_fclib_local(path, problem, solution=r_hat, metadata=metadata, info=FclibInfo(
+        title=f"orthofric two beams, level {level}, case ({case_name}), configuration {config}, "
+              f"p = {load_p:g} Pa"))
     rec["write_s"] = time.perf_counter() - t0
     back = read_fclib_local(path)
     r_back, _ = read_fclib_solution(path)
+    meta = read_fclib_metadata(path)
     rec["read_back_equal"] = bool(np.array_equal(back.W, problem.W)
                                   and np.array_equal(back.q, problem.q)
                                   and np.array_equal(back.mu, problem.mu)
-                                  and np.array_equal(r_back, r_hat))
+                                  and np.array_equal(r_back, r_hat)
+                                  and np.array_equal(meta["contact_points_m"],
+                                                     scene.decomp.contact.points)
+                                  and meta["configuration"] == config)
+    rec["free_contacts"] = int(back.free_contacts().sum())
     # ---- our solution in FCLIB's terms -------------------------------------------------------
     # ρ = 1/‖Ŵ‖ makes the natural map dimensionally consistent (r in N, u in m)
     rho = 1.0 / np.linalg.norm(back.W, 2)

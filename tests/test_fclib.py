@@ -12,6 +12,7 @@ from orthofric.fclib import (
     contact_operator,
     fclib_residual,
     read_fclib_local,
+    read_fclib_metadata,
     read_fclib_solution,
     write_fclib_local,
 )
@@ -117,6 +118,38 @@ def test_round_trip(tmp_path, problem):
     r, u = read_fclib_solution(path)
     assert np.array_equal(r, r_hat)
     assert np.allclose(u, problem.W @ r_hat + problem.q, rtol=1e-15, atol=0)
+
+
+def test_metadata_round_trip(tmp_path, problem):
+    """Load, configuration, case and contact points come back as written."""
+    path = tmp_path / "meta.hdf5"
+    points = np.random.default_rng(1).random((problem.n_contacts, 3))
+    write_fclib_local(path, problem, matrix_info=False,
+                      metadata=dict(configuration="A", load_p_Pa=1e6, contact_points_m=points))
+    meta = read_fclib_metadata(path)
+    assert meta["configuration"] == "A" and meta["load_p_Pa"].tolist() == [1e6]
+    assert np.array_equal(meta["contact_points_m"], points)
+    assert read_fclib_local(path).n_contacts == problem.n_contacts  # still an FCLIB file
+
+
+def test_free_contacts_get_zero_reactions():
+    """A contact whose rows of H vanish (both nodes clamped) has zero rows of W and q: its
+    reaction is free, and from_multipliers stores zero there (and only there); the residual
+    is the same as with the arbitrary values a solver may leave there."""
+    K, f, N, T1, T2 = _random_contact()
+    for op in (N, T1, T2):
+        op.data[op.indptr[2]:op.indptr[3]] = 0.0
+        op.eliminate_zeros()
+    problem = condense_contact(K, f, N, T1, T2, F1=F1, F2=F2)
+    assert problem.free_contacts().tolist() == [False, False, True, False, False, False]
+    sol = solve_tresca_clarabel(K, f, N, T1, T2, slip=np.full(6, 0.5), F1=F1, F2=F2)
+    lam_n, lam_t = sol.lam_n.copy(), sol.lam_t.copy()
+    lam_n[2], lam_t[2] = 127.0, [10.0, -3.0]  # what a solver may leave on a free contact
+    r_hat = problem.from_multipliers(lam_n, lam_t).reshape(-1, 3)
+    assert np.all(r_hat[2] == 0.0) and np.any(r_hat[[0, 1, 3, 4, 5], 0] > 0)
+    with_junk = np.column_stack([lam_n, -lam_t]) / problem.scale
+    assert fclib_residual(problem, r_hat.ravel()) == pytest.approx(
+        fclib_residual(problem, with_junk.ravel()), rel=1e-12, abs=1e-15)
 
 
 def test_frictionless_round_trip_keeps_unscaled(tmp_path, contact):
