@@ -57,6 +57,7 @@ SUMMARY_UNITS = {
 files. max_*_mm are maxima over the nodes of both bodies (Table 2), max_normal_stress_Pa the
 largest λ_ν/ω, normal_contact_force_N the total normal contact force Σ λ_ν."""
 PICTURES = ("deformed.png", "normal_stress.png", "tangential_stress_norm.png",
+            "scaled_tangential_stress_norm.png", "relative_tangential_displacement_norm.png",
             "contact_status.png", "contact_zone.png")
 """The pictures a run writes (removed before a run, so that none is stale)."""
 EXPLODE = 1.2
@@ -289,9 +290,11 @@ def write_outputs(out: Path, scene: Scene, run: CaseRun, fields: dict, pictures:
 
     Pictures (``PICTURES``; titles by ``picture_title``):
     deformed.png (both bodies, warped by the factor in its title, coloured by ‖u‖, the upper
-    body lifted by ``EXPLODE`` m so that the contact face shows), normal_stress.png,
-    tangential_stress_norm.png, contact_status.png, and with friction contact_zone.png
-    (friction ellipses; ``zoom`` = (xmin, xmax, ymin, ymax) in m restricts it to a window).
+    body lifted by ``EXPLODE`` m so that the contact face shows), on Γc the fields of the
+    paper's Figs. 4-7, 9-12, 15-18 (normal_stress.png, tangential_stress_norm.png,
+    scaled_tangential_stress_norm.png, relative_tangential_displacement_norm.png),
+    contact_status.png, and with friction contact_zone.png (friction ellipses, Figs. 8, 13,
+    19; ``zoom`` = (xmin, xmax, ymin, ymax) in m restricts it to a window, Figs. 14, 20).
     """
     from orthofric import output, pictures as pics
     from orthofric.elasticity import create_dolfinx_mesh, node_dofs
@@ -334,6 +337,15 @@ def write_outputs(out: Path, scene: Scene, run: CaseRun, fields: dict, pictures:
                                 fields["tangential_stress_norm"],
                                 title("Tangential contact stress $‖σ_t‖$ on $Γ_c$"),
                                 "$‖σ_t‖$ (MPa)", scale=MPA)
+        pics.plot_contact_field(out / "scaled_tangential_stress_norm.png", pts, faces,
+                                fields["scaled_tangential_stress_norm"],
+                                title("Scaled norm of the tangential contact stress "
+                                      "$‖F^{-1}σ_t‖$ on $Γ_c$"), "$‖F^{-1}σ_t‖$ (MPa)",
+                                scale=MPA)
+        pics.plot_contact_field(out / "relative_tangential_displacement_norm.png", pts, faces,
+                                fields["relative_tangential_displacement_norm"],
+                                title("Relative tangential displacement $‖(u^1 - u^2)_t‖$ on "
+                                      "$Γ_c$"), "$‖(u^1 - u^2)_t‖$ (mm)", scale=MM)
         pics.plot_contact_status(out / "contact_status.png", pts, faces,
                                  fields["contact_status"],
                                  title(f"Contact status on $Γ_c$ (slip: $‖F^{{-1}}λ_t‖ ≥ "

@@ -41,6 +41,7 @@ SUMMARY_KEYS = ("level", "subdomains", "case", "constraints", "config", "load_p"
 OUTPUTS = ("u.xdmf", "u.h5", "u.pvd", "u000000.pvtu", "u_p0_000000.vtu", "contact.xdmf",
            "contact.h5", "contact.pvd", "contact000000.pvtu", "contact_p0_000000.vtu",
            "deformed.png", "normal_stress.png", "tangential_stress_norm.png",
+           "scaled_tangential_stress_norm.png", "relative_tangential_displacement_norm.png",
            "contact_status.png", "contact_zone.png")
 N_NODES = 2 * 21 * 11 * 11
 """Nodes of the two bodies at level 1 (the contact nodes twice)."""
