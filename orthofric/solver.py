@@ -1,27 +1,8 @@
 """QP solver object in the style of PETSc's KSP / PermonQP's QPS.
 
 Lifecycle: ``QPSolver(qp, prefix)`` → ``set_from_options()`` → ``set_up()`` → ``solve()`` →
-``view()``. Options (all under ``-<prefix>``):
-
-======================  ===========================================================  =======
-option                  meaning                                                      default
-======================  ===========================================================  =======
-qps_type                ``kprgp`` or ``smalsem`` (``auto``: smalsem iff Gt given)      auto
-qps_rtol                ||r^red|| <= rtol ||b||, ||A|| ||Gx - e|| <= rtol ||b||        1e-6
-qps_atol                absolute floor of both tests                                  0
-qps_max_it              total KPRGP iterations                                        10000
-qps_max_outer           SMALSE-M outer iterations                                     1000
-qps_kprgp_alpha         α ||A|| (α in (0, 2/||A||))                                    1.9
-qps_kprgp_gamma         Γ of the proportioning test (2.3)                             1
-qps_smalsem_rho         ρ / ||PFP||                                                   1.1
-qps_smalsem_M           M₀ / ||PFP||                                                  100
-qps_smalsem_eta         η / ||b||                                                     0.1
-qps_smalsem_beta        divisor β of M                                                2
-qps_smalsem_eta_decay   η_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off)  0.1
-qps_circular            solve in the circular variables of Remark 2.1                 false
-qps_monitor             print one line per iteration on rank 0                        false
-qps_norm_its            power iterations for ||A||                                    50
-======================  ===========================================================  =======
+``view()``. Options (all under ``-<prefix>``) are the entries of :data:`OPTIONS`;
+:func:`options_help` prints them with their defaults.
 
 ``solve`` never raises on non-convergence: the reason is in the returned :class:`QPResult`
 (positive converged, negative diverged). Non-finite input is refused with ValueError.
@@ -34,17 +15,94 @@ from petsc4py import PETSc
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
 from orthofric.qp import CircularTransform, QPProblem, _check_finite_vec, estimate_norm
-from orthofric.smalsem import SMALSEM, SMALSEMParameters
+from orthofric.smalsem import RTOL_NORMS, SMALSEM, SMALSEMParameters
 
 logger = logging.getLogger(__name__)
 
 TYPES = ("auto", "kprgp", "smalsem")
+
+
+@dataclass(frozen=True)
+class Option:
+    """One solver option: ``-<prefix><name>``, stored as attribute ``attr`` of the solver.
+
+    Attributes:
+        name: option name without the prefix (``qps_rtol``).
+        attr: attribute of :class:`QPSolver` that holds the value.
+        kind: str, float, int or bool.
+        default: default value.
+        help: one line: what it means.
+        expected: what a valid value is (for the error message); None if any value is.
+        valid: predicate on the value, or None.
+        choices: the allowed values of a string option, or None.
+    """
+
+    name: str
+    attr: str
+    kind: type
+    default: object
+    help: str
+    expected: str | None = None
+    valid: Callable[[object], bool] | None = None
+    choices: tuple[str, ...] | None = None
+
+
+OPTIONS: tuple[Option, ...] = (
+    Option("qps_type", "type", str, "auto", "kprgp or smalsem (auto: smalsem iff Gt given)",
+           choices=TYPES),
+    Option("qps_rtol", "rtol", float, 1e-6,
+           "relative KKT tolerance: ||r^red|| <= rtol s, ||PFP|| ||Gx - e|| <= rtol s",
+           ">= 0", lambda v: v >= 0),
+    Option("qps_rtol_norm", "rtol_norm", str, "projected",
+           "the scale s: projected = ||P b~|| after homogenisation, b = ||b|| (the paper's)",
+           choices=RTOL_NORMS),
+    Option("qps_atol", "atol", float, 0.0, "absolute floor of both tests", ">= 0",
+           lambda v: v >= 0),
+    Option("qps_max_it", "max_it", int, 10000, "total KPRGP iterations", ">= 0",
+           lambda v: v >= 0),
+    Option("qps_max_outer", "max_outer", int, 1000, "SMALSE-M outer iterations", ">= 1",
+           lambda v: v >= 1),
+    Option("qps_kprgp_alpha", "alpha_factor", float, 1.9, "alpha ||A|| (alpha in (0, 2/||A||))",
+           "a value in (0, 2)", lambda v: 0 < v < 2),
+    Option("qps_kprgp_gamma", "gamma", float, 1.0, "Gamma of the proportioning test (2.3)",
+           "> 0", lambda v: v > 0),
+    Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
+           lambda v: v > 0),
+    Option("qps_smalsem_M", "M_factor", float, 100.0, "initial M / ||PFP||", "> 0",
+           lambda v: v > 0),
+    Option("qps_smalsem_eta", "eta_factor", float, 0.1, "eta / s of the inner stopping test",
+           "> 0", lambda v: v > 0),
+    Option("qps_smalsem_beta", "beta", float, 2.0, "divisor beta of M", "> 1",
+           lambda v: v > 1),
+    Option("qps_smalsem_eta_decay", "eta_decay", float, 0.1,
+           "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off)",
+           "a value in (0, 1]", lambda v: 0 < v <= 1),
+    Option("qps_circular", "circular", bool, False,
+           "solve in the circular variables of Remark 2.1"),
+    Option("qps_monitor", "monitor", bool, False, "print one line per iteration on rank 0"),
+    Option("qps_norm_its", "norm_its", int, 50, "power iterations for ||A||", ">= 1",
+           lambda v: v >= 1),
+)
+"""The options of :class:`QPSolver`, read under its prefix; the one table behind
+``set_from_options``, the validation and :func:`options_help`."""
+
+
+def options_help(prefix: str = "") -> str:
+    """The option table as text (for ``--help`` and ``-help`` of the studies)."""
+    width = max(len(prefix) + len(o.name) for o in OPTIONS) + 2
+    lines = [f"QP solver options (PETSc options database, prefix '{prefix}'):"]
+    for o in OPTIONS:
+        default = str(o.default).lower() if o.kind is bool else f"{o.default:g}" if o.kind in (
+            float, int) else o.default
+        lines.append(f"  -{prefix + o.name:<{width}} {o.help} (default {default})")
+    return "\n".join(lines)
 
 
 @dataclass(frozen=True)
@@ -60,7 +118,8 @@ class QPResult:
         n_cg, n_expansion, n_proportioning: steps of each type.
         norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M).
         norm_equality: final ||G x - e|| (0 without equality constraints).
-        norm_b: ||b||, the scale of the relative tests.
+        norm_b: ||b||.
+        scale: s, the norm the relative tests are relative to (||P b̃|| or ||b||).
         violation: largest violation of Λ by x (round-off).
         wall_time: seconds spent in solve.
         history: tuple of (step type, ||r^red||) per KPRGP iteration.
@@ -78,6 +137,7 @@ class QPResult:
     norm_reduced_gradient: float
     norm_equality: float
     norm_b: float
+    scale: float
     violation: float
     wall_time: float
     history: tuple
@@ -100,60 +160,29 @@ class QPSolver:
         self.qp = qp
         self.prefix = prefix
         self.comm: MPI.Comm = qp.comm
-        self.type = "auto"
-        self.rtol, self.atol = 1e-6, 0.0
-        self.max_it, self.max_outer = 10000, 1000
-        self.alpha_factor, self.gamma = 1.9, 1.0
-        self.rho_factor, self.M_factor, self.eta_factor, self.beta = 1.1, 100.0, 0.1, 2.0
-        self.eta_decay = 0.1
-        self.circular = False
-        self.monitor = False
-        self.norm_its = 50
+        for opt in OPTIONS:
+            setattr(self, opt.attr, opt.default)
         self._ready = False
         self._smalsem: SMALSEM | None = None
         self.norm_A: float | None = None
 
     # ------------------------------------------------------------------ options
     def set_from_options(self) -> None:
-        """Read the options database under the prefix."""
+        """Read the options database under the prefix (every entry of :data:`OPTIONS`)."""
         opts = PETSc.Options(self.prefix)
-        self.type = opts.getString("qps_type", self.type)
-        self.rtol = opts.getReal("qps_rtol", self.rtol)
-        self.atol = opts.getReal("qps_atol", self.atol)
-        self.max_it = opts.getInt("qps_max_it", self.max_it)
-        self.max_outer = opts.getInt("qps_max_outer", self.max_outer)
-        self.alpha_factor = opts.getReal("qps_kprgp_alpha", self.alpha_factor)
-        self.gamma = opts.getReal("qps_kprgp_gamma", self.gamma)
-        self.rho_factor = opts.getReal("qps_smalsem_rho", self.rho_factor)
-        self.M_factor = opts.getReal("qps_smalsem_M", self.M_factor)
-        self.eta_factor = opts.getReal("qps_smalsem_eta", self.eta_factor)
-        self.beta = opts.getReal("qps_smalsem_beta", self.beta)
-        self.eta_decay = opts.getReal("qps_smalsem_eta_decay", self.eta_decay)
-        self.circular = opts.getBool("qps_circular", self.circular)
-        self.monitor = opts.getBool("qps_monitor", self.monitor)
-        self.norm_its = opts.getInt("qps_norm_its", self.norm_its)
+        getters = {str: opts.getString, float: opts.getReal, int: opts.getInt,
+                   bool: opts.getBool}
+        for opt in OPTIONS:
+            setattr(self, opt.attr, getters[opt.kind](opt.name, getattr(self, opt.attr)))
         self._ready = False
 
     def _validate(self) -> None:
-        if self.type not in TYPES:
-            raise ValueError(f"qps_type: expected one of {TYPES}, got {self.type!r}")
-        checks = {
-            "qps_rtol": self.rtol >= 0,
-            "qps_atol": self.atol >= 0,
-            "qps_max_it": self.max_it >= 0,
-            "qps_max_outer": self.max_outer >= 1,
-            "qps_kprgp_alpha": 0 < self.alpha_factor < 2,
-            "qps_kprgp_gamma": self.gamma > 0,
-            "qps_smalsem_rho": self.rho_factor > 0,
-            "qps_smalsem_M": self.M_factor > 0,
-            "qps_smalsem_eta": self.eta_factor > 0,
-            "qps_smalsem_beta": self.beta > 1,
-            "qps_smalsem_eta_decay": 0 < self.eta_decay <= 1,
-            "qps_norm_its": self.norm_its >= 1,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f"{name}: value out of range (see orthofric.solver docs)")
+        for opt in OPTIONS:
+            value = getattr(self, opt.attr)
+            if opt.choices is not None and value not in opt.choices:
+                raise ValueError(f"{opt.name}: expected one of {opt.choices}, got {value!r}")
+            if opt.valid is not None and not opt.valid(value):
+                raise ValueError(f"{opt.name}: expected {opt.expected}, got {value!r}")
         if self.rtol == 0 and self.atol == 0:
             raise ValueError("qps_rtol, qps_atol: expected at least one positive tolerance")
 
@@ -174,6 +203,7 @@ class QPSolver:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
         self.norm_b = qp.b.norm()
+        self.scale = self.norm_b  # SMALSE-M replaces it by ||P b̃|| (qps_rtol_norm projected)
         self.counters = Counters()
         if kind == "kprgp":
             self.norm_A, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
@@ -194,13 +224,14 @@ class QPSolver:
 
             norm_pfp, its = estimate_norm(pfp, qp.b, self.norm_its)
             self.counters_setup.hessian += its
+            self._norm_pfp = norm_pfp
             rho = self.rho_factor * norm_pfp
             self.norm_A = max(norm_pfp, rho)
             self.alpha = self.alpha_factor / self.norm_A
             params = SMALSEMParameters(
                 rho=rho,
                 M=self.M_factor * norm_pfp,
-                eta=self.eta_factor * self.norm_b,
+                eta=self.eta_factor,
                 beta=self.beta,
                 alpha=self.alpha,
                 gamma=self.gamma,
@@ -214,7 +245,9 @@ class QPSolver:
                 self.counters_setup,
                 inner_monitor=self._inner_monitor if self.monitor else None,
                 outer_monitor=self._outer_monitor if self.monitor else None,
+                rtol_norm=self.rtol_norm,
             )
+            self.scale = self._smalsem.scale
             self._smalsem.initialise()
         self._ready = True
         logger.info("set up %s: ||A|| ~ %.4e, alpha = %.4e", kind, self.norm_A, self.alpha)
@@ -223,18 +256,23 @@ class QPSolver:
     def _print(self, msg: str) -> None:
         PETSc.Sys.Print(msg, comm=self.comm)
 
+    def _relative(self, norm_red: float, norm_eq: float) -> str:
+        """The two residuals of the stopping test, relative to its scale s."""
+        s = self.scale if self.scale > 0 else 1.0
+        eq = f"  ||PFP|| ||Gx-e||/s {self._norm_pfp * norm_eq / s:.3e}" if self.kind == "smalsem" \
+            else ""
+        return f"||r_red||/s {norm_red / s:.3e}{eq}"
+
     def _inner_monitor(self, it: int, step: str, norm_red: float, norm_eq: float) -> None:
-        self._print(f"  {it:5d} {step:>13s}  ||r_red|| {norm_red:.6e}  ||Gx-e|| {norm_eq:.6e}")
+        self._print(f"  {it:5d} {step:>13s}  {self._relative(norm_red, norm_eq)}")
 
     def _outer_monitor(self, k: int, norm_red: float, norm_eq: float, M: float, its: int) -> None:
-        self._print(
-            f"SMALSE-M outer {k:4d}: ||r_red|| {norm_red:.6e}  ||Gx-e|| {norm_eq:.6e}  "
-            f"M {M:.3e}  inner its {its}"
-        )
+        self._print(f"SMALSE-M outer {k:4d}: {self._relative(norm_red, norm_eq)}  "
+                    f"M/||PFP|| {M / self._norm_pfp:.3e}  inner its {its}")
 
     # ------------------------------------------------------------------ solve
     def _tolerance(self) -> float:
-        return max(self.rtol * self.norm_b, self.atol)
+        return max(self.rtol * self.scale, self.atol)
 
     def solve(
         self,
@@ -281,7 +319,7 @@ class QPSolver:
         st.r_valid = False
         st.history = []
         tol = self._tolerance()
-        rel = self.rtol * self.norm_b >= self.atol
+        rel = self.rtol * self.scale >= self.atol
 
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
             if norm_red <= tol:
@@ -304,7 +342,7 @@ class QPSolver:
         self._bind_counters()
         if restart:
             sm.initialise(self._to_work(x0), mu0)
-        sm.rtol = self._tolerance() / self.norm_b if self.norm_b > 0 else self.rtol
+        sm.rtol = self._tolerance() / self.scale if self.scale > 0 else self.rtol
         sm.state.history = []
         reason = ConvergedReason.DIVERGED_ITS
         for _ in range(self.max_outer):
@@ -387,6 +425,7 @@ class QPSolver:
             norm_reduced_gradient=float(norm_red),
             norm_equality=norm_eq,
             norm_b=float(self.norm_b),
+            scale=float(self.scale),
             violation=float(violation),
             wall_time=wall,
             history=tuple(history),
@@ -396,7 +435,8 @@ class QPSolver:
             self._print(
                 f"QPSolver {self.kind}: {res.reason.name} after {res.iterations} its "
                 f"({res.outer_iterations} outer), {res.hessian_mults} Hessian mults, "
-                f"||r_red|| {norm_red:.3e}, ||Gx-e|| {norm_eq:.3e}"
+                f"{self._relative(norm_red, norm_eq)} (s = {self.rtol_norm} norm "
+                f"{self.scale:.3e})"
             )
         del st
         return res
@@ -407,7 +447,7 @@ class QPSolver:
             f"QPSolver (prefix '{self.prefix}'): type {self.type}, rtol {self.rtol:g}, "
             f"atol {self.atol:g}, max_it {self.max_it}, alpha*||A|| {self.alpha_factor:g}, "
             f"Gamma {self.gamma:g}, rho/||PFP|| {self.rho_factor:g}, M0/||PFP|| "
-            f"{self.M_factor:g}, eta/||b|| {self.eta_factor:g}, beta {self.beta:g}, "
-            f"circular {self.circular}"
+            f"{self.M_factor:g}, eta/s {self.eta_factor:g}, beta {self.beta:g}, "
+            f"circular {self.circular}, rtol relative to the {self.rtol_norm} norm"
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )
