@@ -51,6 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
+from orthofric.cli import add_solver_help, print_solver_help
+
 EXAMPLES = {2: "b", 3: "c", 4: "d"}
 FULL = dict(
     ellipse=[1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8],
@@ -450,7 +452,8 @@ def time_to_accuracy(rows: list) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = add_solver_help(argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], add_help=False))
     parser.add_argument("--levels", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--examples", type=int, nargs="+", default=None,
                         choices=sorted(EXAMPLES), help="default 2 3 4 (--quick: 3)")
@@ -502,6 +505,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc_args])
+    print_solver_help(petsc_args)
     from mpi4py import MPI
 
     from orthofric.output import write_summary

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from orthofric.cli import add_solver_help, print_solver_help
+
 CASES = ("a", "b", "c", "d")
 
 
@@ -96,7 +98,8 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = add_solver_help(argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], add_help=False))
     parser.add_argument("--levels", type=int, nargs="+", default=[1])
     parser.add_argument("--configs", nargs="+", default=["A", "B"])
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
@@ -112,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc])
+    print_solver_help(petsc)
     from orthofric.study import build_scene, run_case
 
     out = Path(args.out)

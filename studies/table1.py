@@ -21,6 +21,8 @@ import csv
 import sys
 from pathlib import Path
 
+from orthofric.cli import add_solver_help, print_solver_help
+
 EXAMPLES = (
     # (label, example number in table1.csv, case, constraints)
     ("Example 1 (frictionless)", "1", "a", "ellipse"),
@@ -33,7 +35,8 @@ EXAMPLES = (
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = add_solver_help(argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], add_help=False))
     parser.add_argument("--levels", type=int, nargs="+", default=[1, 2], choices=(1, 2, 3, 4))
     parser.add_argument("--config", default="A")
     parser.add_argument("--variant", default="inexact", choices=("exact", "inexact"),
@@ -44,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc_args])
+    print_solver_help(petsc_args)
     from mpi4py import MPI
 
     from orthofric.output import format_comparison, paper_table1, write_summary

@@ -19,13 +19,16 @@ import csv
 import sys
 from pathlib import Path
 
+from orthofric.cli import add_solver_help, print_solver_help
+
 QUANTITIES = ("max_u1", "max_u2", "max_u3", "max_norm_u")
 """Table 2's columns (the paper's names); our summaries hold them in mm as ``<name>_mm``."""
 TARGET_U3 = 3.64374  # mm, Table 2 case (a)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = add_solver_help(argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], add_help=False))
     parser.add_argument("--level", type=int, default=2, choices=(1, 2, 3, 4))
     parser.add_argument("--config", default="A")
     parser.add_argument("--constraints", default="ellipse", choices=("ellipse", "circle"))
@@ -36,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc_args])
+    print_solver_help(petsc_args)
     from mpi4py import MPI
 
     from orthofric.output import format_comparison, paper_table2, write_summary

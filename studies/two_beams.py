@@ -21,6 +21,7 @@ import math
 import sys
 from typing import NoReturn
 
+from orthofric.cli import add_solver_help, print_solver_help
 from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, DEFAULT_P, FRICTION_CASES
 
 
@@ -76,8 +77,9 @@ def split_petsc(argv: list[str]) -> tuple[list[str], list[str]]:
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     """Split our options from the PETSc ones (single dash), parse and check ours."""
-    parser = _Parser(prog="two_beams.py", description=__doc__.split("\n\n")[0],
-                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = add_solver_help(_Parser(prog="two_beams.py", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     add_help=False))
     parser.add_argument("--level", type=int, default=1, choices=(1, 2, 3, 4),
                         help="decomposition level k: 2k x k x k cubes per body (default 1)")
     parser.add_argument("--case", default="d", choices=sorted(FRICTION_CASES),
@@ -134,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc_args])
+    print_solver_help(petsc_args)
     from orthofric.study import run_two_beams
 
     try:

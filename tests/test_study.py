@@ -402,6 +402,41 @@ def test_cli_drop_clamped_pairs(tmp_path):
             assert h5[f"Function/{name}/0"].shape == (kept, 1), name
 
 
+STUDIES_WITH_SOLVER = ("two_beams", "table1", "table2", "calibrate_stopping",
+                       "benchmark_work_precision")
+"""The studies that take -qps_* options."""
+
+
+@pytest.mark.parametrize("study", STUDIES_WITH_SOLVER)
+def test_help_lists_solver_options(study):
+    """--help of every study that solves lists each -qps_* option with its default, from
+    the solver's own table."""
+    from orthofric.solver import OPTIONS, options_help
+
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    proc = subprocess.run([sys.executable, str(ROOT / "studies" / f"{study}.py"), "--help"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT, env=_env())
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = options_help().splitlines()
+    assert len(table) == len(OPTIONS) + 1
+    for line in table:
+        assert line in proc.stdout, (study, line)
+
+
+def test_cli_dash_help_prints_solver_options_and_runs(tmp_path):
+    """-help (PETSc's option) prints the solver's table as well, and the run goes on."""
+    from orthofric.solver import options_help
+
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    proc = _cli("--level", "1", "--case", "a", "--config", "B", "--no-pictures", "--out",
+                str(tmp_path / "a"), "-help")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert options_help().splitlines()[2] in proc.stdout
+    assert _read_summary(tmp_path / "a")["converged"] is True
+
+
 @pytest.mark.parametrize("args,name", [
     (("--level", "5"), "--level"), (("--case", "z"), "--case"),
     (("--constraints", "foo"), "--constraints"), (("--config", "NOPE"), "--config"),
