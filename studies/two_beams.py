@@ -5,9 +5,9 @@
 
 Reads top to bottom: parameters, discretisation (gmsh + dolfinx + TFETI), the dual, the
 friction solve (successive approximations of the slip bound, KPRGP inside SMALSE-M), then
-output: ``summary.json``, XDMF of u and of the contact stresses, and PNG pictures. Options that
-start with ``-qps_`` (or any other single-dash PETSc option) go to the PETSc options database,
-e.g. ``-qps_monitor`` or ``-qps_rtol 1e-6``.
+output: ``summary.json``, u and the contact fields as XDMF (ParaView) and VTK .pvd (pyvista),
+and PNG pictures. Options that start with ``-qps_`` (or any other single-dash PETSc option) go
+to the PETSc options database, e.g. ``-qps_monitor`` or ``-qps_rtol 1e-6`` (listed below).
 
 Exit code 0 when the run converged, 2 when it did not (its summary then says why, with
 ``converged: false``, and no pictures or XDMF are written, stale ones are removed), 1 when an
