@@ -371,7 +371,7 @@ def write_summary(
 
 def paper_dir() -> Path:
     """Folder of the paper's tables: $ORTHOFRIC_PAPER_DIR if set, else the copy shipped in
-    ``orthofric/data`` (table1.csv and table2.csv of ``../shared/paper``, verbatim).
+    ``orthofric/data`` (table1.csv and table2.csv: the paper's Tables 1 and 2, verbatim).
 
     Raises:
         FileNotFoundError: if $ORTHOFRIC_PAPER_DIR names a folder that does not exist.
