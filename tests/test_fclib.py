@@ -212,3 +212,33 @@ def test_bad_input_rejected(contact):
         condense_contact(K, f[:-1], N, T1, T2, F1=0.1, F2=0.1)
     with pytest.raises(ValueError, match="T1"):
         condense_contact(K, f, N, T1[:, :-1], T2, F1=0.1, F2=0.1)
+
+
+def test_export_study_names_and_records(tmp_path):
+    """studies/export_fclib.py at level 1, configuration A: the configuration in the file name
+    (A and B side by side in one --out), load, configuration, case and pair coordinates in
+    the file, zero reactions at the 11 clamped pairs (zero rows of W and q)."""
+    import runpy
+    from pathlib import Path
+
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("the export is serial")
+    study = runpy.run_path(str(Path(__file__).parents[1] / "studies" / "export_fclib.py"))
+    for config in ("A", "B"):
+        assert study["main"](["--levels", "1", "--case", "d", "--config", config, "--rtol",
+                              "1e-4", "--out", str(tmp_path)]) == 0
+    path = tmp_path / "two_beams_k1_A_d.hdf5"
+    assert path.is_file() and (tmp_path / "two_beams_k1_B_d.hdf5").is_file()
+    meta = read_fclib_metadata(path)
+    assert meta["configuration"] == "A" and meta["case"] == "d"
+    assert meta["load_p_Pa"].tolist() == [1e6]
+    points = meta["contact_points_m"]
+    assert points.shape == (231, 3) and np.allclose(points[:, 2], 1.0)
+    problem = read_fclib_local(path)
+    r, _ = read_fclib_solution(path)
+    free = problem.free_contacts()
+    assert free.sum() == 11 and np.allclose(points[free, 0], 0.0)  # the clamped edge x = 0
+    assert np.all(r.reshape(-1, 3)[free] == 0.0) and r.reshape(-1, 3)[~free, 0].min() > 0
+    assert not read_fclib_local(tmp_path / "two_beams_k1_B_d.hdf5").free_contacts().any()
