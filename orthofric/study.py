@@ -5,7 +5,9 @@ factorisations); ``run_case`` builds the dual of one friction case on it and sol
 ``postprocess`` turns λ into the quantities of the paper's Table 2 and Figs. 4-20 and writes
 them. ``run_two_beams`` chains the three for ``studies/two_beams.py``.
 
-Units: SI inside (m, Pa, N); the summary reports displacements in mm, as Table 2 does.
+Units: SI inside and in every field file (m, Pa, N); the summary reports the displacement
+maxima in mm, as Table 2 does, under keys ending in ``_mm`` (its ``units`` entry lists the
+unit of every dimensional key: ``SUMMARY_UNITS``).
 Contact stresses are nodal multipliers divided by the cubature weights, σ ≈ λ_r / ω_r (Pa),
 both with the sign of the multipliers (B's contact rows are (u¹ - u²)·(ν, t1, t2), so the
 traction on Ω¹ is -(λ_ν ν + λ_t1 t1 + λ_t2 t2)/ω): ``normal_stress`` is the contact pressure
@@ -37,6 +39,29 @@ log = logging.getLogger(__name__)
 
 MM = 1.0e3
 """Metres to millimetres."""
+STATUS_OPEN, STATUS_STICK, STATUS_SLIP = 0, 1, 2
+"""Values of the ``contact_status`` field."""
+OPEN_RTOL = 1e-8
+"""A node is open where λ_ν ≤ OPEN_RTOL · max λ_ν (the bound count of Table 1)."""
+SLIP_RTOL = 1e-2
+"""A contact node slips where ‖F⁻¹λ_t‖ ≥ (1 - SLIP_RTOL) λ_ν, i.e. it lies on its ellipse to
+within 1 %, the node-wise accuracy of a solve at the default tolerance 1e-4 (nodes
+well inside their ellipse slip by about 1e-2 of the largest slip there); otherwise it sticks."""
+SUMMARY_UNITS = {
+    **{f"max_{q}_mm": "mm" for q in ("u1", "u2", "u3", "norm_u")},
+    "load_p": "Pa", "max_normal_stress_Pa": "Pa", "normal_contact_force_N": "N",
+    "solve_time_s": "s", "setup_time_s": "s", "wall_time_s": "s",
+    "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
+}
+"""The ``units`` entry of the summary: the unit of each dimensional key, and of the field
+files. max_*_mm are maxima over the nodes of both bodies (Table 2), max_normal_stress_Pa the
+largest λ_ν/ω, normal_contact_force_N the total normal contact force Σ λ_ν."""
+PICTURES = ("deformed.png", "normal_stress.png", "tangential_stress_norm.png",
+            "scaled_tangential_stress_norm.png", "relative_tangential_displacement_norm.png",
+            "contact_status.png", "contact_zone.png")
+"""The pictures a run writes (removed before a run, so that none is stale)."""
+EXPLODE = 1.2
+"""Metres the upper body is lifted in deformed.png, so that the contact face shows."""
 NEAR_ACTIVE_RTOL = 1e-4
 """Relative distance to the ellipse within which ``cone_near_active`` counts a pair as on it
 (the paper's tolerance; ``cone_active`` counts pairs on it to round-off)."""
@@ -80,6 +105,7 @@ class CaseRun:
     contact: ContactQP
     lam: PETSc.Vec
     result: FrictionResult
+    variant: str = "exact"
 
 
 def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse",
@@ -100,7 +126,52 @@ def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse
     lam = dual.create_vec()
     result = cqp.solve_coulomb(lam, variant=variant, rtol=tol.fixed_point, monitor=monitor,
                                adaptive=tol.adaptive)
-    return CaseRun(fc, cqp.kind, dual, cqp, lam, result)
+    return CaseRun(fc, cqp.kind, dual, cqp, lam, result, variant)
+
+
+def face_cells(faces: np.ndarray, pairs: np.ndarray, m: int) -> np.ndarray:
+    """The contact-face cells spanned by the kept ``pairs`` (sorted), numbered by position in
+    ``pairs`` and listed counter-clockwise (VTK/gmsh order).
+
+    ``faces`` are the interface's cells in pair numbering (dolfinx order) over all ``m``
+    pairs. With ``drop_clamped_pairs`` a cell touching a dropped pair is left out: the face
+    written is that of the pairs in the problem (the strip along the clamped edge is missing).
+
+    Raises:
+        RuntimeError: if a kept pair lies in no kept cell (it would vanish from the files).
+    """
+    position = np.full(m, -1, dtype=np.int64)
+    position[pairs] = np.arange(len(pairs))
+    cells = position[faces]
+    cells = cells[(cells >= 0).all(axis=1)]
+    if cells.shape[1] == 4:  # dolfinx tensor-product order -> round the cell (VTK/gmsh)
+        cells = cells[:, [0, 1, 3, 2]]
+    lonely = np.setdiff1d(np.arange(len(pairs)), cells)
+    if lonely.size:
+        raise RuntimeError(f"contact pairs {pairs[lonely][:5].tolist()} lie in no contact-face "
+                           "cell of the kept pairs; cannot write the contact face")
+    return cells
+
+
+def contact_status(lam_n: np.ndarray, lam_t: np.ndarray, f: np.ndarray,
+                   scale: float | None = None) -> np.ndarray:
+    """Per-node contact status from the multipliers: 0 open, 1 stick, 2 slip (int8).
+
+    open: λ_ν ≤ OPEN_RTOL · max λ_ν (no contact pressure; the bounds Table 1 counts as
+    active); slip: in contact and ‖F⁻¹λ_t‖ ≥ (1 - SLIP_RTOL) λ_ν (on the friction ellipse;
+    every contact node of a frictionless case); stick: in contact, strictly inside the
+    ellipse. ``f`` = (F1, F2); ``lam_t`` in (t1, t2) components; ``scale``: max λ_ν over
+    all pairs when ``lam_n`` holds only some of them (default: max of ``lam_n``).
+    """
+    if scale is None:
+        scale = float(np.max(lam_n, initial=0.0))
+    in_contact = lam_n > OPEN_RTOL * scale
+    if np.all(f > 0):
+        on_ellipse = np.hypot(lam_t[:, 0] / f[0], lam_t[:, 1] / f[1]) >= (1 - SLIP_RTOL) * lam_n
+    else:
+        on_ellipse = np.ones(len(lam_n), dtype=bool)
+    status = np.where(in_contact, np.where(on_ellipse, STATUS_SLIP, STATUS_STICK), STATUS_OPEN)
+    return status.astype(np.int8)
 
 
 def _gather(comm: MPI.Comm, a: np.ndarray) -> np.ndarray | None:
@@ -109,12 +180,14 @@ def _gather(comm: MPI.Comm, a: np.ndarray) -> np.ndarray | None:
 
 
 def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
-    """Contact quantities at all pairs in contact-pair numbering (rank 0; None elsewhere).
+    """Contact quantities at the pairs of the problem, sorted by pair (rank 0; None elsewhere).
 
-    Keys: pairs, points, weights, t1, t2, lam_n, lam_t (in t1, t2 components), and the
-    fields of the XDMF file (normal_stress, tangential_stress (xyz),
-    tangential_stress_norm, scaled_tangential_stress_norm, relative_tangential_displacement_norm)
-    plus relative_normal_displacement. ``u`` is ``run.dual.recover(run.lam)``. Collective.
+    Keys: pairs (their contact-pair numbers; all m unless clamped pairs were dropped),
+    points, faces (``face_cells``), weights, t1, t2, lam_n, lam_t (in t1, t2 components), u,
+    and the fields of the contact files (``output.CONTACT_FIELDS``: normal_stress,
+    tangential_stress (xyz), tangential_stress_norm, scaled_tangential_stress_norm,
+    relative_tangential_displacement_norm, contact_status) plus relative_normal_displacement.
+    ``u`` is ``run.dual.recover(run.lam)``. Collective.
     """
     dual, cqp, comm = run.dual, run.contact, run.dual.comm
     un, ut1, ut2 = dual.contact_jumps(u)
@@ -127,6 +200,7 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     order = np.argsort(g["pairs"])
     g = {k: v[order] for k, v in g.items()}
     pairs = g["pairs"]
+    faces = face_cells(interface.faces, pairs, interface.size)
     w = interface.weights[pairs]
     f = np.array([run.case.f1, run.case.f2])
     lam_t = g["lam_t"]
@@ -134,8 +208,9 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     with np.errstate(divide="ignore", invalid="ignore"):
         scaled = np.where(f > 0, lam_t / np.where(f > 0, f, 1.0), 0.0)
     return dict(
-        pairs=pairs, points=interface.points[pairs], weights=w, t1=g["t1"], t2=g["t2"],
-        lam_n=g["lam_n"], lam_t=lam_t, u=u,
+        pairs=pairs, points=interface.points[pairs], faces=faces, weights=w, t1=g["t1"],
+        t2=g["t2"], lam_n=g["lam_n"], lam_t=lam_t, u=u,
+        contact_status=contact_status(g["lam_n"], lam_t, f),
         normal_stress=g["lam_n"] / w,
         tangential_stress=tvec,
         tangential_stress_norm=np.linalg.norm(tvec, axis=1),
@@ -152,6 +227,10 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
     nb, nc = run.contact.active_counts(run.lam)
     nc_near = run.contact.active_counts(run.lam, cone_rtol=NEAR_ACTIVE_RTOL)[1]
     m = len(dual.tearing.pairs)
+    ln, lt = run.contact.normal(run.lam), run.contact.tangential(run.lam)
+    scale = comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
+    status = contact_status(ln, lt, np.array([run.case.f1, run.case.f2]), scale)
+    n_status = comm.allreduce(np.bincount(status, minlength=3), op=MPI.SUM)
     counts = dual.counts
     last = res.last
     summary = dict(
@@ -166,6 +245,8 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         cone_constraints=0 if run.contact.cone is None else m,
         cone_active=nc if run.contact.cone is not None else 0,
         cone_near_active=nc_near if run.contact.cone is not None else 0,
+        n_open=int(n_status[STATUS_OPEN]), n_stick=int(n_status[STATUS_STICK]),
+        n_slip=int(n_status[STATUS_SLIP]),
         fixed_point_steps=res.steps, outer_iterations=res.outer_iterations,
         kprgp_iterations=res.iterations, hessian_multiplications=res.hessian_multiplications,
         hessian_multiplications_setup=res.hessian_multiplications_setup,
@@ -177,17 +258,48 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
         stopping_scale=last.scale if last else None,
         stopping_scale_norm=run.contact.solver.rtol_norm,
-        max_u1=float(np.abs(u[:, 0]).max() * MM), max_u2=float(np.abs(u[:, 1]).max() * MM),
-        max_u3=float(np.abs(u[:, 2]).max() * MM),
-        max_norm_u=float(np.linalg.norm(u, axis=1).max() * MM),
+        max_u1_mm=float(np.abs(u[:, 0]).max() * MM),
+        max_u2_mm=float(np.abs(u[:, 1]).max() * MM),
+        max_u3_mm=float(np.abs(u[:, 2]).max() * MM),
+        max_norm_u_mm=float(np.linalg.norm(u, axis=1).max() * MM),
+        normal_contact_force_N=comm.allreduce(float(np.sum(ln)), op=MPI.SUM),
+        max_normal_stress_Pa=comm.allreduce(
+            float(np.max(ln / dual.contact_weights, initial=0.0)), op=MPI.MAX),
         converged=bool(res.converged), reason=res.reason,
         solve_time_s=res.wall_time, setup_time_s=scene.setup_time, wall_time_s=wall_time,
+        units=SUMMARY_UNITS,
     )
     return summary
 
 
-def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True) -> list[Path]:
-    """XDMF of u and of the contact fields, and PNG pictures (call on rank 0 only)."""
+EXAMPLE = {"a": 1, "b": 2, "c": 3, "d": 4}
+"""The paper's example of each friction case."""
+MPA = 1.0e-6
+"""Pascals to megapascals (pictures only; the field files stay in Pa)."""
+
+
+def picture_title(scene: Scene, run: CaseRun, what: str) -> str:
+    """Two-line title: the quantity, then case, level, configuration, load and variant."""
+    fc, config = run.case, scene.config
+    p = config.tractions[0].p if config.tractions else 0.0
+    variant = "frictionless" if fc.frictionless else (
+        f"{run.variant} Coulomb, {run.constraints}s")
+    return (f"{what}\nExample {EXAMPLE.get(fc.name, '?')} (case {fc.name}), level "
+            f"{scene.level}, configuration {config.name}, p = {p * MPA:.4g} MPa, {variant}")
+
+
+def write_outputs(out: Path, scene: Scene, run: CaseRun, fields: dict, pictures: bool = True,
+                  zoom: tuple[float, float, float, float] | None = None) -> list[Path]:
+    """XDMF and VTK of u and of the contact fields, and PNG pictures (call on rank 0 only).
+
+    Pictures (``PICTURES``; titles by ``picture_title``):
+    deformed.png (both bodies, warped by the factor in its title, coloured by ‖u‖, the upper
+    body lifted by ``EXPLODE`` m so that the contact face shows), on Γc the fields of the
+    paper's Figs. 4-7, 9-12, 15-18 (normal_stress.png, tangential_stress_norm.png,
+    scaled_tangential_stress_norm.png, relative_tangential_displacement_norm.png),
+    contact_status.png, and with friction contact_zone.png (friction ellipses, Figs. 8, 13,
+    19; ``zoom`` = (xmin, xmax, ymin, ymax) in m restricts it to a window, Figs. 14, 20).
+    """
     from orthofric import output, pictures as pics
     from orthofric.elasticity import create_dolfinx_mesh, node_dofs
 
@@ -203,29 +315,53 @@ def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True) 
     dofs = node_dofs(msh, V, len(fields["u"]))
     uh.x.array.reshape(-1, 3)[dofs] = fields["u"]
     output.write_displacement_xdmf(out / "u.xdmf", uh)
-    written.append(out / "u.xdmf")
-    faces = decomp.contact.faces
-    if faces.shape[1] == 4:  # dolfinx tensor-product order -> round the cell (VTK/gmsh)
-        faces = faces[:, [0, 1, 3, 2]]
+    written += [out / "u.xdmf", out / "u.pvd"]
+    faces = fields["faces"]
     xdmf_fields = {k: fields[k] for k in output.CONTACT_FIELDS}
     output.write_contact_xdmf(out / "contact.xdmf", MPI.COMM_SELF, fields["points"], faces,
                               xdmf_fields)
-    written.append(out / "contact.xdmf")
-    if pictures:
-        pts = fields["points"]
-        with pics.offscreen_display():
-            pics.plot_contact_field(out / "normal_stress.png", pts, faces,
-                                    fields["normal_stress"], "Normal contact stress",
-                                    "contact pressure (Pa)")
-            pics.plot_contact_field(out / "tangential_stress_norm.png", pts, faces,
-                                    fields["tangential_stress_norm"],
-                                    "Norm of the tangential contact stress", "|σ_t| (Pa)")
-            written += [out / "normal_stress.png", out / "tangential_stress_norm.png"]
-            if run.contact.cone is not None:
-                pics.plot_friction_ellipses(out / "contact_zone.png", pts, fields["lam_n"],
-                                            fields["lam_t"], fields["t1"], fields["t2"],
-                                            run.case.f1, run.case.f2)
-                written.append(out / "contact_zone.png")
+    written += [out / "contact.xdmf", out / "contact.pvd"]
+    if not pictures:
+        return written
+
+    def title(what: str) -> str:
+        return picture_title(scene, run, what)
+
+    pts = fields["points"]
+    factor = pics.warp_factor(run.dual.primal_points, fields["u"])
+    with pics.offscreen_display():
+        pics.render(out / "u.pvd", "displacement", out / "deformed.png", warp="displacement",
+                    factor=factor, explode=EXPLODE, scale=MM, label="‖u‖ (mm)",
+                    title=title(f"Deformed bodies: displacement × {factor:g}, upper body "
+                                f"lifted {EXPLODE:g} m to show $Γ_c$"))
+        pics.plot_contact_field(out / "normal_stress.png", pts, faces, fields["normal_stress"],
+                                title("Contact pressure $-σ_ν$ on $Γ_c$"), "$-σ_ν$ (MPa)",
+                                scale=MPA)
+        pics.plot_contact_field(out / "tangential_stress_norm.png", pts, faces,
+                                fields["tangential_stress_norm"],
+                                title("Tangential contact stress $‖σ_t‖$ on $Γ_c$"),
+                                "$‖σ_t‖$ (MPa)", scale=MPA)
+        pics.plot_contact_field(out / "scaled_tangential_stress_norm.png", pts, faces,
+                                fields["scaled_tangential_stress_norm"],
+                                title("Scaled norm of the tangential contact stress "
+                                      "$‖F^{-1}σ_t‖$ on $Γ_c$"), "$‖F^{-1}σ_t‖$ (MPa)",
+                                scale=MPA)
+        pics.plot_contact_field(out / "relative_tangential_displacement_norm.png", pts, faces,
+                                fields["relative_tangential_displacement_norm"],
+                                title("Relative tangential displacement $‖(u^1 - u^2)_t‖$ on "
+                                      "$Γ_c$"), "$‖(u^1 - u^2)_t‖$ (mm)", scale=MM)
+        pics.plot_contact_status(out / "contact_status.png", pts, faces,
+                                 fields["contact_status"],
+                                 title(f"Contact status on $Γ_c$ (slip: $‖F^{{-1}}λ_t‖ ≥ "
+                                       f"{1 - SLIP_RTOL:g}\\,λ_ν$)"))
+        written += [out / n for n in PICTURES if n != "contact_zone.png"]
+        if run.contact.cone is not None:
+            pics.plot_friction_ellipses(out / "contact_zone.png", pts, fields["lam_n"],
+                                        fields["lam_t"], fields["t1"], fields["t2"],
+                                        run.case.f1, run.case.f2, zone=zoom,
+                                        weights=fields["weights"],
+                                        title=title("Friction ellipses and tangential stress"))
+            written.append(out / "contact_zone.png")
     return written
 
 
@@ -233,16 +369,18 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
                   config: str = "A", load_p: float | None = None, variant: str = "exact",
                   rtol: float = 1e-4, drop_clamped_pairs: bool = False, pictures: bool = True,
                   out: str | Path = "output/two_beams", comm: MPI.Comm = MPI.COMM_WORLD,
-                  scene: Scene | None = None, stopping: str = "error") -> dict:
+                  scene: Scene | None = None, stopping: str = "error",
+                  zoom: tuple[float, float, float, float] | None = None) -> dict:
     """One run of the two-beam study; writes ``out/summary.json`` and, if converged, XDMF and
     pictures (stale ones from an earlier run in ``out`` are removed first). Returns the
     summary (collective).
 
+    ``zoom``: window (xmin, xmax, ymin, ymax) in m of the friction-ellipse picture.
     ``scene``: a scene built before (``build_scene``) to run on instead of building one; its
     level, configuration, load and communicator are used and ``level``, ``config``, ``load_p``
     and ``comm`` must then be left at their defaults or agree with it.
     """
-    from orthofric.output import write_summary
+    from orthofric import output
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -268,20 +406,21 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     summary.update(rtol=rtol, stopping=stopping, variant=variant)
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-        for stale in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
-                      "tangential_stress_norm.png", "contact_zone.png"):
-            (out / stale).unlink(missing_ok=True)
+        for stale in [*output.field_files(out / "u.xdmf"),
+                      *output.field_files(out / "contact.xdmf"),
+                      *(out / name for name in PICTURES)]:
+            stale.unlink(missing_ok=True)
     comm.barrier()
     written = []
     if summary["converged"] and comm.rank == 0:
-        written = write_outputs(out, run, fields, pictures)
+        written = write_outputs(out, scene, run, fields, pictures, zoom)
     summary["wall_time_s"] = time.perf_counter() - t0
-    write_summary(out / "summary.json", summary, comm=comm)
+    output.write_summary(out / "summary.json", summary, comm=comm)
     if summary["converged"]:
         say(f"  converged ({summary['reason']}): {summary['fixed_point_steps']} fixed-point "
             f"steps, {summary['outer_iterations']} outer its, "
             f"{summary['hessian_multiplications']} Hessian mults; max|u| "
-            f"{summary['max_norm_u']:.5f} mm, max u3 {summary['max_u3']:.5f} mm")
+            f"{summary['max_norm_u_mm']:.5f} mm, max u3 {summary['max_u3_mm']:.5f} mm")
         say(f"  wrote {out / 'summary.json'}" + "".join(f", {p.name}" for p in written))
     else:
         say(f"  NOT CONVERGED: {summary['reason']}; last ||r_red|| "

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from orthofric.cli import add_solver_help, print_solver_help
+
 CASES = ("a", "b", "c", "d")
 
 
@@ -122,7 +124,8 @@ def time_to_accuracy(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = add_solver_help(argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], add_help=False))
     parser.add_argument("--levels", type=int, nargs="+", default=[1])
     parser.add_argument("--configs", nargs="+", default=["A", "B"])
     parser.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
@@ -144,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc])
+    print_solver_help(petsc)
     from orthofric.study import build_scene, run_case
 
     out = Path(args.out)

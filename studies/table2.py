@@ -2,8 +2,8 @@
 
     .venv/bin/python studies/table2.py --level 2 --out output/table2
 
-The paper's load and units are lost (DESIGN.md §1). Zero-gap contact with Coulomb friction is
-positively homogeneous in the load, so we calibrate the traction p so that case (a) gives
+The paper's load and units are lost (docs/DESIGN.md §1). Zero-gap contact with Coulomb friction
+is positively homogeneous in the load, so we calibrate the traction p so that case (a) gives
 max(u3) = 3.64374 mm, as in Table 2, then run cases (b), (c), (d) at that p. The table prints
 max(u1), max(u2), max(u3), max|u| (mm) beside the paper's, and the load-independent ratios
 (case / case (a), and max(u1)/max(u3), max(u2)/max(u3)) beside the paper's ratios.
@@ -19,12 +19,16 @@ import csv
 import sys
 from pathlib import Path
 
+from orthofric.cli import add_solver_help, print_solver_help
+
 QUANTITIES = ("max_u1", "max_u2", "max_u3", "max_norm_u")
+"""Table 2's columns (the paper's names); our summaries hold them in mm as ``<name>_mm``."""
 TARGET_U3 = 3.64374  # mm, Table 2 case (a)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = add_solver_help(argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], add_help=False))
     parser.add_argument("--level", type=int, default=2, choices=(1, 2, 3, 4))
     parser.add_argument("--config", default="A")
     parser.add_argument("--constraints", default="ellipse", choices=("ellipse", "circle"))
@@ -38,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc_args])
+    print_solver_help(petsc_args)
     from mpi4py import MPI
 
     from orthofric.output import format_comparison, paper_table2, write_summary
@@ -57,9 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     if not s["converged"]:
         say(f"[table2] calibration run (case a) did NOT converge: {s['reason']}")
         return 2
-    p_cal = DEFAULT_P * TARGET_U3 / s["max_u3"]
+    p_cal = DEFAULT_P * TARGET_U3 / s["max_u3_mm"]
     say(f"[table2] level {args.level}, config {args.config}: calibrated p = {p_cal:.6e} Pa "
-        f"(case a at p = {DEFAULT_P:g} Pa gave max u3 = {s['max_u3']:.6e} mm)")
+        f"(case a at p = {DEFAULT_P:g} Pa gave max u3 = {s['max_u3_mm']:.6e} mm)")
 
     # 2. all four cases at the calibrated load (factorisations shared with the probe)
     scene = build_scene(args.level, args.config, p_cal, comm=comm)
@@ -79,16 +84,16 @@ def main(argv: list[str] | None = None) -> int:
         r = results[case]
         tag = "" if r["converged"] else "  NOT CONVERGED"
         for q in QUANTITIES:
-            rows.append((f"case ({case}){tag}", q + " [mm]", f"{r[q]:.5f}",
+            rows.append((f"case ({case}){tag}", q + " [mm]", f"{r[q + '_mm']:.5f}",
                          f"{paper[case][q]:.5f}"))
     for case in "bcd":
         for q in QUANTITIES:
-            ours = results[case][q] / results["a"][q]
+            ours = results[case][q + "_mm"] / results["a"][q + "_mm"]
             theirs = paper[case][q] / paper["a"][q]
             rows.append((f"case ({case})/(a)", q, f"{ours:.4f}", f"{theirs:.4f}"))
     for case in "abcd":
         for q in ("max_u1", "max_u2"):
-            ours = results[case][q] / results[case]["max_u3"]
+            ours = results[case][q + "_mm"] / results[case]["max_u3_mm"]
             theirs = paper[case][q] / paper[case]["max_u3"]
             rows.append((f"case ({case})", f"{q}/max_u3", f"{ours:.4f}", f"{theirs:.4f}"))
     headers = ("case", "quantity", "orthofric", "paper")

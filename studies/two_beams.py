@@ -5,9 +5,9 @@
 
 Reads top to bottom: parameters, discretisation (gmsh + dolfinx + TFETI), the dual, the
 friction solve (successive approximations of the slip bound, KPRGP inside SMALSE-M), then
-output: ``summary.json``, XDMF of u and of the contact stresses, and PNG pictures. Options that
-start with ``-qps_`` (or any other single-dash PETSc option) go to the PETSc options database,
-e.g. ``-qps_monitor`` or ``-qps_rtol 1e-6``.
+output: ``summary.json``, u and the contact fields as XDMF (ParaView) and VTK .pvd (pyvista),
+and PNG pictures. Options that start with ``-qps_`` (or any other single-dash PETSc option) go
+to the PETSc options database, e.g. ``-qps_monitor`` or ``-qps_rtol 1e-6`` (listed below).
 
 Exit code 0 when the run converged, 2 when it did not (its summary then says why, with
 ``converged: false``, and no pictures or XDMF are written, stale ones are removed), 1 when an
@@ -21,6 +21,7 @@ import math
 import sys
 from typing import NoReturn
 
+from orthofric.cli import add_solver_help, print_solver_help
 from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, DEFAULT_P, FRICTION_CASES
 
 
@@ -76,8 +77,9 @@ def split_petsc(argv: list[str]) -> tuple[list[str], list[str]]:
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     """Split our options from the PETSc ones (single dash), parse and check ours."""
-    parser = _Parser(prog="two_beams.py", description=__doc__.split("\n\n")[0],
-                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = add_solver_help(_Parser(prog="two_beams.py", description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     add_help=False))
     parser.add_argument("--level", type=int, default=1, choices=(1, 2, 3, 4),
                         help="decomposition level k: 2k x k x k cubes per body (default 1)")
     parser.add_argument("--case", default="d", choices=sorted(FRICTION_CASES),
@@ -108,6 +110,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                         help="drop contact pairs whose two nodes are both clamped (Table 1 "
                              "keeps them)")
     parser.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    parser.add_argument("--zoom", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"),
+                        help="window of the friction-ellipse picture contact_zone.png, in m "
+                             "(default: the whole contact face)")
     parser.add_argument("--out", default="output/two_beams", help="output folder")
     parser.add_argument("--debug", action="store_true",
                         help="show the Python traceback of a refused input")
@@ -116,6 +121,11 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     if not (math.isfinite(args.load) and args.load > 0):
         parser.error(f"argument --load: expected a positive finite traction in Pa, "
                      f"got {args.load!r}")
+    if args.zoom is not None and not (all(map(math.isfinite, args.zoom))
+                                      and args.zoom[0] < args.zoom[1]
+                                      and args.zoom[2] < args.zoom[3]):
+        parser.error(f"argument --zoom: expected XMIN < XMAX and YMIN < YMAX in m, "
+                     f"got {args.zoom}")
     if not (math.isfinite(args.rtol) and 0 < args.rtol < 1):
         parser.error(f"argument --rtol: expected a tolerance in (0, 1), got {args.rtol!r}")
     return args, petsc
@@ -126,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc_args])
+    print_solver_help(petsc_args)
     from orthofric.study import run_two_beams
 
     try:
@@ -141,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             drop_clamped_pairs=args.drop_clamped_pairs,
             pictures=not args.no_pictures,
             out=args.out,
+            zoom=None if args.zoom is None else tuple(args.zoom),
         )
     except ValueError as exc:  # refused input found later, e.g. a -qps_* option out of range
         if args.debug:

@@ -80,7 +80,7 @@ def solve_case(scene: Scene, case: FrictionCase, constraints: str = "ellipse",
     lam = dual.create_vec()
     result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor,
                                adaptive=adaptive)
-    out = collect(scene, CaseRun(case, cqp.kind, dual, cqp, lam, result))
+    out = collect(scene, CaseRun(case, cqp.kind, dual, cqp, lam, result, variant))
     lam.destroy()
     dual.destroy()
     return out

@@ -12,6 +12,7 @@ from orthofric.fclib import (
     contact_operator,
     fclib_residual,
     read_fclib_local,
+    read_fclib_metadata,
     read_fclib_solution,
     write_fclib_local,
 )
@@ -119,6 +120,38 @@ def test_round_trip(tmp_path, problem):
     assert np.allclose(u, problem.W @ r_hat + problem.q, rtol=1e-15, atol=0)
 
 
+def test_metadata_round_trip(tmp_path, problem):
+    """Load, configuration, case and contact points come back as written."""
+    path = tmp_path / "meta.hdf5"
+    points = np.random.default_rng(1).random((problem.n_contacts, 3))
+    write_fclib_local(path, problem, matrix_info=False,
+                      metadata=dict(configuration="A", load_p_Pa=1e6, contact_points_m=points))
+    meta = read_fclib_metadata(path)
+    assert meta["configuration"] == "A" and meta["load_p_Pa"].tolist() == [1e6]
+    assert np.array_equal(meta["contact_points_m"], points)
+    assert read_fclib_local(path).n_contacts == problem.n_contacts  # still an FCLIB file
+
+
+def test_free_contacts_get_zero_reactions():
+    """A contact whose rows of H vanish (both nodes clamped) has zero rows of W and q: its
+    reaction is free, and from_multipliers stores zero there (and only there); the residual
+    is the same as with the arbitrary values a solver may leave there."""
+    K, f, N, T1, T2 = _random_contact()
+    for op in (N, T1, T2):
+        op.data[op.indptr[2]:op.indptr[3]] = 0.0
+        op.eliminate_zeros()
+    problem = condense_contact(K, f, N, T1, T2, F1=F1, F2=F2)
+    assert problem.free_contacts().tolist() == [False, False, True, False, False, False]
+    sol = solve_tresca_clarabel(K, f, N, T1, T2, slip=np.full(6, 0.5), F1=F1, F2=F2)
+    lam_n, lam_t = sol.lam_n.copy(), sol.lam_t.copy()
+    lam_n[2], lam_t[2] = 127.0, [10.0, -3.0]  # what a solver may leave on a free contact
+    r_hat = problem.from_multipliers(lam_n, lam_t).reshape(-1, 3)
+    assert np.all(r_hat[2] == 0.0) and np.any(r_hat[[0, 1, 3, 4, 5], 0] > 0)
+    with_junk = np.column_stack([lam_n, -lam_t]) / problem.scale
+    assert fclib_residual(problem, r_hat.ravel()) == pytest.approx(
+        fclib_residual(problem, with_junk.ravel()), rel=1e-12, abs=1e-15)
+
+
 def test_frictionless_round_trip_keeps_unscaled(tmp_path, contact):
     problem = condense_contact(*contact, F1=0.0, F2=np.full(contact[2].shape[0], 0.2))
     path = tmp_path / "frictionless.hdf5"
@@ -179,3 +212,33 @@ def test_bad_input_rejected(contact):
         condense_contact(K, f[:-1], N, T1, T2, F1=0.1, F2=0.1)
     with pytest.raises(ValueError, match="T1"):
         condense_contact(K, f, N, T1[:, :-1], T2, F1=0.1, F2=0.1)
+
+
+def test_export_study_names_and_records(tmp_path):
+    """studies/export_fclib.py at level 1, configuration A: the configuration in the file name
+    (A and B side by side in one --out), load, configuration, case and pair coordinates in
+    the file, zero reactions at the 11 clamped pairs (zero rows of W and q)."""
+    import runpy
+    from pathlib import Path
+
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("the export is serial")
+    study = runpy.run_path(str(Path(__file__).parents[1] / "studies" / "export_fclib.py"))
+    for config in ("A", "B"):
+        assert study["main"](["--levels", "1", "--case", "d", "--config", config, "--rtol",
+                              "1e-4", "--out", str(tmp_path)]) == 0
+    path = tmp_path / "two_beams_k1_A_d.hdf5"
+    assert path.is_file() and (tmp_path / "two_beams_k1_B_d.hdf5").is_file()
+    meta = read_fclib_metadata(path)
+    assert meta["configuration"] == "A" and meta["case"] == "d"
+    assert meta["load_p_Pa"].tolist() == [1e6]
+    points = meta["contact_points_m"]
+    assert points.shape == (231, 3) and np.allclose(points[:, 2], 1.0)
+    problem = read_fclib_local(path)
+    r, _ = read_fclib_solution(path)
+    free = problem.free_contacts()
+    assert free.sum() == 11 and np.allclose(points[free, 0], 0.0)  # the clamped edge x = 0
+    assert np.all(r.reshape(-1, 3)[free] == 0.0) and r.reshape(-1, 3)[~free, 0].min() > 0
+    assert not read_fclib_local(tmp_path / "two_beams_k1_B_d.hdf5").free_contacts().any()

@@ -21,7 +21,8 @@ from friction_helpers import assert_coulomb_conditions, collect, rel_max
 from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.friction import ContactQP
 from orthofric.problem import get_friction_case
-from orthofric.study import Scene, build_scene, run_case, run_two_beams
+from orthofric.study import (OPEN_RTOL, SLIP_RTOL, STATUS_OPEN, STATUS_SLIP, STATUS_STICK,
+                              Scene, build_scene, contact_fields, run_case, run_two_beams)
 from orthofric.tearing import ContactScene
 
 COMM = MPI.COMM_WORLD
@@ -34,10 +35,16 @@ TABLE1_LEVEL1 = dict(primal_dofs=15972, dual_dofs=2145, equality_constraints=24,
 SUMMARY_KEYS = ("level", "subdomains", "case", "constraints", "config", "load_p", "ranks",
                 "primal_dofs", "dual_dofs", "equality_constraints", "bound_constraints",
                 "bound_active", "cone_constraints", "cone_active", "outer_iterations",
-                "hessian_multiplications", "max_u1", "max_u2", "max_u3", "max_norm_u",
+                "hessian_multiplications", "max_u1_mm", "max_u2_mm", "max_u3_mm", "max_norm_u_mm",
+                "n_open", "n_stick", "n_slip", "normal_contact_force_N", "units",
                 "converged", "reason", "wall_time_s")
-OUTPUTS = ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
-           "tangential_stress_norm.png", "contact_zone.png")
+OUTPUTS = ("u.xdmf", "u.h5", "u.pvd", "u000000.pvtu", "u_p0_000000.vtu", "contact.xdmf",
+           "contact.h5", "contact.pvd", "contact000000.pvtu", "contact_p0_000000.vtu",
+           "deformed.png", "normal_stress.png", "tangential_stress_norm.png",
+           "scaled_tangential_stress_norm.png", "relative_tangential_displacement_norm.png",
+           "contact_status.png", "contact_zone.png")
+N_NODES = 2 * 21 * 11 * 11
+"""Nodes of the two bodies at level 1 (the contact nodes twice)."""
 MPI_RTOL = 1e-6
 """Fixed-point tolerance of the serial/parallel comparison (SMALSE-M: 0.1 of it)."""
 
@@ -99,7 +106,7 @@ def test_summary_xdmf_isotropic(scene_b, out_dir):
     assert 0 < on_disk["bound_active"] < M and 0 < on_disk["cone_active"] <= M
     assert on_disk["outer_iterations"] > 0 and on_disk["hessian_multiplications"] > 0
     assert on_disk["fixed_point_steps"] > 2 and on_disk["wall_time_s"] > 0
-    assert on_disk["max_norm_u"] >= max(on_disk[f"max_u{i}"] for i in (1, 2, 3)) > 0
+    assert on_disk["max_norm_u_mm"] >= max(on_disk[f"max_u{i}_mm"] for i in (1, 2, 3)) > 0
     if COMM.rank == 0:
         for name in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5"):
             assert (out_dir / name).is_file(), name
@@ -132,8 +139,9 @@ def test_summary_xdmf_isotropic(scene_b, out_dir):
         assert u.shape == (2 * 21 * 11 * 11, 3) and np.all(np.isfinite(u))  # two-body nodes
         # the summary's maxima are those of the written displacement (mm)
         for i in range(3):
-            assert np.isclose(np.abs(u[:, i]).max() * 1e3, on_disk[f"max_u{i + 1}"], rtol=1e-12)
-        assert np.isclose(np.linalg.norm(u, axis=1).max() * 1e3, on_disk["max_norm_u"],
+            assert np.isclose(np.abs(u[:, i]).max() * 1e3, on_disk[f"max_u{i + 1}_mm"],
+                              rtol=1e-12)
+        assert np.isclose(np.linalg.norm(u, axis=1).max() * 1e3, on_disk["max_norm_u_mm"],
                           rtol=1e-12)
 
 
@@ -204,8 +212,8 @@ def test_parallel_equals_serial(scene_b):
     r = ref.summary
     assert r["ranks"] == 1 and s["ranks"] == COMM.size
     assert r["converged"] and s["converged"]
-    d = {k: abs(s[k] - r[k]) / r["max_norm_u"]
-         for k in ("max_u1", "max_u2", "max_u3", "max_norm_u")}
+    d = {k: abs(s[k] - r[k]) / r["max_norm_u_mm"]
+         for k in ("max_u1_mm", "max_u2_mm", "max_u3_mm", "max_norm_u_mm")}
     du = rel_max(out.u, ref.u)
     _say(f"{COMM.size} ranks vs serial: max|Δu|/max|u| {du:.2e}, maxima {d}; active bounds "
          f"{s['bound_active']} / {r['bound_active']}, cones within 1e-4 "
@@ -228,6 +236,52 @@ def test_parallel_equals_serial(scene_b):
         assert s[k] == r[k]
     assert_coulomb_conditions(out, u_tol=1e-3, slip_tol=1e-2,
                               label=f"case b, B, {COMM.size} rank(s)")
+
+
+@pytest.mark.mpi
+def test_contact_status_follows_the_friction_law(scene_b):
+    """contact_status and n_open/n_stick/n_slip against the friction law at each node (case
+    c on B at rtol 1e-6, where open, sticking and slipping nodes all occur): open nodes carry
+    no stress, sticking ones are strictly inside their ellipse and do not slip, slipping ones
+    are on it and move against the friction (Remark 3.2)."""
+    run = run_case(scene_b, "c", rtol=1e-6, monitor=False)
+    out = collect(scene_b, run)
+    fields = contact_fields(run, out.u)
+    run.lam.destroy()
+    run.dual.destroy()
+    del run
+    s = out.summary
+    f = np.array([out.case.f1, out.case.f2])
+    ln, lt = out.lam_n, out.lam_t
+    g = np.linalg.norm(lt / f, axis=1)
+    w = out.ut * f
+    slip = np.linalg.norm(w, axis=1)
+    is_open = ln <= OPEN_RTOL * ln.max()
+    on_ellipse = ~is_open & (g >= (1 - SLIP_RTOL) * ln)
+    sticks = ~is_open & ~on_ellipse
+    counts = dict(n_open=int(is_open.sum()), n_stick=int(sticks.sum()),
+                  n_slip=int(on_ellipse.sum()))
+    _say(f"case c on B: {counts}, summary {[s[k] for k in counts]}")
+    assert {k: s[k] for k in counts} == counts
+    assert min(counts.values()) > 0, "a status that never occurs is not tested"
+    assert s["n_open"] == s["bound_active"]
+    assert np.isclose(s["normal_contact_force_N"], ln.sum(), rtol=1e-12)
+    assert np.isclose(s["max_normal_stress_Pa"], (ln / out.weights).max(), rtol=1e-12)
+    if COMM.rank == 0:
+        status = fields["contact_status"]
+        assert fields["pairs"].tolist() == list(range(M))
+        assert np.array_equal(status == STATUS_OPEN, is_open)
+        assert np.array_equal(status == STATUS_STICK, sticks)
+        assert np.array_equal(status == STATUS_SLIP, on_ellipse)
+    # the law at each node, to the accuracy of the solve at 1e-6
+    assert np.all(g[is_open] <= 1e-6 * ln.max())  # no friction without pressure
+    assert out.un[is_open].max() <= 1e-6 * np.abs(out.u).max()  # no penetration
+    assert slip[sticks].max() <= 1e-3 * slip.max(), "a sticking node slips"
+    moving = on_ellipse & (slip > 1e-2 * slip.max())
+    assert moving.sum() >= 0.5 * on_ellipse.sum()
+    law = np.linalg.norm(lt[moving] / f / ln[moving, None] - w[moving] / slip[moving, None],
+                         axis=1)
+    assert law.max() <= 1e-2, f"slipping nodes off the friction law by {law.max():.2e}"
 
 
 # --------------------------------------------------------------------------- the CLI
@@ -258,12 +312,23 @@ def test_cli_not_converged(tmp_path):
     assert not left, f"outputs of a failed run (or stale ones) left: {left}"
 
 
-def test_cli_converged_with_pictures(tmp_path):
-    """The CLI on case (d), configuration A: exit code 0, ellipses, XDMF and all pictures."""
+@pytest.fixture(scope="module")
+def example4(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
+    """One CLI run of Example 4 (case d, configuration A) at level 1 with pictures."""
     if COMM.rank != 0:
         pytest.skip("serial CLI run (rank 0 only)")
-    out = tmp_path / "d"
-    proc = _cli("--level", "1", "--case", "d", "--out", str(out), "--load", "2e6")
+    out = tmp_path_factory.mktemp("example4") / "d"
+    return _cli("--level", "1", "--case", "d", "--out", str(out), "--load", "2e6"), out
+
+
+def test_cli_converged_with_pictures(example4):
+    """The CLI on case (d), configuration A: exit code 0, ellipses, XDMF, VTK and all
+    pictures; each field file reads back through pictures.read_grid with every field at
+    every node."""
+    from orthofric.output import CONTACT_FIELDS
+    from orthofric.pictures import read_grid
+
+    proc, out = example4
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     summary = _read_summary(out)
     assert summary["converged"] is True and summary["constraints"] == "ellipse"
@@ -276,6 +341,102 @@ def test_cli_converged_with_pictures(tmp_path):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
     # progress on rank 0: one line per fixed-point step
     assert "Coulomb exact step   1" in proc.stdout
+    face, bodies = read_grid(out / "contact.pvd"), read_grid(out / "u.pvd")
+    assert face.n_points == M and face.n_cells == 200
+    assert set(CONTACT_FIELDS) <= set(face.point_data.keys())
+    assert bodies.n_points == N_NODES and bodies.n_cells == 2 * 20 * 10 * 10
+    assert "displacement" in bodies.point_data.keys()
+    norm = np.linalg.norm(bodies.point_data["displacement"], axis=1)
+    assert np.isclose(norm.max() * 1e3, summary["max_norm_u_mm"], rtol=1e-12)
+    status = face.point_data["contact_status"]
+    assert [int(np.sum(status == k)) for k in (0, 1, 2)] == [
+        summary["n_open"], summary["n_stick"], summary["n_slip"]]
+
+
+def _readme_block(heading: str) -> str:
+    """The first python code block of a README section."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_readme_viewing_recipe(example4, tmp_path):
+    """The README's viewing recipe runs as written, off-screen, without a display, on the
+    files of an Example 4 run (placed where the README expects them)."""
+    proc, out = example4
+    assert proc.returncode == 0
+    (tmp_path / "output").mkdir()
+    (tmp_path / "output" / "example4").symlink_to(out)
+    env = _env()
+    env.pop("DISPLAY", None)
+    run = subprocess.run([sys.executable, "-c", _readme_block("Viewing the output")],
+                         capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    assert run.stdout.split()[0] == str(M) and "contact_status" in run.stdout
+    for name in ("normal_stress_3d.png", "deformed_view.png", "contact_status_pyvista.png"):
+        png = tmp_path / name
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+
+
+def test_cli_drop_clamped_pairs(tmp_path):
+    """--drop-clamped-pairs end to end (configuration A, case d): exit code 0, 220 pairs, and
+    the contact files hold the face of those pairs (the strip along the clamped edge left
+    out) with every field on each of its nodes."""
+    import h5py
+
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    out = tmp_path / "drop"
+    proc = _cli("--level", "1", "--case", "d", "--drop-clamped-pairs", "--out", str(out))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = _read_summary(out)
+    kept = M - 11  # the 11 pairs on the clamped edge x = 0
+    assert summary["converged"] is True and summary["contact_pairs"] == kept
+    assert summary["bound_constraints"] == kept and summary["dual_contact"] == 3 * kept
+    assert summary["n_open"] + summary["n_stick"] + summary["n_slip"] == kept
+    for name in OUTPUTS:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    with h5py.File(out / "contact.h5", "r") as h5:
+        x = h5["Mesh/contact_face/geometry"][:]
+        assert x.shape == (kept, 3) and x[:, 0].min() > 0.05  # no node on x = 0
+        assert h5["Mesh/contact_face/topology"][:].shape == (200 - 10, 4)
+        for name in ("normal_stress", "contact_status"):
+            assert h5[f"Function/{name}/0"].shape == (kept, 1), name
+
+
+STUDIES_WITH_SOLVER = ("two_beams", "table1", "table2", "calibrate_stopping",
+                       "benchmark_work_precision")
+"""The studies that take -qps_* options."""
+
+
+@pytest.mark.parametrize("study", STUDIES_WITH_SOLVER)
+def test_help_lists_solver_options(study):
+    """--help of every study that solves lists each -qps_* option with its default, from
+    the solver's own table."""
+    from orthofric.solver import OPTIONS, options_help
+
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    proc = subprocess.run([sys.executable, str(ROOT / "studies" / f"{study}.py"), "--help"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT, env=_env())
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = options_help().splitlines()
+    assert len(table) == len(OPTIONS) + 1
+    for line in table:
+        assert line in proc.stdout, (study, line)
+
+
+def test_cli_dash_help_prints_solver_options_and_runs(tmp_path):
+    """-help (PETSc's option) prints the solver's table as well, and the run goes on."""
+    from orthofric.solver import options_help
+
+    if COMM.rank != 0:
+        pytest.skip("serial CLI run (rank 0 only)")
+    proc = _cli("--level", "1", "--case", "a", "--config", "B", "--no-pictures", "--out",
+                str(tmp_path / "a"), "-help")
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert options_help().splitlines()[2] in proc.stdout
+    assert _read_summary(tmp_path / "a")["converged"] is True
 
 
 @pytest.mark.parametrize("args,name", [
