@@ -72,10 +72,11 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 7.5))
     keys = sorted({(r["level"], r["config"], r["case"], r["variant"], r["stopping"])
                    for r in rows})
-    for key in keys:
+    colours = plt.get_cmap("tab20").colors
+    for n, key in enumerate(keys):
         sel = [r for r in rows if (r["level"], r["config"], r["case"], r["variant"],
                                    r["stopping"]) == key and r["converged"]]
         if not sel:
@@ -84,17 +85,22 @@ def plot(rows: list[dict], path: Path) -> None:
         style = "-" if key[4] == "error" else ":"
         rt = np.array([r["rtol"] for r in sel])
         eu = np.array([max(r["err_u"], 1e-16) for r in sel])
-        ax1.loglog(rt, eu / rt, style, marker="o", ms=3, label=label)
-        ax2.loglog([r["hessian_multiplications"] for r in sel], eu, style, marker="o", ms=3,
-                   label=label)
+        marker = "o" if key[3] == "exact" else "s"
+        colour = colours[(n // 2) % len(colours)]
+        ax1.loglog(rt, eu / rt, style, marker=marker, ms=3, color=colour, label=label)
+        ax2.loglog([r["hessian_multiplications"] for r in sel], eu, style, marker=marker, ms=3,
+                   color=colour, label=label)
     ax1.axhline(10.0, color="k", lw=1.5, label="10 (the promise)")
     ax1.set(xlabel="rtol", ylabel="err_u / rtol",
             title="max‖u − u*‖ / max‖u*‖ per unit of rtol")
     ax2.set(xlabel="F applications", ylabel="err_u", title="error against work")
     for ax in (ax1, ax2):
         ax.grid(True, which="major", alpha=0.3)
-    ax1.legend(fontsize=6, ncol=2)
-    fig.tight_layout()
+    handles, labels = ax1.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=6, fontsize=7,
+               title="level, configuration + case, variant, stopping (solid: error, dotted: "
+                     "paper)", title_fontsize=8)
+    fig.tight_layout(rect=(0, 0.22, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
