@@ -12,7 +12,8 @@ min ½xᵀA x - bᵀx over x ∈ Λ (separable bounds, circles, ellipses). Each 
 
 Every step costs exactly one application of A; the gradient r = A x - b is kept by
 recurrence. A may be only positive semidefinite: a CG direction of zero curvature is
-followed to the boundary of Λ (and the problem is reported unbounded if there is none).
+followed to the boundary of Λ (and the problem is reported unbounded if there is none); one
+of negative curvature stops the run with DIVERGED_INDEFINITE_MAT.
 
 Collective: x, b are distributed PETSc Vecs, the constraint blocks are rank-local.
 """
@@ -29,9 +30,14 @@ from enum import IntEnum
 
 import numpy as np
 
+from orthofric.qp import global_norm
 from orthofric.sets import ProductSet
 
 logger = logging.getLogger(__name__)
+
+#: A CG direction with pᵀAp < -CURVATURE_RTOL ||p||² ||A|| proves A indefinite (beyond
+#: round-off); pᵀAp = 0 (A only PSD) is followed to the boundary of Λ.
+CURVATURE_RTOL = float(np.sqrt(np.finfo(float).eps))
 
 
 class ConvergedReason(IntEnum):
@@ -160,7 +166,7 @@ def kprgp(
             y = sets.projected_step(xa, ra, alpha)
             red = sets.reduced_gradient(xa, ra, alpha, y)
             phi, psi = ProductSet.split(red, active)
-            norm_red = np.sqrt(_global_dot(comm, red, red))
+            norm_red = global_norm(red, comm)
             state.norm_red = norm_red
             if monitor is not None:
                 monitor(it, state.history[-1][0] if state.history else "start", norm_red)
@@ -188,9 +194,12 @@ def kprgp(
                 A.mult(p, Ap)
                 counters.hessian += 1
                 pAp = p.dot(Ap)
+                if pAp < -CURVATURE_RTOL * p.dot(p) / alpha:  # 1/α ~ ||A||: not PSD
+                    reason = ConvergedReason.DIVERGED_INDEFINITE_MAT
+                    break
                 a_cg = _global_dot(comm, r_free, pa) / pAp if pAp > 0 else np.inf
                 a_f = _global_min(comm, sets.feasible_step(xa, pa))
-                if a_cg <= a_f:
+                if a_cg <= a_f and np.isfinite(a_cg):
                     x.axpy(-a_cg, p)
                     r.axpy(-a_cg, Ap)
                     counters.cg += 1

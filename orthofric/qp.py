@@ -25,6 +25,40 @@ from orthofric.sets import BoundSet, CircleSet, ConvexSet, EllipseSet, ProductSe
 logger = logging.getLogger(__name__)
 
 
+#: Sums of squares below this are recomputed scaled (their squares may have underflowed).
+_TINY_SUM = 1e-250
+
+
+def global_norm(a: np.ndarray, comm: MPI.Comm | None = None) -> float:
+    """Overflow- and underflow-safe 2-norm: of a distributed array (a = the local part, the
+    sum over ``comm``) or of a replicated one (comm None).
+
+    Collective when comm is given. The plain sum of squares is kept when it is finite and
+    not tiny (one reduction); otherwise the entries are first divided by the global max|a|,
+    so that a finite vector with entries up to 1.8e308 (or down to 5e-324) has its finite,
+    non-zero norm, not inf or 0 as sqrt(aᵀa) would give it from 1e155 (down from 1e-162).
+    """
+    ss = float(np.dot(a, a))
+    if comm is not None:
+        ss = comm.allreduce(ss, op=MPI.SUM)
+    if np.isfinite(ss) and ss > _TINY_SUM:
+        return float(np.sqrt(ss))
+    s = float(np.max(np.abs(a), initial=0.0))
+    if comm is not None:
+        s = comm.allreduce(s, op=MPI.MAX)
+    if s == 0.0 or not np.isfinite(s):
+        return s
+    ss = float(np.dot(a / s, a / s))
+    if comm is not None:
+        ss = comm.allreduce(ss, op=MPI.SUM)
+    return s * float(np.sqrt(ss))
+
+
+def vec_norm(v: PETSc.Vec) -> float:
+    """Overflow-safe 2-norm of a PETSc Vec (collective), see :func:`global_norm`."""
+    return global_norm(v.getArray(readonly=True), v.getComm().tompi4py())
+
+
 def _check_finite_vec(v: PETSc.Vec, name: str) -> None:
     bad = int(np.count_nonzero(~np.isfinite(v.getArray(readonly=True))))
     if v.getComm().tompi4py().allreduce(bad, op=MPI.SUM):
@@ -239,7 +273,9 @@ def estimate_norm(mult, template: PETSc.Vec, max_it: int = 50, rtol: float = 1e-
     """Estimate ||A|| = λ_max of a symmetric PSD operator by power iteration.
 
     Collective. Starts from a deterministic pseudo-random vector (same on any number of
-    ranks). Returns the estimate and the number of operator applications.
+    ranks). Returns the estimate and the number of operator applications. A negative
+    estimate is a Rayleigh quotient xᵀAx < -√ε ||x|| ||Ax|| met on the way (returned at once):
+    proof that A is not positive semidefinite. 0 means A x = 0 for the start vector.
 
     Args:
         mult: callable mult(x, y) computing y = A x.
@@ -251,20 +287,57 @@ def estimate_norm(mult, template: PETSc.Vec, max_it: int = 50, rtol: float = 1e-
     y = template.duplicate()
     lo, hi = x.getOwnershipRange()
     x.array[:] = 1.0 + 0.5 * np.sin(np.arange(lo, hi) * 1.2345 + 0.1)
-    x.scale(1.0 / x.norm())
+    x.scale(1.0 / vec_norm(x))
     lam, its = 0.0, 0
-    for its in range(1, max_it + 1):  # noqa: B007
-        mult(x, y)
-        new = x.dot(y)
-        ny = y.norm()
-        if ny == 0.0:
-            return 0.0, its
-        y.copy(x)
-        x.scale(1.0 / ny)
-        if abs(new - lam) <= rtol * abs(new):
+    try:
+        for its in range(1, max_it + 1):  # noqa: B007
+            mult(x, y)
+            new = x.dot(y)
+            ny = vec_norm(y)
+            if ny == 0.0:
+                return 0.0, its
+            if new < -np.sqrt(np.finfo(float).eps) * ny:
+                return float(new), its
+            y.copy(x)
+            x.scale(1.0 / ny)
+            if abs(new - lam) <= rtol * abs(new):
+                lam = new
+                break
             lam = new
-            break
-        lam = new
-    x.destroy()
-    y.destroy()
+    finally:
+        x.destroy()
+        y.destroy()
     return float(lam), its
+
+
+def check_symmetric(A: PETSc.Mat, template: PETSc.Vec, rtol: float = 1e-6) -> int:
+    """Refuse a visibly non-symmetric A: compare xᵀAy with yᵀAx for two deterministic
+    pseudo-random vectors (the same on any number of ranks), relative to
+    max(||Ax|| ||y||, ||Ay|| ||x||) <= ||A|| ||x|| ||y||.
+
+    Collective. Costs two applications of A (returned). The tolerance leaves room for
+    operators that are symmetric only to the accuracy of an inner solve.
+
+    Raises:
+        ValueError: naming ``A`` when the relative asymmetry exceeds rtol.
+    """
+    x, y = template.duplicate(), template.duplicate()
+    ax, ay = template.duplicate(), template.duplicate()
+    lo, hi = x.getOwnershipRange()
+    i = np.arange(lo, hi)
+    x.array[:] = np.sin(i * 0.7071 + 0.3)
+    y.array[:] = np.cos(i * 1.6180 + 0.2) * (1.0 + 0.5 * np.sin(i * 0.1234))
+    try:
+        A.mult(x, ax)
+        A.mult(y, ay)
+        xay, yax = x.dot(ay), y.dot(ax)
+        scale = max(vec_norm(ax) * vec_norm(y), vec_norm(ay) * vec_norm(x))
+    finally:
+        for v in (x, y, ax, ay):
+            v.destroy()
+    if abs(xay - yax) > rtol * scale:
+        raise ValueError(
+            f"A: expected a symmetric operator, but xᵀAy = {xay:.6e} and yᵀAx = {yax:.6e} "
+            f"for two test vectors (relative difference {abs(xay - yax) / scale:.1e} > {rtol:g})"
+        )
+    return 2

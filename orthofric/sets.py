@@ -35,7 +35,12 @@ def _as_index(idx: np.ndarray, name: str) -> np.ndarray:
 
 
 def _as_data(value: np.ndarray | float, size: int, name: str) -> np.ndarray:
-    arr = np.array(np.broadcast_to(np.asarray(value, dtype=float), (size,)))
+    val = np.asarray(value, dtype=float)
+    if val.shape not in ((), (1,), (size,)):
+        raise ValueError(
+            f"{name}: expected a scalar or {size} values (one per index), got shape {val.shape}"
+        )
+    arr = np.array(np.broadcast_to(val, (size,)))
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: expected finite values")
     return arr
@@ -69,6 +74,10 @@ class ConvexSet(ABC):
     @abstractmethod
     def shifted(self, shift: np.ndarray) -> ConvexSet:
         """The set translated by the local vector ``shift`` (radii shared, not copied)."""
+
+    @abstractmethod
+    def extent(self) -> float:
+        """A length scale of the set: its largest |coordinate| bound (local, 0 if empty)."""
 
 
 class BoundSet(ConvexSet):
@@ -105,6 +114,9 @@ class BoundSet(ConvexSet):
 
     def shifted(self, shift: np.ndarray) -> BoundSet:
         return BoundSet(self.idx, self.lower + shift[self.idx])
+
+    def extent(self) -> float:
+        return float(np.max(np.abs(self.lower), initial=0.0))
 
 
 class EllipseSet(ConvexSet):
@@ -209,6 +221,10 @@ class EllipseSet(ConvexSet):
         rn = np.hypot((x[self.idx1] - self.c1) / self.a1, (x[self.idx2] - self.c2) / self.a2)
         return float(np.max(np.maximum(rn - self.g, 0.0) * amin, initial=0.0))
 
+    def extent(self) -> float:
+        return float(max(np.max(np.abs(self.c1) + self.g * self.a1, initial=0.0),
+                         np.max(np.abs(self.c2) + self.g * self.a2, initial=0.0)))
+
     def shifted(self, shift: np.ndarray) -> EllipseSet:
         new = EllipseSet(
             self.idx1,
@@ -241,6 +257,9 @@ class CircleSet(EllipseSet):
         c1: np.ndarray | float = 0.0,
         c2: np.ndarray | float = 0.0,
     ) -> None:
+        radius = _as_data(radius, np.asarray(idx1).size, "radius")
+        if np.any(radius < 0):
+            raise ValueError("radius: expected non-negative radii")
         super().__init__(idx1, idx2, 1.0, 1.0, radius, c1, c2)
 
     def _project_pairs(self, x1: np.ndarray, x2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -324,6 +343,10 @@ class ProductSet:
     def split(red: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Free φ (zero on A) and chopped ψ (zero off A) parts of the reduced gradient."""
         return np.where(active, 0.0, red), np.where(active, red, 0.0)
+
+    def extent(self) -> float:
+        """Largest extent of the blocks (process-local; 0 without blocks)."""
+        return max((b.extent() for b in self.blocks), default=0.0)
 
     def shifted(self, shift: np.ndarray) -> ProductSet:
         """Λ translated by the local vector ``shift`` (radii shared with the original)."""

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
-from orthofric.qp import EqualityConstraints, QPProblem
+from orthofric.qp import EqualityConstraints, QPProblem, global_norm, vec_norm
 
 logger = logging.getLogger(__name__)
 
@@ -108,7 +108,7 @@ class SMALSEM:
         self.inner_monitor, self.outer_monitor = inner_monitor, outer_monitor
         eq = qp.eq
         self.eq = eq
-        self.norm_b = qp.b.norm()
+        self.norm_b = vec_norm(qp.b)
         # homogenisation x = x̃ + x_im
         self.x_im = qp.create_vec()
         free = np.ones(qp.b.getLocalSize(), dtype=bool)
@@ -187,8 +187,8 @@ class SMALSEM:
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
             xa = x.getArray(readonly=True)
             gx = eq.G(xa)
-            self.norm_eq = float(np.linalg.norm(gx))
-            ghat = float(np.linalg.norm(eq.solve_L(gx)))
+            self.norm_eq = global_norm(gx)
+            ghat = global_norm(eq.solve_L(gx))
             eq_ok = self.norm_eq * p.norm_A <= tol
             if norm_red <= tol and eq_ok:
                 return ConvergedReason.CONVERGED_RTOL

@@ -39,7 +39,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
-from orthofric.qp import CircularTransform, QPProblem, _check_finite_vec, estimate_norm
+from orthofric.qp import (
+    CircularTransform,
+    QPProblem,
+    _check_finite_vec,
+    check_symmetric,
+    estimate_norm,
+    global_norm,
+    vec_norm,
+)
 from orthofric.smalsem import SMALSEM, SMALSEMParameters
 
 logger = logging.getLogger(__name__)
@@ -173,12 +181,14 @@ class QPSolver:
         if kind == "smalsem" and qp.eq is None:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
-        self.norm_b = qp.b.norm()
+        self.norm_b = vec_norm(qp.b)
         self.counters = Counters()
+        self.counters_setup.hessian += check_symmetric(self.qp.A, self.qp.b)
         if kind == "kprgp":
-            self.norm_A, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
-            self.alpha = self.alpha_factor / self.norm_A
+            norm_A, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
             self.counters_setup.hessian += its
+            self.norm_A = self._hessian_scale(norm_A, qp, "A")
+            self.alpha = self.alpha_factor / self.norm_A
             self._state = KPRGPState(qp.create_vec(), qp.create_vec())
         else:
             eq = qp.eq
@@ -194,6 +204,7 @@ class QPSolver:
 
             norm_pfp, its = estimate_norm(pfp, qp.b, self.norm_its)
             self.counters_setup.hessian += its
+            norm_pfp = self._hessian_scale(norm_pfp, qp, "P A P")
             rho = self.rho_factor * norm_pfp
             self.norm_A = max(norm_pfp, rho)
             self.alpha = self.alpha_factor / self.norm_A
@@ -218,6 +229,27 @@ class QPSolver:
             self._smalsem.initialise()
         self._ready = True
         logger.info("set up %s: ||A|| ~ %.4e, alpha = %.4e", kind, self.norm_A, self.alpha)
+
+    def _hessian_scale(self, norm: float, qp: QPProblem, what: str) -> float:
+        """The scale ||A|| of α, ρ and M from the power-iteration estimate ``norm``.
+
+        A negative estimate proves A is not PSD: refused. A zero one means A = 0 (PSD, q
+        linear, any α > 0 admissible): ||b|| / extent(Λ) stands in, so that α ||b|| is the
+        size of Λ and ||r^red|| <= rtol ||b|| means steps below about rtol times that size
+        (1 if b or Λ has no scale).
+        """
+        if norm < 0:
+            raise ValueError(
+                f"A: expected a positive semidefinite operator, but the norm estimate met the "
+                f"negative Rayleigh quotient xᵀ({what})x = {norm:.3e} (for ||x|| = 1)"
+            )
+        if norm > 0:
+            return norm
+        extent = self.comm.allreduce(qp.sets.extent(), op=MPI.MAX)
+        scale = self.norm_b / extent if self.norm_b > 0 and extent > 0 else 1.0
+        logger.warning("%s x = 0 for the power iteration's start: A = 0 taken, "
+                       "||A|| replaced by %.3e (||b|| / extent of the sets)", what, scale)
+        return scale
 
     # ------------------------------------------------------------------ monitors
     def _print(self, msg: str) -> None:
@@ -364,7 +396,7 @@ class QPSolver:
             sm = self._smalsem
             out = qp.create_vec()
             sm.solution(out)
-            norm_eq = float(np.linalg.norm(qp.eq.G(out.getArray(readonly=True)) - qp.eq.e))
+            norm_eq = global_norm(qp.eq.G(out.getArray(readonly=True)) - qp.eq.e)
             norm_red, mu = sm.norm_red, sm.mu.copy()
             st = sm.state
         if self._transform is not None:
