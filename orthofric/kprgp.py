@@ -194,6 +194,9 @@ def kprgp(
                 A.mult(p, Ap)
                 counters.hessian += 1
                 pAp = p.dot(Ap)
+                if not np.isfinite(pAp):  # overflow (huge b): no step length is meaningful
+                    reason = ConvergedReason.DIVERGED_NANORINF
+                    break
                 if pAp < -CURVATURE_RTOL * p.dot(p) / alpha:  # 1/α ~ ||A||: not PSD
                     reason = ConvergedReason.DIVERGED_INDEFINITE_MAT
                     break

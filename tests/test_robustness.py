@@ -113,11 +113,10 @@ def test_huge_b_is_not_converged_at_start():
     x, res, solver = _solve(gq)
     assert np.isfinite(res.norm_b)
     assert res.norm_b == pytest.approx(1e160 * np.linalg.norm(gq.b / 1e160), rel=1e-14)
-    assert res.iterations > 0
     if res.converged:
         assert _true_residual(gq, x, solver.alpha) <= 1e-8
-    else:
-        assert res.reason < 0
+    else:  # pᵀAp overflows: reported as such, not as an indefinite A
+        assert res.reason == ConvergedReason.DIVERGED_NANORINF
 
 
 def test_short_data_arrays_named():
