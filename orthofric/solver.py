@@ -24,7 +24,12 @@ qps_norm_its            power iterations for ||A||                              
 ======================  ===========================================================  =======
 
 ``solve`` never raises on non-convergence: the reason is in the returned :class:`QPResult`
-(positive converged, negative diverged). Non-finite input is refused with ValueError.
+(positive converged, negative diverged). Non-finite input is refused with ValueError, and so
+is an A that the set-up finds non-symmetric or not positive semidefinite.
+
+Under ``qps_circular`` the iterations run in the circular variables y = D⁻¹x, but the
+stopping test and the reported residual are those of the original problem (x = D y), with
+its own ||b|| and α: converged means the same with and without the transformation.
 """
 
 from __future__ import annotations
@@ -66,7 +71,9 @@ class QPResult:
         hessian_mults: applications of A (F for SMALSE-M) in the solve, incl. the final
             gradient check; ``hessian_mults_setup`` counts those of the norm estimate.
         n_cg, n_expansion, n_proportioning: steps of each type.
-        norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M).
+        norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M),
+            in the original variables also under ``qps_circular`` (the history is in the
+            circular ones).
         norm_equality: final ||G x - e|| (0 without equality constraints).
         norm_b: ||b||, the scale of the relative tests.
         violation: largest violation of Λ by x (round-off).
@@ -181,37 +188,22 @@ class QPSolver:
         if kind == "smalsem" and qp.eq is None:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
-        self.norm_b = vec_norm(qp.b)
+        self.norm_b = vec_norm(self.qp.b)  # the original b: the scale of every reported test
         self.counters = Counters()
         self.counters_setup.hessian += check_symmetric(self.qp.A, self.qp.b)
         if kind == "kprgp":
-            norm_A, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
-            self.counters_setup.hessian += its
-            self.norm_A = self._hessian_scale(norm_A, qp, "A")
+            self.norm_A = self._norm_estimate(qp)
             self.alpha = self.alpha_factor / self.norm_A
             self._state = KPRGPState(qp.create_vec(), qp.create_vec())
         else:
-            eq = qp.eq
-
-            def pfp(x: PETSc.Vec, y: PETSc.Vec) -> None:
-                xa = x.getArray(readonly=True)
-                w = x.duplicate()
-                w.array[:] = xa - eq.Q(xa)
-                qp.A.mult(w, y)
-                ya = y.getArray(readonly=True)
-                y.array[:] = ya - eq.Q(ya)
-                w.destroy()
-
-            norm_pfp, its = estimate_norm(pfp, qp.b, self.norm_its)
-            self.counters_setup.hessian += its
-            norm_pfp = self._hessian_scale(norm_pfp, qp, "P A P")
+            norm_pfp = self._norm_estimate(qp)
             rho = self.rho_factor * norm_pfp
             self.norm_A = max(norm_pfp, rho)
             self.alpha = self.alpha_factor / self.norm_A
             params = SMALSEMParameters(
                 rho=rho,
                 M=self.M_factor * norm_pfp,
-                eta=self.eta_factor * self.norm_b,
+                eta=self.eta_factor * (vec_norm(qp.b) if self._transform else self.norm_b),
                 beta=self.beta,
                 alpha=self.alpha,
                 gamma=self.gamma,
@@ -227,8 +219,52 @@ class QPSolver:
                 outer_monitor=self._outer_monitor if self.monitor else None,
             )
             self._smalsem.initialise()
+        if self._transform is not None:
+            # the α and ||A|| (||PAP||) of the original problem, for its own KKT test
+            self._norm_original = self._norm_estimate(self.qp)
+            self._alpha_original = self.alpha_factor / (
+                self._norm_original * (1.0 if kind == "kprgp" else max(1.0, self.rho_factor))
+            )
         self._ready = True
         logger.info("set up %s: ||A|| ~ %.4e, alpha = %.4e", kind, self.norm_A, self.alpha)
+
+    def _norm_estimate(self, qp: QPProblem) -> float:
+        """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by power iteration,
+        counted in the set-up counter. Collective."""
+        if self.kind == "kprgp":
+            norm, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
+            self.counters_setup.hessian += its
+            return self._hessian_scale(norm, qp, "A")
+        eq = qp.eq
+
+        def pfp(x: PETSc.Vec, y: PETSc.Vec) -> None:
+            xa = x.getArray(readonly=True)
+            w = x.duplicate()
+            w.array[:] = xa - eq.Q(xa)
+            qp.A.mult(w, y)
+            ya = y.getArray(readonly=True)
+            y.array[:] = ya - eq.Q(ya)
+            w.destroy()
+
+        norm, its = estimate_norm(pfp, qp.b, self.norm_its)
+        self.counters_setup.hessian += its
+        return self._hessian_scale(norm, qp, "P A P")
+
+    def _original_kkt(self, y: np.ndarray, r_y: np.ndarray) -> tuple[float, float]:
+        """Under qps_circular: (||r^red||, ||PAP|| ||Gx - e||) in the original variables.
+
+        x = D y and r_x = D⁻¹ r_y (the gradient of q(D y) is D times that of q at x; for
+        SMALSE-M r_y is the augmented Lagrangian's, and D⁻¹ r_y = A x - b + Gᵀν up to
+        O(||Gx - e||)), reduced with the original sets and the α of the original problem:
+        the test a solve without the transformation makes. Collective; no A application.
+        """
+        d = self._transform.D.getArray(readonly=True)
+        x = d * y
+        red = self.qp.sets.reduced_gradient(x, r_y / d, self._alpha_original)
+        norm_eq = 0.0
+        if self.qp.eq is not None:
+            norm_eq = self._norm_original * global_norm(self.qp.eq.G(x) - self.qp.eq.e)
+        return global_norm(red, self.comm), norm_eq
 
     def _hessian_scale(self, norm: float, qp: QPProblem, what: str) -> float:
         """The scale ||A|| of α, ρ and M from the power-iteration estimate ``norm``.
@@ -316,6 +352,10 @@ class QPSolver:
         rel = self.rtol * self.norm_b >= self.atol
 
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
+            if self._transform is not None:
+                norm_red = self._original_kkt(
+                    x.getArray(readonly=True), st.r.getArray(readonly=True)
+                )[0]
             if norm_red <= tol:
                 return ConvergedReason.CONVERGED_RTOL if rel else ConvergedReason.CONVERGED_ATOL
             return ConvergedReason.ITERATING
@@ -345,11 +385,20 @@ class QPSolver:
                 reason = ConvergedReason.DIVERGED_ITS
                 break
             reason = sm.step(left)
+            if (reason == ConvergedReason.CONVERGED_RTOL and self._transform is not None
+                    and max(self._smalsem_original_kkt()) > self._tolerance()):
+                sm.rtol *= 0.5  # passed in the circular variables only: tighten, continue
+                reason = ConvergedReason.ITERATING
             if reason != ConvergedReason.ITERATING:
                 break
         else:
             reason = ConvergedReason.DIVERGED_ITS
         return reason, sm.state.history
+
+    def _smalsem_original_kkt(self) -> tuple[float, float]:
+        sm = self._smalsem
+        y = sm.state.x.getArray(readonly=True) + sm.x_im.getArray(readonly=True)
+        return self._original_kkt(y, sm.state.r.getArray(readonly=True))
 
     def _bind_counters(self) -> None:
         self._smalsem.counters = self.counters
@@ -392,12 +441,17 @@ class QPSolver:
             out = st.x
             norm_eq, mu = 0.0, None
             norm_red = st.norm_red
+            if self._transform is not None:
+                norm_red = self._original_kkt(out.getArray(readonly=True),
+                                              st.r.getArray(readonly=True))[0]
         else:
             sm = self._smalsem
             out = qp.create_vec()
             sm.solution(out)
             norm_eq = global_norm(qp.eq.G(out.getArray(readonly=True)) - qp.eq.e)
             norm_red, mu = sm.norm_red, sm.mu.copy()
+            if self._transform is not None:
+                norm_red = self._smalsem_original_kkt()[0]
             st = sm.state
         if self._transform is not None:
             self._transform.to_original(out, x)
