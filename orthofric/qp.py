@@ -234,9 +234,12 @@ class CircularTransform:
         D.set(1.0)
         d = D.array
         blocks: list[ConvexSet] = []
+        self.eccentricity = 1.0  # largest semi-axis ratio (local)
         for blk in qp.sets.blocks:
             if isinstance(blk, EllipseSet) and not isinstance(blk, CircleSet):
                 d[blk.idx1], d[blk.idx2] = blk.a1, blk.a2
+                ratio = np.maximum(blk.a1 / blk.a2, blk.a2 / blk.a1)
+                self.eccentricity = max(self.eccentricity, float(np.max(ratio, initial=1.0)))
                 circ = CircleSet(blk.idx1, blk.idx2, 0.0, blk.c1 / blk.a1, blk.c2 / blk.a2)
                 circ.g = blk.g
                 blocks.append(circ)

@@ -59,6 +59,9 @@ logger = logging.getLogger(__name__)
 
 TYPES = ("auto", "kprgp", "smalsem")
 
+#: qps_circular is refused when the tolerance is below ROUNDOFF_SAFETY ε κ(D) ||b||.
+ROUNDOFF_SAFETY = 10.0
+
 
 @dataclass(frozen=True)
 class QPResult:
@@ -189,6 +192,8 @@ class QPSolver:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
         self.norm_b = vec_norm(self.qp.b)  # the original b: the scale of every reported test
+        if self._transform is not None:
+            self._check_circular()
         self.counters = Counters()
         self.counters_setup.hessian += check_symmetric(self.qp.A, self.qp.b)
         if kind == "kprgp":
@@ -220,19 +225,44 @@ class QPSolver:
             )
             self._smalsem.initialise()
         if self._transform is not None:
-            # the α and ||A|| (||PAP||) of the original problem, for its own KKT test
-            self._norm_original = self._norm_estimate(self.qp)
+            # the α and ||A|| (||PAP||) of the original problem, for its own KKT test (only
+            # their scale matters: 1 % is enough, a few A applications)
+            self._norm_original = self._norm_estimate(self.qp, rtol=1e-2)
             self._alpha_original = self.alpha_factor / (
                 self._norm_original * (1.0 if kind == "kprgp" else max(1.0, self.rho_factor))
             )
         self._ready = True
         logger.info("set up %s: ||A|| ~ %.4e, alpha = %.4e", kind, self.norm_A, self.alpha)
 
-    def _norm_estimate(self, qp: QPProblem) -> float:
-        """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by power iteration,
-        counted in the set-up counter. Collective."""
+    def _check_circular(self) -> None:
+        """Refuse qps_circular where its residual cannot reach the tolerance.
+
+        The original gradient is recovered as r_x = D⁻¹ r_y from the circular one, so it
+        carries a round-off of about ε κ(D) ||b|| (κ(D) = max d / min d, at least the largest
+        semi-axis ratio); measured on random QPs (cond 1e2, eccentricity 1e8) the residual
+        stagnates at 1.3 ε κ(D) ||b||. D A D also has up to κ(D)² times the condition number
+        of A, which is why the transformation needs about 10x the Hessian multiplications
+        of exact ellipses from eccentricity 10 on. Collective.
+        """
+        d = self._transform.D.getArray(readonly=True)
+        d_max = self.comm.allreduce(float(np.max(d, initial=1.0)), op=MPI.MAX)
+        d_min = self.comm.allreduce(float(np.min(d, initial=1.0)), op=MPI.MIN)
+        ecc = self.comm.allreduce(self._transform.eccentricity, op=MPI.MAX)
+        floor = ROUNDOFF_SAFETY * np.finfo(float).eps * (d_max / d_min) * self.norm_b
+        if self._tolerance() < floor:
+            raise ValueError(
+                f"qps_circular: ellipses of eccentricity up to {ecc:.3g} (scaling D with "
+                f"max d / min d = {d_max / d_min:.3g}) leave a residual round-off of about "
+                f"{floor / self.norm_b:.1e} ||b|| in the original variables, above the "
+                f"tolerance {self._tolerance() / max(self.norm_b, 1e-300):.1e} ||b||: use exact "
+                f"ellipses (qps_circular false) or a looser qps_rtol"
+            )
+
+    def _norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
+        """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by power iteration to
+        ``rtol``, counted in the set-up counter. Collective."""
         if self.kind == "kprgp":
-            norm, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
+            norm, its = estimate_norm(qp.A.mult, qp.b, self.norm_its, rtol)
             self.counters_setup.hessian += its
             return self._hessian_scale(norm, qp, "A")
         eq = qp.eq
@@ -246,7 +276,7 @@ class QPSolver:
             y.array[:] = ya - eq.Q(ya)
             w.destroy()
 
-        norm, its = estimate_norm(pfp, qp.b, self.norm_its)
+        norm, its = estimate_norm(pfp, qp.b, self.norm_its, rtol)
         self.counters_setup.hessian += its
         return self._hessian_scale(norm, qp, "P A P")
 

@@ -10,7 +10,7 @@ from mpi4py import MPI
 
 import numpy as np
 import pytest
-from qp_reference import clarabel_solve, gather, random_qp, random_spd, to_petsc
+from qp_reference import clarabel_solve, gather, random_qp, to_petsc
 
 from orthofric.kprgp import ConvergedReason
 from orthofric.qp import estimate_norm, global_norm
@@ -133,4 +133,18 @@ def test_short_data_arrays_named():
         CircleSet(idx, idx + 5, np.ones(2))
 
 
-_ = (clarabel_solve, random_spd)
+def test_circular_transform_honest_or_refused():
+    """qps_circular (Remark 2.1): converged means the original residual, measured here from
+    the global data with the exact ||A||, meets rtol (the circular one was up to 5x off);
+    where the recovery r_x = D⁻¹ r_y has round-off above the tolerance, it is refused."""
+    gq = random_qp(n_free=60, m=40, seed=11, cond=100.0, ecc=1e2)
+    ref = clarabel_solve(gq)
+    x, res, _ = _solve(gq, circular=True)
+    assert res.converged
+    alpha = 1.9 / np.linalg.norm(gq.A, 2)
+    assert res.norm_reduced_gradient <= 1e-8 * res.norm_b
+    assert res.norm_b == pytest.approx(np.linalg.norm(gq.b), rel=1e-14)  # ||b||, not ||D b||
+    assert _true_residual(gq, x, alpha) <= 1.05e-8
+    assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
+    with pytest.raises(ValueError, match="qps_circular: ellipses of eccentricity up to"):
+        _solve(random_qp(n_free=10, m=10, seed=36, ecc=1e8), circular=True)
