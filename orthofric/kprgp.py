@@ -197,7 +197,7 @@ def kprgp(
                 if not np.isfinite(pAp):  # overflow (huge b): no step length is meaningful
                     reason = ConvergedReason.DIVERGED_NANORINF
                     break
-                if pAp < -CURVATURE_RTOL * p.dot(p) / alpha:  # 1/α ~ ||A||: not PSD
+                if pAp < 0 and pAp < -CURVATURE_RTOL * p.dot(p) / alpha:  # 1/α ~ ||A||
                     reason = ConvergedReason.DIVERGED_INDEFINITE_MAT
                     break
                 a_cg = _global_dot(comm, r_free, pa) / pAp if pAp > 0 else np.inf

@@ -18,6 +18,7 @@ import scipy.sparse as sp
 
 from orthofric.qp import QPProblem
 from orthofric.sets import BoundSet, CircleSet, EllipseSet
+from orthofric.solver import QPSolver
 
 
 @dataclass
@@ -137,6 +138,18 @@ def to_petsc(gq: GlobalQP, comm: MPI.Comm = MPI.COMM_WORLD, method: str = "mu") 
         Gt.setPreallocationCSR((Gs.indptr, Gs.indices, Gs.data))
         Gt.assemble()
     return QPProblem(A, b, blocks, Gt, gq.e)
+
+
+def solve(gq: GlobalQP, rtol: float = 1e-8, method: str = "mu", **attrs):
+    """Solve the QP with a QPSolver (attributes set from ``attrs``): (global x, result, solver)."""
+    qp = to_petsc(gq, method=method)
+    solver = QPSolver(qp)
+    solver.rtol = rtol
+    for k, v in attrs.items():
+        setattr(solver, k, v)
+    x = qp.create_vec()
+    res = solver.solve(x)
+    return gather(x), res, solver
 
 
 def gather(v: PETSc.Vec) -> np.ndarray:

@@ -6,21 +6,11 @@ from petsc4py import PETSc
 
 import numpy as np
 import pytest
-from qp_reference import clarabel_solve, gather, objective, random_qp, to_petsc
+from qp_reference import clarabel_solve, objective, random_qp, to_petsc
+from qp_reference import solve as _solve
 
 from orthofric.kprgp import ConvergedReason
 from orthofric.solver import QPSolver
-
-
-def _solve(gq, rtol=1e-8, method="mu", **attrs):
-    qp = to_petsc(gq, method=method)
-    solver = QPSolver(qp)
-    solver.rtol = rtol
-    for k, v in attrs.items():
-        setattr(solver, k, v)
-    x = qp.create_vec()
-    res = solver.solve(x)
-    return gather(x), res, solver
 
 
 CASES = {

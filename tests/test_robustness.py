@@ -10,23 +10,13 @@ from mpi4py import MPI
 
 import numpy as np
 import pytest
-from qp_reference import clarabel_solve, gather, random_qp, to_petsc
+from qp_reference import clarabel_solve, random_qp, to_petsc
+from qp_reference import solve as _solve
 
 from orthofric.kprgp import ConvergedReason
 from orthofric.qp import estimate_norm, global_norm
 from orthofric.sets import BoundSet, CircleSet, EllipseSet
 from orthofric.solver import QPSolver
-
-
-def _solve(gq, rtol=1e-8, **attrs):
-    qp = to_petsc(gq)
-    solver = QPSolver(qp)
-    solver.rtol = rtol
-    for k, v in attrs.items():
-        setattr(solver, k, v)
-    x = qp.create_vec()
-    res = solver.solve(x)
-    return gather(x), res, solver
 
 
 def _true_residual(gq, x, alpha):
