@@ -35,8 +35,8 @@ def global_norm(a: np.ndarray, comm: MPI.Comm | None = None) -> float:
 
     Collective when comm is given. The plain sum of squares is kept when it is finite and
     not tiny (one reduction); otherwise the entries are first divided by the global max|a|,
-    so that a finite vector with entries up to 1.8e308 (or down to 5e-324) has its finite,
-    non-zero norm, not inf or 0 as sqrt(aᵀa) would give it from 1e155 (down from 1e-162).
+    so that the norm is right whenever it is representable, where sqrt(aᵀa) gives inf from
+    entries of about 1e155 on and 0 below about 1e-162.
     """
     ss = float(np.dot(a, a))
     if comm is not None:
