@@ -237,25 +237,28 @@ class QPSolver:
     def _check_circular(self) -> None:
         """Refuse qps_circular where its residual cannot reach the tolerance.
 
-        The original gradient is recovered as r_x = D⁻¹ r_y from the circular one, so it
-        carries a round-off of about ε κ(D) ||b|| (κ(D) = max d / min d, at least the largest
-        semi-axis ratio); measured on random QPs (cond 1e2, eccentricity 1e8) the residual
-        stagnates at 1.3 ε κ(D) ||b||. D A D also has up to κ(D)² times the condition number
-        of A, which is why the transformation needs about 10x the Hessian multiplications
-        of exact ellipses from eccentricity 10 on. Collective.
+        D A D has up to κ(D)² times the condition number of A (κ(D) = max d / min d, at
+        least the largest semi-axis ratio), and the residual in the original variables
+        (r_x = D⁻¹ r_y) stagnates: measured on random QPs (cond 1e2, 360 variables, 2e4-6e4
+        iterations) at 1.3e-11 ||b|| for κ(D) = 3.4e6 and 1.0e-7 ||b|| for κ(D) = 3.4e8, at
+        most about ε κ(D) ||b||. Refused when the tolerance is below ROUNDOFF_SAFETY times
+        that. Where it is not refused the transformation converges on those QPs, but with
+        4-10x the Hessian multiplications of exact ellipses from eccentricity 10 on.
+        Collective.
         """
         d = self._transform.D.getArray(readonly=True)
         d_max = self.comm.allreduce(float(np.max(d, initial=1.0)), op=MPI.MAX)
         d_min = self.comm.allreduce(float(np.min(d, initial=1.0)), op=MPI.MIN)
         ecc = self.comm.allreduce(self._transform.eccentricity, op=MPI.MAX)
-        floor = ROUNDOFF_SAFETY * np.finfo(float).eps * (d_max / d_min) * self.norm_b
-        if self._tolerance() < floor:
+        stagnation = np.finfo(float).eps * d_max / d_min
+        if self._tolerance() < ROUNDOFF_SAFETY * stagnation * self.norm_b:
             raise ValueError(
-                f"qps_circular: ellipses of eccentricity up to {ecc:.3g} (scaling D with "
-                f"max d / min d = {d_max / d_min:.3g}) leave a residual round-off of about "
-                f"{floor / self.norm_b:.1e} ||b|| in the original variables, above the "
-                f"tolerance {self._tolerance() / max(self.norm_b, 1e-300):.1e} ||b||: use exact "
-                f"ellipses (qps_circular false) or a looser qps_rtol"
+                f"qps_circular: ellipses of eccentricity up to {ecc:.3g} give the circular "
+                f"variables a scaling D with max d / min d = {d_max / d_min:.3g}; the residual "
+                f"in the original variables then stagnates near {stagnation:.1e} ||b||, too "
+                f"close to the tolerance {self._tolerance() / self.norm_b:.1e} ||b|| (margin "
+                f"{ROUNDOFF_SAFETY:g} needed): use exact ellipses (qps_circular false) or a "
+                f"looser qps_rtol"
             )
 
     def _norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
