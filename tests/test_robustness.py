@@ -3,7 +3,7 @@
 Each test builds a random QP of the form (2.1) with the helpers of qp_reference.py and breaks
 one assumption: A = 0, A negative definite, A indefinite, A non-symmetric, a huge b, data
 arrays shorter than their index arrays, and the circular transformation of Remark 2.1 on
-eccentric ellipses.
+eccentric ellipses. The solver tests also run on 2 ranks (the probes and norms are collective).
 """
 
 from mpi4py import MPI
@@ -26,6 +26,7 @@ def _true_residual(gq, x, alpha):
     return global_norm(red) / global_norm(gq.b)
 
 
+@pytest.mark.mpi
 def test_zero_hessian():
     """A = 0 (PSD): on a bounded Λ the minimiser of -bᵀx is the support point of each block,
     in closed form; with free variables the problem is unbounded and says so."""
@@ -51,6 +52,7 @@ def test_zero_hessian():
     assert res.reason == ConvergedReason.DIVERGED_INDEFINITE_MAT
 
 
+@pytest.mark.mpi
 def test_negative_definite_refused():
     """A negative definite: the power iteration meets xᵀAx < 0, set_up refuses A."""
     gq = random_qp(n_free=10, m=10, seed=32, cond=100.0)
@@ -60,6 +62,7 @@ def test_negative_definite_refused():
         QPSolver(qp).set_up()
 
 
+@pytest.mark.mpi
 def test_indefinite_cg_direction():
     """A with one negative eigenvalue (dominant positive, so the norm estimate accepts it):
     the first CG direction -b is that eigenvector, on a bounded face (0 inside Λ), and
@@ -81,6 +84,7 @@ def test_indefinite_cg_direction():
     assert res.reason == ConvergedReason.DIVERGED_INDEFINITE_MAT and res.iterations == 0
 
 
+@pytest.mark.mpi
 def test_nonsymmetric_refused_and_probe_cost():
     """A + skew part is refused by the symmetry probe, which costs two A applications."""
     gq = random_qp(n_free=10, m=10, seed=34, cond=100.0)
@@ -96,6 +100,7 @@ def test_nonsymmetric_refused_and_probe_cost():
         QPSolver(to_petsc(gq)).set_up()
 
 
+@pytest.mark.mpi
 def test_huge_b_is_not_converged_at_start():
     """max|b| = 1e160: sqrt(bᵀb) overflows, the safe norm does not; no false convergence."""
     gq = random_qp(n_free=10, m=10, seed=35, cond=100.0, ecc=10.0)
@@ -123,6 +128,7 @@ def test_short_data_arrays_named():
         CircleSet(idx, idx + 5, np.ones(2))
 
 
+@pytest.mark.mpi
 def test_circular_transform_honest_or_refused():
     """qps_circular (Remark 2.1): converged means the original residual, measured here from
     the global data with the exact ||A||, meets rtol (the circular one was up to 5x off);
