@@ -417,16 +417,21 @@ class QPSolver:
             if left <= 0:
                 reason = ConvergedReason.DIVERGED_ITS
                 break
-            reason = sm.step(left)
-            if (reason == ConvergedReason.CONVERGED_RTOL and self._transform is not None
-                    and max(self._smalsem_original_kkt()) > self._tolerance()):
-                sm.rtol *= 0.5  # passed in the circular variables only: tighten, continue
-                reason = ConvergedReason.ITERATING
+            reason = self._original_reason(sm.step(left))
             if reason != ConvergedReason.ITERATING:
                 break
         else:
             reason = ConvergedReason.DIVERGED_ITS
         return reason, sm.state.history
+
+    def _original_reason(self, reason: ConvergedReason) -> ConvergedReason:
+        """Under qps_circular, a SMALSE-M KKT test passed in the circular variables only
+        becomes ITERATING, with the inner tolerance halved for the next outer steps."""
+        if (reason == ConvergedReason.CONVERGED_RTOL and self._transform is not None
+                and max(self._smalsem_original_kkt()) > self._tolerance()):
+            self._smalsem.rtol *= 0.5
+            return ConvergedReason.ITERATING
+        return reason
 
     def _smalsem_original_kkt(self) -> tuple[float, float]:
         sm = self._smalsem
@@ -452,7 +457,7 @@ class QPSolver:
         self.counters = Counters()
         self._bind_counters()
         self._smalsem.state.history = []
-        reason = self._smalsem.step(self.max_it)
+        reason = self._original_reason(self._smalsem.step(self.max_it))
         if x is None:
             x = self.qp.create_vec()
         return self._finish(x, reason, self._smalsem.state.history, time.perf_counter() - t0)
