@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
-from orthofric.qp import EqualityConstraints, QPProblem
+from orthofric.qp import EqualityConstraints, QPProblem, global_norm, vec_norm
 
 logger = logging.getLogger(__name__)
 
@@ -122,7 +122,7 @@ class SMALSEM:
         self.inner_monitor, self.outer_monitor = inner_monitor, outer_monitor
         eq = qp.eq
         self.eq = eq
-        self.norm_b = qp.b.norm()
+        self.norm_b = vec_norm(qp.b)
         # homogenisation x = x̃ + x_im
         self.x_im = qp.create_vec()
         free = np.ones(qp.b.getLocalSize(), dtype=bool)
@@ -139,7 +139,7 @@ class SMALSEM:
             tmp.destroy()
         pb = self.b_tilde.getArray(readonly=True)
         self.Pb = pb - eq.Q(pb)
-        norm_pb = float(np.sqrt(qp.comm.allreduce(float(self.Pb @ self.Pb))))
+        norm_pb = global_norm(self.Pb, qp.comm)
         self.scale = norm_pb if rtol_norm == "projected" and norm_pb > 0 else self.norm_b
         self.H = PETSc.Mat().createPython(
             (qp.A.getSizes()[0], qp.A.getSizes()[1]),
@@ -203,8 +203,8 @@ class SMALSEM:
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
             xa = x.getArray(readonly=True)
             gx = eq.G(xa)
-            self.norm_eq = float(np.linalg.norm(gx))
-            ghat = float(np.linalg.norm(eq.solve_L(gx)))
+            self.norm_eq = global_norm(gx)
+            ghat = global_norm(eq.solve_L(gx))
             eq_ok = self.norm_eq * p.norm_A <= tol
             if norm_red <= tol and eq_ok:
                 return ConvergedReason.CONVERGED_RTOL

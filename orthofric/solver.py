@@ -5,7 +5,12 @@ Lifecycle: ``QPSolver(qp, prefix)`` → ``set_from_options()`` → ``set_up()`` 
 :func:`options_help` prints them with their defaults.
 
 ``solve`` never raises on non-convergence: the reason is in the returned :class:`QPResult`
-(positive converged, negative diverged). Non-finite input is refused with ValueError.
+(positive converged, negative diverged). Non-finite input is refused with ValueError, and so
+is an A that the set-up finds non-symmetric or not positive semidefinite.
+
+Under ``qps_circular`` the iterations run in the circular variables y = D⁻¹x, but the
+stopping test and the reported residual are those of the original problem (x = D y), with
+its own ||b|| and α: converged means the same with and without the transformation.
 """
 
 from __future__ import annotations
@@ -21,12 +26,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
-from orthofric.qp import CircularTransform, QPProblem, _check_finite_vec, estimate_norm
+from orthofric.qp import (
+    CircularTransform,
+    QPProblem,
+    _check_finite_vec,
+    check_symmetric,
+    estimate_norm,
+    global_norm,
+    vec_norm,
+)
 from orthofric.smalsem import RTOL_NORMS, SMALSEM, SMALSEMParameters
 
 logger = logging.getLogger(__name__)
 
 TYPES = ("auto", "kprgp", "smalsem")
+
+#: qps_circular is refused when the tolerance is below ROUNDOFF_SAFETY ε κ(D) ||b||.
+ROUNDOFF_SAFETY = 10.0
 
 
 @dataclass(frozen=True)
@@ -116,7 +132,9 @@ class QPResult:
         hessian_mults: applications of A (F for SMALSE-M) in the solve, incl. the final
             gradient check; ``hessian_mults_setup`` counts those of the norm estimate.
         n_cg, n_expansion, n_proportioning: steps of each type.
-        norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M).
+        norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M),
+            in the original variables also under ``qps_circular`` (the history is in the
+            circular ones).
         norm_equality: final ||G x - e|| (0 without equality constraints).
         norm_b: ||b||.
         scale: s, the norm the relative tests are relative to (||P b̃|| or ||b||).
@@ -202,28 +220,16 @@ class QPSolver:
         if kind == "smalsem" and qp.eq is None:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
-        self.norm_b = qp.b.norm()
+        self.norm_b = vec_norm(self.qp.b)  # the original b: the scale of every reported test
         self.scale = self.norm_b  # SMALSE-M replaces it by ||P b̃|| (qps_rtol_norm projected)
         self.counters = Counters()
+        self.counters_setup.hessian += check_symmetric(self.qp.A, self.qp.b)
         if kind == "kprgp":
-            self.norm_A, its = estimate_norm(qp.A.mult, qp.b, self.norm_its)
+            self.norm_A = self._norm_estimate(qp)
             self.alpha = self.alpha_factor / self.norm_A
-            self.counters_setup.hessian += its
             self._state = KPRGPState(qp.create_vec(), qp.create_vec())
         else:
-            eq = qp.eq
-
-            def pfp(x: PETSc.Vec, y: PETSc.Vec) -> None:
-                xa = x.getArray(readonly=True)
-                w = x.duplicate()
-                w.array[:] = xa - eq.Q(xa)
-                qp.A.mult(w, y)
-                ya = y.getArray(readonly=True)
-                y.array[:] = ya - eq.Q(ya)
-                w.destroy()
-
-            norm_pfp, its = estimate_norm(pfp, qp.b, self.norm_its)
-            self.counters_setup.hessian += its
+            norm_pfp = self._norm_estimate(qp)
             self._norm_pfp = norm_pfp
             rho = self.rho_factor * norm_pfp
             self.norm_A = max(norm_pfp, rho)
@@ -248,9 +254,124 @@ class QPSolver:
                 rtol_norm=self.rtol_norm,
             )
             self.scale = self._smalsem.scale
+            if self._transform is not None and self.rtol_norm == "projected":
+                self.scale = self._original_projected_scale()
             self._smalsem.initialise()
+        if self._transform is not None:
+            self._check_circular()
+            # the α and ||A|| (||PAP||) of the original problem, for its own KKT test (only
+            # their scale matters: 1 % is enough, a few A applications)
+            self._norm_original = self._norm_estimate(self.qp, rtol=1e-2)
+            self._alpha_original = self.alpha_factor / (
+                self._norm_original * (1.0 if kind == "kprgp" else max(1.0, self.rho_factor))
+            )
         self._ready = True
         logger.info("set up %s: ||A|| ~ %.4e, alpha = %.4e", kind, self.norm_A, self.alpha)
+
+    def _original_projected_scale(self) -> float:
+        """Under qps_circular: ||P b̃|| of the original problem (x_im = D y_im, b̃ = b - A x_im,
+        P onto ker G), so that the tests in the original variables have the scale they would
+        have without the transformation. One A application. Collective."""
+        x_im = self.qp.create_vec()
+        self._transform.to_original(self._smalsem.x_im, x_im)
+        b_tilde = self.qp.b.copy()
+        if x_im.norm() > 0:
+            ax = self.qp.create_vec()
+            self.qp.A.mult(x_im, ax)
+            self.counters_setup.hessian += 1
+            b_tilde.axpy(-1.0, ax)
+            ax.destroy()
+        bt = b_tilde.getArray(readonly=True)
+        scale = global_norm(bt - self.qp.eq.Q(bt), self.comm)
+        x_im.destroy()
+        b_tilde.destroy()
+        return scale if scale > 0 else self.norm_b
+
+    def _check_circular(self) -> None:
+        """Refuse qps_circular where its residual cannot reach the tolerance.
+
+        D A D has up to κ(D)² times the condition number of A (κ(D) = max d / min d, at
+        least the largest semi-axis ratio), and the residual in the original variables
+        (r_x = D⁻¹ r_y) stagnates: measured on random QPs (cond 1e2, 360 variables, 2e4-6e4
+        iterations) at 1.3e-11 ||b|| for κ(D) = 3.4e6 and 1.0e-7 ||b|| for κ(D) = 3.4e8, at
+        most about ε κ(D) ||b||. Refused when the tolerance is below ROUNDOFF_SAFETY times
+        that. Where it is not refused the transformation converges on those QPs, but with
+        4-10x the Hessian multiplications of exact ellipses from eccentricity 10 on.
+        Collective.
+        """
+        d = self._transform.D.getArray(readonly=True)
+        d_max = self.comm.allreduce(float(np.max(d, initial=1.0)), op=MPI.MAX)
+        d_min = self.comm.allreduce(float(np.min(d, initial=1.0)), op=MPI.MIN)
+        ecc = self.comm.allreduce(self._transform.eccentricity, op=MPI.MAX)
+        stagnation = np.finfo(float).eps * d_max / d_min
+        if self._tolerance() < ROUNDOFF_SAFETY * stagnation * self.norm_b:
+            raise ValueError(
+                f"qps_circular: ellipses of eccentricity up to {ecc:.3g} give the circular "
+                f"variables a scaling D with max d / min d = {d_max / d_min:.3g}; the residual "
+                f"in the original variables then stagnates near {stagnation:.1e} ||b||, too "
+                f"close to the tolerance {self._tolerance() / self.norm_b:.1e} ||b|| (margin "
+                f"{ROUNDOFF_SAFETY:g} needed): use exact ellipses (qps_circular false) or a "
+                f"looser qps_rtol"
+            )
+
+    def _norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
+        """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by power iteration to
+        ``rtol``, counted in the set-up counter. Collective."""
+        if self.kind == "kprgp":
+            norm, its = estimate_norm(qp.A.mult, qp.b, self.norm_its, rtol)
+            self.counters_setup.hessian += its
+            return self._hessian_scale(norm, qp, "A")
+        eq = qp.eq
+
+        def pfp(x: PETSc.Vec, y: PETSc.Vec) -> None:
+            xa = x.getArray(readonly=True)
+            w = x.duplicate()
+            w.array[:] = xa - eq.Q(xa)
+            qp.A.mult(w, y)
+            ya = y.getArray(readonly=True)
+            y.array[:] = ya - eq.Q(ya)
+            w.destroy()
+
+        norm, its = estimate_norm(pfp, qp.b, self.norm_its, rtol)
+        self.counters_setup.hessian += its
+        return self._hessian_scale(norm, qp, "P A P")
+
+    def _original_kkt(self, y: np.ndarray, r_y: np.ndarray) -> tuple[float, float]:
+        """Under qps_circular: (||r^red||, ||PAP|| ||Gx - e||) in the original variables.
+
+        x = D y and r_x = D⁻¹ r_y (the gradient of q(D y) is D times that of q at x; for
+        SMALSE-M r_y is the augmented Lagrangian's, and D⁻¹ r_y = A x - b + Gᵀν up to
+        O(||Gx - e||)), reduced with the original sets and the α of the original problem:
+        the test a solve without the transformation makes. Collective; no A application.
+        """
+        d = self._transform.D.getArray(readonly=True)
+        x = d * y
+        red = self.qp.sets.reduced_gradient(x, r_y / d, self._alpha_original)
+        norm_eq = 0.0
+        if self.qp.eq is not None:
+            norm_eq = self._norm_original * global_norm(self.qp.eq.G(x) - self.qp.eq.e)
+        return global_norm(red, self.comm), norm_eq
+
+    def _hessian_scale(self, norm: float, qp: QPProblem, what: str) -> float:
+        """The scale ||A|| of α, ρ and M from the power-iteration estimate ``norm``.
+
+        A negative estimate proves A is not PSD: refused. A zero one means A = 0 (PSD, q
+        linear, any α > 0 admissible): ||b|| / extent(Λ) stands in, so that α ||b|| is the
+        size of Λ and ||r^red|| <= rtol ||b|| means steps below about rtol times that size
+        (1 if b or Λ has no scale).
+        """
+        if norm < 0:
+            raise ValueError(
+                f"A: expected a positive semidefinite operator, but the norm estimate met the "
+                f"negative Rayleigh quotient xᵀ({what})x = {norm:.3e} (for ||x|| = 1)"
+            )
+        if norm > 0:
+            return norm
+        extent = self.comm.allreduce(qp.sets.extent(), op=MPI.MAX)
+        scale = self.norm_b / extent if self.norm_b > 0 and extent > 0 else 1.0
+        logger.warning("%s x = 0 for the power iteration's start: A = 0 taken, "
+                       "||A|| replaced by %.3e (||b|| / extent of the sets)", what, scale)
+        return scale
 
     # ------------------------------------------------------------------ monitors
     def _print(self, msg: str) -> None:
@@ -322,6 +443,10 @@ class QPSolver:
         rel = self.rtol * self.scale >= self.atol
 
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
+            if self._transform is not None:
+                norm_red = self._original_kkt(
+                    x.getArray(readonly=True), st.r.getArray(readonly=True)
+                )[0]
             if norm_red <= tol:
                 return ConvergedReason.CONVERGED_RTOL if rel else ConvergedReason.CONVERGED_ATOL
             return ConvergedReason.ITERATING
@@ -350,12 +475,26 @@ class QPSolver:
             if left <= 0:
                 reason = ConvergedReason.DIVERGED_ITS
                 break
-            reason = sm.step(left)
+            reason = self._original_reason(sm.step(left))
             if reason != ConvergedReason.ITERATING:
                 break
         else:
             reason = ConvergedReason.DIVERGED_ITS
         return reason, sm.state.history
+
+    def _original_reason(self, reason: ConvergedReason) -> ConvergedReason:
+        """Under qps_circular, a SMALSE-M KKT test passed in the circular variables only
+        becomes ITERATING, with the inner tolerance halved for the next outer steps."""
+        if (reason == ConvergedReason.CONVERGED_RTOL and self._transform is not None
+                and max(self._smalsem_original_kkt()) > self._tolerance()):
+            self._smalsem.rtol *= 0.5
+            return ConvergedReason.ITERATING
+        return reason
+
+    def _smalsem_original_kkt(self) -> tuple[float, float]:
+        sm = self._smalsem
+        y = sm.state.x.getArray(readonly=True) + sm.x_im.getArray(readonly=True)
+        return self._original_kkt(y, sm.state.r.getArray(readonly=True))
 
     def _bind_counters(self) -> None:
         self._smalsem.counters = self.counters
@@ -376,7 +515,7 @@ class QPSolver:
         self.counters = Counters()
         self._bind_counters()
         self._smalsem.state.history = []
-        reason = self._smalsem.step(self.max_it)
+        reason = self._original_reason(self._smalsem.step(self.max_it))
         if x is None:
             x = self.qp.create_vec()
         return self._finish(x, reason, self._smalsem.state.history, time.perf_counter() - t0)
@@ -398,12 +537,17 @@ class QPSolver:
             out = st.x
             norm_eq, mu = 0.0, None
             norm_red = st.norm_red
+            if self._transform is not None:
+                norm_red = self._original_kkt(out.getArray(readonly=True),
+                                              st.r.getArray(readonly=True))[0]
         else:
             sm = self._smalsem
             out = qp.create_vec()
             sm.solution(out)
-            norm_eq = float(np.linalg.norm(qp.eq.G(out.getArray(readonly=True)) - qp.eq.e))
+            norm_eq = global_norm(qp.eq.G(out.getArray(readonly=True)) - qp.eq.e)
             norm_red, mu = sm.norm_red, sm.mu.copy()
+            if self._transform is not None:
+                norm_red = self._smalsem_original_kkt()[0]
             st = sm.state
         if self._transform is not None:
             self._transform.to_original(out, x)
