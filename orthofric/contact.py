@@ -35,11 +35,16 @@ def facet_node_weights(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
     return w
 
 
-def _nodal_normals(points: np.ndarray, facets: np.ndarray, towards: np.ndarray) -> np.ndarray:
-    """Area-weighted unit normals at the facet nodes, oriented along ``towards``."""
+def nodal_normals(points: np.ndarray, facets: np.ndarray, towards: np.ndarray) -> np.ndarray:
+    """Area-weighted averages of the facet normals at the facet nodes, unit, (n_nodes, 3).
+
+    Each facet normal is oriented along ``towards``: one direction (3,) for all facets, or one
+    per facet (n_facets, 3), e.g. from the centroid of the cell inside to the facet's. Nodes
+    of no facet get 0. On a curved surface this is the usual averaged nodal normal.
+    """
     p = points[facets]
     n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-    n *= np.where(n @ towards >= 0.0, 1.0, -1.0)[:, None]
+    n *= np.where(np.sum(n * towards, axis=-1) >= 0.0, 1.0, -1.0)[:, None]
     acc = np.zeros_like(points)
     np.add.at(acc, facets.ravel(), np.repeat(n, facets.shape[1], axis=0))
     norm = np.linalg.norm(acc, axis=1)
@@ -57,6 +62,7 @@ class ContactInterface:
         normal: (m, 3) unit outward normal ν of Ω¹.
         weights: (m,) cubature weights ω_r = ∫_Γc φ_r ds.
         faces: (n_faces, 4 or 3) contact face cells in pair numbering (for output).
+        gap: (m,) initial normal gap g_r (m), non-penetration (u¹ - u²)·ν ≤ g; None is 0.
     """
 
     mesh_node: np.ndarray
@@ -66,6 +72,7 @@ class ContactInterface:
     normal: np.ndarray
     weights: np.ndarray
     faces: np.ndarray
+    gap: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -109,6 +116,20 @@ class ContactInterface:
         return tuple(np.sum(jump * d, axis=1) for d in (self.normal, t1, t2))
 
 
+def tangent_frames(normal: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orthotropy axes per node: t1 the projection of ``axis`` onto the tangent plane of each
+    unit normal (normalised), t2 = ν x t1. Raises ValueError where ``axis`` is along ν."""
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    t1 = axis - (normal @ axis)[:, None] * normal
+    norm = np.linalg.norm(t1, axis=1)
+    if np.any(norm < 1e-6):
+        raise ValueError(f"axis: {axis.tolist()} is along the contact normal at "
+                         f"{int(np.sum(norm < 1e-6))} node(s); expected a direction with a "
+                         f"tangential part")
+    t1 /= norm[:, None]
+    return t1, np.cross(normal, t1)
+
+
 def contact_interface(mesh: TwoBeamMesh, numbering: TwoBodyNumbering) -> ContactInterface:
     """Pair the Ω¹ and Ω² copies of every Γc node, with normals and cubature weights."""
     facets = mesh.facets["contact"]
@@ -116,7 +137,7 @@ def contact_interface(mesh: TwoBeamMesh, numbering: TwoBodyNumbering) -> Contact
     weights = facet_node_weights(mesh.points, facets)[nodes]
     towards = mesh.points[mesh.cells[mesh.cell_body == 2]].mean(axis=(0, 1)) - \
         mesh.points[mesh.cells[mesh.cell_body == 1]].mean(axis=(0, 1))
-    normal = _nodal_normals(mesh.points, facets, towards)[nodes]
+    normal = nodal_normals(mesh.points, facets, towards)[nodes]
     b1, b2 = sorted(BODY_BOXES)
     return ContactInterface(
         mesh_node=nodes,

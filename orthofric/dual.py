@@ -26,13 +26,14 @@ import scipy.linalg
 import scipy.linalg.blas
 import scipy.sparse as sp
 
-from orthofric.elasticity import assemble_load, assemble_stiffness
+from orthofric.elasticity import assemble_stiffness
 from orthofric.problem import Configuration
 from orthofric.tearing import (
     ContactScene,
     Decomposition,
     GeneralisedInverse,
     Tearing,
+    load_case,
     tear,
 )
 
@@ -60,7 +61,8 @@ class SubdomainSolvers:
 
     Args:
         decomp: the decomposition (replicated).
-        config: material and load.
+        config: material and load: a two-beam ``Configuration``, or a load case with the
+            methods of ``elasticity.TwoBeamLoads`` (``orthofric.model.discretise.ModelLoads``).
         comm: communicator; subdomain s lives on the rank r with
             ``ranges[r] <= s < ranges[r + 1]``.
         reuse: solvers of the same decomposition and material (another load, or another
@@ -70,9 +72,9 @@ class SubdomainSolvers:
     def __init__(self, decomp: Decomposition, config: Configuration,
                  comm: MPI.Comm = MPI.COMM_WORLD, reuse: SubdomainSolvers | None = None) -> None:
         start = time.perf_counter()
+        self.loads = load_case(config)
         if reuse is not None and (reuse.decomp is not decomp
-                                  or (reuse.config.young, reuse.config.poisson)
-                                  != (config.young, config.poisson)):
+                                  or reuse.loads.material_key() != self.loads.material_key()):
             raise ValueError("reuse: solvers must share the decomposition and the material "
                              "(E, ν) of config")
         self.decomp, self.config, self.comm = decomp, config, comm
@@ -91,8 +93,7 @@ class SubdomainSolvers:
             BLAS_THREADS.set(1)  # see _BlasThreads: one thread outside the dense kernels
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
         t0 = time.perf_counter()
-        self._load_cache: dict[tuple[int, bytes], np.ndarray] = {}
-        self.load = {int(s): self._subdomain_load(int(s)) for s in self.local}
+        self.load = {int(s): self.loads.subdomain_load(decomp, int(s)) for s in self.local}
         self.timings["load"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         self.kplus_load = self.apply_kplus(self.load)
@@ -110,7 +111,9 @@ class SubdomainSolvers:
         trailing block, and serves K⁺f (d) and primal recovery: one consistent K⁺.
         """
         grp = self.decomp.groups[g]
-        k = assemble_stiffness(self.decomp.mesh.cell_type, grp.points, grp.cells, self.config)
+        body = int(self.decomp.mesh.subdomain_body[grp.members[0]])
+        k = assemble_stiffness(self.decomp.mesh.cell_type, grp.points, grp.cells,
+                               self.loads.material(body))
         kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
         return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block()
 
@@ -133,27 +136,6 @@ class SubdomainSolvers:
     def group_of(self, s: int) -> _GroupOperators:
         """The operators of the group of local subdomain s."""
         return self.groups[int(self.decomp.group_of[s])]
-
-    def _subdomain_load(self, s: int) -> np.ndarray:
-        decomp = self.decomp
-        nodes = decomp.local_nodes[s]
-        grp = decomp.groups[decomp.group_of[s]]
-        body = int(decomp.mesh.subdomain_body[s])
-        loaded = [decomp.mesh.face_nodes(t.body, t.face) for t in self.config.tractions
-                  if t.body == body]
-        mesh_nodes = decomp.numbering.mesh_node[nodes]
-        on_loaded = np.isin(mesh_nodes, np.concatenate(loaded)) if loaded else None
-        if on_loaded is None or not on_loaded.any():
-            return np.zeros(3 * len(nodes))
-        # translates of a group with the same loaded nodes get the same load (the tractions
-        # are constant vectors): assemble once per (group, body, loaded-node pattern)
-        key = (int(decomp.group_of[s]), body, np.packbits(on_loaded).tobytes())
-        if key not in self._load_cache:
-            self._load_cache[key] = assemble_load(decomp.mesh.cell_type,
-                                                  decomp.mesh.points[mesh_nodes], grp.cells,
-                                                  self.config, bodies=[body])
-        return self._load_cache[key].copy()
-
 
 def _lambda_ranges(tearing: Tearing, size: int) -> np.ndarray:
     """Contiguous ownership of λ that never splits the rows of one contact pair."""
@@ -289,7 +271,7 @@ class DualProblem:
         start = time.perf_counter()
         comm, decomp = solvers.comm, solvers.decomp
         self.solvers, self.scene, self.comm = solvers, scene, comm
-        self.tearing = t = tear(decomp, solvers.config, scene)
+        self.tearing = t = tear(decomp, solvers.loads, scene)
         self.counts = dict(t.counts, dual=t.n_rows, primal=decomp.n_primal_dofs,
                            equality=6 * decomp.n_subdomains, subdomains=decomp.n_subdomains)
         self.ranges = _lambda_ranges(t, comm.size)
@@ -317,6 +299,8 @@ class DualProblem:
         self._gamma = self.B.createVecRight()
         self._gamma.getArray()[:] = self._surface_values(solvers.kplus_load)
         self.B.mult(self._gamma, self.d)
+        if t.rhs is not None:  # d = B K⁺ f - c: prescribed values and gaps
+            self.d.getArray()[:] -= t.rhs[self.row_range[0]:self.row_range[1]]
 
         # Gᵀ = B R (rows as λ), e = Rᵀ f, G Gᵀ on all rows and on the equality rows only
         sub_of_col = np.searchsorted(offsets, t.cols, side="right") - 1
@@ -332,7 +316,11 @@ class DualProblem:
         gt = sp.csr_matrix((g_vals.ravel(), (g_rows, g_cols)), shape=(t.n_rows, n_eq))
         self.GGt = (gt.T @ gt).toarray()
         gt_eq = gt[: t.contact_start]
-        self._ggt_eq = scipy.linalg.cho_factor((gt_eq.T @ gt_eq).toarray())
+        try:
+            self._ggt_eq = scipy.linalg.cho_factor((gt_eq.T @ gt_eq).toarray())
+        except np.linalg.LinAlgError:  # a body held by contact only: see rigid_coefficients
+            self._ggt_eq = None
+        self._gt = gt
 
         # contact data of the local pairs, in the INTERFACES.md layout
         r0, r1 = self.row_range
@@ -386,14 +374,26 @@ class DualProblem:
     def rigid_coefficients(self, lam: PETSc.Vec) -> np.ndarray:
         """α (n_eq,) of u = K⁺(f - Bᵀλ) + Rα from the gluing and Dirichlet rows (collective).
 
-        Those rows hold with equality at any solution, so B_E u = 0 gives
-        α = (G_E G_Eᵀ)⁻¹ G_E (Fλ - d)_E exactly; G_E has full rank since each body is clamped.
+        Those rows hold with equality at any solution, so B_E u = c_E gives
+        α = (G_E G_Eᵀ)⁻¹ G_E (Fλ - d)_E exactly when every body has a Dirichlet part. If some
+        body is held by contact only (G_E rank deficient), the normal contact rows with
+        λ_ν > 0 (in contact, B u = c there too) are added and α is their least-squares fit.
         """
         r = self.create_vec()
         self.F.mult(lam, r)
         r.axpy(-1.0, self.d)
         arr = r.getArray()
         r0 = self.row_range[0]
+        if self._ggt_eq is None:
+            lam_arr = lam.getArray(readonly=True)
+            ln = lam_arr[self.normal_idx]
+            scale = self.comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
+            contact_rows = r0 + self.normal_idx[ln > 1e-10 * scale]
+            rows = np.concatenate([np.arange(self.n_equality_rows)]
+                                  + self.comm.allgather(contact_rows)).astype(np.int64)
+            res = np.concatenate(self.comm.allgather(arr.copy()))
+            r.destroy()
+            return np.linalg.lstsq(self._gt[rows].toarray(), res[rows], rcond=None)[0]
         arr[max(0, self.n_equality_rows - r0):] = 0.0
         c = self.Gt.createVecRight()
         self.Gt.multTranspose(r, c)

@@ -61,6 +61,25 @@ def node_dofs(msh: dolfinx.mesh.Mesh, space: dolfinx.fem.FunctionSpace, n_nodes:
     return out
 
 
+def node_facet_tags(msh: dolfinx.mesh.Mesh, n_nodes: int, facets: np.ndarray,
+                    values: np.ndarray) -> dolfinx.mesh.MeshTags:
+    """Facet tags of a serial degree-1 mesh from facets given by input node indices."""
+    tdim = msh.topology.dim
+    # input node -> dolfinx vertex (degree 1: geometry node and vertex share the cell position)
+    msh.topology.create_connectivity(tdim, 0)
+    vertex_of_geom = np.empty(msh.geometry.x.shape[0], dtype=np.int32)
+    n_cells = msh.topology.index_map(tdim).size_local
+    cell_vertices = msh.topology.connectivity(tdim, 0).array.reshape(n_cells, -1)
+    vertex_of_geom[msh.geometry.dofmap.ravel()] = cell_vertices.ravel()
+    vertex = np.empty(n_nodes, dtype=np.int32)
+    vertex[np.asarray(msh.geometry.input_global_indices)] = vertex_of_geom
+    msh.topology.create_connectivity(tdim - 1, 0)
+    msh.topology.create_connectivity(tdim - 1, tdim)
+    return dolfinx.mesh.meshtags_from_entities(
+        msh, tdim - 1, dolfinx.graph.adjacencylist(vertex[facets].astype(np.int32)),
+        np.asarray(values, dtype=np.int32))
+
+
 def tagged_dolfinx_mesh(
     mesh: TwoBeamMesh,
 ) -> tuple[dolfinx.mesh.Mesh, dolfinx.mesh.MeshTags, dolfinx.mesh.MeshTags, dict[str, int]]:
@@ -76,25 +95,15 @@ def tagged_dolfinx_mesh(
     cell_tags = dolfinx.mesh.meshtags(
         msh, tdim, np.arange(len(mesh.cells), dtype=np.int32),
         (mesh.cell_subdomain[np.asarray(msh.topology.original_cell_index)] + 1).astype(np.int32))
-    # input node -> dolfinx vertex (degree 1: geometry node and vertex share the cell position)
-    msh.topology.create_connectivity(tdim, 0)
-    vertex_of_geom = np.empty(msh.geometry.x.shape[0], dtype=np.int32)
-    cell_vertices = msh.topology.connectivity(tdim, 0).array.reshape(len(mesh.cells), -1)
-    vertex_of_geom[msh.geometry.dofmap.ravel()] = cell_vertices.ravel()
-    vertex = np.empty(len(numbering.mesh_node), dtype=np.int32)
-    vertex[np.asarray(msh.geometry.input_global_indices)] = vertex_of_geom
     names = sorted(mesh.facets)
     entities, values = [], []
     for i, name in enumerate(names):
         body = 1 if name == "contact" else int(name[0])
         facets = mesh.facets[name]
-        primal = numbering.primal_node(body, facets.ravel()).reshape(facets.shape)
-        entities.append(vertex[primal])
+        entities.append(numbering.primal_node(body, facets.ravel()).reshape(facets.shape))
         values.append(np.full(len(facets), i + 1, dtype=np.int32))
-    msh.topology.create_connectivity(tdim - 1, 0)
-    facet_tags = dolfinx.mesh.meshtags_from_entities(
-        msh, tdim - 1, dolfinx.graph.adjacencylist(np.concatenate(entities).astype(np.int32)),
-        np.concatenate(values))
+    facet_tags = node_facet_tags(msh, len(numbering.mesh_node), np.concatenate(entities),
+                                 np.concatenate(values))
     cell_tags.name, facet_tags.name = "subdomains", "faces"
     return msh, cell_tags, facet_tags, {name: i + 1 for i, name in enumerate(names)}
 
@@ -104,8 +113,9 @@ def _blocked(dofs: np.ndarray) -> np.ndarray:
     return (3 * dofs[:, None] + np.arange(3)).ravel()
 
 
-def _sigma(u: ufl.core.expr.Expr, config: Configuration) -> ufl.core.expr.Expr:
-    mu, lmbda = config.lame
+def _sigma(u: ufl.core.expr.Expr, material) -> ufl.core.expr.Expr:
+    """Hooke's law; ``material`` has ``lame`` = (μ, λ) (a Configuration or a model Body)."""
+    mu, lmbda = material.lame
     eps = ufl.sym(ufl.grad(u))
     return 2.0 * mu * eps + lmbda * ufl.tr(eps) * ufl.Identity(3)
 
@@ -137,9 +147,9 @@ class _VectorSpace:
         return cls(msh, space, _blocked(node_dofs(msh, space, len(points))))
 
 
-def _stiffness(vs: _VectorSpace, config: Configuration) -> sp.csr_matrix:
+def _stiffness(vs: _VectorSpace, material) -> sp.csr_matrix:
     u, v = ufl.TrialFunction(vs.space), ufl.TestFunction(vs.space)
-    form = dolfinx.fem.form(ufl.inner(_sigma(u, config), ufl.sym(ufl.grad(v))) * ufl.dx)
+    form = dolfinx.fem.form(ufl.inner(_sigma(u, material), ufl.sym(ufl.grad(v))) * ufl.dx)
     k = dolfinx.fem.assemble_matrix(form).to_scipy().tocsr()
     return k[vs.dofs][:, vs.dofs].tocsr()
 
@@ -168,10 +178,48 @@ def _traction_load(vs: _VectorSpace, config: Configuration,
 
 
 def assemble_stiffness(
-    cell_type: str, points: np.ndarray, cells: np.ndarray, config: Configuration
+    cell_type: str, points: np.ndarray, cells: np.ndarray, material
 ) -> sp.csr_matrix:
-    """Stiffness K (3n x 3n, scipy CSR) of the mesh (points, cells), dof 3 node + component."""
-    return _stiffness(_VectorSpace.create(cell_type, points, cells), config)
+    """Stiffness K (3n x 3n, scipy CSR) of the mesh (points, cells), dof 3 node + component;
+    ``material.lame`` = (μ, λ)."""
+    return _stiffness(_VectorSpace.create(cell_type, points, cells), material)
+
+
+def _facet_load(vs: _VectorSpace, n_nodes: int, loads: Sequence[tuple]) -> np.ndarray:
+    """∫ t·v ds over tagged facets: loads are (facets by node, traction (3,) or None,
+    pressure or None); a pressure p is the traction -p n (n the outward unit normal)."""
+    loads = [ld for ld in loads if len(ld[0])]
+    f = np.zeros(len(vs.dofs))
+    if not loads:
+        return f
+    tags = node_facet_tags(vs.mesh, n_nodes, np.concatenate([ld[0] for ld in loads]),
+                           np.concatenate([np.full(len(ld[0]), i + 1) for i, ld in
+                                           enumerate(loads)]))
+    ds = ufl.Measure("ds", domain=vs.mesh, subdomain_data=tags)
+    v = ufl.TestFunction(vs.space)
+    n = ufl.FacetNormal(vs.mesh)
+    form = 0
+    for i, (_, traction, pressure) in enumerate(loads):
+        if traction is not None:
+            t = dolfinx.fem.Constant(vs.mesh, np.asarray(traction, dtype=PETSc.ScalarType))
+            form += ufl.inner(t, v) * ds(i + 1)
+        else:
+            p = dolfinx.fem.Constant(vs.mesh, PETSc.ScalarType(pressure))
+            form += -p * ufl.inner(n, v) * ds(i + 1)
+    vec = dolfinx.fem.assemble_vector(dolfinx.fem.form(form))
+    return vec.array[vs.dofs]
+
+
+def assemble_facet_load(cell_type: str, points: np.ndarray, cells: np.ndarray,
+                        loads: Sequence[tuple]) -> np.ndarray:
+    """Load f (3n,) of surface loads on facets of the mesh (points, cells), dof 3 node + c.
+
+    Args:
+        loads: (facets, traction, pressure) triplets: facets (k, 4 or 3) by node index
+            (boundary facets of the mesh), and either a traction vector (Pa) or a pressure
+            (Pa, acting along the inward normal), integrated by dolfinx with ``ds``.
+    """
+    return _facet_load(_VectorSpace.create(cell_type, points, cells), len(points), loads)
 
 
 def assemble_load(
@@ -240,6 +288,50 @@ def clamped_primal_nodes(mesh: TwoBeamMesh, numbering: TwoBodyNumbering,
     """Sorted two-body primal nodes clamped by the configuration (both bodies)."""
     return np.unique(np.concatenate([
         numbering.primal_node(b, clamped_mesh_nodes(mesh, config, b)) for b in sorted(BODY_BOXES)]))
+
+
+class TwoBeamLoads:
+    """A two-beam configuration as the load case the TFETI path reads (``orthofric.dual``):
+    the material of each body, the Dirichlet dofs and values on the two-body nodes, and the
+    load of each subdomain. The general one is ``orthofric.model.discretise.ModelLoads``."""
+
+    def __init__(self, config: Configuration) -> None:
+        self.config = config
+        self.name = config.name
+        self._cache: dict[tuple[int, int, bytes], np.ndarray] = {}
+
+    def material(self, body: int) -> Configuration:
+        """What has ``lame`` for the stiffness of ``body`` (one material for both)."""
+        return self.config
+
+    def material_key(self) -> tuple:
+        """Equal for load cases whose stiffnesses are equal."""
+        return (self.config.young, self.config.poisson)
+
+    def dirichlet(self, decomp) -> tuple[np.ndarray, np.ndarray]:
+        """Sorted two-body primal dofs 3 p + c fixed, and their values (0: clamped)."""
+        dofs = _blocked(clamped_primal_nodes(decomp.mesh, decomp.numbering, self.config))
+        return dofs, np.zeros(len(dofs))
+
+    def subdomain_load(self, decomp, s: int) -> np.ndarray:
+        """Load f_s (local dofs) of subdomain s from the tractions on its body's faces."""
+        nodes = decomp.local_nodes[s]
+        grp = decomp.groups[decomp.group_of[s]]
+        body = int(decomp.mesh.subdomain_body[s])
+        loaded = [decomp.mesh.face_nodes(t.body, t.face) for t in self.config.tractions
+                  if t.body == body]
+        mesh_nodes = decomp.numbering.mesh_node[nodes]
+        on_loaded = np.isin(mesh_nodes, np.concatenate(loaded)) if loaded else None
+        if on_loaded is None or not on_loaded.any():
+            return np.zeros(3 * len(nodes))
+        # translates of a group with the same loaded nodes get the same load (the tractions
+        # are constant vectors): assemble once per (group, body, loaded-node pattern)
+        key = (int(decomp.group_of[s]), body, np.packbits(on_loaded).tobytes())
+        if key not in self._cache:
+            self._cache[key] = assemble_load(decomp.mesh.cell_type,
+                                             decomp.mesh.points[mesh_nodes], grp.cells,
+                                             self.config, bodies=[body])
+        return self._cache[key].copy()
 
 
 def assemble_primal(

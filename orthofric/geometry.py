@@ -107,11 +107,13 @@ class TwoBodyNumbering:
 
 
 def two_body_numbering(mesh: TwoBeamMesh) -> TwoBodyNumbering:
-    """Tear the conforming mesh at Γc: each body gets its own copy of the shared nodes."""
+    """Tear the conforming mesh between bodies: each body gets its own copy of the nodes it
+    shares with another (any mesh with ``cells`` and ``cell_body``; bodies in ascending
+    order)."""
     cell_body = mesh.cell_body
     mesh_node, body, cells = [], [], np.empty_like(mesh.cells)
     offset = 0
-    for b in sorted(BODY_BOXES):
+    for b in np.unique(cell_body):
         sel = cell_body == b
         nodes, inverse = np.unique(mesh.cells[sel], return_inverse=True)
         cells[sel] = inverse.reshape(-1, mesh.cells.shape[1]) + offset

@@ -4,9 +4,10 @@ Every subdomain gets its own copy of the nodes it touches; the rows of B are
 
 - gluing: a node with c copies gets c - 1 conditions per component (a chain over the copies
   sorted by subdomain), so B has full row rank on the gluing block;
-- Dirichlet: one row per clamped two-body node and component, on its first copy;
+- Dirichlet: one row per fixed two-body dof (node and component), on its first copy, with the
+  prescribed value in the right-hand side c;
 - contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless scene) of
-  (u¹ - u²) taken on the first copies; a pair whose two nodes are both clamped is redundant with
+  (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped is redundant with
   the Dirichlet rows and kept unless the scene drops it (Table 1 counts it).
 
 B acts only on the dofs of each subdomain's surface Γ_s (its boundary nodes), so columns are
@@ -25,14 +26,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg
 
 from orthofric.contact import ContactInterface, contact_interface
-from orthofric.elasticity import clamped_primal_nodes, rigid_body_modes
+from orthofric.elasticity import TwoBeamLoads, rigid_body_modes
 from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, two_body_numbering
-from orthofric.problem import Configuration, FrictionCase
+from orthofric.problem import FrictionCase
 
 log = logging.getLogger(__name__)
 
 # faces of a cell in dolfinx vertex order
-_CELL_FACES = {
+CELL_FACES = {
     "hexahedron": np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 4, 5], [2, 3, 6, 7],
                             [0, 2, 4, 6], [1, 3, 5, 7]]),
     "tetrahedron": np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]),
@@ -111,18 +112,25 @@ class Decomposition:
 
 
 def _surface_nodes(cells: np.ndarray, cell_type: str) -> np.ndarray:
-    faces = np.sort(cells[:, _CELL_FACES[cell_type]].reshape(-1, _CELL_FACES[cell_type].shape[1]),
+    faces = np.sort(cells[:, CELL_FACES[cell_type]].reshape(-1, CELL_FACES[cell_type].shape[1]),
                     axis=1)
     uniq, counts = np.unique(faces, axis=0, return_counts=True)
     return np.unique(uniq[counts == 1])
 
 
-def decompose(mesh: TwoBeamMesh) -> Decomposition:
+def decompose(mesh: TwoBeamMesh, contact: ContactInterface | None = None,
+              materials: dict[int, tuple] | None = None) -> Decomposition:
     """Cut the mesh into its subdomains and group identical ones (serial, replicated).
 
     Local nodes are ordered canonically (lexicographically by coordinates relative to the
     subdomain's lower corner), so translates with the same mesh get the same local ordering
-    and the same key: relative coordinates at ``_KEY_RESOLUTION`` and the sorted cells.
+    and the same key: relative coordinates at ``_KEY_RESOLUTION``, the sorted cells and the
+    material of the body. Equal keys mean equal stiffness (a detected, not assumed, sharing).
+
+    Args:
+        mesh: a ``TwoBeamMesh`` or any mesh record with the same arrays.
+        contact: the contact pairs on the two-body numbering; default the two beams' Γc.
+        materials: body -> material (e.g. (E, ν)) when bodies differ; default one material.
     """
     numbering = two_body_numbering(mesh)
     keys: dict[bytes, int] = {}
@@ -144,7 +152,8 @@ def decompose(mesh: TwoBeamMesh) -> Decomposition:
         cells = lookup[primal_cells]
         canon = np.sort(cells, axis=1)
         canon = canon[np.lexsort(canon.T[::-1])]
-        key = mesh.cell_type.encode() + q.tobytes() + canon.tobytes()
+        material = () if materials is None else materials[int(mesh.subdomain_body[s])]
+        key = mesh.cell_type.encode() + repr(material).encode() + q.tobytes() + canon.tobytes()
         if key not in keys:
             keys[key] = len(members)
             members.append([])
@@ -156,8 +165,9 @@ def decompose(mesh: TwoBeamMesh) -> Decomposition:
               for m, (pts, cells) in zip(members, reps, strict=True)]
     log.info("decompose: %d subdomains in %d group(s) of identical stiffness",
              mesh.n_subdomains, len(groups))
-    return Decomposition(mesh, numbering, contact_interface(mesh, numbering), local_nodes,
-                         np.array(group_of), groups)
+    if contact is None:
+        contact = contact_interface(mesh, numbering)
+    return Decomposition(mesh, numbering, contact, local_nodes, np.array(group_of), groups)
 
 
 @dataclass(frozen=True)
@@ -201,6 +211,7 @@ class Tearing:
     t2: np.ndarray
     n_columns: int
     counts: dict[str, int] = field(default_factory=dict)
+    rhs: np.ndarray | None = None  # c of B u = c / B u ≤ c (Dirichlet values, gaps); None: 0
 
     @property
     def contact_start(self) -> int:
@@ -218,24 +229,41 @@ class Tearing:
                              shape=(self.n_rows, self.n_columns))
 
 
-def clamped_pairs(decomp: Decomposition, config: Configuration,
-                  clamped: np.ndarray | None = None) -> np.ndarray:
-    """(m,) mask of the contact pairs whose two nodes are both clamped.
+def load_case(config):
+    """The load case the TFETI path reads: a two-beam ``Configuration`` is wrapped in
+    ``elasticity.TwoBeamLoads``; anything with ``dirichlet`` and ``subdomain_load`` is one."""
+    return config if hasattr(config, "subdomain_load") else TwoBeamLoads(config)
+
+
+def clamped_pairs(decomp: Decomposition, config, clamped: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """(m,) mask of the contact pairs whose two nodes are both clamped (all components).
 
     Their contact rows are redundant with the Dirichlet rows, so λ is not unique there (u is);
     ``ContactScene.drop_clamped_pairs`` leaves them out. ``clamped``: the clamped primal nodes,
     if already known.
     """
     if clamped is None:
-        clamped = clamped_primal_nodes(decomp.mesh, decomp.numbering, config)
+        clamped = _clamped_nodes(load_case(config).dirichlet(decomp)[0])
     is_clamped = np.zeros(len(decomp.numbering.mesh_node), dtype=bool)
     is_clamped[clamped] = True
     contact = decomp.contact
     return is_clamped[contact.primal1] & is_clamped[contact.primal2]
 
 
-def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> Tearing:
-    """Build B = [gluing; Dirichlet; contact] for a configuration and contact scene."""
+def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
+    """Nodes all three of whose dofs are in ``dofs``."""
+    nodes, counts = np.unique(np.asarray(dofs) // 3, return_counts=True)
+    return nodes[counts == 3]
+
+
+def tear(decomp: Decomposition, config, scene: ContactScene) -> Tearing:
+    """Build B = [gluing; Dirichlet; contact] and its right-hand side c for a load case
+    (a two-beam ``Configuration`` or a model load case) and a contact scene.
+
+    B u = c on the gluing (0) and Dirichlet rows (the prescribed values), B u ≤ c on the
+    normal contact rows (the gap); the tangential rows have c = 0.
+    """
     offsets = decomp.surface_offsets
     n_primal = len(decomp.numbering.mesh_node)
     # every copy of a surface node: (primal node, subdomain, first Γ column)
@@ -259,12 +287,15 @@ def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> T
     rows = [g_rows, g_rows]
     cols = [(a[:, None] + comp).ravel(), (b[:, None] + comp).ravel()]
     vals = [np.ones(n_glue), -np.ones(n_glue)]
-    # Dirichlet: first copy of each clamped node
-    clamped = clamped_primal_nodes(decomp.mesh, decomp.numbering, config)
-    n_dir = 3 * len(clamped)
+    # Dirichlet: first copy of each fixed dof
+    dofs, values = load_case(config).dirichlet(decomp)
+    if np.any(first_col[dofs // 3] < 0):
+        raise ValueError("dirichlet: a fixed node is not on a subdomain surface")
+    n_dir = len(dofs)
     rows.append(n_glue + np.arange(n_dir))
-    cols.append((first_col[clamped][:, None] + comp).ravel())
+    cols.append(first_col[dofs // 3] + dofs % 3)
     vals.append(np.ones(n_dir))
+    clamped = _clamped_nodes(dofs)
     # contact: pair-major (ν, t1, t2) rows on the first copies
     contact = decomp.contact
     t1, t2 = contact.axes(scene.t1, scene.t2)
@@ -283,8 +314,12 @@ def tear(decomp: Decomposition, config: Configuration, scene: ContactScene) -> T
         vals += [direction.ravel(), -direction.ravel()]
     counts = {"gluing": n_glue, "dirichlet": n_dir, "contact": width * len(pairs),
               "pairs": len(pairs)}
+    rhs = np.zeros(start + width * len(pairs))
+    rhs[n_glue:start] = values
+    if contact.gap is not None:
+        rhs[start::width] = contact.gap[pairs]
     return Tearing(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n_glue,
-                   n_dir, pairs, width, t1[pairs], t2[pairs], int(offsets[-1]), counts)
+                   n_dir, pairs, width, t1[pairs], t2[pairs], int(offsets[-1]), counts, rhs)
 
 
 DENSE_MAX_DOFS = 6000
