@@ -316,10 +316,12 @@ class DualProblem:
         gt = sp.csr_matrix((g_vals.ravel(), (g_rows, g_cols)), shape=(t.n_rows, n_eq))
         self.GGt = (gt.T @ gt).toarray()
         gt_eq = gt[: t.contact_start]
-        try:
-            self._ggt_eq = scipy.linalg.cho_factor((gt_eq.T @ gt_eq).toarray())
-        except np.linalg.LinAlgError:  # a body held by contact only: see rigid_coefficients
-            self._ggt_eq = None
+        ggt_eq = (gt_eq.T @ gt_eq).toarray()
+        eig = np.linalg.eigvalsh(ggt_eq) if len(ggt_eq) else np.ones(1)
+        # rank deficient where a body's rigid motion is not fixed by its Dirichlet rows (held
+        # by contact only, or some components free): see rigid_coefficients
+        self._ggt_eq = (scipy.linalg.cho_factor(ggt_eq) if eig[0] > 1e-10 * eig[-1]
+                        else None)
         self._gt = gt
 
         # contact data of the local pairs, in the INTERFACES.md layout

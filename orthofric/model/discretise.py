@@ -1,0 +1,366 @@
+"""A problem on its gmsh model: checks against the mesh, contact pairs, Dirichlet data and
+loads, as the decomposition and load case of the TFETI path (``orthofric.dual``).
+
+``discretise(problem)`` resolves every group (name or number, right dimension), refuses a
+surface that is on no body or inside one, a body that is neither supported by a Dirichlet
+group nor in contact (singular), and contact sides that do not match node to node; then it
+builds
+
+- the mesh record cut into subdomains (``orthofric.model.mesh``), the body numbering (nodes
+  shared by two bodies get one copy each) and the decomposition, whose groups of identical
+  subdomains are detected (same shape up to a translation, same material);
+- the contact pairs: on a shared surface (conforming mesh) the two copies of each node, ν the
+  outward normal of the first body listed; for slave and master surfaces each slave node with
+  the master node facing it along the master normal, the gap their distance along it. Nodal
+  normals are area-averaged facet normals, t1 the projection of ``axis`` onto the tangent
+  plane, t2 = ν x t1;
+- the load case (``ModelLoads``): the material of each body, the Dirichlet dofs with their
+  values, and per subdomain the tractions and pressures integrated by dolfinx over its facets.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.spatial
+
+from orthofric.contact import ContactInterface, facet_node_weights, nodal_normals, tangent_frames
+from orthofric.elasticity import assemble_facet_load, assemble_stiffness
+from orthofric.geometry import TwoBodyNumbering, two_body_numbering
+from orthofric.model.mesh import FaceIndex, GmshModel, MeshRecord, mesh_record, read_gmsh
+from orthofric.model.problem import Contact, Problem, ProblemError
+from orthofric.problem import FrictionCase
+from orthofric.tearing import ContactScene, Decomposition, decompose
+
+log = logging.getLogger(__name__)
+
+MATCH_TOL = 1e-3
+"""Largest tangential offset of a slave node from its master node, relative to the facet size
+(nodes that coincide or face each other along the normal across a gap)."""
+
+
+@dataclass(frozen=True)
+class SurfaceGroup:
+    """A physical surface on the bodies: its facets, the body of each and the cell inside."""
+
+    label: str
+    facets: np.ndarray  # (k, 4 or 3) mesh nodes
+    body: np.ndarray  # (k,) body of the cell on each facet (first body for a shared facet)
+    other_body: np.ndarray  # (k,) body on the other side (-1 on the boundary)
+    cell: np.ndarray  # (k,) a cell of ``body`` on the facet
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """Sorted mesh nodes of the group."""
+        return np.unique(self.facets)
+
+
+def _surface(model: GmshModel, record: MeshRecord, index: FaceIndex, ref, where: str
+             ) -> SurfaceGroup:
+    label = model.group(ref, 2, where).label
+    facets = record.facets[label]
+    if len(facets) == 0:
+        raise ProblemError(f"{where}: group {ref!r} has no facets on a body; expected a "
+                           f"surface of one of the physical volumes {list(record.body_names)}")
+    face = index.lookup(facets)
+    if np.any(face < 0):
+        raise ProblemError(f"{where}: group {ref!r}: {int(np.sum(face < 0))} facet(s) are no "
+                           f"face of a body cell; expected a surface of the bodies")
+    cells = index.cells[face]
+    bodies = np.where(cells >= 0, record.cell_body[np.maximum(cells, 0)], -1)
+    swap = (bodies[:, 1] >= 0) & (bodies[:, 1] < bodies[:, 0])  # first listed body first
+    cells[swap] = cells[swap][:, ::-1]
+    bodies[swap] = bodies[swap][:, ::-1]
+    return SurfaceGroup(label, facets, bodies[:, 0], bodies[:, 1], cells[:, 0])
+
+
+def _boundary(group: SurfaceGroup, where: str, record: MeshRecord) -> SurfaceGroup:
+    """Refuse a surface that lies inside a body or between two bodies."""
+    inside = group.other_body >= 0
+    if np.any(inside):
+        between = group.other_body[inside][0] != group.body[inside][0]
+        raise ProblemError(f"{where}: group {group.label!r} has {int(inside.sum())} facet(s) "
+                           + ("between bodies" if between else "inside a body")
+                           + "; expected a boundary surface of one body")
+    return group
+
+
+def _outward(points: np.ndarray, cells: np.ndarray, group: SurfaceGroup) -> np.ndarray:
+    """(k, 3) vectors from the centroid of the cell inside to each facet's centroid."""
+    return points[group.facets].mean(axis=1) - points[cells[group.cell]].mean(axis=1)
+
+
+@dataclass(frozen=True)
+class _ContactPairs:
+    """Pairs of one contact entry before concatenation."""
+
+    primal1: np.ndarray
+    primal2: np.ndarray
+    points: np.ndarray
+    normal: np.ndarray
+    weights: np.ndarray
+    gap: np.ndarray
+    faces: np.ndarray
+    mesh_node: np.ndarray
+
+
+def _shared_contact(record: MeshRecord, numbering: TwoBodyNumbering, group: SurfaceGroup,
+                    contact: Contact, where: str) -> _ContactPairs:
+    """Pairs of a surface shared by two bodies in a conforming mesh."""
+    if np.any(group.other_body < 0) or np.any(group.other_body == group.body):
+        one = group.body[group.other_body < 0]
+        side = (f"bound body {record.body_names[int(one[0])]!r} only" if len(one)
+                else "lie inside one body")
+        raise ProblemError(f"{where}: group {group.label!r}: its facets {side}; expected a "
+                           f"surface shared by two bodies in a conforming mesh (non-matching "
+                           f"meshes need mortar contact, a later issue; separate surfaces are "
+                           f"given as slave and master)")
+    pairs = set(zip(group.body.tolist(), group.other_body.tolist(), strict=True))
+    if len(pairs) != 1:
+        raise ProblemError(f"{where}: group {group.label!r} lies between more than two bodies; "
+                           f"expected one interface per contact entry")
+    b1, b2 = pairs.pop()
+    nodes = group.nodes
+    normal = nodal_normals(record.points, group.facets,
+                           _outward(record.points, record.cells, group))[nodes]
+    return _ContactPairs(
+        numbering.primal_node(b1, nodes), numbering.primal_node(b2, nodes),
+        record.points[nodes], normal, facet_node_weights(record.points, group.facets)[nodes],
+        np.full(len(nodes), contact.gap), np.searchsorted(nodes, group.facets), nodes)
+
+
+def _slave_master_contact(record: MeshRecord, numbering: TwoBodyNumbering,
+                          slave: SurfaceGroup, master: SurfaceGroup, contact: Contact,
+                          where: str) -> _ContactPairs:
+    """Pairs of slave nodes with the master nodes that coincide with them or face them along
+    the master normal."""
+    bs, bm = set(slave.body.tolist()), set(master.body.tolist())
+    if len(bs) != 1 or len(bm) != 1 or bs == bm:
+        raise ProblemError(f"{where}: expected slave and master each on one body, two "
+                           f"different bodies; got bodies {sorted(bs)} and {sorted(bm)}")
+    b_slave, b_master = bs.pop(), bm.pop()
+    pts = record.points
+    ns, nm = slave.nodes, master.nodes
+    normal_m = nodal_normals(pts, master.facets, _outward(pts, record.cells, master))[nm]
+    edges = np.linalg.norm(pts[slave.facets] - np.roll(pts[slave.facets], 1, axis=1), axis=2)
+    h = float(edges.mean())
+    tree = scipy.spatial.cKDTree(pts[nm])
+    k = min(8, len(nm))
+    _, cand = tree.query(pts[ns], k=k)
+    cand = cand.reshape(len(ns), k)
+    d = pts[ns][:, None, :] - pts[nm][cand]
+    nu = normal_m[cand]
+    dn = np.sum(d * nu, axis=2)
+    tangential = np.linalg.norm(d - dn[..., None] * nu, axis=2)
+    best = np.argmin(tangential, axis=1)
+    rows = np.arange(len(ns))
+    match, offset = cand[rows, best], tangential[rows, best]
+    bad = offset > MATCH_TOL * h
+    if np.any(bad) or len(np.unique(match)) != len(match):
+        n_bad = int(bad.sum()) or len(match) - len(np.unique(match))
+        raise ProblemError(f"{where}: {n_bad} of {len(ns)} slave node(s) of "
+                           f"{slave.label!r} have no master node of {master.label!r} facing "
+                           f"them along the normal; the two sides do not match (non-matching "
+                           f"meshes need mortar contact, a later issue)")
+    return _ContactPairs(
+        numbering.primal_node(b_master, nm[match]), numbering.primal_node(b_slave, ns),
+        pts[ns], normal_m[match], facet_node_weights(pts, slave.facets)[ns],
+        dn[rows, best] + contact.gap, np.searchsorted(ns, slave.facets), ns)
+
+
+def _merge(parts: list[_ContactPairs]) -> ContactInterface:
+    if not parts:
+        z = np.zeros(0, dtype=np.int64)
+        return ContactInterface(z, z, z, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+                                np.zeros((0, 4), dtype=np.int64), np.zeros(0))
+    offsets = np.cumsum([0] + [len(p.primal1) for p in parts])
+    cat = (lambda name: np.concatenate([getattr(p, name) for p in parts]))
+    return ContactInterface(
+        mesh_node=cat("mesh_node"), primal1=cat("primal1"), primal2=cat("primal2"),
+        points=cat("points"), normal=cat("normal"), weights=cat("weights"),
+        faces=np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=False)]),
+        gap=cat("gap"))
+
+
+class ModelLoads:
+    """The load case of a problem as the TFETI path reads it (see ``elasticity.TwoBeamLoads``).
+
+    Attributes:
+        dofs: sorted primal dofs 3 p + c fixed by the Dirichlet groups; ``values`` their values.
+        dof_group: index into ``problem.dirichlet`` of the group that fixes each dof.
+    """
+
+    def __init__(self, problem: Problem, record: MeshRecord, numbering: TwoBodyNumbering,
+                 dirichlet: list[SurfaceGroup], tractions: list[SurfaceGroup]) -> None:
+        self.problem, self.name = problem, problem.name
+        dofs, values, owner = [], [], []
+        for i, (entry, group) in enumerate(zip(problem.dirichlet, dirichlet, strict=True)):
+            for b in np.unique(group.body):
+                nodes = np.unique(group.facets[group.body == b])
+                primal = numbering.primal_node(int(b), nodes)
+                comps = entry.component_indices
+                dofs.append((3 * primal[:, None] + comps).ravel())
+                values.append(np.tile(np.asarray(entry.value)[comps], len(primal)))
+                owner.append(np.full(len(primal) * len(comps), i))
+        dofs = np.concatenate(dofs + [np.zeros(0, dtype=np.int64)]).astype(np.int64)
+        values = np.concatenate(values + [np.zeros(0)])
+        owner = np.concatenate(owner + [np.zeros(0, dtype=np.int64)])
+        self.dofs, first = np.unique(dofs, return_index=True)
+        self.values, self.dof_group = values[first], owner[first]
+        _, inverse = np.unique(dofs, return_inverse=True)
+        if np.any(np.abs(values - self.values[inverse]) > 0):
+            j = int(np.flatnonzero(np.abs(values - self.values[inverse]) > 0)[0])
+            a = problem.dirichlet[int(self.dof_group[inverse[j]])].group
+            b = problem.dirichlet[int(owner[j])].group
+            raise ProblemError(f"dirichlet {b!r}: value: differs from that of dirichlet {a!r} "
+                               f"at the nodes they share; expected one value per node")
+        # tractions: per facet its subdomain and its nodes in the body numbering
+        self._tractions = []
+        for entry, group in zip(problem.tractions, tractions, strict=True):
+            primal = np.concatenate([numbering.primal_node(int(b), f[None, :]).ravel()[None, :]
+                                     for b, f in zip(group.body, group.facets, strict=True)]
+                                    ) if len(group.facets) else group.facets
+            self._tractions.append((record.cell_subdomain[group.cell], primal, entry))
+
+    def material(self, body: int):
+        """The body entry (it has ``lame``)."""
+        return self.problem.bodies[body]
+
+    def material_key(self) -> tuple:
+        """(E, ν) of every body."""
+        return tuple((b.E, b.nu) for b in self.problem.bodies)
+
+    def dirichlet(self, decomp: Decomposition) -> tuple[np.ndarray, np.ndarray]:
+        """Fixed primal dofs and their prescribed values (m)."""
+        return self.dofs, self.values
+
+    def subdomain_load(self, decomp: Decomposition, s: int) -> np.ndarray:
+        """f_s: the tractions and pressures on the facets of subdomain s, by dolfinx ``ds``."""
+        nodes = decomp.local_nodes[s]
+        loads = []
+        lookup = None
+        for sub, primal, entry in self._tractions:
+            sel = sub == s
+            if not np.any(sel):
+                continue
+            if lookup is None:
+                lookup = np.full(len(decomp.numbering.mesh_node), -1, dtype=np.int64)
+                lookup[nodes] = np.arange(len(nodes))
+            loads.append((lookup[primal[sel]], entry.value, entry.pressure))
+        if not loads:
+            return np.zeros(3 * len(nodes))
+        grp = decomp.groups[decomp.group_of[s]]
+        points = decomp.mesh.points[decomp.numbering.mesh_node[nodes]]
+        return assemble_facet_load(decomp.mesh.cell_type, points, grp.cells, loads)
+
+
+@dataclass
+class Model:
+    """A problem discretised on its mesh (replicated on every rank)."""
+
+    problem: Problem
+    gmsh: GmshModel
+    record: MeshRecord
+    decomp: Decomposition
+    loads: ModelLoads
+    scene: ContactScene
+    case: FrictionCase
+    surfaces: dict[str, SurfaceGroup]
+    contact_sizes: tuple[int, ...]
+
+    @property
+    def slip(self) -> np.ndarray | None:
+        """Tresca nodal slip bounds s_r = ω_r g (N) at all pairs, or None."""
+        if self.problem.law != "tresca":
+            return None
+        return self.decomp.contact.weights * self.problem.contacts[0].slip_bound
+
+
+def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
+               model: GmshModel | None = None) -> Model:
+    """Check the problem against its gmsh model and build the TFETI data (collective; gmsh on
+    rank 0, the rest replicated). Refusals are ProblemError, raised on every rank."""
+    if model is None:
+        model = read_gmsh(problem.mesh, comm)
+    body_groups = [model.group(b.group, 3, f"body {b.group!r}") for b in problem.bodies]
+    labels = [g.label for g in body_groups]
+    if len(set(labels)) != len(labels):
+        raise ProblemError(f"body: group: the same physical volume given twice ({labels})")
+    record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
+    if comm.size > 1:  # the partitioner is deterministic, but keep every rank on rank 0's cut
+        record = comm.bcast(record, root=0)
+    index = FaceIndex.build(record.cells, record.cell_type)
+    numbering = two_body_numbering(record)
+    surfaces: dict[str, SurfaceGroup] = {}
+
+    def surface(ref, where: str, boundary: bool = True) -> SurfaceGroup:
+        g = _surface(model, record, index, ref, where)
+        surfaces[g.label] = g
+        return _boundary(g, where, record) if boundary else g
+
+    dirichlet = [surface(d.group, f"dirichlet {d.group!r}") for d in problem.dirichlet]
+    tractions = [surface(t.group, f"traction {t.group!r}") for t in problem.tractions]
+    both = {d.label for d in dirichlet} & {t.label for t in tractions}
+    if both:
+        raise ProblemError(f"dirichlet {sorted(both)[0]!r}: group: also carries a traction; "
+                           f"expected a surface with either a prescribed displacement or a load")
+    parts, in_contact, axes = [], set(), []
+    for c in problem.contacts:
+        where = f"contact {c.group if c.group is not None else f'{c.slave}/{c.master}'!r}"
+        if c.group is not None:
+            pairs = _shared_contact(record, numbering, surface(c.group, where, False), c, where)
+        else:
+            slave = surface(c.slave, f"{where}: slave")
+            master = surface(c.master, f"{where}: master")
+            pairs = _slave_master_contact(record, numbering, slave, master, c, where)
+        in_contact |= {int(b) for b in numbering.body[np.r_[pairs.primal1, pairs.primal2]]}
+        try:
+            t1, t2 = tangent_frames(pairs.normal, np.asarray(c.axis))
+        except ValueError as exc:
+            raise ProblemError(f"{where}: {exc}") from None
+        parts.append(pairs)
+        axes.append((t1, t2))
+    supported = {int(b) for g in dirichlet for b in g.body} | in_contact
+    for b, body in enumerate(problem.bodies):
+        if b not in supported:
+            raise ProblemError(f"body {body.group!r}: neither supported by a dirichlet group "
+                               f"nor in contact (singular); expected a [[dirichlet]] on one of "
+                               f"its surfaces or a [[contact]] with another body")
+    contact = _merge(parts)
+    decomp = decompose(record, contact, {b: (body.E, body.nu)
+                                         for b, body in enumerate(problem.bodies)})
+    loads = ModelLoads(problem, record, numbering, dirichlet, tractions)
+    law = problem.law
+    f1, f2 = problem.contacts[0].friction if problem.contacts else (0.0, 0.0)
+    case = FrictionCase(law, f1, f2)
+    t1 = np.concatenate([a for a, _ in axes]) if axes else np.zeros((0, 3))
+    t2 = np.concatenate([b for _, b in axes]) if axes else np.zeros((0, 3))
+    scene = ContactScene(law != "frictionless", t1, t2)
+    log.info("discretise: %d bodies, %d subdomains in %d group(s), %d contact pairs",
+             len(problem.bodies), record.n_subdomains, len(decomp.groups), contact.size)
+    return Model(problem, model, record, decomp, loads, scene, case, surfaces,
+                 tuple(len(p.primal1) for p in parts))
+
+
+def assemble_primal_model(model: Model) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Untorn K and f on the body numbering (each body assembled by dolfinx with its own
+    material; serial, for checks). Dirichlet data: ``model.loads.dofs``, ``.values``."""
+    decomp = model.decomp
+    numbering = decomp.numbering
+    points = decomp.mesh.points[numbering.mesh_node]
+    blocks, f = [], []
+    for b, body in enumerate(model.problem.bodies):
+        sel = np.flatnonzero(numbering.body == b)
+        cells = numbering.cells[decomp.mesh.cell_body == b] - sel[0]
+        blocks.append(assemble_stiffness(decomp.mesh.cell_type, points[sel], cells, body))
+        loads = []
+        for _, primal, entry in model.loads._tractions:
+            keep = np.all((primal >= sel[0]) & (primal <= sel[-1]), axis=1)
+            loads.append((primal[keep] - sel[0], entry.value, entry.pressure))
+        f.append(assemble_facet_load(decomp.mesh.cell_type, points[sel], cells, loads))
+    return sp.block_diag(blocks, format="csr"), np.concatenate(f)

@@ -1,0 +1,81 @@
+"""Small gmsh models with physical groups for the model tests (written as .geo, meshed on load).
+
+- ``stacked_geo``: two boxes [0,1]x[0,1]x[0,.5] ("lower") and [0,1]x[0,1]x[.5,1] ("upper"),
+  fragmented (conforming, the interface "interface" shared), Q1 hexahedra n per edge or P1
+  tetrahedra; surfaces lower_x0, lower_z0, upper_x1, upper_top.
+- ``punch_geo``: a slab [0,1]x[0,1]x[0,.25] and a punch [.25,.75]^2 x [.25+gap, .5+gap],
+  separate volumes (own nodes), Q1 hexahedra on matching grids: surfaces slab_bottom,
+  slab_top, punch_bottom, punch_top.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+STACKED = """
+SetFactory("OpenCASCADE");
+Box(1) = {{0, 0, 0, 1, 1, 0.5}};
+Box(2) = {{0, 0, 0.5, 1, 1, 0.5}};
+BooleanFragments{{ Volume{{1}}; Delete; }}{{ Volume{{2}}; Delete; }}
+e = 1e-6;
+Physical Volume("lower") = {{1}};
+Physical Volume("upper") = {{2}};
+Physical Surface("lower_x0") = Surface In BoundingBox{{-e, -e, -e, e, 1+e, 0.5+e}};
+Physical Surface("lower_z0") = Surface In BoundingBox{{-e, -e, -e, 1+e, 1+e, e}};
+Physical Surface("upper_x1") = Surface In BoundingBox{{1-e, -e, 0.5-e, 1+e, 1+e, 1+e}};
+Physical Surface("upper_top") = Surface In BoundingBox{{-e, -e, 1-e, 1+e, 1+e, 1+e}};
+Physical Surface("interface") = Surface In BoundingBox{{-e, -e, 0.5-e, 1+e, 1+e, 0.5+e}};
+{meshing}
+"""
+HEX = """
+Transfinite Curve{{:}} = {n1};
+Transfinite Surface{{:}};
+Recombine Surface{{:}};
+Transfinite Volume{{:}};
+"""
+TET = """
+Mesh.MeshSizeMin = {h};
+Mesh.MeshSizeMax = {h};
+"""
+
+PUNCH = """
+SetFactory("OpenCASCADE");
+g = {gap};
+n = {n_half};
+Rectangle(1) = {{0, 0, 0, 1, 1}};
+Rectangle(2) = {{0.25, 0.25, 0.25 + g, 0.5, 0.5}};
+Transfinite Curve{{1:4}} = 2 * n + 1;
+Transfinite Curve{{5:8}} = n + 1;
+Transfinite Surface{{1, 2}};
+Recombine Surface{{1, 2}};
+slab[] = Extrude{{0, 0, 0.25}}{{ Surface{{1}}; Layers{{n}}; Recombine; }};
+punch[] = Extrude{{0, 0, 0.25}}{{ Surface{{2}}; Layers{{n}}; Recombine; }};
+e = 1e-6;
+Physical Volume("slab") = {{slab[1]}};
+Physical Volume("punch") = {{punch[1]}};
+Physical Surface("slab_bottom") = {{1}};
+Physical Surface("slab_top") = {{slab[0]}};
+Physical Surface("punch_bottom") = {{2}};
+Physical Surface("punch_top") = {{punch[0]}};
+"""
+
+
+def stacked_geo(path: Path, n: int = 4, h: float | None = None) -> Path:
+    """Write the stacked boxes: hexahedra n per edge (z edges n/2), or tetrahedra of size h."""
+    meshing = HEX.format(n1=n + 1) if h is None else TET.format(h=h)
+    path.write_text(textwrap.dedent(STACKED.format(meshing=meshing)))
+    return path
+
+
+def punch_geo(path: Path, n_half: int = 2, gap: float = 0.0) -> Path:
+    """Write slab and punch: slab 2 n_half cells per edge in x, y (n_half in z), punch n_half
+    per edge, so the punch's bottom nodes face slab nodes."""
+    path.write_text(textwrap.dedent(PUNCH.format(n_half=n_half, gap=gap)))
+    return path
+
+
+def problem_toml(path: Path, text: str) -> Path:
+    """Write a problem file."""
+    path.write_text(textwrap.dedent(text))
+    return path

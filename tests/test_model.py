@@ -1,0 +1,189 @@
+"""Tests of the general discretisation (orthofric.model.mesh, .discretise) on small gmsh models.
+
+- The tearing changes the solver, not the discrete solution: with the contact rows as
+  bilateral gluing, the dual solved by projected CG gives the displacement of one untorn solve
+  of the glued bodies (K assembled by dolfinx on the conforming mesh, Dirichlet dofs
+  eliminated with their non-zero values, a pressure load), for Q1 and P1 and 1, 2, 8
+  subdomains per body.
+- Refusals that need the mesh, one test each, one line naming the entry.
+"""
+
+from mpi4py import MPI
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg
+from model_helpers import punch_geo, stacked_geo
+
+from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.model.discretise import assemble_primal_model, discretise
+from orthofric.model.problem import Body, Contact, Dirichlet, Problem, ProblemError, Traction
+from orthofric.pcg import solve_equality_dual
+from orthofric.tearing import ContactScene
+
+COMM = MPI.COMM_WORLD
+
+
+@pytest.fixture(scope="module")
+def geo_dir(tmp_path_factory):
+    path = tmp_path_factory.mktemp("geo") if COMM.rank == 0 else None
+    return Path(COMM.bcast(str(path) if path else None, root=0))
+
+
+def stacked(geo: Path, subdomains, law: str = "frictionless") -> Problem:
+    """The stacked boxes: lower clamped at x = 0 with a prescribed settlement, z fixed at its
+    bottom, upper displaced at x = 1, a pressure on top."""
+    return Problem(
+        geo, (Body("lower", 2.0e11, 0.3, subdomains), Body("upper", 7.0e10, 0.33, subdomains)),
+        dirichlet=(Dirichlet("lower_x0", (0.0, 0.0, -1e-4)),
+                   Dirichlet("lower_z0", (0.0, 0.0, -1e-4), ("z",)),
+                   Dirichlet(5, (1e-4, 0.0, -2e-4))),  # upper_x1 by its number
+        tractions=(Traction("upper_top", pressure=1e8),),
+        contacts=(Contact(group="interface", law=law, friction=0.0 if law == "frictionless"
+                          else (0.5, 0.1)),))
+
+
+def glued_reference(model) -> np.ndarray:
+    """u on the body numbering from one untorn solve of the bodies glued at the interface."""
+    k, f = assemble_primal_model(model)
+    num = model.decomp.numbering
+    # primal dof -> dof of the conforming mesh (interface nodes shared)
+    to_mesh = (3 * num.mesh_node[:, None] + np.arange(3)).ravel()
+    n = 3 * len(model.record.points)
+    p = sp.csr_matrix((np.ones(len(to_mesh)), (np.arange(len(to_mesh)), to_mesh)),
+                      shape=(len(to_mesh), n))
+    kg, fg = (p.T @ k @ p).tocsr(), p.T @ f
+    fixed = to_mesh[model.loads.dofs]
+    u = np.zeros(n)
+    u[fixed] = model.loads.values
+    free = np.setdiff1d(np.arange(n), fixed)
+    u[free] = scipy.sparse.linalg.spsolve(kg[free][:, free].tocsc(),
+                                          fg[free] - kg[free][:, fixed] @ u[fixed])
+    return u.reshape(-1, 3)[num.mesh_node]
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize(("cells", "subdomains"), [("hex", 1), ("hex", 8), ("tet", 2)])
+def test_bilateral_gluing_against_untorn_solve(geo_dir, cells, subdomains):
+    geo = geo_dir / f"stacked_{cells}.geo"
+    if COMM.rank == 0:
+        stacked_geo(geo, 4, h=None if cells == "hex" else 0.3)
+    COMM.barrier()
+    model = discretise(stacked(geo, subdomains))
+    assert model.record.n_subdomains >= 2 * subdomains
+    solvers = SubdomainSolvers(model.decomp, model.loads, COMM)
+    dual = DualProblem(solvers, ContactScene(True, model.scene.t1, model.scene.t2))
+    lam, result = solve_equality_dual(dual, rtol=1e-11)
+    assert result.reason > 0
+    u = dual.recover(lam)
+    reference = COMM.bcast(glued_reference(model) if COMM.rank == 0 else None, root=0)
+    assert np.linalg.norm(u - reference) <= 1e-8 * np.linalg.norm(reference)
+    # the prescribed values hold and the pressure (1e8 Pa on the unit top) is all there
+    assert np.allclose(u.ravel()[model.loads.dofs], model.loads.values, atol=1e-12)
+    assert abs(assemble_primal_model(model)[1][2::3].sum() + 1e8) < 1e-6 * 1e8
+    lam.destroy()
+    dual.destroy()
+
+
+def test_contact_normals_and_frames_of_a_shared_surface(geo_dir):
+    geo = geo_dir / "stacked_tet_frames.geo"
+    stacked_geo(geo, 4, h=0.3)
+    model = discretise(Problem(geo, (Body("lower", 2e11, 0.3), Body("upper", 2e11, 0.3)),
+                               dirichlet=(Dirichlet("lower_x0"), Dirichlet("upper_x1")),
+                               contacts=(Contact(group="interface", friction=(0.5, 0.1),
+                                                 axis=(1.0, 1.0, 0.3)),)),
+                       MPI.COMM_SELF)
+    contact = model.decomp.contact
+    assert np.allclose(contact.normal, [0.0, 0.0, 1.0])  # outward of "lower", listed first
+    s = np.sqrt(0.5)
+    assert np.allclose(model.scene.t1, [s, s, 0.0]) and np.allclose(model.scene.t2, [-s, s, 0])
+    assert contact.weights.sum() == pytest.approx(1.0)
+    assert np.allclose(contact.gap, 0.0)
+
+
+def test_slave_master_pairs_and_gap(geo_dir):
+    geo = geo_dir / "punch_gap.geo"
+    punch_geo(geo, 2, gap=0.01)
+    model = discretise(Problem(geo, (Body("slab", 2e11, 0.3), Body("punch", 2e11, 0.3)),
+                               dirichlet=(Dirichlet("slab_bottom"),
+                                          Dirichlet("punch_top", (0, 0, -0.02))),
+                               contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                                 law="frictionless", gap=0.001),)),
+                       MPI.COMM_SELF)
+    contact = model.decomp.contact
+    assert contact.size == 9  # 3 x 3 punch-bottom nodes, each facing a slab node
+    assert np.allclose(contact.gap, 0.011) and np.allclose(contact.normal, [0, 0, 1])
+    assert contact.weights.sum() == pytest.approx(0.25)
+    num = model.decomp.numbering
+    assert np.all(num.body[contact.primal1] == 0) and np.all(num.body[contact.primal2] == 1)
+
+
+def refused(problem: Problem) -> str:
+    with pytest.raises(ProblemError) as info:
+        discretise(problem, MPI.COMM_SELF)
+    assert "\n" not in str(info.value)
+    return str(info.value)
+
+
+@pytest.fixture(scope="module")
+def punch(geo_dir):
+    geo = geo_dir / "punch.geo"
+    punch_geo(geo, 2)
+    return Problem(geo, (Body("slab", 2e11, 0.3), Body("punch", 2e11, 0.3)),
+                   dirichlet=(Dirichlet("slab_bottom"), Dirichlet("punch_top", (0, 0, -1e-4))),
+                   contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                    law="frictionless"),))
+
+
+def with_(problem: Problem, **changes) -> Problem:
+    from dataclasses import replace
+
+    return replace(problem, **changes)
+
+
+def test_refuses_an_unknown_group(punch):
+    message = refused(with_(punch, dirichlet=(Dirichlet("slab_bottom"), Dirichlet("lid"))))
+    assert message.startswith("dirichlet 'lid': unknown group 'lid'; expected a physical "
+                              "surface of the mesh, one of ['punch_bottom', 'punch_top',")
+
+
+def test_refuses_a_group_of_the_wrong_dimension(punch):
+    message = refused(with_(punch, bodies=(Body("slab_top", 2e11, 0.3), punch.bodies[1])))
+    assert message == ("body 'slab_top': group 'slab_top' has dimension 2; expected a "
+                       "physical volume")
+
+
+def test_refuses_contact_sides_that_do_not_match(geo_dir, punch):
+    message = refused(with_(punch, contacts=(Contact(group="slab_top", law="frictionless"),)))
+    assert "bound body 'slab' only" in message and "mortar contact, a later issue" in message
+    geo = geo_dir / "punch_coarse.geo"  # slab nodes every 1/2, punch nodes every 1/4
+    geo.write_text(punch.mesh.read_text().replace("2 * n + 1", "n + 1"))
+    message = refused(with_(punch, mesh=geo))
+    assert message.startswith("contact 'punch_bottom/slab_top': 8 of 9 slave node(s) of "
+                              "'punch_bottom' have no master node of 'slab_top' facing them")
+    assert message.endswith("(non-matching meshes need mortar contact, a later issue)")
+
+
+def test_refuses_a_singular_body(punch):
+    message = refused(with_(punch, dirichlet=(Dirichlet("slab_bottom"),), contacts=()))
+    assert message.startswith("body 'punch': neither supported by a dirichlet group nor in "
+                              "contact (singular)")
+
+
+def test_refuses_one_group_with_dirichlet_and_traction(punch):
+    # by name and by number: the problem alone cannot tell they are the same group
+    message = refused(with_(punch, tractions=(Traction(6, pressure=1e6),)))
+    assert message.startswith("dirichlet 'punch_top': group: also carries a traction")
+
+
+def test_refuses_conflicting_dirichlet_values(geo_dir):
+    geo = geo_dir / "stacked_conflict.geo"
+    stacked_geo(geo, 2)
+    problem = stacked(geo, 1)
+    message = refused(with_(problem, dirichlet=(Dirichlet("lower_x0"),
+                                                Dirichlet("lower_z0", (0, 0, 1e-3)))))
+    assert message.startswith("dirichlet 'lower_z0': value: differs from that of dirichlet "
+                              "'lower_x0'")
