@@ -92,13 +92,25 @@ def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     dual = DualProblem(scene.solvers, ContactScene.from_friction_case(fc, drop_clamped_pairs))
+    return solve_dual(dual, fc, constraints, variant, rtol, prefix, monitor)
+
+
+def solve_dual(dual: DualProblem, case: FrictionCase, constraints: str = "ellipse",
+               variant: str = "exact", rtol: float = 1e-4, prefix: str = "",
+               monitor: bool = True, slip: np.ndarray | None = None) -> CaseRun:
+    """Solve the contact QP of a dual: Coulomb by the fixed point (frictionless: one solve),
+    or, with nodal slip bounds ``slip`` (local pairs), one Tresca problem (collective)."""
     # The exact variant needs Tresca solves tighter than its fixed-point test; the one-loop
     # variant and frictionless scenes stop on the final tolerance itself, as in the paper.
-    qp_rtol = 0.1 * rtol if (variant == "exact" and not fc.frictionless) else rtol
-    cqp = ContactQP(dual, fc, constraints, prefix, qp_rtol=qp_rtol)
+    qp_rtol = 0.1 * rtol if (variant == "exact" and not case.frictionless
+                             and slip is None) else rtol
+    cqp = ContactQP(dual, case, constraints, prefix, qp_rtol=qp_rtol)
     lam = dual.create_vec()
-    result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor)
-    return CaseRun(fc, cqp.kind, dual, cqp, lam, result)
+    if slip is not None:
+        result = cqp.solve_tresca(lam, slip)
+    else:
+        result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor)
+    return CaseRun(case, cqp.kind, dual, cqp, lam, result)
 
 
 def _gather(comm: MPI.Comm, a: np.ndarray) -> np.ndarray | None:
@@ -143,19 +155,28 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     )
 
 
-def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> dict:
-    """The summary record of one run (the keys of issue 5), from ``u = run.dual.recover(run.lam)``
-    (replicated). Collective: the active counts reduce over the ranks."""
+def displacement_maxima(u: np.ndarray) -> dict[str, float]:
+    """max |u1|, |u2|, |u3| and max ‖u‖ over the nodes of u (n, 3) in m, reported in mm."""
+    u = np.asarray(u).reshape(-1, 3)
+    if len(u) == 0:
+        return dict(max_u1=0.0, max_u2=0.0, max_u3=0.0, max_norm_u=0.0)
+    return dict(max_u1=float(np.abs(u[:, 0]).max() * MM),
+                max_u2=float(np.abs(u[:, 1]).max() * MM),
+                max_u3=float(np.abs(u[:, 2]).max() * MM),
+                max_norm_u=float(np.linalg.norm(u, axis=1).max() * MM))
+
+
+def solve_summary(run: CaseRun, u: np.ndarray) -> dict:
+    """The keys of a summary that every run has (sizes, solver counts, residuals, maxima),
+    from ``u = run.dual.recover(run.lam)`` (replicated). Collective (active counts)."""
     dual, res, comm = run.dual, run.result, run.dual.comm
     nb, nc = run.contact.active_counts(run.lam)
     nc_near = run.contact.active_counts(run.lam, cone_rtol=NEAR_ACTIVE_RTOL)[1]
     m = len(dual.tearing.pairs)
     counts = dual.counts
     last = res.last
-    summary = dict(
-        level=scene.level, subdomains=counts["subdomains"], case=run.case.name,
-        constraints=run.constraints, config=scene.config.name,
-        load_p=scene.config.tractions[0].p if scene.config.tractions else 0.0,
+    return dict(
+        subdomains=counts["subdomains"], case=run.case.name, constraints=run.constraints,
         ranks=comm.size, primal_dofs=counts["primal"], dual_dofs=counts["dual"],
         dual_gluing=counts.get("gluing"), dual_dirichlet=counts.get("dirichlet"),
         dual_contact=counts.get("contact"),
@@ -173,12 +194,19 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         norm_reduced_gradient=last.norm_reduced_gradient if last else None,
         norm_equality=last.norm_equality if last else None,
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
-        max_u1=float(np.abs(u[:, 0]).max() * MM), max_u2=float(np.abs(u[:, 1]).max() * MM),
-        max_u3=float(np.abs(u[:, 2]).max() * MM),
-        max_norm_u=float(np.linalg.norm(u, axis=1).max() * MM),
-        converged=bool(res.converged), reason=res.reason,
-        solve_time_s=res.wall_time, setup_time_s=scene.setup_time, wall_time_s=wall_time,
+        **displacement_maxima(u),
+        converged=bool(res.converged), reason=res.reason, solve_time_s=res.wall_time,
     )
+
+
+def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> dict:
+    """The summary record of one two-beam run (the keys of issue 5), from
+    ``u = run.dual.recover(run.lam)`` (replicated). Collective: the active counts reduce over
+    the ranks."""
+    summary = dict(level=scene.level, config=scene.config.name,
+                   load_p=scene.config.tractions[0].p if scene.config.tractions else 0.0)
+    summary.update(solve_summary(run, u))
+    summary.update(setup_time_s=scene.setup_time, wall_time_s=wall_time)
     return summary
 
 
@@ -238,8 +266,6 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     level, configuration, load and communicator are used and ``level``, ``config``, ``load_p``
     and ``comm`` must then be left at their defaults or agree with it.
     """
-    from orthofric.output import write_summary
-
     t0 = time.perf_counter()
     out = Path(out)
     if scene is not None:
@@ -260,10 +286,25 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     u = run.dual.recover(run.lam)
     fields = contact_fields(run, u)
     summary = summarise(scene, run, u, time.perf_counter() - t0)
+    return write_run(out, run, fields, summary, pictures, t0)
+
+
+_OUTPUT_FILES = ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
+                 "tangential_stress_norm.png", "contact_zone.png")
+
+
+def write_run(out: Path, run: CaseRun, fields: dict | None, summary: dict, pictures: bool,
+              t0: float) -> dict:
+    """Write ``out/summary.json`` and, if converged, XDMF and pictures (stale ones from an
+    earlier run in ``out`` removed first); print what was written or why it did not converge.
+    ``t0``: start time of the run (perf_counter). Returns the summary (collective)."""
+    from orthofric.output import write_summary
+
+    comm = run.dual.comm
+    say = (lambda msg: PETSc.Sys.Print(msg, comm=comm))
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-        for stale in ("u.xdmf", "u.h5", "contact.xdmf", "contact.h5", "normal_stress.png",
-                      "tangential_stress_norm.png", "contact_zone.png"):
+        for stale in _OUTPUT_FILES:
             (out / stale).unlink(missing_ok=True)
     comm.barrier()
     written = []

@@ -7,8 +7,8 @@ Every subdomain gets its own copy of the nodes it touches; the rows of B are
 - Dirichlet: one row per fixed two-body dof (node and component), on its first copy, with the
   prescribed value in the right-hand side c;
 - contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless scene) of
-  (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped is redundant with
-  the Dirichlet rows and kept unless the scene drops it (Table 1 counts it).
+  (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped
+  is redundant with the Dirichlet rows and kept unless the scene drops it (Table 1 counts it).
 
 B acts only on the dofs of each subdomain's surface Γ_s (its boundary nodes), so columns are
 numbered in the "Γ space": subdomain s owns columns offset[s] .. offset[s+1], 3 per surface node.

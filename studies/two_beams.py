@@ -19,59 +19,10 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from typing import NoReturn
 
+from orthofric.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, split_petsc
+from orthofric.cli import Parser as _Parser
 from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, DEFAULT_P, FRICTION_CASES
-
-
-EXIT_NOT_CONVERGED = 2
-"""Exit code of a run that did not converge (its summary says why)."""
-EXIT_BAD_INPUT = 1
-"""Exit code of a refused parameter (one line on stderr naming it, no traceback)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """Refuses bad input with one line naming the parameter and exit code 1 (2 is reserved
-    for a run that did not converge)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-def _petsc_option(text: str) -> bool:
-    """A single-dash option that is not a (negative) number: a PETSc option name."""
-    return text.startswith("-") and not text.startswith("--") and not _is_number(text)
-
-
-def split_petsc(argv: list[str]) -> tuple[list[str], list[str]]:
-    """Split argv into our options and the PETSc ones (``-name [value]``).
-
-    A token that parses as a number is a value, never an option name, so ``--load -1`` and
-    ``-qps_atol -1`` keep their values.
-    """
-    petsc: list[str] = []
-    rest: list[str] = []
-    i = 0
-    while i < len(argv):
-        a = argv[i]
-        if _petsc_option(a):
-            petsc.append(a)
-            if i + 1 < len(argv) and not argv[i + 1].startswith("--") and not _petsc_option(
-                    argv[i + 1]):
-                petsc.append(argv[i + 1])
-                i += 1
-        else:
-            rest.append(a)
-        i += 1
-    return rest, petsc
 
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:

@@ -1,0 +1,167 @@
+"""The ``orthofric`` command: check or solve a problem file.
+
+    orthofric check PROBLEM.toml
+    orthofric run PROBLEM.toml [--out DIR] [--no-pictures] [-qps_... PETSc options]
+    mpirun -n 2 orthofric run PROBLEM.toml
+
+``check`` prints what it read (bodies, groups with node and facet counts, subdomains, contact
+pairs, loads) and solves nothing. ``run`` writes summary.json, u.xdmf, contact.xdmf and the
+pictures. Exit code 0 on success, 1 on refused input (one line on stderr, no traceback;
+``--debug`` shows it), 2 when the solve did not converge (the summary says why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import NoReturn
+
+import numpy as np
+
+EXIT_NOT_CONVERGED = 2
+"""Exit code of a run that did not converge (its summary says why)."""
+EXIT_BAD_INPUT = 1
+"""Exit code of a refused input (one line on stderr naming it, no traceback)."""
+
+
+class Parser(argparse.ArgumentParser):
+    """Refuses bad input with one line naming the parameter and exit code 1 (2 is reserved
+    for a run that did not converge)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _petsc_option(text: str) -> bool:
+    """A single-dash option that is not a (negative) number: a PETSc option name."""
+    return text.startswith("-") and not text.startswith("--") and not _is_number(text)
+
+
+def split_petsc(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Split argv into our options and the PETSc ones (``-name [value]``).
+
+    A token that parses as a number is a value, never an option name, so ``--load -1`` and
+    ``-qps_atol -1`` keep their values.
+    """
+    petsc: list[str] = []
+    rest: list[str] = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if _petsc_option(a):
+            petsc.append(a)
+            if i + 1 < len(argv) and not argv[i + 1].startswith("--") and not _petsc_option(
+                    argv[i + 1]):
+                petsc.append(argv[i + 1])
+                i += 1
+        else:
+            rest.append(a)
+        i += 1
+    return rest, petsc
+
+
+def describe(model) -> str:
+    """What ``check`` prints: bodies, groups, subdomains, contact pairs, loads."""
+    from orthofric.contact import facet_node_weights
+
+    p, rec, decomp = model.problem, model.record, model.decomp
+    lines = [f"problem {p.name}: mesh {p.mesh} ({rec.cell_type}, {len(rec.points)} nodes, "
+             f"{len(rec.cells)} cells), law {p.law}"]
+    lines.append("bodies:")
+    for b, body in enumerate(p.bodies):
+        cells = rec.cell_body == b
+        n_sub = int(np.sum(rec.subdomain_body == b))
+        lines.append(f"  {rec.body_names[b]}: E {body.E:g} Pa, nu {body.nu:g}, "
+                     f"{int(cells.sum())} cells, {len(np.unique(rec.cells[cells]))} nodes, "
+                     f"{n_sub} subdomain(s) ({body.subdomains})")
+    lines.append("surface groups:")
+    for label, g in model.surfaces.items():
+        area = facet_node_weights(rec.points, g.facets).sum()
+        lines.append(f"  {label}: {len(g.facets)} facets, {len(g.nodes)} nodes, area "
+                     f"{area:.6g} m^2, body {rec.body_names[int(g.body[0])]}")
+    sizes = [len(n) for n in decomp.local_nodes]
+    lines.append(f"subdomains: {decomp.n_subdomains} in {len(decomp.groups)} group(s) of "
+                 f"identical stiffness, {3 * min(sizes)}..{3 * max(sizes)} dofs each, "
+                 f"{decomp.n_primal_dofs} primal dofs")
+    start = 0
+    for c, n in zip(p.contacts, model.contact_sizes, strict=True):
+        gap = decomp.contact.gap[start:start + n]
+        name = c.group if c.group is not None else f"slave {c.slave}, master {c.master}"
+        lo, hi = (gap.min(), gap.max()) if n else (0.0, 0.0)
+        lines.append(f"contact {name}: {n} pairs, gap {lo:.3g}..{hi:.3g} m, law {c.law}, "
+                     f"friction {list(c.friction)}, axis {list(c.axis)}")
+        start += n
+    for d in p.dirichlet:
+        n = int(np.sum(model.loads.dof_group == p.dirichlet.index(d)))
+        lines.append(f"dirichlet {d.group}: value {list(d.value)} m on {list(d.components)}, "
+                     f"{n} dofs")
+    for t in p.tractions:
+        what = f"traction {list(t.value)} Pa" if t.value is not None else \
+            f"pressure {t.pressure:g} Pa"
+        lines.append(f"load {t.group}: {what}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script."""
+    argv = sys.argv[1:] if argv is None else argv
+    parser = Parser(prog="orthofric", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    check = sub.add_parser("check", help="print what the problem file describes; no solve")
+    run = sub.add_parser("run", help="solve the problem and write the results")
+    for p in (check, run):
+        p.add_argument("problem", help="problem file (TOML)")
+        p.add_argument("--debug", action="store_true",
+                       help="show the Python traceback of a refused input")
+    run.add_argument("--out", default=None, help="output folder (default: output.dir)")
+    run.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    rest, petsc = split_petsc(argv)
+    args = parser.parse_args(rest)
+
+    from orthofric.model.problem import ProblemError, read_problem
+
+    def refuse(exc: Exception) -> int:
+        if args.debug:
+            raise exc
+        from mpi4py import MPI
+
+        if MPI.COMM_WORLD.rank == 0:
+            print(f"orthofric: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    try:
+        problem = read_problem(args.problem)
+    except ProblemError as exc:
+        return refuse(exc)
+    import petsc4py
+
+    petsc4py.init([sys.argv[0], *problem.solver.petsc, *petsc])
+    from petsc4py import PETSc
+
+    from orthofric.model.discretise import discretise
+
+    try:
+        model = discretise(problem)
+    except ValueError as exc:
+        return refuse(exc)
+    if args.command == "check":
+        PETSc.Sys.Print(describe(model))
+        return 0
+    from orthofric.model.run import run_model
+
+    try:
+        summary = run_model(model, args.out, pictures=False if args.no_pictures else None)
+    except ValueError as exc:  # e.g. a -qps_* option out of range
+        return refuse(exc)
+    return 0 if summary["converged"] else EXIT_NOT_CONVERGED
+
+if __name__ == "__main__":
+    sys.exit(main())
