@@ -1,0 +1,187 @@
+"""Contact solves through the general path (orthofric.model.run) and the ``orthofric`` command.
+
+- The two beams through a problem file equal the built-in study (configurations A and B,
+  cases a-d, level 1) to solver tolerance.
+- The punch with 1, 2 and 8 subdomains per body gives the same u to solver tolerance.
+- The punch (slave/master, prescribed displacement, orthotropic Coulomb) against the primal
+  Clarabel reference.
+- ``orthofric check`` / ``run``: output files and summary keys; bad input: exit 1, one line.
+"""
+
+from mpi4py import MPI
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from model_helpers import punch_geo
+
+from orthofric.cli import main
+from orthofric.contact import tangent_frames
+from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.model.discretise import assemble_primal_model, discretise
+from orthofric.model.mesh import read_gmsh
+from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings, Traction
+from orthofric.model.run import solve_model
+from orthofric.problem import FRICTION_CASES
+from orthofric.study import build_scene, run_case, solve_dual
+from orthofric.tearing import ContactScene
+
+COMM = MPI.COMM_WORLD
+ROOT = Path(__file__).resolve().parents[1]
+RTOL = 1e-6
+BEAM_RTOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def geo_dir(tmp_path_factory):
+    path = tmp_path_factory.mktemp("geo") if COMM.rank == 0 else None
+    return Path(COMM.bcast(str(path) if path else None, root=0))
+
+
+def by_position(points: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """Order of nodes by (body, rounded coordinates): compares two numberings of one mesh."""
+    q = np.round(points, 9)
+    return np.lexsort((q[:, 2], q[:, 1], q[:, 0], body))
+
+
+@pytest.mark.parametrize("config", ["A", "B"])
+def test_two_beams_through_a_problem_file_equal_the_study(config):
+    """(serial only: 16 level-1 solves; the parallel path is covered by the punch tests)"""
+    gmsh_model = read_gmsh(ROOT / "examples/two_beams/two_beams.geo", COMM)
+    clamp = {"A": "upper_x0", "B": "upper_x1"}[config]
+    problem = Problem(ROOT / "examples/two_beams/two_beams.geo",
+                      (Body("lower", 2.1e11, 0.3, "mesh"), Body("upper", 2.1e11, 0.3, "mesh")),
+                      dirichlet=(Dirichlet("lower_x0"), Dirichlet(clamp)),
+                      tractions=(Traction("upper_top", (0.0, 0.0, -1e6)),),
+                      contacts=(Contact(group="contact", friction=0.3),))
+    model = discretise(problem, COMM, gmsh_model)
+    solvers = SubdomainSolvers(model.decomp, model.loads, COMM)
+    scene = build_scene(1, config, comm=COMM)
+    assert model.decomp.n_primal_dofs == scene.decomp.n_primal_dofs == 15972  # Table 1
+    mine = by_position(solvers.decomp.mesh.points[solvers.decomp.numbering.mesh_node],
+                       solvers.decomp.numbering.body)
+    ref_num = scene.decomp.numbering
+    theirs = by_position(scene.decomp.mesh.points[ref_num.mesh_node], ref_num.body)
+    normal = model.decomp.contact.normal
+    for name, case in FRICTION_CASES.items():
+        t1, t2 = tangent_frames(normal, np.asarray(case.t1))
+        dual = DualProblem(solvers, ContactScene(not case.frictionless, t1, t2))
+        run = solve_dual(dual, case, rtol=BEAM_RTOL, monitor=False)
+        reference = run_case(scene, name, rtol=BEAM_RTOL, monitor=False)
+        assert run.result.converged and reference.result.converged
+        assert dual.counts == reference.dual.counts
+        u, u_ref = dual.recover(run.lam), reference.dual.recover(reference.lam)
+        error = np.linalg.norm(u[mine] - u_ref[theirs]) / np.linalg.norm(u_ref)
+        assert error < 10 * BEAM_RTOL, (config, name, error)
+        for r in (run, reference):
+            r.lam.destroy()
+            r.dual.destroy()
+
+
+def punch(geo: Path, subdomains: int = 1, law: str = "coulomb") -> Problem:
+    return Problem(geo, (Body("slab", 7e10, 0.33, subdomains), Body("punch", 2.1e11, 0.3,
+                                                                     subdomains)),
+                   dirichlet=(Dirichlet("slab_bottom"),
+                              Dirichlet("punch_top", (2e-5, 0.0, -1e-4))),
+                   contacts=(Contact(slave="punch_bottom", master="slab_top", law=law,
+                                     friction=(0.4, 0.2), axis=(1.0, 1.0, 0.0)),),
+                   solver=SolverSettings(rtol=RTOL))
+
+
+@pytest.fixture(scope="module")
+def punch_geo_file(geo_dir):
+    geo = geo_dir / "punch4.geo"
+    if COMM.rank == 0:
+        punch_geo(geo, 4)
+    COMM.barrier()
+    return geo
+
+
+@pytest.mark.mpi
+def test_subdomains_do_not_change_the_solution(punch_geo_file):
+    u = {}
+    for n in (1, 2, 8):
+        model = discretise(punch(punch_geo_file, n), COMM)
+        assert model.record.n_subdomains >= 2 * n
+        run, u_n, _ = solve_model(model, COMM, monitor=False)
+        assert run.result.converged
+        num = model.decomp.numbering
+        u[n] = u_n[by_position(model.record.points[num.mesh_node], num.body)]
+        run.lam.destroy()
+        run.dual.destroy()
+    scale = np.linalg.norm(u[1])
+    assert np.linalg.norm(u[2] - u[1]) < 10 * RTOL * scale
+    assert np.linalg.norm(u[8] - u[1]) < 10 * RTOL * scale
+
+
+def test_punch_against_the_primal_clarabel_reference(punch_geo_file):
+    from orthofric.reference import solve_coulomb_clarabel
+
+    model = discretise(punch(punch_geo_file, 2), MPI.COMM_SELF)
+    run, u, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    assert run.result.converged
+    k, f = assemble_primal_model(model)
+    dofs, values = model.loads.dofs, model.loads.values
+    free = np.setdiff1d(np.arange(len(f)), dofs)
+    n_op, t1_op, t2_op = model.decomp.contact.operators(len(f) // 3, model.scene.t1,
+                                                        model.scene.t2)
+    assert np.all(abs(n_op[:, dofs]).sum(axis=1) == 0)  # no contact node is prescribed
+    rhs = f[free] - k[free][:, dofs] @ values
+    ref = solve_coulomb_clarabel(k[free][:, free], rhs, n_op[:, free], t1_op[:, free],
+                                 t2_op[:, free], 0.4, 0.2)
+    u_ref = np.zeros(len(f))
+    u_ref[dofs], u_ref[free] = values, ref.u
+    error = np.linalg.norm(u.ravel() - u_ref) / np.linalg.norm(u_ref)
+    assert error < 1e-4, error
+    lam_n = np.zeros(model.decomp.contact.size)
+    lam_n[run.dual.contact_pairs] = run.contact.normal(run.lam)
+    assert np.linalg.norm(lam_n - ref.lam_n) < 1e-3 * np.linalg.norm(ref.lam_n)
+    assert sp.issparse(n_op)
+
+
+def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):
+    problem = ROOT / "examples/punch/problem.toml"
+    small = tmp_path / "problem.toml"
+    punch_geo(tmp_path / "punch.geo", 2, gap=1e-5)
+    small.write_text(problem.read_text())  # the example's problem on a coarser punch.geo
+    assert main(["check", str(small)]) == 0
+    out = capsys.readouterr().out
+    assert "slab: E 7e+10 Pa, nu 0.33, 32 cells" in out and "9 pairs, gap 1e-05..1e-05" in out
+    assert main(["run", str(small), "--out", str(tmp_path / "out"), "--no-pictures"]) == 0
+    summary = json.loads((tmp_path / "out/summary.json").read_text())
+    assert summary["converged"] and (tmp_path / "out/u.xdmf").exists()
+    assert (tmp_path / "out/contact.xdmf").exists()
+    for key in ("max_u1", "max_u2", "max_u3", "max_norm_u", "hessian_multiplications",
+                "primal_dofs", "dual_dofs", "contact_pairs"):
+        assert key in summary
+    assert set(summary["bodies"]) == {"slab", "punch"}
+    assert summary["bodies"]["punch"]["max_u3"] == pytest.approx(0.11, rel=1e-3)
+    # the two supports hold the punch and the slab against each other; the slab's bottom
+    # carries the normal contact force
+    react = summary["reactions"]
+    assert np.allclose(np.add(react["slab_bottom"], react["punch_top"]), 0.0,
+                       atol=1e-6 * summary["contact_force_n"])
+    assert react["slab_bottom"][2] == pytest.approx(summary["contact_force_n"], rel=1e-6)
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (('nu = 0.33\n', ''), "orthofric: error: body[0] (group 'slab'): nu: missing (required)"),
+    (('master = "slab_top"', 'master = "slab_topp"'), "unknown group 'slab_topp'"),
+])
+def test_command_refuses_bad_input_with_one_line(tmp_path, change, message):
+    text = (ROOT / "examples/punch/problem.toml").read_text()
+    text = text.replace(*change)
+    (tmp_path / "problem.toml").write_text(text)
+    punch_geo(tmp_path / "punch.geo", 2, gap=1e-5)
+    proc = subprocess.run([sys.executable, "-m", "orthofric.cli", "check",
+                           str(tmp_path / "problem.toml")], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
