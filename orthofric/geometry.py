@@ -41,8 +41,28 @@ _HEX_PERM = np.array([0, 1, 3, 2, 4, 5, 7, 6])
 _QUAD_PERM = np.array([0, 1, 3, 2])
 
 
+class SubdomainMesh:
+    """What a mesh record with ``cell_type``, ``cell_subdomain`` and ``subdomain_body`` derives
+    (shared by ``TwoBeamMesh`` and ``orthofric.model.mesh.MeshRecord``)."""
+
+    @property
+    def n_subdomains(self) -> int:
+        """Number of subdomains of all bodies."""
+        return len(self.subdomain_body)
+
+    @property
+    def cell_body(self) -> np.ndarray:
+        """(n_cells,) body of each cell."""
+        return self.subdomain_body[self.cell_subdomain]
+
+    @property
+    def facet_type(self) -> str:
+        """Cell type of the boundary faces ("quadrilateral" or "triangle")."""
+        return "quadrilateral" if self.cell_type == "hexahedron" else "triangle"
+
+
 @dataclass(frozen=True)
-class TwoBeamMesh:
+class TwoBeamMesh(SubdomainMesh):
     """A conforming mesh of both bodies with subdomain and face labels (replicated arrays).
 
     Attributes:
@@ -63,21 +83,6 @@ class TwoBeamMesh:
     cell_subdomain: np.ndarray
     subdomain_body: np.ndarray
     facets: dict[str, np.ndarray]
-
-    @property
-    def n_subdomains(self) -> int:
-        """Number of subdomains (cubes) of both bodies."""
-        return len(self.subdomain_body)
-
-    @property
-    def cell_body(self) -> np.ndarray:
-        """(n_cells,) body (1 or 2) of each cell."""
-        return self.subdomain_body[self.cell_subdomain]
-
-    @property
-    def facet_type(self) -> str:
-        """Cell type of the boundary faces ("quadrilateral" or "triangle")."""
-        return "quadrilateral" if self.cell_type == "hexahedron" else "triangle"
 
     def face_nodes(self, body: int, face: str) -> np.ndarray:
         """Sorted node indices (conforming mesh) on one face of one body."""

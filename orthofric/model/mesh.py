@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph
 
+from orthofric.geometry import SubdomainMesh
 from orthofric.model.problem import Group, ProblemError
 from orthofric.tearing import CELL_FACES
 
@@ -290,7 +291,7 @@ def connected_parts(graph: sp.csr_matrix, parts: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class MeshRecord:
+class MeshRecord(SubdomainMesh):
     """The cells of the bodies cut into subdomains, with the facet groups (replicated).
 
     Attributes:
@@ -311,21 +312,6 @@ class MeshRecord:
     facets: dict[str, np.ndarray]
     body_names: tuple[str, ...]
     level: int | None = None
-
-    @property
-    def n_subdomains(self) -> int:
-        """Number of subdomains of all bodies."""
-        return len(self.subdomain_body)
-
-    @property
-    def cell_body(self) -> np.ndarray:
-        """(n_cells,) body of each cell."""
-        return self.subdomain_body[self.cell_subdomain]
-
-    @property
-    def facet_type(self) -> str:
-        """Cell type of the facets."""
-        return FACET_TYPE[self.cell_type]
 
 
 def mesh_record(model: GmshModel, body_groups: list[PhysicalGroup],
