@@ -13,8 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering
-from orthofric.problem import BODY_BOXES, check_axes
+from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, facet_cells
+from orthofric.problem import check_axes
 
 
 def facet_node_weights(points: np.ndarray, facets: np.ndarray) -> np.ndarray:
@@ -130,21 +130,41 @@ def tangent_frames(normal: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np
     return t1, np.cross(normal, t1)
 
 
-def contact_interface(mesh: TwoBeamMesh, numbering: TwoBodyNumbering) -> ContactInterface:
-    """Pair the Ω¹ and Ω² copies of every Γc node, with normals and cubature weights."""
-    facets = mesh.facets["contact"]
+def shared_surface_interface(points: np.ndarray, cells: np.ndarray, cell_type: str,
+                             cell_body: np.ndarray, numbering: TwoBodyNumbering,
+                             facets: np.ndarray, gap: float = 0.0) -> ContactInterface:
+    """Contact pairs of a surface shared by two bodies in a conforming mesh.
+
+    Pair r couples the two copies of the surface's r-th node (sorted); Ω¹ is the body with
+    the lower index, ν its outward normal: area-averaged facet normals, each oriented away
+    from the Ω¹ cell on the facet (curved surfaces included). ``gap``: uniform initial gap.
+    Raises ValueError unless every facet lies between the same two bodies.
+    """
     nodes = np.unique(facets)
-    weights = facet_node_weights(mesh.points, facets)[nodes]
-    towards = mesh.points[mesh.cells[mesh.cell_body == 2]].mean(axis=(0, 1)) - \
-        mesh.points[mesh.cells[mesh.cell_body == 1]].mean(axis=(0, 1))
-    normal = nodal_normals(mesh.points, facets, towards)[nodes]
-    b1, b2 = sorted(BODY_BOXES)
+    adj = facet_cells(cells, cell_type, facets)
+    if np.any(adj < 0):
+        raise ValueError("facets: expected faces shared by two cells (a conforming interface)")
+    bodies = cell_body[adj]
+    pairs = set(map(tuple, np.sort(bodies, axis=1).tolist()))
+    if len(pairs) != 1 or any(a == b for a, b in pairs):
+        raise ValueError(f"facets: expected an interface between two bodies, got body pairs "
+                         f"{sorted(pairs)}")
+    b1, b2 = pairs.pop()
+    cell1 = np.where(bodies[:, 0] == b1, adj[:, 0], adj[:, 1])
+    towards = points[facets].mean(axis=1) - points[cells[cell1]].mean(axis=1)
     return ContactInterface(
         mesh_node=nodes,
         primal1=numbering.primal_node(b1, nodes),
         primal2=numbering.primal_node(b2, nodes),
-        points=mesh.points[nodes],
-        normal=normal,
-        weights=weights,
+        points=points[nodes],
+        normal=nodal_normals(points, facets, towards)[nodes],
+        weights=facet_node_weights(points, facets)[nodes],
         faces=np.searchsorted(nodes, facets),
+        gap=np.full(len(nodes), float(gap)),
     )
+
+
+def contact_interface(mesh: TwoBeamMesh, numbering: TwoBodyNumbering) -> ContactInterface:
+    """Pair the Ω¹ and Ω² copies of every Γc node, with normals and cubature weights."""
+    return shared_surface_interface(mesh.points, mesh.cells, mesh.cell_type, mesh.cell_body,
+                                    numbering, mesh.facets["contact"])

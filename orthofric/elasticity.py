@@ -27,13 +27,10 @@ import scipy.sparse as sp
 import ufl
 
 from orthofric.contact import ContactInterface, contact_interface
-from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, two_body_numbering
-from orthofric.problem import BODY_BOXES, Configuration
+from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, facet_cells, two_body_numbering
+from orthofric.problem import Configuration
 
 log = logging.getLogger(__name__)
-
-_PLANE_TOL = 1e-9
-
 
 def create_dolfinx_mesh(
     cell_type: str, points: np.ndarray, cells: np.ndarray, comm: MPI.Comm = MPI.COMM_SELF
@@ -76,7 +73,7 @@ def node_facet_tags(msh: dolfinx.mesh.Mesh, n_nodes: int, facets: np.ndarray,
     msh.topology.create_connectivity(tdim - 1, 0)
     msh.topology.create_connectivity(tdim - 1, tdim)
     return dolfinx.mesh.meshtags_from_entities(
-        msh, tdim - 1, dolfinx.graph.adjacencylist(vertex[facets].astype(np.int32)),
+        msh, tdim - 1, dolfinx.graph.adjacencylist(np.ascontiguousarray(vertex[facets], dtype=np.int32)),
         np.asarray(values, dtype=np.int32))
 
 
@@ -120,18 +117,6 @@ def _sigma(u: ufl.core.expr.Expr, material) -> ufl.core.expr.Expr:
     return 2.0 * mu * eps + lmbda * ufl.tr(eps) * ufl.Identity(3)
 
 
-def _face_marker(body: int, face: str):
-    """Marker of the points on one face plane of one body box (with the box's extent)."""
-    lo, hi = (np.asarray(c) for c in BODY_BOXES[body])
-    axis, value = "xyz".index(face[0]), (lo, hi)[int(face[1])]["xyz".index(face[0])]
-
-    def marker(x: np.ndarray) -> np.ndarray:
-        inside = np.all((x.T >= lo - _PLANE_TOL) & (x.T <= hi + _PLANE_TOL), axis=1)
-        return inside & np.isclose(x[axis], value, atol=_PLANE_TOL)
-
-    return marker
-
-
 @dataclass(frozen=True)
 class _VectorSpace:
     """A serial dolfinx vector P1/Q1 space with the dof permutation to the caller's nodes."""
@@ -152,29 +137,6 @@ def _stiffness(vs: _VectorSpace, material) -> sp.csr_matrix:
     form = dolfinx.fem.form(ufl.inner(_sigma(u, material), ufl.sym(ufl.grad(v))) * ufl.dx)
     k = dolfinx.fem.assemble_matrix(form).to_scipy().tocsr()
     return k[vs.dofs][:, vs.dofs].tocsr()
-
-
-def _traction_load(vs: _VectorSpace, config: Configuration,
-                   bodies: np.ndarray | None = None) -> np.ndarray:
-    """Load vector of the configuration's tractions on the faces present in this mesh."""
-    msh, tdim = vs.mesh, vs.mesh.topology.dim
-    msh.topology.create_connectivity(tdim - 1, tdim)
-    v = ufl.TestFunction(vs.space)
-    f = np.zeros(len(vs.dofs))
-    for tr in config.tractions:
-        if bodies is not None and tr.body not in bodies:
-            continue
-        facets = dolfinx.mesh.locate_entities_boundary(msh, tdim - 1,
-                                                       _face_marker(tr.body, tr.face))
-        if len(facets) == 0:
-            continue
-        tags = dolfinx.mesh.meshtags(msh, tdim - 1, np.sort(facets).astype(np.int32),
-                                     np.ones(len(facets), dtype=np.int32))
-        ds = ufl.Measure("ds", domain=msh, subdomain_data=tags)
-        t = dolfinx.fem.Constant(msh, np.asarray(tr.vector, dtype=PETSc.ScalarType))
-        vec = dolfinx.fem.assemble_vector(dolfinx.fem.form(ufl.inner(t, v) * ds(1)))
-        f += vec.array[vs.dofs]
-    return f
 
 
 def assemble_stiffness(
@@ -220,19 +182,6 @@ def assemble_facet_load(cell_type: str, points: np.ndarray, cells: np.ndarray,
             (Pa, acting along the inward normal), integrated by dolfinx with ``ds``.
     """
     return _facet_load(_VectorSpace.create(cell_type, points, cells), len(points), loads)
-
-
-def assemble_load(
-    cell_type: str, points: np.ndarray, cells: np.ndarray, config: Configuration,
-    bodies: Sequence[int] | None = None,
-) -> np.ndarray:
-    """Load f (3n,) of the configuration's tractions on the faces of this mesh.
-
-    Boundary facets on a loaded face plane (within its body box) carry the traction. Pass
-    ``bodies`` to restrict to the tractions of the given bodies (a subdomain lies in one body).
-    """
-    return _traction_load(_VectorSpace.create(cell_type, points, cells), config,
-                          None if bodies is None else np.asarray(bodies))
 
 
 def rigid_body_modes(points: np.ndarray) -> np.ndarray:
@@ -287,18 +236,78 @@ def clamped_primal_nodes(mesh: TwoBeamMesh, numbering: TwoBodyNumbering,
                          config: Configuration) -> np.ndarray:
     """Sorted two-body primal nodes clamped by the configuration (both bodies)."""
     return np.unique(np.concatenate([
-        numbering.primal_node(b, clamped_mesh_nodes(mesh, config, b)) for b in sorted(BODY_BOXES)]))
+        numbering.primal_node(int(b), clamped_mesh_nodes(mesh, config, int(b)))
+        for b in np.unique(numbering.body)]))
+
+
+class SurfaceLoads:
+    """Per-subdomain loads of tractions and pressures on facet groups, by dolfinx ``ds``.
+
+    Each facet belongs to the one subdomain whose cell it bounds; f_s integrates the loads on
+    the facets of s over its own mesh. Subdomains of one group (identical local meshes) with
+    the same loaded local facets get the same f_s: assembled once (a detected sharing).
+
+    Args:
+        mesh: mesh record (points, cells, cell_type, cell_subdomain, subdomain_body).
+        numbering: its body numbering.
+        loads: (facets by mesh node (k, 4 or 3), traction (3,) or None, pressure or None).
+    """
+
+    def __init__(self, mesh, numbering: TwoBodyNumbering,
+                 loads: Sequence[tuple[np.ndarray, np.ndarray | None, float | None]]) -> None:
+        self.loads = []
+        for facets, traction, pressure in loads:
+            cell = facet_cells(mesh.cells, mesh.cell_type, facets)
+            if np.any(cell[:, 0] < 0) or np.any(cell[:, 1] >= 0):
+                raise ValueError("loads: expected boundary facets of the mesh")
+            body = mesh.subdomain_body[mesh.cell_subdomain[cell[:, 0]]]
+            primal = np.empty(facets.shape, dtype=np.int64)
+            for b in np.unique(body):
+                sel = body == b
+                primal[sel] = numbering.primal_node(int(b), facets[sel].ravel()).reshape(
+                    -1, facets.shape[1])
+            self.loads.append((mesh.cell_subdomain[cell[:, 0]], primal, traction, pressure))
+        self._cache: dict[tuple, np.ndarray] = {}
+
+    def subdomain_load(self, decomp, s: int) -> np.ndarray:
+        """f_s (local dofs 3 n + c) of subdomain s."""
+        nodes = decomp.local_nodes[s]
+        lookup = None
+        local = []
+        for i, (sub, primal, traction, pressure) in enumerate(self.loads):
+            sel = sub == s
+            if np.any(sel):
+                if lookup is None:
+                    lookup = np.full(len(decomp.numbering.mesh_node), -1, dtype=np.int64)
+                    lookup[nodes] = np.arange(len(nodes))
+                local.append((i, lookup[primal[sel]], traction, pressure))
+        if not local:
+            return np.zeros(3 * len(nodes))
+        g = int(decomp.group_of[s])
+        key = (g, tuple((i, np.sort(f, axis=1).tobytes()) for i, f, _, _ in local))
+        if key not in self._cache:
+            points = decomp.mesh.points[decomp.numbering.mesh_node[nodes]]
+            self._cache[key] = assemble_facet_load(decomp.mesh.cell_type, points,
+                                                   decomp.groups[g].cells,
+                                                   [(f, t, p) for _, f, t, p in local])
+        return self._cache[key].copy()
+
+
+def _traction_facets(mesh: TwoBeamMesh, config: Configuration) -> list[tuple]:
+    """The configuration's tractions as (facets, traction, None) on the named faces."""
+    return [(mesh.facets[f"{t.body}{t.face}"], t.vector, None) for t in config.tractions]
 
 
 class TwoBeamLoads:
     """A two-beam configuration as the load case the TFETI path reads (``orthofric.dual``):
     the material of each body, the Dirichlet dofs and values on the two-body nodes, and the
-    load of each subdomain. The general one is ``orthofric.model.discretise.ModelLoads``."""
+    load of each subdomain (``SurfaceLoads`` on the loaded faces). The general one is
+    ``orthofric.model.discretise.ModelLoads``."""
 
     def __init__(self, config: Configuration) -> None:
         self.config = config
         self.name = config.name
-        self._cache: dict[tuple[int, int, bytes], np.ndarray] = {}
+        self._surface_loads: SurfaceLoads | None = None
 
     def material(self, body: int) -> Configuration:
         """What has ``lame`` for the stiffness of ``body`` (one material for both)."""
@@ -314,24 +323,11 @@ class TwoBeamLoads:
         return dofs, np.zeros(len(dofs))
 
     def subdomain_load(self, decomp, s: int) -> np.ndarray:
-        """Load f_s (local dofs) of subdomain s from the tractions on its body's faces."""
-        nodes = decomp.local_nodes[s]
-        grp = decomp.groups[decomp.group_of[s]]
-        body = int(decomp.mesh.subdomain_body[s])
-        loaded = [decomp.mesh.face_nodes(t.body, t.face) for t in self.config.tractions
-                  if t.body == body]
-        mesh_nodes = decomp.numbering.mesh_node[nodes]
-        on_loaded = np.isin(mesh_nodes, np.concatenate(loaded)) if loaded else None
-        if on_loaded is None or not on_loaded.any():
-            return np.zeros(3 * len(nodes))
-        # translates of a group with the same loaded nodes get the same load (the tractions
-        # are constant vectors): assemble once per (group, body, loaded-node pattern)
-        key = (int(decomp.group_of[s]), body, np.packbits(on_loaded).tobytes())
-        if key not in self._cache:
-            self._cache[key] = assemble_load(decomp.mesh.cell_type,
-                                             decomp.mesh.points[mesh_nodes], grp.cells,
-                                             self.config, bodies=[body])
-        return self._cache[key].copy()
+        """Load f_s (local dofs) of subdomain s from the tractions on its faces."""
+        if self._surface_loads is None:
+            self._surface_loads = SurfaceLoads(decomp.mesh, decomp.numbering,
+                                               _traction_facets(decomp.mesh, self.config))
+        return self._surface_loads.subdomain_load(decomp, s)
 
 
 def assemble_primal(
@@ -351,7 +347,8 @@ def assemble_primal(
     points = mesh.points[numbering.mesh_node]
     space = _VectorSpace.create(mesh.cell_type, points, numbering.cells)
     k = _stiffness(space, config)
-    f = _traction_load(space, config)
+    surface = SurfaceLoads(mesh, numbering, _traction_facets(mesh, config))
+    f = _facet_load(space, len(points), [(pf, t, p) for _, pf, t, p in surface.loads])
     dirichlet_dofs = _blocked(clamped_primal_nodes(mesh, numbering, config))
     contact = contact_interface(mesh, numbering)
     n, t1_op, t2_op = contact.operators(len(points), t1, t2)
@@ -403,9 +400,9 @@ def solve_glued(mesh: TwoBeamMesh, config: Configuration) -> np.ndarray:
     """
     space = _VectorSpace.create(mesh.cell_type, mesh.points, mesh.cells)
     k = _stiffness(space, config)
-    f = _traction_load(space, config)
+    f = _facet_load(space, len(mesh.points), _traction_facets(mesh, config))
     fixed = _blocked(np.unique(np.concatenate([clamped_mesh_nodes(mesh, config, b)
-                                               for b in sorted(BODY_BOXES)])))
+                                               for b in np.unique(mesh.subdomain_body)])))
     free = np.setdiff1d(np.arange(len(f)), fixed)
     u = np.zeros(len(f))
     u[free] = solve_elasticity(k[free][:, free], f[free], mesh.points[free[::3] // 3])

@@ -90,6 +90,62 @@ class TwoBeamMesh(SubdomainMesh):
         return np.unique(self.facets[name])
 
 
+CELL_FACES = {  # faces of a cell in dolfinx vertex order
+    "hexahedron": np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 4, 5], [2, 3, 6, 7],
+                            [0, 2, 4, 6], [1, 3, 5, 7]]),
+    "tetrahedron": np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]),
+}
+
+
+@dataclass(frozen=True)
+class FaceIndex:
+    """The faces of all cells: unique sorted node tuples and the (up to) two cells of each."""
+
+    faces: np.ndarray  # (n_faces, k) sorted node indices
+    cells: np.ndarray  # (n_faces, 2) adjacent cells, -1 where there is none
+
+    @classmethod
+    def build(cls, cells: np.ndarray, cell_type: str) -> FaceIndex:
+        local = CELL_FACES[cell_type]
+        f = np.sort(cells[:, local].reshape(-1, local.shape[1]), axis=1)
+        uniq, inv = np.unique(f, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        cell = np.repeat(np.arange(len(cells)), len(local))
+        order = np.argsort(inv, kind="stable")
+        fs, cs = inv[order], cell[order]
+        first = np.r_[True, fs[1:] != fs[:-1]]
+        adj = np.full((len(uniq), 2), -1, dtype=np.int64)
+        adj[fs[first], 0] = cs[first]
+        adj[fs[~first], 1] = cs[~first]
+        return cls(uniq, adj)
+
+    def lookup(self, facets: np.ndarray) -> np.ndarray:
+        """Face index of each facet (n_facets,), -1 for a facet that is no cell face."""
+        if len(facets) == 0:
+            return np.zeros(0, dtype=np.int64)
+        q = np.sort(facets, axis=1)
+        both, inv = np.unique(np.vstack([self.faces, q]), axis=0, return_inverse=True)
+        inv = inv.ravel()
+        pos = np.full(len(both), -1, dtype=np.int64)
+        pos[inv[: len(self.faces)]] = np.arange(len(self.faces))
+        return pos[inv[len(self.faces):]]
+
+    @property
+    def boundary(self) -> np.ndarray:
+        """(n_boundary, k) sorted nodes of the faces with one cell."""
+        return self.faces[self.cells[:, 1] < 0]
+
+
+def facet_cells(cells: np.ndarray, cell_type: str, facets: np.ndarray) -> np.ndarray:
+    """(k, 2) cells on each facet (-1 where there is none: a boundary facet; both -1 for a
+    facet that is no cell face). Indexes only the cells touching the facets."""
+    near = np.flatnonzero(np.isin(cells, np.unique(facets)).any(axis=1))
+    index = FaceIndex.build(cells[near], cell_type)
+    face = index.lookup(facets)
+    adj = np.where(face[:, None] >= 0, index.cells[np.maximum(face, 0)], -1)
+    return np.where(adj >= 0, near[np.maximum(adj, 0)], -1)
+
+
 @dataclass(frozen=True)
 class TwoBodyNumbering:
     """Node numbering of the two bodies torn apart at Γc (the primal, untorn-by-TFETI mesh).

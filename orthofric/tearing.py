@@ -27,17 +27,11 @@ import scipy.sparse.linalg
 
 from orthofric.contact import ContactInterface, contact_interface
 from orthofric.elasticity import TwoBeamLoads, rigid_body_modes
-from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, two_body_numbering
+from orthofric.geometry import FaceIndex, TwoBeamMesh, TwoBodyNumbering, two_body_numbering
 from orthofric.problem import FrictionCase
 
 log = logging.getLogger(__name__)
 
-# faces of a cell in dolfinx vertex order
-CELL_FACES = {
-    "hexahedron": np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 4, 5], [2, 3, 6, 7],
-                            [0, 2, 4, 6], [1, 3, 5, 7]]),
-    "tetrahedron": np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]),
-}
 _KEY_RESOLUTION = 1e-7
 """Coordinates are compared at this fraction of the subdomain size when grouping."""
 
@@ -112,10 +106,7 @@ class Decomposition:
 
 
 def _surface_nodes(cells: np.ndarray, cell_type: str) -> np.ndarray:
-    faces = np.sort(cells[:, CELL_FACES[cell_type]].reshape(-1, CELL_FACES[cell_type].shape[1]),
-                    axis=1)
-    uniq, counts = np.unique(faces, axis=0, return_counts=True)
-    return np.unique(uniq[counts == 1])
+    return np.unique(FaceIndex.build(cells, cell_type).boundary)
 
 
 def decompose(mesh: TwoBeamMesh, contact: ContactInterface | None = None,

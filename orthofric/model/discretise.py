@@ -29,10 +29,16 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.spatial
 
-from orthofric.contact import ContactInterface, facet_node_weights, nodal_normals, tangent_frames
-from orthofric.elasticity import assemble_facet_load, assemble_stiffness
-from orthofric.geometry import TwoBodyNumbering, two_body_numbering
-from orthofric.model.mesh import FaceIndex, GmshModel, MeshRecord, mesh_record, read_gmsh
+from orthofric.contact import (
+    ContactInterface,
+    facet_node_weights,
+    nodal_normals,
+    shared_surface_interface,
+    tangent_frames,
+)
+from orthofric.elasticity import SurfaceLoads, assemble_facet_load, assemble_stiffness
+from orthofric.geometry import FaceIndex, TwoBodyNumbering, two_body_numbering
+from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
 from orthofric.model.problem import Contact, Problem, ProblemError
 from orthofric.problem import FrictionCase
 from orthofric.tearing import ContactScene, Decomposition, decompose
@@ -95,22 +101,8 @@ def _outward(points: np.ndarray, cells: np.ndarray, group: SurfaceGroup) -> np.n
     return points[group.facets].mean(axis=1) - points[cells[group.cell]].mean(axis=1)
 
 
-@dataclass(frozen=True)
-class _ContactPairs:
-    """Pairs of one contact entry before concatenation."""
-
-    primal1: np.ndarray
-    primal2: np.ndarray
-    points: np.ndarray
-    normal: np.ndarray
-    weights: np.ndarray
-    gap: np.ndarray
-    faces: np.ndarray
-    mesh_node: np.ndarray
-
-
 def _shared_contact(record: MeshRecord, numbering: TwoBodyNumbering, group: SurfaceGroup,
-                    contact: Contact, where: str) -> _ContactPairs:
+                    contact: Contact, where: str) -> ContactInterface:
     """Pairs of a surface shared by two bodies in a conforming mesh."""
     if np.any(group.other_body < 0) or np.any(group.other_body == group.body):
         one = group.body[group.other_body < 0]
@@ -120,23 +112,17 @@ def _shared_contact(record: MeshRecord, numbering: TwoBodyNumbering, group: Surf
                            f"surface shared by two bodies in a conforming mesh (non-matching "
                            f"meshes need mortar contact, a later issue; separate surfaces are "
                            f"given as slave and master)")
-    pairs = set(zip(group.body.tolist(), group.other_body.tolist(), strict=True))
-    if len(pairs) != 1:
-        raise ProblemError(f"{where}: group {group.label!r} lies between more than two bodies; "
-                           f"expected one interface per contact entry")
-    b1, b2 = pairs.pop()
-    nodes = group.nodes
-    normal = nodal_normals(record.points, group.facets,
-                           _outward(record.points, record.cells, group))[nodes]
-    return _ContactPairs(
-        numbering.primal_node(b1, nodes), numbering.primal_node(b2, nodes),
-        record.points[nodes], normal, facet_node_weights(record.points, group.facets)[nodes],
-        np.full(len(nodes), contact.gap), np.searchsorted(nodes, group.facets), nodes)
+    try:
+        return shared_surface_interface(record.points, record.cells, record.cell_type,
+                                        record.cell_body, numbering, group.facets, contact.gap)
+    except ValueError:
+        raise ProblemError(f"{where}: group {group.label!r} lies between more than two "
+                           f"bodies; expected one interface per contact entry") from None
 
 
 def _slave_master_contact(record: MeshRecord, numbering: TwoBodyNumbering,
                           slave: SurfaceGroup, master: SurfaceGroup, contact: Contact,
-                          where: str) -> _ContactPairs:
+                          where: str) -> ContactInterface:
     """Pairs of slave nodes with the master nodes that coincide with them or face them along
     the master normal."""
     bs, bm = set(slave.body.tolist()), set(master.body.tolist())
@@ -167,18 +153,21 @@ def _slave_master_contact(record: MeshRecord, numbering: TwoBodyNumbering,
                            f"{slave.label!r} have no master node of {master.label!r} facing "
                            f"them along the normal; the two sides do not match (non-matching "
                            f"meshes need mortar contact, a later issue)")
-    return _ContactPairs(
-        numbering.primal_node(b_master, nm[match]), numbering.primal_node(b_slave, ns),
-        pts[ns], normal_m[match], facet_node_weights(pts, slave.facets)[ns],
-        dn[rows, best] + contact.gap, np.searchsorted(ns, slave.facets), ns)
+    return ContactInterface(
+        mesh_node=ns, primal1=numbering.primal_node(b_master, nm[match]),
+        primal2=numbering.primal_node(b_slave, ns), points=pts[ns], normal=normal_m[match],
+        weights=facet_node_weights(pts, slave.facets)[ns], faces=np.searchsorted(ns, slave.facets),
+        gap=dn[rows, best] + contact.gap)
 
 
-def _merge(parts: list[_ContactPairs]) -> ContactInterface:
+def _merge(parts: list[ContactInterface]) -> ContactInterface:
     if not parts:
         z = np.zeros(0, dtype=np.int64)
         return ContactInterface(z, z, z, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
                                 np.zeros((0, 4), dtype=np.int64), np.zeros(0))
-    offsets = np.cumsum([0] + [len(p.primal1) for p in parts])
+    if len(parts) == 1:
+        return parts[0]
+    offsets = np.cumsum([0] + [p.size for p in parts])
     cat = (lambda name: np.concatenate([getattr(p, name) for p in parts]))
     return ContactInterface(
         mesh_node=cat("mesh_node"), primal1=cat("primal1"), primal2=cat("primal2"),
@@ -219,13 +208,9 @@ class ModelLoads:
             b = problem.dirichlet[int(owner[j])].group
             raise ProblemError(f"dirichlet {b!r}: value: differs from that of dirichlet {a!r} "
                                f"at the nodes they share; expected one value per node")
-        # tractions: per facet its subdomain and its nodes in the body numbering
-        self._tractions = []
-        for entry, group in zip(problem.tractions, tractions, strict=True):
-            primal = np.concatenate([numbering.primal_node(int(b), f[None, :]).ravel()[None, :]
-                                     for b, f in zip(group.body, group.facets, strict=True)]
-                                    ) if len(group.facets) else group.facets
-            self._tractions.append((record.cell_subdomain[group.cell], primal, entry))
+        self.surface_loads = SurfaceLoads(record, numbering, [
+            (g.facets, t.value, t.pressure) for t, g in zip(problem.tractions, tractions,
+                                                            strict=True)])
 
     def material(self, body: int):
         """The body entry (it has ``lame``)."""
@@ -241,22 +226,7 @@ class ModelLoads:
 
     def subdomain_load(self, decomp: Decomposition, s: int) -> np.ndarray:
         """f_s: the tractions and pressures on the facets of subdomain s, by dolfinx ``ds``."""
-        nodes = decomp.local_nodes[s]
-        loads = []
-        lookup = None
-        for sub, primal, entry in self._tractions:
-            sel = sub == s
-            if not np.any(sel):
-                continue
-            if lookup is None:
-                lookup = np.full(len(decomp.numbering.mesh_node), -1, dtype=np.int64)
-                lookup[nodes] = np.arange(len(nodes))
-            loads.append((lookup[primal[sel]], entry.value, entry.pressure))
-        if not loads:
-            return np.zeros(3 * len(nodes))
-        grp = decomp.groups[decomp.group_of[s]]
-        points = decomp.mesh.points[decomp.numbering.mesh_node[nodes]]
-        return assemble_facet_load(decomp.mesh.cell_type, points, grp.cells, loads)
+        return self.surface_loads.subdomain_load(decomp, s)
 
 
 @dataclass
@@ -344,7 +314,7 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     log.info("discretise: %d bodies, %d subdomains in %d group(s), %d contact pairs",
              len(problem.bodies), record.n_subdomains, len(decomp.groups), contact.size)
     return Model(problem, model, record, decomp, loads, scene, case, surfaces,
-                 tuple(len(p.primal1) for p in parts))
+                 tuple(p.size for p in parts))
 
 
 def assemble_primal_model(model: Model) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -359,8 +329,8 @@ def assemble_primal_model(model: Model) -> tuple[sp.csr_matrix, np.ndarray]:
         cells = numbering.cells[decomp.mesh.cell_body == b] - sel[0]
         blocks.append(assemble_stiffness(decomp.mesh.cell_type, points[sel], cells, body))
         loads = []
-        for _, primal, entry in model.loads._tractions:
+        for _, primal, traction, pressure in model.loads.surface_loads.loads:
             keep = np.all((primal >= sel[0]) & (primal <= sel[-1]), axis=1)
-            loads.append((primal[keep] - sel[0], entry.value, entry.pressure))
+            loads.append((primal[keep] - sel[0], traction, pressure))
         f.append(assemble_facet_load(decomp.mesh.cell_type, points[sel], cells, loads))
     return sp.block_diag(blocks, format="csr"), np.concatenate(f)

@@ -23,9 +23,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph
 
-from orthofric.geometry import SubdomainMesh
+from orthofric.geometry import CELL_FACES, FaceIndex, SubdomainMesh
 from orthofric.model.problem import Group, ProblemError
-from orthofric.tearing import CELL_FACES
 
 log = logging.getLogger(__name__)
 
@@ -219,40 +218,6 @@ def read_gmsh(path: Path | str, comm: MPI.Comm = MPI.COMM_WORLD) -> GmshModel:
 
 
 # ---- faces, adjacency, partitions -----------------------------------------------------------
-@dataclass(frozen=True)
-class FaceIndex:
-    """The faces of all cells: unique sorted node tuples and the (up to) two cells of each."""
-
-    faces: np.ndarray  # (n_faces, k) sorted node indices
-    cells: np.ndarray  # (n_faces, 2) adjacent cells, -1 where there is none
-
-    @classmethod
-    def build(cls, cells: np.ndarray, cell_type: str) -> FaceIndex:
-        local = CELL_FACES[cell_type]
-        f = np.sort(cells[:, local].reshape(-1, local.shape[1]), axis=1)
-        uniq, inv = np.unique(f, axis=0, return_inverse=True)
-        inv = inv.ravel()
-        cell = np.repeat(np.arange(len(cells)), len(local))
-        order = np.argsort(inv, kind="stable")
-        fs, cs = inv[order], cell[order]
-        first = np.r_[True, fs[1:] != fs[:-1]]
-        adj = np.full((len(uniq), 2), -1, dtype=np.int64)
-        adj[fs[first], 0] = cs[first]
-        adj[fs[~first], 1] = cs[~first]
-        return cls(uniq, adj)
-
-    def lookup(self, facets: np.ndarray) -> np.ndarray:
-        """Face index of each facet (n_facets,), -1 for a facet that is no cell face."""
-        if len(facets) == 0:
-            return np.zeros(0, dtype=np.int64)
-        q = np.sort(facets, axis=1)
-        both, inv = np.unique(np.vstack([self.faces, q]), axis=0, return_inverse=True)
-        inv = inv.ravel()
-        pos = np.full(len(both), -1, dtype=np.int64)
-        pos[inv[: len(self.faces)]] = np.arange(len(self.faces))
-        return pos[inv[len(self.faces):]]
-
-
 def _cell_graph(index: FaceIndex, mask: np.ndarray) -> sp.csr_matrix:
     """Adjacency of the cells in ``mask`` through shared faces (in their own numbering)."""
     adj = index.cells
