@@ -229,6 +229,8 @@ def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True) 
     output.write_displacement_xdmf(out / "u.xdmf", uh)
     written.append(out / "u.xdmf")
     faces = decomp.contact.faces
+    if len(faces) == 0:  # no contact (a problem file without [[contact]]): u only
+        return written
     if faces.shape[1] == 4:  # dolfinx tensor-product order -> round the cell (VTK/gmsh)
         faces = faces[:, [0, 1, 3, 2]]
     xdmf_fields = {k: fields[k] for k in output.CONTACT_FIELDS}

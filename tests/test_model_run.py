@@ -185,3 +185,32 @@ def test_command_refuses_bad_input_with_one_line(tmp_path, change, message):
     assert proc.returncode == 1
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
+
+
+def test_tresca_and_pure_elasticity_balance_the_forces(tmp_path):
+    """The reactions balance the loads: punch and slab against each other under Tresca
+    friction; one slab with a pressure and no contact (u.xdmf only, no contact output)."""
+    from orthofric.model.run import run_model
+
+    geo = punch_geo(tmp_path / "punch.geo", 2)
+    tresca = Problem(geo, (Body("slab", 2e11, 0.3, 2), Body("punch", 2e11, 0.3)),
+                     dirichlet=(Dirichlet("slab_bottom"),
+                                Dirichlet("punch_top", (1e-5, 0.0, -1e-4))),
+                     contacts=(Contact(slave="punch_bottom", master="slab_top", law="tresca",
+                                       friction=(0.4, 0.2), slip_bound=1e7),),
+                     solver=SolverSettings(rtol=RTOL))
+    s = run_model(discretise(tresca, MPI.COMM_SELF), tmp_path / "tresca", MPI.COMM_SELF,
+                  pictures=False)
+    assert s["converged"] and s["cone_active"] > 0
+    react = s["reactions"]
+    assert np.allclose(np.add(react["slab_bottom"], react["punch_top"]), 0.0,
+                       atol=1e-6 * s["contact_force_n"])
+    assert react["slab_bottom"][2] == pytest.approx(s["contact_force_n"], rel=1e-5)
+    slab = Problem(geo, (Body("slab", 2e11, 0.3, 2),), dirichlet=(Dirichlet("slab_bottom"),),
+                   tractions=(Traction("slab_top", pressure=1e6),),
+                   solver=SolverSettings(rtol=RTOL))
+    s = run_model(discretise(slab, MPI.COMM_SELF), tmp_path / "slab", MPI.COMM_SELF,
+                  pictures=False)
+    assert s["converged"] and s["contact_pairs"] == 0 and s["contact_force_n"] == 0.0
+    assert np.allclose(s["reactions"]["slab_bottom"], [0.0, 0.0, 1e6], atol=1e-5 * 1e6)
+    assert (tmp_path / "slab/u.xdmf").exists() and not (tmp_path / "slab/contact.xdmf").exists()
