@@ -214,3 +214,34 @@ def test_tresca_and_pure_elasticity_balance_the_forces(tmp_path):
     assert s["converged"] and s["contact_pairs"] == 0 and s["contact_force_n"] == 0.0
     assert np.allclose(s["reactions"]["slab_bottom"], [0.0, 0.0, 1e6], atol=1e-5 * 1e6)
     assert (tmp_path / "slab/u.xdmf").exists() and not (tmp_path / "slab/contact.xdmf").exists()
+
+
+@pytest.mark.mpi
+@pytest.mark.parametrize("config", ["A", "B"])
+def test_two_beam_producer_builds_the_study_dual(config):
+    """Configurations A and B as problem data on the built-in mesh: the general path builds
+    the study's dual (same λ layout, d, e, G and F), not merely one with the same solution."""
+    from orthofric.model.two_beams import two_beam_model, two_beam_problem
+    from orthofric.problem import get_configuration
+
+    scene = build_scene(1, config, comm=COMM)
+    case = FRICTION_CASES["d"]
+    model = discretise(two_beam_problem(get_configuration(config), case), COMM,
+                       two_beam_model(scene.decomp.mesh))
+    assert len(model.decomp.groups) == len(scene.decomp.groups) == 1  # detected, one K⁺
+    dual = DualProblem(SubdomainSolvers(model.decomp, model.loads, COMM), model.scene)
+    ref = DualProblem(scene.solvers, ContactScene.from_friction_case(case))
+    assert dual.counts == ref.counts and dual.row_range == ref.row_range
+    for a, b in ((dual.d, ref.d),):
+        assert np.allclose(a.getArray(), b.getArray(), rtol=0, atol=1e-12 * b.norm())
+    assert np.allclose(dual.e, ref.e, rtol=0, atol=1e-12 * np.abs(ref.e).max())
+    assert np.allclose(dual.GGt, ref.GGt)
+    x, y, y_ref = dual.create_vec(), dual.create_vec(), ref.create_vec()
+    x.getArray()[:] = np.random.default_rng(COMM.rank).normal(size=x.getLocalSize())
+    dual.F.mult(x, y)
+    ref.F.mult(x, y_ref)
+    assert np.allclose(y.getArray(), y_ref.getArray(), rtol=0, atol=1e-12 * y_ref.norm())
+    for obj in (x, y, y_ref):
+        obj.destroy()
+    dual.destroy()
+    ref.destroy()

@@ -1,0 +1,61 @@
+"""The two-beam benchmark as one producer of the problem description.
+
+``two_beam_model(mesh)`` turns the built-in gmsh mesh (``geometry.build_mesh``) into the
+arrays of a gmsh model with physical groups: volumes "body1", "body2" (each cube its own
+geometric volume, so ``subdomains = "mesh"`` gives the paper's cubes) and the named faces
+("1x0", ..., "contact"). ``two_beam_problem(config, case)`` writes a configuration and a
+friction case as a :class:`~orthofric.model.problem.Problem`. ``discretise(problem,
+model=two_beam_model(mesh))`` then builds the same TFETI data as ``study.build_scene``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from orthofric.geometry import TwoBeamMesh
+from orthofric.model.mesh import GmshModel, PhysicalGroup
+from orthofric.model.problem import (
+    Body,
+    Contact,
+    Dirichlet,
+    Problem,
+    SolverSettings,
+    Traction,
+)
+from orthofric.problem import Configuration, FrictionCase
+
+BODY_GROUPS = {1: "body1", 2: "body2"}
+"""Physical volume of each two-beam body."""
+
+
+def two_beam_model(mesh: TwoBeamMesh) -> GmshModel:
+    """The two-beam mesh as a gmsh model with physical groups (replicated arrays)."""
+    volumes = [PhysicalGroup(name, 3, b) for b, name in BODY_GROUPS.items()]
+    surfaces = [PhysicalGroup(name, 2, i + 1) for i, name in enumerate(sorted(mesh.facets))]
+    return GmshModel(
+        cell_type=mesh.cell_type, points=mesh.points, cells=mesh.cells,
+        cell_entity=mesh.cell_subdomain.astype(np.int32), groups=tuple(volumes + surfaces),
+        group_cells={name: np.flatnonzero(mesh.cell_body == b)
+                     for b, name in BODY_GROUPS.items()},
+        group_facets=dict(mesh.facets))
+
+
+def two_beam_problem(config: Configuration, case: FrictionCase,
+                     solver: SolverSettings | None = None) -> Problem:
+    """A two-beam configuration and friction case as problem data (clamped faces as zero
+    Dirichlet groups, tractions as traction vectors, Γc as a shared contact surface)."""
+    law = "frictionless" if case.frictionless else "coulomb"
+    return Problem(
+        mesh=Path("two_beams.msh"),  # the mesh comes from two_beam_model, not from a file
+        bodies=tuple(Body(name, config.young, config.poisson, "mesh")
+                     for name in BODY_GROUPS.values()),
+        dirichlet=tuple(Dirichlet(f"{b}{face}") for b, face in config.clamped),
+        tractions=tuple(Traction(f"{t.body}{t.face}", value=tuple(t.vector))
+                        for t in config.tractions),
+        contacts=(Contact(group="contact", law=law, friction=(case.f1, case.f2),
+                          axis=case.t1),),
+        solver=solver or SolverSettings(),
+        name=f"two_beams_{config.name}{case.name}",
+    )
