@@ -104,10 +104,14 @@ def punch_geo_file(geo_dir):
 
 
 @pytest.mark.mpi
-def test_subdomains_do_not_change_the_solution(punch_geo_file):
+def test_subdomains_do_not_change_the_solution(geo_dir):
+    geo = geo_dir / "punch2.geo"
+    if COMM.rank == 0:
+        punch_geo(geo, 2)
+    COMM.barrier()
     u = {}
     for n in (1, 2, 8):
-        model = discretise(punch(punch_geo_file, n), COMM)
+        model = discretise(punch(geo, n), COMM)
         assert model.record.n_subdomains >= 2 * n
         run, u_n, _ = solve_model(model, COMM, monitor=False)
         assert run.result.converged
