@@ -41,9 +41,17 @@ _HEX_PERM = np.array([0, 1, 3, 2, 4, 5, 7, 6])
 _QUAD_PERM = np.array([0, 1, 3, 2])
 
 
+@dataclass(frozen=True)
 class SubdomainMesh:
-    """What a mesh record with ``cell_type``, ``cell_subdomain`` and ``subdomain_body`` derives
-    (shared by ``TwoBeamMesh`` and ``orthofric.model.mesh.MeshRecord``)."""
+    """The arrays of a mesh cut into subdomains that the TFETI path reads (the base of
+    ``TwoBeamMesh`` and ``orthofric.model.mesh.MeshRecord``); see those for their meaning."""
+
+    cell_type: str
+    points: np.ndarray
+    cells: np.ndarray
+    cell_subdomain: np.ndarray
+    subdomain_body: np.ndarray
+    facets: dict[str, np.ndarray]
 
     @property
     def n_subdomains(self) -> int:
@@ -77,12 +85,6 @@ class TwoBeamMesh(SubdomainMesh):
     """
 
     level: int
-    cell_type: str
-    points: np.ndarray
-    cells: np.ndarray
-    cell_subdomain: np.ndarray
-    subdomain_body: np.ndarray
-    facets: dict[str, np.ndarray]
 
     def face_nodes(self, body: int, face: str) -> np.ndarray:
         """Sorted node indices (conforming mesh) on one face of one body."""

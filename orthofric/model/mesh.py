@@ -269,12 +269,6 @@ class MeshRecord(SubdomainMesh):
         body_names: label of the physical volume of each body.
     """
 
-    cell_type: str
-    points: np.ndarray
-    cells: np.ndarray
-    cell_subdomain: np.ndarray
-    subdomain_body: np.ndarray
-    facets: dict[str, np.ndarray]
     body_names: tuple[str, ...]
     level: int | None = None
 
