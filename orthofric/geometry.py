@@ -42,7 +42,35 @@ _QUAD_PERM = np.array([0, 1, 3, 2])
 
 
 @dataclass(frozen=True)
-class TwoBeamMesh:
+class SubdomainMesh:
+    """The arrays of a mesh cut into subdomains that the TFETI path reads (the base of
+    ``TwoBeamMesh`` and ``orthofric.model.mesh.MeshRecord``); see those for their meaning."""
+
+    cell_type: str
+    points: np.ndarray
+    cells: np.ndarray
+    cell_subdomain: np.ndarray
+    subdomain_body: np.ndarray
+    facets: dict[str, np.ndarray]
+
+    @property
+    def n_subdomains(self) -> int:
+        """Number of subdomains of all bodies."""
+        return len(self.subdomain_body)
+
+    @property
+    def cell_body(self) -> np.ndarray:
+        """(n_cells,) body of each cell."""
+        return self.subdomain_body[self.cell_subdomain]
+
+    @property
+    def facet_type(self) -> str:
+        """Cell type of the boundary faces ("quadrilateral" or "triangle")."""
+        return "quadrilateral" if self.cell_type == "hexahedron" else "triangle"
+
+
+@dataclass(frozen=True)
+class TwoBeamMesh(SubdomainMesh):
     """A conforming mesh of both bodies with subdomain and face labels (replicated arrays).
 
     Attributes:
@@ -57,32 +85,67 @@ class TwoBeamMesh:
     """
 
     level: int
-    cell_type: str
-    points: np.ndarray
-    cells: np.ndarray
-    cell_subdomain: np.ndarray
-    subdomain_body: np.ndarray
-    facets: dict[str, np.ndarray]
-
-    @property
-    def n_subdomains(self) -> int:
-        """Number of subdomains (cubes) of both bodies."""
-        return len(self.subdomain_body)
-
-    @property
-    def cell_body(self) -> np.ndarray:
-        """(n_cells,) body (1 or 2) of each cell."""
-        return self.subdomain_body[self.cell_subdomain]
-
-    @property
-    def facet_type(self) -> str:
-        """Cell type of the boundary faces ("quadrilateral" or "triangle")."""
-        return "quadrilateral" if self.cell_type == "hexahedron" else "triangle"
 
     def face_nodes(self, body: int, face: str) -> np.ndarray:
         """Sorted node indices (conforming mesh) on one face of one body."""
         name = "contact" if (body, face) in CONTACT_FACES else f"{body}{face}"
         return np.unique(self.facets[name])
+
+
+CELL_FACES = {  # faces of a cell in dolfinx vertex order
+    "hexahedron": np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 4, 5], [2, 3, 6, 7],
+                            [0, 2, 4, 6], [1, 3, 5, 7]]),
+    "tetrahedron": np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]]),
+}
+
+
+@dataclass(frozen=True)
+class FaceIndex:
+    """The faces of all cells: unique sorted node tuples and the (up to) two cells of each."""
+
+    faces: np.ndarray  # (n_faces, k) sorted node indices
+    cells: np.ndarray  # (n_faces, 2) adjacent cells, -1 where there is none
+
+    @classmethod
+    def build(cls, cells: np.ndarray, cell_type: str) -> FaceIndex:
+        local = CELL_FACES[cell_type]
+        f = np.sort(cells[:, local].reshape(-1, local.shape[1]), axis=1)
+        uniq, inv = np.unique(f, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        cell = np.repeat(np.arange(len(cells)), len(local))
+        order = np.argsort(inv, kind="stable")
+        fs, cs = inv[order], cell[order]
+        first = np.r_[True, fs[1:] != fs[:-1]]
+        adj = np.full((len(uniq), 2), -1, dtype=np.int64)
+        adj[fs[first], 0] = cs[first]
+        adj[fs[~first], 1] = cs[~first]
+        return cls(uniq, adj)
+
+    def lookup(self, facets: np.ndarray) -> np.ndarray:
+        """Face index of each facet (n_facets,), -1 for a facet that is no cell face."""
+        if len(facets) == 0:
+            return np.zeros(0, dtype=np.int64)
+        q = np.sort(facets, axis=1)
+        both, inv = np.unique(np.vstack([self.faces, q]), axis=0, return_inverse=True)
+        inv = inv.ravel()
+        pos = np.full(len(both), -1, dtype=np.int64)
+        pos[inv[: len(self.faces)]] = np.arange(len(self.faces))
+        return pos[inv[len(self.faces):]]
+
+    @property
+    def boundary(self) -> np.ndarray:
+        """(n_boundary, k) sorted nodes of the faces with one cell."""
+        return self.faces[self.cells[:, 1] < 0]
+
+
+def facet_cells(cells: np.ndarray, cell_type: str, facets: np.ndarray) -> np.ndarray:
+    """(k, 2) cells on each facet (-1 where there is none: a boundary facet; both -1 for a
+    facet that is no cell face). Indexes only the cells touching the facets."""
+    near = np.flatnonzero(np.isin(cells, np.unique(facets)).any(axis=1))
+    index = FaceIndex.build(cells[near], cell_type)
+    face = index.lookup(facets)
+    adj = np.where(face[:, None] >= 0, index.cells[np.maximum(face, 0)], -1)
+    return np.where(adj >= 0, near[np.maximum(adj, 0)], -1)
 
 
 @dataclass(frozen=True)
@@ -107,11 +170,13 @@ class TwoBodyNumbering:
 
 
 def two_body_numbering(mesh: TwoBeamMesh) -> TwoBodyNumbering:
-    """Tear the conforming mesh at Γc: each body gets its own copy of the shared nodes."""
+    """Tear the conforming mesh between bodies: each body gets its own copy of the nodes it
+    shares with another (any mesh with ``cells`` and ``cell_body``; bodies in ascending
+    order)."""
     cell_body = mesh.cell_body
     mesh_node, body, cells = [], [], np.empty_like(mesh.cells)
     offset = 0
-    for b in sorted(BODY_BOXES):
+    for b in np.unique(cell_body):
         sel = cell_body == b
         nodes, inverse = np.unique(mesh.cells[sel], return_inverse=True)
         cells[sel] = inverse.reshape(-1, mesh.cells.shape[1]) + offset

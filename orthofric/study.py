@@ -120,13 +120,27 @@ def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse
         raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
-    tol = tolerances(rtol, variant, fc.frictionless, stopping)
     dual = DualProblem(scene.solvers, ContactScene.from_friction_case(fc, drop_clamped_pairs))
-    cqp = ContactQP(dual, fc, constraints, prefix, qp_rtol=tol.qp_rtol, rtol_norm=tol.rtol_norm)
+    return solve_dual(dual, fc, constraints, variant, rtol, prefix, monitor, stopping=stopping)
+
+
+def solve_dual(dual: DualProblem, case: FrictionCase, constraints: str = "ellipse",
+               variant: str = "exact", rtol: float = 1e-4, prefix: str = "",
+               monitor: bool = True, slip: np.ndarray | None = None,
+               stopping: str = "error") -> CaseRun:
+    """Solve the contact QP of a dual: Coulomb by the fixed point (frictionless: one solve),
+    or, with nodal slip bounds ``slip`` (local pairs), one Tresca problem (collective).
+    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.tolerances`."""
+    tol = tolerances(rtol, variant, case.frictionless, stopping)
+    cqp = ContactQP(dual, case, constraints, prefix, qp_rtol=tol.qp_rtol,
+                    rtol_norm=tol.rtol_norm)
     lam = dual.create_vec()
-    result = cqp.solve_coulomb(lam, variant=variant, rtol=tol.fixed_point, monitor=monitor,
-                               adaptive=tol.adaptive)
-    return CaseRun(fc, cqp.kind, dual, cqp, lam, result, variant)
+    if slip is not None:
+        result = cqp.solve_tresca(lam, slip)
+    else:
+        result = cqp.solve_coulomb(lam, variant=variant, rtol=tol.fixed_point, monitor=monitor,
+                                   adaptive=tol.adaptive)
+    return CaseRun(case, cqp.kind, dual, cqp, lam, result, variant)
 
 
 def face_cells(faces: np.ndarray, pairs: np.ndarray, m: int) -> np.ndarray:
@@ -220,9 +234,20 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     )
 
 
-def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> dict:
-    """The summary record of one run (the keys of issue 5), from ``u = run.dual.recover(run.lam)``
-    (replicated). Collective: the active counts reduce over the ranks."""
+def displacement_maxima(u: np.ndarray) -> dict[str, float]:
+    """max |u1|, |u2|, |u3| and max ‖u‖ over the nodes of u (n, 3) in m, reported in mm."""
+    u = np.asarray(u).reshape(-1, 3)
+    if len(u) == 0:
+        return dict(max_u1_mm=0.0, max_u2_mm=0.0, max_u3_mm=0.0, max_norm_u_mm=0.0)
+    return dict(max_u1_mm=float(np.abs(u[:, 0]).max() * MM),
+                max_u2_mm=float(np.abs(u[:, 1]).max() * MM),
+                max_u3_mm=float(np.abs(u[:, 2]).max() * MM),
+                max_norm_u_mm=float(np.linalg.norm(u, axis=1).max() * MM))
+
+
+def solve_summary(run: CaseRun, u: np.ndarray) -> dict:
+    """The keys of a summary that every run has (sizes, solver counts, residuals, maxima),
+    from ``u = run.dual.recover(run.lam)`` (replicated). Collective (active counts)."""
     dual, res, comm = run.dual, run.result, run.dual.comm
     nb, nc = run.contact.active_counts(run.lam)
     nc_near = run.contact.active_counts(run.lam, cone_rtol=NEAR_ACTIVE_RTOL)[1]
@@ -233,10 +258,8 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
     n_status = comm.allreduce(np.bincount(status, minlength=3), op=MPI.SUM)
     counts = dual.counts
     last = res.last
-    summary = dict(
-        level=scene.level, subdomains=counts["subdomains"], case=run.case.name,
-        constraints=run.constraints, config=scene.config.name,
-        load_p=scene.config.tractions[0].p if scene.config.tractions else 0.0,
+    return dict(
+        subdomains=counts["subdomains"], case=run.case.name, constraints=run.constraints,
         ranks=comm.size, primal_dofs=counts["primal"], dual_dofs=counts["dual"],
         dual_gluing=counts.get("gluing"), dual_dirichlet=counts.get("dirichlet"),
         dual_contact=counts.get("contact"),
@@ -258,17 +281,23 @@ def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> di
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
         stopping_scale=last.scale if last else None,
         stopping_scale_norm=run.contact.solver.rtol_norm,
-        max_u1_mm=float(np.abs(u[:, 0]).max() * MM),
-        max_u2_mm=float(np.abs(u[:, 1]).max() * MM),
-        max_u3_mm=float(np.abs(u[:, 2]).max() * MM),
-        max_norm_u_mm=float(np.linalg.norm(u, axis=1).max() * MM),
+        **displacement_maxima(u),
         normal_contact_force_N=comm.allreduce(float(np.sum(ln)), op=MPI.SUM),
         max_normal_stress_Pa=comm.allreduce(
             float(np.max(ln / dual.contact_weights, initial=0.0)), op=MPI.MAX),
-        converged=bool(res.converged), reason=res.reason,
-        solve_time_s=res.wall_time, setup_time_s=scene.setup_time, wall_time_s=wall_time,
+        converged=bool(res.converged), reason=res.reason, solve_time_s=res.wall_time,
         units=SUMMARY_UNITS,
     )
+
+
+def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> dict:
+    """The summary record of one two-beam run (the keys of issue 5), from
+    ``u = run.dual.recover(run.lam)`` (replicated). Collective: the active counts reduce over
+    the ranks."""
+    summary = dict(level=scene.level, config=scene.config.name,
+                   load_p=scene.config.tractions[0].p if scene.config.tractions else 0.0)
+    summary.update(solve_summary(run, u))
+    summary.update(setup_time_s=scene.setup_time, wall_time_s=wall_time)
     return summary
 
 
@@ -278,18 +307,23 @@ MPA = 1.0e-6
 """Pascals to megapascals (pictures only; the field files stay in Pa)."""
 
 
-def picture_title(scene: Scene, run: CaseRun, what: str) -> str:
-    """Two-line title: the quantity, then case, level, configuration, load and variant."""
-    fc, config = run.case, scene.config
-    p = config.tractions[0].p if config.tractions else 0.0
+def picture_title(run: CaseRun, what: str, scene: Scene | None = None) -> str:
+    """Two-line title: the quantity, then case, variant and, for the two beams (``scene``),
+    the example, level, configuration and load."""
+    fc = run.case
     variant = "frictionless" if fc.frictionless else (
         f"{run.variant} Coulomb, {run.constraints}s")
+    if scene is None:
+        return f"{what}\n{fc.name}, {variant}"
+    config = scene.config
+    p = config.tractions[0].p if config.tractions else 0.0
     return (f"{what}\nExample {EXAMPLE.get(fc.name, '?')} (case {fc.name}), level "
             f"{scene.level}, configuration {config.name}, p = {p * MPA:.4g} MPa, {variant}")
 
 
-def write_outputs(out: Path, scene: Scene, run: CaseRun, fields: dict, pictures: bool = True,
-                  zoom: tuple[float, float, float, float] | None = None) -> list[Path]:
+def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True,
+                  zoom: tuple[float, float, float, float] | None = None,
+                  scene: Scene | None = None) -> list[Path]:
     """XDMF and VTK of u and of the contact fields, and PNG pictures (call on rank 0 only).
 
     Pictures (``PICTURES``; titles by ``picture_title``):
@@ -317,6 +351,8 @@ def write_outputs(out: Path, scene: Scene, run: CaseRun, fields: dict, pictures:
     output.write_displacement_xdmf(out / "u.xdmf", uh)
     written += [out / "u.xdmf", out / "u.pvd"]
     faces = fields["faces"]
+    if len(fields["pairs"]) == 0:  # no contact (a problem file without [[contact]]): u only
+        return written
     xdmf_fields = {k: fields[k] for k in output.CONTACT_FIELDS}
     output.write_contact_xdmf(out / "contact.xdmf", MPI.COMM_SELF, fields["points"], faces,
                               xdmf_fields)
@@ -325,15 +361,16 @@ def write_outputs(out: Path, scene: Scene, run: CaseRun, fields: dict, pictures:
         return written
 
     def title(what: str) -> str:
-        return picture_title(scene, run, what)
+        return picture_title(run, what, scene)
 
     pts = fields["points"]
     factor = pics.warp_factor(run.dual.primal_points, fields["u"])
+    explode = EXPLODE if scene is not None else 0.0  # the two beams' upper body
+    lifted = f", upper body lifted {explode:g} m to show $Γ_c$" if explode else ""
     with pics.offscreen_display():
         pics.render(out / "u.pvd", "displacement", out / "deformed.png", warp="displacement",
-                    factor=factor, explode=EXPLODE, scale=MM, label="‖u‖ (mm)",
-                    title=title(f"Deformed bodies: displacement × {factor:g}, upper body "
-                                f"lifted {EXPLODE:g} m to show $Γ_c$"))
+                    factor=factor, explode=explode, scale=MM, label="‖u‖ (mm)",
+                    title=title(f"Deformed bodies: displacement × {factor:g}{lifted}"))
         pics.plot_contact_field(out / "normal_stress.png", pts, faces, fields["normal_stress"],
                                 title("Contact pressure $-σ_ν$ on $Γ_c$"), "$-σ_ν$ (MPa)",
                                 scale=MPA)
@@ -380,8 +417,6 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     level, configuration, load and communicator are used and ``level``, ``config``, ``load_p``
     and ``comm`` must then be left at their defaults or agree with it.
     """
-    from orthofric import output
-
     t0 = time.perf_counter()
     out = Path(out)
     if scene is not None:
@@ -404,6 +439,20 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     fields = contact_fields(run, u)
     summary = summarise(scene, run, u, time.perf_counter() - t0)
     summary.update(rtol=rtol, stopping=stopping, variant=variant)
+    return write_run(out, run, fields, summary, pictures, t0, scene=scene, zoom=zoom)
+
+
+def write_run(out: Path, run: CaseRun, fields: dict | None, summary: dict, pictures: bool,
+              t0: float, scene: Scene | None = None,
+              zoom: tuple[float, float, float, float] | None = None) -> dict:
+    """Write ``out/summary.json`` and, if converged, XDMF, VTK and pictures (stale ones from
+    an earlier run in ``out`` removed first); print what was written or why it did not
+    converge. ``t0``: start time of the run (perf_counter); ``scene``: the two-beam scene
+    (picture titles), None for a problem file. Returns the summary (collective)."""
+    from orthofric import output
+
+    comm = run.dual.comm
+    say = (lambda msg: PETSc.Sys.Print(msg, comm=comm))
     if comm.rank == 0:
         out.mkdir(parents=True, exist_ok=True)
         for stale in [*output.field_files(out / "u.xdmf"),
@@ -413,7 +462,7 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     comm.barrier()
     written = []
     if summary["converged"] and comm.rank == 0:
-        written = write_outputs(out, scene, run, fields, pictures, zoom)
+        written = write_outputs(out, run, fields, pictures, zoom, scene)
     summary["wall_time_s"] = time.perf_counter() - t0
     output.write_summary(out / "summary.json", summary, comm=comm)
     if summary["converged"]:
