@@ -96,12 +96,12 @@ def _test(sets: ProductSet, state: KPRGPState, alpha: float, stop: Callable, it:
 
 def spg(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha: float,
         gamma: float, stop: Callable[[float, PETSc.Vec], ConvergedReason], max_it: int,
-        counters: Counters, monitor: Callable | None = None) -> ConvergedReason:
+        counters: Counters, monitor: Callable | None = None, options=None) -> ConvergedReason:
     """Spectral projected gradient for min ½xᵀAx - bᵀx, x ∈ Λ (signature of kprgp).
 
     Iteration: d = P_Λ(x - σ r) - x, exact line search t = min(1, -rᵀd / dᵀAd), x ← x + t d,
     BB step σ = dᵀd / dᵀAd (safeguarded to [1e-6 α, 1e6 α]); σ₀ = α. One A per iteration.
-    ``gamma`` is unused (the signature is kprgp's). Collective.
+    ``gamma`` and ``options`` are unused (the signature is kprgp's). Collective.
     """
     comm = b.getComm().tompi4py()
     _start(A, b, sets, state, counters, comm)
@@ -144,12 +144,12 @@ def spg(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha: 
 
 def fista(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha: float,
           gamma: float, stop: Callable[[float, PETSc.Vec], ConvergedReason], max_it: int,
-          counters: Counters, monitor: Callable | None = None) -> ConvergedReason:
+          counters: Counters, monitor: Callable | None = None, options=None) -> ConvergedReason:
     """FISTA with gradient adaptive restart for min ½xᵀAx - bᵀx, x ∈ Λ (signature of kprgp).
 
     y = x + β(x - x_prev), x⁺ = P_Λ(y - h ∇q(y)), h = α/2 ≤ 1/||A||; the momentum is reset
     (t = 1) when ∇q(y)ᵀ(x⁺ - x) > 0. ∇q(y) comes from the kept gradients by linearity, so
-    one A per iteration. ``gamma`` is unused. Collective.
+    one A per iteration. ``gamma`` and ``options`` are unused. Collective.
     """
     comm = b.getComm().tompi4py()
     _start(A, b, sets, state, counters, comm)

@@ -10,9 +10,25 @@ min ½xᵀA x - bᵀx over x ∈ Λ (separable bounds, circles, ellipses). Each 
 - a proportioning step x - α ψ (ψ the chopped part), when the proportioning test (2.3)
   ψᵀr <= Γ φᵀr fails.
 
-Every step costs exactly one application of A; the gradient r = A x - b is kept by
-recurrence. A may be only positive semidefinite: a CG direction of zero curvature is
+Every step costs exactly one application of A (an expansion two: the failed CG trial and the
+step); the gradient r = A x - b is kept by recurrence. A may be only positive semidefinite: a CG direction of zero curvature is
 followed to the boundary of Λ (and the problem is reported unbounded if there is none).
+
+:class:`KPRGPOptions` selects the levers of issue 9 (all off: the paper's algorithm):
+
+- step lengths of the expansion and proportioning steps: ``fixed`` α (the paper), ``opt``
+  (the projected step of length α followed by the exact minimiser of q on the segment from x to
+  it, t = min(1, dᵀr / dᵀAd): free, because A d is needed for the gradient update anyway),
+  ``bb`` (trial length Barzilai-Borwein σ = sᵀs / sᵀAs of the last step, then the same exact
+  minimiser on the segment, which makes it monotone), ``optapprox`` (expansion only: trial
+  length the exact CG step along the direction that hit the boundary);
+- the expansion ``projcg`` (Kružík et al. 2020): project the full CG step, x ← P_Λ(x - α_cg p),
+  then the minimiser on the segment, instead of the half step and the gradient step;
+- MPGP's splitting (Dostál and Kozubek 2012): the reduced gradient of an active ellipse that
+  -r pushes outward counts as free (it can only slide along the boundary), only blocks that
+  can leave the boundary are chopped; a "sliding" step P_Λ(x - σ r) on the free variables and
+  those blocks replaces CG when they carry most of φᵀr (counted as a proportioning step: one
+  A on the active blocks).
 
 Collective: x, b are distributed PETSc Vecs, the constraint blocks are rank-local.
 """
@@ -69,6 +85,42 @@ class Counters:
         return self.cg + self.expansion + self.proportioning
 
 
+SPLITS = ("kprgp", "mpgp")
+EXPANSIONS = ("std", "projcg")
+EXPANSION_LENGTHS = ("fixed", "opt", "optapprox", "bb")
+PROPORTIONING_LENGTHS = ("fixed", "opt", "bb")
+
+
+@dataclass(frozen=True)
+class KPRGPOptions:
+    """Levers of the KPRGP iteration (the defaults are the paper's algorithm).
+
+    Attributes:
+        split: ``kprgp`` (active blocks chopped) or ``mpgp`` (sliding blocks free).
+        expansion: ``std`` (half step, then a step along the free gradient) or ``projcg``.
+        expansion_length: step length of the expansion: fixed, opt, optapprox or bb.
+        proportioning_length: step length of proportioning (and sliding) steps: fixed, opt, bb.
+    """
+
+    split: str = "kprgp"
+    expansion: str = "std"
+    expansion_length: str = "fixed"
+    proportioning_length: str = "fixed"
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (
+            ("split", self.split, SPLITS), ("expansion", self.expansion, EXPANSIONS),
+            ("expansion_length", self.expansion_length, EXPANSION_LENGTHS),
+            ("proportioning_length", self.proportioning_length, PROPORTIONING_LENGTHS),
+        ):  # fmt: skip
+            if value not in allowed:
+                raise ValueError(f"{name}: expected one of {allowed}, got {value!r}")
+
+
+PAPER = KPRGPOptions()
+"""The paper's KPRGP (fixed α in every gradient step, active blocks chopped)."""
+
+
 @dataclass
 class KPRGPState:
     """Vectors and scalars of a KPRGP run (kept so that runs can be continued).
@@ -79,6 +131,7 @@ class KPRGPState:
         r_valid: whether r corresponds to x.
         norm_red: ||r^red(x)|| at exit.
         history: per-iteration (step type, ||r^red||) records.
+        sigma_bb: Barzilai-Borwein length sᵀs / sᵀAs of the last step (nan before one).
     """
 
     x: PETSc.Vec
@@ -86,6 +139,7 @@ class KPRGPState:
     r_valid: bool = False
     norm_red: float = np.inf
     history: list = field(default_factory=list)
+    sigma_bb: float = np.nan
 
 
 def _global_min(comm: MPI.Comm, value: float) -> float:
@@ -94,6 +148,44 @@ def _global_min(comm: MPI.Comm, value: float) -> float:
 
 def _global_dot(comm: MPI.Comm, u: np.ndarray, v: np.ndarray) -> float:
     return comm.allreduce(float(np.dot(u, v)), op=MPI.SUM)
+
+
+def _segment_step(
+    comm: MPI.Comm, A: PETSc.Mat, x: PETSc.Vec, r: PETSc.Vec, new: np.ndarray, d: PETSc.Vec,
+    Ad: PETSc.Vec, search: bool, state: KPRGPState,
+) -> None:
+    """Move x towards the feasible point ``new`` (one A application): the full step, or with
+    ``search`` the minimiser of q on the segment [x, new] (t = min(1, dᵀr / dᵀAd), d = x - new),
+    which stays in Λ by convexity. Updates r and the Barzilai-Borwein length."""
+    xa = x.array
+    d.array[:] = xa - new
+    A.mult(d, Ad)
+    da, ada = d.array, Ad.array
+    dd, dad = _global_dot(comm, da, da), _global_dot(comm, da, ada)
+    t = 1.0
+    if search and dad > 0.0:
+        rd = _global_dot(comm, r.array, da)
+        if rd > 0.0:  # rd <= 0 only by round-off of a projection: keep the full step
+            t = min(1.0, rd / dad)
+    if t == 1.0:
+        xa[:] = new
+    else:
+        xa -= t * da
+    r.axpy(-t, Ad)
+    if dad > 0.0:
+        state.sigma_bb = dd / dad
+
+
+def _length(kind: str, alpha: float, state: KPRGPState, a_cg: float = np.nan) -> float:
+    """Trial length σ of a gradient step: α (fixed, opt), the last BB length, or the CG step
+    (optapprox); never below α (the fixed step already decreases q)."""
+    if kind == "bb":
+        sigma = state.sigma_bb
+    elif kind == "optapprox":
+        sigma = a_cg
+    else:
+        return alpha
+    return max(alpha, sigma) if np.isfinite(sigma) else alpha
 
 
 def kprgp(
@@ -107,6 +199,7 @@ def kprgp(
     max_it: int,
     counters: Counters,
     monitor: Callable[[int, str, float], None] | None = None,
+    options: KPRGPOptions | None = None,
 ) -> ConvergedReason:
     """Run KPRGP from state.x until ``stop`` says so or max_it iterations are done.
 
@@ -118,16 +211,20 @@ def kprgp(
         b: linear term.
         sets: the constraint set Λ (process-local blocks).
         state: iterate and gradient, updated in place.
-        alpha: fixed step α in (0, 2/||A||).
+        alpha: fixed step α in (0, 2/||A||); also the α of r^red, the stopping measure.
         gamma: proportioning constant Γ > 0.
         stop: stop(norm_red, x) -> reason (ITERATING to continue).
         max_it: iteration limit of this call.
         counters: work counters, updated in place.
         monitor: called as monitor(it, step, norm_red) after each test of the residual.
+        options: the levers (None: the paper's algorithm).
 
     Returns:
         The reason the run stopped.
     """
+    opt = PAPER if options is None else options
+    mpgp = opt.split == "mpgp"
+    need_bb = "bb" in (opt.expansion_length, opt.proportioning_length)
     comm = b.getComm().tompi4py()
     x, r = state.x, state.r
     p, Ap, d = x.duplicate(), x.duplicate(), x.duplicate()
@@ -146,6 +243,12 @@ def kprgp(
         counters.hessian += 1
     cg_on = False
     reason = ConvergedReason.DIVERGED_ITS
+
+    def chopped(xa: np.ndarray, ra: np.ndarray, active: np.ndarray) -> np.ndarray:
+        # the blocks whose reduced gradient is chopped: all active ones (KPRGP), or those
+        # that may leave the boundary (MPGP; the sliding ones count as free)
+        return active & ~sets.sliding_mask(xa, ra, active) if mpgp else active
+
     try:
         for it in range(max_it + 1):
             xa, ra = x.array, r.array
@@ -157,9 +260,10 @@ def kprgp(
                 reason = ConvergedReason.DIVERGED_NANORINF
                 break
             active = sets.active_mask(xa)
+            chop = chopped(xa, ra, active)
             y = sets.projected_step(xa, ra, alpha)
             red = sets.reduced_gradient(xa, ra, alpha, y)
-            phi, psi = ProductSet.split(red, active)
+            phi, psi = ProductSet.split(red, chop)
             norm_red = np.sqrt(_global_dot(comm, red, red))
             state.norm_red = norm_red
             if monitor is not None:
@@ -176,7 +280,10 @@ def kprgp(
             # ellipses can make ψᵀr slightly negative and stall KPRGP in empty CG steps.
             psi_r = max(_global_dot(comm, psi, ra), alpha * _global_dot(comm, psi, psi))
             phi_r = max(_global_dot(comm, phi, ra), alpha * _global_dot(comm, phi, phi))
-            if psi_r <= gamma * phi_r and _global_dot(comm, r_free, r_free) > 0.0:
+            rf_r = _global_dot(comm, r_free, r_free)
+            # MPGP: slide when the sliding blocks carry more of φᵀr than the free variables
+            slide = mpgp and phi_r - rf_r > rf_r
+            if psi_r <= gamma * phi_r and rf_r > 0.0 and not slide:
                 # ---- conjugate gradient step on the face
                 pa = p.array
                 if cg_on:
@@ -195,31 +302,45 @@ def kprgp(
                     r.axpy(-a_cg, Ap)
                     counters.cg += 1
                     state.history.append(("cg", norm_red))
+                    if need_bb and pAp > 0:
+                        state.sigma_bb = p.dot(p) / pAp
                     cg_on = True
                     continue
                 if not np.isfinite(a_f):
                     reason = ConvergedReason.DIVERGED_INDEFINITE_MAT
                     break
-                # half step to the boundary, then expansion
-                x.axpy(-a_f, p)
-                r.axpy(-a_f, Ap)
-                xa, ra = x.array, r.array
-                sets.project(xa)
-                active = sets.active_mask(xa)
-                y = sets.projected_step(xa, ra, alpha)
-                new = np.where(active, xa, y)
+                if opt.expansion == "projcg":
+                    # ---- expansion by the projected full CG step
+                    new = xa - a_cg * pa
+                    sets.project(new)
+                else:
+                    # half step to the boundary, then expansion
+                    x.axpy(-a_f, p)
+                    r.axpy(-a_f, Ap)
+                    xa, ra = x.array, r.array
+                    sets.project(xa)
+                    active = sets.active_mask(xa)
+                    chop = chopped(xa, ra, active)
+                    if need_bb and pAp > 0:
+                        state.sigma_bb = p.dot(p) / pAp
+                    sigma = _length(opt.expansion_length, alpha, state, a_cg)
+                    new = np.where(chop, xa, sets.projected_step(xa, ra, sigma))
                 step = "expansion"
+                search = opt.expansion == "projcg" or opt.expansion_length != "fixed"
                 counters.expansion += 1
             else:
-                # ---- proportioning step: release/move the active blocks
-                new = np.where(active, y, xa)
-                step = "proportioning"
+                # ---- proportioning step: release/move the chopped blocks (or, MPGP, slide
+                # the free variables and the sliding blocks)
+                sigma = _length(opt.proportioning_length, alpha, state)
+                ys = y if sigma == alpha else sets.projected_step(xa, ra, sigma)
+                if slide and psi_r <= gamma * phi_r:
+                    new, step = np.where(chop, xa, ys), "proportioning"
+                else:
+                    new, step = np.where(chop, ys, xa), "proportioning"
+                search = opt.proportioning_length != "fixed"
                 counters.proportioning += 1
-            d.array[:] = xa - new
-            xa[:] = new
-            A.mult(d, Ap)
+            _segment_step(comm, A, x, r, new, d, Ap, search, state)
             counters.hessian += 1
-            r.axpy(-1.0, Ap)
             state.history.append((step, norm_red))
             cg_on = False
     finally:

@@ -70,6 +70,12 @@ class ConvexSet(ABC):
     def shifted(self, shift: np.ndarray) -> ConvexSet:
         """The set translated by the local vector ``shift`` (radii shared, not copied)."""
 
+    def sliding(self, x: np.ndarray, r: np.ndarray, active: np.ndarray, mask: np.ndarray) -> None:
+        """Set mask[i] = True on the active curved blocks that the descent direction -r
+        pushes outward (rᵀn < 0, n the outer normal): they can only slide along the boundary,
+        so MPGP's splitting counts their reduced gradient as free (Dostál and Kozubek 2012).
+        Blocks without curvature (bounds) have a zero reduced gradient there: nothing to do."""
+
 
 class BoundSet(ConvexSet):
     """Lower bounds x[idx] >= lower.
@@ -203,6 +209,16 @@ class EllipseSet(ConvexSet):
         alpha = np.where(np.isfinite(alpha), alpha, 0.0)
         return float(np.min(np.maximum(alpha, 0.0)))
 
+    def sliding(self, x: np.ndarray, r: np.ndarray, active: np.ndarray, mask: np.ndarray) -> None:
+        # outer normal of ((x - c)/(g a))² = 1: ∝ (x - c)/(g a)²; g = 0 (a point) never slides
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s1, s2 = (self.g * self.a1) ** 2, (self.g * self.a2) ** 2
+            rn = (r[self.idx1] * (x[self.idx1] - self.c1) / s1
+                  + r[self.idx2] * (x[self.idx2] - self.c2) / s2)
+        sl = active[self.idx1] & (self.g > 0) & (rn < 0)
+        mask[self.idx1] |= sl
+        mask[self.idx2] |= sl
+
     def violation(self, x: np.ndarray) -> float:
         # (||(x - c)/a|| - g)_+ min(a): a lower bound of the distance to the ellipse
         amin = np.minimum(self.a1, self.a2)
@@ -291,6 +307,13 @@ class ProductSet:
     def feasible_step(self, x: np.ndarray, p: np.ndarray) -> float:
         """Largest α with x - α p in Λ (process-local; the caller takes the global min)."""
         return min((b.feasible_step(x, p) for b in self.blocks), default=np.inf)
+
+    def sliding_mask(self, x: np.ndarray, r: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """Mask of the active curved blocks that -r pushes outward (see ConvexSet.sliding)."""
+        mask = np.zeros(self.n_local, dtype=bool)
+        for b in self.blocks:
+            b.sliding(x, r, active, mask)
+        return mask
 
     def violation(self, x: np.ndarray) -> float:
         """Largest violation over the blocks (process-local)."""

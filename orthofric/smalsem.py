@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
+from orthofric.kprgp import ConvergedReason, Counters, KPRGPOptions, KPRGPState, kprgp
 from orthofric.qp import EqualityConstraints, QPProblem
 
 logger = logging.getLogger(__name__)
@@ -66,6 +66,7 @@ class SMALSEMParameters:
         norm_A: ||PFP||, the scale that makes the equality test unit-consistent: F maps
             forces to displacements, so ||Gx - e|| (a force) is compared with rtol ||d|| / ||F||
             (equivalently, ||F|| ||Gx - e|| with rtol ||d||), as if F were scaled to norm 1.
+        kprgp: the levers of the inner KPRGP (None: the paper's algorithm).
     """
 
     rho: float
@@ -76,6 +77,7 @@ class SMALSEMParameters:
     gamma: float
     norm_A: float = 1.0
     eta_decay: float = 0.1
+    kprgp: KPRGPOptions | None = None
 
 
 class SMALSEM:
@@ -207,7 +209,7 @@ class SMALSEM:
 
         reason = kprgp(
             self.H, self.b_mu, self.sets, st, p.alpha, p.gamma, stop, max_inner,
-            self.counters, monitor,
+            self.counters, monitor, options=p.kprgp,
         )  # fmt: skip
         self.norm_red = st.norm_red
         self.eta_k = min(self.eta_k, max(p.eta_decay * self.norm_red, tol))

@@ -20,13 +20,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
+from orthofric.kprgp import (
+    EXPANSION_LENGTHS,
+    EXPANSIONS,
+    PAPER,
+    PROPORTIONING_LENGTHS,
+    SPLITS,
+    ConvergedReason,
+    Counters,
+    KPRGPOptions,
+    KPRGPState,
+    kprgp,
+)
 from orthofric.qp import CircularTransform, QPProblem, _check_finite_vec, estimate_norm
 from orthofric.smalsem import SMALSEM, SMALSEMParameters
 
 logger = logging.getLogger(__name__)
 
 TYPES = ("auto", "kprgp", "smalsem")
+KPRGP_VARIANTS = ("paper", "tuned")
 
 
 @dataclass(frozen=True)
@@ -70,6 +82,20 @@ OPTIONS: tuple[Option, ...] = (
            "a value in (0, 2)", lambda v: 0 < v < 2),
     Option("qps_kprgp_gamma", "gamma", float, 1.0, "Gamma of the proportioning test (2.3)",
            "> 0", lambda v: v > 0),
+    Option("qps_kprgp_variant", "kprgp_variant", str, "tuned",
+           "paper: the paper's KPRGP (fixed alpha steps, ignores the four options below); "
+           "tuned: the levers below", choices=KPRGP_VARIANTS),
+    Option("qps_kprgp_split", "kprgp_split", str, "kprgp",
+           "gradient splitting: kprgp (active blocks chopped) or mpgp (sliding ellipses free)",
+           choices=SPLITS),
+    Option("qps_kprgp_expansion", "kprgp_expansion", str, "std",
+           "expansion: std (half step + free gradient step) or projcg (projected CG step)",
+           choices=EXPANSIONS),
+    Option("qps_kprgp_expansion_length", "kprgp_expansion_length", str, "fixed",
+           "expansion step length: fixed alpha, opt (exact on the projected segment), "
+           "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
+    Option("qps_kprgp_proportioning_length", "kprgp_proportioning_length", str, "fixed",
+           "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
     Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
            lambda v: v > 0),
     Option("qps_smalsem_M", "M_factor", float, 100.0, "initial M / ||PFP||", "> 0",
@@ -197,6 +223,9 @@ class QPSolver:
         if kind == "smalsem" and qp.eq is None:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
+        self.kprgp_options = PAPER if self.kprgp_variant == "paper" else KPRGPOptions(
+            self.kprgp_split, self.kprgp_expansion, self.kprgp_expansion_length,
+            self.kprgp_proportioning_length)
         self.norm_b = qp.b.norm()
         self.counters = Counters()
         if kind == "kprgp":
@@ -230,6 +259,7 @@ class QPSolver:
                 gamma=self.gamma,
                 norm_A=norm_pfp,
                 eta_decay=self.eta_decay,
+                kprgp=self.kprgp_options,
             )
             self._smalsem = SMALSEM(
                 qp,
@@ -317,7 +347,7 @@ class QPSolver:
 
         reason = kprgp(
             qp.A, qp.b, qp.sets, st, self.alpha, self.gamma, stop, self.max_it, self.counters,
-            monitor if self.monitor else None,
+            monitor if self.monitor else None, options=self.kprgp_options,
         )  # fmt: skip
         return reason, st.history
 
@@ -432,6 +462,6 @@ class QPSolver:
             f"atol {self.atol:g}, max_it {self.max_it}, alpha*||A|| {self.alpha_factor:g}, "
             f"Gamma {self.gamma:g}, rho/||PFP|| {self.rho_factor:g}, M0/||PFP|| "
             f"{self.M_factor:g}, eta/||b|| {self.eta_factor:g}, beta {self.beta:g}, "
-            f"circular {self.circular}"
+            f"circular {self.circular}, KPRGP {self.kprgp_variant} {self.kprgp_options}"
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )

@@ -1,0 +1,206 @@
+"""Inner-solver levers of issue 9 (point 3), side by side: F applications to a given error in u.
+
+    .venv/bin/python studies/benchmark_inner.py --configs A B --cases a b c d \
+        --levers paper tuned --out output/benchmarks/inner
+
+For each configuration, friction case, Coulomb variant and lever (a set of QP-solver options,
+see LEVERS), a sweep of ``--rtol`` is run on one scene; every run records its F applications
+(without the set-up's norm estimate), wall time and the error in u against a tight reference
+of the same scene, err_u = max over nodes ‖u - u*‖ / max ‖u*‖. The reference is the exact
+variant at rtol 1e-11 with the paper's KPRGP, cached to ``<out>/ref_<level><config><case>.npy``.
+The summary gives, per lever and case, the F applications of the first sweep point whose error
+is at most 1e-3 and 1e-6 (an upper bound of the work needed: the sweep is in half decades).
+
+Outputs: ``<out>/inner.json`` (all runs and the summary) and ``<out>/inner.csv`` (all runs).
+Serial. Not a test: the numbers depend on the machine only through the wall times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+LEVERS: dict[str, dict[str, str]] = {
+    "paper": {"qps_kprgp_variant": "paper"},
+    "prop-opt": {"qps_kprgp_proportioning_length": "opt"},
+    "prop-bb": {"qps_kprgp_proportioning_length": "bb"},
+    "exp-opt": {"qps_kprgp_expansion_length": "opt"},
+    "exp-optapprox": {"qps_kprgp_expansion_length": "optapprox"},
+    "exp-bb": {"qps_kprgp_expansion_length": "bb"},
+    "projcg": {"qps_kprgp_expansion": "projcg"},
+    "mpgp": {"qps_kprgp_split": "mpgp"},
+    "bb-both": {"qps_kprgp_expansion_length": "bb", "qps_kprgp_proportioning_length": "bb"},
+    "mpgp-bb": {"qps_kprgp_split": "mpgp", "qps_kprgp_expansion_length": "bb",
+                "qps_kprgp_proportioning_length": "bb"},
+    "paper-rho5": {"qps_kprgp_variant": "paper", "qps_smalsem_rho": "5"},
+    "paper-rho20": {"qps_kprgp_variant": "paper", "qps_smalsem_rho": "20"},
+    "bb-both-rho5": {"qps_kprgp_expansion_length": "bb", "qps_kprgp_proportioning_length": "bb",
+                     "qps_smalsem_rho": "5"},
+    "bb-both-rho20": {"qps_kprgp_expansion_length": "bb",
+                      "qps_kprgp_proportioning_length": "bb", "qps_smalsem_rho": "20"},
+    "tuned": {},  # the defaults of solver.OPTIONS
+}
+"""Lever name -> QP-solver options (without the leading dash; empty: the defaults)."""
+TARGETS = (1e-3, 1e-6)
+RTOLS = tuple(10.0 ** (-k / 2) for k in range(4, 21))  # 1e-2 ... 1e-10
+
+
+def _say(msg: str) -> None:
+    print(f"[inner] {msg}", flush=True)
+
+
+@contextlib.contextmanager
+def petsc_options(values: dict[str, str]):
+    """Set global PETSc options for the duration of the block (removed afterwards)."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    for k, v in values.items():
+        opts[k] = v
+    try:
+        yield
+    finally:
+        for k in values:
+            opts.delValue(k)
+
+
+def error_u(u: np.ndarray, uref: np.ndarray) -> float:
+    """max over nodes ‖u - u*‖ / max ‖u*‖."""
+    return float(np.linalg.norm(u - uref, axis=1).max() / np.linalg.norm(uref, axis=1).max())
+
+
+def reference(scene, case: str, out: Path) -> np.ndarray:
+    """The tight reference u* of a case (cached)."""
+    from orthofric.study import run_case
+
+    fn = out / f"ref_{scene.level}{scene.config.name}{case}.npy"
+    if fn.exists():
+        return np.load(fn)
+    t0 = time.perf_counter()
+    with petsc_options({"qps_kprgp_variant": "paper", "qps_max_it": "1000000"}):
+        run = run_case(scene, case, rtol=1e-11, variant="exact", monitor=False)
+    if not run.result.converged:
+        raise SystemExit(f"reference {case}: not converged ({run.result.reason})")
+    u = run.dual.recover(run.lam)
+    np.save(fn, u)
+    _say(f"reference {scene.level}{scene.config.name}{case}: "
+         f"{run.result.hessian_multiplications} F mults, {time.perf_counter() - t0:.1f} s")
+    return u
+
+
+def sweep(scene, case: str, variant: str, lever: str, uref: np.ndarray, rtols) -> list[dict]:
+    """One lever's rtol sweep on one case; stops after the first point below 1e-7 error."""
+    from orthofric.study import run_case
+
+    rows = []
+    for rtol in rtols:
+        with petsc_options(LEVERS[lever]):
+            t0 = time.perf_counter()
+            run = run_case(scene, case, rtol=rtol, variant=variant, monitor=False)
+            wall = time.perf_counter() - t0
+        res = run.result
+        err = error_u(run.dual.recover(run.lam), uref) if res.converged else None
+        row = dict(level=scene.level, config=scene.config.name, case=case, variant=variant,
+                   lever=lever, rtol=rtol, converged=bool(res.converged), reason=res.reason,
+                   f_mults=res.hessian_multiplications, outer=res.outer_iterations,
+                   steps=res.steps, wall_s=wall, err_u=err, **res.step_types)
+        rows.append(row)
+        _say(f"{scene.level}{scene.config.name}{case} {variant:7s} {lever:14s} rtol {rtol:.1e}: "
+             f"{res.hessian_multiplications:6d} F, outer {res.outer_iterations:4d}, "
+             f"err_u {err if err is None else f'{err:.2e}'}, {wall:.1f} s "
+             f"(cg {res.step_types.get('cg')}, exp {res.step_types.get('expansion')}, "
+             f"prop {res.step_types.get('proportioning')})")
+        if not res.converged or (err is not None and err <= 0.1 * min(TARGETS)):
+            break
+    return rows
+
+
+def summary(rows: list[dict]) -> list[dict]:
+    """Per (config, case, variant, lever): F mults and wall time of the first sweep point with
+    err_u <= each target (None if none reached it)."""
+    out = []
+    keys = sorted({(r["config"], r["case"], r["variant"], r["lever"]) for r in rows})
+    for key in keys:
+        runs = [r for r in rows if (r["config"], r["case"], r["variant"], r["lever"]) == key]
+        rec = dict(zip(("config", "case", "variant", "lever"), key, strict=True))
+        for tgt in TARGETS:
+            hit = next((r for r in runs if r["err_u"] is not None and r["err_u"] <= tgt), None)
+            rec[f"f_mults_{tgt:.0e}"] = hit["f_mults"] if hit else None
+            rec[f"wall_s_{tgt:.0e}"] = round(hit["wall_s"], 2) if hit else None
+        out.append(rec)
+    return out
+
+
+def table(summ: list[dict]) -> str:
+    """Markdown: lever rows, (config case variant) columns, 'F@1e-3 / F@1e-6'."""
+    cols = sorted({(s["config"], s["case"], s["variant"]) for s in summ})
+    levers = list(dict.fromkeys(s["lever"] for s in summ))
+    head = "| lever | " + " | ".join(f"{c}{k} {v}" for c, k, v in cols) + " |"
+    lines = [head, "|" + "---|" * (len(cols) + 1)]
+    for lv in levers:
+        cells = []
+        for c in cols:
+            s = next((s for s in summ if (s["config"], s["case"], s["variant"]) == c
+                      and s["lever"] == lv), None)
+            cells.append("" if s is None else " / ".join(
+                "-" if s[f"f_mults_{t:.0e}"] is None else str(s[f"f_mults_{t:.0e}"])
+                for t in TARGETS))
+        lines.append(f"| {lv} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--level", type=int, default=1)
+    ap.add_argument("--configs", nargs="+", default=["A", "B"])
+    ap.add_argument("--cases", nargs="+", default=["a", "b", "c", "d"])
+    ap.add_argument("--variants", nargs="+", default=["exact", "inexact"],
+                    choices=["exact", "inexact"])
+    ap.add_argument("--levers", nargs="+", default=["paper", "tuned"], choices=list(LEVERS))
+    ap.add_argument("--rtol-min", type=float, default=1e-10,
+                    help="tightest rtol of the half-decade sweep from 1e-2")
+    ap.add_argument("--out", type=Path, default=Path("output/benchmarks/inner"))
+    args = ap.parse_args(argv)
+    import petsc4py
+
+    petsc4py.init([sys.argv[0]])
+    from mpi4py import MPI
+
+    from orthofric.study import build_scene
+
+    if MPI.COMM_WORLD.size != 1:
+        raise SystemExit("benchmark_inner: run on one rank")
+    args.out.mkdir(parents=True, exist_ok=True)
+    rtols = [r for r in RTOLS if r >= args.rtol_min * (1 - 1e-9)]
+    rows: list[dict] = []
+    for cfg in args.configs:
+        scene = build_scene(args.level, cfg)
+        for case in args.cases:
+            uref = reference(scene, case, args.out)
+            for variant in args.variants if case != "a" else ["exact"]:
+                for lever in args.levers:
+                    rows += sweep(scene, case, variant, lever, uref, rtols)
+    summ = summary(rows)
+    tag = "_".join(["L" + str(args.level), "".join(args.configs), "".join(args.cases),
+                    "-".join(args.levers)])[:120]
+    (args.out / f"inner_{tag}.json").write_text(json.dumps(dict(runs=rows, summary=summ),
+                                                           indent=1))
+    with open(args.out / f"inner_{tag}.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    md = table(summ)
+    (args.out / f"inner_{tag}.md").write_text(md)
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
