@@ -9,7 +9,8 @@ see LEVERS), a sweep of ``--rtol`` is run on one scene; every run records its F 
 of the same scene, err_u = max over nodes ‖u - u*‖ / max ‖u*‖. The reference is the exact
 variant at rtol 1e-11 with the paper's KPRGP, cached to ``<out>/ref_<level><config><case>.npy``.
 The summary gives, per lever and case, the F applications of the first sweep point whose error
-is at most 1e-3 and 1e-6 (an upper bound of the work needed: the sweep is in half decades).
+is at most 1e-3 and 1e-6 (an upper bound of the work needed) and the log-log interpolation
+between the sweep points around the crossing (the table shows the latter).
 
 Outputs: ``<out>/inner.json`` (all runs and the summary) and ``<out>/inner.csv`` (all runs).
 Serial. Not a test: the numbers depend on the machine only through the wall times.
@@ -45,6 +46,16 @@ LEVERS: dict[str, dict[str, str]] = {
                      "qps_smalsem_rho": "5"},
     "bb-both-rho20": {"qps_kprgp_expansion_length": "bb",
                       "qps_kprgp_proportioning_length": "bb", "qps_smalsem_rho": "20"},
+    "mpgp-bb-rho20": {"qps_kprgp_split": "mpgp", "qps_kprgp_expansion_length": "bb",
+                      "qps_kprgp_proportioning_length": "bb", "qps_smalsem_rho": "20"},
+    "opt-both-rho20": {"qps_kprgp_expansion_length": "opt",
+                       "qps_kprgp_proportioning_length": "opt", "qps_smalsem_rho": "20"},
+    "paper-eta1": {"qps_kprgp_variant": "paper", "qps_smalsem_eta_decay": "1"},
+    "paper-rho5-eta1": {"qps_kprgp_variant": "paper", "qps_smalsem_rho": "5",
+                        "qps_smalsem_eta_decay": "1"},
+    "paper-M1": {"qps_kprgp_variant": "paper", "qps_smalsem_M": "1"},
+    "paper-gamma3-rho5": {"qps_kprgp_variant": "paper", "qps_kprgp_gamma": "3",
+                          "qps_smalsem_rho": "5"},
     "tuned": {},  # the defaults of solver.OPTIONS
 }
 """Lever name -> QP-solver options (without the leading dash; empty: the defaults)."""
@@ -122,6 +133,19 @@ def sweep(scene, case: str, variant: str, lever: str, uref: np.ndarray, rtols) -
     return rows
 
 
+def interpolate(runs: list[dict], target: float) -> int | None:
+    """F mults at err_u = target, log-log interpolated between the two sweep points around
+    the first crossing (None if the sweep never reached the target)."""
+    pts = [(r["err_u"], r["f_mults"]) for r in runs if r["err_u"] is not None]
+    for (e0, f0), (e1, f1) in zip(pts, pts[1:], strict=False):
+        if e0 <= target:
+            return f0
+        if e1 <= target:
+            w = np.log(e0 / target) / np.log(e0 / e1)
+            return int(round(np.exp((1 - w) * np.log(f0) + w * np.log(f1))))
+    return pts[0][1] if pts and pts[0][0] <= target else None
+
+
 def summary(rows: list[dict]) -> list[dict]:
     """Per (config, case, variant, lever): F mults and wall time of the first sweep point with
     err_u <= each target (None if none reached it)."""
@@ -134,12 +158,13 @@ def summary(rows: list[dict]) -> list[dict]:
             hit = next((r for r in runs if r["err_u"] is not None and r["err_u"] <= tgt), None)
             rec[f"f_mults_{tgt:.0e}"] = hit["f_mults"] if hit else None
             rec[f"wall_s_{tgt:.0e}"] = round(hit["wall_s"], 2) if hit else None
+            rec[f"f_mults_interp_{tgt:.0e}"] = interpolate(runs, tgt)
         out.append(rec)
     return out
 
 
 def table(summ: list[dict]) -> str:
-    """Markdown: lever rows, (config case variant) columns, 'F@1e-3 / F@1e-6'."""
+    """Markdown: lever rows, (config case variant) columns, 'F@1e-3 / F@1e-6' (interpolated)."""
     cols = sorted({(s["config"], s["case"], s["variant"]) for s in summ})
     levers = list(dict.fromkeys(s["lever"] for s in summ))
     head = "| lever | " + " | ".join(f"{c}{k} {v}" for c, k, v in cols) + " |"
@@ -150,7 +175,7 @@ def table(summ: list[dict]) -> str:
             s = next((s for s in summ if (s["config"], s["case"], s["variant"]) == c
                       and s["lever"] == lv), None)
             cells.append("" if s is None else " / ".join(
-                "-" if s[f"f_mults_{t:.0e}"] is None else str(s[f"f_mults_{t:.0e}"])
+                "-" if s[f"f_mults_interp_{t:.0e}"] is None else str(s[f"f_mults_interp_{t:.0e}"])
                 for t in TARGETS))
         lines.append(f"| {lv} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -164,8 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", nargs="+", default=["exact", "inexact"],
                     choices=["exact", "inexact"])
     ap.add_argument("--levers", nargs="+", default=["paper", "tuned"], choices=list(LEVERS))
-    ap.add_argument("--rtol-min", type=float, default=1e-10,
-                    help="tightest rtol of the half-decade sweep from 1e-2")
+    ap.add_argument("--rtols", type=float, nargs="+", default=list(RTOLS),
+                    help="the rtol sweep, loose to tight (default: half decades 1e-2..1e-10)")
     ap.add_argument("--out", type=Path, default=Path("output/benchmarks/inner"))
     args = ap.parse_args(argv)
     import petsc4py
@@ -178,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     if MPI.COMM_WORLD.size != 1:
         raise SystemExit("benchmark_inner: run on one rank")
     args.out.mkdir(parents=True, exist_ok=True)
-    rtols = [r for r in RTOLS if r >= args.rtol_min * (1 - 1e-9)]
+    rtols = sorted(args.rtols, reverse=True)
     rows: list[dict] = []
     for cfg in args.configs:
         scene = build_scene(args.level, cfg)

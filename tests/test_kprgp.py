@@ -140,3 +140,51 @@ def test_distributed_equals_serial():
     np.testing.assert_allclose(x, xs.getArray(), rtol=0, atol=1e-9 * np.abs(x).max())
     # round-off differs in the global reductions; the iteration paths may drift slightly
     assert abs(res.iterations - rs.iterations) <= max(3, 0.2 * rs.iterations)
+
+
+LEVERS = {
+    "paper": dict(kprgp_variant="paper"),
+    "prop-opt": dict(kprgp_proportioning_length="opt"),
+    "bb-both": dict(kprgp_expansion_length="bb", kprgp_proportioning_length="bb"),
+    "exp-optapprox": dict(kprgp_expansion_length="optapprox"),
+    "projcg": dict(kprgp_expansion="projcg", kprgp_proportioning_length="opt"),
+    "mpgp-bb": dict(kprgp_split="mpgp", kprgp_expansion_length="bb",
+                    kprgp_proportioning_length="bb"),
+}
+
+
+_REFS: dict = {}
+
+
+def _reference(case):
+    """The random QP of a case (seed 21) and its Clarabel solution, computed once per session."""
+    if case not in _REFS:
+        gq = random_qp(seed=21, **CASES[case])
+        _REFS[case] = gq, clarabel_solve(gq)
+    return _REFS[case]
+
+
+@pytest.mark.parametrize("case", ["harsh-ecc1e3", "harsh-ecc1e6"])
+@pytest.mark.parametrize("lever", list(LEVERS))
+def test_levers_against_clarabel(lever, case):
+    """Every KPRGP lever converges to Clarabel's solution on QPs with active eccentric ellipses,
+    stays feasible, and keeps the cost of one A per step (two per expansion)."""
+    gq, ref = _reference(case)
+    i1, i2, a1, a2, g, c1, c2 = gq.ellipses
+    on = np.hypot((ref[i1] - c1) / a1, (ref[i2] - c2) / a2) >= g * (1 - 1e-6)
+    ecc = np.maximum(a1, a2) / np.minimum(a1, a2)
+    assert np.count_nonzero(on & (g > 0) & (ecc > 10)) >= 5  # the test exercises them
+    x, res, _ = _solve(gq, **LEVERS[lever])
+    assert res.reason == ConvergedReason.CONVERGED_RTOL
+    assert res.violation <= 1e-12 * np.abs(x).max()
+    assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
+    assert objective(gq, x) <= objective(gq, ref) + 1e-9 * abs(objective(gq, ref))
+    assert res.hessian_mults == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
+
+
+def test_lever_options_validated():
+    gq = random_qp(seed=16, n_free=5, m=3)
+    solver = QPSolver(to_petsc(gq))
+    solver.kprgp_expansion_length = "steepest"
+    with pytest.raises(ValueError, match="qps_kprgp_expansion_length"):
+        solver.set_up()
