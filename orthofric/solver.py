@@ -94,7 +94,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("qps_kprgp_expansion_length", "kprgp_expansion_length", str, "fixed",
            "expansion step length: fixed alpha, opt (exact on the projected segment), "
            "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
-    Option("qps_kprgp_proportioning_length", "kprgp_proportioning_length", str, "fixed",
+    Option("qps_kprgp_proportioning_length", "kprgp_proportioning_length", str, "bb",
            "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
     Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
            lambda v: v > 0),
@@ -104,7 +104,7 @@ OPTIONS: tuple[Option, ...] = (
            "> 0", lambda v: v > 0),
     Option("qps_smalsem_beta", "beta", float, 2.0, "divisor beta of M", "> 1",
            lambda v: v > 1),
-    Option("qps_smalsem_eta_decay", "eta_decay", float, 0.1,
+    Option("qps_smalsem_eta_decay", "eta_decay", float, 1.0,
            "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off)",
            "a value in (0, 1]", lambda v: 0 < v <= 1),
     Option("qps_circular", "circular", bool, False,
@@ -462,6 +462,9 @@ class QPSolver:
             f"atol {self.atol:g}, max_it {self.max_it}, alpha*||A|| {self.alpha_factor:g}, "
             f"Gamma {self.gamma:g}, rho/||PFP|| {self.rho_factor:g}, M0/||PFP|| "
             f"{self.M_factor:g}, eta/||b|| {self.eta_factor:g}, beta {self.beta:g}, "
-            f"circular {self.circular}, KPRGP {self.kprgp_variant} {self.kprgp_options}"
+            f"circular {self.circular}, KPRGP {self.kprgp_variant}"
+            + ("" if self.kprgp_variant == "paper" else
+               f" (split {self.kprgp_split}, expansion {self.kprgp_expansion}, lengths "
+               f"{self.kprgp_expansion_length}/{self.kprgp_proportioning_length})")
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )
