@@ -12,8 +12,13 @@ The summary gives, per lever and case, the F applications of the first sweep poi
 is at most 1e-3 and 1e-6 (an upper bound of the work needed) and the log-log interpolation
 between the sweep points around the crossing (the table shows the latter).
 
-Outputs: ``<out>/inner.json`` (all runs and the summary) and ``<out>/inner.csv`` (all runs).
-Serial. Not a test: the numbers depend on the machine only through the wall times.
+With ``--random``, instead: Hessian multiplications of KPRGP (no equality constraints) to rtol
+1e-8 on random QPs of tests/qp_reference.py (dense A of condition 1e3 / 1e4, 60 free variables
+and 2 x 40 contact triples, eccentricities 1 (circles) to 1e6), per lever (options of the KPRGP
+iteration only), written to ``<out>/inner_random.json``.
+
+Outputs: ``<out>/inner_<tag>.json`` (all runs and the summary), ``.csv`` (all runs) and ``.md``
+(the table). Serial. Not a test: the numbers depend on the machine only through the wall times.
 """
 
 from __future__ import annotations
@@ -198,6 +203,39 @@ def table(summ: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+RANDOM_QPS = [dict(n_free=60, m=40, cond=1e3, ecc=e, circle=(e == 1)) for e in (1, 1e2, 1e4, 1e6)]
+RANDOM_QPS += [dict(n_free=60, m=40, cond=1e4, ecc=1e3)]
+_ATTRS = {"qps_kprgp_variant": "kprgp_variant", "qps_kprgp_split": "kprgp_split",
+          "qps_kprgp_expansion": "kprgp_expansion",
+          "qps_kprgp_expansion_length": "kprgp_expansion_length",
+          "qps_kprgp_proportioning_length": "kprgp_proportioning_length"}
+
+
+def random_study(levers: list[str], out: Path) -> None:
+    """Hessian multiplications to rtol 1e-8 on the random QPs, per lever (KPRGP options only)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from qp_reference import random_qp, to_petsc
+
+    from orthofric.solver import QPSolver
+
+    rows = []
+    for lever in levers:
+        for spec in RANDOM_QPS:
+            qp = to_petsc(random_qp(seed=1, **spec))
+            solver = QPSolver(qp)
+            solver.rtol, solver.max_it = 1e-8, 100000
+            for k, v in LEVERS[lever].items():
+                if k in _ATTRS:
+                    setattr(solver, _ATTRS[k], v)
+            res = solver.solve(qp.create_vec())
+            rows.append(dict(lever=lever, **spec, converged=bool(res.converged),
+                             hessian_mults=res.hessian_mults, cg=res.n_cg,
+                             expansion=res.n_expansion, proportioning=res.n_proportioning))
+            _say(f"random {lever:14s} cond {spec['cond']:.0e} ecc {spec['ecc']:.0e}: "
+                 f"{res.hessian_mults} A mults, {res.reason.name}")
+    (out / "inner_random.json").write_text(json.dumps(rows, indent=1))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--level", type=int, default=1)
@@ -209,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rtols", type=float, nargs="+", default=list(RTOLS),
                     help="the rtol sweep, loose to tight (default: half decades 1e-2..1e-10)")
     ap.add_argument("--out", type=Path, default=Path("output/benchmarks/inner"))
+    ap.add_argument("--random", action="store_true", help="the random-QP study instead")
     args = ap.parse_args(argv)
     import petsc4py
 
@@ -220,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     if MPI.COMM_WORLD.size != 1:
         raise SystemExit("benchmark_inner: run on one rank")
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.random:
+        random_study(args.levers, args.out)
+        return 0
     rtols = sorted(args.rtols, reverse=True)
     rows: list[dict] = []
     for cfg in args.configs:
