@@ -188,3 +188,16 @@ def test_lever_options_validated():
     solver.kprgp_expansion_length = "steepest"
     with pytest.raises(ValueError, match="qps_kprgp_expansion_length"):
         solver.set_up()
+
+
+def test_paper_variant_ignores_levers():
+    """-qps_kprgp_variant paper is the paper's iteration whatever the lever options say, and the
+    tuned variant with the paper's lever values is the same iteration."""
+    gq, _ = _reference("harsh-ecc1e3")
+    _, paper, _ = _solve(gq, kprgp_variant="paper")
+    _, masked, _ = _solve(gq, kprgp_variant="paper", kprgp_split="mpgp",
+                          kprgp_proportioning_length="bb", kprgp_expansion="projcg")
+    _, same, _ = _solve(gq, kprgp_proportioning_length="fixed")
+    _, tuned, _ = _solve(gq)
+    assert paper.history == masked.history == same.history
+    assert tuned.history != paper.history
