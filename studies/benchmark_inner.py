@@ -128,20 +128,24 @@ def reference(scene, case: str, out: Path) -> np.ndarray:
     return u
 
 
-def sweep(scene, case: str, variant: str, lever: str, uref: np.ndarray, rtols) -> list[dict]:
-    """One lever's rtol sweep on one case; stops after the first point below 1e-7 error."""
+def sweep(scene, case: str, variant: str, lever: str, uref: np.ndarray, rtols,
+          constraints: str = "ellipse") -> list[dict]:
+    """One lever's rtol sweep on one case; stops after the first point below 1e-7 error.
+    With ``constraints="circle"`` the orthotropic cases use Remark 2.1 (lever name + -circle)."""
     from orthofric.study import run_case
 
     rows = []
     for rtol in rtols:
         with petsc_options(LEVERS[lever]):
             t0 = time.perf_counter()
-            run = run_case(scene, case, rtol=rtol, variant=variant, monitor=False)
+            run = run_case(scene, case, constraints, rtol=rtol, variant=variant,
+                           monitor=False)
             wall = time.perf_counter() - t0
         res = run.result
         err = error_u(run.dual.recover(run.lam), uref) if res.converged else None
+        name = lever + ("-circle" if constraints == "circle" else "")
         row = dict(level=scene.level, config=scene.config.name, case=case, variant=variant,
-                   lever=lever, rtol=rtol, converged=bool(res.converged), reason=res.reason,
+                   lever=name, rtol=rtol, converged=bool(res.converged), reason=res.reason,
                    f_mults=res.hessian_multiplications, outer=res.outer_iterations,
                    steps=res.steps, wall_s=wall, err_u=err, **res.step_types)
         rows.append(row)
@@ -247,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rtols", type=float, nargs="+", default=list(RTOLS),
                     help="the rtol sweep, loose to tight (default: half decades 1e-2..1e-10)")
     ap.add_argument("--out", type=Path, default=Path("output/benchmarks/inner"))
+    ap.add_argument("--constraints", default="ellipse", choices=["ellipse", "circle"],
+                    help="exact ellipses or the circular transformation (Remark 2.1)")
     ap.add_argument("--random", action="store_true", help="the random-QP study instead")
     args = ap.parse_args(argv)
     import petsc4py
@@ -270,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
             uref = reference(scene, case, args.out)
             for variant in args.variants if case != "a" else ["exact"]:
                 for lever in args.levers:
-                    rows += sweep(scene, case, variant, lever, uref, rtols)
+                    rows += sweep(scene, case, variant, lever, uref, rtols, args.constraints)
     summ = summary(rows)
     tag = "_".join(["L" + str(args.level), "".join(args.configs), "".join(args.cases),
                     "-".join(args.levers)])[:120]
