@@ -149,7 +149,7 @@ def sweep(scene, case: str, variant: str, lever: str, uref: np.ndarray, rtols,
                    f_mults=res.hessian_multiplications, outer=res.outer_iterations,
                    steps=res.steps, wall_s=wall, err_u=err, **res.step_types)
         rows.append(row)
-        _say(f"{scene.level}{scene.config.name}{case} {variant:7s} {lever:14s} rtol {rtol:.1e}: "
+        _say(f"{scene.level}{scene.config.name}{case} {variant:7s} {name:14s} rtol {rtol:.1e}: "
              f"{res.hessian_multiplications:6d} F, outer {res.outer_iterations:4d}, "
              f"err_u {err if err is None else f'{err:.2e}'}, {wall:.1f} s "
              f"(cg {res.step_types.get('cg')}, exp {res.step_types.get('expansion')}, "
