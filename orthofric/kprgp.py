@@ -282,8 +282,17 @@ def kprgp(
             psi_r = max(_global_dot(comm, psi, ra), alpha * _global_dot(comm, psi, psi))
             phi_r = max(_global_dot(comm, phi, ra), alpha * _global_dot(comm, phi, phi))
             rf_r = _global_dot(comm, r_free, r_free)
-            # MPGP: slide when the sliding blocks carry more of φᵀr than the free variables
-            slide = mpgp and phi_r - rf_r > rf_r
+            slide = False
+            if mpgp:
+                # slide when the sliding blocks carry more of φᵀr than the free variables
+                # (both measured with the same floor as φᵀr above)
+                phi_s = np.where(active & ~chop, red, 0.0)
+                phi_f = phi - phi_s
+
+                def floored(v: np.ndarray) -> float:
+                    return max(_global_dot(comm, v, ra), alpha * _global_dot(comm, v, v))
+
+                slide = floored(phi_s) > floored(phi_f)
             if psi_r <= gamma * phi_r and rf_r > 0.0 and not slide:
                 # ---- conjugate gradient step on the face
                 pa = p.array
