@@ -94,7 +94,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("qps_kprgp_expansion_length", "kprgp_expansion_length", str, "fixed",
            "expansion step length: fixed alpha, opt (exact on the projected segment), "
            "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
-    Option("qps_kprgp_proportioning_length", "kprgp_proportioning_length", str, "bb",
+    Option("qps_kprgp_proportioning_length", "kprgp_proportioning_length", str, "fixed",
            "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
     Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
            lambda v: v > 0),

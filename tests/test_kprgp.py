@@ -197,7 +197,7 @@ def test_paper_variant_ignores_levers():
     _, paper, _ = _solve(gq, kprgp_variant="paper")
     _, masked, _ = _solve(gq, kprgp_variant="paper", kprgp_split="mpgp",
                           kprgp_proportioning_length="bb", kprgp_expansion="projcg")
-    _, same, _ = _solve(gq, kprgp_proportioning_length="fixed")
-    _, tuned, _ = _solve(gq)
+    _, same, _ = _solve(gq, kprgp_variant="tuned", kprgp_proportioning_length="fixed")
+    _, bb, _ = _solve(gq, kprgp_variant="tuned", kprgp_proportioning_length="bb")
     assert paper.history == masked.history == same.history
-    assert tuned.history != paper.history
+    assert bb.history != paper.history
