@@ -25,7 +25,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orthofric.kprgp import ConvergedReason, Counters, KPRGPState, kprgp
+from orthofric.kprgp import (
+    EXPANSION_LENGTHS,
+    EXPANSIONS,
+    PAPER,
+    PROPORTIONING_LENGTHS,
+    SPLITS,
+    ConvergedReason,
+    Counters,
+    KPRGPOptions,
+    KPRGPState,
+    kprgp,
+)
 from orthofric.qp import (
     CircularTransform,
     QPProblem,
@@ -40,6 +51,7 @@ from orthofric.smalsem import RTOL_NORMS, SMALSEM, SMALSEMParameters
 logger = logging.getLogger(__name__)
 
 TYPES = ("auto", "kprgp", "smalsem")
+KPRGP_VARIANTS = ("paper", "tuned")
 
 #: qps_circular is refused when the tolerance is below ROUNDOFF_SAFETY ε κ(D) ||b||.
 ROUNDOFF_SAFETY = 10.0
@@ -89,6 +101,20 @@ OPTIONS: tuple[Option, ...] = (
            "a value in (0, 2)", lambda v: 0 < v < 2),
     Option("qps_kprgp_gamma", "gamma", float, 1.0, "Gamma of the proportioning test (2.3)",
            "> 0", lambda v: v > 0),
+    Option("qps_kprgp_variant", "kprgp_variant", str, "tuned",
+           "paper: the paper's KPRGP (fixed alpha steps, ignores the four options below); "
+           "tuned: the levers below", choices=KPRGP_VARIANTS),
+    Option("qps_kprgp_split", "kprgp_split", str, "kprgp",
+           "gradient splitting: kprgp (active blocks chopped) or mpgp (sliding ellipses free)",
+           choices=SPLITS),
+    Option("qps_kprgp_expansion", "kprgp_expansion", str, "std",
+           "expansion: std (half step + free gradient step) or projcg (projected CG step)",
+           choices=EXPANSIONS),
+    Option("qps_kprgp_expansion_length", "kprgp_expansion_length", str, "fixed",
+           "expansion step length: fixed alpha, opt (exact on the projected segment), "
+           "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
+    Option("qps_kprgp_proportioning_length", "kprgp_proportioning_length", str, "fixed",
+           "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
     Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
            lambda v: v > 0),
     Option("qps_smalsem_M", "M_factor", float, 100.0, "initial M / ||PFP||", "> 0",
@@ -220,6 +246,9 @@ class QPSolver:
         if kind == "smalsem" and qp.eq is None:
             raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
         self.kind = kind
+        self.kprgp_options = PAPER if self.kprgp_variant == "paper" else KPRGPOptions(
+            self.kprgp_split, self.kprgp_expansion, self.kprgp_expansion_length,
+            self.kprgp_proportioning_length)
         self.norm_b = vec_norm(self.qp.b)  # the original b: the scale of every reported test
         self.scale = self.norm_b  # SMALSE-M replaces it by ||P b̃|| (qps_rtol_norm projected)
         self.counters = Counters()
@@ -243,6 +272,7 @@ class QPSolver:
                 gamma=self.gamma,
                 norm_A=norm_pfp,
                 eta_decay=self.eta_decay,
+                kprgp=self.kprgp_options,
             )
             self._smalsem = SMALSEM(
                 qp,
@@ -456,7 +486,7 @@ class QPSolver:
 
         reason = kprgp(
             qp.A, qp.b, qp.sets, st, self.alpha, self.gamma, stop, self.max_it, self.counters,
-            monitor if self.monitor else None,
+            monitor if self.monitor else None, options=self.kprgp_options,
         )  # fmt: skip
         return reason, st.history
 
@@ -592,6 +622,9 @@ class QPSolver:
             f"atol {self.atol:g}, max_it {self.max_it}, alpha*||A|| {self.alpha_factor:g}, "
             f"Gamma {self.gamma:g}, rho/||PFP|| {self.rho_factor:g}, M0/||PFP|| "
             f"{self.M_factor:g}, eta/s {self.eta_factor:g}, beta {self.beta:g}, "
-            f"circular {self.circular}, rtol relative to the {self.rtol_norm} norm"
+            f"circular {self.circular}, rtol relative to the {self.rtol_norm} norm, KPRGP {self.kprgp_variant}"
+            + ("" if self.kprgp_variant == "paper" else
+               f" (split {self.kprgp_split}, expansion {self.kprgp_expansion}, lengths "
+               f"{self.kprgp_expansion_length}/{self.kprgp_proportioning_length})")
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )
