@@ -64,11 +64,14 @@ class SMALSEMParameters:
         eta_decay: adaptive inner precision (the paper's "adaptive values of ε depend on the
             precision achieved in the outer loop"): outer iteration k+1 stops its inner solve
             at ||r^red|| <= min(M ||Ĝx||, η_k) with η_{k+1} = eta_decay * ||r^red_k||, η_0 = η.
-            Without it (eta_decay = 1) a loose η lets many outer iterations pass with no inner
-            work, each moving μ along a stale ρ Ĝx; 1 gives Dostál's plain SMALSE-M.
+            1 (the default) gives Dostál's plain SMALSE-M with η_{k+1} = min(η_k, ||r^red_k||);
+            < 1 makes the inner solves of later outer iterations tighter than M ||Ĝx|| asks.
+            With the KKT test relative to ||P b̃|| and the adaptive Coulomb tolerances, 1
+            measured 2.5-4x fewer F applications in the frictionless configuration B and the
+            same or fewer elsewhere, at the same error in u (BENCHMARKS.md).
         norm_A: ||PFP||, the scale that makes the equality test unit-consistent: F maps
-            forces to displacements, so ||Gx - e|| (a force) is compared with rtol ||d|| / ||F||
-            (equivalently, ||F|| ||Gx - e|| with rtol ||d||), as if F were scaled to norm 1.
+            forces to displacements, so ||Gx - e|| (a force) is compared with rtol s / ||F||
+            (equivalently, ||F|| ||Gx - e|| with rtol s), as if F were scaled to norm 1.
         kprgp: the levers of the inner KPRGP (None: the paper's algorithm).
     """
 
@@ -79,7 +82,7 @@ class SMALSEMParameters:
     alpha: float
     gamma: float
     norm_A: float = 1.0
-    eta_decay: float = 0.1
+    eta_decay: float = 1.0
     kprgp: KPRGPOptions | None = None
 
 

@@ -123,8 +123,9 @@ OPTIONS: tuple[Option, ...] = (
            "> 0", lambda v: v > 0),
     Option("qps_smalsem_beta", "beta", float, 2.0, "divisor beta of M", "> 1",
            lambda v: v > 1),
-    Option("qps_smalsem_eta_decay", "eta_decay", float, 0.1,
-           "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off)",
+    Option("qps_smalsem_eta_decay", "eta_decay", float, 1.0,
+           "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off: Dostál's plain "
+           "SMALSE-M, measured 2.5-4x fewer F applications on the contact dual)",
            "a value in (0, 1]", lambda v: 0 < v <= 1),
     Option("qps_circular", "circular", bool, False,
            "solve in the circular variables of Remark 2.1"),

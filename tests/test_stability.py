@@ -228,7 +228,9 @@ def test_zero_slip_bound_is_frictionless(solvers):
     assert_sane(zero)
     assert np.all(zero.lam_t == 0.0)
     assert rel(zero.u, free.u) <= 1e-6
-    assert rel(zero.lam_n, free.lam_n) <= 1e-5
+    # λ_ν is unique only off the clamped edge (both nodes clamped: redundant rows)
+    unique = _unique_pairs(solvers)
+    assert rel(zero.lam_n[unique], free.lam_n[unique]) <= 1e-5
     assert zero.summary["cone_active"] == m  # degenerate cones count as active
     # tiny radii: frictionless up to 1e-12 plus the solver tolerance
     tiny_s = 1e-12 * np.abs(free.lam_n).max() * np.ones(m)
