@@ -258,7 +258,7 @@ class ContactQP:
         )
 
     def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
-                      max_steps: int = 200, monitor: bool = True,
+                      max_steps: int | None = None, monitor: bool = True,
                       adaptive: bool = True) -> FrictionResult:
         """Coulomb friction by successive approximations (3.2) from g⁰ = 0. Collective.
 
@@ -267,7 +267,8 @@ class ContactQP:
             variant: ``"exact"`` or ``"inexact"`` (one SMALSE-M outer iteration per step).
             rtol: relative tolerance of the slip test (the SMALSE-M KKT tolerance is the
                 solver's own ``-qps_rtol``).
-            max_steps: most updates of the slip bound (exact) or outer iterations (inexact).
+            max_steps: most QP solves (exact; default 200) or outer iterations (inexact, one per
+                update of the slip bound; default 1000).
             monitor: print one line per fixed-point step on rank 0.
             adaptive: (exact variant) solve step k only to the KKT tolerance
                 max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1), never looser than
@@ -297,6 +298,8 @@ class ContactQP:
         step_rtol = max(final_rtol, ADAPTIVE_MAX_RTOL)
         step = 0
         tighten = False  # re-solve the same slip bound to the final tolerance
+        if max_steps is None:
+            max_steps = 200 if variant == "exact" else 1000
         for _ in range(max_steps):
             if not tighten:
                 step += 1

@@ -195,11 +195,13 @@ def main(argv: list[str] | None = None) -> int:
         writer.writerows(rows)
     plot(rows, out / "calibration.png")
     (out / "time_to_accuracy.md").write_text(time_to_accuracy(rows) + "\n")
-    bad = [r for r in rows if r["stopping"] == "error" and r["err_u"] > 10 * r["rtol"]]
-    print(f"error stopping: {len(bad)} of "
-          f"{sum(r['stopping'] == 'error' for r in rows)} runs above 10 rtol"
+    error_runs = [r for r in rows if r["stopping"] == "error"]
+    bad = [r for r in error_runs if r["converged"] and r["err_u"] > 10 * r["rtol"]]
+    failed = [r for r in error_runs if not r["converged"]]
+    print(f"error stopping: {len(bad)} of {len(error_runs) - len(failed)} converged runs above "
+          f"10 rtol; {len(failed)} not converged"
           + "".join(f"\n  k{r['level']} {r['config']}{r['case']} {r['variant']} rtol "
-                    f"{r['rtol']:.0e}: {r['err_u']:.2e}" for r in bad))
+                    f"{r['rtol']:.0e}: {r['err_u']:.2e} ({r['reason']})" for r in bad + failed))
     print(f"wrote {out / 'calibration.json'}, calibration.csv, calibration.png")
     return 0
 
