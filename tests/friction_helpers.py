@@ -180,3 +180,32 @@ def assert_coulomb_conditions(out: Solved, u_tol: float, slip_tol: float, label:
     if COMM.rank == 0:
         print(f"\n[friction] {label}: friction law {stats}")
     return stats
+
+
+def serial_and_parallel(scene: Scene, case: str, **kwargs) -> tuple[Solved, Solved]:
+    """``study.run_case`` of one case on one rank (COMM_SELF on rank 0, sharing the scene's
+    factorisations; broadcast) and on all ranks: (serial, parallel). Serially both are the
+    same run. Collective."""
+    import gc
+
+    from orthofric.dual import SubdomainSolvers
+    from orthofric.study import run_case
+
+    comm = scene.solvers.comm
+    ref = None
+    if comm.rank == 0 and comm.size > 1:
+        solvers = SubdomainSolvers(scene.decomp, scene.config, MPI.COMM_SELF,
+                                   reuse=scene.solvers)
+        serial = Scene(scene.level, scene.config, scene.decomp, solvers, 0.0)
+        run = run_case(serial, case, monitor=False, **kwargs)
+        ref = collect(serial, run)
+        run.lam.destroy()
+        run.dual.destroy()
+        del run, serial, solvers
+        gc.collect()
+    ref = comm.bcast(ref, root=0)
+    run = run_case(scene, case, monitor=False, **kwargs)
+    out = collect(scene, run)
+    run.lam.destroy()
+    run.dual.destroy()
+    return (out if ref is None else ref), out

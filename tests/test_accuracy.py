@@ -8,11 +8,9 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
-import gc
-
 import numpy as np
 import pytest
-from friction_helpers import collect
+from friction_helpers import serial_and_parallel
 
 from orthofric.dual import SubdomainSolvers
 from orthofric.study import Scene, build_scene, run_case
@@ -85,25 +83,7 @@ def test_rtol_bounds_the_error(scenes, config, case):
 def test_parallel_equals_serial_at_default(scenes):
     """Example 4 on B at the default settings: all ranks = one rank (COMM_SELF on rank 0,
     sharing the factorisations) to 1e-4 in u node-wise and in every max|u_i|."""
-    scene_b = scenes["B"]
-    ref = None
-    if COMM.rank == 0 and COMM.size > 1:
-        solvers = SubdomainSolvers(scene_b.decomp, scene_b.config, MPI.COMM_SELF,
-                                   reuse=scene_b.solvers)
-        serial = Scene(1, scene_b.config, scene_b.decomp, solvers, 0.0)
-        run = run_case(serial, "d", monitor=False)
-        ref = collect(serial, run)
-        run.lam.destroy()
-        run.dual.destroy()
-        del run, serial, solvers
-        gc.collect()
-    ref = COMM.bcast(ref, root=0)
-    run = run_case(scene_b, "d", monitor=False)
-    out = collect(scene_b, run)
-    run.lam.destroy()
-    run.dual.destroy()
-    if ref is None:
-        ref = out
+    ref, out = serial_and_parallel(scenes["B"], "d")
     err_u, err_ui = errors(out.u, ref.u)
     _say(f"{COMM.size} ranks vs serial at the default, B d: err_u {err_u:.2e}, worst "
          f"max|u_i| {err_ui:.2e}; F mults {out.summary['hessian_multiplications']} / "

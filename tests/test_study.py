@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
-import gc
 import json
 import os
 import subprocess
@@ -16,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from friction_helpers import assert_coulomb_conditions, collect, rel_max
+from friction_helpers import assert_coulomb_conditions, collect, rel_max, serial_and_parallel
 
-from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.dual import DualProblem
 from orthofric.friction import ContactQP
 from orthofric.problem import get_friction_case
 from orthofric.study import (OPEN_RTOL, SLIP_RTOL, STATUS_OPEN, STATUS_SLIP, STATUS_STICK,
@@ -189,26 +188,8 @@ def test_parallel_equals_serial(scene_b):
     counts; the summary records the number of ranks, and the distributed solution satisfies
     the friction law at every node. (Serially the run on all ranks is the serial run: only
     its own checks are left.)"""
-    ref = None
-    if COMM.rank == 0 and COMM.size > 1:
-        solvers = SubdomainSolvers(scene_b.decomp, scene_b.config, MPI.COMM_SELF,
-                                   reuse=scene_b.solvers)
-        serial = Scene(1, scene_b.config, scene_b.decomp, solvers, 0.0)
-        run = run_case(serial, "b", rtol=MPI_RTOL, monitor=False)
-        ref = collect(serial, run)
-        run.lam.destroy()
-        run.dual.destroy()
-        del run, serial, solvers
-        gc.collect()
-    ref = COMM.bcast(ref, root=0)
-    run = run_case(scene_b, "b", rtol=MPI_RTOL, monitor=False)
-    out = collect(scene_b, run)
-    run.lam.destroy()
-    run.dual.destroy()
-    del run
+    ref, out = serial_and_parallel(scene_b, "b", rtol=MPI_RTOL)
     s = out.summary
-    if ref is None:
-        ref = out
     r = ref.summary
     assert r["ranks"] == 1 and s["ranks"] == COMM.size
     assert r["converged"] and s["converged"]
