@@ -44,11 +44,11 @@ log = logging.getLogger(__name__)
 CONSTRAINTS = ("ellipse", "circle")
 VARIANTS = ("exact", "inexact")
 STEP_TYPES = ("cg", "expansion", "proportioning")
+"""KPRGP step types counted in :attr:`FrictionResult.step_types`."""
 ADAPTIVE_FACTOR = 0.03
 """Exact variant: step k is solved to max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1)."""
 ADAPTIVE_MAX_RTOL = 1e-2
 """...and never looser than this (the first step, whose slip change is 1 by definition)."""
-"""KPRGP step types counted in :attr:`FrictionResult.step_types`."""
 
 
 @dataclass(frozen=True)
@@ -89,9 +89,10 @@ class FrictionResult:
 
 STOPPING = ("error", "paper")
 QP_RTOL_PER_ERROR = 0.1
-"""KKT tolerance per unit of target error (stopping "error"): calibrated by the work-precision
-study (studies/benchmark_work_precision.py --calibrate), where a KKT residual ||r^red|| <= τ ||P b̃||
-gave a relative error in u of 0.5-30 τ at levels 1 and 2, configurations A and B, cases a-d."""
+"""KKT tolerance per unit of target error (stopping "error"), calibrated with
+studies/calibrate_stopping.py: a KKT residual ||r^red|| <= τ ||P b̃|| alone gave errors in u of
+up to 30 τ (level 1, configuration B, frictionless); with 0.1 the 113 runs of BENCHMARKS.md
+(levels 1, 2, 4; A and B; cases a-d; both variants) stayed at err_u <= 6.5 rtol."""
 
 
 @dataclass(frozen=True)
