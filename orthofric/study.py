@@ -313,8 +313,8 @@ def picture_title(run: CaseRun, what: str, scene: Scene | None = None) -> str:
     fc = run.case
     variant = "frictionless" if fc.frictionless else (
         f"{run.variant} Coulomb, {run.constraints}s")
-    if scene is None:
-        return f"{what}\n{fc.name}, {variant}"
+    if scene is None:  # a problem file: its law and variant
+        return f"{what}\n{variant}"
     config = scene.config
     p = config.tractions[0].p if config.tractions else 0.0
     return (f"{what}\nExample {EXAMPLE.get(fc.name, '?')} (case {fc.name}), level "
