@@ -28,6 +28,7 @@ import scipy.sparse as sp
 
 from orthofric.elasticity import assemble_stiffness
 from orthofric.problem import Configuration
+from orthofric.profiling import timed
 from orthofric.tearing import (
     ContactScene,
     Decomposition,
@@ -104,6 +105,7 @@ class SubdomainSolvers:
         log.info("SubdomainSolvers: %d local subdomains, %d group(s) set up in %.2f s",
                  len(self.local), len(self.groups), time.perf_counter() - start)
 
+    @timed("setup_kplus")
     def _factorise(self, g: int) -> tuple[GeneralisedInverse, np.ndarray, np.ndarray, np.ndarray]:
         """K⁺, R, the surface dofs and S = (K⁺)_{ΓΓ} of group g (the expensive part).
 
@@ -225,6 +227,7 @@ class _FShell:
         self.flops = sum(2.0 * m * n * n for _, _, m, n, _ in self.blocks)
         self._threads = BLAS_THREADS.dense
 
+    @timed("F")
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
         t0 = time.perf_counter()
         self.b.multTranspose(x, self.w)
@@ -267,6 +270,7 @@ class DualProblem:
     ``tearing`` describe λ = [gluing | Dirichlet | contact].
     """
 
+    @timed("setup_dual")
     def __init__(self, solvers: SubdomainSolvers, scene: ContactScene) -> None:
         start = time.perf_counter()
         comm, decomp = solvers.comm, solvers.decomp

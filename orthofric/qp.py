@@ -20,6 +20,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from orthofric.profiling import timed
 from orthofric.sets import BoundSet, CircleSet, ConvexSet, EllipseSet, ProductSet
 
 logger = logging.getLogger(__name__)
@@ -115,6 +116,7 @@ class EqualityConstraints:
         return scipy.linalg.solve_triangular(self.L, y, lower=True, trans="T",
                                              check_finite=False)
 
+    @timed("coarse")
     def solve_GGt(self, y: np.ndarray) -> np.ndarray:
         """(G Gᵀ)⁻¹ y (replicated, process-local work)."""
         return self.solve_Lt(self.solve_L(y))

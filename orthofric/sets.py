@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from orthofric.ellipse import METHODS, project_circle, project_ellipse
+from orthofric.profiling import timed
 
 logger = logging.getLogger(__name__)
 
@@ -311,6 +312,7 @@ class ProductSet:
             raise ValueError("blocks: index sets of the constraint blocks must be disjoint")
         self.constrained = np.sort(idx)
 
+    @timed("projection")
     def project(self, x: np.ndarray) -> None:
         """Project the local array onto Λ in place."""
         for b in self.blocks:

@@ -51,6 +51,7 @@ SUMMARY_UNITS = {
     **{f"max_{q}_mm": "mm" for q in ("u1", "u2", "u3", "norm_u")},
     "load_p": "Pa", "max_normal_stress_Pa": "Pa", "normal_contact_force_N": "N",
     "solve_time_s": "s", "setup_time_s": "s", "wall_time_s": "s",
+    "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
     "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
 }
 """The ``units`` entry of the summary: the unit of each dimensional key, and of the field
@@ -245,6 +246,14 @@ def displacement_maxima(u: np.ndarray) -> dict[str, float]:
                 max_norm_u_mm=float(np.linalg.norm(u, axis=1).max() * MM))
 
 
+def peak_memory_per_rank_gb(comm: MPI.Comm) -> list[float]:
+    """Peak resident memory of each rank so far (GB, 1e9 bytes), on every rank. Collective."""
+    import resource
+
+    kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    return [round(v, 4) for v in comm.allgather(kib * 1024 / 1e9)]
+
+
 def solve_summary(run: CaseRun, u: np.ndarray) -> dict:
     """The keys of a summary that every run has (sizes, solver counts, residuals, maxima),
     from ``u = run.dual.recover(run.lam)`` (replicated). Collective (active counts)."""
@@ -286,6 +295,7 @@ def solve_summary(run: CaseRun, u: np.ndarray) -> dict:
         max_normal_stress_Pa=comm.allreduce(
             float(np.max(ln / dual.contact_weights, initial=0.0)), op=MPI.MAX),
         converged=bool(res.converged), reason=res.reason, solve_time_s=res.wall_time,
+        peak_memory_per_rank_gb=peak_memory_per_rank_gb(comm),
         units=SUMMARY_UNITS,
     )
 
