@@ -86,6 +86,22 @@ class SMALSEMParameters:
     kprgp: KPRGPOptions | None = None
 
 
+def projected_load(qp: QPProblem, x_im: PETSc.Vec, counters: Counters) -> tuple[PETSc.Vec,
+                                                                                np.ndarray]:
+    """The homogenised linear term b̃ = b - A x_im and its projection P b̃ onto ker G (local
+    part), the scale of the "projected" tests. One A application unless x_im = 0, counted
+    in ``counters``. Collective."""
+    b_tilde = qp.b.copy()
+    if x_im.norm() > 0:
+        tmp = qp.create_vec()
+        qp.A.mult(x_im, tmp)
+        counters.hessian += 1
+        b_tilde.axpy(-1.0, tmp)
+        tmp.destroy()
+    pb = b_tilde.getArray(readonly=True)
+    return b_tilde, pb - qp.eq.Q(pb)
+
+
 RTOL_NORMS = ("projected", "b")
 """What the relative tests are relative to: ||P b̃|| after homogenisation, or ||b|| (paper)."""
 
@@ -135,15 +151,7 @@ class SMALSEM:
             free[blk.indices] = False
         self.x_im.array[:] = eq.least_norm(free)
         self.sets = qp.sets.shifted(-self.x_im.getArray(readonly=True))
-        self.b_tilde = qp.b.copy()
-        if self.x_im.norm() > 0:
-            tmp = qp.create_vec()
-            qp.A.mult(self.x_im, tmp)
-            counters.hessian += 1
-            self.b_tilde.axpy(-1.0, tmp)
-            tmp.destroy()
-        pb = self.b_tilde.getArray(readonly=True)
-        self.Pb = pb - eq.Q(pb)
+        self.b_tilde, self.Pb = projected_load(qp, self.x_im, counters)
         norm_pb = global_norm(self.Pb, qp.comm)
         self.scale = norm_pb if rtol_norm == "projected" and norm_pb > 0 else self.norm_b
         self.H = PETSc.Mat().createPython(

@@ -46,7 +46,7 @@ from orthofric.qp import (
     global_norm,
     vec_norm,
 )
-from orthofric.smalsem import RTOL_NORMS, SMALSEM, SMALSEMParameters
+from orthofric.smalsem import RTOL_NORMS, SMALSEM, SMALSEMParameters, projected_load
 
 logger = logging.getLogger(__name__)
 
@@ -305,15 +305,8 @@ class QPSolver:
         have without the transformation. One A application. Collective."""
         x_im = self.qp.create_vec()
         self._transform.to_original(self._smalsem.x_im, x_im)
-        b_tilde = self.qp.b.copy()
-        if x_im.norm() > 0:
-            ax = self.qp.create_vec()
-            self.qp.A.mult(x_im, ax)
-            self.counters_setup.hessian += 1
-            b_tilde.axpy(-1.0, ax)
-            ax.destroy()
-        bt = b_tilde.getArray(readonly=True)
-        scale = global_norm(bt - self.qp.eq.Q(bt), self.comm)
+        b_tilde, pb = projected_load(self.qp, x_im, self.counters_setup)
+        scale = global_norm(pb, self.comm)
         x_im.destroy()
         b_tilde.destroy()
         return scale if scale > 0 else self.norm_b
