@@ -246,6 +246,16 @@ def displacement_maxima(u: np.ndarray) -> dict[str, float]:
                 max_norm_u_mm=float(np.linalg.norm(u, axis=1).max() * MM))
 
 
+def displacement_errors(u: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    """The error measures of issue 9 (what ``--rtol`` bounds) of u against a reference u*,
+    both (n, 3): err_u = max over nodes ‖u - u*‖ / max ‖u*‖, and err_max_ui, the worst
+    relative error of a max|u_i| (each component on its own scale)."""
+    scale = np.linalg.norm(ref, axis=1).max()
+    err_u = float(np.linalg.norm(u - ref, axis=1).max() / scale)
+    top, top_ref = np.abs(u).max(axis=0), np.abs(ref).max(axis=0)
+    return err_u, float(np.max(np.abs(top - top_ref) / top_ref))
+
+
 def peak_memory_per_rank_gb(comm: MPI.Comm) -> list[float]:
     """Peak resident memory of each rank so far (GB, 1e9 bytes), on every rank. Collective."""
     import resource

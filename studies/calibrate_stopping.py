@@ -38,14 +38,6 @@ from orthofric.cli import add_solver_help, print_solver_help
 CASES = ("a", "b", "c", "d")
 
 
-def errors(u: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
-    """(err_u, err_max_ui) of u against the reference u* (see the module docstring)."""
-    scale = np.linalg.norm(ref, axis=1).max()
-    err_u = float(np.linalg.norm(u - ref, axis=1).max() / scale)
-    top, top_ref = np.abs(u).max(axis=0), np.abs(ref).max(axis=0)
-    return err_u, float(np.max(np.abs(top - top_ref) / top_ref))
-
-
 def reference(scene, case: str, rtol: float, out: Path) -> np.ndarray:
     """u of the tight run (cached in ``out``)."""
     from orthofric.study import run_case
@@ -154,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
 
     petsc4py.init([sys.argv[0], *petsc])
     print_solver_help(petsc)
-    from orthofric.study import build_scene, run_case
+    from orthofric.study import build_scene, displacement_errors, run_case
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -174,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
                                            monitor=False, stopping=stopping)
                             wall = time.perf_counter() - t0
                             res = run.result
-                            err_u, err_ui = errors(run.dual.recover(run.lam), ref)
+                            err_u, err_ui = displacement_errors(run.dual.recover(run.lam),
+                                                                ref)
                             row = dict(level=level, config=config, case=case, variant=variant,
                                        stopping=stopping, rtol=rtol, converged=res.converged,
                                        reason=res.reason,

@@ -13,7 +13,7 @@ import pytest
 from friction_helpers import serial_and_parallel
 
 from orthofric.dual import SubdomainSolvers
-from orthofric.study import Scene, build_scene, run_case
+from orthofric.study import Scene, build_scene, displacement_errors, run_case
 
 COMM = MPI.COMM_WORLD
 TIGHT = 1e-9
@@ -23,14 +23,6 @@ TIGHT = 1e-9
 def _say(msg: str) -> None:
     if COMM.rank == 0:
         print(f"\n[accuracy] {msg}")
-
-
-def errors(u: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
-    """(max over nodes ||u - u*|| / max ||u*||, worst relative error of a max|u_i|)."""
-    scale = np.linalg.norm(ref, axis=1).max()
-    top, top_ref = np.abs(u).max(axis=0), np.abs(ref).max(axis=0)
-    return (float(np.linalg.norm(u - ref, axis=1).max() / scale),
-            float(np.max(np.abs(top - top_ref) / top_ref)))
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +54,7 @@ def test_rtol_bounds_the_error(scenes, config, case):
     assert ref_res.converged
     for rtol in (1e-3, None, 1e-6):
         u, res = _u(scene, case) if rtol is None else _u(scene, case, rtol=rtol)
-        err_u, err_ui = errors(u, ref)
+        err_u, err_ui = displacement_errors(u, ref)
         eps = 1e-4 if rtol is None else rtol
         _say(f"{config}{case} rtol {eps:.0e}{' (default)' if rtol is None else ''}: "
              f"{res.hessian_multiplications} F mults, err_u {err_u:.2e} = "
@@ -73,7 +65,7 @@ def test_rtol_bounds_the_error(scenes, config, case):
             assert err_u <= 1e-3 and err_ui <= 1e-3
     if config == "B":
         u, res = _u(scene, case, rtol=1e-4, stopping="paper")
-        err_u = errors(u, ref)[0]
+        err_u = displacement_errors(u, ref)[0]
         _say(f"{config}{case} paper stopping 1e-4: {res.hessian_multiplications} F mults, "
              f"err_u {err_u:.2e}")
         assert res.converged and err_u > 10 * 1e-4  # why the default changed
@@ -84,7 +76,7 @@ def test_parallel_equals_serial_at_default(scenes):
     """Example 4 on B at the default settings: all ranks = one rank (COMM_SELF on rank 0,
     sharing the factorisations) to 1e-4 in u node-wise and in every max|u_i|."""
     ref, out = serial_and_parallel(scenes["B"], "d")
-    err_u, err_ui = errors(out.u, ref.u)
+    err_u, err_ui = displacement_errors(out.u, ref.u)
     _say(f"{COMM.size} ranks vs serial at the default, B d: err_u {err_u:.2e}, worst "
          f"max|u_i| {err_ui:.2e}; F mults {out.summary['hessian_multiplications']} / "
          f"{ref.summary['hessian_multiplications']}")
