@@ -22,10 +22,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 import scipy.linalg.blas
 import scipy.sparse as sp
 
+from orthofric.coarse import CoarseSpace
 from orthofric.elasticity import assemble_stiffness
 from orthofric.problem import Configuration
 from orthofric.profiling import timed
@@ -264,7 +264,8 @@ class DualProblem:
     """The TFETI dual of one contact scene: min ½λᵀFλ - λᵀd s.t. Gλ = e and contact sets.
 
     Attributes (see docs/INTERFACES.md): ``F`` (shell), ``d``, ``Gt`` (AIJ, rows as λ),
-    ``e`` (replicated), ``GGt`` (dense, replicated), ``normal_idx``, ``tangent_idx`` (local
+    ``e`` (replicated), ``coarse`` (``coarse.CoarseSpace``: G Gᵀ sparse, factorised once, shared
+    by the solvers and the recovery), ``normal_idx``, ``tangent_idx`` (local
     indices), ``contact_pairs`` (global contact index r of each local pair), ``contact_weights``,
     ``contact_points``, ``contact_t1``, ``contact_t2``, ``contact_normal``; ``counts`` and
     ``tearing`` describe λ = [gluing | Dirichlet | contact].
@@ -306,7 +307,7 @@ class DualProblem:
         if t.rhs is not None:  # d = B K⁺ f - c: prescribed values and gaps
             self.d.getArray()[:] -= t.rhs[self.row_range[0]:self.row_range[1]]
 
-        # Gᵀ = B R (rows as λ), e = Rᵀ f, G Gᵀ on all rows and on the equality rows only
+        # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace)
         sub_of_col = np.searchsorted(offsets, t.cols, side="right") - 1
         local_col = t.cols - offsets[sub_of_col]
         r_gamma = self._kernel_on_surface()
@@ -317,16 +318,7 @@ class DualProblem:
         self.Gt = _aij(g_rows, g_cols, g_vals.ravel(), self.row_range, (t.n_rows, n_eq),
                        6 * len(solvers.local), comm)
         self.e = solvers.e
-        gt = sp.csr_matrix((g_vals.ravel(), (g_rows, g_cols)), shape=(t.n_rows, n_eq))
-        self.GGt = (gt.T @ gt).toarray()
-        gt_eq = gt[: t.contact_start]
-        ggt_eq = (gt_eq.T @ gt_eq).toarray()
-        eig = np.linalg.eigvalsh(ggt_eq) if len(ggt_eq) else np.ones(1)
-        # rank deficient where a body's rigid motion is not fixed by its Dirichlet rows (held
-        # by contact only, or some components free): see rigid_coefficients
-        self._ggt_eq = (scipy.linalg.cho_factor(ggt_eq) if eig[0] > 1e-10 * eig[-1]
-                        else None)
-        self._gt = gt
+        self.coarse = CoarseSpace(self.Gt, self.e)
 
         # contact data of the local pairs, in the INTERFACES.md layout
         r0, r1 = self.row_range
@@ -377,36 +369,43 @@ class DualProblem:
         return v
 
     # ---- primal recovery --------------------------------------------------------------------
-    def rigid_coefficients(self, lam: PETSc.Vec) -> np.ndarray:
-        """α (n_eq,) of u = K⁺(f - Bᵀλ) + Rα from the gluing and Dirichlet rows (collective).
+    def equality_rows(self) -> np.ndarray:
+        """Local mask of the gluing and Dirichlet rows (those that hold with equality)."""
+        r0, r1 = self.row_range
+        return np.arange(r0, r1) < self.n_equality_rows
 
-        Those rows hold with equality at any solution, so B_E u = c_E gives
-        α = (G_E G_Eᵀ)⁻¹ G_E (Fλ - d)_E exactly when every body has a Dirichlet part. If some
-        body is held by contact only (G_E rank deficient), the normal contact rows with
-        λ_ν > 0 (in contact, B u = c there too) are added and α is their least-squares fit.
+    def rigid_coefficients(self, lam: PETSc.Vec) -> np.ndarray:
+        """α (n_eq,) of u = K⁺(f - Bᵀλ) + Rα from the rows where B u = c (collective).
+
+        The gluing and Dirichlet rows E hold with equality at any solution, so B_E u = c_E
+        gives α = (G_E G_Eᵀ)⁻¹ G_E (Fλ - d) exactly when every body has a Dirichlet part
+        (G_E G_Eᵀ from ``coarse.restricted``, the factor SMALSE-M's homogenisation uses too).
+        If some body is held by contact only (G_E G_Eᵀ singular), the normal contact rows with
+        λ_ν > 0 (in contact, B u = c there too) are added. If the rigid motion is still not
+        fixed (e.g. a body that only slides on its contact), ValueError.
         """
-        r = self.create_vec()
+        space = self.coarse.restricted(self.equality_rows())
+        if space.singular:
+            ln = lam.getArray(readonly=True)[self.normal_idx]
+            scale = self.comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
+            rows = self.equality_rows()
+            rows[self.normal_idx[ln > 1e-10 * scale]] = True
+            space = self.coarse.restricted(rows)
+            if space.singular:
+                raise ValueError(
+                    f"lam: the rigid motions of the subdomains are not fixed by the gluing, "
+                    f"Dirichlet and active normal contact rows (G_S G_Sᵀ has condition "
+                    f"estimate {space.condition:.1e}): a body held by contact only must be "
+                    f"pressed onto its contact so that those rows fix its rigid motion")
+        r, c, alpha = self.create_vec(), space.create_vec(), space.create_vec()
         self.F.mult(lam, r)
         r.axpy(-1.0, self.d)
-        arr = r.getArray()
-        r0 = self.row_range[0]
-        if self._ggt_eq is None:
-            lam_arr = lam.getArray(readonly=True)
-            ln = lam_arr[self.normal_idx]
-            scale = self.comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
-            contact_rows = r0 + self.normal_idx[ln > 1e-10 * scale]
-            rows = np.concatenate([np.arange(self.n_equality_rows)]
-                                  + self.comm.allgather(contact_rows)).astype(np.int64)
-            res = np.concatenate(self.comm.allgather(arr.copy()))
-            r.destroy()
-            return np.linalg.lstsq(self._gt[rows].toarray(), res[rows], rcond=None)[0]
-        arr[max(0, self.n_equality_rows - r0):] = 0.0
-        c = self.Gt.createVecRight()
-        self.Gt.multTranspose(r, c)
-        rhs = np.concatenate(self.comm.allgather(c.getArray()))
-        r.destroy()
-        c.destroy()
-        return scipy.linalg.cho_solve(self._ggt_eq, rhs)
+        space.G(r, c)
+        space.solve(c, alpha)
+        out = space.gather(alpha)
+        for v in (r, c, alpha):
+            v.destroy()
+        return out
 
     def recover(self, lam: PETSc.Vec) -> np.ndarray:
         """Primal displacement u (n_primal_nodes, 3) on the two-body nodes (collective).
@@ -451,5 +450,6 @@ class DualProblem:
 
     def destroy(self) -> None:
         """Free the PETSc objects (collective)."""
+        self.coarse.destroy()
         for obj in (self.F, self.B, self.Gt, self.d, self._gamma, self._shell.w, self._shell.z):
             obj.destroy()

@@ -170,7 +170,7 @@ class ContactQP:
             self.cone = EllipseSet(dual.tangent_idx[:, 0], dual.tangent_idx[:, 1],
                                    case.f1, case.f2, 0.0)
         blocks += [self.cone] if self.cone is not None else []
-        self.qp = QPProblem(dual.F, dual.d, blocks, dual.Gt, dual.e)
+        self.qp = QPProblem(dual.F, dual.d, blocks, coarse=dual.coarse)
         self.solver = QPSolver(self.qp, prefix)
         self.solver.set_from_options()
         if qp_rtol is not None and not PETSc.Options(prefix).hasName("qps_rtol"):

@@ -7,7 +7,6 @@ coarse projector P = I - Gᵀ(GGᵀ)⁻¹G keeps the iterates on λ₀ + Ker G, 
 
 from __future__ import annotations
 
-from mpi4py import MPI
 from petsc4py import PETSc
 
 import logging
@@ -17,51 +16,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.linalg
 
 if TYPE_CHECKING:
+    from orthofric.coarse import CoarseSpace
     from orthofric.dual import DualProblem
 
 log = logging.getLogger(__name__)
-
-
-class CoarseProjector:
-    """P = I - Gᵀ(GGᵀ)⁻¹G with Gᵀ a distributed AIJ matrix and GGᵀ dense replicated.
-
-    Args:
-        gt: Gᵀ (n_dual x n_eq, rows distributed as λ).
-        ggt: G Gᵀ (n_eq x n_eq), the same on every rank.
-        comm: communicator of ``gt``.
-    """
-
-    def __init__(self, gt: PETSc.Mat, ggt: np.ndarray, comm: MPI.Comm) -> None:
-        self.gt, self.comm = gt, comm
-        self._factor = scipy.linalg.cho_factor(ggt)
-        self._c = gt.createVecRight()
-        self._lo, self._hi = self._c.getOwnershipRange()
-        self._tmp = gt.createVecLeft()
-
-    def _coarse_solve(self, rhs: np.ndarray) -> PETSc.Vec:
-        self._c.getArray()[:] = scipy.linalg.cho_solve(self._factor, rhs)[self._lo:self._hi]
-        return self._c
-
-    def particular(self, e: np.ndarray, out: PETSc.Vec) -> None:
-        """out = Gᵀ(GGᵀ)⁻¹ e, the least-norm solution of Gλ = e (collective)."""
-        self.gt.mult(self._coarse_solve(e), out)
-
-    def apply(self, x: PETSc.Vec, out: PETSc.Vec) -> None:
-        """out = P x (collective; out may be x)."""
-        self.gt.multTranspose(x, self._c)
-        rhs = np.concatenate(self.comm.allgather(self._c.getArray(readonly=True)))
-        self.gt.mult(self._coarse_solve(rhs), self._tmp)
-        if out.handle != x.handle:
-            x.copy(out)
-        out.axpy(-1.0, self._tmp)
-
-    def destroy(self) -> None:
-        """Free the work vectors (collective)."""
-        self._c.destroy()
-        self._tmp.destroy()
 
 
 @dataclass(frozen=True)
@@ -79,13 +39,13 @@ class PCGResult:
 def projected_cg(
     F: PETSc.Mat,
     d: PETSc.Vec,
-    projector: CoarseProjector,
-    e: np.ndarray,
+    coarse: CoarseSpace,
     lam: PETSc.Vec,
     rtol: float = 1e-10,
     max_it: int = 2000,
 ) -> PCGResult:
-    """Minimise ½λᵀFλ - λᵀd on Gλ = e by CG on P F P (collective), λ overwritten.
+    """Minimise ½λᵀFλ - λᵀd on Gλ = e by CG on P F P (collective), λ overwritten; G, e and
+    P from ``coarse``.
 
     Starts from λ₀ = Gᵀ(GGᵀ)⁻¹e; stops when ‖P(Fλ - d)‖ ≤ rtol ‖P d‖. F may be singular on
     Ker G (redundant rows) as long as the system is consistent.
@@ -96,12 +56,12 @@ def projected_cg(
         raise ValueError(f"max_it must be >= 1, got {max_it!r}")
     start = time.perf_counter()
     g, p, fp = d.duplicate(), d.duplicate(), d.duplicate()
-    projector.apply(d, g)
+    coarse.project(d, g)
     norm0 = g.norm()
-    projector.particular(e, lam)
+    coarse.least_norm(lam)
     F.mult(lam, g)
     g.axpy(-1.0, d)
-    projector.apply(g, g)
+    coarse.project(g, g)
     g.copy(p)
     gg = g.dot(g)
     history = [np.sqrt(gg)]
@@ -117,7 +77,7 @@ def projected_cg(
         alpha = gg / p.dot(fp)
         lam.axpy(-alpha, p)
         g.axpy(-alpha, fp)
-        projector.apply(g, g)
+        coarse.project(g, g)
         gg_new = g.dot(g)
         p.aypx(gg_new / gg, g)
         gg = gg_new
@@ -138,8 +98,6 @@ def solve_equality_dual(dual: DualProblem, rtol: float = 1e-10, max_it: int = 20
 
     Collective. Returns λ and the CG record; u follows from ``dual.recover(λ)``.
     """
-    projector = CoarseProjector(dual.Gt, dual.GGt, dual.comm)
     lam = dual.create_vec()
-    result = projected_cg(dual.F, dual.d, projector, dual.e, lam, rtol=rtol, max_it=max_it)
-    projector.destroy()
+    result = projected_cg(dual.F, dual.d, dual.coarse, lam, rtol=rtol, max_it=max_it)
     return lam, result

@@ -16,6 +16,8 @@ import functools
 EVENTS: dict[str, str] = {
     "F": "orthofric: F = B S B^T",
     "coarse": "orthofric: coarse solve (GG^T)^-1",
+    "coarse_projector": "orthofric: coarse projector G^T(GG^T)^-1 G",
+    "setup_coarse": "orthofric: set-up coarse space (GG^T, factor)",
     "projection": "orthofric: projection onto Lambda",
     "setup_kplus": "orthofric: set-up K+ and S",
     "setup_dual": "orthofric: set-up dual (B, G, d)",

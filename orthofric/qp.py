@@ -4,7 +4,7 @@ min ½ xᵀA x - bᵀx  subject to  x ∈ Λ (bounds, circles, ellipses),  G x =
 
 A is any PETSc Mat (AIJ, dense or shell), applied only through ``A.mult``. G is given by its
 transpose Gt, a PETSc AIJ Mat with n rows distributed like x and n_eq columns; e is a numpy
-array replicated on every rank. The circular transformation of Remark 2.1 is a wrapper that
+array replicated on every rank. G Gᵀ is factorised once, in a ``coarse.CoarseSpace``. The circular transformation of Remark 2.1 is a wrapper that
 builds the transformed problem and maps solutions back.
 """
 
@@ -18,9 +18,8 @@ from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 
-from orthofric.profiling import timed
+from orthofric.coarse import CoarseSpace
 from orthofric.sets import BoundSet, CircleSet, ConvexSet, EllipseSet, ProductSet
 
 logger = logging.getLogger(__name__)
@@ -66,98 +65,6 @@ def _check_finite_vec(v: PETSc.Vec, name: str) -> None:
         raise ValueError(f"{name}: expected finite entries, found non-finite values")
 
 
-class EqualityConstraints:
-    """G x = e with G given by its transpose Gt; G Gᵀ factorised once (small, replicated).
-
-    Collective. Provides G x (replicated numpy), Gᵀ y (local numpy), the orthonormalised
-    Ĝ = L⁻¹ G with G Gᵀ = L Lᵀ, and the projector P = I - Gᵀ(G Gᵀ)⁻¹G onto ker G.
-    """
-
-    def __init__(self, Gt: PETSc.Mat, e: np.ndarray) -> None:
-        comm = Gt.getComm().tompi4py()
-        self.comm = comm
-        n_eq = Gt.getSize()[1]
-        e = np.asarray(e, dtype=float)
-        if e.shape != (n_eq,):
-            raise ValueError(f"e: expected a replicated array of shape ({n_eq},), got {e.shape}")
-        if not np.all(np.isfinite(e)):
-            raise ValueError("e: expected finite entries")
-        self.e = e.copy()
-        self.n_eq = n_eq
-        if Gt.getType() in (PETSc.Mat.Type.DENSE, PETSc.Mat.Type.SEQDENSE, PETSc.Mat.Type.MPIDENSE):
-            Gt = Gt.convert(PETSc.Mat.Type.AIJ)
-        ai, aj, av = Gt.getValuesCSR()
-        nloc = Gt.getLocalSize()[0]
-        self.Gt_loc = sp.csr_matrix((av, aj, ai), shape=(nloc, n_eq))
-        if not np.all(np.isfinite(self.Gt_loc.data)):
-            raise ValueError("Gt: expected finite entries")
-        self.G_loc = self.Gt_loc.T.tocsr()  # G x by rows: 5x faster than Gt_loc.T @ x
-        GGt = np.asarray((self.G_loc @ self.Gt_loc).todense())
-        GGt = comm.allreduce(GGt, op=MPI.SUM)
-        try:
-            self.L = np.linalg.cholesky(GGt)
-        except np.linalg.LinAlgError as err:
-            raise ValueError("Gt: G Gᵀ is singular, expected G of full row rank") from err
-
-    def G(self, x: np.ndarray) -> np.ndarray:
-        """G x, replicated (collective)."""
-        return self.comm.allreduce(self.G_loc @ x, op=MPI.SUM)
-
-    def Gt(self, y: np.ndarray) -> np.ndarray:
-        """Gᵀ y for replicated y, local part."""
-        return self.Gt_loc @ y
-
-    def solve_L(self, y: np.ndarray) -> np.ndarray:
-        """L⁻¹ y (triangular solve; process-local work)."""
-        return scipy.linalg.solve_triangular(self.L, y, lower=True, check_finite=False)
-
-    def solve_Lt(self, y: np.ndarray) -> np.ndarray:
-        """L⁻ᵀ y (triangular solve; process-local work)."""
-        return scipy.linalg.solve_triangular(self.L, y, lower=True, trans="T",
-                                             check_finite=False)
-
-    @timed("coarse")
-    def solve_GGt(self, y: np.ndarray) -> np.ndarray:
-        """(G Gᵀ)⁻¹ y (replicated, process-local work)."""
-        return self.solve_Lt(self.solve_L(y))
-
-    def G_hat(self, x: np.ndarray) -> np.ndarray:
-        """Ĝ x = L⁻¹ G x, replicated (collective)."""
-        return self.solve_L(self.G(x))
-
-    def G_hat_t(self, mu: np.ndarray) -> np.ndarray:
-        """Ĝᵀ μ = Gᵀ L⁻ᵀ μ, local part."""
-        return self.Gt(self.solve_Lt(mu))
-
-    def Q(self, x: np.ndarray) -> np.ndarray:
-        """Q x = Gᵀ(G Gᵀ)⁻¹ G x, the projector onto range Gᵀ (collective)."""
-        return self.Gt(self.solve_GGt(self.G(x)))
-
-    def least_norm(self, free: np.ndarray | None = None) -> np.ndarray:
-        """λ_im = Gᵀ(G Gᵀ)⁻¹ e, the least-norm solution of G x = e (local part).
-
-        With a local boolean mask ``free`` (the unconstrained entries), the least-norm solution
-        supported on those entries only, G_fᵀ(G_f G_fᵀ)⁻¹ e, when G_f has full row rank (for the
-        TFETI dual: the gluing and Dirichlet multipliers). Then λ_im has zero contact part,
-        the homogenisation shifts no bound or ellipse centre, and x̃ = 0 is feasible for every
-        set containing 0. Falls back to the full least-norm solution otherwise. Collective.
-        """
-        if free is not None:
-            gf = self.Gt_loc[np.flatnonzero(free)]
-            ggt = self.comm.allreduce(np.asarray((gf.T @ gf).todense()), op=MPI.SUM)
-            try:
-                chol = np.linalg.cholesky(ggt)
-                cond_ok = np.min(np.diag(chol)) > 1e-8 * np.max(np.diag(chol))
-            except np.linalg.LinAlgError:
-                cond_ok = False
-            if cond_ok:
-                y = scipy.linalg.cho_solve((chol, True), self.e)
-                out = np.zeros(self.Gt_loc.shape[0])
-                out[np.flatnonzero(free)] = gf @ y
-                return out
-        return self.Gt(self.solve_GGt(self.e))
-
-
 class QPProblem:
     """QP data: A (PETSc Mat), b (PETSc Vec), constraint blocks, optional Gt and e.
 
@@ -169,6 +76,11 @@ class QPProblem:
         blocks: constraint blocks on local indices of b's layout (or a ProductSet).
         Gt: transpose of the equality matrix G (n x n_eq, rows distributed like b), or None.
         e: right-hand side of G x = e (replicated numpy); zeros if None and Gt is given.
+        coarse: the coarse space of G x = e already built (e.g. ``DualProblem.coarse``),
+            instead of Gt and e: its factor is shared, not recomputed.
+
+    Attributes:
+        eq: the ``CoarseSpace`` of G x = e, or None.
     """
 
     def __init__(
@@ -178,6 +90,7 @@ class QPProblem:
         blocks: Sequence[ConvexSet] | ProductSet = (),
         Gt: PETSc.Mat | None = None,
         e: np.ndarray | None = None,
+        coarse: CoarseSpace | None = None,
     ) -> None:
         n_loc = b.getLocalSize()
         if A.getLocalSize() != (n_loc, n_loc):
@@ -190,14 +103,18 @@ class QPProblem:
         self.sets = blocks if isinstance(blocks, ProductSet) else ProductSet(blocks, n_loc)
         if self.sets.n_local != n_loc:
             raise ValueError("blocks: ProductSet built for a different local size than b")
+        if coarse is not None and (Gt is not None or e is not None):
+            raise ValueError("coarse: given together with Gt or e (it holds both)")
         if e is not None and Gt is None:
             raise ValueError("e: given without Gt")
+        if coarse is not None:
+            Gt = coarse.Gt
+        if Gt is not None and Gt.getLocalSize()[0] != n_loc:
+            raise ValueError("Gt: expected rows distributed like b")
         self.Gt = Gt
-        self.eq: EqualityConstraints | None = None
-        if Gt is not None:
-            if Gt.getLocalSize()[0] != n_loc:
-                raise ValueError("Gt: expected rows distributed like b")
-            self.eq = EqualityConstraints(Gt, np.zeros(Gt.getSize()[1]) if e is None else e)
+        self.eq: CoarseSpace | None = coarse
+        if Gt is not None and coarse is None:
+            self.eq = CoarseSpace(Gt, e)
 
     def create_vec(self) -> PETSc.Vec:
         """A zero vector in the layout of b."""
@@ -272,47 +189,68 @@ class CircularTransform:
         y.pointwiseDivide(x, self.D)
 
 
-def estimate_norm(mult, template: PETSc.Vec, max_it: int = 50, rtol: float = 1e-4) -> tuple[
+def estimate_norm(mult, template: PETSc.Vec, max_it: int = 20, rtol: float = 1e-4) -> tuple[
     float, int
 ]:
-    """Estimate ||A|| = λ_max of a symmetric PSD operator by power iteration.
+    """Estimate ||A|| = λ_max of a symmetric PSD operator by Lanczos (full reorthogonalisation).
 
     Collective. Starts from a deterministic pseudo-random vector (same on any number of
-    ranks). Returns the estimate and the number of operator applications. A negative
-    estimate is a Rayleigh quotient xᵀAx < -√ε ||x|| ||Ax|| met on the way (returned at once):
-    proof that A is not positive semidefinite. 0 means A x = 0 for the start vector.
+    ranks). After step j the largest Ritz value θ of the tridiagonal T_j has the residual
+    bound r = β_j |s_j| (s the Ritz vector in the Lanczos basis): an eigenvalue of A lies in
+    [θ - r, θ + r], and θ ≤ λ_max. Stops when r <= rtol θ (or the basis spans an invariant
+    subspace) and returns θ + r, an upper bound of λ_max once θ approximates it, so that
+    α = 1.9 / estimate stays below 2 / ||A||. Returns the estimate and the number of
+    operator applications. A negative estimate is a Rayleigh quotient xᵀAx < -√ε ||Ax|| met
+    on the way (returned at once): proof that A is not positive semidefinite. 0 means A x = 0
+    for the start vector.
 
     Args:
         mult: callable mult(x, y) computing y = A x.
         template: a vector in the layout of A.
-        max_it: iteration limit.
-        rtol: stop when the Rayleigh quotient changes by less than rtol (relative).
+        max_it: most Lanczos steps (applications of A).
+        rtol: relative residual bound r / θ at which to stop.
     """
-    x = template.duplicate()
-    y = template.duplicate()
-    lo, hi = x.getOwnershipRange()
-    x.array[:] = 1.0 + 0.5 * np.sin(np.arange(lo, hi) * 1.2345 + 0.1)
-    x.scale(1.0 / vec_norm(x))
-    lam, its = 0.0, 0
+    comm = template.getComm().tompi4py()
+    v = template.duplicate()
+    w = template.duplicate()
+    lo, hi = v.getOwnershipRange()
+    v.array[:] = 1.0 + 0.5 * np.sin(np.arange(lo, hi) * 1.2345 + 0.1)
+    v.scale(1.0 / vec_norm(v))
+    basis: list[np.ndarray] = []
+    alphas: list[float] = []
+    betas: list[float] = []
+    estimate, its = 0.0, 0
     try:
         for its in range(1, max_it + 1):  # noqa: B007
-            mult(x, y)
-            new = x.dot(y)
-            ny = vec_norm(y)
-            if ny == 0.0:
+            basis.append(v.getArray(readonly=True).copy())
+            mult(v, w)
+            wa = w.getArray()
+            a = comm.allreduce(float(basis[-1] @ wa), op=MPI.SUM)
+            nw = vec_norm(w)
+            if nw == 0.0 and its == 1:
                 return 0.0, its
-            if new < -np.sqrt(np.finfo(float).eps) * ny:
-                return float(new), its
-            y.copy(x)
-            x.scale(1.0 / ny)
-            if abs(new - lam) <= rtol * abs(new):
-                lam = new
+            if a < -np.sqrt(np.finfo(float).eps) * nw:
+                return float(a), its
+            alphas.append(a)
+            V = np.stack(basis, axis=1)
+            for _ in range(2):  # full reorthogonalisation, twice is enough
+                wa -= V @ comm.allreduce(V.T @ wa, op=MPI.SUM)
+            beta = vec_norm(w)
+            theta, s = scipy.linalg.eigh_tridiagonal(np.array(alphas), np.array(betas))
+            estimate = float(theta[-1])
+            bound = beta * abs(float(s[-1, -1]))
+            if bound <= rtol * abs(estimate) or beta <= np.finfo(float).eps * abs(estimate):
+                estimate += bound
                 break
-            lam = new
+            betas.append(beta)
+            w.copy(v)
+            v.scale(1.0 / beta)
+        else:
+            estimate += bound
     finally:
-        x.destroy()
-        y.destroy()
-    return float(lam), its
+        v.destroy()
+        w.destroy()
+    return float(estimate), its
 
 
 def check_symmetric(A: PETSc.Mat, template: PETSc.Vec, rtol: float = 1e-6) -> int:

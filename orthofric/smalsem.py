@@ -4,12 +4,15 @@ The problem min ½xᵀF x - dᵀx, x ∈ Λ, G x = e is first homogenised, x = x
 x_im the least-norm solution of G x = e supported on the unconstrained entries where possible
 (then no bound or centre moves and x̃ = 0 is feasible; otherwise x_im = Gᵀ(GGᵀ)⁻¹e shifts the
 bound limits and ellipse centres), b̃ = d - F x_im, then
-solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LLᵀ, factorised once):
+solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LLᵀ):
 
     L(x̃, μ, ρ) = ½x̃ᵀ(PFP + ρQ)x̃ - x̃ᵀ(P b̃ - Ĝᵀμ),   P = I - Q,  Q = Gᵀ(GGᵀ)⁻¹G,
 
 with the inner minimisation over Λ by KPRGP to ||r^red|| <= min(M ||Ĝx̃||, η), the update
 μ ← μ + ρ Ĝx̃, and M ← M/β when L did not increase by at least ρ/2 ||Ĝx̃||² (Dostál).
+L itself is never formed: with ν = L⁻ᵀμ (the multiplier of G x = e), Ĝᵀμ = Gᵀν,
+||Ĝx̃||² = (Gx̃)ᵀ(GGᵀ)⁻¹Gx̃ and the update is ν ← ν + ρ(GGᵀ)⁻¹Gx̃: every operation is a
+solve with the one factor of ``coarse.CoarseSpace``.
 Stopping: ||r^red|| <= rtol s and ||PFP|| ||G x - e|| <= rtol s (unit-consistent: F maps
 forces to displacements), with the scale s = ||P b̃|| (``rtol_norm="projected"``, the default:
 the part of the load that determines x in ker G, invariant to the arbitrary rigid-body part of
@@ -28,8 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orthofric.coarse import CoarseSpace
 from orthofric.kprgp import ConvergedReason, Counters, KPRGPOptions, KPRGPState, kprgp
-from orthofric.qp import EqualityConstraints, QPProblem, global_norm, vec_norm
+from orthofric.qp import QPProblem, vec_norm
 
 logger = logging.getLogger(__name__)
 
@@ -37,17 +41,18 @@ logger = logging.getLogger(__name__)
 class _AugmentedHessian:
     """Shell context for PFP + ρQ (one application of F each; KPRGP counts them)."""
 
-    def __init__(self, F: PETSc.Mat, eq: EqualityConstraints, rho: float) -> None:
+    def __init__(self, F: PETSc.Mat, eq: CoarseSpace, rho: float) -> None:
         self.F, self.eq, self.rho = F, eq, rho
         self.work, self.out = F.createVecRight(), F.createVecLeft()
+        self.qx = F.createVecRight()
 
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
-        xa = x.getArray(readonly=True)
-        qx = self.eq.Q(xa)
-        self.work.array[:] = xa - qx
+        self.eq.range_part(x, self.qx)
+        self.work.waxpy(-1.0, self.qx, x)
         self.F.mult(self.work, self.out)
-        oa = self.out.getArray(readonly=True)
-        y.array[:] = oa - self.eq.Q(oa) + self.rho * qx
+        self.eq.range_part(self.out, y)
+        y.aypx(-1.0, self.out)
+        y.axpy(self.rho, self.qx)
 
 
 @dataclass
@@ -87,10 +92,10 @@ class SMALSEMParameters:
 
 
 def projected_load(qp: QPProblem, x_im: PETSc.Vec, counters: Counters) -> tuple[PETSc.Vec,
-                                                                                np.ndarray]:
-    """The homogenised linear term b̃ = b - A x_im and its projection P b̃ onto ker G (local
-    part), the scale of the "projected" tests. One A application unless x_im = 0, counted
-    in ``counters``. Collective."""
+                                                                                PETSc.Vec]:
+    """The homogenised linear term b̃ = b - A x_im and its projection P b̃ onto ker G, the
+    scale of the "projected" tests. One A application unless x_im = 0, counted in
+    ``counters``. Collective."""
     b_tilde = qp.b.copy()
     if x_im.norm() > 0:
         tmp = qp.create_vec()
@@ -98,8 +103,9 @@ def projected_load(qp: QPProblem, x_im: PETSc.Vec, counters: Counters) -> tuple[
         counters.hessian += 1
         b_tilde.axpy(-1.0, tmp)
         tmp.destroy()
-    pb = b_tilde.getArray(readonly=True)
-    return b_tilde, pb - qp.eq.Q(pb)
+    pb = qp.create_vec()
+    qp.eq.project(b_tilde, pb)
+    return b_tilde, pb
 
 
 RTOL_NORMS = ("projected", "b")
@@ -149,10 +155,10 @@ class SMALSEM:
         free = np.ones(qp.b.getLocalSize(), dtype=bool)
         for blk in qp.sets.blocks:
             free[blk.indices] = False
-        self.x_im.array[:] = eq.least_norm(free)
+        eq.least_norm(self.x_im, free)
         self.sets = qp.sets.shifted(-self.x_im.getArray(readonly=True))
         self.b_tilde, self.Pb = projected_load(qp, self.x_im, counters)
-        norm_pb = global_norm(self.Pb, qp.comm)
+        norm_pb = vec_norm(self.Pb)
         self.scale = norm_pb if rtol_norm == "projected" and norm_pb > 0 else self.norm_b
         self.H = PETSc.Mat().createPython(
             (qp.A.getSizes()[0], qp.A.getSizes()[1]),
@@ -161,7 +167,9 @@ class SMALSEM:
         )
         self.H.setUp()
         self.b_mu = qp.create_vec()
-        self.mu = np.zeros(eq.n_eq)
+        self.mu = eq.create_vec()  # ν = L⁻ᵀμ, see the module docstring
+        self._gx, self._y = eq.create_vec(), eq.create_vec()
+        self._shift = qp.create_vec()
         self.M = params.M
         self.eta_k = params.eta * self.scale
         self.state = KPRGPState(qp.create_vec(), qp.create_vec())
@@ -171,14 +179,21 @@ class SMALSEM:
         self._set_b_mu()
 
     def _set_b_mu(self) -> None:
-        self.b_mu.array[:] = self.Pb - self.eq.G_hat_t(self.mu)
+        """b_μ = P b̃ - Gᵀν."""
+        self.eq.Gt_mult(self.mu, self.b_mu)
+        self.b_mu.aypx(-1.0, self.Pb)
+
+    def multipliers(self) -> np.ndarray:
+        """ν, the multipliers of G x = e (replicated, collective): the warm start ``mu0``."""
+        return self.eq.gather(self.mu)
 
     def set_radius_changed(self) -> None:
         """Note that the radii of Λ changed (the gradient stays valid; x is re-projected)."""
         self.L_prev = None
 
     def initialise(self, x0: PETSc.Vec | None = None, mu0: np.ndarray | None = None) -> None:
-        """Set the starting point x0 (original variables) and multipliers μ0 (warm start)."""
+        """Set the starting point x0 (original variables) and multipliers ν0 (replicated,
+        from :meth:`multipliers`) (warm start)."""
         x = self.state.x
         if x0 is None:
             x.set(0.0)
@@ -189,9 +204,9 @@ class SMALSEM:
             mu0 = np.asarray(mu0, dtype=float)
             if mu0.shape != (self.eq.n_eq,) or not np.all(np.isfinite(mu0)):
                 raise ValueError(f"mu0: expected finite array of shape ({self.eq.n_eq},)")
-            self.mu = mu0.copy()
+            self.mu.getArray()[:] = self.eq.local_part(mu0)
         else:
-            self.mu = np.zeros(self.eq.n_eq)
+            self.mu.set(0.0)
         self._set_b_mu()
         self.M = self.params.M
         self.eta_k = self.params.eta * self.scale
@@ -214,10 +229,9 @@ class SMALSEM:
         it0 = self.counters.iterations
 
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
-            xa = x.getArray(readonly=True)
-            gx = eq.G(xa)
-            self.norm_eq = global_norm(gx)
-            ghat = global_norm(eq.solve_L(gx))
+            eq.G(x, self._gx)
+            self.norm_eq = vec_norm(self._gx)
+            ghat = np.sqrt(eq.energy(self._gx, self._y))
             eq_ok = self.norm_eq * p.norm_A <= tol
             if norm_red <= tol and eq_ok:
                 return ConvergedReason.CONVERGED_RTOL
@@ -231,8 +245,8 @@ class SMALSEM:
 
         def monitor(it: int, step: str, norm_red: float) -> None:
             if self.inner_monitor is not None:
-                xa = st.x.getArray(readonly=True)
-                self.inner_monitor(it, step, norm_red, float(np.linalg.norm(eq.G(xa))))
+                eq.G(st.x, self._gx)
+                self.inner_monitor(it, step, norm_red, vec_norm(self._gx))
 
         reason = kprgp(
             self.H, self.b_mu, self.sets, st, p.alpha, p.gamma, stop, max_inner,
@@ -252,13 +266,14 @@ class SMALSEM:
         xa, ra = st.x.getArray(readonly=True), st.r.getArray(readonly=True)
         comm = self.qp.comm
         L = 0.5 * comm.allreduce(float(np.dot(xa, ra - self.b_mu.getArray(readonly=True))))
-        ghat = eq.solve_L(eq.G(xa))
-        if self.L_prev is not None and L < self.L_prev + 0.5 * p.rho * float(ghat @ ghat):
+        eq.G(st.x, self._gx)
+        ghat2 = eq.energy(self._gx, self._y)  # ||Ĝx̃||², self._y = (GGᵀ)⁻¹Gx̃
+        if self.L_prev is not None and L < self.L_prev + 0.5 * p.rho * ghat2:
             self.M /= p.beta
-        # μ ← μ + ρ Ĝx̃ ; b_μ and the gradient shift by ρ Q x̃ (no F application)
-        self.mu = self.mu + p.rho * ghat
-        shift = p.rho * eq.G_hat_t(ghat)
-        self.b_mu.array[:] -= shift
-        st.r.array[:] += shift
+        # ν ← ν + ρ(GGᵀ)⁻¹Gx̃ ; b_μ and the gradient shift by ρ Q x̃ (no F application)
+        self.mu.axpy(p.rho, self._y)
+        eq.Gt_mult(self._y, self._shift)
+        self.b_mu.axpy(-p.rho, self._shift)
+        st.r.axpy(p.rho, self._shift)
         self.L_prev = L
         return ConvergedReason.ITERATING if reason != ConvergedReason.DIVERGED_ITS else reason

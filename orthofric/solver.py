@@ -130,7 +130,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("qps_circular", "circular", bool, False,
            "solve in the circular variables of Remark 2.1"),
     Option("qps_monitor", "monitor", bool, False, "print one line per iteration on rank 0"),
-    Option("qps_norm_its", "norm_its", int, 50, "power iterations for ||A||", ">= 1",
+    Option("qps_norm_its", "norm_its", int, 20, "most Lanczos steps for ||A||", ">= 1",
            lambda v: v >= 1),
 )
 """The options of :class:`QPSolver`, read under its prefix; the one table behind
@@ -168,7 +168,8 @@ class QPResult:
         violation: largest violation of Λ by x (round-off).
         wall_time: seconds spent in solve.
         history: tuple of (step type, ||r^red||) per KPRGP iteration.
-        mu: final SMALSE-M multipliers (orthonormalised Ĝ), or None.
+        mu: final SMALSE-M multipliers ν of G x = e (replicated; ν = L⁻ᵀμ for the μ of the
+            orthonormalised Ĝ = L⁻¹G), the warm start ``mu0``; or None.
     """
 
     reason: ConvergedReason
@@ -306,9 +307,9 @@ class QPSolver:
         x_im = self.qp.create_vec()
         self._transform.to_original(self._smalsem.x_im, x_im)
         b_tilde, pb = projected_load(self.qp, x_im, self.counters_setup)
-        scale = global_norm(pb, self.comm)
-        x_im.destroy()
-        b_tilde.destroy()
+        scale = vec_norm(pb)
+        for v in (x_im, b_tilde, pb):
+            v.destroy()
         return scale if scale > 0 else self.norm_b
 
     def _check_circular(self) -> None:
@@ -339,24 +340,23 @@ class QPSolver:
             )
 
     def _norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
-        """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by power iteration to
-        ``rtol``, counted in the set-up counter. Collective."""
+        """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by Lanczos to the
+        relative bound ``rtol``, counted in the set-up counter. Collective."""
         if self.kind == "kprgp":
             norm, its = estimate_norm(qp.A.mult, qp.b, self.norm_its, rtol)
             self.counters_setup.hessian += its
             return self._hessian_scale(norm, qp, "A")
         eq = qp.eq
 
+        w = qp.create_vec()
+
         def pfp(x: PETSc.Vec, y: PETSc.Vec) -> None:
-            xa = x.getArray(readonly=True)
-            w = x.duplicate()
-            w.array[:] = xa - eq.Q(xa)
+            eq.project(x, w)
             qp.A.mult(w, y)
-            ya = y.getArray(readonly=True)
-            y.array[:] = ya - eq.Q(ya)
-            w.destroy()
+            eq.project(y, y)
 
         norm, its = estimate_norm(pfp, qp.b, self.norm_its, rtol)
+        w.destroy()
         self.counters_setup.hessian += its
         return self._hessian_scale(norm, qp, "P A P")
 
@@ -373,11 +373,14 @@ class QPSolver:
         red = self.qp.sets.reduced_gradient(x, r_y / d, self._alpha_original)
         norm_eq = 0.0
         if self.qp.eq is not None:
-            norm_eq = self._norm_original * global_norm(self.qp.eq.G(x) - self.qp.eq.e)
+            xv = self.qp.create_vec()
+            xv.getArray()[:] = x
+            norm_eq = self._norm_original * self.qp.eq.residual_norm(xv)
+            xv.destroy()
         return global_norm(red, self.comm), norm_eq
 
     def _hessian_scale(self, norm: float, qp: QPProblem, what: str) -> float:
-        """The scale ||A|| of α, ρ and M from the power-iteration estimate ``norm``.
+        """The scale ||A|| of α, ρ and M from the Lanczos estimate ``norm``.
 
         A negative estimate proves A is not PSD: refused. A zero one means A = 0 (PSD, q
         linear, any α > 0 admissible): ||b|| / extent(Λ) stands in, so that α ||b|| is the
@@ -393,7 +396,7 @@ class QPSolver:
             return norm
         extent = self.comm.allreduce(qp.sets.extent(), op=MPI.MAX)
         scale = self.norm_b / extent if self.norm_b > 0 and extent > 0 else 1.0
-        logger.warning("%s x = 0 for the power iteration's start: A = 0 taken, "
+        logger.warning("%s x = 0 for the Lanczos start vector: A = 0 taken, "
                        "||A|| replaced by %.3e (||b|| / extent of the sets)", what, scale)
         return scale
 
@@ -568,8 +571,8 @@ class QPSolver:
             sm = self._smalsem
             out = qp.create_vec()
             sm.solution(out)
-            norm_eq = global_norm(qp.eq.G(out.getArray(readonly=True)) - qp.eq.e)
-            norm_red, mu = sm.norm_red, sm.mu.copy()
+            norm_eq = qp.eq.residual_norm(out)
+            norm_red, mu = sm.norm_red, sm.multipliers()
             if self._transform is not None:
                 norm_red = self._smalsem_original_kkt()[0]
             st = sm.state

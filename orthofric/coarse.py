@@ -1,0 +1,289 @@
+"""The coarse space of TFETI: G = (Gt)ᵀ, G Gᵀ assembled sparse and factorised once.
+
+One object serves every use of (G Gᵀ)⁻¹: the projector P = I - Gᵀ(G Gᵀ)⁻¹G onto ker G
+(SMALSE-M, the projected CG), the least-norm solution Gᵀ(G Gᵀ)⁻¹e (homogenisation) and, on
+a subset of the rows, the rigid-body coefficients of the primal recovery.
+
+G Gᵀ = Gtᵀ Gt is a PETSc AIJ product: subdomain i couples only with its neighbours, so it is
+sparse, with 6 x 6 blocks. It is factorised by a sparse Cholesky through PETSc (MUMPS by
+default, CHOLMOD or PETSc's own on request), dense LAPACK only up to ``DENSE_MAX`` unknowns.
+On several ranks the factor is redundant: each rank factorises a gathered copy and a coarse
+solve is one gather of the right-hand side, no communication in the triangular solves
+(measured faster than a distributed MUMPS factor at levels 2-4, BENCHMARKS.md).
+
+Coarse vectors are PETSc Vecs in the column layout of Gt (``create_vec``); e is replicated.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import numpy as np
+
+from orthofric.profiling import event, timed
+
+DENSE_MAX = 600
+"""Largest n_eq factorised dense (LAPACK through PETSc's SeqDense); above, a sparse Cholesky."""
+
+SOLVERS = ("auto", "mumps", "cholmod", "petsc", "dense")
+"""Factorisations: auto (dense up to DENSE_MAX, else MUMPS), or one by name."""
+
+LAYOUTS = ("redundant", "distributed")
+"""Redundant: one sequential factor per rank; distributed: one MUMPS factor over the ranks."""
+
+SINGULAR_CONDITION = 1e10
+"""G Gᵀ counts as singular when its condition estimate exceeds this (rigid motions of a body
+not fixed by the rows: the eigenvalue ratio of such a G Gᵀ is round-off, about 1e-16)."""
+
+_INVERSE_ITS = 3  # inverse iterations of the condition estimate
+
+
+class CoarseSpace:
+    """G x = e with G Gᵀ factorised once (collective).
+
+    Args:
+        Gt: Gᵀ (n x n_eq AIJ, rows distributed like x).
+        e: right-hand side of G x = e (replicated, n_eq); zeros if None.
+        rows: local boolean mask of the rows of Gt to keep (G_S = Gtᵀ diag(rows)), or None.
+        solver: one of :data:`SOLVERS`.
+        layout: one of :data:`LAYOUTS`.
+        require_full_rank: refuse a singular G Gᵀ (ValueError naming Gt); otherwise
+            ``singular`` tells and the solves must not be used.
+
+    Attributes:
+        n_eq: number of equality constraints (columns of Gt).
+        e: replicated right-hand side.
+        matrix: G Gᵀ (AIJ, rows in the column layout of Gt).
+        condition: estimate of the condition number of G Gᵀ (inverse iteration).
+        singular: condition > SINGULAR_CONDITION.
+        solver: the factorisation used.
+    """
+
+    def __init__(self, Gt: PETSc.Mat, e: np.ndarray | None = None,
+                 rows: np.ndarray | None = None, solver: str = "auto",
+                 layout: str = "redundant", require_full_rank: bool = True) -> None:
+        if solver not in SOLVERS:
+            raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout: expected one of {LAYOUTS}, got {layout!r}")
+        self.comm: MPI.Comm = Gt.getComm().tompi4py()
+        n_eq = Gt.getSize()[1]
+        self.n_eq = n_eq
+        e = np.zeros(n_eq) if e is None else np.asarray(e, dtype=float)
+        if e.shape != (n_eq,):
+            raise ValueError(f"e: expected a replicated array of shape ({n_eq},), got {e.shape}")
+        if not np.all(np.isfinite(e)):
+            raise ValueError("e: expected finite entries")
+        self.e = e.copy()
+        if Gt.getType() in (PETSc.Mat.Type.DENSE, PETSc.Mat.Type.SEQDENSE,
+                            PETSc.Mat.Type.MPIDENSE):
+            Gt = Gt.convert(PETSc.Mat.Type.AIJ)
+        bad = int(np.count_nonzero(~np.isfinite(Gt.getValuesCSR()[2])))
+        if self.comm.allreduce(bad, op=MPI.SUM):
+            raise ValueError("Gt: expected finite entries")
+        self._rows_mask = None
+        if rows is not None:
+            rows = np.asarray(rows, dtype=bool)
+            if rows.shape != (Gt.getLocalSize()[0],):
+                raise ValueError(f"rows: expected a local mask of {Gt.getLocalSize()[0]} "
+                                 f"entries, got shape {rows.shape}")
+            self._rows_mask = rows
+            Gt = Gt.copy()
+            mask = Gt.createVecLeft()
+            mask.getArray()[:] = rows
+            Gt.diagonalScale(L=mask)
+            mask.destroy()
+        self.Gt = Gt
+        self._restricted: list[tuple[np.ndarray, CoarseSpace]] = []
+        self._solver_arg = solver
+        self._c, self._c2, self._y = Gt.createVecRight(), Gt.createVecRight(), Gt.createVecRight()
+        self._v = Gt.createVecLeft()
+        lo, hi = self._c.getOwnershipRange()
+        self._e_vec = Gt.createVecRight()
+        self._e_vec.getArray()[:] = self.e[lo:hi]
+        self._range = (lo, hi)
+        with event("setup_coarse"):
+            self.matrix = Gt.transposeMatMult(Gt)
+            self.matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+            self.solver = ("dense" if n_eq <= DENSE_MAX else "mumps") if solver == "auto" \
+                else solver
+            self.layout = "redundant" if self.comm.size == 1 else layout
+            if self.layout == "distributed" and self.solver != "mumps":
+                raise ValueError(f"layout: distributed needs solver mumps, got {self.solver!r}")
+            self._factorise()
+            self.condition = self._condition_estimate()
+        self.singular = not self.condition <= SINGULAR_CONDITION
+        if self.singular and require_full_rank:
+            self.destroy()
+            raise ValueError(f"Gt: G Gᵀ is singular (condition estimate {self.condition:.1e} "
+                             f"> {SINGULAR_CONDITION:.0e}), expected G of full row rank")
+
+    # ---- factorisation ----------------------------------------------------------------------
+    def _factorise(self) -> None:
+        if self.layout == "distributed":
+            mat, comm = self.matrix, self.comm
+            self._scatter = None
+        else:
+            mat = self.matrix if self.comm.size == 1 else self.matrix.getRedundantMatrix(
+                self.comm.size)
+            comm = PETSc.COMM_SELF
+            self._scatter, self._full = PETSc.Scatter.toAll(self._c)
+            self._full_out = self._full.duplicate()
+        if self.solver == "dense":
+            mat = mat.convert(PETSc.Mat.Type.SEQDENSE)
+        self._factored = mat
+        ksp = PETSc.KSP().create(comm)
+        ksp.setOperators(mat)
+        ksp.setType(PETSc.KSP.Type.PREONLY)
+        pc = ksp.getPC()
+        pc.setType(PETSc.PC.Type.CHOLESKY)
+        pc.setFactorSolverType("petsc" if self.solver == "dense" else self.solver)
+        try:
+            ksp.setUp()
+            failed = pc.getFailedReason() != 0
+        except PETSc.Error:
+            failed = True
+        self._ksp = ksp
+        self._failed = bool(self.comm.allreduce(int(failed), op=MPI.MAX))
+
+    def _condition_estimate(self) -> float:
+        """‖GGᵀ‖_∞ ‖(GGᵀ)⁻¹x‖ / ‖x‖ after a few inverse iterations from a deterministic
+        start: a lower bound of ‖GGᵀ‖_∞ / λ_min, sharp enough to tell round-off pivots."""
+        if self._failed:
+            return np.inf
+        if self.n_eq == 0:
+            return 1.0
+        norm = self.matrix.norm(PETSc.NormType.INFINITY)
+        if norm == 0.0:
+            return np.inf
+        x, y = self._c2, self.create_vec()
+        lo, hi = self._range
+        x.getArray()[:] = 1.0 + 0.5 * np.sin(np.arange(lo, hi) * 0.9871 + 0.3)
+        x.scale(1.0 / x.norm())
+        growth = 0.0
+        for _ in range(_INVERSE_ITS):
+            self._solve(x, y)
+            growth = y.norm()
+            if not np.isfinite(growth) or growth == 0.0:
+                y.destroy()
+                return np.inf
+            y.copy(x)
+            x.scale(1.0 / growth)
+        y.destroy()
+        return float(norm * growth)
+
+    def _solve(self, y: PETSc.Vec, out: PETSc.Vec) -> None:
+        if self._scatter is None:
+            self._ksp.solve(y, out)
+            return
+        self._scatter.scatter(y, self._full, PETSc.InsertMode.INSERT_VALUES,
+                              PETSc.ScatterMode.FORWARD)
+        self._ksp.solve(self._full, self._full_out)
+        lo, hi = self._range
+        out.getArray()[:] = self._full_out.getArray(readonly=True)[lo:hi]
+
+    # ---- the operations ---------------------------------------------------------------------
+    def create_vec(self) -> PETSc.Vec:
+        """A zero coarse vector (the column layout of Gt)."""
+        v = self.Gt.createVecRight()
+        v.set(0.0)
+        return v
+
+    def local_part(self, y: np.ndarray) -> np.ndarray:
+        """The entries of a replicated coarse array owned by this rank."""
+        lo, hi = self._range
+        return np.asarray(y)[lo:hi]
+
+    def gather(self, y: PETSc.Vec) -> np.ndarray:
+        """A coarse Vec as a replicated numpy array (collective)."""
+        return np.concatenate(self.comm.allgather(y.getArray(readonly=True).copy()))
+
+    def G(self, x: PETSc.Vec, out: PETSc.Vec) -> None:
+        """out = G x (coarse, collective)."""
+        self.Gt.multTranspose(x, out)
+
+    def Gt_mult(self, y: PETSc.Vec, out: PETSc.Vec) -> None:
+        """out = Gᵀ y (layout of x, collective)."""
+        self.Gt.mult(y, out)
+
+    @timed("coarse")
+    def solve(self, y: PETSc.Vec, out: PETSc.Vec) -> None:
+        """out = (G Gᵀ)⁻¹ y (collective; out may be y)."""
+        if self.singular:
+            raise ValueError(f"G Gᵀ is singular (condition estimate {self.condition:.1e}): "
+                             "no solve")
+        self._solve(y, out)
+
+    def range_part(self, x: PETSc.Vec, out: PETSc.Vec) -> None:
+        """out = Q x = Gᵀ(G Gᵀ)⁻¹G x, the part of x in range Gᵀ (collective; out ≠ x)."""
+        with event("coarse_projector"):
+            self.G(x, self._c)
+            self.solve(self._c, self._y)
+            self.Gt_mult(self._y, out)
+
+    def project(self, x: PETSc.Vec, out: PETSc.Vec) -> None:
+        """out = P x = x - Gᵀ(G Gᵀ)⁻¹G x, the projection onto ker G (collective; out may
+        be x)."""
+        self.range_part(x, self._v)
+        if out.handle != x.handle:
+            x.copy(out)
+        out.axpy(-1.0, self._v)
+
+    def energy(self, gx: PETSc.Vec, out: PETSc.Vec) -> float:
+        """(gx)ᵀ(G Gᵀ)⁻¹ gx = ‖L⁻¹ gx‖² for G Gᵀ = L Lᵀ, with out = (G Gᵀ)⁻¹ gx (collective;
+        out ≠ gx). The squared norm of Ĝ x = L⁻¹G x of SMALSE-M without L."""
+        self.solve(gx, out)
+        return max(0.0, gx.dot(out))
+
+    def least_norm(self, out: PETSc.Vec, free: np.ndarray | None = None) -> None:
+        """out = Gᵀ(G Gᵀ)⁻¹ e, the least-norm solution of G x = e (collective).
+
+        With a local boolean mask ``free`` (the unconstrained entries), the least-norm solution
+        supported on those entries only, G_fᵀ(G_f G_fᵀ)⁻¹ e, when G_f has full row rank (for
+        the TFETI dual: the gluing and Dirichlet multipliers, whose G_f G_fᵀ is the one the
+        recovery factorises too, see :meth:`restricted`). Then x has zero contact part, the
+        homogenisation shifts no bound or ellipse centre, and 0 is feasible for every set
+        containing 0. Falls back to the full least-norm solution otherwise.
+        """
+        space = self if free is None else self.restricted(free)
+        if space.singular:
+            space = self
+        space.solve(space._e_vec, space._y)
+        space.Gt_mult(space._y, out)
+
+    def residual_norm(self, x: PETSc.Vec) -> float:
+        """‖G x - e‖ (collective)."""
+        self.G(x, self._c2)
+        self._c2.axpy(-1.0, self._e_vec)
+        return self._c2.norm()
+
+    def restricted(self, rows: np.ndarray) -> CoarseSpace:
+        """The coarse space of the rows ``rows`` (local mask) of Gt, same e; built once per
+        mask and kept (collective). May be ``singular``: check before solving."""
+        rows = np.asarray(rows, dtype=bool)
+        for mask, space in self._restricted:
+            same = mask.shape == rows.shape and bool(np.array_equal(mask, rows))
+            if self.comm.allreduce(int(same), op=MPI.MIN):
+                return space
+        if self._rows_mask is not None:
+            rows = rows & self._rows_mask
+        space = CoarseSpace(self.Gt, self.e, rows, self._solver_arg, self.layout,
+                            require_full_rank=False)
+        self._restricted.append((rows.copy(), space))
+        return space
+
+    def destroy(self) -> None:
+        """Free the PETSc objects (collective)."""
+        for _, space in self._restricted:
+            space.destroy()
+        self._restricted = []
+        objs = [self._c, self._c2, self._y, self._v, self._e_vec, getattr(self, "matrix", None),
+                getattr(self, "_ksp", None)]
+        if self._rows_mask is not None:
+            objs.append(self.Gt)
+        if getattr(self, "_scatter", None) is not None:
+            objs += [self._scatter, self._full, self._full_out]
+        for obj in objs:
+            if obj is not None:
+                obj.destroy()
