@@ -4,8 +4,9 @@ min ½ xᵀA x - bᵀx  subject to  x ∈ Λ (bounds, circles, ellipses),  G x =
 
 A is any PETSc Mat (AIJ, dense or shell), applied only through ``A.mult``. G is given by its
 transpose Gt, a PETSc AIJ Mat with n rows distributed like x and n_eq columns; e is a numpy
-array replicated on every rank. G Gᵀ is factorised once, in a ``coarse.CoarseSpace``. The circular transformation of Remark 2.1 is a wrapper that
-builds the transformed problem and maps solutions back.
+array replicated on every rank; G Gᵀ is assembled sparse and factorised once, in a
+``coarse.CoarseSpace``. The circular transformation of Remark 2.1 is a wrapper that builds the
+transformed problem and maps solutions back.
 """
 
 from __future__ import annotations
@@ -63,6 +64,11 @@ def _check_finite_vec(v: PETSc.Vec, name: str) -> None:
     bad = int(np.count_nonzero(~np.isfinite(v.getArray(readonly=True))))
     if v.getComm().tompi4py().allreduce(bad, op=MPI.SUM):
         raise ValueError(f"{name}: expected finite entries, found non-finite values")
+
+
+EqualityConstraints = CoarseSpace
+"""Former name of the coarse space of G x = e (studies/benchmark_scaling.py still times its
+methods by this name)."""
 
 
 class QPProblem:

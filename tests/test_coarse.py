@@ -300,3 +300,45 @@ def test_lanczos_norm_of_the_level1_dual(dual_a):
     assert lam_max * (1 - 1e-12) <= est <= lam_max * (1 + 1e-4)
     for v in (w, x, y):
         v.destroy()
+
+
+def test_recovery_of_a_body_held_in_z_by_contact_only(tmp_path):
+    """The stacked boxes with the upper box fixed in x and y at x = 1 only, pressed onto the
+    lower one: its z translation is fixed by no Dirichlet row (G_E G_Eᵀ singular), so the
+    recovery adds the normal contact rows in contact. u against the primal Clarabel
+    reference (frictionless, Dirichlet dofs eliminated); without a pressure the contact rows
+    are open and the recovery refuses, naming lam."""
+    from model_helpers import stacked_geo
+
+    from orthofric.model.discretise import assemble_primal_model, discretise
+    from orthofric.model.problem import Body, Contact, Dirichlet, Problem, Traction
+    from orthofric.model.run import solve_model
+    from orthofric.reference import solve_tresca_clarabel
+
+    geo = stacked_geo(tmp_path / "stacked.geo", 2)
+
+    def problem(pressure: float) -> Problem:
+        return Problem(geo, (Body("lower", 2.0e11, 0.3, 2), Body("upper", 7.0e10, 0.33, 2)),
+                       dirichlet=(Dirichlet("lower_x0"),
+                                  Dirichlet("upper_x1", (0.0, 0.0, 0.0), ("x", "y"))),
+                       tractions=(Traction("upper_top", pressure=pressure),),
+                       contacts=(Contact(group="interface", law="frictionless"),))
+
+    model = discretise(problem(1e8), MPI.COMM_SELF)
+    run, u, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    assert run.result.converged
+    assert run.dual.coarse.restricted(run.dual.equality_rows()).singular
+    k, f = assemble_primal_model(model)
+    dofs, values = model.loads.dofs, model.loads.values
+    free = np.setdiff1d(np.arange(len(f)), dofs)
+    n_op = model.decomp.contact.operators(len(f) // 3, model.scene.t1, model.scene.t2)[0]
+    ref = solve_tresca_clarabel(k[free][:, free], f[free] - k[free][:, dofs] @ values,
+                                n_op[:, free])
+    u_ref = np.zeros(len(f))
+    u_ref[dofs], u_ref[free] = values, ref.u
+    assert np.linalg.norm(u.ravel() - u_ref) < 1e-4 * np.linalg.norm(u_ref)
+    run.lam.destroy()
+    run.dual.destroy()
+    model = discretise(problem(0.0), MPI.COMM_SELF)  # λ = 0: nothing holds the upper box
+    with pytest.raises(ValueError, match="lam: the rigid motions of the subdomains are not"):
+        solve_model(model, MPI.COMM_SELF, monitor=False)

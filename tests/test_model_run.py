@@ -9,6 +9,7 @@
 """
 
 from mpi4py import MPI
+from petsc4py import PETSc
 
 import json
 import os
@@ -239,7 +240,10 @@ def test_two_beam_producer_builds_the_study_dual(config):
     for a, b in ((dual.d, ref.d),):
         assert np.allclose(a.getArray(), b.getArray(), rtol=0, atol=1e-12 * b.norm())
     assert np.allclose(dual.e, ref.e, rtol=0, atol=1e-12 * np.abs(ref.e).max())
-    assert np.allclose(dual.GGt, ref.GGt)
+    ggt_diff = dual.coarse.matrix.copy()  # the sparse G Gᵀ of the two duals
+    ggt_diff.axpy(-1.0, ref.coarse.matrix, PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+    assert ggt_diff.norm() <= 1e-10 * ref.coarse.matrix.norm()
+    ggt_diff.destroy()
     x, y, y_ref = dual.create_vec(), dual.create_vec(), ref.create_vec()
     x.getArray()[:] = np.random.default_rng(COMM.rank).normal(size=x.getLocalSize())
     dual.F.mult(x, y)
