@@ -94,6 +94,9 @@ class CoarseSpace:
             mask.getArray()[:] = rows
             Gt.diagonalScale(L=mask)
             mask.destroy()
+        # PETSc's inode kernels (rows of equal pattern: here the 12 entries of every row of
+        # B R) make Gᵀy 3.5x slower than the plain CSR product (measured at level 3)
+        Gt.setOption(PETSc.Mat.Option.USE_INODES, False)
         self.Gt = Gt
         self._restricted: list[tuple[np.ndarray, CoarseSpace]] = []
         self._solver_arg = solver

@@ -26,7 +26,8 @@ def synthetic_gt(level: int, comm, rows_face: int = 12, rows_edge: int = 6,
                  rows_corner: int = 3, seed: int = 0):
     """Gᵀ with the coarse block pattern of ``level`` (random values), rows split over ranks."""
     from petsc4py import PETSc
-    import scipy.sparse as sp
+
+    from orthofric.dual import _aij
 
     k = level
     shape = (2 * k, k, k)  # one beam; the second is on top (z + k)
@@ -58,18 +59,14 @@ def synthetic_gt(level: int, comm, rows_face: int = 12, rows_edge: int = 6,
                 cols += list(6 * s + np.arange(6))
                 vals += list(rng.normal(size=6))
                 r += 1
-    n_eq = 6 * nx * ny * nz
-    gt = sp.csr_matrix((vals, (rows, cols)), shape=(r, n_eq))
     lo, hi = (r * comm.rank) // comm.size, (r * (comm.rank + 1)) // comm.size
-    part = gt[lo:hi]
-    mat = PETSc.Mat().createAIJ(((hi - lo, r), (PETSc.DECIDE, n_eq)), comm=comm)
-    mat.setPreallocationCSR((part.indptr, part.indices, part.data))
-    mat.assemble()
-    return mat
+    return _aij(np.array(rows), np.array(cols), np.array(vals, dtype=float), (lo, hi),
+                (r, 6 * nx * ny * nz), PETSc.DECIDE, comm)
 
 
 def former_dense(gt, comm) -> tuple[float, float]:
-    """Set-up and one solve of the former path: scipy Gᵀ, dense G Gᵀ replicated, Cholesky."""
+    """Set-up and one solve of the former path: scipy Gᵀ, dense G Gᵀ replicated, Cholesky,
+    two triangular solves."""
     import scipy.linalg
     import scipy.sparse as sp
     from mpi4py import MPI
@@ -82,10 +79,12 @@ def former_dense(gt, comm) -> tuple[float, float]:
     chol = np.linalg.cholesky(ggt)
     setup = time.perf_counter() - t0
     y = np.random.default_rng(1).normal(size=n_eq)
-    t0 = time.perf_counter()
-    for _ in range(SOLVES // 4):
-        scipy.linalg.cho_solve((chol, True), y, check_finite=False)
-    return setup, (time.perf_counter() - t0) / (SOLVES // 4)
+
+    def solve():  # as EqualityConstraints.solve_GGt did: L⁻ᵀ(L⁻¹y)
+        z = scipy.linalg.solve_triangular(chol, y, lower=True, check_finite=False)
+        scipy.linalg.solve_triangular(chol, z, lower=True, trans="T", check_finite=False)
+
+    return setup, per_call(solve, comm)
 
 
 def factor_entries(space) -> str:
@@ -97,6 +96,16 @@ def factor_entries(space) -> str:
         n = f.getMumpsInfog(29)
         return f"{n if n >= 0 else -n * 1e6:.3g}"
     return "-"
+
+
+def per_call(fn, comm) -> float:
+    """Mean wall time of SOLVES calls of fn() (s), between barriers."""
+    comm.Barrier()
+    t0 = time.perf_counter()
+    for _ in range(SOLVES):
+        fn()
+    comm.Barrier()
+    return (time.perf_counter() - t0) / SOLVES
 
 
 def measure(label: str, gt, comm, lam_like: bool, configs, out: list) -> None:
@@ -113,24 +122,12 @@ def measure(label: str, gt, comm, lam_like: bool, configs, out: list) -> None:
         space = CoarseSpace(gt, solver=solver, layout=layout)
         comm.Barrier()
         setup = time.perf_counter() - t0
-        y, z = space.create_vec(), space.create_vec()
+        y, z, x = space.create_vec(), space.create_vec(), gt.createVecLeft()
         y.setRandom()
-        comm.Barrier()
-        t0 = time.perf_counter()
-        for _ in range(SOLVES):
-            space.solve(y, z)
-        comm.Barrier()
-        solve = (time.perf_counter() - t0) / SOLVES
-        proj = float("nan")
-        if lam_like:
-            x = gt.createVecLeft()
-            x.setRandom()
-            t0 = time.perf_counter()
-            for _ in range(SOLVES):
-                space.project(x, x)
-            comm.Barrier()
-            proj = (time.perf_counter() - t0) / SOLVES
-            x.destroy()
+        x.setRandom()
+        solve = per_call(lambda: space.solve(y, z), comm)
+        proj = per_call(lambda: space.project(x, x), comm) if lam_like else float("nan")
+        x.destroy()
         nnz = space.matrix.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
         out.append((label, n_eq, int(nnz), f"{solver}/{layout}", setup, solve, proj,
                     factor_entries(space), f"{space.condition:.2g}"))

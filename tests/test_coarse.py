@@ -23,6 +23,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from orthofric.coarse import DENSE_MAX, SINGULAR_CONDITION, CoarseSpace
+from orthofric.dual import _aij
 from orthofric.qp import estimate_norm
 
 COMM = MPI.COMM_WORLD
@@ -32,13 +33,9 @@ CONFIGS = [("dense", "redundant"), ("mumps", "redundant"), ("cholmod", "redundan
 
 def distributed_gt(gt: sp.csr_matrix) -> PETSc.Mat:
     """Rows of a global scipy Gᵀ split in contiguous blocks over COMM."""
-    n, n_eq = gt.shape
-    lo, hi = (n * COMM.rank) // COMM.size, (n * (COMM.rank + 1)) // COMM.size
-    part = gt[lo:hi]
-    mat = PETSc.Mat().createAIJ(((hi - lo, n), (PETSc.DECIDE, n_eq)), comm=COMM)
-    mat.setPreallocationCSR((part.indptr, part.indices, part.data))
-    mat.assemble()
-    return mat
+    coo, rows = gt.tocoo(), local_rows(gt.shape[0])
+    return _aij(coo.row, coo.col, coo.data, (rows.start, rows.stop), gt.shape, PETSc.DECIDE,
+                COMM)
 
 
 def block_gt(n_sub: int = 12, rows_per_pair: int = 9, seed: int = 0) -> sp.csr_matrix:
