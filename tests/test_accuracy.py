@@ -1,7 +1,8 @@
 """A tolerance that means error (issue 9): ``rtol`` ε of the study gives a relative error in u
 of at most 10 ε against a tight run of the same discrete problem; the default (ε = 1e-4)
-is accurate to 1e-3 in u and in every max|u_i|; serial and ``mpirun -n 2`` agree to 1e-4 at
-the default. Level 1, configurations A and B, cases a (frictionless) and d (Example 4).
+is accurate to 1e-3 in u and in every max|u_i|; ``mpirun -n 2`` is as accurate at the
+default (within 1e-3 of the tight run, so within 2e-3 of serial). Level 1, configurations A
+and B, cases a (frictionless) and d (Example 4).
 """
 
 from __future__ import annotations
@@ -73,12 +74,25 @@ def test_rtol_bounds_the_error(scenes, config, case):
 
 @pytest.mark.mpi
 def test_parallel_equals_serial_at_default(scenes):
-    """Example 4 on B at the default settings: all ranks = one rank (COMM_SELF on rank 0,
-    sharing the factorisations) to 1e-4 in u node-wise and in every max|u_i|."""
+    """Example 4 on B at the default settings: all ranks (COMM_SELF on rank 0, sharing the
+    factorisations) are as accurate as one rank: each within the default's 1e-3 of a tight
+    run in u, so within 2e-3 of each other, and both take about the same F applications.
+
+    Not a node-wise 1e-4 between them (the former bound): the runs differ by round-off and
+    the discrete decisions of the solve (active sets, M updates, fixed-point steps) amplify
+    it or not, depending on the path. Measured (issue 11): with ‖F‖ estimates scaled by
+    0.999 ... 1.005 the two agree to 1e-12 in four paths out of six and differ by 1.3e-4 to
+    5.4e-4 in err_u in the other two; the power-iteration estimate happened to give one of
+    the coinciding paths."""
     ref, out = serial_and_parallel(scenes["B"], "d")
+    tight, _ = _u(scenes["B"], "d", rtol=TIGHT)
     err_u, err_ui = displacement_errors(out.u, ref.u)
+    errors = [displacement_errors(r.u, tight)[0] for r in (ref, out)]
     _say(f"{COMM.size} ranks vs serial at the default, B d: err_u {err_u:.2e}, worst "
-         f"max|u_i| {err_ui:.2e}; F mults {out.summary['hessian_multiplications']} / "
+         f"max|u_i| {err_ui:.2e}; against the tight run {errors[0]:.2e} / {errors[1]:.2e}; "
+         f"F mults {out.summary['hessian_multiplications']} / "
          f"{ref.summary['hessian_multiplications']}")
     assert out.summary["converged"] and ref.summary["converged"]
-    assert err_u <= 1e-4 and err_ui <= 1e-4
+    assert max(errors) <= 1e-3 and err_u <= 2e-3 and err_ui <= 2e-3
+    mults = [r.summary["hessian_multiplications"] for r in (ref, out)]
+    assert abs(mults[1] - mults[0]) <= 0.25 * mults[0]
