@@ -5,11 +5,13 @@ One object serves every use of (G Gᵀ)⁻¹: the projector P = I - Gᵀ(G Gᵀ)
 a subset of the rows, the rigid-body coefficients of the primal recovery.
 
 G Gᵀ = Gtᵀ Gt is a PETSc AIJ product: subdomain i couples only with its neighbours, so it is
-sparse, with 6 x 6 blocks. It is factorised by a sparse Cholesky through PETSc (MUMPS by
-default, CHOLMOD or PETSc's own on request), dense LAPACK only up to ``DENSE_MAX`` unknowns.
-On several ranks the factor is redundant: each rank factorises a gathered copy and a coarse
-solve is one gather of the right-hand side, no communication in the triangular solves
-(measured faster than a distributed MUMPS factor at levels 2-4, BENCHMARKS.md).
+sparse, with 6 x 6 blocks. It is factorised by a sparse Cholesky through PETSc (CHOLMOD by
+default; MUMPS or PETSc's own on request; dense LAPACK on request up to ``DENSE_MAX``
+unknowns). On several ranks the factor is redundant: each rank factorises a gathered copy
+and a coarse solve is one gather of the right-hand side, no communication in the triangular
+solves. Measured (BENCHMARKS.md, "Coarse space"): CHOLMOD solves fastest from 192 unknowns
+on (level 2) to 12,288 (level 8, synthetic), on 1 and 2 ranks; a distributed MUMPS factor is
+3-6x slower per solve on 2 ranks; dense LAPACK is slower from level 2 on.
 
 Coarse vectors are PETSc Vecs in the column layout of Gt (``create_vec``); e is replicated.
 """
@@ -24,10 +26,10 @@ import numpy as np
 from orthofric.profiling import event, timed
 
 DENSE_MAX = 600
-"""Largest n_eq factorised dense (LAPACK through PETSc's SeqDense); above, a sparse Cholesky."""
+"""Largest n_eq that may be factorised dense (LAPACK through PETSc's SeqDense)."""
 
 SOLVERS = ("auto", "mumps", "cholmod", "petsc", "dense")
-"""Factorisations: auto (dense up to DENSE_MAX, else MUMPS), or one by name."""
+"""Factorisations: auto (CHOLMOD, MUMPS for the distributed layout), or one by name."""
 
 LAYOUTS = ("redundant", "distributed")
 """Redundant: one sequential factor per rank; distributed: one MUMPS factor over the ranks."""
@@ -76,9 +78,12 @@ class CoarseSpace:
         if not np.all(np.isfinite(e)):
             raise ValueError("e: expected finite entries")
         self.e = e.copy()
+        if solver == "dense" and n_eq > DENSE_MAX:
+            raise ValueError(f"solver: dense only up to DENSE_MAX = {DENSE_MAX} unknowns, "
+                             f"got n_eq = {n_eq}")
         if Gt.getType() in (PETSc.Mat.Type.DENSE, PETSc.Mat.Type.SEQDENSE,
                             PETSc.Mat.Type.MPIDENSE):
-            Gt = Gt.convert(PETSc.Mat.Type.AIJ)
+            Gt = Gt.convert(PETSc.Mat.Type.AIJ, PETSc.Mat())  # a copy: the caller's stays
         bad = int(np.count_nonzero(~np.isfinite(Gt.getValuesCSR()[2])))
         if self.comm.allreduce(bad, op=MPI.SUM):
             raise ValueError("Gt: expected finite entries")
@@ -109,9 +114,9 @@ class CoarseSpace:
         with event("setup_coarse"):
             self.matrix = Gt.transposeMatMult(Gt)
             self.matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-            self.solver = ("dense" if n_eq <= DENSE_MAX else "mumps") if solver == "auto" \
-                else solver
             self.layout = "redundant" if self.comm.size == 1 else layout
+            self.solver = solver if solver != "auto" else (
+                "mumps" if self.layout == "distributed" else "cholmod")
             if self.layout == "distributed" and self.solver != "mumps":
                 raise ValueError(f"layout: distributed needs solver mumps, got {self.solver!r}")
             self._factorise()
@@ -134,7 +139,7 @@ class CoarseSpace:
             self._scatter, self._full = PETSc.Scatter.toAll(self._c)
             self._full_out = self._full.duplicate()
         if self.solver == "dense":
-            mat = mat.convert(PETSc.Mat.Type.SEQDENSE)
+            mat = mat.convert(PETSc.Mat.Type.SEQDENSE, PETSc.Mat())
         self._factored = mat
         ksp = PETSc.KSP().create(comm)
         ksp.setOperators(mat)
@@ -285,6 +290,8 @@ class CoarseSpace:
                 getattr(self, "_ksp", None)]
         if self._rows_mask is not None:
             objs.append(self.Gt)
+        if getattr(self, "_factored", None) is not None and self._factored is not self.matrix:
+            objs.append(self._factored)
         if getattr(self, "_scatter", None) is not None:
             objs += [self._scatter, self._full, self._full_out]
         for obj in objs:

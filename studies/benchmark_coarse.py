@@ -84,7 +84,7 @@ def former_dense(gt, comm) -> tuple[float, float]:
         z = scipy.linalg.solve_triangular(chol, y, lower=True, check_finite=False)
         scipy.linalg.solve_triangular(chol, z, lower=True, trans="T", check_finite=False)
 
-    return setup, per_call(solve, comm)
+    return setup, per_call(solve, comm, SOLVES if n_eq <= 6000 else 10)
 
 
 def factor_entries(space) -> str:
@@ -98,24 +98,24 @@ def factor_entries(space) -> str:
     return "-"
 
 
-def per_call(fn, comm) -> float:
-    """Mean wall time of SOLVES calls of fn() (s), between barriers."""
+def per_call(fn, comm, calls: int = SOLVES) -> float:
+    """Mean wall time of ``calls`` calls of fn() (s), between barriers."""
     comm.Barrier()
     t0 = time.perf_counter()
-    for _ in range(SOLVES):
+    for _ in range(calls):
         fn()
     comm.Barrier()
-    return (time.perf_counter() - t0) / SOLVES
+    return (time.perf_counter() - t0) / calls
 
 
 def measure(label: str, gt, comm, lam_like: bool, configs, out: list) -> None:
     from petsc4py import PETSc
 
-    from orthofric.coarse import CoarseSpace
+    from orthofric.coarse import DENSE_MAX, CoarseSpace
 
     n_eq = gt.getSize()[1]
     for solver, layout in configs:
-        if solver == "dense" and n_eq > 6000:
+        if solver == "dense" and n_eq > DENSE_MAX:
             continue
         comm.Barrier()
         t0 = time.perf_counter()
@@ -134,6 +134,8 @@ def measure(label: str, gt, comm, lam_like: bool, configs, out: list) -> None:
         y.destroy()
         z.destroy()
         space.destroy()
+    if comm.size > 1 and n_eq > 6000:
+        return  # the replicated dense G Gᵀ (1.2 GB at level 8) pickled through allreduce
     setup, solve = former_dense(gt, comm)
     out.append((label, n_eq, n_eq * n_eq, "former dense numpy", setup, solve, float("nan"),
                 f"{n_eq ** 2:.3g}", "-"))

@@ -79,8 +79,7 @@ def test_solve_projector_and_least_norm_against_dense(solver, layout):
     if layout == "distributed" and COMM.size == 1:
         layout = "redundant"  # one rank: the distributed factor is the sequential one
     space = CoarseSpace(gt, e, solver=solver, layout=layout)
-    assert space.solver == ("dense" if solver == "auto" and n_eq <= DENSE_MAX else
-                            solver if solver != "auto" else "mumps")
+    assert space.solver == (solver if solver != "auto" else "cholmod")
     ggt = (gt_global.T @ gt_global).toarray()
     # the sparse matrix is G Gᵀ
     rows = space.matrix.getOwnershipRange()
@@ -178,6 +177,8 @@ def test_bad_input_refused():
         CoarseSpace(gt, np.zeros(5))
     with pytest.raises(ValueError, match="solver: expected one of"):
         CoarseSpace(gt, solver="lapack")
+    with pytest.raises(ValueError, match="solver: dense only up to DENSE_MAX = 600"):
+        CoarseSpace(distributed_gt(block_gt(DENSE_MAX // 6 + 1)), solver="dense")
     with pytest.raises(ValueError, match="rows: expected a local mask"):
         CoarseSpace(gt, rows=np.ones(2, dtype=bool))
     if COMM.size > 1:
