@@ -162,9 +162,3 @@ def shared_surface_interface(points: np.ndarray, cells: np.ndarray, cell_type: s
         faces=np.searchsorted(nodes, facets),
         gap=np.full(len(nodes), float(gap)),
     )
-
-
-def contact_interface(mesh: TwoBeamMesh, numbering: TwoBodyNumbering) -> ContactInterface:
-    """Pair the Ω¹ and Ω² copies of every Γc node, with normals and cubature weights."""
-    return shared_surface_interface(mesh.points, mesh.cells, mesh.cell_type, mesh.cell_body,
-                                    numbering, mesh.facets["contact"])

@@ -27,14 +27,12 @@ import scipy.linalg.blas
 import scipy.sparse as sp
 
 from orthofric.elasticity import assemble_stiffness
-from orthofric.problem import Configuration
 from orthofric.profiling import timed
 from orthofric.tearing import (
     ContactScene,
     Decomposition,
     GeneralisedInverse,
     Tearing,
-    load_case,
     tear,
 )
 
@@ -62,23 +60,27 @@ class SubdomainSolvers:
 
     Args:
         decomp: the decomposition (replicated).
-        config: material and load: a two-beam ``Configuration``, or a load case with the
-            methods of ``elasticity.TwoBeamLoads`` (``orthofric.model.discretise.ModelLoads``).
+        loads: the load case (``orthofric.model.discretise.ModelLoads``: ``material(body)``,
+            ``material_key()``, ``dirichlet(decomp)``, ``subdomain_load(decomp, s)``).
         comm: communicator; subdomain s lives on the rank r with
             ``ranges[r] <= s < ranges[r + 1]``.
         reuse: solvers of the same decomposition and material (another load, or another
             communicator) whose factorisations and S blocks are shared instead of recomputed.
     """
 
-    def __init__(self, decomp: Decomposition, config: Configuration,
-                 comm: MPI.Comm = MPI.COMM_WORLD, reuse: SubdomainSolvers | None = None) -> None:
+    def __init__(self, decomp: Decomposition, loads, comm: MPI.Comm = MPI.COMM_WORLD,
+                 reuse: SubdomainSolvers | None = None) -> None:
         start = time.perf_counter()
-        self.loads = load_case(config)
+        if not hasattr(loads, "subdomain_load"):
+            raise TypeError(f"loads: expected a load case (ModelLoads; for the two beams "
+                            f"study.build_scene or model.two_beams.two_beam_loads), got "
+                            f"{type(loads).__name__}")
+        self.loads = loads
         if reuse is not None and (reuse.decomp is not decomp
                                   or reuse.loads.material_key() != self.loads.material_key()):
             raise ValueError("reuse: solvers must share the decomposition and the material "
-                             "(E, ν) of config")
-        self.decomp, self.config, self.comm = decomp, config, comm
+                             "(E, ν) of loads")
+        self.decomp, self.comm = decomp, comm
         self.ranges = _block_ranges(decomp.n_subdomains, comm.size)
         self.local = np.arange(self.ranges[comm.rank], self.ranges[comm.rank + 1])
         self._factorised = {} if reuse is None else dict(reuse._factorised)

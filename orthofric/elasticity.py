@@ -5,9 +5,9 @@ a serial dolfinx mesh (``MPI.COMM_SELF``) from them, assembles with Q1/P1 vector
 returns scipy/numpy objects in the *caller's* node numbering, dof 3 n + c for component c of
 node n. This is what TFETI needs: per-subdomain matrices in a local ordering of our choosing.
 
-Also here, for independent checks by other modules: the untorn two-body primal problem
-(``assemble_primal``) and a single-mesh dolfinx solve of the two bodies glued at Γc
-(``solve_glued``).
+Also here, for independent checks by other modules: the untorn primal problem of a load case
+(``assemble_primal``) and a one-piece dolfinx solve of the bodies glued at their contact
+interfaces (``solve_glued``).
 """
 
 from __future__ import annotations
@@ -24,11 +24,11 @@ import dolfinx
 import dolfinx.graph
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg
 import ufl
 
-from orthofric.contact import ContactInterface, contact_interface
+from orthofric.contact import ContactInterface
 from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, facet_cells, two_body_numbering
-from orthofric.problem import Configuration
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +111,7 @@ def _blocked(dofs: np.ndarray) -> np.ndarray:
 
 
 def _sigma(u: ufl.core.expr.Expr, material) -> ufl.core.expr.Expr:
-    """Hooke's law; ``material`` has ``lame`` = (μ, λ) (a Configuration or a model Body)."""
+    """Hooke's law; ``material`` has ``lame`` = (μ, λ) (a model Body)."""
     mu, lmbda = material.lame
     eps = ufl.sym(ufl.grad(u))
     return 2.0 * mu * eps + lmbda * ufl.tr(eps) * ufl.Identity(3)
@@ -205,10 +205,11 @@ def rigid_body_modes(points: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PrimalProblem:
-    """The untorn two-body primal problem on the two-body node numbering (Γc doubled).
+    """The untorn primal problem on the body numbering (contact interfaces doubled).
 
-    u = 0 on ``dirichlet_dofs``; K u = f elsewhere up to contact; contact rows N, T1, T2 give
-    the relative displacements (u¹ - u²)·ν, ·t1, ·t2 at the contact pairs. Dof 3 p + c.
+    u = ``dirichlet_values`` on ``dirichlet_dofs``; K u = f elsewhere up to contact; contact
+    rows N, T1, T2 give the relative displacements (u¹ - u²)·ν, ·t1, ·t2 at the contact
+    pairs. Dof 3 p + c.
     """
 
     K: sp.csr_matrix
@@ -219,25 +220,12 @@ class PrimalProblem:
     T2: sp.csr_matrix
     points: np.ndarray
     contact: ContactInterface
+    dirichlet_values: np.ndarray | None = None  # None: 0
 
     @property
     def free_dofs(self) -> np.ndarray:
         """Dofs not fixed by the Dirichlet condition."""
         return np.setdiff1d(np.arange(len(self.f)), self.dirichlet_dofs)
-
-
-def clamped_mesh_nodes(mesh: TwoBeamMesh, config: Configuration, body: int) -> np.ndarray:
-    """Mesh nodes of ``body`` on its clamped faces."""
-    faces = [mesh.face_nodes(b, face) for b, face in config.clamped if b == body]
-    return np.unique(np.concatenate(faces)) if faces else np.zeros(0, dtype=np.int64)
-
-
-def clamped_primal_nodes(mesh: TwoBeamMesh, numbering: TwoBodyNumbering,
-                         config: Configuration) -> np.ndarray:
-    """Sorted two-body primal nodes clamped by the configuration (both bodies)."""
-    return np.unique(np.concatenate([
-        numbering.primal_node(int(b), clamped_mesh_nodes(mesh, config, int(b)))
-        for b in np.unique(numbering.body)]))
 
 
 class SurfaceLoads:
@@ -293,66 +281,41 @@ class SurfaceLoads:
         return self._cache[key].copy()
 
 
-def _traction_facets(mesh: TwoBeamMesh, config: Configuration) -> list[tuple]:
-    """The configuration's tractions as (facets, traction, None) on the named faces."""
-    return [(mesh.facets[f"{t.body}{t.face}"], t.vector, None) for t in config.tractions]
+def _primal_system(decomp, loads) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Untorn K and f on the body numbering: each body assembled by dolfinx in one piece
+    with its own material, the loads of ``loads.surface_loads`` integrated by ``ds``."""
+    numbering, mesh = decomp.numbering, decomp.mesh
+    points = mesh.points[numbering.mesh_node]
+    blocks, f = [], []
+    for b in map(int, np.unique(numbering.body)):
+        sel = np.flatnonzero(numbering.body == b)  # a body's nodes are contiguous
+        cells = numbering.cells[mesh.cell_body == b] - sel[0]
+        vs = _VectorSpace.create(mesh.cell_type, points[sel], cells)
+        blocks.append(_stiffness(vs, loads.material(b)))
+        body_loads = []
+        for _, primal, traction, pressure in loads.surface_loads.loads:
+            keep = np.all((primal >= sel[0]) & (primal <= sel[-1]), axis=1)
+            body_loads.append((primal[keep] - sel[0], traction, pressure))
+        f.append(_facet_load(vs, len(sel), body_loads))
+    return sp.block_diag(blocks, format="csr"), np.concatenate(f)
 
 
-class TwoBeamLoads:
-    """A two-beam configuration as the load case the TFETI path reads (``orthofric.dual``):
-    the material of each body, the Dirichlet dofs and values on the two-body nodes, and the
-    load of each subdomain (``SurfaceLoads`` on the loaded faces). The general one is
-    ``orthofric.model.discretise.ModelLoads``."""
-
-    def __init__(self, config: Configuration) -> None:
-        self.config = config
-        self.name = config.name
-        self._surface_loads: SurfaceLoads | None = None
-
-    def material(self, body: int) -> Configuration:
-        """What has ``lame`` for the stiffness of ``body`` (one material for both)."""
-        return self.config
-
-    def material_key(self) -> tuple:
-        """Equal for load cases whose stiffnesses are equal."""
-        return (self.config.young, self.config.poisson)
-
-    def dirichlet(self, decomp) -> tuple[np.ndarray, np.ndarray]:
-        """Sorted two-body primal dofs 3 p + c fixed, and their values (0: clamped)."""
-        dofs = _blocked(clamped_primal_nodes(decomp.mesh, decomp.numbering, self.config))
-        return dofs, np.zeros(len(dofs))
-
-    def subdomain_load(self, decomp, s: int) -> np.ndarray:
-        """Load f_s (local dofs) of subdomain s from the tractions on its faces."""
-        if self._surface_loads is None:
-            self._surface_loads = SurfaceLoads(decomp.mesh, decomp.numbering,
-                                               _traction_facets(decomp.mesh, self.config))
-        return self._surface_loads.subdomain_load(decomp, s)
-
-
-def assemble_primal(
-    mesh: TwoBeamMesh,
-    config: Configuration,
-    t1: np.ndarray | None = None,
-    t2: np.ndarray | None = None,
-) -> PrimalProblem:
-    """Assemble the untorn two-body problem with dolfinx in one piece (serial, for checks).
+def assemble_primal(decomp, loads, t1: np.ndarray | None = None,
+                    t2: np.ndarray | None = None) -> PrimalProblem:
+    """The untorn primal problem of a load case on a decomposition's bodies, assembled by
+    dolfinx body by body, independent of the tearing (serial, for checks).
 
     Args:
-        mesh: the two-beam mesh.
-        config: boundary conditions, load and material.
+        decomp: the decomposition (its mesh, body numbering and contact pairs).
+        loads: the load case (``orthofric.model.discretise.ModelLoads``).
         t1, t2: orthotropy axes, (3,) or (m, 3); default e1, e2.
     """
-    numbering = two_body_numbering(mesh)
-    points = mesh.points[numbering.mesh_node]
-    space = _VectorSpace.create(mesh.cell_type, points, numbering.cells)
-    k = _stiffness(space, config)
-    surface = SurfaceLoads(mesh, numbering, _traction_facets(mesh, config))
-    f = _facet_load(space, len(points), [(pf, t, p) for _, pf, t, p in surface.loads])
-    dirichlet_dofs = _blocked(clamped_primal_nodes(mesh, numbering, config))
-    contact = contact_interface(mesh, numbering)
+    k, f = _primal_system(decomp, loads)
+    points = decomp.mesh.points[decomp.numbering.mesh_node]
+    contact = decomp.contact
     n, t1_op, t2_op = contact.operators(len(points), t1, t2)
-    return PrimalProblem(k, f, dirichlet_dofs, n, t1_op, t2_op, points, contact)
+    dofs, values = loads.dirichlet(decomp)
+    return PrimalProblem(k, f, dofs, n, t1_op, t2_op, points, contact, values)
 
 
 def solve_elasticity(matrix: sp.spmatrix, rhs: np.ndarray, points: np.ndarray,
@@ -391,19 +354,43 @@ def solve_elasticity(matrix: sp.spmatrix, rhs: np.ndarray, points: np.ndarray,
     return out
 
 
-def solve_glued(mesh: TwoBeamMesh, config: Configuration) -> np.ndarray:
-    """Displacement (n_nodes, 3) of the two bodies glued at Γc: one untorn solve (serial).
+GLUED_DIRECT_MAX_DOFS = 30_000
+"""Largest glued system solved directly by ``solve_glued`` (SuperLU with this machine's
+reference BLAS takes minutes at 100k dofs, where CG + GAMG takes seconds)."""
 
-    dolfinx assembles K and f on the conforming mesh as is (Γc nodes shared), the clamped dofs
-    are eliminated, and CG + GAMG solves the rest to a relative residual of 1e-13.
-    Independent of the TFETI path (for checks).
+
+def solve_glued(decomp, loads) -> np.ndarray:
+    """Displacement (n_primal_nodes, 3) of the bodies glued at their contact interfaces: one
+    untorn solve (serial), independent of the TFETI path (for checks).
+
+    K and f of ``assemble_primal`` are summed over the copies of each mesh node (the glued
+    conforming mesh) and the prescribed values imposed by symmetric elimination. Up to
+    ``GLUED_DIRECT_MAX_DOFS`` unknowns a sparse direct solve (SuperLU), above that CG + GAMG
+    to a relative residual of 1e-13 (the fixed rows become identity rows scaled by the mean
+    diagonal, so that GAMG keeps three dofs per node). Returned on the body numbering.
     """
-    space = _VectorSpace.create(mesh.cell_type, mesh.points, mesh.cells)
-    k = _stiffness(space, config)
-    f = _facet_load(space, len(mesh.points), _traction_facets(mesh, config))
-    fixed = _blocked(np.unique(np.concatenate([clamped_mesh_nodes(mesh, config, b)
-                                               for b in np.unique(mesh.subdomain_body)])))
-    free = np.setdiff1d(np.arange(len(f)), fixed)
-    u = np.zeros(len(f))
-    u[free] = solve_elasticity(k[free][:, free], f[free], mesh.points[free[::3] // 3])
-    return u.reshape(-1, 3)
+    k, f = _primal_system(decomp, loads)
+    num = decomp.numbering
+    to_mesh = (3 * num.mesh_node[:, None] + np.arange(3)).ravel()
+    n = 3 * len(decomp.mesh.points)
+    p = sp.csr_matrix((np.ones(len(to_mesh)), (np.arange(len(to_mesh)), to_mesh)),
+                      shape=(len(to_mesh), n))
+    kg, fg = (p.T @ k @ p).tocsr(), p.T @ f
+    dofs, values = loads.dirichlet(decomp)
+    fixed = np.unique(to_mesh[dofs])
+    u_fixed = np.zeros(n)
+    u_fixed[to_mesh[dofs]] = values
+    rhs = fg - kg @ u_fixed
+    if n - len(fixed) <= GLUED_DIRECT_MAX_DOFS:
+        free = np.setdiff1d(np.arange(n), fixed)
+        u = u_fixed.copy()
+        u[free] = scipy.sparse.linalg.spsolve(kg[free][:, free].tocsc(), rhs[free])
+        return u.reshape(-1, 3)[num.mesh_node]
+    keep = np.ones(n)
+    keep[fixed] = 0.0
+    mask = sp.diags(keep)
+    scale = float(kg.diagonal().mean())
+    a = mask @ kg @ mask + sp.diags(scale * (1.0 - keep))
+    rhs = keep * rhs + scale * (1.0 - keep) * u_fixed
+    u = solve_elasticity(a, rhs, decomp.mesh.points)
+    return u.reshape(-1, 3)[num.mesh_node]

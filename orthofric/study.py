@@ -33,7 +33,9 @@ from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.friction import CONSTRAINTS, VARIANTS, ContactQP, FrictionResult, tolerances
 from orthofric.geometry import STRUCTURED_LEVELS, build_mesh
 from orthofric.problem import Configuration, FrictionCase, get_configuration, get_friction_case
-from orthofric.tearing import ContactScene, Decomposition, decompose
+from orthofric.model.discretise import Model, ModelLoads
+from orthofric.model.two_beams import discretise_two_beams, two_beam_loads
+from orthofric.tearing import ContactScene, Decomposition
 
 log = logging.getLogger(__name__)
 
@@ -70,19 +72,45 @@ NEAR_ACTIVE_RTOL = 1e-4
 
 @dataclass
 class Scene:
-    """The case-independent part of a two-beam run (replicated mesh, local factorisations)."""
+    """The case-independent part of a two-beam run: the problem discretised by the general
+    path (``model``, replicated mesh) and the local factorisations."""
 
     level: int
     config: Configuration
-    decomp: Decomposition
+    model: Model
     solvers: SubdomainSolvers
     setup_time: float
 
+    @property
+    def decomp(self) -> Decomposition:
+        """The decomposition (``model.decomp``)."""
+        return self.model.decomp
+
+    @property
+    def loads(self) -> ModelLoads:
+        """The load case of ``config`` (``solvers.loads``)."""
+        return self.solvers.loads
+
+    def with_config(self, config: Configuration) -> Scene:
+        """The scene of another configuration of the same material on this mesh, sharing the
+        factorisations (another load and other supports). Collective."""
+        solvers = SubdomainSolvers(self.decomp, two_beam_loads(self.model, config),
+                                   self.solvers.comm, reuse=self.solvers)
+        return Scene(self.level, config, self.model, solvers, 0.0)
+
+    def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
+                      ) -> ContactScene:
+        """The contact rows of a friction case (``Model.contact_scene``)."""
+        return self.model.contact_scene(case, drop_clamped_pairs)
+
 
 def build_scene(level: int, config: str | Configuration = "A", load_p: float | None = None,
-                comm: MPI.Comm = MPI.COMM_WORLD) -> Scene:
-    """Mesh, decompose and factorise the two-beam problem at level k (collective)."""
-    if level not in STRUCTURED_LEVELS:
+                comm: MPI.Comm = MPI.COMM_WORLD, h: float | None = None) -> Scene:
+    """Mesh, decompose and factorise the two-beam problem at level k (collective): the gmsh
+    mesh of ``geometry.build_mesh`` and the configuration as problem data
+    (``model.two_beams``) through the general ``discretise``. ``h``: P1 tetrahedra of about
+    that size instead of the structured hexahedra (``geometry.build_mesh``)."""
+    if h is None and level not in STRUCTURED_LEVELS:
         raise ValueError(f"level must be one of {STRUCTURED_LEVELS}, got {level!r}")
     if load_p is not None and not math.isfinite(load_p):
         raise ValueError(f"load_p must be a finite traction in Pa, got {load_p!r}")
@@ -90,10 +118,9 @@ def build_scene(level: int, config: str | Configuration = "A", load_p: float | N
     cfg = config if isinstance(config, Configuration) else get_configuration(config, load_p)
     if isinstance(config, Configuration) and load_p is not None:
         cfg = cfg.with_load(load_p)
-    mesh = build_mesh(level, comm=comm)
-    decomp = decompose(mesh)
-    solvers = SubdomainSolvers(decomp, cfg, comm)
-    return Scene(level, cfg, decomp, solvers, time.perf_counter() - t0)
+    model = discretise_two_beams(build_mesh(level, h=h, comm=comm), cfg, comm)
+    solvers = SubdomainSolvers(model.decomp, model.loads, comm)
+    return Scene(level, cfg, model, solvers, time.perf_counter() - t0)
 
 
 @dataclass
@@ -121,7 +148,7 @@ def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse
         raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
-    dual = DualProblem(scene.solvers, ContactScene.from_friction_case(fc, drop_clamped_pairs))
+    dual = DualProblem(scene.solvers, scene.contact_scene(fc, drop_clamped_pairs))
     return solve_dual(dual, fc, constraints, variant, rtol, prefix, monitor, stopping=stopping)
 
 

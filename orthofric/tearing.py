@@ -25,10 +25,9 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg
 
-from orthofric.contact import ContactInterface, contact_interface
-from orthofric.elasticity import TwoBeamLoads, rigid_body_modes
+from orthofric.contact import ContactInterface
+from orthofric.elasticity import rigid_body_modes
 from orthofric.geometry import FaceIndex, TwoBeamMesh, TwoBodyNumbering, two_body_numbering
-from orthofric.problem import FrictionCase
 
 log = logging.getLogger(__name__)
 
@@ -109,8 +108,9 @@ def _surface_nodes(cells: np.ndarray, cell_type: str) -> np.ndarray:
     return np.unique(FaceIndex.build(cells, cell_type).boundary)
 
 
-def decompose(mesh: TwoBeamMesh, contact: ContactInterface | None = None,
-              materials: dict[int, tuple] | None = None) -> Decomposition:
+def decompose(mesh: TwoBeamMesh, contact: ContactInterface,
+              materials: dict[int, tuple] | None = None,
+              numbering: TwoBodyNumbering | None = None) -> Decomposition:
     """Cut the mesh into its subdomains and group identical ones (serial, replicated).
 
     Local nodes are ordered canonically (lexicographically by coordinates relative to the
@@ -120,10 +120,11 @@ def decompose(mesh: TwoBeamMesh, contact: ContactInterface | None = None,
 
     Args:
         mesh: a ``TwoBeamMesh`` or any mesh record with the same arrays.
-        contact: the contact pairs on the two-body numbering; default the two beams' Γc.
+        contact: the contact pairs on the two-body numbering (``model.discretise``).
         materials: body -> material (e.g. (E, ν)) when bodies differ; default one material.
+        numbering: ``two_body_numbering(mesh)``, if already built.
     """
-    numbering = two_body_numbering(mesh)
+    numbering = two_body_numbering(mesh) if numbering is None else numbering
     keys: dict[bytes, int] = {}
     members: list[list[int]] = []
     reps: list[tuple[np.ndarray, np.ndarray]] = []
@@ -156,8 +157,6 @@ def decompose(mesh: TwoBeamMesh, contact: ContactInterface | None = None,
               for m, (pts, cells) in zip(members, reps, strict=True)]
     log.info("decompose: %d subdomains in %d group(s) of identical stiffness",
              mesh.n_subdomains, len(groups))
-    if contact is None:
-        contact = contact_interface(mesh, numbering)
     return Decomposition(mesh, numbering, contact, local_nodes, np.array(group_of), groups)
 
 
@@ -175,12 +174,6 @@ class ContactScene:
     t1: tuple[float, ...] | np.ndarray | None = None
     t2: tuple[float, ...] | np.ndarray | None = None
     drop_clamped_pairs: bool = False
-
-    @classmethod
-    def from_friction_case(cls, case: FrictionCase, drop_clamped_pairs: bool = False
-                           ) -> ContactScene:
-        """The scene of a friction case: no tangential rows when it is frictionless."""
-        return cls(not case.frictionless, case.t1, case.t2, drop_clamped_pairs)
 
 
 @dataclass(frozen=True)
@@ -220,13 +213,7 @@ class Tearing:
                              shape=(self.n_rows, self.n_columns))
 
 
-def load_case(config):
-    """The load case the TFETI path reads: a two-beam ``Configuration`` is wrapped in
-    ``elasticity.TwoBeamLoads``; anything with ``dirichlet`` and ``subdomain_load`` is one."""
-    return config if hasattr(config, "subdomain_load") else TwoBeamLoads(config)
-
-
-def clamped_pairs(decomp: Decomposition, config, clamped: np.ndarray | None = None
+def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = None
                   ) -> np.ndarray:
     """(m,) mask of the contact pairs whose two nodes are both clamped (all components).
 
@@ -235,7 +222,7 @@ def clamped_pairs(decomp: Decomposition, config, clamped: np.ndarray | None = No
     if already known.
     """
     if clamped is None:
-        clamped = _clamped_nodes(load_case(config).dirichlet(decomp)[0])
+        clamped = _clamped_nodes(loads.dirichlet(decomp)[0])
     is_clamped = np.zeros(len(decomp.numbering.mesh_node), dtype=bool)
     is_clamped[clamped] = True
     contact = decomp.contact
@@ -248,9 +235,9 @@ def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
     return nodes[counts == 3]
 
 
-def tear(decomp: Decomposition, config, scene: ContactScene) -> Tearing:
+def tear(decomp: Decomposition, loads, scene: ContactScene) -> Tearing:
     """Build B = [gluing; Dirichlet; contact] and its right-hand side c for a load case
-    (a two-beam ``Configuration`` or a model load case) and a contact scene.
+    (``orthofric.model.discretise.ModelLoads``: ``dirichlet(decomp)``) and a contact scene.
 
     B u = c on the gluing (0) and Dirichlet rows (the prescribed values), B u ≤ c on the
     normal contact rows (the gap); the tangential rows have c = 0.
@@ -279,7 +266,7 @@ def tear(decomp: Decomposition, config, scene: ContactScene) -> Tearing:
     cols = [(a[:, None] + comp).ravel(), (b[:, None] + comp).ravel()]
     vals = [np.ones(n_glue), -np.ones(n_glue)]
     # Dirichlet: first copy of each fixed dof
-    dofs, values = load_case(config).dirichlet(decomp)
+    dofs, values = loads.dirichlet(decomp)
     if np.any(first_col[dofs // 3] < 0):
         raise ValueError("dirichlet: a fixed node is not on a subdomain surface")
     n_dir = len(dofs)
@@ -292,7 +279,7 @@ def tear(decomp: Decomposition, config, scene: ContactScene) -> Tearing:
     t1, t2 = contact.axes(scene.t1, scene.t2)
     pairs = np.arange(contact.size)
     if scene.drop_clamped_pairs:
-        pairs = pairs[~clamped_pairs(decomp, config, clamped)]
+        pairs = pairs[~clamped_pairs(decomp, loads, clamped)]
     directions = [contact.normal[pairs]] + ([t1[pairs], t2[pairs]] if scene.frictional else [])
     width = len(directions)
     start = n_glue + n_dir

@@ -103,19 +103,19 @@ class Example:
         from orthofric.dual import DualProblem
         from orthofric.elasticity import assemble_primal
         from orthofric.problem import get_friction_case
-        from orthofric.tearing import ContactScene, clamped_pairs
+        from orthofric.tearing import clamped_pairs
 
         self.scene, self.number, self.args = scene, number, args
         self.case = get_friction_case(EXAMPLES[number])
-        self.dual = DualProblem(scene.solvers, ContactScene.from_friction_case(self.case, False))
+        self.dual = DualProblem(scene.solvers, scene.contact_scene(self.case))
         self.pairs = self.dual.contact_pairs
         self.m = scene.decomp.contact.size
         # where both nodes of a pair are clamped its contact row is redundant with the
         # Dirichlet rows and λ is not unique (u is); λ errors skip those pairs
-        self.unique = ~clamped_pairs(scene.decomp, scene.config)
+        self.unique = ~clamped_pairs(scene.decomp, scene.loads)
         t0 = time.perf_counter()
         fc = self.case
-        primal = assemble_primal(scene.decomp.mesh, scene.config, np.array(fc.t1),
+        primal = assemble_primal(scene.decomp, scene.loads, np.array(fc.t1),
                                  np.array(fc.t2))
         fr = primal.free_dofs
         self.free = fr

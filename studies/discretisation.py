@@ -27,7 +27,8 @@ from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.elasticity import tagged_dolfinx_mesh
 from orthofric.geometry import STRUCTURED_LEVELS, build_mesh
 from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, get_configuration
-from orthofric.tearing import ContactScene, decompose, tear
+from orthofric.model.two_beams import discretise_two_beams
+from orthofric.tearing import ContactScene, tear
 
 COMM = MPI.COMM_WORLD
 log = logging.getLogger("discretisation")
@@ -88,8 +89,9 @@ def main(argv: list[str]) -> int:
         start = time.perf_counter()
         msh_path = out / f"two_beams_k{k}.msh" if args.msh else None
         mesh = build_mesh(k, comm=COMM, msh_path=msh_path)
-        decomp = decompose(mesh)
-        tearing = tear(decomp, config, ContactScene())
+        model = discretise_two_beams(mesh, config, COMM)
+        decomp = model.decomp
+        tearing = tear(decomp, model.loads, ContactScene())
         counts = {
             "subdomains": decomp.n_subdomains, "primal dofs": decomp.n_primal_dofs,
             "dual dofs": tearing.n_rows, "  gluing": tearing.counts["gluing"],
@@ -102,7 +104,7 @@ def main(argv: list[str]) -> int:
         # ---- optional: the dual's set-up and the cost of one F application -----------------
         if args.setup:
             start = time.perf_counter()
-            solvers = SubdomainSolvers(decomp, config, COMM)
+            solvers = SubdomainSolvers(decomp, model.loads, COMM)
             info["factorisation_seconds"] = time.perf_counter() - start
             start = time.perf_counter()
             dual = DualProblem(solvers, ContactScene())

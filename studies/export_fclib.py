@@ -67,7 +67,7 @@ def export_level(level: int, case_name: str, config: str, rtol: float, out: Path
     rec["solve_s"] = time.perf_counter() - t0
     # ---- the condensed problem ---------------------------------------------------------------
     t0 = time.perf_counter()
-    primal = assemble_primal(scene.decomp.mesh, scene.config, np.array(case.t1),
+    primal = assemble_primal(scene.decomp, scene.loads, np.array(case.t1),
                              np.array(case.t2))
     fr = primal.free_dofs
     problem = condense_contact(primal.K[fr][:, fr], primal.f[fr], primal.N[:, fr],

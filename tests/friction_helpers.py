@@ -73,7 +73,7 @@ def solve_case(scene: Scene, case: FrictionCase, constraints: str = "ellipse",
     False solves every Tresca problem of the exact variant to ``qp_rtol`` (the plain
     successive approximations, for tests of the fixed point itself).
     """
-    dual = DualProblem(scene.solvers, ContactScene.from_friction_case(case))
+    dual = DualProblem(scene.solvers, scene.contact_scene(case))
     if qp_rtol is None:
         qp_rtol = tolerances(rtol, variant, case.frictionless).qp_rtol
     cqp = ContactQP(dual, case, constraints, qp_rtol=qp_rtol)
@@ -105,7 +105,7 @@ def clarabel_coulomb(scene: Scene, case: FrictionCase, rtol: float = 1e-8,
 
     ref = None
     if comm.rank == 0:
-        primal = assemble_primal(scene.decomp.mesh, scene.config, np.array(case.t1),
+        primal = assemble_primal(scene.decomp, scene.loads, np.array(case.t1),
                                  np.array(case.t2))
         fr = primal.free_dofs
         K, f = primal.K[fr][:, fr], primal.f[fr]
@@ -194,9 +194,9 @@ def serial_and_parallel(scene: Scene, case: str, **kwargs) -> tuple[Solved, Solv
     comm = scene.solvers.comm
     ref = None
     if comm.rank == 0 and comm.size > 1:
-        solvers = SubdomainSolvers(scene.decomp, scene.config, MPI.COMM_SELF,
+        solvers = SubdomainSolvers(scene.decomp, scene.loads, MPI.COMM_SELF,
                                    reuse=scene.solvers)
-        serial = Scene(scene.level, scene.config, scene.decomp, solvers, 0.0)
+        serial = Scene(scene.level, scene.config, scene.model, solvers, 0.0)
         run = run_case(serial, case, monitor=False, **kwargs)
         ref = collect(serial, run)
         run.lam.destroy()

@@ -79,3 +79,21 @@ def problem_toml(path: Path, text: str) -> Path:
     """Write a problem file."""
     path.write_text(textwrap.dedent(text))
     return path
+
+
+def partitioned_msh(geo: Path, parts: int) -> Path:
+    """Mesh a .geo, partition it with gmsh's own partitioner into ``parts`` and write the
+    partitioned .msh beside it (elements stored on the partition entities)."""
+    import gmsh
+
+    gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(geo))
+        gmsh.model.mesh.generate(3)
+        gmsh.model.mesh.partition(parts)
+        msh = geo.with_suffix(f".p{parts}.msh")
+        gmsh.write(str(msh))
+    finally:
+        gmsh.finalize()
+    return msh

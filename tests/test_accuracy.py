@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from friction_helpers import serial_and_parallel
 
-from orthofric.dual import SubdomainSolvers
 from orthofric.study import Scene, build_scene, displacement_errors, run_case
 
 COMM = MPI.COMM_WORLD
@@ -30,9 +29,7 @@ def scenes() -> dict[str, Scene]:
     scene_b = build_scene(1, "B", comm=COMM)
     from orthofric.problem import get_configuration
 
-    cfg = get_configuration("A")
-    solvers = SubdomainSolvers(scene_b.decomp, cfg, COMM, reuse=scene_b.solvers)
-    return {"A": Scene(1, cfg, scene_b.decomp, solvers, 0.0), "B": scene_b}
+    return {"A": scene_b.with_config(get_configuration("A")), "B": scene_b}
 
 
 def _u(scene: Scene, case: str, **kw) -> tuple[np.ndarray, object]:

@@ -13,17 +13,22 @@ import pytest
 
 from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.elasticity import solve_glued
-from orthofric.geometry import build_mesh
 from orthofric.pcg import solve_equality_dual
 from orthofric.problem import get_configuration
-from orthofric.tearing import ContactScene, decompose
+from orthofric.study import build_scene
+from orthofric.tearing import ContactScene
 
 COMM = MPI.COMM_WORLD
 
 
 @pytest.fixture(scope="module")
-def solvers_a1():
-    return SubdomainSolvers(decompose(build_mesh(1)), get_configuration("A"), COMM)
+def scene_a1():
+    return build_scene(1, "A", comm=COMM)
+
+
+@pytest.fixture(scope="module")
+def solvers_a1(scene_a1):
+    return scene_a1.solvers
 
 
 def bilateral_error(solvers, scene):
@@ -35,7 +40,7 @@ def bilateral_error(solvers, scene):
     decomp = solvers.decomp
     reference = None
     if COMM.rank == 0:
-        reference = solve_glued(decomp.mesh, solvers.config)[decomp.numbering.mesh_node]
+        reference = solve_glued(decomp, solvers.loads)
     reference = COMM.bcast(reference, root=0)
     error = np.linalg.norm(u - reference) / np.linalg.norm(reference)
     jumps = max(np.abs(j).max() for j in dual.contact_jumps(u))
@@ -51,9 +56,8 @@ def test_bilateral_gluing_level1(solvers_a1):
 
 
 @pytest.mark.mpi
-def test_bilateral_gluing_level1_b_dropped_pairs(solvers_a1):
-    solvers = SubdomainSolvers(solvers_a1.decomp, get_configuration("B", p=5e5), COMM,
-                               reuse=solvers_a1)
+def test_bilateral_gluing_level1_b_dropped_pairs(scene_a1, solvers_a1):
+    solvers = scene_a1.with_config(get_configuration("B", p=5e5)).solvers
     assert solvers.groups[0].kplus is solvers_a1.groups[0].kplus
     error, jumps = bilateral_error(solvers, ContactScene(drop_clamped_pairs=True))
     assert error < 1e-8 and jumps < 1e-8
@@ -61,7 +65,7 @@ def test_bilateral_gluing_level1_b_dropped_pairs(solvers_a1):
 
 @pytest.mark.mpi
 def test_bilateral_gluing_tetrahedra():
-    solvers = SubdomainSolvers(decompose(build_mesh(1, h=0.34)), get_configuration("A"), COMM)
+    solvers = build_scene(1, "A", comm=COMM, h=0.34).solvers
     error, jumps = bilateral_error(solvers, ContactScene())
     assert error < 1e-8 and jumps < 1e-8
 
@@ -108,7 +112,7 @@ def test_same_numbers_on_any_number_of_ranks(solvers_a1):
     """F λ, d, Gᵀλ and e of the distributed dual equal those of a serial (COMM_SELF) dual."""
     scene = ContactScene()
     dual = DualProblem(solvers_a1, scene)
-    serial = DualProblem(SubdomainSolvers(solvers_a1.decomp, solvers_a1.config, MPI.COMM_SELF,
+    serial = DualProblem(SubdomainSolvers(solvers_a1.decomp, solvers_a1.loads, MPI.COMM_SELF,
                                           reuse=solvers_a1), scene)
     values = []
     for d in (dual, serial):

@@ -28,7 +28,6 @@ import pytest
 from friction_helpers import (Solved, assert_coulomb_conditions, clarabel_coulomb, rel_max,
                              solve_case)
 
-from orthofric.dual import SubdomainSolvers
 from orthofric.problem import get_configuration, get_friction_case
 from orthofric.study import Scene, build_scene
 
@@ -51,9 +50,7 @@ def scene_b() -> Scene:
 
 @pytest.fixture(scope="module")
 def scene_a(scene_b) -> Scene:
-    cfg = get_configuration("A")
-    solvers = SubdomainSolvers(scene_b.decomp, cfg, COMM, reuse=scene_b.solvers)
-    return Scene(1, cfg, scene_b.decomp, solvers, 0.0)
+    return scene_b.with_config(get_configuration("A"))
 
 
 @pytest.fixture(scope="module")

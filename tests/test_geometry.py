@@ -5,7 +5,7 @@ from mpi4py import MPI
 import numpy as np
 import pytest
 
-from orthofric.contact import contact_interface, facet_node_weights
+from orthofric.contact import facet_node_weights, shared_surface_interface
 from orthofric.geometry import build_mesh, two_body_numbering
 from orthofric.problem import (
     CONFIGURATIONS,
@@ -56,7 +56,8 @@ def test_tetrahedral_mesh_conforming():
     vol = np.abs(np.linalg.det(np.stack([p[:, i] - p[:, 0] for i in (1, 2, 3)], axis=1))) / 6
     assert vol.sum() == pytest.approx(4.0, rel=1e-12)
     numbering = two_body_numbering(mesh)
-    contact = contact_interface(mesh, numbering)
+    contact = shared_surface_interface(mesh.points, mesh.cells, mesh.cell_type, mesh.cell_body,
+                                       numbering, mesh.facets["contact"])
     assert contact.weights.sum() == pytest.approx(2.0, rel=1e-12)
     assert np.allclose(contact.normal, [0.0, 0.0, 1.0])
     # both copies sit at the same point (matching meshes at Γc)

@@ -14,12 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
-import scipy.sparse.linalg
-from model_helpers import punch_geo, stacked_geo
+from model_helpers import partitioned_msh, punch_geo, stacked_geo
 
 from orthofric.dual import DualProblem, SubdomainSolvers
-from orthofric.model.discretise import assemble_primal_model, discretise
+from orthofric.elasticity import assemble_primal, solve_glued
+from orthofric.model.discretise import discretise
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, ProblemError, Traction
 from orthofric.pcg import solve_equality_dual
 from orthofric.tearing import ContactScene
@@ -48,21 +47,7 @@ def stacked(geo: Path, subdomains, law: str = "frictionless") -> Problem:
 
 def glued_reference(model) -> np.ndarray:
     """u on the body numbering from one untorn solve of the bodies glued at the interface."""
-    k, f = assemble_primal_model(model)
-    num = model.decomp.numbering
-    # primal dof -> dof of the conforming mesh (interface nodes shared)
-    to_mesh = (3 * num.mesh_node[:, None] + np.arange(3)).ravel()
-    n = 3 * len(model.record.points)
-    p = sp.csr_matrix((np.ones(len(to_mesh)), (np.arange(len(to_mesh)), to_mesh)),
-                      shape=(len(to_mesh), n))
-    kg, fg = (p.T @ k @ p).tocsr(), p.T @ f
-    fixed = to_mesh[model.loads.dofs]
-    u = np.zeros(n)
-    u[fixed] = model.loads.values
-    free = np.setdiff1d(np.arange(n), fixed)
-    u[free] = scipy.sparse.linalg.spsolve(kg[free][:, free].tocsc(),
-                                          fg[free] - kg[free][:, fixed] @ u[fixed])
-    return u.reshape(-1, 3)[num.mesh_node]
+    return solve_glued(model.decomp, model.loads)
 
 
 @pytest.mark.mpi
@@ -83,7 +68,31 @@ def test_bilateral_gluing_against_untorn_solve(geo_dir, cells, subdomains):
     assert np.linalg.norm(u - reference) <= 1e-8 * np.linalg.norm(reference)
     # the prescribed values hold and the pressure (1e8 Pa on the unit top) is all there
     assert np.allclose(u.ravel()[model.loads.dofs], model.loads.values, atol=1e-12)
-    assert abs(assemble_primal_model(model)[1][2::3].sum() + 1e8) < 1e-6 * 1e8
+    assert abs(assemble_primal(model.decomp, model.loads).f[2::3].sum() + 1e8) < 1e-6 * 1e8
+    lam.destroy()
+    dual.destroy()
+
+
+@pytest.mark.mpi
+def test_subdomains_from_partitions_stored_in_the_file(geo_dir):
+    """``subdomains = "mesh"`` on a .msh partitioned by gmsh: one subdomain per partition of
+    each body, and the gluing solve still equals the untorn solve."""
+    geo = geo_dir / "stacked_parts.geo"
+    msh = None
+    if COMM.rank == 0:
+        msh = partitioned_msh(stacked_geo(geo, 4, h=0.3), 3)
+    msh = Path(COMM.bcast(str(msh) if msh else None, root=0))
+    model = discretise(stacked(msh, "mesh"))
+    cuts = [len(np.unique(model.record.cell_subdomain[model.record.cell_body == b]))
+            for b in (0, 1)]
+    # gmsh cuts the whole mesh in 3: each body holds some of the parts, 4 to 6 in all
+    assert 4 <= sum(cuts) <= 6 and min(cuts) >= 1, cuts
+    dual = DualProblem(SubdomainSolvers(model.decomp, model.loads, COMM),
+                       ContactScene(True, model.scene.t1, model.scene.t2))
+    lam, result = solve_equality_dual(dual, rtol=1e-11)
+    assert result.reason > 0
+    reference = COMM.bcast(glued_reference(model) if COMM.rank == 0 else None, root=0)
+    assert np.linalg.norm(dual.recover(lam) - reference) <= 1e-8 * np.linalg.norm(reference)
     lam.destroy()
     dual.destroy()
 

@@ -14,6 +14,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,8 @@ from model_helpers import punch_geo
 from orthofric.cli import main
 from orthofric.contact import tangent_frames
 from orthofric.dual import DualProblem, SubdomainSolvers
-from orthofric.model.discretise import assemble_primal_model, discretise
+from orthofric.elasticity import assemble_primal
+from orthofric.model.discretise import discretise
 from orthofric.model.mesh import read_gmsh
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings, Traction
 from orthofric.model.run import solve_model
@@ -124,29 +126,34 @@ def test_subdomains_do_not_change_the_solution(geo_dir):
     assert np.linalg.norm(u[8] - u[1]) < 10 * RTOL * scale
 
 
-def test_punch_against_the_primal_clarabel_reference(punch_geo_file):
+def clarabel_reference(model):
+    """u (n, 3) and λ_ν of the model's Coulomb problem by the primal Clarabel fixed point on
+    the untorn K (prescribed values eliminated; independent of TFETI)."""
     from orthofric.reference import solve_coulomb_clarabel
 
+    primal = assemble_primal(model.decomp, model.loads, model.scene.t1, model.scene.t2)
+    k, f = primal.K, primal.f
+    dofs, values, free = primal.dirichlet_dofs, primal.dirichlet_values, primal.free_dofs
+    assert np.all(abs(primal.N[:, dofs]).sum(axis=1) == 0)  # no contact node is prescribed
+    f1, f2 = model.case.f1, model.case.f2
+    ref = solve_coulomb_clarabel(k[free][:, free], f[free] - k[free][:, dofs] @ values,
+                                 primal.N[:, free], primal.T1[:, free], primal.T2[:, free],
+                                 f1, f2)
+    u = np.zeros(len(f))
+    u[dofs], u[free] = values, ref.u
+    return u.reshape(-1, 3), ref.lam_n
+
+
+def test_punch_against_the_primal_clarabel_reference(punch_geo_file):
     model = discretise(punch(punch_geo_file, 2), MPI.COMM_SELF)
     run, u, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
     assert run.result.converged
-    k, f = assemble_primal_model(model)
-    dofs, values = model.loads.dofs, model.loads.values
-    free = np.setdiff1d(np.arange(len(f)), dofs)
-    n_op, t1_op, t2_op = model.decomp.contact.operators(len(f) // 3, model.scene.t1,
-                                                        model.scene.t2)
-    assert np.all(abs(n_op[:, dofs]).sum(axis=1) == 0)  # no contact node is prescribed
-    rhs = f[free] - k[free][:, dofs] @ values
-    ref = solve_coulomb_clarabel(k[free][:, free], rhs, n_op[:, free], t1_op[:, free],
-                                 t2_op[:, free], 0.4, 0.2)
-    u_ref = np.zeros(len(f))
-    u_ref[dofs], u_ref[free] = values, ref.u
-    error = np.linalg.norm(u.ravel() - u_ref) / np.linalg.norm(u_ref)
+    u_ref, lam_ref = clarabel_reference(model)
+    error = np.linalg.norm(u - u_ref) / np.linalg.norm(u_ref)
     assert error < 1e-4, error
     lam_n = np.zeros(model.decomp.contact.size)
     lam_n[run.dual.contact_pairs] = run.contact.normal(run.lam)
-    assert np.linalg.norm(lam_n - ref.lam_n) < 1e-3 * np.linalg.norm(ref.lam_n)
-    assert sp.issparse(n_op)
+    assert np.linalg.norm(lam_n - lam_ref) < 1e-3 * np.linalg.norm(lam_ref)
 
 
 def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):
@@ -218,34 +225,3 @@ def test_tresca_and_pure_elasticity_balance_the_forces(tmp_path):
     assert s["converged"] and s["contact_pairs"] == 0 and s["contact_force_n"] == 0.0
     assert np.allclose(s["reactions"]["slab_bottom"], [0.0, 0.0, 1e6], atol=1e-5 * 1e6)
     assert (tmp_path / "slab/u.xdmf").exists() and not (tmp_path / "slab/contact.xdmf").exists()
-
-
-@pytest.mark.mpi
-@pytest.mark.parametrize("config", ["A", "B"])
-def test_two_beam_producer_builds_the_study_dual(config):
-    """Configurations A and B as problem data on the built-in mesh: the general path builds
-    the study's dual (same λ layout, d, e, G and F), not merely one with the same solution."""
-    from orthofric.model.two_beams import two_beam_model, two_beam_problem
-    from orthofric.problem import get_configuration
-
-    scene = build_scene(1, config, comm=COMM)
-    case = FRICTION_CASES["d"]
-    model = discretise(two_beam_problem(get_configuration(config), case), COMM,
-                       two_beam_model(scene.decomp.mesh))
-    assert len(model.decomp.groups) == len(scene.decomp.groups) == 1  # detected, one K⁺
-    dual = DualProblem(SubdomainSolvers(model.decomp, model.loads, COMM), model.scene)
-    ref = DualProblem(scene.solvers, ContactScene.from_friction_case(case))
-    assert dual.counts == ref.counts and dual.row_range == ref.row_range
-    for a, b in ((dual.d, ref.d),):
-        assert np.allclose(a.getArray(), b.getArray(), rtol=0, atol=1e-12 * b.norm())
-    assert np.allclose(dual.e, ref.e, rtol=0, atol=1e-12 * np.abs(ref.e).max())
-    assert np.allclose(dual.GGt, ref.GGt)
-    x, y, y_ref = dual.create_vec(), dual.create_vec(), ref.create_vec()
-    x.getArray()[:] = np.random.default_rng(COMM.rank).normal(size=x.getLocalSize())
-    dual.F.mult(x, y)
-    ref.F.mult(x, y_ref)
-    assert np.allclose(y.getArray(), y_ref.getArray(), rtol=0, atol=1e-12 * y_ref.norm())
-    for obj in (x, y, y_ref):
-        obj.destroy()
-    dual.destroy()
-    ref.destroy()

@@ -137,18 +137,17 @@ def test_distributed_equals_serial():
 
 def test_two_beams_frictionless_level1():
     """SMALSE-M + KPRGP on the frictionless TFETI dual at k = 1 against a primal Clarabel solve."""
-    from orthofric.dual import DualProblem, SubdomainSolvers
+    from orthofric.dual import DualProblem
     from orthofric.elasticity import assemble_primal
-    from orthofric.geometry import build_mesh
-    from orthofric.problem import get_configuration
     from orthofric.qp import QPProblem
     from orthofric.reference import solve_tresca_clarabel
     from orthofric.sets import BoundSet
-    from orthofric.tearing import ContactScene, decompose
+    from orthofric.study import build_scene
+    from orthofric.tearing import ContactScene
 
     comm = MPI.COMM_WORLD
-    mesh, config = build_mesh(1), get_configuration("A")
-    dual = DualProblem(SubdomainSolvers(decompose(mesh), config, comm), ContactScene(False))
+    scene = build_scene(1, "A", comm=comm)
+    dual = DualProblem(scene.solvers, ContactScene(False))
     qp = QPProblem(dual.F, dual.d, [BoundSet(dual.normal_idx, 0.0)], dual.Gt, dual.e)
     solver = QPSolver(qp)
     solver.rtol = 1e-10
@@ -156,7 +155,7 @@ def test_two_beams_frictionless_level1():
     res = solver.solve(lam)
     assert res.reason == ConvergedReason.CONVERGED_RTOL
     u = dual.recover(lam)
-    primal = assemble_primal(mesh, config)
+    primal = assemble_primal(scene.decomp, scene.loads)
     free = primal.free_dofs
     ref = solve_tresca_clarabel(
         primal.K[free][:, free], primal.f[free], primal.N[:, free], tol=1e-12

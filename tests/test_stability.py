@@ -34,10 +34,16 @@ import pytest
 
 from orthofric.dual import DualProblem, SubdomainSolvers
 from orthofric.friction import ContactQP, FrictionResult, tolerances
-from orthofric.geometry import build_mesh
-from orthofric.problem import FrictionCase, Traction, get_configuration, get_friction_case
-from orthofric.study import CaseRun, Scene, summarise
-from orthofric.tearing import ContactScene, clamped_pairs, decompose
+from orthofric.model.two_beams import two_beam_loads
+from orthofric.problem import (
+    Configuration,
+    FrictionCase,
+    Traction,
+    get_configuration,
+    get_friction_case,
+)
+from orthofric.study import CaseRun, Scene, build_scene, summarise
+from orthofric.tearing import ContactScene, clamped_pairs
 
 COMM = MPI.COMM_WORLD
 H = 0.5
@@ -47,14 +53,28 @@ RTOL = 1e-4
 
 
 @pytest.fixture(scope="module")
-def decomp():
-    return decompose(build_mesh(1, h=H, comm=COMM))
+def scene():
+    """Configuration A (both bodies clamped at x = 0, traction (0, 0, -p) on top), p = 1e6."""
+    return build_scene(1, "A", h=H, comm=COMM)
 
 
 @pytest.fixture(scope="module")
-def solvers(decomp):
-    """Configuration A (both bodies clamped at x = 0, traction (0, 0, -p) on top), p = 1e6."""
-    return SubdomainSolvers(decomp, get_configuration("A"), COMM)
+def solvers(scene):
+    """The scene's solvers, with its ``model`` and ``config`` attached (the helpers below
+    take solvers)."""
+    out = scene.solvers
+    out.model, out.config = scene.model, scene.config
+    return out
+
+
+def with_config(solvers: SubdomainSolvers, config: Configuration, reuse: bool
+                ) -> SubdomainSolvers:
+    """Solvers of another configuration on the same two-beam model (sharing the factors if
+    ``reuse``), with ``model`` and ``config`` attached as on the fixture's."""
+    out = SubdomainSolvers(solvers.decomp, two_beam_loads(solvers.model, config), COMM,
+                           reuse=solvers if reuse else None)
+    out.model, out.config = solvers.model, config
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +112,7 @@ def solve(solvers: SubdomainSolvers, case: FrictionCase, constraints: str = "ell
           scene: ContactScene | None = None, slip: np.ndarray | None = None,
           rtol: float = RTOL, qp_rtol: float | None = None) -> Outcome:
     """Coulomb (slip None) or Tresca (slip = nodal bounds per contact pair r) solve. Collective."""
-    scene = scene or ContactScene.from_friction_case(case)
+    scene = scene or solvers.model.contact_scene(case)
     dual = DualProblem(solvers, scene)
     if qp_rtol is None:
         qp_rtol = tolerances(rtol, "exact", case.frictionless).qp_rtol
@@ -104,7 +124,7 @@ def solve(solvers: SubdomainSolvers, case: FrictionCase, constraints: str = "ell
         result = cqp.solve_tresca(lam, slip[dual.contact_pairs])
     run = CaseRun(case, cqp.kind, dual, cqp, lam, result)
     u = dual.recover(lam)
-    sc = Scene(1, solvers.config, solvers.decomp, solvers, 0.0)
+    sc = Scene(1, solvers.config, solvers.model, solvers, 0.0)
     summary = COMM.bcast(summarise(sc, run, u, 0.0), root=0)
     m = solvers.decomp.contact.size
     un, ut1, ut2 = dual.contact_jumps(u)
@@ -275,7 +295,7 @@ def test_mixed_radii_rotated_axes_against_clarabel(solvers):
     assert_contact_conditions(out, case.f1, case.f2, slip, tol=1e-5)
     ref = None
     if COMM.rank == 0:
-        primal = assemble_primal(decomp.mesh, solvers.config, t1, t2)
+        primal = assemble_primal(decomp, solvers.loads, t1, t2)
         fr = primal.free_dofs
         sol = solve_tresca_clarabel(primal.K[fr][:, fr], primal.f[fr], primal.N[:, fr],
                                     primal.T1[:, fr], primal.T2[:, fr], slip=slip,
@@ -326,7 +346,7 @@ def test_opening_load(solvers, case_name):
     """Traction (0, 0, +p) on the top face pulls Ω² away from Ω¹: the contact opens."""
     cfg = replace(get_configuration("A"),
                   tractions=(Traction(body=2, face="z1", direction=(0.0, 0.0, 1.0), p=1e6),))
-    pull = SubdomainSolvers(solvers.decomp, cfg, COMM, reuse=solvers)
+    pull = with_config(solvers, cfg, reuse=True)
     out = solve(pull, get_friction_case(case_name))
     _report(f"opening load, case {case_name}", out)
     assert_sane(out)
@@ -342,7 +362,7 @@ def test_opening_load(solvers, case_name):
     umax = np.abs(out.u).max()
     assert np.abs(out.un[x <= 1e-9]).max() <= 1e-4 * umax
     # Ω¹ carries no load at all; Ω² goes up
-    body1 = solvers.decomp.numbering.body == 1
+    body1 = solvers.decomp.numbering.body == 0
     assert np.abs(out.u[body1]).max() <= 1e-3 * umax
     assert out.u[~body1, 2].max() > 0.0 and np.isclose(out.u[~body1, 2].max(), umax)
 
@@ -352,7 +372,7 @@ def test_opening_load(solvers, case_name):
 def test_load_scaling(solvers, reference_c, factor):
     """u(σ p) = σ u(p) (positive homogeneity), with about the same iteration counts."""
     cfg = solvers.config.with_load(factor * solvers.config.tractions[0].p)
-    scaled = SubdomainSolvers(solvers.decomp, cfg, COMM, reuse=solvers)
+    scaled = with_config(solvers, cfg, reuse=True)
     out = solve(scaled, get_friction_case("c"))
     _report(f"load x {factor:g}", out)
     assert_sane(out)
@@ -370,7 +390,7 @@ def test_load_scaling(solvers, reference_c, factor):
 def test_young_scaling(solvers, reference_c, young):
     """u ∝ 1/E (λ does not depend on E), with about the same iteration counts."""
     cfg = solvers.config.with_material(young, solvers.config.poisson)
-    other = SubdomainSolvers(solvers.decomp, cfg, COMM)
+    other = with_config(solvers, cfg, reuse=False)
     out = solve(other, get_friction_case("c"))
     _report(f"E = {young:g}", out)
     assert_sane(out)
@@ -387,7 +407,7 @@ def test_young_scaling(solvers, reference_c, young):
 
 def _unique_pairs(solvers: SubdomainSolvers) -> np.ndarray:
     """Contact pairs where λ is unique: not both nodes clamped (see ``clamped_pairs``)."""
-    return ~clamped_pairs(solvers.decomp, solvers.config)
+    return ~clamped_pairs(solvers.decomp, solvers.loads)
 
 
 def _assert_counts_close(out: Outcome, ref: Outcome) -> None:

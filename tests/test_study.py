@@ -166,7 +166,7 @@ def test_constraint_sets_per_scene(scene_b, case_name, constraints, kind):
     from orthofric.sets import CircleSet, EllipseSet
 
     case = get_friction_case(case_name)
-    dual = DualProblem(scene_b.solvers, ContactScene.from_friction_case(case))
+    dual = DualProblem(scene_b.solvers, scene_b.contact_scene(case))
     cqp = ContactQP(dual, case, constraints)
     assert cqp.kind == kind
     assert (dual.tangent_idx is None) == case.frictionless

@@ -6,8 +6,9 @@ import scipy.sparse as sp
 
 from orthofric.elasticity import assemble_primal, assemble_stiffness, rigid_body_modes
 from orthofric.geometry import build_mesh
+from orthofric.model.two_beams import discretise_two_beams, two_beam_loads
 from orthofric.problem import get_configuration
-from orthofric.tearing import ContactScene, GeneralisedInverse, decompose, tear
+from orthofric.tearing import ContactScene, GeneralisedInverse, tear
 
 # Table 1 of the paper (orthofric/data/table1.csv) and its dual split (docs/DESIGN.md §1)
 TABLE1 = {
@@ -18,15 +19,26 @@ TABLE1 = {
 }
 
 
+def two_beams(level: int, h: float | None = None):
+    """Configuration A at level k through the general path (``model.two_beams``)."""
+    return discretise_two_beams(build_mesh(level, h=h), get_configuration("A"))
+
+
 @pytest.fixture(scope="module")
-def decomp1():
-    return decompose(build_mesh(1))
+def model1():
+    return two_beams(1)
+
+
+@pytest.fixture(scope="module")
+def decomp1(model1):
+    return model1.decomp
 
 
 @pytest.mark.parametrize("level", [1, 2])
 def test_table1_counts(level):
-    decomp = decompose(build_mesh(level))
-    t = tear(decomp, get_configuration("A"), ContactScene())
+    model = two_beams(level)
+    decomp = model.decomp
+    t = tear(decomp, model.loads, ContactScene())
     expected = TABLE1[level]
     assert decomp.n_subdomains == expected["subdomains"]
     assert decomp.n_primal_dofs == expected["primal"]
@@ -38,8 +50,8 @@ def test_table1_counts(level):
     assert len(decomp.groups) == 1  # all cubes are translates: one factorisation
 
 
-def test_scenes_and_redundant_pairs(decomp1):
-    config = get_configuration("A")
+def test_scenes_and_redundant_pairs(model1, decomp1):
+    config = model1.loads
     frictionless = tear(decomp1, config, ContactScene(frictional=False))
     assert frictionless.counts["contact"] == 231 and frictionless.n_rows == 2145 - 462
     # configuration A: the 11 pairs on the clamped edge x = 0 have both nodes clamped
@@ -47,7 +59,7 @@ def test_scenes_and_redundant_pairs(decomp1):
     assert len(dropped.pairs) == 220
     assert np.all(decomp1.contact.points[np.setdiff1d(np.arange(231), dropped.pairs), 0] == 0.0)
     # configuration B clamps Ω² at x = 2: no pair has both nodes clamped
-    assert len(tear(decomp1, get_configuration("B"),
+    assert len(tear(decomp1, two_beam_loads(model1, get_configuration("B")),
                     ContactScene(drop_clamped_pairs=True)).pairs) == 231
     with pytest.raises(ValueError, match="contact plane"):
         tear(decomp1, config, ContactScene(t1=(0.0, 0.0, 1.0), t2=(0.0, 1.0, 0.0)))
@@ -55,8 +67,8 @@ def test_scenes_and_redundant_pairs(decomp1):
         tear(decomp1, config, ContactScene(t1=(1.0, 1.0, 0.0), t2=(0.0, 1.0, 0.0)))
 
 
-def test_b_structure(decomp1):
-    t = tear(decomp1, get_configuration("A"), ContactScene(t1=(np.sqrt(0.5), -np.sqrt(0.5), 0),
+def test_b_structure(model1, decomp1):
+    t = tear(decomp1, model1.loads, ContactScene(t1=(np.sqrt(0.5), -np.sqrt(0.5), 0),
                                                            t2=(np.sqrt(0.5), np.sqrt(0.5), 0)))
     b = t.matrix()
     gram = (b @ b.T).toarray()
@@ -85,7 +97,7 @@ def test_groups_have_identical_stiffness(decomp1):
 def test_generalised_inverse(tet):
     """K R = 0 to round-off and K K⁺ K = K on each distinct block (structured and tet)."""
     config = get_configuration("A")
-    decomp = decompose(build_mesh(1, h=0.3)) if tet else decompose(build_mesh(1))
+    decomp = two_beams(1, 0.3 if tet else None).decomp
     assert len(decomp.groups) == 1 or tet
     for grp in decomp.groups:
         k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
@@ -103,10 +115,10 @@ def test_generalised_inverse(tet):
         assert np.linalg.eigvalsh(kx.T @ y).min() > 0.0
 
 
-def test_assemble_primal_matches_tearing(decomp1):
+def test_assemble_primal_matches_tearing(model1, decomp1):
     """The untorn primal K is the sum of the subdomain K_s; loads sum to the total traction."""
     config = get_configuration("B", p=3.0)
-    primal = assemble_primal(decomp1.mesh, config)
+    primal = assemble_primal(decomp1, two_beam_loads(model1, config))
     grp = decomp1.groups[0]
     k_s = assemble_stiffness(decomp1.mesh.cell_type, grp.points, grp.cells, config)
     n = len(primal.f)
@@ -126,7 +138,7 @@ def test_generalised_inverse_methods_agree():
     """Dense Cholesky and MUMPS interior + Schur give the same K⁺ and S = (K⁺)_ΓΓ; S is the
     block of the solve (one consistent K⁺)."""
     config = get_configuration("A")
-    decomp = decompose(build_mesh(1, h=0.3))
+    decomp = two_beams(1, 0.3).decomp
     grp = decomp.groups[0]
     k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
     dofs = grp.surface_dofs

@@ -7,5 +7,6 @@ physical groups, and the general TFETI discretisation built from the two.
   subdomains from a graph partitioner.
 - :mod:`orthofric.model.discretise`: checks against the mesh, contact pairs, Dirichlet data and
   loads as the load case of the TFETI path (``orthofric.dual``).
+- :mod:`orthofric.model.two_beams`: the paper's benchmark as one producer of this description.
 - :mod:`orthofric.model.run`: solve and write the outputs (the ``orthofric`` command).
 """

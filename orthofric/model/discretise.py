@@ -26,7 +26,6 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.spatial
 
 from orthofric.contact import (
@@ -36,7 +35,7 @@ from orthofric.contact import (
     shared_surface_interface,
     tangent_frames,
 )
-from orthofric.elasticity import SurfaceLoads, assemble_facet_load, assemble_stiffness
+from orthofric.elasticity import SurfaceLoads
 from orthofric.geometry import FaceIndex, TwoBodyNumbering, two_body_numbering
 from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
 from orthofric.model.problem import Contact, Problem, ProblemError
@@ -177,7 +176,7 @@ def _merge(parts: list[ContactInterface]) -> ContactInterface:
 
 
 class ModelLoads:
-    """The load case of a problem as the TFETI path reads it (see ``elasticity.TwoBeamLoads``).
+    """The load case of a problem as the TFETI path reads it (``dual.SubdomainSolvers``).
 
     Attributes:
         dofs: sorted primal dofs 3 p + c fixed by the Dirichlet groups; ``values`` their values.
@@ -229,6 +228,31 @@ class ModelLoads:
         return self.surface_loads.subdomain_load(decomp, s)
 
 
+def _surface_resolver(model: GmshModel, record: MeshRecord, index: FaceIndex,
+                      surfaces: dict[str, SurfaceGroup]):
+    """surface(ref, where, boundary=True): a physical surface on the bodies, recorded in
+    ``surfaces``; with ``boundary`` refused unless it is a boundary surface of one body."""
+
+    def surface(ref, where: str, boundary: bool = True) -> SurfaceGroup:
+        g = _surface(model, record, index, ref, where)
+        surfaces[g.label] = g
+        return _boundary(g, where, record) if boundary else g
+
+    return surface
+
+
+def _loads(problem: Problem, surface, record: MeshRecord, numbering: TwoBodyNumbering
+           ) -> tuple[ModelLoads, list[SurfaceGroup]]:
+    """The load case of a problem (Dirichlet and traction groups resolved and checked)."""
+    dirichlet = [surface(d.group, f"dirichlet {d.group!r}") for d in problem.dirichlet]
+    tractions = [surface(t.group, f"traction {t.group!r}") for t in problem.tractions]
+    both = {d.label for d in dirichlet} & {t.label for t in tractions}
+    if both:
+        raise ProblemError(f"dirichlet {sorted(both)[0]!r}: group: also carries a traction; "
+                           f"expected a surface with either a prescribed displacement or a load")
+    return ModelLoads(problem, record, numbering, dirichlet, tractions), dirichlet
+
+
 @dataclass
 class Model:
     """A problem discretised on its mesh (replicated on every rank)."""
@@ -242,6 +266,7 @@ class Model:
     case: FrictionCase
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
+    index: FaceIndex
 
     @property
     def slip(self) -> np.ndarray | None:
@@ -249,6 +274,21 @@ class Model:
         if self.problem.law != "tresca":
             return None
         return self.decomp.contact.weights * self.problem.contacts[0].slip_bound
+
+    def loads_of(self, problem: Problem) -> ModelLoads:
+        """The load case of another problem on the same mesh and bodies (its Dirichlet and
+        traction entries; contacts and bodies are those of this model): a second load on
+        the same factorisations (``SubdomainSolvers(..., reuse=...)``)."""
+        surface = _surface_resolver(self.gmsh, self.record, self.index, {})
+        return _loads(problem, surface, self.record, self.decomp.numbering)[0]
+
+    def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
+                      ) -> ContactScene:
+        """The contact rows of a friction case on this model's pairs: ν only when it is
+        frictionless, else ν, t1, t2 with t1 the projection of ``case.t1`` onto the tangent
+        plane at each pair (``tangent_frames``), as for a problem file's ``axis``."""
+        t1, t2 = tangent_frames(self.decomp.contact.normal, np.asarray(case.t1))
+        return ContactScene(not case.frictionless, t1, t2, drop_clamped_pairs)
 
 
 def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
@@ -267,18 +307,8 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     index = FaceIndex.build(record.cells, record.cell_type)
     numbering = two_body_numbering(record)
     surfaces: dict[str, SurfaceGroup] = {}
-
-    def surface(ref, where: str, boundary: bool = True) -> SurfaceGroup:
-        g = _surface(model, record, index, ref, where)
-        surfaces[g.label] = g
-        return _boundary(g, where, record) if boundary else g
-
-    dirichlet = [surface(d.group, f"dirichlet {d.group!r}") for d in problem.dirichlet]
-    tractions = [surface(t.group, f"traction {t.group!r}") for t in problem.tractions]
-    both = {d.label for d in dirichlet} & {t.label for t in tractions}
-    if both:
-        raise ProblemError(f"dirichlet {sorted(both)[0]!r}: group: also carries a traction; "
-                           f"expected a surface with either a prescribed displacement or a load")
+    surface = _surface_resolver(model, record, index, surfaces)
+    loads, dirichlet = _loads(problem, surface, record, numbering)
     parts, in_contact, axes = [], set(), []
     for c in problem.contacts:
         where = f"contact {c.group if c.group is not None else f'{c.slave}/{c.master}'!r}"
@@ -303,8 +333,8 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
                                f"its surfaces or a [[contact]] with another body")
     contact = _merge(parts)
     decomp = decompose(record, contact, {b: (body.E, body.nu)
-                                         for b, body in enumerate(problem.bodies)})
-    loads = ModelLoads(problem, record, numbering, dirichlet, tractions)
+                                         for b, body in enumerate(problem.bodies)},
+                       numbering=numbering)
     law = problem.law
     f1, f2 = problem.contacts[0].friction if problem.contacts else (0.0, 0.0)
     case = FrictionCase(law, f1, f2)
@@ -314,23 +344,4 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     log.info("discretise: %d bodies, %d subdomains in %d group(s), %d contact pairs",
              len(problem.bodies), record.n_subdomains, len(decomp.groups), contact.size)
     return Model(problem, model, record, decomp, loads, scene, case, surfaces,
-                 tuple(p.size for p in parts))
-
-
-def assemble_primal_model(model: Model) -> tuple[sp.csr_matrix, np.ndarray]:
-    """Untorn K and f on the body numbering (each body assembled by dolfinx with its own
-    material; serial, for checks). Dirichlet data: ``model.loads.dofs``, ``.values``."""
-    decomp = model.decomp
-    numbering = decomp.numbering
-    points = decomp.mesh.points[numbering.mesh_node]
-    blocks, f = [], []
-    for b, body in enumerate(model.problem.bodies):
-        sel = np.flatnonzero(numbering.body == b)
-        cells = numbering.cells[decomp.mesh.cell_body == b] - sel[0]
-        blocks.append(assemble_stiffness(decomp.mesh.cell_type, points[sel], cells, body))
-        loads = []
-        for _, primal, traction, pressure in model.loads.surface_loads.loads:
-            keep = np.all((primal >= sel[0]) & (primal <= sel[-1]), axis=1)
-            loads.append((primal[keep] - sel[0], traction, pressure))
-        f.append(assemble_facet_load(decomp.mesh.cell_type, points[sel], cells, loads))
-    return sp.block_diag(blocks, format="csr"), np.concatenate(f)
+                 tuple(p.size for p in parts), index)

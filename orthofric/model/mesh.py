@@ -155,7 +155,8 @@ def _read(path: Path) -> dict:
                                f"tetrahedra) in the physical volumes, got gmsh types "
                                f"{sorted(cell_types)}")
         cell_type = _GMSH_TYPES[cell_types.pop()][0]
-        cells = np.concatenate([c for _, c in cell_blocks])
+        # a partitioned file lists the parent volume (no elements) beside its partitions
+        cells = np.concatenate([c for _, c in cell_blocks if len(c)])
         cell_entity = np.concatenate(entity_of)
         starts = np.cumsum([0] + [len(c) for _, c in cell_blocks])
         entity_start = dict(zip(sorted({e for v in volume_entities.values() for e in v}),

@@ -10,11 +10,14 @@ model=two_beam_model(mesh))`` then builds the same TFETI data as ``study.build_s
 
 from __future__ import annotations
 
+from mpi4py import MPI
+
 from pathlib import Path
 
 import numpy as np
 
 from orthofric.geometry import TwoBeamMesh
+from orthofric.model.discretise import Model, ModelLoads, discretise
 from orthofric.model.mesh import GmshModel, PhysicalGroup
 from orthofric.model.problem import (
     Body,
@@ -42,10 +45,13 @@ def two_beam_model(mesh: TwoBeamMesh) -> GmshModel:
         group_facets=dict(mesh.facets))
 
 
-def two_beam_problem(config: Configuration, case: FrictionCase,
+def two_beam_problem(config: Configuration, case: FrictionCase | None = None,
                      solver: SolverSettings | None = None) -> Problem:
     """A two-beam configuration and friction case as problem data (clamped faces as zero
-    Dirichlet groups, tractions as traction vectors, Γc as a shared contact surface)."""
+    Dirichlet groups, tractions as traction vectors, Γc as a shared contact surface).
+    Without a case the contact is frictionless (the friction case of a run is chosen later,
+    ``Model.contact_scene``)."""
+    case = case or FrictionCase("a", 0.0, 0.0)
     law = "frictionless" if case.frictionless else "coulomb"
     return Problem(
         mesh=Path("two_beams.msh"),  # the mesh comes from two_beam_model, not from a file
@@ -59,3 +65,15 @@ def two_beam_problem(config: Configuration, case: FrictionCase,
         solver=solver or SolverSettings(),
         name=f"two_beams_{config.name}{case.name}",
     )
+
+
+def discretise_two_beams(mesh: TwoBeamMesh, config: Configuration,
+                         comm: MPI.Comm = MPI.COMM_WORLD) -> Model:
+    """The two-beam mesh and a configuration through the general path (collective)."""
+    return discretise(two_beam_problem(config), comm, two_beam_model(mesh))
+
+
+def two_beam_loads(model: Model, config: Configuration) -> ModelLoads:
+    """The load case of another configuration on a discretised two-beam model (same mesh and
+    material: ``SubdomainSolvers(model.decomp, loads, reuse=...)`` shares the factors)."""
+    return model.loads_of(two_beam_problem(config))
