@@ -182,6 +182,12 @@ def test_refuses_a_singular_body(punch):
                               "contact (singular)")
 
 
+def test_refuses_a_body_held_by_frictionless_contact_only(punch):
+    message = refused(with_(punch, dirichlet=(Dirichlet("slab_bottom"),),
+                            tractions=(Traction("punch_top", pressure=1e6),)))
+    assert message.startswith("body 'punch': held by frictionless contact only")
+
+
 def test_refuses_one_group_with_dirichlet_and_traction(punch):
     # by name and by number: the problem alone cannot tell they are the same group
     message = refused(with_(punch, tractions=(Traction(6, pressure=1e6),)))

@@ -325,12 +325,17 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
             raise ProblemError(f"{where}: {exc}") from None
         parts.append(pairs)
         axes.append((t1, t2))
-    supported = {int(b) for g in dirichlet for b in g.body} | in_contact
+    held = {int(b) for g in dirichlet for b in g.body}
     for b, body in enumerate(problem.bodies):
-        if b not in supported:
+        if b not in held | in_contact:
             raise ProblemError(f"body {body.group!r}: neither supported by a dirichlet group "
                                f"nor in contact (singular); expected a [[dirichlet]] on one of "
                                f"its surfaces or a [[contact]] with another body")
+        if b not in held and problem.law == "frictionless":
+            raise ProblemError(f"body {body.group!r}: held by frictionless contact only, so "
+                               f"it is free to slide and turn in the contact plane (singular); "
+                               f"expected a [[dirichlet]] on one of its surfaces or a contact "
+                               f"law with friction")
     contact = _merge(parts)
     decomp = decompose(record, contact, {b: (body.E, body.nu)
                                          for b, body in enumerate(problem.bodies)},
