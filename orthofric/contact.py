@@ -111,8 +111,12 @@ class ContactInterface:
     def jumps(self, u: np.ndarray, t1: np.ndarray | None = None,
               t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Relative displacements (N u, T1 u, T2 u) at the pairs from primal nodal u (n_p, 3)."""
+        return self.project(u[self.primal1] - u[self.primal2], t1, t2)
+
+    def project(self, jump: np.ndarray, t1: np.ndarray | None = None,
+                t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ν·j, t1·j, t2·j) of relative displacements j = u¹ - u² (m, 3) at the pairs."""
         t1, t2 = self.axes(t1, t2)
-        jump = u[self.primal1] - u[self.primal2]
         return tuple(np.sum(jump * d, axis=1) for d in (self.normal, t1, t2))
 
 

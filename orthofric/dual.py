@@ -20,6 +20,7 @@ from petsc4py import PETSc
 import logging
 import time
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.linalg
@@ -262,6 +263,39 @@ class _FShell:
         self.mult(mat, x, y)  # F is symmetric
 
 
+@dataclass(frozen=True)
+class NodalField:
+    """A nodal vector field held per rank: the values at the nodes of the rank's subdomains.
+
+    Attributes:
+        nodes: sorted primal (body-numbering) nodes this rank holds.
+        values: (n, 3) the field there.
+        owned: (n,) the rank that reports and writes each node (exactly one rank per node):
+            reductions (maxima, sums) and the parallel files use the owned rows only.
+    """
+
+    nodes: np.ndarray
+    values: np.ndarray
+    owned: np.ndarray
+
+    @classmethod
+    def replicated(cls, u: np.ndarray, comm: MPI.Comm) -> NodalField:
+        """A field given in full on every rank (rank 0 owns every node)."""
+        u = np.asarray(u, dtype=float).reshape(-1, 3)
+        return cls(np.arange(len(u)), u, np.full(len(u), comm.rank == 0))
+
+    def gather(self, nodes: np.ndarray, comm: MPI.Comm) -> np.ndarray:
+        """(k, 3) values at the given primal nodes on every rank, from their owners (an
+        allreduce of k rows: for small sets such as the contact nodes). Collective."""
+        out = np.zeros((len(nodes), 3))
+        if len(self.nodes):
+            pos = np.minimum(np.searchsorted(self.nodes, nodes), len(self.nodes) - 1)
+            have = (self.nodes[pos] == nodes) & self.owned[pos]
+            out[have] = self.values[pos[have]]
+        comm.Allreduce(MPI.IN_PLACE, out)
+        return out
+
+
 class DualProblem:
     """The TFETI dual of one contact scene: min ½λᵀFλ - λᵀd s.t. Gλ = e and contact sets.
 
@@ -410,20 +444,14 @@ class DualProblem:
         c.destroy()
         return scipy.linalg.cho_solve(self._ggt_eq, rhs)
 
-    def recover(self, lam: PETSc.Vec) -> np.ndarray:
-        """Primal displacement u (n_primal_nodes, 3) on the two-body nodes (collective).
-
-        u_s = K⁺(f_s - B_sᵀλ) + R_s α_s per subdomain, averaged over the copies of each node
-        (the copies agree where the gluing holds); replicated on every rank.
-        """
+    def _recover_sums(self, lam: PETSc.Vec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(nodes, Σ u_s over the local copies, number of local copies) at the sorted primal
+        nodes of this rank's subdomains (collective: Bᵀλ and α)."""
         alpha = self.rigid_coefficients(lam)
         self.B.multTranspose(lam, self._gamma)
         btl = self._gamma.getArray(readonly=True)
         decomp = self.solvers.decomp
         offsets = decomp.surface_offsets
-        n_nodes = len(decomp.numbering.mesh_node)
-        acc = np.zeros((n_nodes, 3))
-        hits = np.zeros(n_nodes)
         c0 = self.col_range[0]
         rhs = {}
         for s in self.solvers.local:
@@ -431,15 +459,53 @@ class DualProblem:
             rhs[s] = self.solvers.load[s].copy()
             rhs[s][op.surface_dofs] -= btl[offsets[s] - c0: offsets[s + 1] - c0]
         sol = self.solvers.apply_kplus(rhs)
+        nodes = self.local_nodes
+        acc = np.zeros((len(nodes), 3))
+        hits = np.zeros(len(nodes))
         for s in self.solvers.local:
             op = self.solvers.group_of(s)
             u_s = sol[s] + op.kernel @ alpha[6 * s: 6 * s + 6]
-            nodes = decomp.local_nodes[s]
-            acc[nodes] += u_s.reshape(-1, 3)
-            hits[nodes] += 1.0
-        self.comm.Allreduce(MPI.IN_PLACE, acc)
-        self.comm.Allreduce(MPI.IN_PLACE, hits)
-        return acc / hits[:, None]
+            at = np.searchsorted(nodes, decomp.local_nodes[s])
+            acc[at] += u_s.reshape(-1, 3)
+            hits[at] += 1.0
+        return nodes, acc, hits
+
+    def recover_local(self, lam: PETSc.Vec) -> NodalField:
+        """u = K⁺(f - Bᵀλ) + Rα at the nodes of this rank's subdomains, averaged over their
+        local copies (they agree where the gluing holds); nothing of other ranks is formed.
+        Collective."""
+        nodes, acc, hits = self._recover_sums(lam)
+        return NodalField(nodes, acc / hits[:, None], self.node_owner[nodes] == self.comm.rank)
+
+    def recover(self, lam: PETSc.Vec) -> np.ndarray:
+        """Primal displacement u (n_primal_nodes, 3) on the two-body nodes, replicated on
+        every rank: the average over all copies of each node (collective; for checks and
+        small problems; the studies use ``recover_local``)."""
+        nodes, acc, hits = self._recover_sums(lam)
+        n_nodes = len(self.solvers.decomp.numbering.mesh_node)
+        total, count = np.zeros((n_nodes, 3)), np.zeros(n_nodes)
+        total[nodes], count[nodes] = acc, hits
+        self.comm.Allreduce(MPI.IN_PLACE, total)
+        self.comm.Allreduce(MPI.IN_PLACE, count)
+        return total / count[:, None]
+
+    @cached_property
+    def local_nodes(self) -> np.ndarray:
+        """Sorted primal nodes of this rank's subdomains."""
+        decomp = self.solvers.decomp
+        return np.unique(np.concatenate([decomp.local_nodes[s] for s in self.solvers.local]
+                                        + [np.zeros(0, dtype=np.int64)]))
+
+    @cached_property
+    def node_owner(self) -> np.ndarray:
+        """(n_primal_nodes,) the lowest rank holding a subdomain with the node: the rank that
+        reports and writes it."""
+        decomp, ranges = self.solvers.decomp, self.solvers.ranges
+        sizes = [len(n) for n in decomp.local_nodes]
+        rank_of = np.searchsorted(ranges, np.arange(decomp.n_subdomains), side="right") - 1
+        owner = np.full(len(decomp.numbering.mesh_node), self.comm.size, dtype=np.int64)
+        np.minimum.at(owner, np.concatenate(decomp.local_nodes), np.repeat(rank_of, sizes))
+        return owner
 
     @property
     def primal_points(self) -> np.ndarray:
@@ -447,9 +513,18 @@ class DualProblem:
         decomp = self.solvers.decomp
         return decomp.mesh.points[decomp.numbering.mesh_node]
 
-    def contact_jumps(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(N u, T1 u, T2 u) at all contact pairs (contact-interface numbering) from ``recover``."""
-        return self.solvers.decomp.contact.jumps(u, self.scene.t1, self.scene.t2)
+    def contact_jumps(self, u: np.ndarray | NodalField
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N u, T1 u, T2 u) at all contact pairs (contact-interface numbering), on every rank,
+        from ``recover`` or ``recover_local`` (then the pair nodes' values are gathered).
+        Collective for a NodalField."""
+        contact = self.solvers.decomp.contact
+        if isinstance(u, NodalField):
+            both = u.gather(np.concatenate([contact.primal1, contact.primal2]), self.comm)
+            jump = both[:contact.size] - both[contact.size:]
+        else:
+            jump = u[contact.primal1] - u[contact.primal2]
+        return contact.project(jump, self.scene.t1, self.scene.t2)
 
     def destroy(self) -> None:
         """Free the PETSc objects (collective)."""

@@ -33,15 +33,19 @@ from orthofric.geometry import TwoBeamMesh, TwoBodyNumbering, facet_cells, two_b
 log = logging.getLogger(__name__)
 
 def create_dolfinx_mesh(
-    cell_type: str, points: np.ndarray, cells: np.ndarray, comm: MPI.Comm = MPI.COMM_SELF
+    cell_type: str, points: np.ndarray, cells: np.ndarray, comm: MPI.Comm = MPI.COMM_SELF,
+    partitioner=None,
 ) -> dolfinx.mesh.Mesh:
     """A degree-1 dolfinx mesh from node coordinates and cells (dolfinx vertex order).
 
-    Collective over ``comm``; with COMM_SELF (the default) every node and cell is local.
+    Collective over ``comm``; with COMM_SELF (the default) every node and cell is local. In
+    parallel ``points`` are this rank's rows of the global node array (in rank order),
+    ``cells`` index it globally, and ``partitioner`` (dolfinx's by default) places them.
     """
     element = basix.ufl.element("Lagrange", cell_type, 1, shape=(3,))
     return dolfinx.mesh.create_mesh(comm, np.asarray(cells, dtype=np.int64),
-                                    np.asarray(points, dtype=np.float64), ufl.Mesh(element))
+                                    np.asarray(points, dtype=np.float64), ufl.Mesh(element),
+                                    partitioner=partitioner)
 
 
 def node_dofs(msh: dolfinx.mesh.Mesh, space: dolfinx.fem.FunctionSpace, n_nodes: int) -> np.ndarray:

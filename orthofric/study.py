@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.dual import DualProblem, NodalField, SubdomainSolvers
 from orthofric.friction import CONSTRAINTS, VARIANTS, ContactQP, FrictionResult, tolerances
 from orthofric.geometry import STRUCTURED_LEVELS, build_mesh
 from orthofric.problem import Configuration, FrictionCase, get_configuration, get_friction_case
@@ -221,15 +221,15 @@ def _gather(comm: MPI.Comm, a: np.ndarray) -> np.ndarray | None:
     return np.concatenate(parts) if comm.rank == 0 else None
 
 
-def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
+def contact_fields(run: CaseRun, u: np.ndarray | NodalField) -> dict[str, np.ndarray] | None:
     """Contact quantities at the pairs of the problem, sorted by pair (rank 0; None elsewhere).
 
     Keys: pairs (their contact-pair numbers; all m unless clamped pairs were dropped),
-    points, faces (``face_cells``), weights, t1, t2, lam_n, lam_t (in t1, t2 components), u,
+    points, faces (``face_cells``), weights, t1, t2, lam_n, lam_t (in t1, t2 components),
     and the fields of the contact files (``output.CONTACT_FIELDS``: normal_stress,
     tangential_stress (xyz), tangential_stress_norm, scaled_tangential_stress_norm,
     relative_tangential_displacement_norm, contact_status) plus relative_normal_displacement.
-    ``u`` is ``run.dual.recover(run.lam)``. Collective.
+    ``u``: ``run.dual.recover_local(run.lam)`` (or the replicated ``recover``). Collective.
     """
     dual, cqp, comm = run.dual, run.contact, run.dual.comm
     un, ut1, ut2 = dual.contact_jumps(u)
@@ -251,7 +251,7 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
         scaled = np.where(f > 0, lam_t / np.where(f > 0, f, 1.0), 0.0)
     return dict(
         pairs=pairs, points=interface.points[pairs], faces=faces, weights=w, t1=g["t1"],
-        t2=g["t2"], lam_n=g["lam_n"], lam_t=lam_t, u=u,
+        t2=g["t2"], lam_n=g["lam_n"], lam_t=lam_t,
         contact_status=contact_status(g["lam_n"], lam_t, f),
         normal_stress=g["lam_n"] / w,
         tangential_stress=tvec,
@@ -262,15 +262,22 @@ def contact_fields(run: CaseRun, u: np.ndarray) -> dict[str, np.ndarray] | None:
     )
 
 
-def displacement_maxima(u: np.ndarray) -> dict[str, float]:
-    """max |u1|, |u2|, |u3| and max ‖u‖ over the nodes of u (n, 3) in m, reported in mm."""
+def displacement_maxima(u: np.ndarray, comm: MPI.Comm | None = None) -> dict[str, float]:
+    """max |u1|, |u2|, |u3| and max ‖u‖ over the nodes of u (n, 3) in m, reported in mm;
+    with ``comm``, over the rows of every rank (collective)."""
     u = np.asarray(u).reshape(-1, 3)
-    if len(u) == 0:
-        return dict(max_u1_mm=0.0, max_u2_mm=0.0, max_u3_mm=0.0, max_norm_u_mm=0.0)
-    return dict(max_u1_mm=float(np.abs(u[:, 0]).max() * MM),
-                max_u2_mm=float(np.abs(u[:, 1]).max() * MM),
-                max_u3_mm=float(np.abs(u[:, 2]).max() * MM),
-                max_norm_u_mm=float(np.linalg.norm(u, axis=1).max() * MM))
+    top = np.zeros(4)
+    if len(u):
+        top = np.r_[np.abs(u).max(axis=0), np.linalg.norm(u, axis=1).max()]
+    if comm is not None:
+        comm.Allreduce(MPI.IN_PLACE, top, op=MPI.MAX)
+    keys = ("max_u1_mm", "max_u2_mm", "max_u3_mm", "max_norm_u_mm")
+    return {k: float(v * MM) for k, v in zip(keys, top, strict=True)}
+
+
+def as_field(u: np.ndarray | NodalField, comm: MPI.Comm) -> NodalField:
+    """A recovered displacement as a NodalField (a replicated array is owned by rank 0)."""
+    return u if isinstance(u, NodalField) else NodalField.replicated(u, comm)
 
 
 def displacement_errors(u: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
@@ -291,10 +298,12 @@ def peak_memory_per_rank_gb(comm: MPI.Comm) -> list[float]:
     return [round(v, 4) for v in comm.allgather(kib * 1024 / 1e9)]
 
 
-def solve_summary(run: CaseRun, u: np.ndarray) -> dict:
+def solve_summary(run: CaseRun, u: np.ndarray | NodalField) -> dict:
     """The keys of a summary that every run has (sizes, solver counts, residuals, maxima),
-    from ``u = run.dual.recover(run.lam)`` (replicated). Collective (active counts)."""
+    from ``u = run.dual.recover_local(run.lam)`` (or the replicated ``recover``). Collective
+    (active counts, maxima)."""
     dual, res, comm = run.dual, run.result, run.dual.comm
+    field = as_field(u, comm)
     nb, nc = run.contact.active_counts(run.lam)
     nc_near = run.contact.active_counts(run.lam, cone_rtol=NEAR_ACTIVE_RTOL)[1]
     m = len(dual.tearing.pairs)
@@ -327,7 +336,7 @@ def solve_summary(run: CaseRun, u: np.ndarray) -> dict:
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
         stopping_scale=last.scale if last else None,
         stopping_scale_norm=run.contact.solver.rtol_norm,
-        **displacement_maxima(u),
+        **displacement_maxima(field.values[field.owned], comm),
         normal_contact_force_N=comm.allreduce(float(np.sum(ln)), op=MPI.SUM),
         max_normal_stress_Pa=comm.allreduce(
             float(np.max(ln / dual.contact_weights, initial=0.0)), op=MPI.MAX),
@@ -337,10 +346,11 @@ def solve_summary(run: CaseRun, u: np.ndarray) -> dict:
     )
 
 
-def summarise(scene: Scene, run: CaseRun, u: np.ndarray, wall_time: float) -> dict:
+def summarise(scene: Scene, run: CaseRun, u: np.ndarray | NodalField,
+              wall_time: float) -> dict:
     """The summary record of one two-beam run (the keys of issue 5), from
-    ``u = run.dual.recover(run.lam)`` (replicated). Collective: the active counts reduce over
-    the ranks."""
+    ``u = run.dual.recover_local(run.lam)`` (or ``recover``). Collective: the active counts
+    and maxima reduce over the ranks."""
     summary = dict(level=scene.level, config=scene.config.name,
                    load_p=scene.config.tractions[0].p if scene.config.tractions else 0.0)
     summary.update(solve_summary(run, u))
@@ -368,11 +378,50 @@ def picture_title(run: CaseRun, what: str, scene: Scene | None = None) -> str:
             f"{scene.level}, configuration {config.name}, p = {p * MPA:.4g} MPa, {variant}")
 
 
-def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True,
+def displacement_function(dual: DualProblem, field: NodalField):
+    """u as a dolfinx Function on a mesh distributed as the subdomains (collective): rank r
+    holds the cells of its own subdomains and gives the coordinates of the nodes it owns
+    (``DualProblem.node_owner``), so dolfinx writes one file in parallel from the ranks'
+    pieces; the values come from ``field`` (the rank's recovered u), nothing is gathered."""
+    import dolfinx
+    import dolfinx.graph
+
+    from orthofric.elasticity import create_dolfinx_mesh
+
+    decomp, comm = dual.solvers.decomp, dual.comm
+    numbering, owner = decomp.numbering, dual.node_owner
+    order = np.lexsort((np.arange(len(owner)), owner))  # by owner rank, then node
+    new = np.empty_like(order)
+    new[order] = np.arange(len(order))
+    first, last = np.searchsorted(owner[order], [comm.rank, comm.rank + 1])
+    x = decomp.mesh.points[numbering.mesh_node[order[first:last]]]
+    cells = new[numbering.cells[np.isin(decomp.mesh.cell_subdomain, dual.solvers.local)]]
+
+    def keep_on_rank(c, n_parts, cell_types, topology):  # cells stay with their subdomains
+        n_cells = len(topology[0]) // cells.shape[1]
+        return dolfinx.graph.adjacencylist(np.full(n_cells, c.rank, dtype=np.int32))
+
+    msh = create_dolfinx_mesh(decomp.mesh.cell_type, x, cells, comm,
+                              partitioner=keep_on_rank if comm.size > 1 else None)
+    V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
+    uh = dolfinx.fem.Function(V, name="displacement")
+    # P1 on a P1 geometry: the i-th dof of a cell sits on its i-th geometry node
+    geometry_nodes = msh.geometry.dofmap.ravel()
+    primal = order[np.asarray(msh.geometry.input_global_indices)[geometry_nodes]]
+    uh.x.array.reshape(-1, 3)[V.dofmap.list.ravel()] = field.values[
+        np.searchsorted(field.nodes, primal)]
+    return uh
+
+
+def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
+                  pictures: bool = True,
                   zoom: tuple[float, float, float, float] | None = None,
                   scene: Scene | None = None) -> list[Path]:
-    """XDMF and VTK of u and of the contact fields, and PNG pictures (call on rank 0 only).
+    """XDMF and VTK of u and of the contact fields, and PNG pictures (collective).
 
+    u.xdmf/u.pvd are written in parallel from each rank's subdomains
+    (``displacement_function``), contact.xdmf/contact.pvd from ``fields`` (``contact_fields``:
+    rank 0, the contact face is small); the pictures are rendered on rank 0 from the files.
     Pictures (``PICTURES``; titles by ``picture_title``):
     deformed.png (both bodies, warped by the factor in its title, coloured by ‖u‖, the upper
     body lifted by ``EXPLODE`` m so that the contact face shows), on Γc the fields of the
@@ -380,40 +429,42 @@ def write_outputs(out: Path, run: CaseRun, fields: dict, pictures: bool = True,
     scaled_tangential_stress_norm.png, relative_tangential_displacement_norm.png),
     contact_status.png, and with friction contact_zone.png (friction ellipses, Figs. 8, 13,
     19; ``zoom`` = (xmin, xmax, ymin, ymax) in m restricts it to a window, Figs. 14, 20).
+    Returns the files written (on every rank).
     """
     from orthofric import output, pictures as pics
-    from orthofric.elasticity import create_dolfinx_mesh, node_dofs
 
-    import dolfinx
-
-    written = []
-    decomp = run.dual.solvers.decomp
-    numbering = decomp.numbering
-    msh = create_dolfinx_mesh(decomp.mesh.cell_type, run.dual.primal_points, numbering.cells,
-                              comm=MPI.COMM_SELF)
-    V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
-    uh = dolfinx.fem.Function(V, name="displacement")
-    dofs = node_dofs(msh, V, len(fields["u"]))
-    uh.x.array.reshape(-1, 3)[dofs] = fields["u"]
-    output.write_displacement_xdmf(out / "u.xdmf", uh)
-    written += [out / "u.xdmf", out / "u.pvd"]
-    faces = fields["faces"]
-    if len(fields["pairs"]) == 0:  # no contact (a problem file without [[contact]]): u only
+    comm = run.dual.comm
+    root = comm.rank == 0
+    output.write_displacement_xdmf(out / "u.xdmf", displacement_function(run.dual, u))
+    written = [out / "u.xdmf", out / "u.pvd"]
+    n_pairs = comm.bcast(len(fields["pairs"]) if root else None, root=0)
+    if n_pairs == 0:  # no contact (a problem file without [[contact]]): u only
         return written
-    xdmf_fields = {k: fields[k] for k in output.CONTACT_FIELDS}
-    output.write_contact_xdmf(out / "contact.xdmf", MPI.COMM_SELF, fields["points"], faces,
-                              xdmf_fields)
+    empty = {k: np.zeros(0) for k in output.CONTACT_FIELDS}
+    output.write_contact_xdmf(out / "contact.xdmf", comm,
+                              fields["points"] if root else np.zeros((0, 3)),
+                              fields["faces"] if root else np.zeros((0, 0), dtype=np.int64),
+                              {k: fields[k] for k in output.CONTACT_FIELDS} if root else empty)
     written += [out / "contact.xdmf", out / "contact.pvd"]
     if not pictures:
         return written
+    largest = displacement_maxima(u.values[u.owned], comm)["max_norm_u_mm"] / MM
+    if root:
+        written += _pictures(out, run, fields, largest, zoom, scene, pics)
+    return comm.bcast(written, root=0)
 
+
+def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, zoom, scene, pics
+              ) -> list[Path]:
+    """The PNG pictures of ``write_outputs`` (rank 0, from the files just written)."""
     def title(what: str) -> str:
         return picture_title(run, what, scene)
 
-    pts = fields["points"]
-    factor = pics.warp_factor(run.dual.primal_points, fields["u"])
+    pts, faces = fields["points"], fields["faces"]
+    factor = pics.warp_factor(run.dual.primal_points, np.array([[largest, 0.0, 0.0]]))
     explode = EXPLODE if scene is not None else 0.0  # the two beams' upper body
     lifted = f", upper body lifted {explode:g} m to show $Γ_c$" if explode else ""
+    written = []
     with pics.offscreen_display():
         pics.render(out / "u.pvd", "displacement", out / "deformed.png", warp="displacement",
                     factor=factor, explode=explode, scale=MM, label="‖u‖ (mm)",
@@ -482,20 +533,21 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
         f"({scene.decomp.n_subdomains} subdomains, {scene.decomp.n_primal_dofs} primal dofs)")
     run = run_case(scene, case, constraints, variant, rtol, drop_clamped_pairs,
                    stopping=stopping)
-    u = run.dual.recover(run.lam)
+    u = run.dual.recover_local(run.lam)
     fields = contact_fields(run, u)
     summary = summarise(scene, run, u, time.perf_counter() - t0)
     summary.update(rtol=rtol, stopping=stopping, variant=variant)
-    return write_run(out, run, fields, summary, pictures, t0, scene=scene, zoom=zoom)
+    return write_run(out, run, u, fields, summary, pictures, t0, scene=scene, zoom=zoom)
 
 
-def write_run(out: Path, run: CaseRun, fields: dict | None, summary: dict, pictures: bool,
-              t0: float, scene: Scene | None = None,
+def write_run(out: Path, run: CaseRun, u: NodalField, fields: dict | None, summary: dict,
+              pictures: bool, t0: float, scene: Scene | None = None,
               zoom: tuple[float, float, float, float] | None = None) -> dict:
     """Write ``out/summary.json`` and, if converged, XDMF, VTK and pictures (stale ones from
     an earlier run in ``out`` removed first); print what was written or why it did not
-    converge. ``t0``: start time of the run (perf_counter); ``scene``: the two-beam scene
-    (picture titles), None for a problem file. Returns the summary (collective)."""
+    converge. ``u``: ``run.dual.recover_local(run.lam)``; ``fields``: ``contact_fields``;
+    ``t0``: start time of the run (perf_counter); ``scene``: the two-beam scene (picture
+    titles), None for a problem file. Returns the summary (collective)."""
     from orthofric import output
 
     comm = run.dual.comm
@@ -508,8 +560,8 @@ def write_run(out: Path, run: CaseRun, fields: dict | None, summary: dict, pictu
             stale.unlink(missing_ok=True)
     comm.barrier()
     written = []
-    if summary["converged"] and comm.rank == 0:
-        written = write_outputs(out, run, fields, pictures, zoom, scene)
+    if summary["converged"]:
+        written = write_outputs(out, run, u, fields, pictures, zoom, scene)
     summary["wall_time_s"] = time.perf_counter() - t0
     output.write_summary(out / "summary.json", summary, comm=comm)
     if summary["converged"]:

@@ -115,8 +115,9 @@ def test_subdomains_do_not_change_the_solution(geo_dir):
     for n in (1, 2, 8):
         model = discretise(punch(geo, n), COMM)
         assert model.record.n_subdomains >= 2 * n
-        run, u_n, _ = solve_model(model, COMM, monitor=False)
+        run, _, _ = solve_model(model, COMM, monitor=False)
         assert run.result.converged
+        u_n = run.dual.recover(run.lam)
         num = model.decomp.numbering
         u[n] = u_n[by_position(model.record.points[num.mesh_node], num.body)]
         run.lam.destroy()
@@ -146,8 +147,10 @@ def clarabel_reference(model):
 
 def test_punch_against_the_primal_clarabel_reference(punch_geo_file):
     model = discretise(punch(punch_geo_file, 2), MPI.COMM_SELF)
-    run, u, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    run, field, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
     assert run.result.converged
+    u = run.dual.recover(run.lam)
+    assert np.array_equal(field.values, u) and field.owned.all()  # serial: the same field
     u_ref, lam_ref = clarabel_reference(model)
     error = np.linalg.norm(u - u_ref) / np.linalg.norm(u_ref)
     assert error < 1e-4, error

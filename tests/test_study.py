@@ -145,6 +145,51 @@ def test_summary_xdmf_isotropic(scene_b, out_dir):
 
 
 @pytest.mark.mpi
+def test_u_is_recovered_and_written_per_rank(scene_b, out_dir):
+    """recover_local holds only the nodes of the rank's subdomains; the u file is written in
+    parallel from the ranks' pieces (each rank's dolfinx mesh is its subdomains' cells) and
+    reads back with every node and the values of the replicated recover."""
+    import h5py
+
+    from orthofric.output import write_displacement_xdmf
+    from orthofric.study import displacement_function
+
+    run = run_case(scene_b, "c", monitor=False)
+    dual = run.dual
+    field = dual.recover_local(run.lam)
+    decomp = scene_b.decomp
+    mine = np.unique(np.concatenate([decomp.local_nodes[s] for s in scene_b.solvers.local]))
+    assert np.array_equal(field.nodes, mine)
+    assert COMM.allreduce(int(field.owned.sum())) == len(decomp.numbering.mesh_node)
+    u = dual.recover(run.lam)
+    assert np.abs(field.values - u[field.nodes]).max() <= 1e-6 * np.abs(u).max()
+    uh = displacement_function(dual, field)
+    local_cells = np.isin(decomp.mesh.cell_subdomain, scene_b.solvers.local).sum()
+    assert uh.function_space.mesh.topology.index_map(3).size_local == local_cells
+    write_displacement_xdmf(out_dir / "u.xdmf", uh)
+    COMM.barrier()
+    if COMM.rank == 0:
+        with h5py.File(out_dir / "u.h5", "r") as h5:
+            x = h5["Mesh/mesh/geometry"][:]
+            written = h5["Function/displacement/0"][:]
+        assert x.shape == (N_NODES, 3)
+        # by position: a Γc point has two nodes (one per body); match either copy
+        pts = dual.primal_points
+        groups, inverse = np.unique(np.round(np.r_[pts, x], 9), axis=0, return_inverse=True)
+        ref_group, file_group = inverse.ravel()[:len(pts)], inverse.ravel()[len(pts):]
+        first = np.full(len(groups), -1)
+        second = np.full(len(groups), -1)
+        for node, g in enumerate(ref_group):
+            (first if first[g] < 0 else second)[g] = node
+        second = np.where(second < 0, first, second)
+        err = np.minimum(np.abs(written - u[first[file_group]]).max(axis=1),
+                         np.abs(written - u[second[file_group]]).max(axis=1))
+        assert err.max() <= 1e-6 * np.abs(u).max()
+    run.lam.destroy()
+    dual.destroy()
+
+
+@pytest.mark.mpi
 def test_frictionless_scene_has_no_tangential_rows(scene_b, out_dir):
     """Case (a): 231 contact rows (not 693), no cones, no contact-zone picture."""
     s = run_two_beams(level=1, case="a", config="B", pictures=False, out=out_dir,

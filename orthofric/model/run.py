@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.dual import DualProblem, NodalField, SubdomainSolvers
 from orthofric.model.discretise import Model
 from orthofric.study import (
     CaseRun,
@@ -25,8 +25,8 @@ from orthofric.study import (
 
 def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
                 monitor: bool = True) -> tuple[CaseRun, np.ndarray, float]:
-    """Factorise, build the dual and solve (collective). Returns the run, u on the body
-    numbering (replicated) and the set-up time (s)."""
+    """Factorise, build the dual and solve (collective). Returns the run, u at the nodes of
+    this rank's subdomains (``DualProblem.recover_local``) and the set-up time (s)."""
     t0 = time.perf_counter()
     solvers = SubdomainSolvers(model.decomp, model.loads, comm)
     dual = DualProblem(solvers, model.scene)
@@ -36,7 +36,7 @@ def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
     run = solve_dual(dual, model.case, settings.constraints, settings.variant, settings.rtol,
                      prefix, monitor, None if slip is None else slip[dual.contact_pairs],
                      stopping=settings.stopping)
-    return run, dual.recover(run.lam), setup
+    return run, dual.recover_local(run.lam), setup
 
 
 def reactions(model: Model, run: CaseRun) -> dict[str, list[float]]:
@@ -62,7 +62,7 @@ def comm_sum(comm: MPI.Comm, a: np.ndarray) -> np.ndarray:
     return out
 
 
-def model_summary(model: Model, run: CaseRun, u: np.ndarray, setup: float) -> dict:
+def model_summary(model: Model, run: CaseRun, u: NodalField, setup: float) -> dict:
     """summary.json of a problem run: the two-beam keys that apply, ``bodies.<group>``
     maxima, ``contact_force_n`` (N) and ``reactions.<group>`` (N). Collective."""
     numbering = model.decomp.numbering
@@ -70,7 +70,8 @@ def model_summary(model: Model, run: CaseRun, u: np.ndarray, setup: float) -> di
                    mesh=str(model.problem.mesh), cell_type=model.record.cell_type,
                    law=model.problem.law)
     summary.update(solve_summary(run, u))
-    summary["bodies"] = {name: displacement_maxima(u[numbering.body == b])
+    body = numbering.body[u.nodes]
+    summary["bodies"] = {name: displacement_maxima(u.values[u.owned & (body == b)], run.dual.comm)
                          for b, name in enumerate(model.record.body_names)}
     local_n = run.contact.normal(run.lam)
     summary["contact_force_n"] = float(comm_sum(run.dual.comm, np.array([local_n.sum()]))[0])
@@ -93,4 +94,4 @@ def run_model(model: Model, out: Path | str | None = None, comm: MPI.Comm = MPI.
     run, u, setup = solve_model(model, comm)
     fields = contact_fields(run, u)
     summary = model_summary(model, run, u, setup)
-    return write_run(out, run, fields, summary, pictures, t0)
+    return write_run(out, run, u, fields, summary, pictures, t0)
