@@ -377,6 +377,8 @@ class DualProblem:
         self.contact_points = interface.points[self.contact_pairs]
         self.contact_normal = interface.normal[self.contact_pairs]
         self.contact_t1, self.contact_t2 = t.t1[mine], t.t2[mine]
+        self.contact_friction = (None if scene.friction is None
+                                 else np.asarray(scene.friction, dtype=float)[self.contact_pairs])
         log.info("DualProblem: %d dual dofs (%s) built in %.2f s", t.n_rows, t.counts,
                  time.perf_counter() - start)
 

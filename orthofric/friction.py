@@ -158,17 +158,26 @@ class ContactQP:
                              f"{case.name!r} (build the dual with its ContactScene)")
         self.dual, self.case = dual, case
         self.comm: MPI.Comm = dual.comm
+        m = len(dual.normal_idx)
+        self.friction = (np.tile([case.f1, case.f2], (m, 1)) if dual.contact_friction is None
+                         else dual.contact_friction)
+        """(m_local, 2) (F1, F2) of the local pairs (the case's, or the scene's per pair)."""
+        if not case.frictionless and np.any(self.friction <= 0):
+            raise ValueError("friction: expected positive coefficients at every contact pair")
+        isotropic = self.comm.allreduce(bool(np.all(self.friction[:, 0] == self.friction[:, 1])),
+                                        op=MPI.LAND)
         blocks: list = [BoundSet(dual.normal_idx, 0.0)]
         self.cone: EllipseSet | None = None
         if case.frictionless:
             self.kind = "none"
-        elif case.isotropic:
+        elif isotropic:
             self.kind = "circle"
             self.cone = CircleSet(dual.tangent_idx[:, 0], dual.tangent_idx[:, 1], 0.0)
         else:
             self.kind = constraints
             self.cone = EllipseSet(dual.tangent_idx[:, 0], dual.tangent_idx[:, 1],
-                                   case.f1, case.f2, 0.0)
+                                   self.friction[:, 0], self.friction[:, 1], 0.0)
+        self._isotropic = isotropic
         blocks += [self.cone] if self.cone is not None else []
         self.qp = QPProblem(dual.F, dual.d, blocks, dual.Gt, dual.e)
         self.solver = QPSolver(self.qp, prefix)
@@ -177,7 +186,7 @@ class ContactQP:
             self.solver.rtol = qp_rtol
         if rtol_norm is not None and not PETSc.Options(prefix).hasName("qps_rtol_norm"):
             self.solver.rtol_norm = rtol_norm
-        if self.kind == "circle" and not case.isotropic:
+        if self.kind == "circle" and not isotropic:
             self.solver.circular = True
         self._set_up = False
 
@@ -193,7 +202,7 @@ class ContactQP:
         s = np.asarray(s, dtype=float)
         if s.shape != (self.m_local,) or not np.all(np.isfinite(s)) or np.any(s < 0):
             raise ValueError(f"slip bounds: expected {self.m_local} finite values >= 0")
-        self.cone.set_radius(self.case.f1 * s if self.kind == "circle" and self.case.isotropic
+        self.cone.set_radius(self.friction[:, 0] * s if self.kind == "circle" and self._isotropic
                              else s)
         if self.solver._smalsem is not None:
             self.solver._smalsem.set_radius_changed()

@@ -202,16 +202,18 @@ def contact_status(lam_n: np.ndarray, lam_t: np.ndarray, f: np.ndarray,
     open: λ_ν ≤ OPEN_RTOL · max λ_ν (no contact pressure; the bounds Table 1 counts as
     active); slip: in contact and ‖F⁻¹λ_t‖ ≥ (1 - SLIP_RTOL) λ_ν (on the friction ellipse;
     every contact node of a frictionless case); stick: in contact, strictly inside the
-    ellipse. ``f`` = (F1, F2); ``lam_t`` in (t1, t2) components; ``scale``: max λ_ν over
-    all pairs when ``lam_n`` holds only some of them (default: max of ``lam_n``).
+    ellipse. ``f`` = (F1, F2), or (m, 2) per node; ``lam_t`` in (t1, t2) components;
+    ``scale``: max λ_ν over all pairs when ``lam_n`` holds only some of them (default: max of
+    ``lam_n``).
     """
     if scale is None:
         scale = float(np.max(lam_n, initial=0.0))
     in_contact = lam_n > OPEN_RTOL * scale
-    if np.all(f > 0):
-        on_ellipse = np.hypot(lam_t[:, 0] / f[0], lam_t[:, 1] / f[1]) >= (1 - SLIP_RTOL) * lam_n
-    else:
-        on_ellipse = np.ones(len(lam_n), dtype=bool)
+    f = np.broadcast_to(np.asarray(f, dtype=float), (len(lam_n), 2))
+    frictional = np.all(f > 0, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scaled = np.hypot(lam_t[:, 0] / f[:, 0], lam_t[:, 1] / f[:, 1])
+    on_ellipse = ~frictional | (scaled >= (1 - SLIP_RTOL) * lam_n)
     status = np.where(in_contact, np.where(on_ellipse, STATUS_SLIP, STATUS_STICK), STATUS_OPEN)
     return status.astype(np.int8)
 
@@ -226,7 +228,7 @@ def contact_fields(run: CaseRun, u: np.ndarray | NodalField) -> dict[str, np.nda
 
     Keys: pairs (their contact-pair numbers; all m unless clamped pairs were dropped),
     points, faces (``face_cells``), weights, t1, t2, lam_n, lam_t (in t1, t2 components),
-    and the fields of the contact files (``output.CONTACT_FIELDS``: normal_stress,
+    friction ((F1, F2) per pair), and the fields of the contact files (``output.CONTACT_FIELDS``: normal_stress,
     tangential_stress (xyz), tangential_stress_norm, scaled_tangential_stress_norm,
     relative_tangential_displacement_norm, contact_status) plus relative_normal_displacement.
     ``u``: ``run.dual.recover_local(run.lam)`` (or the replicated ``recover``). Collective.
@@ -234,7 +236,8 @@ def contact_fields(run: CaseRun, u: np.ndarray | NodalField) -> dict[str, np.nda
     dual, cqp, comm = run.dual, run.contact, run.dual.comm
     un, ut1, ut2 = dual.contact_jumps(u)
     local = dict(pairs=dual.contact_pairs, lam_n=cqp.normal(run.lam),
-                 lam_t=cqp.tangential(run.lam), t1=dual.contact_t1, t2=dual.contact_t2)
+                 lam_t=cqp.tangential(run.lam), t1=dual.contact_t1, t2=dual.contact_t2,
+                 friction=cqp.friction)
     g = {k: _gather(comm, v) for k, v in local.items()}
     if comm.rank != 0:
         return None
@@ -244,14 +247,14 @@ def contact_fields(run: CaseRun, u: np.ndarray | NodalField) -> dict[str, np.nda
     pairs = g["pairs"]
     faces = face_cells(interface.faces, pairs, interface.size)
     w = interface.weights[pairs]
-    f = np.array([run.case.f1, run.case.f2])
+    f = g["friction"]
     lam_t = g["lam_t"]
     tvec = (lam_t[:, :1] * g["t1"] + lam_t[:, 1:] * g["t2"]) / w[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         scaled = np.where(f > 0, lam_t / np.where(f > 0, f, 1.0), 0.0)
     return dict(
         pairs=pairs, points=interface.points[pairs], faces=faces, weights=w, t1=g["t1"],
-        t2=g["t2"], lam_n=g["lam_n"], lam_t=lam_t,
+        t2=g["t2"], lam_n=g["lam_n"], lam_t=lam_t, friction=f,
         contact_status=contact_status(g["lam_n"], lam_t, f),
         normal_stress=g["lam_n"] / w,
         tangential_stress=tvec,
@@ -309,7 +312,7 @@ def solve_summary(run: CaseRun, u: np.ndarray | NodalField) -> dict:
     m = len(dual.tearing.pairs)
     ln, lt = run.contact.normal(run.lam), run.contact.tangential(run.lam)
     scale = comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
-    status = contact_status(ln, lt, np.array([run.case.f1, run.case.f2]), scale)
+    status = contact_status(ln, lt, run.contact.friction, scale)
     n_status = comm.allreduce(np.bincount(status, minlength=3), op=MPI.SUM)
     counts = dual.counts
     last = res.last
@@ -493,7 +496,8 @@ def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, zoom, scene
         if run.contact.cone is not None:
             pics.plot_friction_ellipses(out / "contact_zone.png", pts, fields["lam_n"],
                                         fields["lam_t"], fields["t1"], fields["t2"],
-                                        run.case.f1, run.case.f2, zone=zoom,
+                                        fields["friction"][:, 0], fields["friction"][:, 1],
+                                        zone=zoom,
                                         weights=fields["weights"],
                                         title=title("Friction ellipses and tangential stress"))
             written.append(out / "contact_zone.png")

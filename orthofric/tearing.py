@@ -168,12 +168,15 @@ class ContactScene:
         frictional: include the tangential rows t1, t2.
         t1, t2: orthotropy axes, (3,) or (m, 3) per contact pair; default e1, e2.
         drop_clamped_pairs: leave out pairs whose two nodes are both clamped (redundant rows).
+        friction: (m, 2) coefficients (F1, F2) per contact pair (contacts of a problem with
+            different coefficients); None: those of the friction case, at every pair.
     """
 
     frictional: bool = True
     t1: tuple[float, ...] | np.ndarray | None = None
     t2: tuple[float, ...] | np.ndarray | None = None
     drop_clamped_pairs: bool = False
+    friction: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -68,6 +68,39 @@ def stacked_geo(path: Path, n: int = 4, h: float | None = None) -> Path:
     return path
 
 
+TWO_PUNCHES = """
+SetFactory("OpenCASCADE");
+Rectangle(1) = {0, 0, 0, 1, 1};
+Rectangle(2) = {0.1, 0.3, 0.25, 0.3, 0.4};
+Rectangle(3) = {0.6, 0.3, 0.25, 0.3, 0.4};
+Transfinite Curve{1:4} = 11;
+Transfinite Curve{5, 7, 9, 11} = 4;
+Transfinite Curve{6, 8, 10, 12} = 5;
+Transfinite Surface{1, 2, 3};
+Recombine Surface{1, 2, 3};
+slab[] = Extrude{0, 0, 0.25}{ Surface{1}; Layers{3}; Recombine; };
+a[] = Extrude{0, 0, 0.2}{ Surface{2}; Layers{2}; Recombine; };
+b[] = Extrude{0, 0, 0.2}{ Surface{3}; Layers{2}; Recombine; };
+Physical Volume("slab") = {slab[1]};
+Physical Volume("a") = {a[1]};
+Physical Volume("b") = {b[1]};
+Physical Surface("slab_bottom") = {1};
+Physical Surface("slab_top") = {slab[0]};
+Physical Surface("a_bottom") = {2};
+Physical Surface("a_top") = {a[0]};
+Physical Surface("b_bottom") = {3};
+Physical Surface("b_top") = {b[0]};
+"""
+
+
+def two_punches_geo(path: Path) -> Path:
+    """Write a slab [0,1]² x [0,.25] (10 x 10 x 3 hexahedra) and two punches 0.3 x 0.4 x 0.2 on
+    it at x = 0.1 and 0.6 (own nodes, facing slab nodes): surfaces slab_bottom, slab_top,
+    a_bottom, a_top, b_bottom, b_top."""
+    path.write_text(textwrap.dedent(TWO_PUNCHES))
+    return path
+
+
 def punch_geo(path: Path, n_half: int = 2, gap: float = 0.0) -> Path:
     """Write slab and punch: slab 2 n_half cells per edge in x, y (n_half in z), punch n_half
     per edge, so the punch's bottom nodes face slab nodes."""

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from model_helpers import punch_geo
+from model_helpers import punch_geo, two_punches_geo
 
 from orthofric.cli import main
 from orthofric.contact import tangent_frames
@@ -137,6 +137,8 @@ def clarabel_reference(model):
     dofs, values, free = primal.dirichlet_dofs, primal.dirichlet_values, primal.free_dofs
     assert np.all(abs(primal.N[:, dofs]).sum(axis=1) == 0)  # no contact node is prescribed
     f1, f2 = model.case.f1, model.case.f2
+    if model.scene.friction is not None:  # coefficients per contact
+        f1, f2 = model.scene.friction[:, 0], model.scene.friction[:, 1]
     ref = solve_coulomb_clarabel(k[free][:, free], f[free] - k[free][:, dofs] @ values,
                                  primal.N[:, free], primal.T1[:, free], primal.T2[:, free],
                                  f1, f2)
@@ -157,6 +159,37 @@ def test_punch_against_the_primal_clarabel_reference(punch_geo_file):
     lam_n = np.zeros(model.decomp.contact.size)
     lam_n[run.dual.contact_pairs] = run.contact.normal(run.lam)
     assert np.linalg.norm(lam_n - lam_ref) < 1e-3 * np.linalg.norm(lam_ref)
+
+
+def test_contacts_with_their_own_friction_against_clarabel(geo_dir):
+    """Two punches on one slab, one contact each: orthotropic (0.5, 0.1) under one, isotropic
+    0.3 under the other, both pushed sideways: per-pair coefficients in the sets, against the
+    primal Clarabel reference with the same per-pair coefficients."""
+    geo = two_punches_geo(geo_dir / "two_punches.geo") if COMM.rank == 0 else None
+    geo = Path(COMM.bcast(str(geo) if geo else None, root=0))
+    problem = Problem(
+        geo, (Body("slab", 7e10, 0.33), Body("a", 2.1e11, 0.3), Body("b", 2.1e11, 0.3)),
+        dirichlet=(Dirichlet("slab_bottom"), Dirichlet("a_top", (3e-5, 0.0, -1e-4)),
+                   Dirichlet("b_top", (2e-5, 2e-5, -1e-4))),
+        contacts=(Contact(slave="a_bottom", master="slab_top", friction=(0.5, 0.1),
+                          axis=(1.0, 1.0, 0.0)),
+                  Contact(slave="b_bottom", master="slab_top", friction=0.3)),
+        solver=SolverSettings(rtol=RTOL))
+    model = discretise(problem, MPI.COMM_SELF)
+    sizes = model.contact_sizes
+    assert sizes == (20, 20)
+    assert np.array_equal(model.scene.friction, np.repeat([[0.5, 0.1], [0.3, 0.3]], sizes, 0))
+    run, _, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    assert run.result.converged and run.contact.kind == "ellipse"
+    u = run.dual.recover(run.lam)
+    u_ref, lam_ref = clarabel_reference(model)
+    error = np.abs(u - u_ref).max() / np.abs(u_ref).max()
+    assert error < 1e-4, error
+    # each punch slips on its own ellipse: ‖F⁻¹λ_t‖ = λ_ν at the slipping pairs
+    ln, lt, f = run.contact.normal(run.lam), run.contact.tangential(run.lam), run.contact.friction
+    slip = np.hypot(lt[:, 0] / f[:, 0], lt[:, 1] / f[:, 1])
+    assert np.all(slip <= ln * (1 + 1e-4) + 1e-8 * ln.max())
+    assert np.sum(slip > (1 - 1e-3) * ln) > 0
 
 
 def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):

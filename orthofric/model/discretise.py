@@ -268,12 +268,17 @@ class Model:
     contact_sizes: tuple[int, ...]
     index: FaceIndex
 
+    def per_pair(self, values) -> np.ndarray:
+        """One value per contact entry, repeated over that contact's pairs (pair order)."""
+        return np.repeat(np.asarray(values, dtype=float), self.contact_sizes, axis=0)
+
     @property
     def slip(self) -> np.ndarray | None:
-        """Tresca nodal slip bounds s_r = ω_r g (N) at all pairs, or None."""
+        """Tresca nodal slip bounds s_r = ω_r g (N) at all pairs (g of each contact), or None."""
         if self.problem.law != "tresca":
             return None
-        return self.decomp.contact.weights * self.problem.contacts[0].slip_bound
+        return self.decomp.contact.weights * self.per_pair(
+            [c.slip_bound for c in self.problem.contacts])
 
     def loads_of(self, problem: Problem) -> ModelLoads:
         """The load case of another problem on the same mesh and bodies (its Dirichlet and
@@ -345,7 +350,10 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     case = FrictionCase(law, f1, f2)
     t1 = np.concatenate([a for a, _ in axes]) if axes else np.zeros((0, 3))
     t2 = np.concatenate([b for _, b in axes]) if axes else np.zeros((0, 3))
-    scene = ContactScene(law != "frictionless", t1, t2)
+    friction = np.repeat(np.array([c.friction for c in problem.contacts], dtype=float).reshape(
+        -1, 2), [p.size for p in parts], axis=0)
+    same = len({c.friction for c in problem.contacts}) <= 1
+    scene = ContactScene(law != "frictionless", t1, t2, friction=None if same else friction)
     log.info("discretise: %d bodies, %d subdomains in %d group(s), %d contact pairs",
              len(problem.bodies), record.n_subdomains, len(decomp.groups), contact.size)
     return Model(problem, model, record, decomp, loads, scene, case, surfaces,

@@ -287,14 +287,11 @@ class Problem:
             g = sorted(both, key=str)[0]
             raise ProblemError(f"dirichlet {g!r}: group: also carries a traction; expected a "
                                f"surface with either a prescribed displacement or a load")
-        laws = {(c.law, c.friction) for c in self.contacts}
+        laws = {c.law for c in self.contacts}
         if len(laws) > 1:
-            raise ProblemError(f"contact: law, friction: expected the same on every contact "
-                               f"(one friction law per problem), got {sorted(laws)}")
-        slips = {c.slip_bound for c in self.contacts}
-        if len(slips) > 1:
-            raise ProblemError(f"contact: slip_bound: expected the same on every contact, "
-                               f"got {sorted(slips)}")
+            raise ProblemError(f"contact: law: expected the same on every contact (one "
+                               f"friction law per problem; the coefficients may differ), got "
+                               f"{sorted(laws)}")
 
     @property
     def law(self) -> str:
