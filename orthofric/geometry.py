@@ -1,18 +1,22 @@
-"""gmsh geometry and meshes of the two-beam benchmark, decomposed into cubic subdomains.
+"""Meshes of the two-beam benchmark, decomposed into cubic subdomains.
 
-Each body (``problem.BODY_BOXES``) is cut into 2k x k x k cubes of edge H = 1/k; every cube is
-its own gmsh volume and physical group, so subdomains, clamped faces, loaded faces and the
-contact face Γc are all named in the model. Two meshes are offered:
+Each body (``problem.BODY_BOXES``) is cut into 2k x k x k cubes of edge H = 1/k, the
+subdomains; the clamped faces, loaded faces and the contact face Γc are named. Two meshes:
 
-- structured (``build_mesh(k)``): 10 x 10 x 10 trilinear hexahedra per cube (transfinite,
-  recombined), H/h = 10, the paper's discretisation (Table 1);
+- structured (``build_mesh(k)``, k in ``STRUCTURED_LEVELS``): 10 x 10 x 10 trilinear hexahedra
+  per cube, H/h = 10, the paper's discretisation (Table 1). Generated directly as a numpy
+  tensor-product grid over each body box (``_tensor_mesh``), every rank the same arrays in
+  about a second at level 8, no communication. gmsh is bypassed because meshing even one
+  transfinite box per body and reading its elements back costs more than the whole grid, and
+  the OCC fragment of 2k³ cube volumes it replaces (``_generate``, kept for the test that
+  checks both give the same mesh) took 4 s at level 4 and does not reach level 8. gmsh still
+  writes the .msh when one is asked for (``_write_msh``: discrete entities, one volume per
+  subdomain, the same physical groups);
 - unstructured (``build_mesh(k, h=...)``): P1 tetrahedra of size about h, the paper's
-  formulation.
+  formulation, by the gmsh OCC fragment of the cubes (rank 0; the arrays are broadcast).
 
-All cubes of both bodies are fragmented together, so the mesh is conforming at subdomain
-interfaces and at Γc: the two bodies share the nodes of Γc. The two-body (torn at Γc) node
-numbering is derived from it by ``two_body_numbering``. gmsh runs on rank 0 only; the arrays are
-broadcast (collective).
+The mesh is conforming at subdomain interfaces and at Γc: the two bodies share the nodes of
+Γc. The two-body (torn at Γc) node numbering is derived from it by ``two_body_numbering``.
 """
 
 from __future__ import annotations
@@ -30,8 +34,9 @@ from orthofric.problem import BODY_BOXES, CONTACT_FACES, FACE_NAMES
 
 log = logging.getLogger(__name__)
 
-STRUCTURED_LEVELS = (1, 2, 3, 4)
-"""Decomposition levels k of the paper (Table 1)."""
+STRUCTURED_LEVELS = tuple(range(1, 9))
+"""Decomposition levels k of the structured mesh: the paper's Table 1 (1-4) and up to level 8
+(8.18M primal dofs, 2,048 subdomains)."""
 CELLS_PER_EDGE = 10
 """Hexahedra per subdomain edge in the structured mesh (H/h = 10)."""
 
@@ -302,19 +307,122 @@ def _generate(level: int, h: float | None, msh_path: Path | None) -> dict[str, o
     )
 
 
+def _tensor_mesh(level: int) -> dict[str, object]:
+    """The structured hexahedral mesh as numpy arrays (no gmsh): the nodes of every body box
+    on one lattice of spacing h = 1/(10 k) (shared where boxes touch, so Γc is conforming),
+    the lattice cells of each box, the subdomain of a cell from its centroid (cube index,
+    numbered as ``_subdomain_boxes``: body 1 first, x fastest), and the named faces from the
+    node coordinates (the cell faces of a body whose nodes all lie on the face's plane)."""
+    n = CELLS_PER_EDGE * level  # cells per metre
+    corners = np.array([BODY_BOXES[b] for b in sorted(BODY_BOXES)])  # (n_bodies, 2, 3)
+    origin = corners[:, 0].min(axis=0)
+    lattice = np.rint((corners - origin) * n).astype(np.int64)  # box corners in lattice units
+    if not np.allclose(lattice / n + origin, corners, rtol=0.0, atol=1e-12):
+        raise ValueError(f"BODY_BOXES: corners must lie on the grid of spacing 1/(10 k) at "
+                         f"level {level}")
+    shape = lattice[:, 1].max(axis=0) + 1  # lattice nodes per axis of the bounding box
+    corner_offsets = np.ravel_multi_index(  # lattice offsets of the 8 vertices, dolfinx order
+        np.array([[i & 1, (i >> 1) & 1, i >> 2] for i in range(8)]).T, shape)
+    lattice_cells, cell_body = [], []
+    for b, (lo, hi) in zip(sorted(BODY_BOXES), lattice, strict=True):
+        first_vertex = np.ravel_multi_index(np.meshgrid(
+            *(np.arange(lo[a], hi[a]) for a in range(3)), indexing="ij"), shape).ravel()
+        lattice_cells.append(first_vertex[:, None] + corner_offsets)
+        cell_body.append(np.full(len(first_vertex), b, dtype=np.int32))
+    is_node = np.zeros(int(np.prod(shape)), dtype=bool)  # lattice points some body uses
+    for c in lattice_cells:
+        is_node[c.ravel()] = True
+    renumber = np.cumsum(is_node) - 1
+    cells = renumber[np.concatenate(lattice_cells)]
+    del lattice_cells, renumber
+    points = np.stack(np.unravel_index(np.flatnonzero(is_node), shape), axis=1) / n + origin
+    cell_body = np.concatenate(cell_body)
+    # subdomain of each cell: the cube of its centroid (midpoint of vertices 0 and 7)
+    centroid = 0.5 * (points[cells[:, 0]] + points[cells[:, 7]])
+    cell_subdomain = np.empty(len(cells), dtype=np.int32)
+    subdomain_body, first = [], 0
+    for b, (lo, hi) in zip(sorted(BODY_BOXES), corners, strict=True):
+        cubes = np.rint((hi - lo) * level).astype(np.int64)
+        sel = cell_body == b
+        cube = np.clip(np.floor((centroid[sel] - lo) * level).astype(np.int64), 0, cubes - 1)
+        cell_subdomain[sel] = first + cube[:, 0] + cubes[0] * (cube[:, 1] + cubes[1] * cube[:, 2])
+        subdomain_body.append(np.full(int(np.prod(cubes)), b, dtype=np.int32))
+        first += int(np.prod(cubes))
+    order = np.argsort(cell_subdomain, kind="stable")  # cells grouped by subdomain
+    cells, cell_subdomain, cell_body = cells[order], cell_subdomain[order], cell_body[order]
+    # named faces: the faces of a body's cells on the plane of one side of its box
+    eps = 1e-6 / n
+    facets: dict[str, np.ndarray] = {}
+    for b, (lo, hi) in zip(sorted(BODY_BOXES), corners, strict=True):
+        body_cells_b = cells[cell_body == b]
+        for face in FACE_NAMES:
+            name = "contact" if (b, face) in CONTACT_FACES else f"{b}{face}"
+            if name in facets:
+                continue
+            axis, side = "xyz".index(face[0]), int(face[1])
+            on_plane = np.abs(points[:, axis] - (lo, hi)[side][axis]) < eps
+            local = CELL_FACES["hexahedron"][2 * (2 - axis) + side]  # that side of a cell
+            candidates = body_cells_b[:, local]
+            facets[name] = candidates[on_plane[candidates].all(axis=1)]
+    return dict(level=level, cell_type="hexahedron", points=points, cells=cells,
+                cell_subdomain=cell_subdomain, subdomain_body=np.concatenate(subdomain_body),
+                facets=facets)
+
+
+def _write_msh(data: dict[str, object], path: Path) -> None:
+    """Write a structured mesh's arrays as a gmsh .msh: one discrete volume and physical group
+    per subdomain ("subdomain_<s>"), one discrete surface and physical group per named face,
+    as the OCC path names them."""
+    import gmsh
+
+    points, cells = data["points"], data["cells"]
+    initialised_here = not gmsh.isInitialized()
+    if initialised_here:
+        gmsh.initialize(interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.model.add("two_beams")
+        n_sub = len(data["subdomain_body"])
+        order = np.argsort(data["cell_subdomain"], kind="stable")
+        bounds = np.searchsorted(data["cell_subdomain"][order], np.arange(n_sub + 1))
+        for s in range(n_sub):
+            gmsh.model.addDiscreteEntity(3, s + 1)
+        gmsh.model.mesh.addNodes(3, 1, np.arange(1, len(points) + 1), points.ravel())
+        for s in range(n_sub):
+            sel = order[bounds[s]:bounds[s + 1]]
+            gmsh.model.mesh.addElementsByType(s + 1, _GMSH_HEX, sel + 1,
+                                              (cells[sel][:, _HEX_PERM] + 1).ravel())
+            gmsh.model.addPhysicalGroup(3, [s + 1], tag=s + 1, name=f"subdomain_{s}")
+        next_cell = len(cells) + 1
+        for i, (name, f) in enumerate(sorted(data["facets"].items())):
+            gmsh.model.addDiscreteEntity(2, i + 1)
+            gmsh.model.mesh.addElementsByType(i + 1, _GMSH_QUAD,
+                                              np.arange(next_cell, next_cell + len(f)),
+                                              (f[:, _QUAD_PERM] + 1).ravel())
+            next_cell += len(f)
+            gmsh.model.addPhysicalGroup(2, [i + 1], tag=i + 1, name=name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        gmsh.write(str(path))
+    finally:
+        if initialised_here:
+            gmsh.finalize()
+
+
 def build_mesh(
     level: int,
     h: float | None = None,
     comm: MPI.Comm = MPI.COMM_WORLD,
     msh_path: Path | str | None = None,
 ) -> TwoBeamMesh:
-    """Mesh the two beams decomposed at level k (collective; gmsh runs on rank 0).
+    """Mesh the two beams decomposed at level k (collective for tetrahedra: gmsh runs on
+    rank 0 and the arrays are broadcast; the structured mesh is computed on every rank).
 
     Args:
         level: decomposition level k; each body is cut into 2k x k x k cubes of edge 1/k.
-        h: None for the structured Q1 mesh (10^3 hexahedra per cube, k in 1..4); a positive
-            size for unstructured P1 tetrahedra.
-        comm: communicator over which the arrays are broadcast.
+        h: None for the structured Q1 mesh (10^3 hexahedra per cube, k in
+            ``STRUCTURED_LEVELS``); a positive size for unstructured P1 tetrahedra.
+        comm: communicator over which the arrays are broadcast (tetrahedra), or whose rank 0
+            writes ``msh_path``.
         msh_path: optional path to write the gmsh .msh file (with physical groups).
 
     Returns:
@@ -324,11 +432,16 @@ def build_mesh(
     if h is not None and not (np.isfinite(h) and 0.0 < h <= 1.0 / level):
         raise ValueError(f"h must be a positive mesh size <= the subdomain edge 1/k = "
                          f"{1.0 / level:g}, got {h!r}")
-    data = None
-    if comm.rank == 0:
-        start = time.perf_counter()
-        data = _generate(level, h, None if msh_path is None else Path(msh_path))
-        log.info("gmsh: level %d, %d nodes, %d %s cells in %.2f s", level, len(data["points"]),
-                 len(data["cells"]), data["cell_type"], time.perf_counter() - start)
-    data = comm.bcast(data, root=0)
+    start = time.perf_counter()
+    if h is None:  # the same arrays on every rank, computed where they are needed
+        data = _tensor_mesh(level)
+        if msh_path is not None and comm.rank == 0:
+            _write_msh(data, Path(msh_path))
+    else:
+        data = None
+        if comm.rank == 0:
+            data = _generate(level, h, None if msh_path is None else Path(msh_path))
+        data = comm.bcast(data, root=0)
+    log.info("mesh: level %d, %d nodes, %d %s cells in %.2f s", level, len(data["points"]),
+             len(data["cells"]), data["cell_type"], time.perf_counter() - start)
     return TwoBeamMesh(**data)

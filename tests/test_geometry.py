@@ -66,7 +66,7 @@ def test_tetrahedral_mesh_conforming():
     assert set(numbering.body[contact.primal2]) == {2}
 
 
-@pytest.mark.parametrize("kwargs", [dict(level=0), dict(level=5), dict(level=2.0),
+@pytest.mark.parametrize("kwargs", [dict(level=0), dict(level=9), dict(level=2.0),
                                     dict(level=1, h=-0.1), dict(level=2, h=0.8),
                                     dict(level=1, h=float("nan"))])
 def test_bad_mesh_parameters(kwargs):

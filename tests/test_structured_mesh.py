@@ -1,0 +1,100 @@
+"""The structured two-beam generator (numpy tensor grid) against the gmsh OCC fragment it
+replaces, its .msh output read back through gmsh, and its sizes at the large levels."""
+
+import numpy as np
+import pytest
+
+from orthofric import geometry
+from orthofric.geometry import STRUCTURED_LEVELS, build_mesh, two_body_numbering
+from orthofric.model.mesh import read_gmsh
+
+
+def _keys(points: np.ndarray, level: int) -> np.ndarray:
+    """Node coordinates in lattice units (integers: h = 1/(10 k)), checked to be on it."""
+    q = points * geometry.CELLS_PER_EDGE * level
+    keys = np.rint(q).astype(np.int64)
+    assert np.abs(q - keys).max() < 1e-9
+    return keys
+
+
+def _entities(points: np.ndarray, conn: np.ndarray, level: int) -> set:
+    """Cells or facets as a set of frozensets of lattice coordinates (numbering-free)."""
+    keys = [tuple(k) for k in _keys(points, level)]
+    return {frozenset(keys[i] for i in row) for row in conn.tolist()}
+
+
+def _same_mesh(points, cells, by_subdomain, facets, mesh) -> None:
+    """A mesh given by arrays equals ``mesh`` up to node and cell numbering."""
+    k = mesh.level
+    assert {tuple(r) for r in _keys(points, k)} == {tuple(r) for r in _keys(mesh.points, k)}
+    assert len(by_subdomain) == mesh.n_subdomains
+    for s, sel in enumerate(by_subdomain):
+        assert _entities(points, cells[sel], k) == _entities(
+            mesh.points, mesh.cells[mesh.cell_subdomain == s], k), f"subdomain {s}"
+    assert sorted(facets) == sorted(mesh.facets)
+    for name, f in facets.items():
+        assert _entities(points, f, k) == _entities(mesh.points, mesh.facets[name], k), name
+
+
+@pytest.mark.parametrize("level", [1, 2])
+def test_same_mesh_as_occ_fragment(level):
+    """Same nodes, the same cells in every subdomain, the same facets under every label as the
+    gmsh OCC fragment of 2k³ transfinite cubes (the generator before)."""
+    occ = geometry._generate(level, None, None)
+    mesh = build_mesh(level)
+    assert occ["cell_type"] == mesh.cell_type == "hexahedron"
+    assert np.array_equal(occ["subdomain_body"], mesh.subdomain_body)
+    assert len(occ["cells"]) == len(mesh.cells) and len(occ["points"]) == len(mesh.points)
+    by_subdomain = [occ["cell_subdomain"] == s for s in range(mesh.n_subdomains)]
+    _same_mesh(occ["points"], occ["cells"], by_subdomain, occ["facets"], mesh)
+    assert list(mesh.facets) == list(occ["facets"])  # same labels in the same order
+    for a in ("cells", "cell_subdomain", "subdomain_body"):
+        assert getattr(mesh, a).dtype == occ[a].dtype, a
+
+
+def test_msh_reads_back(tmp_path):
+    """The .msh written from the arrays holds the same mesh under the OCC path's group names."""
+    path = tmp_path / "k2.msh"
+    mesh = build_mesh(2, msh_path=path)
+    model = read_gmsh(path)
+    by_subdomain = [model.group_cells[f"subdomain_{s}"] for s in range(mesh.n_subdomains)]
+    facets = {name: f for name, f in model.group_facets.items()
+              if not name.startswith("subdomain_")}
+    _same_mesh(model.points, model.cells, by_subdomain, facets, mesh)
+    # the reader permutes gmsh's vertex order to dolfinx's: the cells come back the same
+    p = model.points[model.cells]
+    jac = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 4] - p[:, 0]], axis=1)
+    assert np.allclose(np.linalg.det(jac), 0.05**3, rtol=1e-9)
+
+
+@pytest.mark.parametrize("level", [5, 8])
+def test_large_level_sizes(level):
+    """The issue's sizes (level 8: 8.18M torn dofs, 2,048 subdomains), one subdomain per cube
+    at its place in the numbering, cells positively oriented with the right volume, faces with
+    the right number of facets."""
+    mesh = build_mesh(level)
+    n = 10 * level
+    assert level in STRUCTURED_LEVELS and mesh.n_subdomains == 4 * level**3
+    assert len(mesh.points) == (2 * n + 1) * (n + 1) * (2 * n + 1)
+    assert np.array_equal(np.bincount(mesh.cell_subdomain), np.full(mesh.n_subdomains, 1000))
+    numbering = two_body_numbering(mesh)
+    assert len(numbering.mesh_node) == 2 * (2 * n + 1) * (n + 1) ** 2
+    # every subdomain is one cube of edge 1/k at its lattice place, cubes numbered x fastest
+    lo = np.full((mesh.n_subdomains, 3), np.inf)
+    np.minimum.at(lo, mesh.cell_subdomain, mesh.points[mesh.cells[:, 0]])
+    cube = np.rint(lo * level).astype(np.int64)
+    per_body = 2 * level**3
+    s = np.arange(mesh.n_subdomains) % per_body
+    assert np.array_equal(cube[:, 0], s % (2 * level))
+    assert np.array_equal(cube[:, 1], (s // (2 * level)) % level)
+    assert np.array_equal(cube[:, 2], s // (2 * level**2) + level * (mesh.subdomain_body - 1))
+    p = mesh.points[mesh.cells]
+    jac = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 4] - p[:, 0]], axis=1)
+    assert np.allclose(np.linalg.det(jac), (0.1 / level) ** 3, rtol=1e-9)
+    for name, facets in mesh.facets.items():
+        expected = 1.0 if name[1:2] == "x" else 2.0
+        assert len(facets) == expected * n**2, name
+    # torn primal dofs: 3 per node of each subdomain (Table 1's count, the issue's 8.18M)
+    pairs = np.unique(mesh.cell_subdomain[:, None].astype(np.int64) * len(mesh.points)
+                      + mesh.cells)
+    assert 3 * len(pairs) == {5: 1_996_500, 8: 8_177_664}[level]
