@@ -1,26 +1,30 @@
-"""Scaling benchmark: Example 4 (and other rows) at levels k = 1..4 beside the paper's Table 1.
+"""Scaling benchmark: Example 4 (and other rows) at levels k = 1..8 beside the paper's Table 1.
 
     .venv/bin/python studies/benchmark_scaling.py --levels 1 2 3 4 --ranks 1 2
-    .venv/bin/python studies/benchmark_scaling.py --levels 1 2 --cases b d --ranks 1
+    .venv/bin/python studies/benchmark_scaling.py --levels 6 8 --ranks 1 --max-memory-gb 18
+    .venv/bin/python studies/benchmark_scaling.py --markdown output/benchmarks/scaling/scaling.json
 
-For every level, case and rank count, one run of the two-beam study (``run_two_beams``, the
-path of ``studies/two_beams.py``, no pictures) in a fresh process (``mpirun -n R`` for R > 1,
-so every run starts with clean memory), with cheap timers (``time.perf_counter``) wrapped
-around its pieces:
+For every level, case and rank count, one run of the two-beam study (the steps of
+``study.run_two_beams``, no pictures) in a fresh process (``mpirun -n R`` for R > 1, so every
+run starts with clean memory), killed when its processes hold more than ``--max-memory-gb``.
+The profile comes from the PETSc log events of ``orthofric.profiling`` (time and count per
+event; the run's ``-log_view`` is written to ``runs/<tag>/log_view.txt``) and from wall clocks
+around the steps the worker itself calls; no library method is wrapped:
 
-- set-up: gmsh mesh, decomposition, assembly + factorisation + S blocks, loads + K⁺f, the
-  dual (B, F, d, G, GGᵀ), the QP set-up (norm estimate: its F applications are counted here);
-- solve: F applications (Bᵀ, dense S product, B), the coarse problem / projector (G x, Gᵀy,
-  (GGᵀ)⁻¹), projections and other work on the constraint sets, and the rest (vector
-  operations, recurrences, reductions), exclusive times (a piece called inside another is
-  counted once, in the inner one);
+- set-up: mesh, decomposition, assembly + factorisation + S blocks (event setup_kplus), loads
+  + K⁺f, the dual (event setup_dual: B, F, d, G, GGᵀ), the QP set-up (the norm estimate's F
+  applications, its share of event F at the mean time per application);
+- solve: F applications (event F), coarse solves (event coarse), projections onto Λ (event
+  projection), and the rest of the solve (vector operations, recurrences, reductions, the
+  projector's set-up). Event times are inclusive;
 - output: primal recovery, contact fields, summary, XDMF.
 
 Beside every run: the dense-BLAS bound of one F application, a numpy GEMM of the same shapes
 (n_local_members x n_Γ by n_Γ x n_Γ per group) timed in the same process, with the same thread
-setting; the machine load (``os.getloadavg``) before and after. Writes ``runs/*.json`` (one
-per run), ``scaling.json``, ``scaling.csv``, ``profile.csv`` and ``scaling.png`` to ``--out``
-(default output/benchmarks/scaling). Exit code 2 when a run failed or did not converge.
+setting; the machine load (``os.getloadavg``) before and after; the peak memory per rank of
+the summary. Writes ``runs/<tag>/`` (record.json, log_view.txt, stdout.txt, summary.json),
+``scaling.json``, ``scaling.csv``, ``profile.csv`` and ``scaling.png`` to ``--out`` (default
+output/benchmarks/scaling), after every run. Exit code 2 when a run failed or did not converge.
 """
 
 from __future__ import annotations
@@ -34,20 +38,24 @@ import sys
 import time
 from pathlib import Path
 
+from orthofric.geometry import STRUCTURED_LEVELS
+
 EXAMPLE_OF_CASE = {"a": ("1", "none"), "b": ("2", "circle"), "c": ("3", None), "d": ("4", None)}
 PROFILE_KEYS = (
-    ("setup_mesh", "set-up: gmsh mesh"),
+    ("setup_mesh", "set-up: mesh"),
     ("setup_decompose", "set-up: decomposition"),
-    ("setup_factorise", "set-up: assembly, factorisation, S"),
+    ("setup_factorise", "set-up: assembly, factorisation, S (event setup_kplus)"),
     ("setup_load", "set-up: loads, K⁺f"),
-    ("setup_dual", "set-up: dual (B, F, d, G, GGᵀ)"),
-    ("setup_qp", "set-up: QP (norm estimate, projector)"),
-    ("solve_F", "solve: F applications"),
-    ("solve_coarse", "solve: coarse problem / projector"),
-    ("solve_sets", "solve: projections, constraint sets"),
-    ("solve_other", "solve: vector operations, rest"),
+    ("setup_dual", "set-up: dual (B, F, d, G, GGᵀ) (event setup_dual)"),
+    ("setup_qp", "set-up: QP (norm estimate: its share of event F)"),
+    ("solve_F", "solve: F applications (event F)"),
+    ("solve_coarse", "solve: coarse solves (GGᵀ)⁻¹ (event coarse)"),
+    ("solve_sets", "solve: projections onto Λ (event projection)"),
+    ("solve_other", "solve: vector operations, projector set-up, rest"),
     ("output", "output: recovery, fields, summary, XDMF"),
 )
+MAX_MEMORY_GB = 18.0
+"""Default limit on the resident memory of a run (all its processes); the run is killed above."""
 
 
 def _repo_python() -> str:
@@ -55,32 +63,6 @@ def _repo_python() -> str:
 
 
 # ---- worker: one run, in its own process ---------------------------------------------------
-
-class _Timers:
-    """Exclusive wall time per category of nested timed calls (rank-local)."""
-
-    def __init__(self) -> None:
-        self.total: dict[str, float] = {}
-        self._stack: list[list] = []  # [category, start, time of children]
-
-    def wrap(self, owner, name: str, category: str) -> None:
-        func = getattr(owner, name)
-        timers = self
-
-        def timed(*args, **kwargs):
-            timers._stack.append([category, time.perf_counter(), 0.0])
-            try:
-                return func(*args, **kwargs)
-            finally:
-                cat, start, children = timers._stack.pop()
-                elapsed = time.perf_counter() - start
-                timers.total[cat] = timers.total.get(cat, 0.0) + elapsed - children
-                if timers._stack:
-                    timers._stack[-1][2] += elapsed
-
-        timed.__wrapped__ = func
-        setattr(owner, name, timed)
-
 
 def _gemm_bound(solvers, repeats: int = 7) -> dict:
     """Time numpy GEMMs of the shapes of one F application (this rank's groups)."""
@@ -115,117 +97,103 @@ def _gemm_bound(solvers, repeats: int = 7) -> dict:
                 by_threads={n: min(ts) for n, ts in times.items()})
 
 
+def _events() -> dict[str, dict]:
+    """Time (s) and count of every orthofric PETSc log event so far, this rank."""
+    from orthofric.profiling import EVENTS, event
+
+    info = {k: event(k).getPerfInfo() for k in EVENTS}
+    return {k: dict(time=float(v["time"]), count=int(v["count"])) for k, v in info.items()}
+
+
 def worker(args: argparse.Namespace) -> int:
+    """One run of the two-beam study, profiled by the PETSc log events of
+    ``orthofric.profiling`` (``-log_view`` of the run written to ``log_view.txt``) and by
+    wall clocks around the steps this function calls; no library method is wrapped."""
     import petsc4py
 
     petsc4py.init([sys.argv[0]])
     from mpi4py import MPI
+    from petsc4py import PETSc
 
-    import numpy as np
-
-    from orthofric import dual as dual_mod, friction, qp, sets, study
+    PETSc.Log.begin()
+    from orthofric import dual as dual_mod, study
     from orthofric.geometry import build_mesh
     from orthofric.problem import get_configuration
     from orthofric.tearing import decompose
 
     comm = MPI.COMM_WORLD
     load_before = os.getloadavg()
-    timers = _Timers()
-    timers.wrap(dual_mod._FShell, "mult", "solve_F")
-    for name in ("G", "Gt", "solve_GGt", "G_hat", "G_hat_t", "Q", "least_norm", "solve_L",
-                 "solve_Lt"):
-        if hasattr(qp.EqualityConstraints, name):
-            timers.wrap(qp.EqualityConstraints, name, "solve_coarse")
-    for name in ("project", "active_mask", "feasible_step", "violation", "projected_step",
-                 "reduced_gradient", "split", "shifted"):
-        if hasattr(sets.ProductSet, name):
-            timers.wrap(sets.ProductSet, name, "solve_sets")
-    timers.wrap(dual_mod.DualProblem, "__init__", "setup_dual")
-    timers.wrap(friction.ContactQP, "__init__", "setup_qp")
-    timers.wrap(friction.ContactQP, "set_up", "setup_qp")
-    timers.wrap(friction.ContactQP, "solve_coulomb", "solve_other")
-    for name in ("contact_fields", "summarise", "write_outputs"):
-        timers.wrap(study, name, "output")
-    timers.wrap(dual_mod.DualProblem, "recover", "output")
-
     t_start = time.perf_counter()
     cfg = get_configuration(args.config)
-    t0 = time.perf_counter()
-    mesh = build_mesh(args.level, comm=comm)
-    t_mesh = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    decomp = decompose(mesh)
-    t_decomp = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    solvers = dual_mod.SubdomainSolvers(decomp, cfg, comm)
-    t_solvers = time.perf_counter() - t0
+    clock: dict[str, float] = {}
+
+    def timed(key, fn, *a, **k):
+        t0 = time.perf_counter()
+        out = fn(*a, **k)
+        clock[key] = time.perf_counter() - t0
+        return out
+
+    mesh = timed("mesh", build_mesh, args.level, comm=comm)
+    decomp = timed("decompose", decompose, mesh)
+    solvers = timed("solvers", dual_mod.SubdomainSolvers, decomp, cfg, comm)
+    after_solvers = _events()
     scene = study.Scene(args.level, cfg, decomp, solvers, time.perf_counter() - t_start)
     out_dir = Path(args.out) / "runs" / f"{args.tag}"
-    # norm estimate and friction set-up run inside solve_coulomb: their F applications are
-    # timed as set-up (the QP set-up wrapper's children are subtracted from solve_other)
-    n_f_setup = {}
-
-    orig_set_up = friction.ContactQP.set_up
-
-    def set_up_counting(self, *a, **k):
-        f0 = self.dual.hessian_multiplications
-        t_f0 = dict(timers.total)
-        try:
-            return orig_set_up(self, *a, **k)
-        finally:
-            n_f_setup["n"] = self.dual.hessian_multiplications - f0
-            n_f_setup["F_time"] = timers.total.get("solve_F", 0.0) - t_f0.get("solve_F", 0.0)
-
-    friction.ContactQP.set_up = set_up_counting
-    captured = {}
-    orig_run_case = study.run_case
-
-    def run_case_capture(*a, **k):
-        run = orig_run_case(*a, **k)
-        captured["run"] = run
-        return run
-
-    study.run_case = run_case_capture
-    summary = study.run_two_beams(level=args.level, case=args.case, constraints=args.constraints,
-                                  config=args.config, variant=args.variant, rtol=args.rtol,
-                                  pictures=False, out=out_dir, comm=comm, scene=scene)
+    # the steps of study.run_two_beams, clocked one by one
+    t_run = time.perf_counter()
+    run = timed("case", study.run_case, scene, args.case, args.constraints, args.variant,
+                args.rtol)
+    t0 = time.perf_counter()
+    u = run.dual.recover(run.lam)
+    fields = study.contact_fields(run, u)
+    summary = study.summarise(scene, run, u, time.perf_counter() - t_run)
+    summary.update(rtol=args.rtol, stopping="error", variant=args.variant)
+    summary = study.write_run(out_dir, run, fields, summary, False, t_run, scene=scene)
+    clock["output"] = time.perf_counter() - t0
     t_total = time.perf_counter() - t_start
-    run = captured["run"]
+    ev = _events()
     shell = run.dual._shell
     bound = _gemm_bound(solvers)
     load_after = os.getloadavg()
 
-    tot = dict(timers.total)
-    # move the F applications of the set-up (norm estimate) into the set-up
-    f_setup_time = n_f_setup.get("F_time", 0.0)
-    tot["solve_F"] = tot.get("solve_F", 0.0) - f_setup_time
-    tot["setup_qp"] = tot.get("setup_qp", 0.0) + f_setup_time
-    fact = solvers.timings
-    prof = dict(setup_mesh=t_mesh, setup_decompose=t_decomp,
-                setup_factorise=fact.get("factorise", t_solvers),
-                setup_load=t_solvers - fact.get("factorise", t_solvers))
-    prof.update({k: tot.get(k, 0.0) for k in ("setup_dual", "setup_qp", "solve_F",
-                                              "solve_coarse", "solve_sets", "solve_other",
-                                              "output")})
+    res = run.result
+    n_f = ev["F"]["count"]
+    n_f_setup = res.hessian_multiplications_setup
+    f_each = ev["F"]["time"] / max(n_f, 1)
+    solve_time = summary["solve_time_s"]  # solve_coulomb: QP set-up and the fixed point
+    kplus = after_solvers["setup_kplus"]["time"]
+    prof = dict(setup_mesh=clock["mesh"], setup_decompose=clock["decompose"],
+                setup_factorise=kplus, setup_load=clock["solvers"] - kplus,
+                setup_dual=ev["setup_dual"]["time"],
+                # norm estimate, and run_case's work outside the dual and the solve
+                setup_qp=n_f_setup * f_each + clock["case"] - ev["setup_dual"]["time"] - solve_time,
+                solve_F=(n_f - n_f_setup) * f_each,
+                solve_coarse=ev["coarse"]["time"], solve_sets=ev["projection"]["time"])
+    prof["solve_other"] = solve_time - n_f_setup * f_each - sum(
+        prof[k] for k in ("solve_F", "solve_coarse", "solve_sets"))
+    prof["output"] = clock["output"]
     prof["unaccounted"] = t_total - sum(prof.values())
     # rank maxima (the slowest rank sets the pace)
     prof = {k: comm.allreduce(v, op=MPI.MAX) for k, v in prof.items()}
-    n_f = shell.count
-    f_parts = {k: comm.allreduce(v, op=MPI.MAX) / max(n_f, 1) for k, v in shell.time.items()}
+    f_parts = {k: comm.allreduce(v, op=MPI.MAX) / max(shell.count, 1)
+               for k, v in shell.time.items()}
+    events = {k: dict(time=comm.allreduce(v["time"], op=MPI.MAX), count=v["count"])
+              for k, v in ev.items()}
     bound_min = comm.allreduce(bound["min_s"], op=MPI.MAX)
     bound_med = comm.allreduce(bound["median_s"], op=MPI.MAX)
-    import resource
-
-    rss_mb = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-                            op=MPI.SUM)
+    f_apply = comm.allreduce(f_each, op=MPI.MAX)
+    viewer = PETSc.Viewer().createASCII(str(out_dir / "log_view.txt"), comm=comm)
+    PETSc.Log.view(viewer)
+    viewer.destroy()
     record = dict(
         level=args.level, case=args.case, constraints=args.constraints, variant=args.variant,
         config=args.config, rtol=args.rtol, ranks=comm.size,
         converged=summary["converged"], reason=summary["reason"],
         primal_dofs=summary["primal_dofs"], dual_dofs=summary["dual_dofs"],
-        subdomains=summary["subdomains"],
+        subdomains=summary["subdomains"], groups=len(decomp.groups),
+        equality_constraints=summary["equality_constraints"],
         hessian_multiplications=summary["hessian_multiplications"],
-        hessian_multiplications_setup=summary.get("hessian_multiplications_setup"),
+        hessian_multiplications_setup=n_f_setup,
         outer_iterations=summary["outer_iterations"],
         fixed_point_steps=summary["fixed_point_steps"],
         max_u3_mm=summary["max_u3_mm"], max_norm_u_mm=summary["max_norm_u_mm"],
@@ -233,16 +201,16 @@ def worker(args: argparse.Namespace) -> int:
         wall_setup_s=sum(v for k, v in prof.items() if k.startswith("setup")),
         wall_solve_s=sum(v for k, v in prof.items() if k.startswith("solve")),
         wall_output_s=prof["output"],
-        profile_s=prof,
+        profile_s=prof, events=events,
         f_applications_total=n_f,
-        f_apply_s=sum(f_parts.values()), f_apply_parts_s=f_parts,
+        f_apply_s=f_apply, f_apply_parts_s=f_parts,
         gemm_bound_min_s=bound_min, gemm_bound_median_s=bound_med,
         gemm_shapes_rank0=bound["shapes"], gemm_flops_rank0=bound["flops"],
         blas_threads_bound=bound["threads"], gemm_bound_by_threads=bound["by_threads"],
         blas_threads_f=shell._threads,
-        f_over_bound=sum(f_parts.values()) / bound_min if bound_min > 0 else None,
+        f_over_bound=f_apply / bound_min if bound_min > 0 else None,
         dense_over_bound=f_parts["dense"] / bound_min if bound_min > 0 else None,
-        max_rss_mb_sum_ranks=rss_mb,
+        peak_memory_per_rank_gb=summary["peak_memory_per_rank_gb"],
         loadavg_before=load_before, loadavg_after=load_after,
     )
     if comm.rank == 0:
@@ -252,7 +220,6 @@ def worker(args: argparse.Namespace) -> int:
                                                 "wall_setup_s", "wall_solve_s",
                                                 "hessian_multiplications", "f_apply_s",
                                                 "gemm_bound_min_s")}), flush=True)
-    del np
     return 0 if summary["converged"] else 2
 
 
@@ -283,7 +250,10 @@ def _paper_counts(case: str, constraints: str, level: int) -> tuple[int | None, 
     cons = cons or constraints
     h = table.get((ex, cons, "hessian_multiplications"))
     o = table.get((ex, cons, "outer_iterations"))
-    return (h[level - 1] if h else None), (o[level - 1] if o else None)
+    def at(row):
+        return row[level - 1] if row and level <= len(row) else None
+
+    return at(h), at(o)
 
 
 def _plot(records: list[dict], path: Path) -> None:
@@ -346,7 +316,68 @@ def _plot(records: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def _tree_rss_gb(pid: int) -> float:
+    """Resident memory (GB) of a process and all its descendants, from /proc."""
+    children: dict[int, list[int]] = {}
+    rss: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            children.setdefault(int(fields[1]), []).append(int(entry.name))
+            rss[int(entry.name)] = int(fields[21]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, IndexError, ValueError):
+            continue
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        total += rss.get(p, 0)
+        todo += children.get(p, [])
+    return total / 1e9
+
+
+def _run_watched(cmd: list[str], env: dict, log_path: Path, timeout: float,
+                 max_memory_gb: float) -> tuple[int | None, float, float, str]:
+    """Run ``cmd`` (its own process group) with output to ``log_path``; kill it when it runs
+    past ``timeout`` s or its processes hold more than ``max_memory_gb``. Returns (exit code or
+    None if killed, wall s, largest resident memory seen in GB, why it was killed or "")."""
+    import signal
+
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    peak, why = 0.0, ""
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        while proc.poll() is None:
+            peak = max(peak, _tree_rss_gb(proc.pid))
+            if peak > max_memory_gb:
+                why = f"memory {peak:.1f} GB > --max-memory-gb {max_memory_gb:g}"
+            elif time.perf_counter() - t0 > timeout:
+                why = f"timeout {timeout:g} s"
+            if why:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+                break
+            time.sleep(1.0)
+    return (None if why else proc.returncode), time.perf_counter() - t0, peak, why
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse",
+                               "--short", "HEAD"], capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
 def driver(args: argparse.Namespace) -> int:
+    """Run every (level, case, ranks) in its own process; after each run rewrite the tables
+    of ``--out`` from this invocation's records and those of earlier invocations in the same
+    ``--out`` (``scaling.json``; a rerun replaces the record of the same level, case and
+    ranks)."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     script = str(Path(__file__).resolve())
@@ -355,7 +386,10 @@ def driver(args: argparse.Namespace) -> int:
     # waiting ranks yield the core instead of busy-polling: on cores shared with other jobs
     # busy-polling ranks starve their partner (level 2, 2 ranks: 46 s busy-polling, 31 s yielding)
     env.setdefault("OMPI_MCA_mpi_yield_when_idle", "1")
-    records, ok = [], True
+    old = out / "scaling.json"
+    records = {r["tag"]: r for r in json.loads(old.read_text())["records"]} \
+        if old.exists() else {}
+    ok, commit = True, _git_commit()
     for level in args.levels:
         for case in args.cases:
             constraints = "circle" if case == "b" else args.constraints
@@ -368,34 +402,41 @@ def driver(args: argparse.Namespace) -> int:
                     cmd = ["mpirun", "-n", str(n), *cmd]
                 print(f"[{time.strftime('%H:%M:%S')}] {' '.join(cmd[-16:])}  "
                       f"(load {os.getloadavg()[0]:.2f})", flush=True)
-                t0 = time.perf_counter()
-                proc = subprocess.run(["/usr/bin/time", "-v", *cmd], env=env, text=True,
-                                      capture_output=True, timeout=args.timeout)
-                wall = time.perf_counter() - t0
-                rss = next((int(ln.split(":")[1]) for ln in proc.stderr.splitlines()
-                            if "Maximum resident set size" in ln), None)
                 rec_path = out / "runs" / tag / "record.json"
-                if proc.returncode not in (0, 2) or not rec_path.exists():
-                    print(proc.stdout[-2000:], proc.stderr[-4000:], file=sys.stderr)
+                rec_path.unlink(missing_ok=True)
+                code, wall, peak, why = _run_watched(
+                    cmd, env, out / "runs" / tag / "stdout.txt", args.timeout,
+                    args.max_memory_gb)
+                if code not in (0, 2) or not rec_path.exists():
+                    print(f"    FAILED ({why or f'exit code {code}'}); see "
+                          f"{out / 'runs' / tag / 'stdout.txt'}", file=sys.stderr, flush=True)
                     ok = False
+                    records.pop(tag, None)
                     continue
                 rec = json.loads(rec_path.read_text())
-                rec["process_wall_s"] = wall
-                rec["time_v_max_rss_mb"] = None if rss is None else rss / 1024.0
+                rec.update(tag=tag, process_wall_s=wall, max_rss_gb_all_ranks_sampled=peak,
+                           command=" ".join(cmd), commit=commit,
+                           date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()))
                 rec["paper_hessian_multiplications"], rec["paper_outer_iterations"] = \
                     _paper_counts(case, constraints, level)
-                rec["command"] = " ".join(cmd)
                 ok &= bool(rec["converged"])
-                records.append(rec)
+                records[tag] = rec
                 print(f"    total {rec['wall_total_s']:.1f} s (set-up {rec['wall_setup_s']:.1f}, "
                       f"solve {rec['wall_solve_s']:.1f}, output {rec['wall_output_s']:.1f}); "
                       f"{rec['hessian_multiplications']} F (paper "
                       f"{rec['paper_hessian_multiplications']}), {rec['outer_iterations']} outer "
                       f"(paper {rec['paper_outer_iterations']}); F {1e3 * rec['f_apply_s']:.1f} "
-                      f"ms vs GEMM {1e3 * rec['gemm_bound_min_s']:.1f} ms; max RSS "
-                      f"{rec['time_v_max_rss_mb']} MB", flush=True)
-    # speed-up of n ranks over one
-    for rec in records:
+                      f"ms vs GEMM {1e3 * rec['gemm_bound_min_s']:.1f} ms; peak memory per rank "
+                      f"{rec['peak_memory_per_rank_gb']} GB", flush=True)
+                _write_tables(out, list(records.values()))
+    print(f"wrote {out / 'scaling.json'}, scaling.csv, profile.csv, scaling.png")
+    return 0 if ok else 2
+
+
+def _write_tables(out: Path, records: list[dict]) -> None:
+    """scaling.json, scaling.csv, profile.csv and scaling.png of the records."""
+    records = sorted(records, key=lambda r: (r["case"], r["level"], r["ranks"]))
+    for rec in records:  # speed-up of n ranks over one
         base = next((r for r in records if r["ranks"] == 1 and
                      (r["level"], r["case"], r["constraints"]) ==
                      (rec["level"], rec["case"], rec["constraints"])), None)
@@ -403,12 +444,12 @@ def driver(args: argparse.Namespace) -> int:
             rec[f"speedup_{key[5:-2]}"] = (base[key] / rec[key]) if base and rec[key] else None
     result = dict(machine=_machine(), argv=sys.argv, records=records)
     (out / "scaling.json").write_text(json.dumps(result, indent=1))
-    cols = ["level", "case", "constraints", "variant", "ranks", "primal_dofs", "dual_dofs",
-            "hessian_multiplications", "paper_hessian_multiplications", "outer_iterations",
-            "paper_outer_iterations", "wall_total_s", "wall_setup_s", "wall_solve_s",
-            "wall_output_s", "f_apply_s", "gemm_bound_min_s", "f_over_bound",
+    cols = ["level", "case", "constraints", "variant", "ranks", "subdomains", "primal_dofs",
+            "dual_dofs", "hessian_multiplications", "paper_hessian_multiplications",
+            "outer_iterations", "paper_outer_iterations", "wall_total_s", "wall_setup_s",
+            "wall_solve_s", "wall_output_s", "f_apply_s", "gemm_bound_min_s", "f_over_bound",
             "dense_over_bound", "speedup_total", "speedup_solve", "speedup_setup",
-            "time_v_max_rss_mb", "converged"]
+            "peak_memory_per_rank_gb", "max_rss_gb_all_ranks_sampled", "converged", "commit"]
     with open(out / "scaling.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
@@ -425,8 +466,6 @@ def driver(args: argparse.Namespace) -> int:
                             f"{v / total:.3f}"])
     if records:
         _plot(records, out / "scaling.png")
-    print(f"wrote {out / 'scaling.json'}, scaling.csv, profile.csv, scaling.png")
-    return 0 if ok else 2
 
 
 def markdown(path: Path) -> str:
@@ -436,29 +475,33 @@ def markdown(path: Path) -> str:
     m = data["machine"]
     lines = [f"Machine: Debian {m['debian']}, {m['cpu']}, {m['cores']} cores, {m['mem']}; "
              f"written {m['date']}.", "",
-             "| k | case | ranks | primal dofs | dual dofs | F mults (paper) | outer (paper) "
-             "| set-up s | solve s | output s | total s | speed-up total/solve | F ms | "
-             "GEMM bound ms | F/bound | max RSS MB | load before/after |",
-             "|" + "---|" * 17]
+             "| k | case | ranks | subdomains | primal dofs | dual dofs | F mults (paper) | "
+             "outer (paper) | set-up s | solve s | output s | total s | speed-up total/solve | "
+             "F ms | GEMM bound ms | F/bound | peak memory per rank GB | load before/after |",
+             "|" + "---|" * 18]
     for r in recs:
         sp_t = r.get("speedup_total")
         sp_s = r.get("speedup_solve")
         speed = "" if r["ranks"] == 1 or sp_t is None else f"{sp_t:.2f} / {sp_s:.2f}"
+        peak = ", ".join(f"{g:.2f}" for g in r["peak_memory_per_rank_gb"])
+        paper_f = r["paper_hessian_multiplications"]
+        paper_o = r["paper_outer_iterations"]
         lines.append(
             f"| {r['level']} | {r['case']} {r['constraints']} {r['variant']} | {r['ranks']} | "
-            f"{r['primal_dofs']:,} | {r['dual_dofs']:,} | {r['hessian_multiplications']} "
-            f"({r['paper_hessian_multiplications']}) | {r['outer_iterations']} "
-            f"({r['paper_outer_iterations']}) | {r['wall_setup_s']:.1f} | "
-            f"{r['wall_solve_s']:.1f} | {r['wall_output_s']:.1f} | {r['wall_total_s']:.1f} | "
-            f"{speed} | {1e3 * r['f_apply_s']:.1f} | {1e3 * r['gemm_bound_min_s']:.1f} | "
-            f"{r['f_over_bound']:.2f} | {r["time_v_max_rss_mb"] or 0:.0f} | "
+            f"{r['subdomains']:,} | {r['primal_dofs']:,} | {r['dual_dofs']:,} | "
+            f"{r['hessian_multiplications']} ({'-' if paper_f is None else paper_f}) | "
+            f"{r['outer_iterations']} ({'-' if paper_o is None else paper_o}) | "
+            f"{r['wall_setup_s']:.1f} | {r['wall_solve_s']:.1f} | {r['wall_output_s']:.1f} | "
+            f"{r['wall_total_s']:.1f} | {speed} | {1e3 * r['f_apply_s']:.1f} | "
+            f"{1e3 * r['gemm_bound_min_s']:.1f} | {r['f_over_bound']:.2f} | {peak} | "
             f"{r['loadavg_before'][0]:.1f} / {r['loadavg_after'][0]:.1f} |")
     lines += ["", "Profile (seconds, slowest rank; share of the run's wall time):", "",
               "| part | " + " | ".join(f"k={r['level']} np{r['ranks']}" for r in recs) + " |",
               "|---|" + "---|" * len(recs)]
     for key, label in (*PROFILE_KEYS, ("unaccounted", "imports, other")):
-        cells = [f"{r['profile_s'].get(key, 0.0):.1f} ({100 * r['profile_s'].get(key, 0.0) / r['wall_total_s']:.0f}%)"
-                 for r in recs]
+        secs = [r["profile_s"].get(key, 0.0) for r in recs]
+        cells = [f"{v:.1f} ({100 * v / r['wall_total_s']:.0f}%)"
+                 for v, r in zip(secs, recs, strict=True)]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "F application parts (ms per application, slowest rank):", "",
               "| k | ranks | Bᵀλ | dense S product | B z | dense threads | GEMM bound by threads (ms) |",
@@ -516,7 +559,8 @@ def kplus_before_after(commit: str = "4602655") -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4], choices=(1, 2, 3, 4))
+    p.add_argument("--levels", type=int, nargs="+", default=[1, 2, 3, 4],
+                   choices=STRUCTURED_LEVELS)
     p.add_argument("--cases", nargs="+", default=["d"], choices=("a", "b", "c", "d"),
                    help="friction cases (default d, Example 4); case b uses circles")
     p.add_argument("--constraints", default="ellipse", choices=("ellipse", "circle"))
@@ -525,6 +569,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default="A")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")
+    p.add_argument("--max-memory-gb", type=float, default=MAX_MEMORY_GB,
+                   help="kill a run whose processes together hold more resident memory "
+                   "(GB, default %(default)s)")
     p.add_argument("--out", default="output/benchmarks/scaling")
     p.add_argument("--markdown", metavar="JSON", help="print Markdown tables of a scaling.json "
                    "and exit")
