@@ -146,7 +146,10 @@ class FaceIndex:
 def facet_cells(cells: np.ndarray, cell_type: str, facets: np.ndarray) -> np.ndarray:
     """(k, 2) cells on each facet (-1 where there is none: a boundary facet; both -1 for a
     facet that is no cell face). Indexes only the cells touching the facets."""
-    near = np.flatnonzero(np.isin(cells, np.unique(facets)).any(axis=1))
+    on_facet = np.zeros(max(int(cells.max(initial=-1)), int(facets.max(initial=-1))) + 1,
+                        dtype=bool)
+    on_facet[facets.ravel()] = True  # a lookup table, not np.isin's sort of all cells
+    near = np.flatnonzero(on_facet[cells].any(axis=1))
     index = FaceIndex.build(cells[near], cell_type)
     face = index.lookup(facets)
     adj = np.where(face[:, None] >= 0, index.cells[np.maximum(face, 0)], -1)
@@ -181,10 +184,14 @@ def two_body_numbering(mesh: TwoBeamMesh) -> TwoBodyNumbering:
     cell_body = mesh.cell_body
     mesh_node, body, cells = [], [], np.empty_like(mesh.cells)
     offset = 0
+    n_nodes = int(mesh.cells.max(initial=-1)) + 1
     for b in np.unique(cell_body):
         sel = cell_body == b
-        nodes, inverse = np.unique(mesh.cells[sel], return_inverse=True)
-        cells[sel] = inverse.reshape(-1, mesh.cells.shape[1]) + offset
+        body_cells = mesh.cells[sel]
+        used = np.zeros(n_nodes, dtype=bool)  # sorted nodes of the body without a sort
+        used[body_cells.ravel()] = True
+        nodes = np.flatnonzero(used)
+        cells[sel] = (np.cumsum(used) - 1)[body_cells] + offset
         mesh_node.append(nodes)
         body.append(np.full(len(nodes), b, dtype=np.int32))
         offset += len(nodes)
