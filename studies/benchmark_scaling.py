@@ -19,6 +19,9 @@ around the steps the worker itself calls; no library method is wrapped:
   projector's set-up). Event times are inclusive;
 - output: primal recovery, contact fields, summary, XDMF.
 
+``events`` of a record are those up to the end of the solve, ``events_run`` those of the whole
+run (the recovery applies F once more).
+
 Beside every run: the dense-BLAS bound of one F application, a numpy GEMM of the same shapes
 (n_local_members x n_Γ by n_Γ x n_Γ per group) timed in the same process, with the same thread
 setting; the machine load (``os.getloadavg``) before and after; the peak memory per rank of
@@ -143,6 +146,7 @@ def worker(args: argparse.Namespace) -> int:
     t_run = time.perf_counter()
     run = timed("case", study.run_case, scene, args.case, args.constraints, args.variant,
                 args.rtol)
+    ev = _events()  # the case's: the output's F applications (recovery) come after
     t0 = time.perf_counter()
     u = run.dual.recover(run.lam)
     fields = study.contact_fields(run, u)
@@ -151,7 +155,7 @@ def worker(args: argparse.Namespace) -> int:
     summary = study.write_run(out_dir, run, fields, summary, False, t_run, scene=scene)
     clock["output"] = time.perf_counter() - t0
     t_total = time.perf_counter() - t_start
-    ev = _events()
+    ev_run = _events()
     shell = run.dual._shell
     bound = _gemm_bound(solvers)
     load_after = os.getloadavg()
@@ -179,6 +183,8 @@ def worker(args: argparse.Namespace) -> int:
                for k, v in shell.time.items()}
     events = {k: dict(time=comm.allreduce(v["time"], op=MPI.MAX), count=v["count"])
               for k, v in ev.items()}
+    events_run = {k: dict(time=comm.allreduce(v["time"], op=MPI.MAX), count=v["count"])
+                  for k, v in ev_run.items()}
     bound_min = comm.allreduce(bound["min_s"], op=MPI.MAX)
     bound_med = comm.allreduce(bound["median_s"], op=MPI.MAX)
     f_apply = comm.allreduce(f_each, op=MPI.MAX)
@@ -201,7 +207,7 @@ def worker(args: argparse.Namespace) -> int:
         wall_setup_s=sum(v for k, v in prof.items() if k.startswith("setup")),
         wall_solve_s=sum(v for k, v in prof.items() if k.startswith("solve")),
         wall_output_s=prof["output"],
-        profile_s=prof, events=events,
+        profile_s=prof, events=events, events_run=events_run,
         f_applications_total=n_f,
         f_apply_s=f_apply, f_apply_parts_s=f_parts,
         gemm_bound_min_s=bound_min, gemm_bound_median_s=bound_med,
@@ -429,7 +435,8 @@ def driver(args: argparse.Namespace) -> int:
                       f"ms vs GEMM {1e3 * rec['gemm_bound_min_s']:.1f} ms; peak memory per rank "
                       f"{rec['peak_memory_per_rank_gb']} GB", flush=True)
                 _write_tables(out, list(records.values()))
-    print(f"wrote {out / 'scaling.json'}, scaling.csv, profile.csv, scaling.png")
+    if records:
+        print(f"wrote {out / 'scaling.json'}, scaling.csv, profile.csv, scaling.png")
     return 0 if ok else 2
 
 
