@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass
@@ -230,19 +231,33 @@ def _face_box(body: int, face: str, eps: float) -> tuple[float, ...]:
     return (*(v - eps for v in lo), *(v + eps for v in hi))
 
 
-def _generate(level: int, h: float | None, msh_path: Path | None) -> dict[str, object]:
-    """Build and mesh the gmsh model (rank 0 only); return the mesh arrays."""
+@contextlib.contextmanager
+def _gmsh_model():
+    """A fresh gmsh model "two_beams", quiet; gmsh finalised afterwards if started here."""
     import gmsh
 
-    structured = h is None
-    edge = 1.0 / level
-    eps = 1e-6 * edge
     initialised_here = not gmsh.isInitialized()
     if initialised_here:
         gmsh.initialize(interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.model.add("two_beams")
+        yield
+    finally:
+        if initialised_here:
+            gmsh.finalize()
+
+
+def _generate(level: int, h: float | None, msh_path: Path | None) -> dict[str, object]:
+    """Build and mesh the gmsh OCC fragment of the cubes (rank 0 only): P1 tetrahedra of size
+    h, or (h None) transfinite hexahedra per cube, the structured generator before
+    ``_tensor_mesh`` (kept for the test that compares the two). Returns the mesh arrays."""
+    import gmsh
+
+    structured = h is None
+    edge = 1.0 / level
+    eps = 1e-6 * edge
+    with _gmsh_model():
         occ = gmsh.model.occ
         boxes = _subdomain_boxes(level)
         tags = [occ.addBox(*corner, edge, edge, edge) for _, corner in boxes]
@@ -297,9 +312,6 @@ def _generate(level: int, h: float | None, msh_path: Path | None) -> dict[str, o
                      for t in surfs]
             f = np.concatenate(parts).reshape(-1, 4 if structured else 3)
             facets[name] = f[:, _QUAD_PERM] if structured else f
-    finally:
-        if initialised_here:
-            gmsh.finalize()
     used = np.unique(np.concatenate([c.ravel() for c in cells]))
     renumber = np.full(len(points), -1, dtype=np.int64)
     renumber[used] = np.arange(len(used))
@@ -383,12 +395,7 @@ def _write_msh(data: dict[str, object], path: Path) -> None:
     import gmsh
 
     points, cells = data["points"], data["cells"]
-    initialised_here = not gmsh.isInitialized()
-    if initialised_here:
-        gmsh.initialize(interruptible=False)
-    try:
-        gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.model.add("two_beams")
+    with _gmsh_model():
         n_sub = len(data["subdomain_body"])
         order = np.argsort(data["cell_subdomain"], kind="stable")
         bounds = np.searchsorted(data["cell_subdomain"][order], np.arange(n_sub + 1))
@@ -410,9 +417,6 @@ def _write_msh(data: dict[str, object], path: Path) -> None:
             gmsh.model.addPhysicalGroup(2, [i + 1], tag=i + 1, name=name)
         path.parent.mkdir(parents=True, exist_ok=True)
         gmsh.write(str(path))
-    finally:
-        if initialised_here:
-            gmsh.finalize()
 
 
 def build_mesh(

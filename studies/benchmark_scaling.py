@@ -511,7 +511,8 @@ def markdown(path: Path) -> str:
                  for v, r in zip(secs, recs, strict=True)]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "F application parts (ms per application, slowest rank):", "",
-              "| k | ranks | Bᵀλ | dense S product | B z | dense threads | GEMM bound by threads (ms) |",
+              "| k | ranks | Bᵀλ | dense S product | B z | dense threads | "
+              "GEMM bound by threads (ms) |",
               "|---|---|---|---|---|---|---|"]
     for r in recs:
         p = r["f_apply_parts_s"]
