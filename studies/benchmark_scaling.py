@@ -300,7 +300,8 @@ def _plot(records: list[dict], path: Path) -> None:
             ax.loglog(dofs, [r["wall_total_s"] for r in rs], "o-", label=f"total, {n} rank(s)")
             ax.loglog(dofs, [r["wall_setup_s"] for r in rs], "^:", label=f"set-up, {n} rank(s)")
             ax.loglog(dofs, [r["wall_solve_s"] for r in rs], "v--", label=f"solve, {n} rank(s)")
-    ax.axhline(180.0, color="k", lw=0.8, ls="--", label="3 min goal")
+    ax.axhline(600.0, color="k", lw=0.8, ls="--", label="10 min goal (level 8)")
+    ax.axhline(30.0, color="k", lw=0.8, ls=":", label="30 s goal (level 4)")
     ax.set(xlabel="primal dofs", ylabel="wall time (s)", title="Wall time")
     ax.legend(fontsize=7)
     ax = axes[1, 1]
