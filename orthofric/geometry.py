@@ -6,10 +6,11 @@ subdomains; the clamped faces, loaded faces and the contact face Γc are named. 
 - structured (``build_mesh(k)``, k in ``STRUCTURED_LEVELS``): 10 x 10 x 10 trilinear hexahedra
   per cube, H/h = 10, the paper's discretisation (Table 1). Generated directly as a numpy
   tensor-product grid over each body box (``_tensor_mesh``), every rank the same arrays in
-  about a second at level 8, no communication. gmsh is bypassed because meshing even one
-  transfinite box per body and reading its elements back costs more than the whole grid, and
-  the OCC fragment of 2k³ cube volumes it replaces (``_generate``, kept for the test that
-  checks both give the same mesh) took 4 s at level 4 and does not reach level 8. gmsh still
+  1.6 s at level 8, no communication. gmsh is bypassed because meshing even one transfinite
+  box per body and reading its nodes and hexahedra back took 8.4 s at level 8 (before the
+  subdomains and faces are found), and the OCC fragment of 2k³ cube volumes it replaces
+  (``_generate``, kept for the test that checks both give the same mesh) took 3.7 s at level
+  4 and 30 s at level 6 (BENCHMARKS.md, "Scaling to level 8"). gmsh still
   writes the .msh when one is asked for (``_write_msh``: discrete entities, one volume per
   subdomain, the same physical groups);
 - unstructured (``build_mesh(k, h=...)``): P1 tetrahedra of size about h, the paper's
