@@ -111,8 +111,12 @@ class ContactInterface:
     def jumps(self, u: np.ndarray, t1: np.ndarray | None = None,
               t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Relative displacements (N u, T1 u, T2 u) at the pairs from primal nodal u (n_p, 3)."""
+        return self.project(u[self.primal1] - u[self.primal2], t1, t2)
+
+    def project(self, jump: np.ndarray, t1: np.ndarray | None = None,
+                t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ν·j, t1·j, t2·j) of relative displacements j = u¹ - u² (m, 3) at the pairs."""
         t1, t2 = self.axes(t1, t2)
-        jump = u[self.primal1] - u[self.primal2]
         return tuple(np.sum(jump * d, axis=1) for d in (self.normal, t1, t2))
 
 
@@ -162,9 +166,3 @@ def shared_surface_interface(points: np.ndarray, cells: np.ndarray, cell_type: s
         faces=np.searchsorted(nodes, facets),
         gap=np.full(len(nodes), float(gap)),
     )
-
-
-def contact_interface(mesh: TwoBeamMesh, numbering: TwoBodyNumbering) -> ContactInterface:
-    """Pair the Ω¹ and Ω² copies of every Γc node, with normals and cubature weights."""
-    return shared_surface_interface(mesh.points, mesh.cells, mesh.cell_type, mesh.cell_body,
-                                    numbering, mesh.facets["contact"])

@@ -66,11 +66,6 @@ def _check_finite_vec(v: PETSc.Vec, name: str) -> None:
         raise ValueError(f"{name}: expected finite entries, found non-finite values")
 
 
-EqualityConstraints = CoarseSpace
-"""Former name of the coarse space of G x = e (studies/benchmark_scaling.py still times its
-methods by this name)."""
-
-
 class QPProblem:
     """QP data: A (PETSc Mat), b (PETSc Vec), constraint blocks, optional Gt and e.
 

@@ -154,7 +154,6 @@ def main(argv: list[str] | None = None) -> int:
     from orthofric.dual import DualProblem
     from orthofric.problem import get_friction_case
     from orthofric.study import build_scene
-    from orthofric.tearing import ContactScene
 
     comm = MPI.COMM_WORLD
     configs = [("dense", "redundant"), ("mumps", "redundant"), ("cholmod", "redundant"),
@@ -164,8 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: list = []
     for level in args.levels:
         scene = build_scene(level, "A", comm=comm)
-        dual = DualProblem(scene.solvers,
-                           ContactScene.from_friction_case(get_friction_case("d")))
+        dual = DualProblem(scene.solvers, scene.contact_scene(get_friction_case("d")))
         measure(f"level {level}", dual.Gt, comm, True, configs, rows)
         dual.destroy()
     for level in args.synthetic:

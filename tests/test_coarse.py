@@ -192,10 +192,9 @@ def dual_a():
     from orthofric.dual import DualProblem
     from orthofric.problem import get_friction_case
     from orthofric.study import build_scene
-    from orthofric.tearing import ContactScene
 
     scene = build_scene(1, "A", comm=COMM)
-    dual = DualProblem(scene.solvers, ContactScene.from_friction_case(get_friction_case("a")))
+    dual = DualProblem(scene.solvers, scene.contact_scene(get_friction_case("a")))
     yield dual
     dual.destroy()
 
@@ -308,7 +307,8 @@ def test_recovery_of_a_body_held_in_z_by_contact_only(tmp_path):
     are open and the recovery refuses, naming lam."""
     from model_helpers import stacked_geo
 
-    from orthofric.model.discretise import assemble_primal_model, discretise
+    from orthofric.elasticity import assemble_primal
+    from orthofric.model.discretise import discretise
     from orthofric.model.problem import Body, Contact, Dirichlet, Problem, Traction
     from orthofric.model.run import solve_model
     from orthofric.reference import solve_tresca_clarabel
@@ -323,13 +323,13 @@ def test_recovery_of_a_body_held_in_z_by_contact_only(tmp_path):
                        contacts=(Contact(group="interface", law="frictionless"),))
 
     model = discretise(problem(1e8), MPI.COMM_SELF)
-    run, u, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    run, _, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
     assert run.result.converged
     assert run.dual.coarse.restricted(run.dual.equality_rows()).singular
-    k, f = assemble_primal_model(model)
-    dofs, values = model.loads.dofs, model.loads.values
-    free = np.setdiff1d(np.arange(len(f)), dofs)
-    n_op = model.decomp.contact.operators(len(f) // 3, model.scene.t1, model.scene.t2)[0]
+    u = run.dual.recover(run.lam)
+    primal = assemble_primal(model.decomp, model.loads, model.scene.t1, model.scene.t2)
+    k, f, n_op = primal.K, primal.f, primal.N
+    dofs, values, free = primal.dirichlet_dofs, primal.dirichlet_values, primal.free_dofs
     ref = solve_tresca_clarabel(k[free][:, free], f[free] - k[free][:, dofs] @ values,
                                 n_op[:, free])
     u_ref = np.zeros(len(f))
