@@ -28,6 +28,7 @@ import contextlib
 import logging
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -108,36 +109,64 @@ CELL_FACES = {  # faces of a cell in dolfinx vertex order
 
 @dataclass(frozen=True)
 class FaceIndex:
-    """The faces of all cells: unique sorted node tuples and the (up to) two cells of each."""
+    """The faces of all cells: unique sorted node tuples and the (up to) two cells of each.
 
-    faces: np.ndarray  # (n_faces, k) sorted node indices
+    Faces are sorted by the key (a n + b, c) of their three smallest nodes a < b < c (n the
+    node count), which identifies a face of a conforming mesh; sorting two int64 keys
+    (``np.lexsort``) is an order of magnitude faster than ``np.unique(axis=0)`` on the rows,
+    and ``lookup`` is a binary search on them, checked against the full rows.
+    """
+
+    faces: np.ndarray  # (n_faces, k) sorted node indices, in key order
     cells: np.ndarray  # (n_faces, 2) adjacent cells, -1 where there is none
+
+    @staticmethod
+    def _keys(rows: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        return rows[:, 0] * n + rows[:, 1], rows[:, 2].copy()
+
+    @cached_property
+    def _sorted_keys(self) -> tuple[np.ndarray, np.ndarray, int]:
+        n = int(self.faces.max(initial=0)) + 1
+        return (*self._keys(self.faces, n), n)
 
     @classmethod
     def build(cls, cells: np.ndarray, cell_type: str) -> FaceIndex:
         local = CELL_FACES[cell_type]
-        f = np.sort(cells[:, local].reshape(-1, local.shape[1]), axis=1)
-        uniq, inv = np.unique(f, axis=0, return_inverse=True)
-        inv = inv.ravel()
-        cell = np.repeat(np.arange(len(cells)), len(local))
-        order = np.argsort(inv, kind="stable")
-        fs, cs = inv[order], cell[order]
-        first = np.r_[True, fs[1:] != fs[:-1]]
-        adj = np.full((len(uniq), 2), -1, dtype=np.int64)
-        adj[fs[first], 0] = cs[first]
-        adj[fs[~first], 1] = cs[~first]
-        return cls(uniq, adj)
+        f = np.sort(cells[:, local].reshape(-1, local.shape[1]), axis=1).astype(np.int64)
+        k1, k2 = cls._keys(f, int(f.max(initial=0)) + 1)
+        order = np.lexsort((k2, k1))
+        k1, k2 = k1[order], k2[order]
+        first = np.r_[True, (k1[1:] != k1[:-1]) | (k2[1:] != k2[:-1])] if len(f) else \
+            np.zeros(0, dtype=bool)
+        face_of = np.cumsum(first) - 1  # unique face of each sorted entry
+        cs = order // len(local)  # its cell
+        adj = np.full((int(first.sum()), 2), -1, dtype=np.int64)
+        adj[face_of[first], 0] = cs[first]
+        adj[face_of[~first], 1] = cs[~first]
+        return cls(f[order[first]], adj)
 
     def lookup(self, facets: np.ndarray) -> np.ndarray:
         """Face index of each facet (n_facets,), -1 for a facet that is no cell face."""
-        if len(facets) == 0:
-            return np.zeros(0, dtype=np.int64)
-        q = np.sort(facets, axis=1)
-        both, inv = np.unique(np.vstack([self.faces, q]), axis=0, return_inverse=True)
-        inv = inv.ravel()
-        pos = np.full(len(both), -1, dtype=np.int64)
-        pos[inv[: len(self.faces)]] = np.arange(len(self.faces))
-        return pos[inv[len(self.faces):]]
+        if len(facets) == 0 or len(self.faces) == 0:
+            return np.full(len(facets), -1, dtype=np.int64)
+        q = np.sort(facets, axis=1).astype(np.int64)
+        k1, k2, n = self._sorted_keys
+        out = np.full(len(q), -1, dtype=np.int64)
+        ok = q[:, 2] < n  # a node beyond the mesh's is on no face
+        q1, q2 = self._keys(q[ok], n)
+        lo = np.searchsorted(k1, q1, side="left")
+        hi = np.searchsorted(k1, q1, side="right")
+        found = np.full(len(q1), -1, dtype=np.int64)
+        for j in range(int((hi - lo).max(initial=0))):  # faces sharing a, b: a few at most
+            at = np.minimum(lo + j, len(k1) - 1)
+            hit = (lo + j < hi) & (k2[at] == q2) & (found < 0)
+            found[hit] = at[hit]
+        sel = np.flatnonzero(ok)
+        good = found >= 0
+        match = np.zeros(len(found), dtype=bool)
+        match[good] = np.all(self.faces[found[good]] == q[sel[good]], axis=1)
+        out[sel[match]] = found[match]
+        return out
 
     @property
     def boundary(self) -> np.ndarray:

@@ -46,7 +46,7 @@ from orthofric.geometry import STRUCTURED_LEVELS
 EXAMPLE_OF_CASE = {"a": ("1", "none"), "b": ("2", "circle"), "c": ("3", None), "d": ("4", None)}
 PROFILE_KEYS = (
     ("setup_mesh", "set-up: mesh"),
-    ("setup_decompose", "set-up: decomposition"),
+    ("setup_decompose", "set-up: discretisation (groups, contact pairs, loads, decomposition)"),
     ("setup_factorise", "set-up: assembly, factorisation, S (event setup_kplus)"),
     ("setup_load", "set-up: loads, K⁺f"),
     ("setup_dual", "set-up: dual (B, F, d, G, GGᵀ) (event setup_dual)"),
@@ -121,8 +121,8 @@ def worker(args: argparse.Namespace) -> int:
     PETSc.Log.begin()
     from orthofric import dual as dual_mod, study
     from orthofric.geometry import build_mesh
+    from orthofric.model.two_beams import discretise_two_beams
     from orthofric.problem import get_configuration
-    from orthofric.tearing import decompose
 
     comm = MPI.COMM_WORLD
     load_before = os.getloadavg()
@@ -137,10 +137,10 @@ def worker(args: argparse.Namespace) -> int:
         return out
 
     mesh = timed("mesh", build_mesh, args.level, comm=comm)
-    decomp = timed("decompose", decompose, mesh)
-    solvers = timed("solvers", dual_mod.SubdomainSolvers, decomp, cfg, comm)
+    model = timed("decompose", discretise_two_beams, mesh, cfg, comm)
+    solvers = timed("solvers", dual_mod.SubdomainSolvers, model.decomp, model.loads, comm)
     after_solvers = _events()
-    scene = study.Scene(args.level, cfg, decomp, solvers, time.perf_counter() - t_start)
+    scene = study.Scene(args.level, cfg, model, solvers, time.perf_counter() - t_start)
     out_dir = Path(args.out) / "runs" / f"{args.tag}"
     # the steps of study.run_two_beams, clocked one by one
     t_run = time.perf_counter()
@@ -148,11 +148,11 @@ def worker(args: argparse.Namespace) -> int:
                 args.rtol)
     ev = _events()  # the case's: the output's F applications (recovery) come after
     t0 = time.perf_counter()
-    u = run.dual.recover(run.lam)
+    u = run.dual.recover_local(run.lam)
     fields = study.contact_fields(run, u)
     summary = study.summarise(scene, run, u, time.perf_counter() - t_run)
     summary.update(rtol=args.rtol, stopping="error", variant=args.variant)
-    summary = study.write_run(out_dir, run, fields, summary, False, t_run, scene=scene)
+    summary = study.write_run(out_dir, run, u, fields, summary, False, t_run, scene=scene)
     clock["output"] = time.perf_counter() - t0
     t_total = time.perf_counter() - t_start
     ev_run = _events()
@@ -196,7 +196,7 @@ def worker(args: argparse.Namespace) -> int:
         config=args.config, rtol=args.rtol, ranks=comm.size,
         converged=summary["converged"], reason=summary["reason"],
         primal_dofs=summary["primal_dofs"], dual_dofs=summary["dual_dofs"],
-        subdomains=summary["subdomains"], groups=len(decomp.groups),
+        subdomains=summary["subdomains"], groups=len(model.decomp.groups),
         equality_constraints=summary["equality_constraints"],
         hessian_multiplications=summary["hessian_multiplications"],
         hessian_multiplications_setup=n_f_setup,
@@ -536,8 +536,9 @@ def kplus_before_after(commit: str = "4602655") -> int:
     from orthofric.dual import BLAS_THREADS
     from orthofric.elasticity import assemble_stiffness
     from orthofric.geometry import build_mesh
+    from orthofric.model.two_beams import discretise_two_beams
     from orthofric.problem import get_configuration
-    from orthofric.tearing import GeneralisedInverse, decompose
+    from orthofric.tearing import GeneralisedInverse
 
     root = Path(__file__).resolve().parents[1]
     src = subprocess.run(["git", "-C", str(root), "show", f"{commit}:orthofric/tearing.py"],
@@ -548,7 +549,7 @@ def kplus_before_after(commit: str = "4602655") -> int:
     old = importlib.util.module_from_spec(spec)
     sys.modules["old_tearing"] = old
     spec.loader.exec_module(old)
-    decomp = decompose(build_mesh(1))
+    decomp = discretise_two_beams(build_mesh(1), get_configuration("A")).decomp
     grp = decomp.groups[0]
     k = assemble_stiffness("hexahedron", grp.points, grp.cells, get_configuration("A"))
     BLAS_THREADS.set(1)
