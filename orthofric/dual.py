@@ -225,10 +225,20 @@ class _FShell:
             self.blocks.append((schur, start, n_members, n_gamma, None if contiguous else idx))
             covered[idx.ravel()] = True
         self.uncovered = np.flatnonzero(~covered)
+        self.single: list[np.ndarray] | None = None  # float32 copies of S (set_precision)
         self.count = 0
         self.time = {"Bt": 0.0, "dense": 0.0, "B": 0.0}
         self.flops = sum(2.0 * m * n * n for _, _, m, n, _ in self.blocks)
         self._threads = BLAS_THREADS.dense
+
+    def set_precision(self, precision: str) -> None:
+        """"double" (the default) or "single": S stored in float32 and applied by SGEMM
+        (float32 products and sums; numpy has no float32-storage, float64-accumulation
+        GEMM), an experiment of the work-precision study (BENCHMARKS.md), not the default."""
+        if precision not in ("double", "single"):
+            raise ValueError(f"precision: expected 'double' or 'single', got {precision!r}")
+        self.single = None if precision == "double" else [
+            schur.astype(np.float32) for schur, *_ in self.blocks]
 
     @timed("F")
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
@@ -239,10 +249,14 @@ class _FShell:
         z = self.z.getArray()
         BLAS_THREADS.set(self._threads)
         try:
-            for schur, start, m, n, idx in self.blocks:
+            for k, (schur, start, m, n, idx) in enumerate(self.blocks):
                 if m == 0:
                     continue
-                if idx is None:
+                if self.single is not None:
+                    rows = idx if idx is not None else slice(start, start + m * n)
+                    block = w[rows].reshape(m, n).astype(np.float32) @ self.single[k]
+                    z[rows] = block.reshape(z[rows].shape)
+                elif idx is None:
                     np.matmul(w[start:start + m * n].reshape(m, n), schur,
                               out=z[start:start + m * n].reshape(m, n))
                 else:
