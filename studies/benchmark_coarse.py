@@ -2,6 +2,7 @@
 
     PYTHONPATH=$PWD .venv/bin/python studies/benchmark_coarse.py --levels 1 2 3 4 --synthetic 4 8
     mpirun -n 2 .venv/bin/python studies/benchmark_coarse.py --levels 2 3 4 --synthetic 8
+    .venv/bin/python studies/benchmark_coarse.py --levels 6 8 --synthetic --solvers mumps cholmod --no-former
 
 For the Example 4 dual of each level (the real Gᵀ = B R) and for synthetic Gᵀ with the block
 pattern of a level (two beams of 2k³ cubic subdomains each, rows coupling each subdomain with
@@ -108,7 +109,8 @@ def per_call(fn, comm, calls: int = SOLVES) -> float:
     return (time.perf_counter() - t0) / calls
 
 
-def measure(label: str, gt, comm, lam_like: bool, configs, out: list) -> None:
+def measure(label: str, gt, comm, lam_like: bool, configs, out: list,
+            former: bool = True) -> None:
     from petsc4py import PETSc
 
     from orthofric.coarse import DENSE_MAX, CoarseSpace
@@ -134,7 +136,7 @@ def measure(label: str, gt, comm, lam_like: bool, configs, out: list) -> None:
         y.destroy()
         z.destroy()
         space.destroy()
-    if comm.size > 1 and n_eq > 6000:
+    if not former or (comm.size > 1 and n_eq > 6000):
         return  # the replicated dense G Gᵀ (1.2 GB at level 8) pickled through allreduce
     setup, solve = former_dense(gt, comm)
     out.append((label, n_eq, n_eq * n_eq, "former dense numpy", setup, solve, float("nan"),
@@ -145,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--levels", type=int, nargs="*", default=[1, 2, 3, 4])
     parser.add_argument("--synthetic", type=int, nargs="*", default=[4, 8])
+    parser.add_argument("--solvers", nargs="*", default=["dense", "mumps", "cholmod", "petsc"],
+                        help="factorisations to time (orthofric.coarse.SOLVERS)")
+    parser.add_argument("--no-former", action="store_true",
+                        help="skip the former dense path (1.2 GB and 46 s at level 8)")
     args, petsc_args = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
     import petsc4py
 
@@ -156,19 +162,18 @@ def main(argv: list[str] | None = None) -> int:
     from orthofric.study import build_scene
 
     comm = MPI.COMM_WORLD
-    configs = [("dense", "redundant"), ("mumps", "redundant"), ("cholmod", "redundant"),
-               ("petsc", "redundant")]
-    if comm.size > 1:
+    configs = [(s, "redundant") for s in args.solvers]
+    if comm.size > 1 and "mumps" in args.solvers:
         configs.append(("mumps", "distributed"))
     rows: list = []
     for level in args.levels:
         scene = build_scene(level, "A", comm=comm)
         dual = DualProblem(scene.solvers, scene.contact_scene(get_friction_case("d")))
-        measure(f"level {level}", dual.Gt, comm, True, configs, rows)
+        measure(f"level {level}", dual.Gt, comm, True, configs, rows, not args.no_former)
         dual.destroy()
     for level in args.synthetic:
         gt = synthetic_gt(level, comm)
-        measure(f"synthetic {level}", gt, comm, False, configs, rows)
+        measure(f"synthetic {level}", gt, comm, False, configs, rows, not args.no_former)
         gt.destroy()
     if comm.rank == 0:
         print(f"{comm.size} rank(s), {SOLVES} solves each; times in ms")
