@@ -23,6 +23,7 @@ import sys
 from orthofric.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, split_petsc
 from orthofric.cli import Parser as _Parser
 from orthofric.cli import add_solver_help, print_solver_help
+from orthofric.geometry import STRUCTURED_LEVELS
 from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, DEFAULT_P, FRICTION_CASES
 
 
@@ -31,7 +32,7 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     parser = add_solver_help(_Parser(prog="two_beams.py", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
                                      add_help=False))
-    parser.add_argument("--level", type=int, default=1, choices=(1, 2, 3, 4),
+    parser.add_argument("--level", type=int, default=1, choices=STRUCTURED_LEVELS,
                         help="decomposition level k: 2k x k x k cubes per body (default 1)")
     parser.add_argument("--case", default="d", choices=sorted(FRICTION_CASES),
                         help="friction case: a frictionless, b isotropic, c/d orthotropic "

@@ -466,7 +466,7 @@ def test_cli_dash_help_prints_solver_options_and_runs(tmp_path):
 
 
 @pytest.mark.parametrize("args,name", [
-    (("--level", "5"), "--level"), (("--case", "z"), "--case"),
+    (("--level", "9"), "--level"), (("--case", "z"), "--case"),
     (("--constraints", "foo"), "--constraints"), (("--config", "NOPE"), "--config"),
     (("--load", "nan"), "--load"), (("--load", "-1"), "--load"), (("--load", "0"), "--load"),
     (("--rtol", "0"), "--rtol"), (("--rtol", "inf"), "--rtol"), (("--level", "x"), "--level"),
