@@ -4,10 +4,11 @@
     mpirun -n 2 .venv/bin/python studies/benchmark_coarse.py --levels 2 3 4 --synthetic 8
     .venv/bin/python studies/benchmark_coarse.py --levels 6 8 --synthetic --solvers mumps cholmod --no-former
 
-For the Example 4 dual of each level (the real Gᵀ = B R) and for synthetic Gᵀ with the block
-pattern of a level (two beams of 2k³ cubic subdomains each, rows coupling each subdomain with
-its 26 neighbours and the Dirichlet end, random values: level 8 has 12,288 coarse unknowns
-and needs no mesh), one line per factorisation: set-up (Gtᵀ Gt and the factor), one solve
+For the Example 4 dual of each level (the real Gᵀ = B R; levels 1-8 with the structured
+mesh) and for synthetic Gᵀ with the block pattern of a level (two beams of 2k³ cubic
+subdomains each, rows coupling each subdomain with its 26 neighbours and the Dirichlet end,
+random values: level 8 has 12,288 coarse unknowns and needs no mesh or factorisation of K),
+one line per factorisation: set-up (Gtᵀ Gt and the factor), one solve
 (GGᵀ)⁻¹y, one projection P x (real Gᵀ only), factor entries, and, for comparison, the
 former path (dense GGᵀ replicated, numpy Cholesky, triangular solves). Prints a table.
 """
