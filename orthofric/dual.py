@@ -426,15 +426,18 @@ class DualProblem:
         r0, r1 = self.row_range
         return np.arange(r0, r1) < self.n_equality_rows
 
-    def rigid_coefficients(self, lam: PETSc.Vec) -> np.ndarray:
+    def rigid_coefficients(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
+                           ) -> np.ndarray:
         """α (n_eq,) of u = K⁺(f - Bᵀλ) + Rα from the rows where B u = c (collective).
 
         The gluing and Dirichlet rows E hold with equality at any solution, so B_E u = c_E
         gives α = (G_E G_Eᵀ)⁻¹ G_E (Fλ - d) exactly when every body has a Dirichlet part
         (G_E G_Eᵀ from ``coarse.restricted``, the factor SMALSE-M's homogenisation uses too).
         If some body is held by contact only (G_E G_Eᵀ singular), the normal contact rows with
-        λ_ν > 0 (in contact, B u = c there too) are added. If the rigid motion is still not
-        fixed (e.g. a body that only slides on its contact), ValueError.
+        λ_ν > 0 (in contact, B u = c there too) are added, then the tangential rows of the
+        local pairs in ``sticking`` (``ContactQP.sticking``: strictly inside their friction
+        ellipse, so no relative tangential displacement, B_t u = 0). If the rigid motion is
+        still not fixed (e.g. a body that only slides on its contact), ValueError.
         """
         space = self.coarse.restricted(self.equality_rows())
         if space.singular:
@@ -443,6 +446,9 @@ class DualProblem:
             rows = self.equality_rows()
             rows[self.normal_idx[ln > 1e-10 * scale]] = True
             space = self.coarse.restricted(rows)
+            if space.singular and sticking is not None and self.tangent_idx is not None:
+                rows[self.tangent_idx[np.asarray(sticking, dtype=bool)].ravel()] = True
+                space = self.coarse.restricted(rows)
             if space.singular:
                 raise ValueError(
                     f"lam: the rigid motions of the subdomains are not fixed by the gluing, "
@@ -459,10 +465,12 @@ class DualProblem:
             v.destroy()
         return out
 
-    def _recover_sums(self, lam: PETSc.Vec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _recover_sums(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(nodes, Σ u_s over the local copies, number of local copies) at the sorted primal
-        nodes of this rank's subdomains (collective: Bᵀλ and α)."""
-        alpha = self.rigid_coefficients(lam)
+        nodes of this rank's subdomains (collective: Bᵀλ and α; ``sticking`` as in
+        ``rigid_coefficients``)."""
+        alpha = self.rigid_coefficients(lam, sticking)
         self.B.multTranspose(lam, self._gamma)
         btl = self._gamma.getArray(readonly=True)
         decomp = self.solvers.decomp
@@ -485,18 +493,18 @@ class DualProblem:
             hits[at] += 1.0
         return nodes, acc, hits
 
-    def recover_local(self, lam: PETSc.Vec) -> NodalField:
+    def recover_local(self, lam: PETSc.Vec, sticking: np.ndarray | None = None) -> NodalField:
         """u = K⁺(f - Bᵀλ) + Rα at the nodes of this rank's subdomains, averaged over their
         local copies (they agree where the gluing holds); nothing of other ranks is formed.
         Collective."""
-        nodes, acc, hits = self._recover_sums(lam)
+        nodes, acc, hits = self._recover_sums(lam, sticking)
         return NodalField(nodes, acc / hits[:, None], self.node_owner[nodes] == self.comm.rank)
 
-    def recover(self, lam: PETSc.Vec) -> np.ndarray:
+    def recover(self, lam: PETSc.Vec, sticking: np.ndarray | None = None) -> np.ndarray:
         """Primal displacement u (n_primal_nodes, 3) on the two-body nodes, replicated on
         every rank: the average over all copies of each node (collective; for checks and
         small problems; the studies use ``recover_local``)."""
-        nodes, acc, hits = self._recover_sums(lam)
+        nodes, acc, hits = self._recover_sums(lam, sticking)
         n_nodes = len(self.solvers.decomp.numbering.mesh_node)
         total, count = np.zeros((n_nodes, 3)), np.zeros(n_nodes)
         total[nodes], count[nodes] = acc, hits

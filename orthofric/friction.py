@@ -133,6 +133,10 @@ def tolerances(rtol: float, variant: str = "exact", frictionless: bool = False,
     return Tolerances(qp, "b", rtol, False)
 
 
+STICK_MARGIN = 1e-3
+"""Relative distance inside the friction ellipse below which a pair counts as sticking for the
+recovery (pairs on the ellipse to the solver tolerance slip)."""
+
 class ContactQP:
     """The dual contact QP of one scene and one friction case, with settable radii.
 
@@ -216,6 +220,28 @@ class ContactQP:
         if self.dual.tangent_idx is None:
             return np.zeros((self.m_local, 2))
         return lam.getArray(readonly=True)[self.dual.tangent_idx].copy()
+
+    def sticking(self, lam: PETSc.Vec) -> np.ndarray:
+        """(m_local,) pairs in contact and strictly inside their friction ellipse,
+        ‖F⁻¹λ_t‖ < (1 - STICK_MARGIN) λ_ν: no relative tangential displacement there, which
+        fixes the rigid motion of a body held by friction (``DualProblem.rigid_coefficients``).
+        Collective (the scale of λ_ν)."""
+        ln = self.normal(lam)
+        if self.cone is None:
+            return np.zeros(len(ln), dtype=bool)
+        scale = self.comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
+        lt, f = self.tangential(lam), self.friction
+        inside = np.hypot(lt[:, 0] / f[:, 0], lt[:, 1] / f[:, 1]) < (1 - STICK_MARGIN) * ln
+        return (ln > 1e-10 * scale) & inside
+
+    def _first_step_hint(self, step: int) -> str:
+        """Why the first fixed-point step may fail: its slip bound is 0 (frictionless), which
+        cannot balance a tangential load on a body held by contact only. Collective."""
+        if step != 1 or not self.dual.coarse.restricted(self.dual.equality_rows()).singular:
+            return ""
+        return (" at the first fixed-point step, whose slip bound is 0: a body held by contact "
+                "only cannot carry a tangential load without friction there (a start from a "
+                "non-zero slip bound is not implemented)")
 
     def set_up(self) -> None:
         """Norm estimate, projector, SMALSE-M state: once per scene. Collective."""
@@ -346,7 +372,7 @@ class ContactQP:
                     f"|Δλ_ν|/|λ_ν| {change:.3e}  (s = {self.solver.rtol_norm} norm)",
                     comm=self.comm)
             if res.reason < 0:
-                reason = f"QP solver failed: {res.reason.name}"
+                reason = f"QP solver failed: {res.reason.name}" + self._first_step_hint(step)
                 break
             qp_ok = res.converged if variant == "exact" else (
                 res.reason == ConvergedReason.CONVERGED_RTOL)

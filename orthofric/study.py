@@ -537,7 +537,7 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
         f"({scene.decomp.n_subdomains} subdomains, {scene.decomp.n_primal_dofs} primal dofs)")
     run = run_case(scene, case, constraints, variant, rtol, drop_clamped_pairs,
                    stopping=stopping)
-    u = run.dual.recover_local(run.lam)
+    u = run.dual.recover_local(run.lam, run.contact.sticking(run.lam))
     fields = contact_fields(run, u)
     summary = summarise(scene, run, u, time.perf_counter() - t0)
     summary.update(rtol=rtol, stopping=stopping, variant=variant)

@@ -192,6 +192,45 @@ def test_contacts_with_their_own_friction_against_clarabel(geo_dir):
     assert np.sum(slip > (1 - 1e-3) * ln) > 0
 
 
+def test_a_body_held_by_contact_only(punch_geo_file):
+    """The punch has no Dirichlet group: pressed down by a traction on its top, it is held by
+    the normal contact and by friction (a floating body: its rigid motion comes from the
+    contact rows, the tangential part from the sticking pairs). Against the primal Clarabel
+    reference, and the contact force balances the load."""
+    base = punch(punch_geo_file, 2)
+    load = (0.0, 0.0, -1e7)  # Pa on the 0.5 x 0.5 top
+    problem = replace(base, dirichlet=base.dirichlet[:1],
+                      tractions=(Traction("punch_top", load),))
+    model = discretise(problem, MPI.COMM_SELF)
+    run, field, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    assert run.result.converged
+    u = field.values
+    with pytest.raises(ValueError, match="rigid motions"):  # normal rows alone do not fix it
+        run.dual.recover(run.lam)
+    u_ref, _ = clarabel_reference(model)
+    error = np.abs(u - u_ref).max() / np.abs(u_ref).max()
+    assert error < 1e-4, error
+    # the contact carries the whole load: the force on the punch (Ω², slave side),
+    # Σ λ_ν ν + λ_t1 t1 + λ_t2 t2, balances the traction times the top's area 0.25
+    dual, ln, lt = run.dual, run.contact.normal(run.lam), run.contact.tangential(run.lam)
+    force = (ln[:, None] * dual.contact_normal + lt[:, :1] * dual.contact_t1
+             + lt[:, 1:] * dual.contact_t2).sum(axis=0)
+    assert np.allclose(force, -0.25 * np.array(load), rtol=0, atol=1e-5 * 2.5e6), force
+
+
+def test_a_floating_body_pushed_sideways_says_why_it_does_not_converge(punch_geo_file):
+    """The same punch also pushed sideways: the first fixed-point step (slip bound 0) cannot
+    balance that load, and the run says so instead of returning a result."""
+    base = punch(punch_geo_file, 2)
+    problem = replace(base, dirichlet=base.dirichlet[:1],
+                      tractions=(Traction("punch_top", (1e6, 0.0, -1e7)),))
+    model = discretise(problem, MPI.COMM_SELF)
+    run = solve_dual(DualProblem(SubdomainSolvers(model.decomp, model.loads, MPI.COMM_SELF),
+                                 model.scene), model.case, rtol=RTOL, monitor=False)
+    assert not run.result.converged
+    assert "first fixed-point step, whose slip bound is 0" in run.result.reason
+
+
 def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):
     problem = ROOT / "examples/punch/problem.toml"
     small = tmp_path / "problem.toml"

@@ -36,7 +36,7 @@ def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
     run = solve_dual(dual, model.case, settings.constraints, settings.variant, settings.rtol,
                      prefix, monitor, None if slip is None else slip[dual.contact_pairs],
                      stopping=settings.stopping)
-    return run, dual.recover_local(run.lam), setup
+    return run, dual.recover_local(run.lam, run.contact.sticking(run.lam)), setup
 
 
 def reactions(model: Model, run: CaseRun) -> dict[str, list[float]]:
