@@ -250,7 +250,8 @@ def _done(png: str | os.PathLike, info: dict) -> Picture:
 
 def _colorbar(fig: Any, ax: Any, mappable: Any, label: str) -> Any:
     """Vertical colour bar on the right, round ticks (matplotlib's locator), label beside."""
-    bar = fig.colorbar(mappable, ax=ax, shrink=0.92, pad=0.02, aspect=25)
+    # panchor=False: a narrow equal-aspect axes stays centred (not pushed to the right edge)
+    bar = fig.colorbar(mappable, ax=ax, shrink=0.92, pad=0.02, aspect=25, panchor=False)
     bar.set_label(label)
     bar.ax.tick_params(labelsize=9)
     return bar
@@ -327,6 +328,10 @@ def _cell_edges(ax: Any, points: np.ndarray, cells: np.ndarray) -> None:
 # ---------------------------------------------------------------------------------------
 
 
+CONTOUR_LEVELS = 129
+"""Colour levels of the contact-face fields (fine enough to read as a smooth P1 field)."""
+
+
 def plot_contact_field(
     png: str | os.PathLike,
     points: npt.ArrayLike,
@@ -366,10 +371,19 @@ def plot_contact_field(
     tris = cells if cells.shape[1] == 3 else np.r_[cells[:, [0, 1, 2]], cells[:, [0, 2, 3]]]
     with _figure(png, title) as (fig, ax, info):
         tri = Triangulation(points[:, 0], points[:, 1], tris)
-        shown = ax.tripcolor(tri, values * scale, shading="gouraud", cmap=cmap)
+        # filled contours of the P1 field in the colour map's own colours (Gouraud shading
+        # blends vertex colours in RGB: across a steep cell it shows colours off the map)
+        v = values * scale
+        levels = np.linspace(v.min(), v.max(), CONTOUR_LEVELS) if np.ptp(v) > 0 else \
+            np.array([v.min() - 0.5, v.min() + 0.5])
+        shown = ax.tricontourf(tri, v, levels=levels, cmap=cmap)
         _cell_edges(ax, points, cells)
         _top_view(ax, _bounds(points))
-        _colorbar(fig, ax, shown, label)
+        bar = _colorbar(fig, ax, shown, label)
+        from matplotlib.ticker import MaxNLocator
+
+        ticks = MaxNLocator(8).tick_values(levels[0], levels[-1])  # round ticks, not levels
+        bar.set_ticks(ticks[(ticks >= levels[0]) & (ticks <= levels[-1])])
     return _done(png, info)
 
 
@@ -557,7 +571,7 @@ def plot_friction_ellipses(
                           headaxislength=3.6, minlength=0.0, pivot="tail", zorder=4)
             _colorbar(fig, ax, q, "$‖F^{-1}λ_t‖\\,/\\,λ_ν$   (1: slip)")
             bar = _round_value(largest * per_unit)
-            note = (f"ellipses: semi-axes $F_1σ_ν$, $F_2σ_ν$; arrows: $σ_t$; one scale, "
+            note = (f"ellipses: semi-axes $F_1σ_ν$, $F_2σ_ν$; arrows: $σ_t$\none scale, "
                     f"{scale * bar / per_unit:.3g} m ≙ {bar:.3g} {unit}")
             if weights is None:
                 note = note.replace("σ", "λ")
