@@ -266,7 +266,6 @@ class Model:
     case: FrictionCase
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
-    index: FaceIndex
 
     def per_pair(self, values) -> np.ndarray:
         """One value per contact entry, repeated over that contact's pairs (pair order)."""
@@ -284,7 +283,8 @@ class Model:
         """The load case of another problem on the same mesh and bodies (its Dirichlet and
         traction entries; contacts and bodies are those of this model): a second load on
         the same factorisations (``SubdomainSolvers(..., reuse=...)``)."""
-        surface = _surface_resolver(self.gmsh, self.record, self.index, {})
+        index = FaceIndex.build(self.record.cells, self.record.cell_type)  # not kept: 0.3 GB
+        surface = _surface_resolver(self.gmsh, self.record, index, {})     # at level 8
         return _loads(problem, surface, self.record, self.decomp.numbering)[0]
 
     def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
@@ -356,5 +356,6 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     scene = ContactScene(law != "frictionless", t1, t2, friction=None if same else friction)
     log.info("discretise: %d bodies, %d subdomains in %d group(s), %d contact pairs",
              len(problem.bodies), record.n_subdomains, len(decomp.groups), contact.size)
-    return Model(problem, model, record, decomp, loads, scene, case, surfaces,
-                 tuple(p.size for p in parts), index)
+    # the model keeps its groups, not a second copy of the mesh arrays (those are in record)
+    return Model(problem, model.groups_only(), record, decomp, loads, scene, case, surfaces,
+                 tuple(p.size for p in parts))

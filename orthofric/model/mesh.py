@@ -97,6 +97,13 @@ class GmshModel:
         """Cell type of the facets."""
         return FACET_TYPE[self.cell_type]
 
+    def groups_only(self) -> GmshModel:
+        """The same model without its arrays (zero-size): what a discretised model keeps for
+        looking groups up, the cells and facets being in its ``MeshRecord``."""
+        empty = np.zeros((0, self.cells.shape[1]), dtype=self.cells.dtype)
+        return GmshModel(self.cell_type, np.zeros((0, 3)), empty,
+                         np.zeros(0, dtype=self.cell_entity.dtype), self.groups, {}, {})
+
 
 def _read(path: Path) -> dict:
     """Read (and for a .geo, mesh) the gmsh model on this rank; return the arrays."""
