@@ -334,7 +334,10 @@ class DualProblem:
         offsets = decomp.surface_offsets
         sub_range = solvers.ranges[comm.rank: comm.rank + 2]
         self.col_range = col_range = (int(offsets[sub_range[0]]), int(offsets[sub_range[1]]))
-        self.B = _aij(t.rows, t.cols, t.vals, self.row_range, (t.n_rows, t.n_columns),
+        r0, r1 = self.row_range
+        mine = (t.rows >= r0) & (t.rows < r1)  # this rank's rows of B (and of Gᵀ below)
+        rows, cols, vals = t.rows[mine], t.cols[mine], t.vals[mine]
+        self.B = _aij(rows, cols, vals, self.row_range, (t.n_rows, t.n_columns),
                       col_range[1] - col_range[0], comm)
 
         # F: per group, the local Γ positions of each local member
@@ -358,11 +361,11 @@ class DualProblem:
             self.d.getArray()[:] -= t.rhs[self.row_range[0]:self.row_range[1]]
 
         # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace)
-        sub_of_col = np.searchsorted(offsets, t.cols, side="right") - 1
-        local_col = t.cols - offsets[sub_of_col]
+        sub_of_col = np.searchsorted(offsets, cols, side="right") - 1
+        local_col = cols - offsets[sub_of_col]
         r_gamma = self._kernel_on_surface()
-        g_vals = t.vals[:, None] * r_gamma[decomp.group_of[sub_of_col], local_col]
-        g_rows = np.repeat(t.rows, 6)
+        g_vals = vals[:, None] * r_gamma[decomp.group_of[sub_of_col], local_col]
+        g_rows = np.repeat(rows, 6)
         g_cols = (6 * sub_of_col[:, None] + np.arange(6)).ravel()
         n_eq = 6 * decomp.n_subdomains
         self.Gt = _aij(g_rows, g_cols, g_vals.ravel(), self.row_range, (t.n_rows, n_eq),
