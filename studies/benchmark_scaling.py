@@ -54,6 +54,7 @@ PROFILE_KEYS = (
     ("solve_F", "solve: F applications (event F)"),
     ("solve_coarse", "solve: coarse solves (GGᵀ)⁻¹ (event coarse)"),
     ("solve_sets", "solve: projections onto Λ (event projection)"),
+    ("solve_projector", "solve: coarse projector's G x, Gᵀ y (event coarse_projector - coarse)"),
     ("solve_other", "solve: vector operations, projector set-up, rest"),
     ("output", "output: recovery, fields, summary, XDMF"),
 )
@@ -172,9 +173,11 @@ def worker(args: argparse.Namespace) -> int:
                 # norm estimate, and run_case's work outside the dual and the solve
                 setup_qp=n_f_setup * f_each + clock["case"] - ev["setup_dual"]["time"] - solve_time,
                 solve_F=(n_f - n_f_setup) * f_each,
-                solve_coarse=ev["coarse"]["time"], solve_sets=ev["projection"]["time"])
+                solve_coarse=ev["coarse"]["time"], solve_sets=ev["projection"]["time"],
+                # the projector's event includes its coarse solves (nearly all of them)
+                solve_projector=max(ev["coarse_projector"]["time"] - ev["coarse"]["time"], 0.0))
     prof["solve_other"] = solve_time - n_f_setup * f_each - sum(
-        prof[k] for k in ("solve_F", "solve_coarse", "solve_sets"))
+        prof[k] for k in ("solve_F", "solve_coarse", "solve_sets", "solve_projector"))
     prof["output"] = clock["output"]
     prof["unaccounted"] = t_total - sum(prof.values())
     # rank maxima (the slowest rank sets the pace)
