@@ -8,4 +8,4 @@ bash scripts/setup.sh
 out="${1:-output/example4}"
 echo "[main] studies/two_beams.py --level 1 --case d --constraints ellipse --out $out"
 .venv/bin/python studies/two_beams.py --level 1 --case d --constraints ellipse --out "$out"
-echo "[main] done: results in $here/$out (summary.json, *.xdmf for ParaView, *.pvd for pyvista, *.png)"
+echo "[main] done: results in $(cd "$out" && pwd) (summary.json, *.xdmf for ParaView, *.pvd for pyvista, *.png)"
