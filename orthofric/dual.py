@@ -374,7 +374,6 @@ class DualProblem:
         self.coarse = CoarseSpace(self.Gt, self.e)
 
         # contact data of the local pairs, in the INTERFACES.md layout
-        r0, r1 = self.row_range
         first = t.contact_start + t.width * np.arange(len(t.pairs))
         mine = (first >= r0) & (first < r1)
         self.normal_idx = (first[mine] - r0).astype(np.int32)
@@ -442,11 +441,11 @@ class DualProblem:
         ellipse, so no relative tangential displacement, B_t u = 0). If the rigid motion is
         still not fixed (e.g. a body that only slides on its contact), ValueError.
         """
-        space = self.coarse.restricted(self.equality_rows())
+        rows = self.equality_rows()
+        space = self.coarse.restricted(rows)
         if space.singular:
             ln = lam.getArray(readonly=True)[self.normal_idx]
             scale = self.comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
-            rows = self.equality_rows()
             rows[self.normal_idx[ln > 1e-10 * scale]] = True
             space = self.coarse.restricted(rows)
             if space.singular and sticking is not None and self.tangent_idx is not None:
@@ -455,9 +454,10 @@ class DualProblem:
             if space.singular:
                 raise ValueError(
                     f"lam: the rigid motions of the subdomains are not fixed by the gluing, "
-                    f"Dirichlet and active normal contact rows (G_S G_Sᵀ has condition "
-                    f"estimate {space.condition:.1e}): a body held by contact only must be "
-                    f"pressed onto its contact so that those rows fix its rigid motion")
+                    f"Dirichlet, active normal contact and sticking rows (G_S G_Sᵀ has "
+                    f"condition estimate {space.condition:.1e}): a body held by contact only "
+                    f"must be pressed onto its contact, and stick to it where it is free to "
+                    f"slide, so that those rows fix its rigid motion")
         r, c, alpha = self.create_vec(), space.create_vec(), space.create_vec()
         self.F.mult(lam, r)
         r.axpy(-1.0, self.d)

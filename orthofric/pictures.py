@@ -664,8 +664,15 @@ def warp_factor(points: npt.ArrayLike, displacement: npt.ArrayLike,
                 fraction: float = 0.1) -> float:
     """The 1-2-5 number that makes the largest displacement about ``fraction`` of the
     diagonal of the points' bounding box (1 when nothing moves)."""
-    points = np.asarray(points, dtype=np.float64)
     largest = float(np.linalg.norm(np.asarray(displacement, dtype=np.float64), axis=1).max())
+    return warp_factor_of_largest(points, largest, fraction)
+
+
+def warp_factor_of_largest(points: npt.ArrayLike, largest: float,
+                           fraction: float = 0.1) -> float:
+    """``warp_factor`` from the largest displacement norm (m) alone (a field held per rank
+    gives it by a reduction)."""
+    points = np.asarray(points, dtype=np.float64)
     diagonal = float(np.linalg.norm(np.ptp(points, axis=0)))
     return _round_value(fraction * diagonal / largest) if largest > 0 else 1.0
 

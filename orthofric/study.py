@@ -92,10 +92,12 @@ class Scene:
         return self.solvers.loads
 
     def with_config(self, config: Configuration) -> Scene:
-        """The scene of another configuration of the same material on this mesh, sharing the
-        factorisations (another load and other supports). Collective."""
-        solvers = SubdomainSolvers(self.decomp, two_beam_loads(self.model, config),
-                                   self.solvers.comm, reuse=self.solvers)
+        """The scene of another configuration on this mesh (another load, other supports or
+        material), sharing the factorisations when the material is the same. Collective."""
+        loads = two_beam_loads(self.model, config)
+        same = loads.material_key() == self.loads.material_key()
+        solvers = SubdomainSolvers(self.decomp, loads, self.solvers.comm,
+                                   reuse=self.solvers if same else None)
         return Scene(self.level, config, self.model, solvers, 0.0)
 
     def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
@@ -434,7 +436,7 @@ def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
     19; ``zoom`` = (xmin, xmax, ymin, ymax) in m restricts it to a window, Figs. 14, 20).
     Returns the files written (on every rank).
     """
-    from orthofric import output, pictures as pics
+    from orthofric import output
 
     comm = run.dual.comm
     root = comm.rank == 0
@@ -453,18 +455,21 @@ def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
         return written
     largest = displacement_maxima(u.values[u.owned], comm)["max_norm_u_mm"] / MM
     if root:
-        written += _pictures(out, run, fields, largest, zoom, scene, pics)
+        written += _pictures(out, run, fields, largest, zoom, scene)
     return comm.bcast(written, root=0)
 
 
-def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, zoom, scene, pics
+def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, zoom, scene
               ) -> list[Path]:
-    """The PNG pictures of ``write_outputs`` (rank 0, from the files just written)."""
+    """The PNG pictures of ``write_outputs`` (rank 0, from the files just written);
+    ``largest``: max ‖u‖ (m) over all ranks."""
+    from orthofric import pictures as pics
+
     def title(what: str) -> str:
         return picture_title(run, what, scene)
 
     pts, faces = fields["points"], fields["faces"]
-    factor = pics.warp_factor(run.dual.primal_points, np.array([[largest, 0.0, 0.0]]))
+    factor = pics.warp_factor_of_largest(run.dual.primal_points, largest)
     explode = EXPLODE if scene is not None else 0.0  # the two beams' upper body
     lifted = f", upper body lifted {explode:g} m to show $Γ_c$" if explode else ""
     written = []

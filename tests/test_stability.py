@@ -32,11 +32,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.dual import DualProblem
 from orthofric.friction import ContactQP, FrictionResult, tolerances
-from orthofric.model.two_beams import two_beam_loads
 from orthofric.problem import (
-    Configuration,
     FrictionCase,
     Traction,
     get_configuration,
@@ -53,34 +51,15 @@ RTOL = 1e-4
 
 
 @pytest.fixture(scope="module")
-def scene():
+def beams() -> Scene:
     """Configuration A (both bodies clamped at x = 0, traction (0, 0, -p) on top), p = 1e6."""
     return build_scene(1, "A", h=H, comm=COMM)
 
 
 @pytest.fixture(scope="module")
-def solvers(scene):
-    """The scene's solvers, with its ``model`` and ``config`` attached (the helpers below
-    take solvers)."""
-    out = scene.solvers
-    out.model, out.config = scene.model, scene.config
-    return out
-
-
-def with_config(solvers: SubdomainSolvers, config: Configuration, reuse: bool
-                ) -> SubdomainSolvers:
-    """Solvers of another configuration on the same two-beam model (sharing the factors if
-    ``reuse``), with ``model`` and ``config`` attached as on the fixture's."""
-    out = SubdomainSolvers(solvers.decomp, two_beam_loads(solvers.model, config), COMM,
-                           reuse=solvers if reuse else None)
-    out.model, out.config = solvers.model, config
-    return out
-
-
-@pytest.fixture(scope="module")
-def reference_c(solvers):
+def reference_c(beams):
     """Coulomb case c (F = 0.5, 0.1, axes x, y) on the base load: the scaling reference."""
-    return solve(solvers, get_friction_case("c"))
+    return solve(beams, get_friction_case("c"))
 
 
 # --------------------------------------------------------------------------- helpers
@@ -108,12 +87,12 @@ def _allgather_pairs(pairs: np.ndarray, values: np.ndarray, m: int) -> np.ndarra
     return out
 
 
-def solve(solvers: SubdomainSolvers, case: FrictionCase, constraints: str = "ellipse",
+def solve(beams: Scene, case: FrictionCase, constraints: str = "ellipse",
           scene: ContactScene | None = None, slip: np.ndarray | None = None,
           rtol: float = RTOL, qp_rtol: float | None = None) -> Outcome:
     """Coulomb (slip None) or Tresca (slip = nodal bounds per contact pair r) solve. Collective."""
-    scene = scene or solvers.model.contact_scene(case)
-    dual = DualProblem(solvers, scene)
+    scene = scene or beams.contact_scene(case)
+    dual = DualProblem(beams.solvers, scene)
     if qp_rtol is None:
         qp_rtol = tolerances(rtol, "exact", case.frictionless).qp_rtol
     cqp = ContactQP(dual, case, constraints, qp_rtol=qp_rtol)
@@ -124,16 +103,15 @@ def solve(solvers: SubdomainSolvers, case: FrictionCase, constraints: str = "ell
         result = cqp.solve_tresca(lam, slip[dual.contact_pairs])
     run = CaseRun(case, cqp.kind, dual, cqp, lam, result)
     u = dual.recover(lam)
-    sc = Scene(1, solvers.config, solvers.model, solvers, 0.0)
-    summary = COMM.bcast(summarise(sc, run, u, 0.0), root=0)
-    m = solvers.decomp.contact.size
+    summary = COMM.bcast(summarise(beams, run, u, 0.0), root=0)
+    m = beams.decomp.contact.size
     un, ut1, ut2 = dual.contact_jumps(u)
     lam_finite = COMM.allreduce(bool(np.all(np.isfinite(lam.getArray(readonly=True)))),
                                 op=MPI.LAND)
     out = Outcome(result, summary, u,
                   _allgather_pairs(dual.contact_pairs, cqp.normal(lam), m),
                   _allgather_pairs(dual.contact_pairs, cqp.tangential(lam), m),
-                  un, np.stack([ut1, ut2], axis=1), solvers.decomp.contact.weights, lam_finite)
+                  un, np.stack([ut1, ut2], axis=1), beams.decomp.contact.weights, lam_finite)
     lam.destroy()
     dual.destroy()
     return out
@@ -218,12 +196,12 @@ def _rotated(theta: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
 
 # --------------------------------------------------------------------------- scenarios
 @pytest.mark.parametrize("ratio", [1e2, 1e3, 1e4])
-def test_extreme_friction_ratio(solvers, ratio):
+def test_extreme_friction_ratio(beams, ratio):
     """F1 = 1, F2 = 1/ratio: exact ellipses and the circular transformation agree."""
     case = FrictionCase(f"ratio{ratio:g}", 1.0, 1.0 / ratio)
     outs = {}
     for constraints in ("ellipse", "circle"):
-        out = outs[constraints] = solve(solvers, case, constraints)
+        out = outs[constraints] = solve(beams, case, constraints)
         _report(f"F1/F2 = {ratio:g}, {constraints}", out)
         assert_sane(out)
         assert out.summary["constraints"] == constraints
@@ -237,24 +215,24 @@ def test_extreme_friction_ratio(solvers, ratio):
     assert d <= 1e-3
 
 
-def test_zero_slip_bound_is_frictionless(solvers):
+def test_zero_slip_bound_is_frictionless(beams):
     """Tresca with s = 0: the friction set is {0}, λ_t = 0 exactly, u = frictionless u."""
-    m = solvers.decomp.contact.size
-    free = solve(solvers, get_friction_case("a"), qp_rtol=1e-8)
+    m = beams.decomp.contact.size
+    free = solve(beams, get_friction_case("a"), qp_rtol=1e-8)
     _report("frictionless reference", free)
     assert_sane(free)
-    zero = solve(solvers, get_friction_case("c"), slip=np.zeros(m), qp_rtol=1e-8)
+    zero = solve(beams, get_friction_case("c"), slip=np.zeros(m), qp_rtol=1e-8)
     _report("Tresca s = 0", zero)
     assert_sane(zero)
     assert np.all(zero.lam_t == 0.0)
     assert rel(zero.u, free.u) <= 1e-6
     # λ_ν is unique only off the clamped edge (both nodes clamped: redundant rows)
-    unique = _unique_pairs(solvers)
+    unique = _unique_pairs(beams)
     assert rel(zero.lam_n[unique], free.lam_n[unique]) <= 1e-5
     assert zero.summary["cone_active"] == m  # degenerate cones count as active
     # tiny radii: frictionless up to 1e-12 plus the solver tolerance
     tiny_s = 1e-12 * np.abs(free.lam_n).max() * np.ones(m)
-    tiny = solve(solvers, get_friction_case("d"), slip=tiny_s, qp_rtol=1e-8)
+    tiny = solve(beams, get_friction_case("d"), slip=tiny_s, qp_rtol=1e-8)
     _report("Tresca s = 1e-12 λ_ν", tiny)
     assert_sane(tiny)
     assert np.all(np.hypot(tiny.lam_t[:, 0] / 0.5, tiny.lam_t[:, 1] / 0.1)
@@ -262,11 +240,11 @@ def test_zero_slip_bound_is_frictionless(solvers):
     assert rel(tiny.u, free.u) <= 1e-6
 
 
-def test_large_slip_bound_is_stick(solvers):
+def test_large_slip_bound_is_stick(beams):
     """Tresca with s → ∞ (1e6 λ_ν): no ellipse is active, the tangential jump vanishes."""
-    m = solvers.decomp.contact.size
-    free = solve(solvers, get_friction_case("a"))
-    big = solve(solvers, get_friction_case("c"), slip=1e6 * free.lam_n.max() * np.ones(m),
+    m = beams.decomp.contact.size
+    free = solve(beams, get_friction_case("a"))
+    big = solve(beams, get_friction_case("c"), slip=1e6 * free.lam_n.max() * np.ones(m),
                 qp_rtol=1e-8)
     _report("Tresca s = 1e6 λ_ν (stick)", big)
     assert_sane(big)
@@ -274,28 +252,28 @@ def test_large_slip_bound_is_stick(solvers):
     assert np.abs(big.ut).max() <= 1e-6 * np.abs(big.u).max()
 
 
-def test_mixed_radii_rotated_axes_against_clarabel(solvers):
+def test_mixed_radii_rotated_axes_against_clarabel(beams):
     """Half the radii zero, half positive, a different axis angle at every node: dual solve
     against an independent primal Clarabel solve of the same Tresca problem."""
     from orthofric.elasticity import assemble_primal
     from orthofric.reference import solve_tresca_clarabel
 
-    decomp = solvers.decomp
+    decomp = beams.decomp
     m = decomp.contact.size
     rng = np.random.default_rng(7)
     theta = rng.uniform(-np.pi, np.pi, m)
     t1, t2 = _rotated(theta)
     case = FrictionCase("mixed", 0.5, 0.05)
-    free = solve(solvers, get_friction_case("a"))
+    free = solve(beams, get_friction_case("a"))
     slip = np.where(np.arange(m) % 2 == 0, 0.0, 0.3 * free.lam_n.max())
-    out = solve(solvers, case, scene=ContactScene(True, t1, t2), slip=slip, qp_rtol=1e-9)
+    out = solve(beams, case, scene=ContactScene(True, t1, t2), slip=slip, qp_rtol=1e-9)
     _report("Tresca mixed radii, per-node axes", out)
     assert_sane(out)
     assert np.all(out.lam_t[slip == 0] == 0.0)
     assert_contact_conditions(out, case.f1, case.f2, slip, tol=1e-5)
     ref = None
     if COMM.rank == 0:
-        primal = assemble_primal(decomp, solvers.loads, t1, t2)
+        primal = assemble_primal(decomp, beams.loads, t1, t2)
         fr = primal.free_dofs
         sol = solve_tresca_clarabel(primal.K[fr][:, fr], primal.f[fr], primal.N[:, fr],
                                     primal.T1[:, fr], primal.T2[:, fr], slip=slip,
@@ -311,20 +289,20 @@ def test_mixed_radii_rotated_axes_against_clarabel(solvers):
 
 
 @pytest.mark.parametrize("per_node", [False, True], ids=["uniform", "per_node"])
-def test_rotated_axes_and_swap(solvers, per_node):
+def test_rotated_axes_and_swap(beams, per_node):
     """Axes rotated by 0.3 rad (or a different angle per node): converges, satisfies the
     friction law; rotating the axes by 90° and swapping F1, F2 gives the same solution."""
-    m = solvers.decomp.contact.size
+    m = beams.decomp.contact.size
     theta = 0.3 + (np.linspace(0.0, 2.5, m) if per_node else 0.0)
     t1, t2 = _rotated(theta)
     f1, f2 = 0.5, 0.1
-    base = solve(solvers, FrictionCase("rot", f1, f2),
+    base = solve(beams, FrictionCase("rot", f1, f2),
                  scene=ContactScene(True, t1 if per_node else t1[...], t2))
     _report(f"rotated axes ({'per node' if per_node else '0.3 rad'})", base)
     assert_sane(base)
     assert_contact_conditions(base, f1, f2, base.lam_n, tol=1e-3)
     s1, s2 = _rotated(theta + np.pi / 2)  # s1 = t2, s2 = -t1
-    swapped = solve(solvers, FrictionCase("rot90", f2, f1), scene=ContactScene(True, s1, s2))
+    swapped = solve(beams, FrictionCase("rot90", f2, f1), scene=ContactScene(True, s1, s2))
     _report("rotated by 90° with F1, F2 swapped", swapped)
     assert_sane(swapped)
     d = rel(swapped.u, base.u)
@@ -342,37 +320,37 @@ def test_rotated_axes_and_swap(solvers, per_node):
 
 @pytest.mark.mpi
 @pytest.mark.parametrize("case_name", ["a", "c"])
-def test_opening_load(solvers, case_name):
+def test_opening_load(beams, case_name):
     """Traction (0, 0, +p) on the top face pulls Ω² away from Ω¹: the contact opens."""
     cfg = replace(get_configuration("A"),
                   tractions=(Traction(body=2, face="z1", direction=(0.0, 0.0, 1.0), p=1e6),))
-    pull = with_config(solvers, cfg, reuse=True)
+    pull = beams.with_config(cfg)
     out = solve(pull, get_friction_case(case_name))
     _report(f"opening load, case {case_name}", out)
     assert_sane(out)
-    m = solvers.decomp.contact.size
+    m = beams.decomp.contact.size
     assert out.result.steps == 1
     assert np.all(out.lam_n == 0.0) and np.all(out.lam_t == 0.0)
     assert out.summary["bound_active"] == m
     # the bodies move apart (u_ν < 0) except where both copies are clamped (x = 0)
-    x = solvers.decomp.contact.points[:, 0]
+    x = beams.decomp.contact.points[:, 0]
     assert np.all(out.un[x > 1e-9] < 0.0)
     # TFETI imposes the Dirichlet and gluing rows through λ, so they hold to the solver
     # tolerance (rtol 1e-4 on the dual gradient), not to round-off
     umax = np.abs(out.u).max()
     assert np.abs(out.un[x <= 1e-9]).max() <= 1e-4 * umax
     # Ω¹ carries no load at all; Ω² goes up
-    body1 = solvers.decomp.numbering.body == 0
+    body1 = beams.decomp.numbering.body == 0
     assert np.abs(out.u[body1]).max() <= 1e-3 * umax
     assert out.u[~body1, 2].max() > 0.0 and np.isclose(out.u[~body1, 2].max(), umax)
 
 
 @pytest.mark.mpi
 @pytest.mark.parametrize("factor", [1e-8, 1e8])
-def test_load_scaling(solvers, reference_c, factor):
+def test_load_scaling(beams, reference_c, factor):
     """u(σ p) = σ u(p) (positive homogeneity), with about the same iteration counts."""
-    cfg = solvers.config.with_load(factor * solvers.config.tractions[0].p)
-    scaled = with_config(solvers, cfg, reuse=True)
+    cfg = beams.config.with_load(factor * beams.config.tractions[0].p)
+    scaled = beams.with_config(cfg)
     out = solve(scaled, get_friction_case("c"))
     _report(f"load x {factor:g}", out)
     assert_sane(out)
@@ -381,33 +359,33 @@ def test_load_scaling(solvers, reference_c, factor):
         print(f"[stability] load x {factor:g}: max|u/σ - u|/max|u| = {d:.2e}, counts "
               f"{_counts(out)} vs {_counts(reference_c)}")
     assert d <= 1e-3
-    unique = _unique_pairs(solvers)
+    unique = _unique_pairs(beams)
     assert rel(out.lam_n[unique] / factor, reference_c.lam_n[unique]) <= 1e-3
     _assert_counts_close(out, reference_c)
 
 
 @pytest.mark.parametrize("young", [1e3, 1e15])
-def test_young_scaling(solvers, reference_c, young):
+def test_young_scaling(beams, reference_c, young):
     """u ∝ 1/E (λ does not depend on E), with about the same iteration counts."""
-    cfg = solvers.config.with_material(young, solvers.config.poisson)
-    other = with_config(solvers, cfg, reuse=False)
+    cfg = beams.config.with_material(young, beams.config.poisson)
+    other = beams.with_config(cfg)
     out = solve(other, get_friction_case("c"))
     _report(f"E = {young:g}", out)
     assert_sane(out)
-    factor = solvers.config.young / young
+    factor = beams.config.young / young
     d = rel(out.u / factor, reference_c.u)
     if COMM.rank == 0:
         print(f"[stability] E = {young:g}: max|u E/E0 - u|/max|u| = {d:.2e}, counts "
               f"{_counts(out)} vs {_counts(reference_c)}")
     assert d <= 1e-3
-    unique = _unique_pairs(solvers)
+    unique = _unique_pairs(beams)
     assert rel(out.lam_n[unique], reference_c.lam_n[unique]) <= 1e-3
     _assert_counts_close(out, reference_c)
 
 
-def _unique_pairs(solvers: SubdomainSolvers) -> np.ndarray:
+def _unique_pairs(beams: Scene) -> np.ndarray:
     """Contact pairs where λ is unique: not both nodes clamped (see ``clamped_pairs``)."""
-    return ~clamped_pairs(solvers.decomp, solvers.loads)
+    return ~clamped_pairs(beams.decomp, beams.loads)
 
 
 def _assert_counts_close(out: Outcome, ref: Outcome) -> None:

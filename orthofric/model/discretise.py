@@ -253,6 +253,11 @@ def _loads(problem: Problem, surface, record: MeshRecord, numbering: TwoBodyNumb
     return ModelLoads(problem, record, numbering, dirichlet, tractions), dirichlet
 
 
+def _per_pair(values, sizes: tuple[int, ...]) -> np.ndarray:
+    """One value (or row) per contact entry, repeated over that contact's pairs."""
+    return np.repeat(np.asarray(values, dtype=float), sizes, axis=0)
+
+
 @dataclass
 class Model:
     """A problem discretised on its mesh (replicated on every rank)."""
@@ -267,24 +272,21 @@ class Model:
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
 
-    def per_pair(self, values) -> np.ndarray:
-        """One value per contact entry, repeated over that contact's pairs (pair order)."""
-        return np.repeat(np.asarray(values, dtype=float), self.contact_sizes, axis=0)
-
     @property
     def slip(self) -> np.ndarray | None:
         """Tresca nodal slip bounds s_r = ω_r g (N) at all pairs (g of each contact), or None."""
         if self.problem.law != "tresca":
             return None
-        return self.decomp.contact.weights * self.per_pair(
-            [c.slip_bound for c in self.problem.contacts])
+        return self.decomp.contact.weights * _per_pair(
+            [c.slip_bound for c in self.problem.contacts], self.contact_sizes)
 
     def loads_of(self, problem: Problem) -> ModelLoads:
         """The load case of another problem on the same mesh and bodies (its Dirichlet and
         traction entries; contacts and bodies are those of this model): a second load on
         the same factorisations (``SubdomainSolvers(..., reuse=...)``)."""
-        index = FaceIndex.build(self.record.cells, self.record.cell_type)  # not kept: 0.3 GB
-        surface = _surface_resolver(self.gmsh, self.record, index, {})     # at level 8
+        # built again here rather than kept in the model (0.3 GB at level 8)
+        index = FaceIndex.build(self.record.cells, self.record.cell_type)
+        surface = _surface_resolver(self.gmsh, self.record, index, {})
         return _loads(problem, surface, self.record, self.decomp.numbering)[0]
 
     def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
@@ -350,12 +352,12 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     case = FrictionCase(law, f1, f2)
     t1 = np.concatenate([a for a, _ in axes]) if axes else np.zeros((0, 3))
     t2 = np.concatenate([b for _, b in axes]) if axes else np.zeros((0, 3))
-    friction = np.repeat(np.array([c.friction for c in problem.contacts], dtype=float).reshape(
-        -1, 2), [p.size for p in parts], axis=0)
+    sizes = tuple(p.size for p in parts)
     same = len({c.friction for c in problem.contacts}) <= 1
-    scene = ContactScene(law != "frictionless", t1, t2, friction=None if same else friction)
+    friction = None if same else _per_pair([c.friction for c in problem.contacts], sizes)
+    scene = ContactScene(law != "frictionless", t1, t2, friction=friction)
     log.info("discretise: %d bodies, %d subdomains in %d group(s), %d contact pairs",
              len(problem.bodies), record.n_subdomains, len(decomp.groups), contact.size)
     # the model keeps its groups, not a second copy of the mesh arrays (those are in record)
     return Model(problem, model.groups_only(), record, decomp, loads, scene, case, surfaces,
-                 tuple(p.size for p in parts))
+                 sizes)
