@@ -123,6 +123,8 @@ def print_solver_help(petsc_args: Sequence[str]) -> None:
 
 def describe(model) -> str:
     """What ``check`` prints: bodies, groups, subdomains, contact pairs, loads."""
+    from mpi4py import MPI
+
     from orthofric.contact import facet_node_weights
 
     p, rec, decomp = model.problem, model.record, model.decomp
@@ -141,8 +143,13 @@ def describe(model) -> str:
         lines.append(f"  {label}: {len(g.facets)} facets, {len(g.nodes)} nodes, area "
                      f"{area:.6g} m^2, body {rec.body_names[int(g.body[0])]}")
     sizes = [len(n) for n in decomp.local_nodes]
-    lines.append(f"subdomains: {decomp.n_subdomains} in {len(decomp.groups)} group(s) of "
-                 f"identical stiffness, {3 * min(sizes)}..{3 * max(sizes)} dofs each, "
+    comm = decomp.comm  # collective: the subdomains are spread over the ranks
+    smallest = comm.allreduce(min(sizes, default=10**18), op=MPI.MIN)
+    largest = comm.allreduce(max(sizes, default=0), op=MPI.MAX)
+    n_groups = comm.allreduce(len(decomp.groups))
+    lines.append(f"subdomains: {decomp.n_subdomains} in {n_groups} group(s) of "
+                 f"identical stiffness{' (summed over ranks)' if comm.size > 1 else ''}, "
+                 f"{3 * smallest}..{3 * largest} dofs each, "
                  f"{decomp.n_primal_dofs} primal dofs")
     start = 0
     for c, n in zip(p.contacts, model.contact_sizes, strict=True):

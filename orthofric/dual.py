@@ -20,29 +20,18 @@ from petsc4py import PETSc
 import logging
 import time
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 import scipy.linalg.blas
 import scipy.sparse as sp
 
 from orthofric.coarse import CoarseSpace
+from orthofric.decomposition import Decomposition, Exchange
 from orthofric.elasticity import assemble_stiffness
 from orthofric.profiling import timed
-from orthofric.tearing import (
-    ContactScene,
-    Decomposition,
-    GeneralisedInverse,
-    Tearing,
-    tear,
-)
+from orthofric.tearing import ContactScene, GeneralisedInverse, tear
 
 log = logging.getLogger(__name__)
-
-
-def _block_ranges(n: int, size: int) -> np.ndarray:
-    """(size + 1,) starts of ``size`` contiguous nearly equal blocks of range(n)."""
-    return np.array([(n * r) // size for r in range(size + 1)], dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -60,16 +49,16 @@ class SubdomainSolvers:
     """Factorisations, surface blocks and loads of the subdomains of this rank (collective).
 
     Args:
-        decomp: the decomposition (replicated).
+        decomp: this rank's part of the decomposition (``decomposition.decompose``).
         loads: the load case (``orthofric.model.discretise.ModelLoads``: ``material(body)``,
             ``material_key()``, ``dirichlet(decomp)``, ``subdomain_load(decomp, s)``).
-        comm: communicator; subdomain s lives on the rank r with
-            ``ranges[r] <= s < ranges[r + 1]``.
-        reuse: solvers of the same decomposition and material (another load, or another
-            communicator) whose factorisations and S blocks are shared instead of recomputed.
+        comm: the decomposition's communicator (default); subdomain s lives on the rank r
+            with ``ranges[r] <= s < ranges[r + 1]``.
+        reuse: solvers of the same decomposition and material (another load) whose
+            factorisations and S blocks are shared instead of recomputed.
     """
 
-    def __init__(self, decomp: Decomposition, loads, comm: MPI.Comm = MPI.COMM_WORLD,
+    def __init__(self, decomp: Decomposition, loads, comm: MPI.Comm | None = None,
                  reuse: SubdomainSolvers | None = None) -> None:
         start = time.perf_counter()
         if not hasattr(loads, "subdomain_load"):
@@ -81,18 +70,21 @@ class SubdomainSolvers:
                                   or reuse.loads.material_key() != self.loads.material_key()):
             raise ValueError("reuse: solvers must share the decomposition and the material "
                              "(E, ν) of loads")
-        self.decomp, self.comm = decomp, comm
-        self.ranges = _block_ranges(decomp.n_subdomains, comm.size)
-        self.local = np.arange(self.ranges[comm.rank], self.ranges[comm.rank + 1])
+        if comm is not None and (comm.size, comm.rank) != (decomp.comm.size, decomp.comm.rank):
+            raise ValueError(f"comm: the decomposition is spread over {decomp.comm.size} "
+                             f"rank(s), got a communicator of {comm.size}; decompose on it")
+        self.decomp, self.comm = decomp, decomp.comm
+        comm = self.comm
+        self.ranges = decomp.ranges
+        self.local = decomp.subdomains
         self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
         BLAS_THREADS.set(BLAS_THREADS.dense)
         try:
-            for g in map(int, np.unique(decomp.group_of[self.local])):
+            for g, grp in enumerate(decomp.groups):
                 if g not in self._factorised:
                     self._factorised[g] = self._factorise(g)
-                self.groups[g] = _GroupOperators(*self._factorised[g],
-                                                 self.local[decomp.group_of[self.local] == g])
+                self.groups[g] = _GroupOperators(*self._factorised[g], grp.members)
         finally:
             BLAS_THREADS.set(1)  # see _BlasThreads: one thread outside the dense kernels
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
@@ -116,9 +108,8 @@ class SubdomainSolvers:
         trailing block, and serves K⁺f (d) and primal recovery: one consistent K⁺.
         """
         grp = self.decomp.groups[g]
-        body = int(self.decomp.mesh.subdomain_body[grp.members[0]])
-        k = assemble_stiffness(self.decomp.mesh.cell_type, grp.points, grp.cells,
-                               self.loads.material(body))
+        k = assemble_stiffness(self.decomp.cell_type, grp.points, grp.cells,
+                               self.loads.material(grp.body))
         kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
         return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block()
 
@@ -131,7 +122,7 @@ class SubdomainSolvers:
             if not np.any(v):
                 out[s] = np.zeros_like(v, dtype=float)
             else:
-                by_group.setdefault(int(self.decomp.group_of[s]), []).append(s)
+                by_group.setdefault(self.decomp.group_id(s), []).append(s)
         for g, members in by_group.items():
             x = self.groups[g].kplus.solve(np.stack([vectors[s] for s in members], axis=1))
             for j, s in enumerate(members):
@@ -140,24 +131,13 @@ class SubdomainSolvers:
 
     def group_of(self, s: int) -> _GroupOperators:
         """The operators of the group of local subdomain s."""
-        return self.groups[int(self.decomp.group_of[s])]
-
-def _lambda_ranges(tearing: Tearing, size: int) -> np.ndarray:
-    """Contiguous ownership of λ that never splits the rows of one contact pair."""
-    ranges = _block_ranges(tearing.n_rows, size)
-    c0, w = tearing.contact_start, tearing.width
-    inside = ranges > c0
-    ranges[inside] = c0 + -(-(ranges[inside] - c0) // w) * w
-    ranges[-1] = tearing.n_rows
-    return np.maximum.accumulate(ranges)
-
+        return self.groups[self.decomp.group_id(s)]
 
 def _aij(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, row_range: tuple[int, int],
          shape: tuple[int, int], local_cols: int, comm: MPI.Comm) -> PETSc.Mat:
-    """A distributed AIJ matrix from replicated COO triplets (each rank inserts its rows)."""
+    """A distributed AIJ matrix from this rank's COO triplets (local row indices)."""
     r0, r1 = row_range
-    mine = (rows >= r0) & (rows < r1)
-    a = sp.csr_matrix((vals[mine], (rows[mine] - r0, cols[mine])), shape=(r1 - r0, shape[1]))
+    a = sp.csr_matrix((vals, (rows, cols)), shape=(r1 - r0, shape[1]))
     a.sum_duplicates()
     mat = PETSc.Mat().createAIJ(
         size=((r1 - r0, shape[0]), (local_cols, shape[1])),
@@ -329,14 +309,10 @@ class DualProblem:
         self.tearing = t = tear(decomp, solvers.loads, scene)
         self.counts = dict(t.counts, dual=t.n_rows, primal=decomp.n_primal_dofs,
                            equality=6 * decomp.n_subdomains, subdomains=decomp.n_subdomains)
-        self.ranges = _lambda_ranges(t, comm.size)
-        self.row_range = (int(self.ranges[comm.rank]), int(self.ranges[comm.rank + 1]))
-        offsets = decomp.surface_offsets
-        sub_range = solvers.ranges[comm.rank: comm.rank + 2]
-        self.col_range = col_range = (int(offsets[sub_range[0]]), int(offsets[sub_range[1]]))
-        r0, r1 = self.row_range
-        mine = (t.rows >= r0) & (t.rows < r1)  # this rank's rows of B (and of Gᵀ below)
-        rows, cols, vals = t.rows[mine], t.cols[mine], t.vals[mine]
+        self.ranges = np.concatenate([[0], np.cumsum(comm.allgather(t.n_local_rows))])
+        self.row_range = (t.row_start, t.row_start + t.n_local_rows)
+        self.col_range = col_range = decomp.column_range
+        rows, cols, vals = t.rows, t.cols, t.vals
         self.B = _aij(rows, cols, vals, self.row_range, (t.n_rows, t.n_columns),
                       col_range[1] - col_range[0], comm)
 
@@ -344,7 +320,8 @@ class DualProblem:
         blocks = []
         for op in solvers.groups.values():
             n_gamma = len(op.surface_dofs)
-            idx = (offsets[op.local_members] - col_range[0])[:, None] + np.arange(n_gamma)
+            starts = np.array([decomp.columns_of(s)[0] for s in op.local_members], dtype=np.int64)
+            idx = (starts - col_range[0])[:, None] + np.arange(n_gamma)
             blocks.append((op.schur, idx))
         self._shell = _FShell(self.B, blocks)
         self.F = PETSc.Mat().createPython(
@@ -358,13 +335,12 @@ class DualProblem:
         self._gamma.getArray()[:] = self._surface_values(solvers.kplus_load)
         self.B.mult(self._gamma, self.d)
         if t.rhs is not None:  # d = B K⁺ f - c: prescribed values and gaps
-            self.d.getArray()[:] -= t.rhs[self.row_range[0]:self.row_range[1]]
+            self.d.getArray()[:] -= t.rhs
 
-        # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace)
-        sub_of_col = np.searchsorted(offsets, cols, side="right") - 1
-        local_col = cols - offsets[sub_of_col]
-        r_gamma = self._kernel_on_surface()
-        g_vals = vals[:, None] * r_gamma[decomp.group_of[sub_of_col], local_col]
+        # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace).
+        # R at the columns of other ranks' subdomains is asked of them (kernel_at).
+        sub_of_col, r_at = decomp.kernel_at(cols)
+        g_vals = vals[:, None] * r_at
         g_rows = np.repeat(rows, 6)
         g_cols = (6 * sub_of_col[:, None] + np.arange(6)).ravel()
         n_eq = 6 * decomp.n_subdomains
@@ -374,32 +350,21 @@ class DualProblem:
         self.coarse = CoarseSpace(self.Gt, self.e)
 
         # contact data of the local pairs, in the INTERFACES.md layout
-        first = t.contact_start + t.width * np.arange(len(t.pairs))
-        mine = (first >= r0) & (first < r1)
-        self.normal_idx = (first[mine] - r0).astype(np.int32)
+        self.normal_idx = (t.contact_start + t.width * np.arange(len(t.pairs))).astype(np.int32)
         self.tangent_idx = (np.stack([self.normal_idx + 1, self.normal_idx + 2], axis=1)
                             if t.width == 3 else None)
         interface = decomp.contact
-        self.contact_pairs = t.pairs[mine]
+        self.contact_pairs = t.pairs
         self.contact_weights = interface.weights[self.contact_pairs]
         self.contact_points = interface.points[self.contact_pairs]
         self.contact_normal = interface.normal[self.contact_pairs]
-        self.contact_t1, self.contact_t2 = t.t1[mine], t.t2[mine]
+        self.contact_t1, self.contact_t2 = t.t1, t.t2
         self.contact_friction = (None if scene.friction is None
                                  else np.asarray(scene.friction, dtype=float)[self.contact_pairs])
         log.info("DualProblem: %d dual dofs (%s) built in %.2f s", t.n_rows, t.counts,
                  time.perf_counter() - start)
 
     # ---- helpers ----------------------------------------------------------------------------
-    def _kernel_on_surface(self) -> np.ndarray:
-        """R restricted to Γ for every group, stacked (n_groups, max n_Γ dofs, 6)."""
-        decomp = self.solvers.decomp
-        n_max = max(3 * len(g.surface) for g in decomp.groups)
-        out = np.zeros((len(decomp.groups), n_max, 6))
-        for gi, grp in enumerate(decomp.groups):
-            out[gi, : 3 * len(grp.surface)] = grp.kernel[grp.surface_dofs]
-        return out
-
     def _surface_values(self, per_subdomain: dict[int, np.ndarray]) -> np.ndarray:
         """Concatenate the Γ parts of local per-subdomain vectors (local Γ array)."""
         parts = [per_subdomain[s][self.solvers.group_of(s).surface_dofs]
@@ -413,8 +378,8 @@ class DualProblem:
 
     @property
     def n_equality_rows(self) -> int:
-        """Rows of the gluing and Dirichlet blocks (the leading part of λ)."""
-        return self.tearing.contact_start
+        """Rows of the gluing and Dirichlet blocks, over all ranks."""
+        return self.counts["gluing"] + self.counts["dirichlet"]
 
     def create_vec(self) -> PETSc.Vec:
         """A zero vector with the layout of λ."""
@@ -424,9 +389,9 @@ class DualProblem:
 
     # ---- primal recovery --------------------------------------------------------------------
     def equality_rows(self) -> np.ndarray:
-        """Local mask of the gluing and Dirichlet rows (those that hold with equality)."""
-        r0, r1 = self.row_range
-        return np.arange(r0, r1) < self.n_equality_rows
+        """Local mask of the gluing and Dirichlet rows (those that hold with equality): the
+        leading part of each rank's block of λ."""
+        return np.arange(self.tearing.n_local_rows) < self.tearing.contact_start
 
     def rigid_coefficients(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
                            ) -> np.ndarray:
@@ -477,21 +442,21 @@ class DualProblem:
         self.B.multTranspose(lam, self._gamma)
         btl = self._gamma.getArray(readonly=True)
         decomp = self.solvers.decomp
-        offsets = decomp.surface_offsets
         c0 = self.col_range[0]
         rhs = {}
         for s in self.solvers.local:
             op = self.solvers.group_of(s)
             rhs[s] = self.solvers.load[s].copy()
-            rhs[s][op.surface_dofs] -= btl[offsets[s] - c0: offsets[s + 1] - c0]
+            a, b = decomp.columns_of(s)
+            rhs[s][op.surface_dofs] -= btl[a - c0: b - c0]
         sol = self.solvers.apply_kplus(rhs)
-        nodes = self.local_nodes
+        nodes = decomp.nodes
         acc = np.zeros((len(nodes), 3))
         hits = np.zeros(len(nodes))
         for s in self.solvers.local:
             op = self.solvers.group_of(s)
             u_s = sol[s] + op.kernel @ alpha[6 * s: 6 * s + 6]
-            at = np.searchsorted(nodes, decomp.local_nodes[s])
+            at = decomp.position(decomp.nodes_of(s))
             acc[at] += u_s.reshape(-1, 3)
             hits[at] += 1.0
         return nodes, acc, hits
@@ -501,43 +466,27 @@ class DualProblem:
         local copies (they agree where the gluing holds); nothing of other ranks is formed.
         Collective."""
         nodes, acc, hits = self._recover_sums(lam, sticking)
-        return NodalField(nodes, acc / hits[:, None], self.node_owner[nodes] == self.comm.rank)
+        owned = self.solvers.decomp.node_owner == self.comm.rank
+        return NodalField(nodes, acc / hits[:, None], owned)
 
     def recover(self, lam: PETSc.Vec, sticking: np.ndarray | None = None) -> np.ndarray:
         """Primal displacement u (n_primal_nodes, 3) on the two-body nodes, replicated on
         every rank: the average over all copies of each node (collective; for checks and
         small problems; the studies use ``recover_local``)."""
         nodes, acc, hits = self._recover_sums(lam, sticking)
-        n_nodes = len(self.solvers.decomp.numbering.mesh_node)
+        n_nodes = self.solvers.decomp.n_primal_nodes
         total, count = np.zeros((n_nodes, 3)), np.zeros(n_nodes)
         total[nodes], count[nodes] = acc, hits
         self.comm.Allreduce(MPI.IN_PLACE, total)
         self.comm.Allreduce(MPI.IN_PLACE, count)
         return total / count[:, None]
 
-    @cached_property
-    def local_nodes(self) -> np.ndarray:
-        """Sorted primal nodes of this rank's subdomains."""
-        decomp = self.solvers.decomp
-        return np.unique(np.concatenate([decomp.local_nodes[s] for s in self.solvers.local]
-                                        + [np.zeros(0, dtype=np.int64)]))
-
-    @cached_property
-    def node_owner(self) -> np.ndarray:
-        """(n_primal_nodes,) the lowest rank holding a subdomain with the node: the rank that
-        reports and writes it."""
-        decomp, ranges = self.solvers.decomp, self.solvers.ranges
-        sizes = [len(n) for n in decomp.local_nodes]
-        rank_of = np.searchsorted(ranges, np.arange(decomp.n_subdomains), side="right") - 1
-        owner = np.full(len(decomp.numbering.mesh_node), self.comm.size, dtype=np.int64)
-        np.minimum.at(owner, np.concatenate(decomp.local_nodes), np.repeat(rank_of, sizes))
-        return owner
-
     @property
     def primal_points(self) -> np.ndarray:
-        """(n_primal_nodes, 3) coordinates of the two-body nodes (order of ``recover``)."""
+        """(n_primal_nodes, 3) coordinates of the two-body nodes (order of ``recover``),
+        replicated (collective; for checks and small problems)."""
         decomp = self.solvers.decomp
-        return decomp.mesh.points[decomp.numbering.mesh_node]
+        return decomp.replicate(decomp.points)
 
     def contact_jumps(self, u: np.ndarray | NodalField
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

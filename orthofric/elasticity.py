@@ -263,23 +263,22 @@ class SurfaceLoads:
 
     def subdomain_load(self, decomp, s: int) -> np.ndarray:
         """f_s (local dofs 3 n + c) of subdomain s."""
-        nodes = decomp.local_nodes[s]
-        lookup = None
+        nodes = decomp.nodes_of(s)
+        order = None
         local = []
         for i, (sub, primal, traction, pressure) in enumerate(self.loads):
             sel = sub == s
             if np.any(sel):
-                if lookup is None:
-                    lookup = np.full(len(decomp.numbering.mesh_node), -1, dtype=np.int64)
-                    lookup[nodes] = np.arange(len(nodes))
-                local.append((i, lookup[primal[sel]], traction, pressure))
+                if order is None:
+                    order = np.argsort(nodes)
+                local.append((i, order[np.searchsorted(nodes[order], primal[sel])], traction,
+                              pressure))
         if not local:
             return np.zeros(3 * len(nodes))
-        g = int(decomp.group_of[s])
+        g = decomp.group_id(s)
         key = (g, tuple((i, np.sort(f, axis=1).tobytes()) for i, f, _, _ in local))
         if key not in self._cache:
-            points = decomp.mesh.points[decomp.numbering.mesh_node[nodes]]
-            self._cache[key] = assemble_facet_load(decomp.mesh.cell_type, points,
+            self._cache[key] = assemble_facet_load(decomp.cell_type, decomp.points_of(nodes),
                                                    decomp.groups[g].cells,
                                                    [(f, t, p) for _, f, t, p in local])
         return self._cache[key].copy()
@@ -288,13 +287,14 @@ class SurfaceLoads:
 def _primal_system(decomp, loads) -> tuple[sp.csr_matrix, np.ndarray]:
     """Untorn K and f on the body numbering: each body assembled by dolfinx in one piece
     with its own material, the loads of ``loads.surface_loads`` integrated by ``ds``."""
-    numbering, mesh = decomp.numbering, decomp.mesh
-    points = mesh.points[numbering.mesh_node]
+    decomp.require_complete("the untorn primal problem")
+    points = decomp.points  # every primal node, in order (one rank)
     blocks, f = [], []
-    for b in map(int, np.unique(numbering.body)):
-        sel = np.flatnonzero(numbering.body == b)  # a body's nodes are contiguous
-        cells = numbering.cells[mesh.cell_body == b] - sel[0]
-        vs = _VectorSpace.create(mesh.cell_type, points[sel], cells)
+    for b in map(int, np.unique(decomp.node_body)):
+        sel = np.flatnonzero(decomp.node_body == b)  # a body's nodes are contiguous
+        cells = np.concatenate([decomp.cells_of(s) for s in decomp.subdomains
+                                if decomp.body_of(s) == b]) - sel[0]
+        vs = _VectorSpace.create(decomp.cell_type, points[sel], cells)
         blocks.append(_stiffness(vs, loads.material(b)))
         body_loads = []
         for _, primal, traction, pressure in loads.surface_loads.loads:
@@ -315,7 +315,7 @@ def assemble_primal(decomp, loads, t1: np.ndarray | None = None,
         t1, t2: orthotropy axes, (3,) or (m, 3); default e1, e2.
     """
     k, f = _primal_system(decomp, loads)
-    points = decomp.mesh.points[decomp.numbering.mesh_node]
+    points = decomp.points
     contact = decomp.contact
     n, t1_op, t2_op = contact.operators(len(points), t1, t2)
     dofs, values = loads.dirichlet(decomp)
@@ -374,9 +374,11 @@ def solve_glued(decomp, loads) -> np.ndarray:
     diagonal, so that GAMG keeps three dofs per node). Returned on the body numbering.
     """
     k, f = _primal_system(decomp, loads)
-    num = decomp.numbering
-    to_mesh = (3 * num.mesh_node[:, None] + np.arange(3)).ravel()
-    n = 3 * len(decomp.mesh.points)
+    mesh_node = decomp.node_mesh
+    mesh_points = np.zeros((int(mesh_node.max(initial=-1)) + 1, 3))
+    mesh_points[mesh_node] = decomp.points
+    to_mesh = (3 * mesh_node[:, None] + np.arange(3)).ravel()
+    n = 3 * len(mesh_points)
     p = sp.csr_matrix((np.ones(len(to_mesh)), (np.arange(len(to_mesh)), to_mesh)),
                       shape=(len(to_mesh), n))
     kg, fg = (p.T @ k @ p).tocsr(), p.T @ f
@@ -389,12 +391,12 @@ def solve_glued(decomp, loads) -> np.ndarray:
         free = np.setdiff1d(np.arange(n), fixed)
         u = u_fixed.copy()
         u[free] = scipy.sparse.linalg.spsolve(kg[free][:, free].tocsc(), rhs[free])
-        return u.reshape(-1, 3)[num.mesh_node]
+        return u.reshape(-1, 3)[mesh_node]
     keep = np.ones(n)
     keep[fixed] = 0.0
     mask = sp.diags(keep)
     scale = float(kg.diagonal().mean())
     a = mask @ kg @ mask + sp.diags(scale * (1.0 - keep))
     rhs = keep * rhs + scale * (1.0 - keep) * u_fixed
-    u = solve_elasticity(a, rhs, decomp.mesh.points)
-    return u.reshape(-1, 3)[num.mesh_node]
+    u = solve_elasticity(a, rhs, mesh_points)
+    return u.reshape(-1, 3)[mesh_node]

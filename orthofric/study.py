@@ -80,6 +80,15 @@ class Scene:
     model: Model
     solvers: SubdomainSolvers
     setup_time: float
+    h: float | None = None
+
+    def serial(self) -> Scene:
+        """This scene built again on this rank alone (MPI.COMM_SELF), every subdomain here:
+        for serial references (the untorn problem, a one-rank run beside a parallel one).
+        Itself on one rank. Not collective."""
+        if self.solvers.comm.size == 1:
+            return self
+        return build_scene(self.level, self.config, comm=MPI.COMM_SELF, h=self.h)
 
     @property
     def decomp(self) -> Decomposition:
@@ -98,7 +107,7 @@ class Scene:
         same = loads.material_key() == self.loads.material_key()
         solvers = SubdomainSolvers(self.decomp, loads, self.solvers.comm,
                                    reuse=self.solvers if same else None)
-        return Scene(self.level, config, self.model, solvers, 0.0)
+        return Scene(self.level, config, self.model, solvers, 0.0, self.h)
 
     def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
                       ) -> ContactScene:
@@ -122,7 +131,7 @@ def build_scene(level: int, config: str | Configuration = "A", load_p: float | N
         cfg = cfg.with_load(load_p)
     model = discretise_two_beams(build_mesh(level, h=h, comm=comm), cfg, comm)
     solvers = SubdomainSolvers(model.decomp, model.loads, comm)
-    return Scene(level, cfg, model, solvers, time.perf_counter() - t0)
+    return Scene(level, cfg, model, solvers, time.perf_counter() - t0, h)
 
 
 @dataclass
@@ -311,7 +320,7 @@ def solve_summary(run: CaseRun, u: np.ndarray | NodalField) -> dict:
     field = as_field(u, comm)
     nb, nc = run.contact.active_counts(run.lam)
     nc_near = run.contact.active_counts(run.lam, cone_rtol=NEAR_ACTIVE_RTOL)[1]
-    m = len(dual.tearing.pairs)
+    m = dual.counts["pairs"]  # kept pairs, all ranks
     ln, lt = run.contact.normal(run.lam), run.contact.tangential(run.lam)
     scale = comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
     status = contact_status(ln, lt, run.contact.friction, scale)
@@ -386,35 +395,42 @@ def picture_title(run: CaseRun, what: str, scene: Scene | None = None) -> str:
 def displacement_function(dual: DualProblem, field: NodalField):
     """u as a dolfinx Function on a mesh distributed as the subdomains (collective): rank r
     holds the cells of its own subdomains and gives the coordinates of the nodes it owns
-    (``DualProblem.node_owner``), so dolfinx writes one file in parallel from the ranks'
-    pieces; the values come from ``field`` (the rank's recovered u), nothing is gathered."""
+    (``Decomposition.node_owner``), numbered rank by rank; the numbers of the nodes it shares
+    but does not own are asked of their owners (``Exchange``). dolfinx writes one file in
+    parallel from the ranks' pieces; the values come from ``field`` (the rank's recovered
+    u, on ``decomp.nodes``), nothing is gathered."""
     import dolfinx
     import dolfinx.graph
 
+    from orthofric.decomposition import Exchange
     from orthofric.elasticity import create_dolfinx_mesh
 
     decomp, comm = dual.solvers.decomp, dual.comm
-    numbering, owner = decomp.numbering, dual.node_owner
-    order = np.lexsort((np.arange(len(owner)), owner))  # by owner rank, then node
-    new = np.empty_like(order)
-    new[order] = np.arange(len(order))
-    first, last = np.searchsorted(owner[order], [comm.rank, comm.rank + 1])
-    x = decomp.mesh.points[numbering.mesh_node[order[first:last]]]
-    cells = new[numbering.cells[np.isin(decomp.mesh.cell_subdomain, dual.solvers.local)]]
+    owned = decomp.node_owner == comm.rank
+    start = comm.exscan(int(owned.sum()))  # None on rank 0
+    number = np.full(len(decomp.nodes), -1, dtype=np.int64)  # output node of each local node
+    number[owned] = (start or 0) + np.arange(int(owned.sum()))
+    ask = Exchange(comm, decomp.node_owner[~owned])
+    asked = ask.send(decomp.nodes[~owned])
+    number[~owned] = ask.reply(number[decomp.position(asked)])
+    cells = np.concatenate([number[decomp.position(decomp.cells_of(s))]
+                            for s in decomp.subdomains])
 
     def keep_on_rank(c, n_parts, cell_types, topology):  # cells stay with their subdomains
         n_cells = len(topology[0]) // cells.shape[1]
         return dolfinx.graph.adjacencylist(np.full(n_cells, c.rank, dtype=np.int32))
 
-    msh = create_dolfinx_mesh(decomp.mesh.cell_type, x, cells, comm,
+    msh = create_dolfinx_mesh(decomp.cell_type, decomp.points[owned], cells, comm,
                               partitioner=keep_on_rank if comm.size > 1 else None)
     V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
     uh = dolfinx.fem.Function(V, name="displacement")
     # P1 on a P1 geometry: the i-th dof of a cell sits on its i-th geometry node
     geometry_nodes = msh.geometry.dofmap.ravel()
-    primal = order[np.asarray(msh.geometry.input_global_indices)[geometry_nodes]]
+    by_number = np.argsort(number)
+    local = by_number[np.searchsorted(number[by_number],
+                                      np.asarray(msh.geometry.input_global_indices)[geometry_nodes])]
     uh.x.array.reshape(-1, 3)[V.dofmap.list.ravel()] = field.values[
-        np.searchsorted(field.nodes, primal)]
+        np.searchsorted(field.nodes, decomp.nodes[local])]
     return uh
 
 
@@ -454,22 +470,23 @@ def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
     if not pictures:
         return written
     largest = displacement_maxima(u.values[u.owned], comm)["max_norm_u_mm"] / MM
+    corners = run.dual.solvers.decomp.bounding_box()
     if root:
-        written += _pictures(out, run, fields, largest, zoom, scene)
+        written += _pictures(out, run, fields, largest, corners, zoom, scene)
     return comm.bcast(written, root=0)
 
 
-def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, zoom, scene
-              ) -> list[Path]:
+def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, corners: np.ndarray,
+              zoom, scene) -> list[Path]:
     """The PNG pictures of ``write_outputs`` (rank 0, from the files just written);
-    ``largest``: max ‖u‖ (m) over all ranks."""
+    ``largest``: max ‖u‖ (m) over all ranks; ``corners``: the bodies' bounding box."""
     from orthofric import pictures as pics
 
     def title(what: str) -> str:
         return picture_title(run, what, scene)
 
     pts, faces = fields["points"], fields["faces"]
-    factor = pics.warp_factor_of_largest(run.dual.primal_points, largest)
+    factor = pics.warp_factor_of_largest(corners, largest)
     explode = EXPLODE if scene is not None else 0.0  # the two beams' upper body
     lifted = f", upper body lifted {explode:g} m to show $Γ_c$" if explode else ""
     written = []

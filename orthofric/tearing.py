@@ -1,4 +1,4 @@
-"""TFETI tearing: subdomains, groups of identical stiffness, the constraint matrix B, K⁺.
+"""TFETI tearing: the constraint matrix B (each rank its rows) and the generalised inverse K⁺.
 
 Every subdomain gets its own copy of the nodes it touches; the rows of B are
 
@@ -11,153 +11,26 @@ Every subdomain gets its own copy of the nodes it touches; the rows of B are
   is redundant with the Dirichlet rows and kept unless the scene drops it (Table 1 counts it).
 
 B acts only on the dofs of each subdomain's surface Γ_s (its boundary nodes), so columns are
-numbered in the "Γ space": subdomain s owns columns offset[s] .. offset[s+1], 3 per surface node.
+numbered in the "Γ space": subdomain s owns columns offset[s] .. offset[s+1], 3 per surface node
+(``orthofric.decomposition``). Each rank builds only its own rows, from the gluing pairs and
+first copies the decomposition's rendezvous found; λ is ordered rank by rank.
 """
 
 from __future__ import annotations
 
+from mpi4py import MPI
+
 import logging
 from dataclasses import dataclass, field
-from functools import cached_property
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg
 
-from orthofric.contact import ContactInterface
-from orthofric.elasticity import rigid_body_modes
-from orthofric.geometry import FaceIndex, TwoBeamMesh, TwoBodyNumbering, two_body_numbering
+from orthofric.decomposition import Decomposition
 
 log = logging.getLogger(__name__)
-
-_KEY_RESOLUTION = 1e-7
-"""Coordinates are compared at this fraction of the subdomain size when grouping."""
-
-
-@dataclass(frozen=True)
-class SubdomainGroup:
-    """Subdomains that are translates of each other with the same local mesh: identical K_s.
-
-    Attributes:
-        members: subdomain indices, ascending.
-        points: (n, 3) local node coordinates of the first member, canonical order.
-        cells: local cells (dolfinx vertex order).
-        surface: (n_Γ,) sorted local nodes on the subdomain boundary (the dofs B touches).
-    """
-
-    members: np.ndarray
-    points: np.ndarray
-    cells: np.ndarray
-    surface: np.ndarray
-
-    @property
-    def n_dofs(self) -> int:
-        """Dofs of one member."""
-        return 3 * len(self.points)
-
-    @property
-    def surface_dofs(self) -> np.ndarray:
-        """Local dofs 3 n + c of the surface nodes, node-major."""
-        return (3 * self.surface[:, None] + np.arange(3)).ravel()
-
-    @cached_property
-    def kernel(self) -> np.ndarray:
-        """Orthonormal rigid-body modes R (n_dofs x 6), the same for every member."""
-        return rigid_body_modes(self.points)
-
-
-@dataclass(frozen=True)
-class Decomposition:
-    """The mesh cut into subdomains with canonical local node orderings and groups.
-
-    Attributes:
-        mesh: the conforming two-beam mesh.
-        numbering: two-body node numbering (Γc doubled).
-        contact: the contact pairs of Γc.
-        local_nodes: per subdomain, (n_s,) two-body primal node of each local node.
-        group_of: (n_subdomains,) group index of each subdomain.
-        groups: the groups of identical subdomains.
-    """
-
-    mesh: TwoBeamMesh
-    numbering: TwoBodyNumbering
-    contact: ContactInterface
-    local_nodes: list[np.ndarray]
-    group_of: np.ndarray
-    groups: list[SubdomainGroup]
-
-    @property
-    def n_subdomains(self) -> int:
-        """Number of subdomains."""
-        return len(self.group_of)
-
-    @property
-    def n_primal_dofs(self) -> int:
-        """Dofs of the torn problem (Table 1 "primal variables")."""
-        return int(sum(3 * len(n) for n in self.local_nodes))
-
-    @property
-    def surface_offsets(self) -> np.ndarray:
-        """(n_subdomains + 1,) start of each subdomain's columns in the Γ space."""
-        sizes = [3 * len(self.groups[g].surface) for g in self.group_of]
-        return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-
-
-def _surface_nodes(cells: np.ndarray, cell_type: str) -> np.ndarray:
-    return np.unique(FaceIndex.build(cells, cell_type).boundary)
-
-
-def decompose(mesh: TwoBeamMesh, contact: ContactInterface,
-              materials: dict[int, tuple] | None = None,
-              numbering: TwoBodyNumbering | None = None) -> Decomposition:
-    """Cut the mesh into its subdomains and group identical ones (serial, replicated).
-
-    Local nodes are ordered canonically (lexicographically by coordinates relative to the
-    subdomain's lower corner), so translates with the same mesh get the same local ordering
-    and the same key: relative coordinates at ``_KEY_RESOLUTION``, the sorted cells and the
-    material of the body. Equal keys mean equal stiffness (a detected, not assumed, sharing).
-
-    Args:
-        mesh: a ``TwoBeamMesh`` or any mesh record with the same arrays.
-        contact: the contact pairs on the two-body numbering (``model.discretise``).
-        materials: body -> material (e.g. (E, ν)) when bodies differ; default one material.
-        numbering: ``two_body_numbering(mesh)``, if already built.
-    """
-    numbering = two_body_numbering(mesh) if numbering is None else numbering
-    keys: dict[bytes, int] = {}
-    members: list[list[int]] = []
-    reps: list[tuple[np.ndarray, np.ndarray]] = []
-    local_nodes, group_of = [], []
-    order = np.argsort(mesh.cell_subdomain, kind="stable")
-    bounds = np.searchsorted(mesh.cell_subdomain[order], np.arange(mesh.n_subdomains + 1))
-    for s in range(mesh.n_subdomains):
-        primal_cells = numbering.cells[order[bounds[s]:bounds[s + 1]]]
-        nodes = np.unique(primal_cells)
-        x = mesh.points[numbering.mesh_node[nodes]]
-        rel = x - x.min(axis=0)
-        q = np.rint(rel / (_KEY_RESOLUTION * np.ptp(x, axis=0).max())).astype(np.int64)
-        perm = np.lexsort((q[:, 0], q[:, 1], q[:, 2]))
-        nodes, q = nodes[perm], q[perm]
-        lookup = np.full(nodes.max() + 1, -1, dtype=np.int64)
-        lookup[nodes] = np.arange(len(nodes))
-        cells = lookup[primal_cells]
-        canon = np.sort(cells, axis=1)
-        canon = canon[np.lexsort(canon.T[::-1])]
-        material = () if materials is None else materials[int(mesh.subdomain_body[s])]
-        key = mesh.cell_type.encode() + repr(material).encode() + q.tobytes() + canon.tobytes()
-        if key not in keys:
-            keys[key] = len(members)
-            members.append([])
-            reps.append((mesh.points[numbering.mesh_node[nodes]], cells))
-        group_of.append(keys[key])
-        members[keys[key]].append(s)
-        local_nodes.append(nodes)
-    groups = [SubdomainGroup(np.array(m), pts, cells, _surface_nodes(cells, mesh.cell_type))
-              for m, (pts, cells) in zip(members, reps, strict=True)]
-    log.info("decompose: %d subdomains in %d group(s) of identical stiffness",
-             mesh.n_subdomains, len(groups))
-    return Decomposition(mesh, numbering, contact, local_nodes, np.array(group_of), groups)
 
 
 @dataclass(frozen=True)
@@ -181,39 +54,60 @@ class ContactScene:
 
 @dataclass(frozen=True)
 class Tearing:
-    """The rows of B in Γ-space columns (replicated COO triplets) and their meaning.
+    """This rank's rows of B in Γ-space columns (COO triplets) and their meaning.
 
-    λ = [gluing | Dirichlet | contact]; the contact block is pair-major: rows
-    ``contact_start + width * i + (0: ν, 1: t1, 2: t2)`` for kept pair i, ``width`` 3 or 1.
+    The rank's block of λ is [gluing | Dirichlet | contact] (rows ``row_start`` onwards): its
+    gluing pairs (``Decomposition.gluing``), the fixed dofs whose node has its first copy
+    here, and the contact pairs whose Ω¹ node has its first copy here, pair-major: local rows
+    ``contact_start + width * i + (0: ν, 1: t1, 2: t2)`` for local pair i, ``width`` 3 or 1.
+    ``counts`` are totals over all ranks (Table 1).
     """
 
-    rows: np.ndarray
-    cols: np.ndarray
+    rows: np.ndarray  # local row index
+    cols: np.ndarray  # global Γ column
     vals: np.ndarray
-    n_gluing: int
+    n_gluing: int  # local rows of each block
     n_dirichlet: int
-    pairs: np.ndarray  # kept contact pair indices r (contact-interface numbering)
+    pairs: np.ndarray  # this rank's contact pair indices r (contact-interface numbering)
     width: int
-    t1: np.ndarray  # (n_pairs, 3) axes of the kept pairs
+    t1: np.ndarray  # (n_pairs, 3) axes of this rank's pairs
     t2: np.ndarray
     n_columns: int
+    row_start: int
+    n_rows: int  # dual dimension (all ranks)
+    dirichlet_index: np.ndarray  # position in loads.dirichlet(decomp)[0] of each Dirichlet row
     counts: dict[str, int] = field(default_factory=dict)
-    rhs: np.ndarray | None = None  # c of B u = c / B u ≤ c (Dirichlet values, gaps); None: 0
+    rhs: np.ndarray | None = None  # local c of B u = c / B u ≤ c (Dirichlet values, gaps)
 
     @property
     def contact_start(self) -> int:
-        """First contact row."""
+        """First local contact row."""
         return self.n_gluing + self.n_dirichlet
 
     @property
-    def n_rows(self) -> int:
-        """Dual dimension."""
+    def n_local_rows(self) -> int:
+        """Rows of λ on this rank."""
         return self.contact_start + self.width * len(self.pairs)
 
+    def row_keys(self) -> np.ndarray:
+        """(n_local_rows, 3) what each local row is, the same on any number of ranks:
+        (0, a, b) a gluing row between Γ columns a < b, (1, column, 0) a Dirichlet row,
+        (2, r, j) row j (ν, t1, t2) of contact pair r. To compare λ across rank counts."""
+        g, n_dir = self.n_gluing, self.n_dirichlet
+        keys = np.zeros((self.n_local_rows, 3), dtype=np.int64)
+        keys[:g, 1], keys[:g, 2] = self.cols[:g], self.cols[g:2 * g]
+        keys[g:g + n_dir] = np.c_[np.ones(n_dir, dtype=np.int64), self.cols[2 * g:2 * g + n_dir],
+                                  np.zeros(n_dir, dtype=np.int64)]
+        contact = np.arange(self.width * len(self.pairs))
+        keys[g + n_dir:] = np.c_[np.full(len(contact), 2), self.pairs[contact // self.width],
+                                 contact % self.width]
+        return keys
+
     def matrix(self) -> sp.csr_matrix:
-        """B as a scipy CSR matrix (n_rows x n_columns), for serial checks."""
+        """This rank's rows of B as a scipy CSR matrix (n_local_rows x n_columns): B itself
+        on one rank, for serial checks."""
         return sp.csr_matrix((self.vals, (self.rows, self.cols)),
-                             shape=(self.n_rows, self.n_columns))
+                             shape=(self.n_local_rows, self.n_columns))
 
 
 def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = None
@@ -226,10 +120,8 @@ def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = Non
     """
     if clamped is None:
         clamped = _clamped_nodes(loads.dirichlet(decomp)[0])
-    is_clamped = np.zeros(len(decomp.numbering.mesh_node), dtype=bool)
-    is_clamped[clamped] = True
     contact = decomp.contact
-    return is_clamped[contact.primal1] & is_clamped[contact.primal2]
+    return np.isin(contact.primal1, clamped) & np.isin(contact.primal2, clamped)
 
 
 def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
@@ -238,69 +130,79 @@ def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
     return nodes[counts == 3]
 
 
+def _first_columns(decomp: Decomposition, nodes: np.ndarray) -> np.ndarray:
+    """The first Γ column of each given primal node, on every rank (an allreduce over the
+    given nodes: for small sets such as the contact nodes); -1 if on no subdomain surface."""
+    out = np.full(len(nodes), -1, dtype=np.int64)
+    if len(decomp.first_nodes):
+        pos = np.minimum(np.searchsorted(decomp.first_nodes, nodes), len(decomp.first_nodes) - 1)
+        here = decomp.first_nodes[pos] == nodes
+        out[here] = decomp.first_columns[pos[here]]
+    decomp.comm.Allreduce(MPI.IN_PLACE, out, op=MPI.MAX)
+    return out
+
+
 def tear(decomp: Decomposition, loads, scene: ContactScene) -> Tearing:
-    """Build B = [gluing; Dirichlet; contact] and its right-hand side c for a load case
-    (``orthofric.model.discretise.ModelLoads``: ``dirichlet(decomp)``) and a contact scene.
+    """This rank's rows of B = [gluing; Dirichlet; contact] and of its right-hand side c for a
+    load case (``orthofric.model.discretise.ModelLoads``: ``dirichlet(decomp)``) and a contact
+    scene (collective).
 
     B u = c on the gluing (0) and Dirichlet rows (the prescribed values), B u ≤ c on the
     normal contact rows (the gap); the tangential rows have c = 0.
     """
-    offsets = decomp.surface_offsets
-    n_primal = len(decomp.numbering.mesh_node)
-    # every copy of a surface node: (primal node, subdomain, first Γ column)
-    prim, col = [], []
-    for s, nodes in enumerate(decomp.local_nodes):
-        surface = decomp.groups[decomp.group_of[s]].surface
-        prim.append(nodes[surface])
-        col.append(offsets[s] + 3 * np.arange(len(surface)))
-    prim, col = np.concatenate(prim), np.concatenate(col)
-    order = np.lexsort((col, prim))  # by node, then by subdomain (columns grow with s)
-    prim, col = prim[order], col[order]
-    same = prim[1:] == prim[:-1]
-    first_col = np.full(n_primal, -1, dtype=np.int64)
-    first_col[prim[np.r_[True, ~same]]] = col[np.r_[True, ~same]]
-
-    comp = np.arange(3)
-    # gluing: chain over the copies of each node
-    a, b = col[:-1][same], col[1:][same]
+    comm, comp = decomp.comm, np.arange(3)
+    # gluing: the chain over the copies of each node (pairs found by decompose)
+    a, b = decomp.gluing[:, 0], decomp.gluing[:, 1]
     n_glue = 3 * len(a)
     g_rows = np.arange(n_glue)
     rows = [g_rows, g_rows]
     cols = [(a[:, None] + comp).ravel(), (b[:, None] + comp).ravel()]
     vals = [np.ones(n_glue), -np.ones(n_glue)]
-    # Dirichlet: first copy of each fixed dof
+    # Dirichlet: the fixed dofs whose node has its first copy here
     dofs, values = loads.dirichlet(decomp)
-    if np.any(first_col[dofs // 3] < 0):
+    pos = np.minimum(np.searchsorted(decomp.first_nodes, dofs // 3),
+                     max(len(decomp.first_nodes) - 1, 0))
+    here = (decomp.first_nodes[pos] == dofs // 3) if len(decomp.first_nodes) else \
+        np.zeros(len(dofs), dtype=bool)
+    if comm.allreduce(int(here.sum())) != len(dofs):
         raise ValueError("dirichlet: a fixed node is not on a subdomain surface")
-    n_dir = len(dofs)
+    n_dir = int(here.sum())
     rows.append(n_glue + np.arange(n_dir))
-    cols.append(first_col[dofs // 3] + dofs % 3)
+    cols.append(decomp.first_columns[pos[here]] + dofs[here] % 3)
     vals.append(np.ones(n_dir))
-    clamped = _clamped_nodes(dofs)
-    # contact: pair-major (ν, t1, t2) rows on the first copies
+    # contact: pair-major (ν, t1, t2) rows on the first copies, each pair on the rank of the
+    # first copy of its Ω¹ node
     contact = decomp.contact
     t1, t2 = contact.axes(scene.t1, scene.t2)
-    pairs = np.arange(contact.size)
+    kept = np.arange(contact.size)
     if scene.drop_clamped_pairs:
-        pairs = pairs[~clamped_pairs(decomp, loads, clamped)]
+        kept = kept[~clamped_pairs(decomp, loads, _clamped_nodes(dofs))]
+    first = _first_columns(decomp, np.concatenate([contact.primal1[kept],
+                                                   contact.primal2[kept]]))
+    c1, c2 = first[:len(kept)], first[len(kept):]
+    mine = decomp.rank_of_column(c1) == comm.rank
+    pairs, c1, c2 = kept[mine], c1[mine], c2[mine]
     directions = [contact.normal[pairs]] + ([t1[pairs], t2[pairs]] if scene.frictional else [])
     width = len(directions)
     start = n_glue + n_dir
-    c1 = first_col[contact.primal1[pairs]]
-    c2 = first_col[contact.primal2[pairs]]
     for j, direction in enumerate(directions):
         r = np.repeat(start + width * np.arange(len(pairs)) + j, 3)
         rows += [r, r]
         cols += [(c1[:, None] + comp).ravel(), (c2[:, None] + comp).ravel()]
         vals += [direction.ravel(), -direction.ravel()]
-    counts = {"gluing": n_glue, "dirichlet": n_dir, "contact": width * len(pairs),
-              "pairs": len(pairs)}
-    rhs = np.zeros(start + width * len(pairs))
-    rhs[n_glue:start] = values
+    n_local = start + width * len(pairs)
+    rhs = np.zeros(n_local)
+    rhs[n_glue:start] = values[here]
     if contact.gap is not None:
         rhs[start::width] = contact.gap[pairs]
+    totals = comm.allreduce(np.array([n_glue, n_dir, width * len(pairs), len(pairs)]))
+    counts = dict(zip(("gluing", "dirichlet", "contact", "pairs"), map(int, totals),
+                      strict=True))
+    row_start = comm.exscan(n_local)  # None on rank 0
     return Tearing(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n_glue,
-                   n_dir, pairs, width, t1[pairs], t2[pairs], int(offsets[-1]), counts, rhs)
+                   n_dir, pairs, width, t1[pairs], t2[pairs], decomp.n_columns,
+                   int(row_start or 0), int(totals[:3].sum()), np.flatnonzero(here), counts,
+                   rhs)
 
 
 DENSE_MAX_DOFS = 6000

@@ -105,7 +105,8 @@ def clarabel_coulomb(scene: Scene, case: FrictionCase, rtol: float = 1e-8,
 
     ref = None
     if comm.rank == 0:
-        primal = assemble_primal(scene.decomp, scene.loads, np.array(case.t1),
+        whole = scene.serial()  # every subdomain on this rank
+        primal = assemble_primal(whole.decomp, whole.loads, np.array(case.t1),
                                  np.array(case.t2))
         fr = primal.free_dofs
         K, f = primal.K[fr][:, fr], primal.f[fr]
@@ -183,25 +184,21 @@ def assert_coulomb_conditions(out: Solved, u_tol: float, slip_tol: float, label:
 
 
 def serial_and_parallel(scene: Scene, case: str, **kwargs) -> tuple[Solved, Solved]:
-    """``study.run_case`` of one case on one rank (COMM_SELF on rank 0, sharing the scene's
-    factorisations; broadcast) and on all ranks: (serial, parallel). Serially both are the
+    """``study.run_case`` of one case on one rank (``Scene.serial`` on rank 0; broadcast) and on all ranks: (serial, parallel). Serially both are the
     same run. Collective."""
     import gc
 
-    from orthofric.dual import SubdomainSolvers
     from orthofric.study import run_case
 
     comm = scene.solvers.comm
     ref = None
     if comm.rank == 0 and comm.size > 1:
-        solvers = SubdomainSolvers(scene.decomp, scene.loads, MPI.COMM_SELF,
-                                   reuse=scene.solvers)
-        serial = Scene(scene.level, scene.config, scene.model, solvers, 0.0)
+        serial = scene.serial()
         run = run_case(serial, case, monitor=False, **kwargs)
         ref = collect(serial, run)
         run.lam.destroy()
         run.dual.destroy()
-        del run, serial, solvers
+        del run, serial
         gc.collect()
     ref = comm.bcast(ref, root=0)
     run = run_case(scene, case, monitor=False, **kwargs)

@@ -33,7 +33,8 @@ CONFIGS = [("dense", "redundant"), ("mumps", "redundant"), ("cholmod", "redundan
 
 def distributed_gt(gt: sp.csr_matrix) -> PETSc.Mat:
     """Rows of a global scipy Gᵀ split in contiguous blocks over COMM."""
-    coo, rows = gt.tocoo(), local_rows(gt.shape[0])
+    rows = local_rows(gt.shape[0])
+    coo = gt[rows].tocoo()
     return _aij(coo.row, coo.col, coo.data, (rows.start, rows.stop), gt.shape, PETSc.DECIDE,
                 COMM)
 
@@ -211,7 +212,8 @@ def test_dual_coarse_space_and_rigid_coefficients(dual_a):
     the gluing and Dirichlet rows: G_E G_Eᵀ α = G_E (Fλ - d), as a dense solve gives."""
     dual = dual_a
     gt = dense_gt(dual)
-    n_e = dual.n_equality_rows
+    e_rows = np.concatenate(COMM.allgather(dual.equality_rows()))  # leading rows per rank
+    assert e_rows.sum() == dual.n_equality_rows
     x = dual.create_vec()
     lo, hi = x.getOwnershipRange()
     x.getArray()[:] = np.sin(np.arange(lo, hi) * 0.37)
@@ -219,8 +221,8 @@ def test_dual_coarse_space_and_rigid_coefficients(dual_a):
     r = dual.create_vec()
     dual.F.mult(x, r)
     r.axpy(-1.0, dual.d)
-    g_e = gt[:n_e]
-    ref = np.linalg.solve(g_e.T @ g_e, g_e.T @ gather(r)[:n_e])
+    g_e = gt[e_rows]
+    ref = np.linalg.solve(g_e.T @ g_e, g_e.T @ gather(r)[e_rows])
     assert np.linalg.norm(alpha - ref) <= 1e-10 * np.linalg.norm(ref)
     assert not dual.coarse.restricted(dual.equality_rows()).singular
     # P annihilates range Gᵀ: P Gᵀ y = 0

@@ -31,16 +31,17 @@ def solvers_a1(scene_a1):
     return scene_a1.solvers
 
 
-def bilateral_error(solvers, scene):
-    """Relative error of u and largest jump at Γc, bilateral gluing vs the untorn solve."""
-    dual = DualProblem(solvers, scene)
+def bilateral_error(scene, contact_scene):
+    """Relative error of u and largest jump at Γc, bilateral gluing vs the untorn solve (of
+    the scene on rank 0 alone)."""
+    dual = DualProblem(scene.solvers, contact_scene)
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0, result
     u = dual.recover(lam)
-    decomp = solvers.decomp
     reference = None
     if COMM.rank == 0:
-        reference = solve_glued(decomp, solvers.loads)
+        whole = scene.serial()
+        reference = solve_glued(whole.decomp, whole.loads)
     reference = COMM.bcast(reference, root=0)
     error = np.linalg.norm(u - reference) / np.linalg.norm(reference)
     jumps = max(np.abs(j).max() for j in dual.contact_jumps(u))
@@ -50,23 +51,22 @@ def bilateral_error(solvers, scene):
 
 
 @pytest.mark.mpi
-def test_bilateral_gluing_level1(solvers_a1):
-    error, jumps = bilateral_error(solvers_a1, ContactScene())
+def test_bilateral_gluing_level1(scene_a1):
+    error, jumps = bilateral_error(scene_a1, ContactScene())
     assert error < 1e-8 and jumps < 1e-8
 
 
 @pytest.mark.mpi
 def test_bilateral_gluing_level1_b_dropped_pairs(scene_a1, solvers_a1):
-    solvers = scene_a1.with_config(get_configuration("B", p=5e5)).solvers
-    assert solvers.groups[0].kplus is solvers_a1.groups[0].kplus
-    error, jumps = bilateral_error(solvers, ContactScene(drop_clamped_pairs=True))
+    scene_b = scene_a1.with_config(get_configuration("B", p=5e5))
+    assert scene_b.solvers.groups[0].kplus is solvers_a1.groups[0].kplus
+    error, jumps = bilateral_error(scene_b, ContactScene(drop_clamped_pairs=True))
     assert error < 1e-8 and jumps < 1e-8
 
 
 @pytest.mark.mpi
 def test_bilateral_gluing_tetrahedra():
-    solvers = build_scene(1, "A", comm=COMM, h=0.34).solvers
-    error, jumps = bilateral_error(solvers, ContactScene())
+    error, jumps = bilateral_error(build_scene(1, "A", comm=COMM, h=0.34), ContactScene())
     assert error < 1e-8 and jumps < 1e-8
 
 
@@ -108,21 +108,42 @@ def test_dual_layout_and_symmetry(solvers_a1):
 
 
 @pytest.mark.mpi
-def test_same_numbers_on_any_number_of_ranks(solvers_a1):
-    """F λ, d, Gᵀλ and e of the distributed dual equal those of a serial (COMM_SELF) dual."""
+def test_same_numbers_on_any_number_of_ranks(scene_a1):
+    """The projected gradient P(Fλ - d) at a λ with Gλ = e, G x and e of the distributed
+    dual equal those of a serial dual (the scene built on COMM_SELF), row by row: λ is
+    ordered rank by rank, so rows are matched by what they are (``Tearing.row_keys``).
+    Projected, because a rank factorises its own representative of a group, possibly with
+    other fixing dofs: another generalised inverse, which changes F and d (K⁺ is unique only
+    up to the kernel R) but not the dual problem on {Gλ = e}, nor u."""
     scene = ContactScene()
-    dual = DualProblem(solvers_a1, scene)
-    serial = DualProblem(SubdomainSolvers(solvers_a1.decomp, solvers_a1.loads, MPI.COMM_SELF,
-                                          reuse=solvers_a1), scene)
+    dual = DualProblem(scene_a1.solvers, scene)
+    serial = DualProblem(scene_a1.serial().solvers, scene) if COMM.size > 1 else dual
     values = []
     for d in (dual, serial):
-        x, fx = _probe(d)
+        keys = np.concatenate(d.comm.allgather(d.tearing.row_keys()))
+        order = np.lexsort(keys.T[::-1])
+        x, lam, g, pg = (d.create_vec() for _ in range(4))
+        lo, hi = x.getOwnershipRange()
+        at = np.empty(len(keys), dtype=np.int64)  # a λ that depends on the row's key only
+        at[order] = np.arange(len(keys))
+        x.getArray()[:] = np.sin(0.37 * at[lo:hi])
+        d.coarse.least_norm(lam)  # λ = Gᵀ(GGᵀ)⁻¹e + P x: G λ = e
+        d.coarse.project(x, g)
+        lam.axpy(1.0, g)
+        d.F.mult(lam, g)
+        g.axpy(-1.0, d.d)
+        d.coarse.project(g, pg)
         gx = d.Gt.createVecRight()
         d.Gt.multTranspose(x, gx)
-        gather = (lambda v: np.concatenate(d.comm.allgather(v.getArray()))) if d is dual else \
-            (lambda v: v.getArray().copy())
-        values.append((gather(fx), gather(d.d), gather(gx), d.e))
-    for parallel, ref in zip(*values, strict=True):
-        assert np.allclose(parallel, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        gather = (lambda v, d=d: np.concatenate(d.comm.allgather(v.getArray())))
+        values.append((gather(pg)[order], gather(gx), d.e))
+        for v in (x, lam, g, pg, gx):
+            v.destroy()
+    for name, parallel, ref in zip(("P(Fλ - d)", "G x", "e"), *values, strict=True):
+        err = np.abs(parallel - ref).max() / np.abs(ref).max()
+        if COMM.rank == 0:
+            print(f"\n[dual] {COMM.size} ranks vs one: {name} differs by {err:.1e}")
+        assert err <= 1e-10, name
     dual.destroy()
-    serial.destroy()
+    if serial is not dual:
+        serial.destroy()

@@ -24,7 +24,8 @@ def test_bilateral_gluing_level2():
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0, result
     u = dual.recover(lam)
-    reference = solve_glued(scene.decomp, scene.loads) if COMM.rank == 0 else None
+    whole = scene.serial() if COMM.rank == 0 else None
+    reference = solve_glued(whole.decomp, whole.loads) if COMM.rank == 0 else None
     reference = COMM.bcast(reference, root=0)
     assert np.linalg.norm(u - reference) / np.linalg.norm(reference) < 1e-8
     assert max(np.abs(j).max() for j in dual.contact_jumps(u)) < 1e-8 * np.abs(reference).max()

@@ -45,8 +45,10 @@ def stacked(geo: Path, subdomains, law: str = "frictionless") -> Problem:
                           else (0.5, 0.1)),))
 
 
-def glued_reference(model) -> np.ndarray:
-    """u on the body numbering from one untorn solve of the bodies glued at the interface."""
+def glued_reference(problem) -> np.ndarray:
+    """u on the body numbering from one untorn solve of the bodies glued at the interface
+    (the problem discretised on this rank alone)."""
+    model = discretise(problem, MPI.COMM_SELF)
     return solve_glued(model.decomp, model.loads)
 
 
@@ -64,11 +66,12 @@ def test_bilateral_gluing_against_untorn_solve(geo_dir, cells, subdomains):
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0
     u = dual.recover(lam)
-    reference = COMM.bcast(glued_reference(model) if COMM.rank == 0 else None, root=0)
+    reference = COMM.bcast(glued_reference(model.problem) if COMM.rank == 0 else None, root=0)
     assert np.linalg.norm(u - reference) <= 1e-8 * np.linalg.norm(reference)
     # the prescribed values hold and the pressure (1e8 Pa on the unit top) is all there
     assert np.allclose(u.ravel()[model.loads.dofs], model.loads.values, atol=1e-12)
-    assert abs(assemble_primal(model.decomp, model.loads).f[2::3].sum() + 1e8) < 1e-6 * 1e8
+    whole = discretise(model.problem, MPI.COMM_SELF)  # every subdomain here
+    assert abs(assemble_primal(whole.decomp, whole.loads).f[2::3].sum() + 1e8) < 1e-6 * 1e8
     lam.destroy()
     dual.destroy()
 
@@ -91,7 +94,7 @@ def test_subdomains_from_partitions_stored_in_the_file(geo_dir):
                        ContactScene(True, model.scene.t1, model.scene.t2))
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0
-    reference = COMM.bcast(glued_reference(model) if COMM.rank == 0 else None, root=0)
+    reference = COMM.bcast(glued_reference(model.problem) if COMM.rank == 0 else None, root=0)
     assert np.linalg.norm(dual.recover(lam) - reference) <= 1e-8 * np.linalg.norm(reference)
     lam.destroy()
     dual.destroy()
@@ -126,8 +129,8 @@ def test_slave_master_pairs_and_gap(geo_dir):
     assert contact.size == 9  # 3 x 3 punch-bottom nodes, each facing a slab node
     assert np.allclose(contact.gap, 0.011) and np.allclose(contact.normal, [0, 0, 1])
     assert contact.weights.sum() == pytest.approx(0.25)
-    num = model.decomp.numbering
-    assert np.all(num.body[contact.primal1] == 0) and np.all(num.body[contact.primal2] == 1)
+    body = model.decomp.replicate(model.decomp.node_body)
+    assert np.all(body[contact.primal1] == 0) and np.all(body[contact.primal2] == 1)
 
 
 def refused(problem: Problem) -> str:

@@ -66,10 +66,10 @@ def test_two_beams_through_a_problem_file_equal_the_study(config):
     solvers = SubdomainSolvers(model.decomp, model.loads, COMM)
     scene = build_scene(1, config, comm=COMM)
     assert model.decomp.n_primal_dofs == scene.decomp.n_primal_dofs == 15972  # Table 1
-    mine = by_position(solvers.decomp.mesh.points[solvers.decomp.numbering.mesh_node],
-                       solvers.decomp.numbering.body)
-    ref_num = scene.decomp.numbering
-    theirs = by_position(scene.decomp.mesh.points[ref_num.mesh_node], ref_num.body)
+    mine = by_position(solvers.decomp.replicate(solvers.decomp.points),
+                       solvers.decomp.replicate(solvers.decomp.node_body))
+    theirs = by_position(scene.decomp.replicate(scene.decomp.points),
+                         scene.decomp.replicate(scene.decomp.node_body))
     normal = model.decomp.contact.normal
     for name, case in FRICTION_CASES.items():
         t1, t2 = tangent_frames(normal, np.asarray(case.t1))
@@ -118,8 +118,8 @@ def test_subdomains_do_not_change_the_solution(geo_dir):
         run, _, _ = solve_model(model, COMM, monitor=False)
         assert run.result.converged
         u_n = run.dual.recover(run.lam)
-        num = model.decomp.numbering
-        u[n] = u_n[by_position(model.record.points[num.mesh_node], num.body)]
+        d = model.decomp
+        u[n] = u_n[by_position(d.replicate(d.points), d.replicate(d.node_body))]
         run.lam.destroy()
         run.dual.destroy()
     scale = np.linalg.norm(u[1])

@@ -340,7 +340,7 @@ def test_opening_load(beams, case_name):
     umax = np.abs(out.u).max()
     assert np.abs(out.un[x <= 1e-9]).max() <= 1e-4 * umax
     # Ω¹ carries no load at all; Ω² goes up
-    body1 = beams.decomp.numbering.body == 0
+    body1 = beams.decomp.replicate(beams.decomp.node_body) == 0
     assert np.abs(out.u[body1]).max() <= 1e-3 * umax
     assert out.u[~body1, 2].max() > 0.0 and np.isclose(out.u[~body1, 2].max(), umax)
 

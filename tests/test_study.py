@@ -158,15 +158,16 @@ def test_u_is_recovered_and_written_per_rank(scene_b, out_dir):
     dual = run.dual
     field = dual.recover_local(run.lam)
     decomp = scene_b.decomp
-    mine = np.unique(np.concatenate([decomp.local_nodes[s] for s in scene_b.solvers.local]))
+    mine = np.unique(np.concatenate([decomp.nodes_of(s) for s in scene_b.solvers.local]))
     assert np.array_equal(field.nodes, mine)
-    assert COMM.allreduce(int(field.owned.sum())) == len(decomp.numbering.mesh_node)
+    assert COMM.allreduce(int(field.owned.sum())) == decomp.n_primal_nodes
     u = dual.recover(run.lam)
     assert np.abs(field.values - u[field.nodes]).max() <= 1e-6 * np.abs(u).max()
     uh = displacement_function(dual, field)
-    local_cells = np.isin(decomp.mesh.cell_subdomain, scene_b.solvers.local).sum()
+    local_cells = sum(len(decomp.group(s).cells) for s in scene_b.solvers.local)
     assert uh.function_space.mesh.topology.index_map(3).size_local == local_cells
     write_displacement_xdmf(out_dir / "u.xdmf", uh)
+    pts = dual.primal_points  # collective
     COMM.barrier()
     if COMM.rank == 0:
         with h5py.File(out_dir / "u.h5", "r") as h5:
@@ -174,7 +175,6 @@ def test_u_is_recovered_and_written_per_rank(scene_b, out_dir):
             written = h5["Function/displacement/0"][:]
         assert x.shape == (N_NODES, 3)
         # by position: a Γc point has two nodes (one per body); match either copy
-        pts = dual.primal_points
         groups, inverse = np.unique(np.round(np.r_[pts, x], 9), axis=0, return_inverse=True)
         ref_group, file_group = inverse.ravel()[:len(pts)], inverse.ravel()[len(pts):]
         first = np.full(len(groups), -1)

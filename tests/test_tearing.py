@@ -85,11 +85,11 @@ def test_b_structure(model1, decomp1):
 def test_groups_have_identical_stiffness(decomp1):
     """Two members of a group, each assembled from its own coordinates, give the same K."""
     config = get_configuration("A")
-    mesh, grp = decomp1.mesh, decomp1.groups[0]
+    grp = decomp1.groups[0]
     ks = []
     for s in (0, 3):
-        nodes = decomp1.numbering.mesh_node[decomp1.local_nodes[s]]
-        ks.append(assemble_stiffness(mesh.cell_type, mesh.points[nodes], grp.cells, config))
+        points = decomp1.points_of(decomp1.nodes_of(s))
+        ks.append(assemble_stiffness(decomp1.cell_type, points, grp.cells, config))
     assert abs(ks[0] - ks[1]).max() <= 1e-12 * abs(ks[0]).max()
 
 
@@ -100,7 +100,7 @@ def test_generalised_inverse(tet):
     decomp = two_beams(1, 0.3 if tet else None).decomp
     assert len(decomp.groups) == 1 or tet
     for grp in decomp.groups:
-        k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
+        k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells, config)
         r = rigid_body_modes(grp.points)
         assert np.allclose(r.T @ r, np.eye(6), atol=1e-12)
         scale = abs(k).max()
@@ -120,7 +120,7 @@ def test_assemble_primal_matches_tearing(model1, decomp1):
     config = get_configuration("B", p=3.0)
     primal = assemble_primal(decomp1, two_beam_loads(model1, config))
     grp = decomp1.groups[0]
-    k_s = assemble_stiffness(decomp1.mesh.cell_type, grp.points, grp.cells, config)
+    k_s = assemble_stiffness(decomp1.cell_type, grp.points, grp.cells, config)
     n = len(primal.f)
     total = sp.csr_matrix((n, n))
     for nodes in decomp1.local_nodes:
@@ -140,7 +140,7 @@ def test_generalised_inverse_methods_agree():
     config = get_configuration("A")
     decomp = two_beams(1, 0.3).decomp
     grp = decomp.groups[0]
-    k = assemble_stiffness(decomp.mesh.cell_type, grp.points, grp.cells, config)
+    k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells, config)
     dofs = grp.surface_dofs
     dense = GeneralisedInverse(k, grp.kernel, dofs, method="dense")
     sparse = GeneralisedInverse(k, grp.kernel, dofs, method="sparse")
@@ -157,3 +157,43 @@ def test_generalised_inverse_methods_agree():
     other = dofs[::7]
     scale = np.abs(s_dense).max()
     assert np.abs(dense.surface_block(other) - s_dense[::7, ::7]).max() <= 1e-10 * scale
+
+
+@pytest.mark.mpi
+def test_each_rank_holds_only_its_subdomains():
+    """On P ranks each rank's decomposition lists only its block of subdomains, its node
+    arrays are those of its subdomains' nodes, each node has one owner, and the ranks' rows of
+    B together are the serial B, row by row (``Tearing.row_keys``; λ is ordered per rank)."""
+    from mpi4py import MPI
+
+    from orthofric.decomposition import block_ranges
+
+    comm = MPI.COMM_WORLD
+    model = discretise_two_beams(build_mesh(2, comm=comm), get_configuration("A"), comm)
+    decomp = model.decomp
+    block = block_ranges(32, comm.size)
+    assert np.array_equal(decomp.subdomains, np.arange(block[comm.rank], block[comm.rank + 1]))
+    assert len(decomp.local_nodes) == len(decomp.group_index) == len(decomp.subdomains)
+    assert all(set(g.members.tolist()) <= set(decomp.subdomains.tolist()) for g in decomp.groups)
+    assert np.array_equal(decomp.nodes, np.unique(np.concatenate(decomp.local_nodes)))
+    for a in (decomp.points, decomp.node_body, decomp.node_mesh, decomp.node_owner):
+        assert len(a) == len(decomp.nodes)
+    assert len(decomp.surface_offsets) == len(decomp.subdomains) + 1
+    if comm.size > 1:
+        assert len(decomp.nodes) < decomp.n_primal_nodes
+    assert comm.allreduce(int(np.sum(decomp.node_owner == comm.rank))) == decomp.n_primal_nodes
+    scene = ContactScene()
+    t = tear(decomp, model.loads, scene)
+    assert t.counts == {"gluing": 19_290, "dirichlet": 2_646, "contact": 2_583, "pairs": 861}
+    rows = comm.gather((t.row_keys(), t.matrix()), root=0)
+    if comm.rank == 0:
+        whole = discretise_two_beams(build_mesh(2, comm=MPI.COMM_SELF), get_configuration("A"),
+                                     MPI.COMM_SELF)
+        ts = tear(whole.decomp, whole.loads, scene)
+        keys = np.concatenate([k for k, _ in rows])
+        b = sp.vstack([m for _, m in rows]).tocsr()
+        ks = ts.row_keys()
+        assert len(keys) == len(ks) == t.n_rows
+        bs = ts.matrix()
+        diff = b[np.lexsort(keys.T[::-1])] - bs[np.lexsort(ks.T[::-1])]
+        assert abs(diff).max() == 0.0

@@ -40,7 +40,8 @@ from orthofric.geometry import FaceIndex, TwoBodyNumbering, two_body_numbering
 from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
 from orthofric.model.problem import Contact, Problem, ProblemError
 from orthofric.problem import FrictionCase
-from orthofric.tearing import ContactScene, Decomposition, decompose
+from orthofric.decomposition import Decomposition, block_ranges, decompose, mesh_piece
+from orthofric.tearing import ContactScene
 
 log = logging.getLogger(__name__)
 
@@ -287,7 +288,7 @@ class Model:
         # built again here rather than kept in the model (0.3 GB at level 8)
         index = FaceIndex.build(self.record.cells, self.record.cell_type)
         surface = _surface_resolver(self.gmsh, self.record, index, {})
-        return _loads(problem, surface, self.record, self.decomp.numbering)[0]
+        return _loads(problem, surface, self.record, two_body_numbering(self.record))[0]
 
     def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
                       ) -> ContactScene:
@@ -344,9 +345,10 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
                                f"expected a [[dirichlet]] on one of its surfaces or a contact "
                                f"law with friction")
     contact = _merge(parts)
-    decomp = decompose(record, contact, {b: (body.E, body.nu)
-                                         for b, body in enumerate(problem.bodies)},
-                       numbering=numbering)
+    ranges = block_ranges(record.n_subdomains, comm.size)
+    piece = mesh_piece(record, numbering, np.arange(ranges[comm.rank], ranges[comm.rank + 1]))
+    decomp = decompose(piece, contact, {b: (body.E, body.nu)
+                                        for b, body in enumerate(problem.bodies)}, comm)
     law = problem.law
     f1, f2 = problem.contacts[0].friction if problem.contacts else (0.0, 0.0)
     case = FrictionCase(law, f1, f2)

@@ -43,12 +43,10 @@ def reactions(model: Model, run: CaseRun) -> dict[str, list[float]]:
     """Force vector (N) each Dirichlet group exerts on its body: -Σ λ over its rows (K u =
     f - Bᵀλ, the Dirichlet rows are +1 on their dof). Collective."""
     dual = run.dual
-    r0, r1 = dual.row_range
-    start = dual.tearing.n_gluing
-    rows = np.arange(max(r0, start), min(r1, start + len(model.loads.dofs)))
-    lam = run.lam.getArray(readonly=True)[rows - r0]
+    t = dual.tearing  # this rank's Dirichlet rows, and which fixed dofs they are
+    lam = run.lam.getArray(readonly=True)[t.n_gluing:t.contact_start]
     force = np.zeros((len(model.problem.dirichlet), 3))
-    i = rows - start
+    i = t.dirichlet_index
     np.add.at(force, (model.loads.dof_group[i], model.loads.dofs[i] % 3), -lam)
     force = comm_sum(dual.comm, force)
     labels = [model.gmsh.group(d.group, 2, "dirichlet").label for d in model.problem.dirichlet]
@@ -65,12 +63,11 @@ def comm_sum(comm: MPI.Comm, a: np.ndarray) -> np.ndarray:
 def model_summary(model: Model, run: CaseRun, u: NodalField, setup: float) -> dict:
     """summary.json of a problem run: the two-beam keys that apply, ``bodies.<group>``
     maxima, ``contact_force_n`` (N) and ``reactions.<group>`` (N). Collective."""
-    numbering = model.decomp.numbering
     summary = dict(problem=model.problem.name, config=model.problem.name,
                    mesh=str(model.problem.mesh), cell_type=model.record.cell_type,
                    law=model.problem.law)
     summary.update(solve_summary(run, u))
-    body = numbering.body[u.nodes]
+    body = model.decomp.node_body  # aligned with u.nodes
     summary["bodies"] = {name: displacement_maxima(u.values[u.owned & (body == b)], run.dual.comm)
                          for b, name in enumerate(model.record.body_names)}
     local_n = run.contact.normal(run.lam)
