@@ -129,7 +129,9 @@ def build_scene(level: int, config: str | Configuration = "A", load_p: float | N
     cfg = config if isinstance(config, Configuration) else get_configuration(config, load_p)
     if isinstance(config, Configuration) and load_p is not None:
         cfg = cfg.with_load(load_p)
-    model = discretise_two_beams(build_mesh(level, h=h, comm=comm), cfg, comm)
+    mesh = build_mesh(level, h=h, comm=MPI.COMM_SELF) if comm.rank == 0 else None
+    model = discretise_two_beams(mesh, cfg, comm)  # rank 0 sends each rank its piece
+    del mesh
     solvers = SubdomainSolvers(model.decomp, model.loads, comm)
     return Scene(level, cfg, model, solvers, time.perf_counter() - t0, h)
 

@@ -137,8 +137,11 @@ def worker(args: argparse.Namespace) -> int:
         clock[key] = time.perf_counter() - t0
         return out
 
-    mesh = timed("mesh", build_mesh, args.level, comm=comm)
+    # the mesh on rank 0 only, which sends each rank its piece (as study.build_scene)
+    mesh = timed("mesh", build_mesh, args.level, comm=MPI.COMM_SELF) if comm.rank == 0 else None
+    clock["mesh"] = comm.bcast(clock.get("mesh"), root=0)
     model = timed("decompose", discretise_two_beams, mesh, cfg, comm)
+    del mesh
     solvers = timed("solvers", dual_mod.SubdomainSolvers, model.decomp, model.loads, comm)
     after_solvers = _events()
     scene = study.Scene(args.level, cfg, model, solvers, time.perf_counter() - t_start)

@@ -56,7 +56,7 @@ def main() -> None:
 
     stage("imports")
     config = get_configuration("A")
-    mesh = build_mesh(args.level, comm=COMM)
+    mesh = build_mesh(args.level, comm=MPI.COMM_SELF) if COMM.rank == 0 else None
     stage("mesh")
     model = discretise_two_beams(mesh, config, COMM)
     del mesh

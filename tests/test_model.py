@@ -60,7 +60,7 @@ def test_bilateral_gluing_against_untorn_solve(geo_dir, cells, subdomains):
         stacked_geo(geo, 4, h=None if cells == "hex" else 0.3)
     COMM.barrier()
     model = discretise(stacked(geo, subdomains))
-    assert model.record.n_subdomains >= 2 * subdomains
+    assert model.decomp.n_subdomains >= 2 * subdomains
     solvers = SubdomainSolvers(model.decomp, model.loads, COMM)
     dual = DualProblem(solvers, ContactScene(True, model.scene.t1, model.scene.t2))
     lam, result = solve_equality_dual(dual, rtol=1e-11)
@@ -86,8 +86,7 @@ def test_subdomains_from_partitions_stored_in_the_file(geo_dir):
         msh = partitioned_msh(stacked_geo(geo, 4, h=0.3), 3)
     msh = Path(COMM.bcast(str(msh) if msh else None, root=0))
     model = discretise(stacked(msh, "mesh"))
-    cuts = [len(np.unique(model.record.cell_subdomain[model.record.cell_body == b]))
-            for b in (0, 1)]
+    cuts = COMM.allreduce(np.bincount(model.decomp.subdomain_body, minlength=2)).tolist()
     # gmsh cuts the whole mesh in 3: each body holds some of the parts, 4 to 6 in all
     assert 4 <= sum(cuts) <= 6 and min(cuts) >= 1, cuts
     dual = DualProblem(SubdomainSolvers(model.decomp, model.loads, COMM),

@@ -114,7 +114,7 @@ def test_subdomains_do_not_change_the_solution(geo_dir):
     u = {}
     for n in (1, 2, 8):
         model = discretise(punch(geo, n), COMM)
-        assert model.record.n_subdomains >= 2 * n
+        assert model.decomp.n_subdomains >= 2 * n
         run, _, _ = solve_model(model, COMM, monitor=False)
         assert run.result.converged
         u_n = run.dual.recover(run.lam)

@@ -161,16 +161,19 @@ def test_generalised_inverse_methods_agree():
 
 @pytest.mark.mpi
 def test_each_rank_holds_only_its_subdomains():
-    """On P ranks each rank's decomposition lists only its block of subdomains, its node
-    arrays are those of its subdomains' nodes, each node has one owner, and the ranks' rows of
+    """On P ranks only rank 0 (which builds the mesh) holds the whole mesh record; each rank's
+    decomposition lists only its block of subdomains, its node arrays are those of its
+    subdomains' nodes, each node has one owner, and the ranks' rows of
     B together are the serial B, row by row (``Tearing.row_keys``; λ is ordered per rank)."""
     from mpi4py import MPI
 
     from orthofric.decomposition import block_ranges
 
     comm = MPI.COMM_WORLD
-    model = discretise_two_beams(build_mesh(2, comm=comm), get_configuration("A"), comm)
+    mesh = build_mesh(2, comm=MPI.COMM_SELF) if comm.rank == 0 else None
+    model = discretise_two_beams(mesh, get_configuration("A"), comm)
     decomp = model.decomp
+    assert (model.record is None) == (comm.rank > 0)  # the whole mesh: only where it was read
     block = block_ranges(32, comm.size)
     assert np.array_equal(decomp.subdomains, np.arange(block[comm.rank], block[comm.rank + 1]))
     assert len(decomp.local_nodes) == len(decomp.group_index) == len(decomp.subdomains)

@@ -265,13 +265,14 @@ class Model:
 
     problem: Problem
     gmsh: GmshModel
-    record: MeshRecord
+    record: MeshRecord | None  # the whole mesh, on rank 0 only (the rank that read it)
     decomp: Decomposition
     loads: ModelLoads
     scene: ContactScene
     case: FrictionCase
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
+    body_names: tuple[str, ...] = ()
 
     @property
     def slip(self) -> np.ndarray | None:
@@ -284,11 +285,17 @@ class Model:
     def loads_of(self, problem: Problem) -> ModelLoads:
         """The load case of another problem on the same mesh and bodies (its Dirichlet and
         traction entries; contacts and bodies are those of this model): a second load on
-        the same factorisations (``SubdomainSolvers(..., reuse=...)``)."""
-        # built again here rather than kept in the model (0.3 GB at level 8)
-        index = FaceIndex.build(self.record.cells, self.record.cell_type)
-        surface = _surface_resolver(self.gmsh, self.record, index, {})
-        return _loads(problem, surface, self.record, two_body_numbering(self.record))[0]
+        the same factorisations (``SubdomainSolvers(..., reuse=...)``). Collective: resolved
+        on rank 0, which holds the mesh, and broadcast (the load case is on surfaces)."""
+        comm = self.decomp.comm
+
+        def resolve() -> ModelLoads:
+            # built again here rather than kept in the model (0.3 GB at level 8)
+            index = FaceIndex.build(self.record.cells, self.record.cell_type)
+            surface = _surface_resolver(self.gmsh, self.record, index, {})
+            return _loads(problem, surface, self.record, two_body_numbering(self.record))[0]
+
+        return _on_root(comm, resolve)
 
     def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
                       ) -> ContactScene:
@@ -299,19 +306,94 @@ class Model:
         return ContactScene(not case.frictionless, t1, t2, drop_clamped_pairs)
 
 
+def _on_root(comm: MPI.Comm, make):
+    """``make()`` on rank 0, broadcast; a ProblemError there is raised on every rank, any
+    other error on rank 0 there and as a RuntimeError naming it elsewhere (collective)."""
+    value, error = None, None
+    if comm.rank == 0:
+        try:
+            value = make()
+        except ProblemError as exc:
+            error = ("problem", str(exc))
+        except Exception as exc:
+            comm.bcast(("other", f"{type(exc).__name__}: {exc}"), root=0)
+            raise
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        kind, message = error
+        if kind == "problem":
+            raise ProblemError(message)
+        raise RuntimeError(f"rank 0 failed: {message}")
+    return comm.bcast(value, root=0) if comm.size > 1 else value
+
+
+@dataclass(frozen=True)
+class _Whole:
+    """What rank 0 finds on the whole mesh, before it is cut into the ranks' pieces."""
+
+    record: MeshRecord
+    numbering: TwoBodyNumbering
+    groups: GmshModel
+    loads: ModelLoads
+    contact: ContactInterface
+    scene: ContactScene
+    case: FrictionCase
+    surfaces: dict[str, SurfaceGroup]
+    sizes: tuple[int, ...]
+
+    @property
+    def shared(self) -> tuple:
+        """What every rank gets (surfaces and totals, no volume arrays)."""
+        return (self.groups, self.loads, self.contact, self.scene, self.case, self.surfaces,
+                self.sizes, self.record.n_subdomains, tuple(self.record.body_names))
+
+
 def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
                model: GmshModel | None = None) -> Model:
-    """Check the problem against its gmsh model and build the TFETI data (collective; gmsh on
-    rank 0, the rest replicated). Refusals are ProblemError, raised on every rank."""
+    """Check the problem against its gmsh model and build the TFETI data (collective).
+
+    Rank 0 reads the model (gmsh is serial), checks the problem on the whole mesh and finds
+    the contact pairs and the load case (surfaces, broadcast); it keeps the mesh record and
+    sends each rank the piece of its block of subdomains (``decomposition.mesh_piece``),
+    which the rank decomposes (``decompose``): no other rank forms the whole mesh.
+    ``model``: the gmsh model, on rank 0 (ignored on the others); None reads
+    ``problem.mesh``. Refusals are ProblemError, raised on every rank."""
+    held: dict[str, _Whole] = {}
+
+    def check_whole() -> tuple:  # the checks and pairs on the whole mesh, on rank 0
+        held["whole"] = _discretise_whole(problem, model)
+        return held["whole"].shared
+
+    shared = _on_root(comm, check_whole)
+    whole = held.get("whole")
+    groups, loads, contact, scene, case, surfaces, sizes, n_subdomains, body_names = shared
+    ranges = block_ranges(n_subdomains, comm.size)
+    block = [np.arange(ranges[r], ranges[r + 1]) for r in range(comm.size)]
+    if comm.rank == 0:
+        for r in range(1, comm.size):  # one piece at a time: rank 0 holds one extra at most
+            comm.send(mesh_piece(whole.record, whole.numbering, block[r]), dest=r, tag=11)
+        piece = mesh_piece(whole.record, whole.numbering, block[0])
+    else:
+        piece = comm.recv(source=0, tag=11)
+    decomp = decompose(piece, contact, {b: (body.E, body.nu)
+                                        for b, body in enumerate(problem.bodies)}, comm)
+    del piece
+    log.info("discretise: %d bodies, %d subdomains, %d contact pairs; rank %d holds %d "
+             "subdomains", len(problem.bodies), n_subdomains, contact.size, comm.rank,
+             len(decomp.subdomains))
+    return Model(problem, groups, whole.record if whole is not None else None, decomp, loads,
+                 scene, case, surfaces, sizes, body_names)
+
+
+def _discretise_whole(problem: Problem, model: GmshModel | None) -> _Whole:
+    """The checks, contact pairs and load case on the whole mesh (rank 0)."""
     if model is None:
-        model = read_gmsh(problem.mesh, comm)
+        model = read_gmsh(problem.mesh, MPI.COMM_SELF)
     body_groups = [model.group(b.group, 3, f"body {b.group!r}") for b in problem.bodies]
     labels = [g.label for g in body_groups]
     if len(set(labels)) != len(labels):
         raise ProblemError(f"body: group: the same physical volume given twice ({labels})")
     record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
-    if comm.size > 1:  # the partitioner is deterministic, but keep every rank on rank 0's cut
-        record = comm.bcast(record, root=0)
     index = FaceIndex.build(record.cells, record.cell_type)
     numbering = two_body_numbering(record)
     surfaces: dict[str, SurfaceGroup] = {}
@@ -345,10 +427,6 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
                                f"expected a [[dirichlet]] on one of its surfaces or a contact "
                                f"law with friction")
     contact = _merge(parts)
-    ranges = block_ranges(record.n_subdomains, comm.size)
-    piece = mesh_piece(record, numbering, np.arange(ranges[comm.rank], ranges[comm.rank + 1]))
-    decomp = decompose(piece, contact, {b: (body.E, body.nu)
-                                        for b, body in enumerate(problem.bodies)}, comm)
     law = problem.law
     f1, f2 = problem.contacts[0].friction if problem.contacts else (0.0, 0.0)
     case = FrictionCase(law, f1, f2)
@@ -358,8 +436,6 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     same = len({c.friction for c in problem.contacts}) <= 1
     friction = None if same else _per_pair([c.friction for c in problem.contacts], sizes)
     scene = ContactScene(law != "frictionless", t1, t2, friction=friction)
-    log.info("discretise: %d bodies, %d subdomains in %d group(s), %d contact pairs",
-             len(problem.bodies), record.n_subdomains, len(decomp.groups), contact.size)
     # the model keeps its groups, not a second copy of the mesh arrays (those are in record)
-    return Model(problem, model.groups_only(), record, decomp, loads, scene, case, surfaces,
-                 sizes)
+    return _Whole(record, numbering, model.groups_only(), loads, contact, scene, case,
+                  surfaces, sizes)

@@ -64,12 +64,12 @@ def model_summary(model: Model, run: CaseRun, u: NodalField, setup: float) -> di
     """summary.json of a problem run: the two-beam keys that apply, ``bodies.<group>``
     maxima, ``contact_force_n`` (N) and ``reactions.<group>`` (N). Collective."""
     summary = dict(problem=model.problem.name, config=model.problem.name,
-                   mesh=str(model.problem.mesh), cell_type=model.record.cell_type,
+                   mesh=str(model.problem.mesh), cell_type=model.decomp.cell_type,
                    law=model.problem.law)
     summary.update(solve_summary(run, u))
     body = model.decomp.node_body  # aligned with u.nodes
     summary["bodies"] = {name: displacement_maxima(u.values[u.owned & (body == b)], run.dual.comm)
-                         for b, name in enumerate(model.record.body_names)}
+                         for b, name in enumerate(model.body_names)}
     local_n = run.contact.normal(run.lam)
     summary["contact_force_n"] = float(comm_sum(run.dual.comm, np.array([local_n.sum()]))[0])
     summary["reactions"] = reactions(model, run)
@@ -85,7 +85,7 @@ def run_model(model: Model, out: Path | str | None = None, comm: MPI.Comm = MPI.
     out = Path(out) if out is not None else model.problem.output.dir
     pictures = model.problem.output.pictures if pictures is None else pictures
     PETSc.Sys.Print(f"orthofric run: {model.problem.name}, {len(model.problem.bodies)} "
-                    f"bodies, {model.record.n_subdomains} subdomains, "
+                    f"bodies, {model.decomp.n_subdomains} subdomains, "
                     f"{model.decomp.contact.size} contact pairs, law {model.problem.law}, "
                     f"{comm.size} rank(s)", comm=comm)
     run, u, setup = solve_model(model, comm)

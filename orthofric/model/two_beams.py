@@ -67,10 +67,12 @@ def two_beam_problem(config: Configuration, case: FrictionCase | None = None,
     )
 
 
-def discretise_two_beams(mesh: TwoBeamMesh, config: Configuration,
+def discretise_two_beams(mesh: TwoBeamMesh | None, config: Configuration,
                          comm: MPI.Comm = MPI.COMM_WORLD) -> Model:
-    """The two-beam mesh and a configuration through the general path (collective)."""
-    return discretise(two_beam_problem(config), comm, two_beam_model(mesh))
+    """The two-beam mesh and a configuration through the general path (collective; the mesh
+    is read on rank 0 only, the other ranks may pass None)."""
+    return discretise(two_beam_problem(config), comm,
+                      two_beam_model(mesh) if mesh is not None else None)
 
 
 def two_beam_loads(model: Model, config: Configuration) -> ModelLoads:
