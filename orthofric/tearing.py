@@ -263,7 +263,9 @@ class GeneralisedInverse:
             else method
         m = len(self.surface)
         if self.method == "dense":
-            ap = a[self._perm][:, self._perm].toarray()
+            # symmetric, so the transpose is the same matrix: its F-ordered view is
+            # factorised in place (a C-ordered array would be copied by LAPACK's wrapper)
+            ap = a[self._perm][:, self._perm].toarray().T
             self._chol, info = scipy.linalg.lapack.dpotrf(ap, lower=1, overwrite_a=1, clean=1)
             if info != 0:
                 raise np.linalg.LinAlgError(f"K + ρEEᵀ not positive definite (dpotrf {info})")

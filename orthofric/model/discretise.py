@@ -36,7 +36,7 @@ from orthofric.contact import (
     tangent_frames,
 )
 from orthofric.elasticity import SurfaceLoads
-from orthofric.geometry import FaceIndex, TwoBodyNumbering, two_body_numbering
+from orthofric.geometry import TwoBodyNumbering, facet_cells, two_body_numbering
 from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
 from orthofric.model.problem import Contact, Problem, ProblemError
 from orthofric.problem import FrictionCase
@@ -66,18 +66,17 @@ class SurfaceGroup:
         return np.unique(self.facets)
 
 
-def _surface(model: GmshModel, record: MeshRecord, index: FaceIndex, ref, where: str
-             ) -> SurfaceGroup:
+def _surface(model: GmshModel, record: MeshRecord, ref, where: str) -> SurfaceGroup:
     label = model.group(ref, 2, where).label
     facets = record.facets[label]
     if len(facets) == 0:
         raise ProblemError(f"{where}: group {ref!r} has no facets on a body; expected a "
                            f"surface of one of the physical volumes {list(record.body_names)}")
-    face = index.lookup(facets)
-    if np.any(face < 0):
-        raise ProblemError(f"{where}: group {ref!r}: {int(np.sum(face < 0))} facet(s) are no "
+    cells = facet_cells(record.cells, record.cell_type, facets)  # only the cells near them
+    missing = cells[:, 0] < 0
+    if np.any(missing):
+        raise ProblemError(f"{where}: group {ref!r}: {int(np.sum(missing))} facet(s) are no "
                            f"face of a body cell; expected a surface of the bodies")
-    cells = index.cells[face]
     bodies = np.where(cells >= 0, record.cell_body[np.maximum(cells, 0)], -1)
     swap = (bodies[:, 1] >= 0) & (bodies[:, 1] < bodies[:, 0])  # first listed body first
     cells[swap] = cells[swap][:, ::-1]
@@ -229,13 +228,13 @@ class ModelLoads:
         return self.surface_loads.subdomain_load(decomp, s)
 
 
-def _surface_resolver(model: GmshModel, record: MeshRecord, index: FaceIndex,
+def _surface_resolver(model: GmshModel, record: MeshRecord,
                       surfaces: dict[str, SurfaceGroup]):
     """surface(ref, where, boundary=True): a physical surface on the bodies, recorded in
     ``surfaces``; with ``boundary`` refused unless it is a boundary surface of one body."""
 
     def surface(ref, where: str, boundary: bool = True) -> SurfaceGroup:
-        g = _surface(model, record, index, ref, where)
+        g = _surface(model, record, ref, where)
         surfaces[g.label] = g
         return _boundary(g, where, record) if boundary else g
 
@@ -290,9 +289,7 @@ class Model:
         comm = self.decomp.comm
 
         def resolve() -> ModelLoads:
-            # built again here rather than kept in the model (0.3 GB at level 8)
-            index = FaceIndex.build(self.record.cells, self.record.cell_type)
-            surface = _surface_resolver(self.gmsh, self.record, index, {})
+            surface = _surface_resolver(self.gmsh, self.record, {})
             return _loads(problem, surface, self.record, two_body_numbering(self.record))[0]
 
         return _on_root(comm, resolve)
@@ -394,10 +391,9 @@ def _discretise_whole(problem: Problem, model: GmshModel | None) -> _Whole:
     if len(set(labels)) != len(labels):
         raise ProblemError(f"body: group: the same physical volume given twice ({labels})")
     record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
-    index = FaceIndex.build(record.cells, record.cell_type)
     numbering = two_body_numbering(record)
     surfaces: dict[str, SurfaceGroup] = {}
-    surface = _surface_resolver(model, record, index, surfaces)
+    surface = _surface_resolver(model, record, surfaces)
     loads, dirichlet = _loads(problem, surface, record, numbering)
     parts, in_contact, axes = [], set(), []
     for c in problem.contacts:
