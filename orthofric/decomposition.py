@@ -45,6 +45,16 @@ def block_ranges(n: int, size: int) -> np.ndarray:
     return np.array([(n * r) // size for r in range(size + 1)], dtype=np.int64)
 
 
+def sorted_lookup(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pos, found): the index of each value in the sorted array ``keys`` and whether it is
+    there (``pos`` is meaningful only where ``found``)."""
+    values = np.asarray(values)
+    if len(keys) == 0:
+        return np.zeros(len(values), dtype=np.int64), np.zeros(len(values), dtype=bool)
+    pos = np.minimum(np.searchsorted(keys, values), len(keys) - 1)
+    return pos, keys[pos] == values
+
+
 class Exchange:
     """Rows sent to other ranks (row i to rank ``dest[i]``) and the replies to them, by MPI
     all-to-all (collective). ``send`` delivers rows, grouped by source rank in their order;
@@ -262,9 +272,8 @@ class Decomposition:
 
     def position(self, nodes: np.ndarray) -> np.ndarray:
         """Index into ``nodes`` of primal nodes of this rank (KeyError for another's)."""
-        nodes = np.asarray(nodes)
-        pos = np.minimum(np.searchsorted(self.nodes, nodes), max(len(self.nodes) - 1, 0))
-        if len(nodes) and (len(self.nodes) == 0 or np.any(self.nodes[pos] != nodes)):
+        pos, found = sorted_lookup(self.nodes, nodes)
+        if not np.all(found):
             raise KeyError(f"nodes: some are on no subdomain of rank {self.comm.rank}")
         return pos
 

@@ -26,7 +26,7 @@ import scipy.linalg.blas
 import scipy.sparse as sp
 
 from orthofric.coarse import CoarseSpace
-from orthofric.decomposition import Decomposition, Exchange
+from orthofric.decomposition import Decomposition, sorted_lookup
 from orthofric.elasticity import assemble_stiffness
 from orthofric.profiling import timed
 from orthofric.tearing import ContactScene, GeneralisedInverse, tear
@@ -282,10 +282,10 @@ class NodalField:
         """(k, 3) values at the given primal nodes on every rank, from their owners (an
         allreduce of k rows: for small sets such as the contact nodes). Collective."""
         out = np.zeros((len(nodes), 3))
-        if len(self.nodes):
-            pos = np.minimum(np.searchsorted(self.nodes, nodes), len(self.nodes) - 1)
-            have = (self.nodes[pos] == nodes) & self.owned[pos]
-            out[have] = self.values[pos[have]]
+        pos, found = sorted_lookup(self.nodes, nodes)
+        have = found.copy()
+        have[found] = self.owned[pos[found]]
+        out[have] = self.values[pos[have]]
         comm.Allreduce(MPI.IN_PLACE, out)
         return out
 
@@ -297,8 +297,8 @@ class DualProblem:
     ``e`` (replicated), ``coarse`` (``coarse.CoarseSpace``: G Gᵀ sparse, factorised once, shared
     by the solvers and the recovery), ``normal_idx``, ``tangent_idx`` (local
     indices), ``contact_pairs`` (global contact index r of each local pair), ``contact_weights``,
-    ``contact_points``, ``contact_t1``, ``contact_t2``, ``contact_normal``; ``counts`` and
-    ``tearing`` describe λ = [gluing | Dirichlet | contact].
+    ``contact_points``, ``contact_t1``, ``contact_t2``, ``contact_normal``; ``counts`` (all
+    ranks) and ``tearing`` (this rank's block [gluing | Dirichlet | contact]) describe λ.
     """
 
     @timed("setup_dual")
@@ -309,7 +309,6 @@ class DualProblem:
         self.tearing = t = tear(decomp, solvers.loads, scene)
         self.counts = dict(t.counts, dual=t.n_rows, primal=decomp.n_primal_dofs,
                            equality=6 * decomp.n_subdomains, subdomains=decomp.n_subdomains)
-        self.ranges = np.concatenate([[0], np.cumsum(comm.allgather(t.n_local_rows))])
         self.row_range = (t.row_start, t.row_start + t.n_local_rows)
         self.col_range = col_range = decomp.column_range
         rows, cols, vals = t.rows, t.cols, t.vals

@@ -28,7 +28,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg
 
-from orthofric.decomposition import Decomposition
+from orthofric.decomposition import Decomposition, sorted_lookup
 
 log = logging.getLogger(__name__)
 
@@ -134,10 +134,8 @@ def _first_columns(decomp: Decomposition, nodes: np.ndarray) -> np.ndarray:
     """The first Γ column of each given primal node, on every rank (an allreduce over the
     given nodes: for small sets such as the contact nodes); -1 if on no subdomain surface."""
     out = np.full(len(nodes), -1, dtype=np.int64)
-    if len(decomp.first_nodes):
-        pos = np.minimum(np.searchsorted(decomp.first_nodes, nodes), len(decomp.first_nodes) - 1)
-        here = decomp.first_nodes[pos] == nodes
-        out[here] = decomp.first_columns[pos[here]]
+    pos, here = sorted_lookup(decomp.first_nodes, nodes)
+    out[here] = decomp.first_columns[pos[here]]
     decomp.comm.Allreduce(MPI.IN_PLACE, out, op=MPI.MAX)
     return out
 
@@ -160,10 +158,7 @@ def tear(decomp: Decomposition, loads, scene: ContactScene) -> Tearing:
     vals = [np.ones(n_glue), -np.ones(n_glue)]
     # Dirichlet: the fixed dofs whose node has its first copy here
     dofs, values = loads.dirichlet(decomp)
-    pos = np.minimum(np.searchsorted(decomp.first_nodes, dofs // 3),
-                     max(len(decomp.first_nodes) - 1, 0))
-    here = (decomp.first_nodes[pos] == dofs // 3) if len(decomp.first_nodes) else \
-        np.zeros(len(dofs), dtype=bool)
+    pos, here = sorted_lookup(decomp.first_nodes, dofs // 3)
     if comm.allreduce(int(here.sum())) != len(dofs):
         raise ValueError("dirichlet: a fixed node is not on a subdomain surface")
     n_dir = int(here.sum())

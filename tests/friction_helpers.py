@@ -184,8 +184,8 @@ def assert_coulomb_conditions(out: Solved, u_tol: float, slip_tol: float, label:
 
 
 def serial_and_parallel(scene: Scene, case: str, **kwargs) -> tuple[Solved, Solved]:
-    """``study.run_case`` of one case on one rank (``Scene.serial`` on rank 0; broadcast) and on all ranks: (serial, parallel). Serially both are the
-    same run. Collective."""
+    """``study.run_case`` of one case on one rank (``Scene.serial`` on rank 0; broadcast)
+    and on all ranks: (serial, parallel). Serially both are the same run. Collective."""
     import gc
 
     from orthofric.study import run_case

@@ -11,7 +11,7 @@ from mpi4py import MPI
 import numpy as np
 import pytest
 
-from orthofric.dual import DualProblem, SubdomainSolvers
+from orthofric.dual import DualProblem
 from orthofric.elasticity import solve_glued
 from orthofric.pcg import solve_equality_dual
 from orthofric.problem import get_configuration

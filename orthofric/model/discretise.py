@@ -260,7 +260,8 @@ def _per_pair(values, sizes: tuple[int, ...]) -> np.ndarray:
 
 @dataclass
 class Model:
-    """A problem discretised on its mesh (replicated on every rank)."""
+    """A problem discretised on its mesh: on every rank its own subdomains (``decomp``) and
+    the surfaces (contact pairs, load case); the whole mesh (``record``) on rank 0 only."""
 
     problem: Problem
     gmsh: GmshModel
@@ -365,11 +366,14 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     whole = held.get("whole")
     groups, loads, contact, scene, case, surfaces, sizes, n_subdomains, body_names = shared
     ranges = block_ranges(n_subdomains, comm.size)
-    block = [np.arange(ranges[r], ranges[r + 1]) for r in range(comm.size)]
+
+    def block(r: int) -> np.ndarray:
+        return np.arange(ranges[r], ranges[r + 1])
+
     if comm.rank == 0:
         for r in range(1, comm.size):  # one piece at a time: rank 0 holds one extra at most
-            comm.send(mesh_piece(whole.record, whole.numbering, block[r]), dest=r, tag=11)
-        piece = mesh_piece(whole.record, whole.numbering, block[0])
+            comm.send(mesh_piece(whole.record, whole.numbering, block(r)), dest=r, tag=11)
+        piece = mesh_piece(whole.record, whole.numbering, block(0))
     else:
         piece = comm.recv(source=0, tag=11)
     decomp = decompose(piece, contact, {b: (body.E, body.nu)
