@@ -56,7 +56,8 @@ class ContactInterface:
     """Contact node pairs of Γc in contact-pair numbering r = 0..m-1.
 
     Attributes:
-        mesh_node: (m,) node of the conforming mesh at pair r.
+        mesh_node: (m,) node at pair r of the mesh the pairs were found on (the conforming
+            mesh, or the boundary layer of a structured one: ``model.two_beams``).
         primal1, primal2: (m,) two-body primal node of the Ω¹ and Ω² copy.
         points: (m, 3) coordinates a_r.
         normal: (m, 3) unit outward normal ν of Ω¹.

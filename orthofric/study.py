@@ -34,7 +34,7 @@ from orthofric.friction import CONSTRAINTS, VARIANTS, ContactQP, FrictionResult,
 from orthofric.geometry import STRUCTURED_LEVELS, build_mesh
 from orthofric.problem import Configuration, FrictionCase, get_configuration, get_friction_case
 from orthofric.model.discretise import Model, ModelLoads
-from orthofric.model.two_beams import discretise_two_beams, two_beam_loads
+from orthofric.model.two_beams import discretise_lattice, discretise_two_beams, two_beam_loads
 from orthofric.tearing import ContactScene, Decomposition
 
 log = logging.getLogger(__name__)
@@ -117,10 +117,11 @@ class Scene:
 
 def build_scene(level: int, config: str | Configuration = "A", load_p: float | None = None,
                 comm: MPI.Comm = MPI.COMM_WORLD, h: float | None = None) -> Scene:
-    """Mesh, decompose and factorise the two-beam problem at level k (collective): the gmsh
-    mesh of ``geometry.build_mesh`` and the configuration as problem data
-    (``model.two_beams``) through the general ``discretise``. ``h``: P1 tetrahedra of about
-    that size instead of the structured hexahedra (``geometry.build_mesh``)."""
+    """Mesh, decompose and factorise the two-beam problem at level k (collective): the
+    configuration as problem data (``model.two_beams``) through the general ``discretise``,
+    on the structured hexahedra, of which each rank makes only its own subdomains
+    (``LatticeSource``). ``h``: P1 tetrahedra of about that size instead, meshed by gmsh on
+    rank 0 (``geometry.build_mesh``)."""
     if h is None and level not in STRUCTURED_LEVELS:
         raise ValueError(f"level must be one of {STRUCTURED_LEVELS}, got {level!r}")
     if load_p is not None and not math.isfinite(load_p):
@@ -129,9 +130,12 @@ def build_scene(level: int, config: str | Configuration = "A", load_p: float | N
     cfg = config if isinstance(config, Configuration) else get_configuration(config, load_p)
     if isinstance(config, Configuration) and load_p is not None:
         cfg = cfg.with_load(load_p)
-    mesh = build_mesh(level, h=h, comm=MPI.COMM_SELF) if comm.rank == 0 else None
-    model = discretise_two_beams(mesh, cfg, comm)  # rank 0 sends each rank its piece
-    del mesh
+    if h is None:  # each rank makes its own subdomains of the structured lattice
+        model = discretise_lattice(level, cfg, comm)
+    else:  # the gmsh tetrahedra, read on rank 0, which sends each rank its piece
+        mesh = build_mesh(level, h=h, comm=MPI.COMM_SELF) if comm.rank == 0 else None
+        model = discretise_two_beams(mesh, cfg, comm)
+        del mesh
     solvers = SubdomainSolvers(model.decomp, model.loads, comm)
     return Scene(level, cfg, model, solvers, time.perf_counter() - t0, h)
 

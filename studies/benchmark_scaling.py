@@ -121,8 +121,7 @@ def worker(args: argparse.Namespace) -> int:
 
     PETSc.Log.begin()
     from orthofric import dual as dual_mod, study
-    from orthofric.geometry import build_mesh
-    from orthofric.model.two_beams import discretise_two_beams
+    from orthofric.model.two_beams import discretise_lattice
     from orthofric.problem import get_configuration
 
     comm = MPI.COMM_WORLD
@@ -137,11 +136,10 @@ def worker(args: argparse.Namespace) -> int:
         clock[key] = time.perf_counter() - t0
         return out
 
-    # the mesh on rank 0 only, which sends each rank its piece (as study.build_scene)
-    mesh = timed("mesh", build_mesh, args.level, comm=MPI.COMM_SELF) if comm.rank == 0 else None
-    clock["mesh"] = comm.bcast(clock.get("mesh"), root=0)
-    model = timed("decompose", discretise_two_beams, mesh, cfg, comm)
-    del mesh
+    # each rank makes its own subdomains of the lattice (as study.build_scene): the mesh is
+    # part of "decompose", no separate stage
+    clock["mesh"] = 0.0
+    model = timed("decompose", discretise_lattice, args.level, cfg, comm)
     solvers = timed("solvers", dual_mod.SubdomainSolvers, model.decomp, model.loads, comm)
     after_solvers = _events()
     scene = study.Scene(args.level, cfg, model, solvers, time.perf_counter() - t_start)

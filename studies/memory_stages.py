@@ -1,7 +1,7 @@
 """Resident and peak memory per rank after each stage of one two-beam run (issue 11).
 
-Stages: imports, mesh (``geometry.build_mesh``), discretise (the general path, with the
-decomposition per rank), solvers (K⁺ and S of the rank's groups), solve (dual and SMALSE-M,
+Stages: imports, discretise (the general path, each rank making its own subdomains of the
+structured lattice), solvers (K⁺ and S of the rank's groups), solve (dual and SMALSE-M,
 Example 4 on configuration A), recover (u per rank), outputs (u.xdmf and contact.xdmf, no
 pictures). Shows which stage holds what is still built on every rank. Writes
 ``<out>/memory_stages_k<level>_np<ranks>.json`` (GB, one entry per rank) and prints a table on
@@ -50,16 +50,12 @@ def main() -> None:
     stage("start")
     from orthofric import study
     from orthofric.dual import SubdomainSolvers
-    from orthofric.geometry import build_mesh
-    from orthofric.model.two_beams import discretise_two_beams
+    from orthofric.model.two_beams import discretise_lattice
     from orthofric.problem import get_configuration
 
     stage("imports")
     config = get_configuration("A")
-    mesh = build_mesh(args.level, comm=MPI.COMM_SELF) if COMM.rank == 0 else None
-    stage("mesh")
-    model = discretise_two_beams(mesh, config, COMM)
-    del mesh
+    model = discretise_lattice(args.level, config, COMM)  # each rank its own subdomains
     stage("discretise")
     solvers = SubdomainSolvers(model.decomp, model.loads)
     scene = study.Scene(args.level, config, model, solvers, 0.0)

@@ -98,3 +98,67 @@ def test_large_level_sizes(level):
     pairs = np.unique(mesh.cell_subdomain[:, None].astype(np.int64) * len(mesh.points)
                       + mesh.cells)
     assert 3 * len(pairs) == {5: 1_996_500, 8: 8_177_664}[level]
+
+
+@pytest.mark.parametrize("level", [1, 3])
+def test_lattice_pieces_are_the_pieces_of_the_whole_mesh(level):
+    """Each rank's piece made from lattice coordinates alone (``BeamLattice.piece``) is
+    exactly the piece cut from the whole mesh record (``decomposition.mesh_piece``): same
+    cells, nodes, coordinates, body and mesh numbering, for the whole mesh and for a block."""
+    from orthofric.decomposition import mesh_piece
+    from orthofric.model.mesh import mesh_record
+    from orthofric.model.two_beams import two_beam_model
+
+    model = two_beam_model(build_mesh(level))
+    record = mesh_record(model, [g for g in model.groups if g.dim == 3], ["mesh", "mesh"])
+    numbering = two_body_numbering(record)
+    lattice = geometry.BeamLattice(level)
+    n = lattice.n_subdomains
+    assert n == record.n_subdomains
+    for block in (np.arange(n), np.arange(n // 3, n // 2 + 1)):
+        whole, made = mesh_piece(record, numbering, block), lattice.piece(block)
+        for key, value in made.items():
+            assert np.array_equal(np.asarray(getattr(whole, key)), np.asarray(value)), key
+
+
+@pytest.mark.parametrize("config", ["A", "B"])
+def test_lattice_source_gives_the_model_of_the_whole_mesh(config):
+    """The problem checked on the boundary layer only (``LatticeSource``) gives the contact
+    pairs, Dirichlet dofs, subdomain loads and gluing of the whole mesh, bit for bit, while
+    rank 0 holds a fraction of the cells."""
+    from mpi4py import MPI
+
+    from orthofric.model.two_beams import discretise_lattice, discretise_two_beams
+    from orthofric.problem import get_configuration
+
+    cfg = get_configuration(config)
+    a = discretise_two_beams(build_mesh(2, comm=MPI.COMM_SELF), cfg, MPI.COMM_SELF)
+    b = discretise_lattice(2, cfg, MPI.COMM_SELF)
+    assert len(b.record.cells) < 0.25 * len(a.record.cells)  # the layer: 7,376 of 32,000
+    for f in ("primal1", "primal2", "points", "normal", "weights", "faces", "gap"):
+        assert np.array_equal(getattr(a.decomp.contact, f), getattr(b.decomp.contact, f)), f
+    assert np.array_equal(a.loads.dofs, b.loads.dofs)
+    assert np.array_equal(a.loads.values, b.loads.values)
+    for s in range(a.decomp.n_subdomains):
+        assert np.array_equal(a.loads.subdomain_load(a.decomp, s),
+                              b.loads.subdomain_load(b.decomp, s)), s
+    for f in ("nodes", "points", "node_owner", "gluing", "first_nodes", "first_columns"):
+        assert np.array_equal(getattr(a.decomp, f), getattr(b.decomp, f)), f
+
+
+def test_lattice_source_refuses_other_bodies():
+    """A problem whose bodies are not the lattice's is refused by name before any work."""
+    import dataclasses
+
+    from mpi4py import MPI
+
+    from orthofric.model.discretise import discretise
+    from orthofric.model.problem import ProblemError
+    from orthofric.model.two_beams import LatticeSource, two_beam_problem
+    from orthofric.problem import get_configuration
+
+    problem = two_beam_problem(get_configuration("A"))
+    body = dataclasses.replace(problem.bodies[0], subdomains=4)
+    problem = dataclasses.replace(problem, bodies=(body, problem.bodies[1]))
+    with pytest.raises(ProblemError, match="body: expected the bodies"):
+        discretise(problem, MPI.COMM_SELF, source=LatticeSource(1))

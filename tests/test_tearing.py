@@ -160,8 +160,10 @@ def test_generalised_inverse_methods_agree():
 
 
 @pytest.mark.mpi
-def test_each_rank_holds_only_its_subdomains():
-    """On P ranks only rank 0 (which builds the mesh) holds the whole mesh record; each rank's
+@pytest.mark.parametrize("source", ["read on rank 0", "lattice"])
+def test_each_rank_holds_only_its_subdomains(source):
+    """On P ranks only rank 0 holds a mesh record: the whole mesh it read, or with the lattice
+    source only the boundary layer the problem is checked on; each rank's
     decomposition lists only its block of subdomains, its node arrays are those of its
     subdomains' nodes, each node has one owner, and the ranks' rows of
     B together are the serial B, row by row (``Tearing.row_keys``; λ is ordered per rank)."""
@@ -169,11 +171,18 @@ def test_each_rank_holds_only_its_subdomains():
 
     from orthofric.decomposition import block_ranges
 
+    from orthofric.model.two_beams import discretise_lattice
+
     comm = MPI.COMM_WORLD
-    mesh = build_mesh(2, comm=MPI.COMM_SELF) if comm.rank == 0 else None
-    model = discretise_two_beams(mesh, get_configuration("A"), comm)
+    if source == "lattice":  # every rank makes its own subdomains; rank 0 the boundary layer
+        model = discretise_lattice(2, get_configuration("A"), comm)
+    else:  # the whole mesh on rank 0, which sends the pieces
+        mesh = build_mesh(2, comm=MPI.COMM_SELF) if comm.rank == 0 else None
+        model = discretise_two_beams(mesh, get_configuration("A"), comm)
     decomp = model.decomp
-    assert (model.record is None) == (comm.rank > 0)  # the whole mesh: only where it was read
+    assert (model.record is None) == (comm.rank > 0)  # the checked mesh: only on rank 0
+    if comm.rank == 0:
+        assert len(model.record.cells) == (7_376 if source == "lattice" else 32_000)
     block = block_ranges(32, comm.size)
     assert np.array_equal(decomp.subdomains, np.arange(block[comm.rank], block[comm.rank + 1]))
     assert len(decomp.local_nodes) == len(decomp.group_index) == len(decomp.subdomains)

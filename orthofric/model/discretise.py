@@ -40,7 +40,13 @@ from orthofric.geometry import TwoBodyNumbering, facet_cells, two_body_numbering
 from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
 from orthofric.model.problem import Contact, Problem, ProblemError
 from orthofric.problem import FrictionCase
-from orthofric.decomposition import Decomposition, block_ranges, decompose, mesh_piece
+from orthofric.decomposition import (
+    Decomposition,
+    MeshPiece,
+    block_ranges,
+    decompose,
+    mesh_piece,
+)
 from orthofric.tearing import ContactScene
 
 log = logging.getLogger(__name__)
@@ -265,7 +271,8 @@ class Model:
 
     problem: Problem
     gmsh: GmshModel
-    record: MeshRecord | None  # the whole mesh, on rank 0 only (the rank that read it)
+    record: MeshRecord | None  # the mesh the problem was checked on, rank 0 only: the whole
+    # mesh read from a file, or a structured mesh's boundary layer (``MeshSource``)
     decomp: Decomposition
     loads: ModelLoads
     scene: ContactScene
@@ -273,6 +280,7 @@ class Model:
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
     body_names: tuple[str, ...] = ()
+    numbering: TwoBodyNumbering | None = None  # of ``record``, on rank 0
 
     @property
     def slip(self) -> np.ndarray | None:
@@ -291,7 +299,7 @@ class Model:
 
         def resolve() -> ModelLoads:
             surface = _surface_resolver(self.gmsh, self.record, {})
-            return _loads(problem, surface, self.record, two_body_numbering(self.record))[0]
+            return _loads(problem, surface, self.record, self.numbering)[0]
 
         return _on_root(comm, resolve)
 
@@ -346,20 +354,51 @@ class _Whole:
                 self.sizes, self.record.n_subdomains, tuple(self.record.body_names))
 
 
+class MeshSource:
+    """Where the mesh of a problem comes from: the mesh rank 0 checks the problem on
+    (``checked``) and the piece of each rank (``piece``). This one reads a gmsh model on
+    rank 0, checks the problem on the whole mesh and cuts the pieces from it, which rank 0
+    sends; a source of a mesh known in closed form gives each rank its piece directly and
+    rank 0 only what the checks read (``model.two_beams.LatticeSource``)."""
+
+    def __init__(self, model: GmshModel | None = None) -> None:
+        self.model = model  # None: read problem.mesh
+
+    def checked(self, problem: Problem) -> tuple[GmshModel, MeshRecord, TwoBodyNumbering]:
+        """On rank 0: the gmsh groups, the mesh record the surfaces are found on (every cell
+        touching a surface group at least) and its body numbering."""
+        model = self.model if self.model is not None else read_gmsh(problem.mesh,
+                                                                    MPI.COMM_SELF)
+        body_groups = [model.group(b.group, 3, f"body {b.group!r}") for b in problem.bodies]
+        labels = [g.label for g in body_groups]
+        if len(set(labels)) != len(labels):
+            raise ProblemError(f"body: group: the same physical volume given twice "
+                               f"({labels})")
+        record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
+        return model, record, two_body_numbering(record)
+
+    def piece(self, subdomains: np.ndarray) -> MeshPiece | None:
+        """This rank's piece, or None: rank 0 cuts it from the record and sends it."""
+        return None
+
+
 def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
-               model: GmshModel | None = None) -> Model:
-    """Check the problem against its gmsh model and build the TFETI data (collective).
+               model: GmshModel | None = None, source: MeshSource | None = None) -> Model:
+    """Check the problem against its mesh and build the TFETI data (collective).
 
     Rank 0 reads the model (gmsh is serial), checks the problem on the whole mesh and finds
     the contact pairs and the load case (surfaces, broadcast); it keeps the mesh record and
     sends each rank the piece of its block of subdomains (``decomposition.mesh_piece``),
     which the rank decomposes (``decompose``): no other rank forms the whole mesh.
     ``model``: the gmsh model, on rank 0 (ignored on the others); None reads
-    ``problem.mesh``. Refusals are ProblemError, raised on every rank."""
+    ``problem.mesh``. ``source``: another ``MeshSource`` (e.g. one whose ranks make their
+    own pieces, so that no rank forms the whole mesh). Refusals are ProblemError, raised on
+    every rank."""
+    source = source if source is not None else MeshSource(model)
     held: dict[str, _Whole] = {}
 
-    def check_whole() -> tuple:  # the checks and pairs on the whole mesh, on rank 0
-        held["whole"] = _discretise_whole(problem, model)
+    def check_whole() -> tuple:  # the checks and pairs, on rank 0
+        held["whole"] = _check(problem, *source.checked(problem))
         return held["whole"].shared
 
     shared = _on_root(comm, check_whole)
@@ -370,11 +409,12 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     def block(r: int) -> np.ndarray:
         return np.arange(ranges[r], ranges[r + 1])
 
-    if comm.rank == 0:
+    piece = source.piece(block(comm.rank))  # None: cut on rank 0 and sent
+    if piece is None and comm.rank == 0:
         for r in range(1, comm.size):  # one piece at a time: rank 0 holds one extra at most
             comm.send(mesh_piece(whole.record, whole.numbering, block(r)), dest=r, tag=11)
         piece = mesh_piece(whole.record, whole.numbering, block(0))
-    else:
+    elif piece is None:
         piece = comm.recv(source=0, tag=11)
     decomp = decompose(piece, contact, {b: (body.E, body.nu)
                                         for b, body in enumerate(problem.bodies)}, comm)
@@ -383,19 +423,13 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
              "subdomains", len(problem.bodies), n_subdomains, contact.size, comm.rank,
              len(decomp.subdomains))
     return Model(problem, groups, whole.record if whole is not None else None, decomp, loads,
-                 scene, case, surfaces, sizes, body_names)
+                 scene, case, surfaces, sizes, body_names,
+                 whole.numbering if whole is not None else None)
 
 
-def _discretise_whole(problem: Problem, model: GmshModel | None) -> _Whole:
-    """The checks, contact pairs and load case on the whole mesh (rank 0)."""
-    if model is None:
-        model = read_gmsh(problem.mesh, MPI.COMM_SELF)
-    body_groups = [model.group(b.group, 3, f"body {b.group!r}") for b in problem.bodies]
-    labels = [g.label for g in body_groups]
-    if len(set(labels)) != len(labels):
-        raise ProblemError(f"body: group: the same physical volume given twice ({labels})")
-    record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
-    numbering = two_body_numbering(record)
+def _check(problem: Problem, model: GmshModel, record: MeshRecord,
+           numbering: TwoBodyNumbering) -> _Whole:
+    """The checks, contact pairs and load case on the mesh record (rank 0)."""
     surfaces: dict[str, SurfaceGroup] = {}
     surface = _surface_resolver(model, record, surfaces)
     loads, dirichlet = _loads(problem, surface, record, numbering)
@@ -408,7 +442,7 @@ def _discretise_whole(problem: Problem, model: GmshModel | None) -> _Whole:
             slave = surface(c.slave, f"{where}: slave")
             master = surface(c.master, f"{where}: master")
             pairs = _slave_master_contact(record, numbering, slave, master, c, where)
-        in_contact |= {int(b) for b in numbering.body[np.r_[pairs.primal1, pairs.primal2]]}
+        in_contact |= {int(b) for b in numbering.body_of(np.r_[pairs.primal1, pairs.primal2])}
         try:
             t1, t2 = tangent_frames(pairs.normal, np.asarray(c.axis))
         except ValueError as exc:

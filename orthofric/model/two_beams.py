@@ -16,14 +16,16 @@ from pathlib import Path
 
 import numpy as np
 
-from orthofric.geometry import TwoBeamMesh
-from orthofric.model.discretise import Model, ModelLoads, discretise
-from orthofric.model.mesh import GmshModel, PhysicalGroup
+from orthofric.decomposition import MeshPiece
+from orthofric.geometry import BeamLattice, LatticeNumbering, TwoBeamMesh
+from orthofric.model.discretise import MeshSource, Model, ModelLoads, discretise
+from orthofric.model.mesh import GmshModel, MeshRecord, PhysicalGroup
 from orthofric.model.problem import (
     Body,
     Contact,
     Dirichlet,
     Problem,
+    ProblemError,
     SolverSettings,
     Traction,
 )
@@ -43,6 +45,45 @@ def two_beam_model(mesh: TwoBeamMesh) -> GmshModel:
         group_cells={name: np.flatnonzero(mesh.cell_body == b)
                      for b, name in BODY_GROUPS.items()},
         group_facets=dict(mesh.facets))
+
+
+class LatticeSource(MeshSource):
+    """The structured two-beam mesh (``geometry.BeamLattice``) as a mesh source: each rank
+    makes the piece of its subdomains from lattice coordinates, and rank 0 checks the problem
+    on the boundary layer (the cells with a vertex on a body's boundary: every cell a named
+    face or Γc touches, 6 % of the cells at level 8). No rank forms the whole mesh."""
+
+    def __init__(self, level: int) -> None:
+        self.lattice = BeamLattice(level)
+
+    def checked(self, problem: Problem) -> tuple[GmshModel, MeshRecord, LatticeNumbering]:
+        """The layer as a gmsh model and mesh record, on the lattice's body numbering."""
+        names = tuple(BODY_GROUPS.values())
+        if tuple(b.group for b in problem.bodies) != names or any(
+                b.subdomains != "mesh" for b in problem.bodies):
+            raise ProblemError(f"body: expected the bodies {list(names)} with subdomains "
+                               f"\"mesh\" on the structured two-beam mesh, got "
+                               f"{[(b.group, b.subdomains) for b in problem.bodies]}")
+        lat = self.lattice
+        layer = lat.boundary_layer()
+        cell_body = lat.subdomain_body[layer["cell_subdomain"]]
+        volumes = [PhysicalGroup(name, 3, b) for b, name in BODY_GROUPS.items()]
+        surfaces = [PhysicalGroup(name, 2, i + 1) for i, name in enumerate(sorted(layer["facets"]))]
+        model = GmshModel(
+            cell_type="hexahedron", points=layer["points"], cells=layer["cells"],
+            cell_entity=layer["cell_subdomain"].astype(np.int32),
+            groups=tuple(volumes + surfaces),
+            group_cells={name: np.flatnonzero(cell_body == i) for i, name in enumerate(names)},
+            group_facets=layer["facets"])
+        record = MeshRecord(
+            cell_type="hexahedron", points=layer["points"], cells=layer["cells"],
+            cell_subdomain=layer["cell_subdomain"], subdomain_body=lat.subdomain_body,
+            facets=layer["facets"], body_names=names, level=lat.level)
+        return model, record, LatticeNumbering(lat, layer["lattice"])
+
+    def piece(self, subdomains: np.ndarray) -> MeshPiece:
+        """This rank's cells, nodes and coordinates, from the lattice alone."""
+        return MeshPiece(**self.lattice.piece(subdomains))
 
 
 def two_beam_problem(config: Configuration, case: FrictionCase | None = None,
@@ -73,6 +114,13 @@ def discretise_two_beams(mesh: TwoBeamMesh | None, config: Configuration,
     is read on rank 0 only, the other ranks may pass None)."""
     return discretise(two_beam_problem(config), comm,
                       two_beam_model(mesh) if mesh is not None else None)
+
+
+def discretise_lattice(level: int, config: Configuration,
+                       comm: MPI.Comm = MPI.COMM_WORLD) -> Model:
+    """The structured two-beam mesh at level k and a configuration through the general path
+    (collective), each rank making only its own subdomains (``LatticeSource``)."""
+    return discretise(two_beam_problem(config), comm, source=LatticeSource(level))
 
 
 def two_beam_loads(model: Model, config: Configuration) -> ModelLoads:
