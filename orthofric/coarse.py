@@ -49,6 +49,9 @@ class CoarseSpace:
         e: right-hand side of G x = e (replicated, n_eq); zeros if None.
         rows: local boolean mask of the rows of Gt to keep (G_S = Gtᵀ diag(rows)), or None.
         solver: one of :data:`SOLVERS`.
+        weights: local row weights w (G = Gtᵀ diag(w), e.g. the scaling of the circular
+            variables), or None. Rows and weights are applied in the products, so every
+            space on one Gt shares it (no copy per restriction or scaling).
         layout: one of :data:`LAYOUTS`.
         require_full_rank: refuse a singular G Gᵀ (ValueError naming Gt); otherwise
             ``singular`` tells and the solves must not be used.
@@ -60,11 +63,13 @@ class CoarseSpace:
         condition: estimate of the condition number of G Gᵀ (inverse iteration).
         singular: condition > SINGULAR_CONDITION.
         solver: the factorisation used.
+        weights: the local row weights (rows mask times weights), or None.
     """
 
     def __init__(self, Gt: PETSc.Mat, e: np.ndarray | None = None,
                  rows: np.ndarray | None = None, solver: str = "auto",
-                 layout: str = "redundant", require_full_rank: bool = True) -> None:
+                 layout: str = "redundant", require_full_rank: bool = True,
+                 weights: np.ndarray | None = None) -> None:
         if solver not in SOLVERS:
             raise ValueError(f"solver: expected one of {SOLVERS}, got {solver!r}")
         if layout not in LAYOUTS:
@@ -81,38 +86,50 @@ class CoarseSpace:
         if solver == "dense" and n_eq > DENSE_MAX:
             raise ValueError(f"solver: dense only up to DENSE_MAX = {DENSE_MAX} unknowns, "
                              f"got n_eq = {n_eq}")
-        if Gt.getType() in (PETSc.Mat.Type.DENSE, PETSc.Mat.Type.SEQDENSE,
-                            PETSc.Mat.Type.MPIDENSE):
+        self._owns_gt = Gt.getType() in (PETSc.Mat.Type.DENSE, PETSc.Mat.Type.SEQDENSE,
+                                         PETSc.Mat.Type.MPIDENSE)
+        if self._owns_gt:
             Gt = Gt.convert(PETSc.Mat.Type.AIJ, PETSc.Mat())  # a copy: the caller's stays
-        bad = int(np.count_nonzero(~np.isfinite(Gt.getValuesCSR()[2])))
-        if self.comm.allreduce(bad, op=MPI.SUM):
+        # finite entries: the ∞-norm (largest row sum) is finite; no copy of the values
+        if not np.isfinite(Gt.norm(PETSc.NormType.INFINITY)):
             raise ValueError("Gt: expected finite entries")
-        self._rows_mask = None
-        if rows is not None:
-            rows = np.asarray(rows, dtype=bool)
-            if rows.shape != (Gt.getLocalSize()[0],):
-                raise ValueError(f"rows: expected a local mask of {Gt.getLocalSize()[0]} "
-                                 f"entries, got shape {rows.shape}")
-            self._rows_mask = rows
-            Gt = Gt.copy()
-            mask = Gt.createVecLeft()
-            mask.getArray()[:] = rows
-            Gt.diagonalScale(L=mask)
-            mask.destroy()
+        n_loc = Gt.getLocalSize()[0]
+        w = None
+        for name, given in (("rows", rows), ("weights", weights)):
+            if given is None:
+                continue
+            given = np.asarray(given, dtype=bool if name == "rows" else float)
+            if given.shape != (n_loc,):
+                raise ValueError(f"{name}: expected a local {'mask' if name == 'rows' else 'array'}"
+                                 f" of {n_loc} entries, got shape {given.shape}")
+            if name == "weights" and not np.all(np.isfinite(given)):
+                raise ValueError("weights: expected finite entries")
+            w = given.astype(float) if w is None else w * given
+        self.weights = w  # G = Gtᵀ diag(w): local row weights of Gt, or None (all ones)
         # PETSc's inode kernels (rows of equal pattern: here the 12 entries of every row of
         # B R) make Gᵀy 3.5x slower than the plain CSR product (measured at level 3)
         Gt.setOption(PETSc.Mat.Option.USE_INODES, False)
-        self.Gt = Gt
+        self.Gt = Gt  # shared, not copied: the weights are applied in the products
         self._restricted: list[tuple[np.ndarray, CoarseSpace]] = []
         self._solver_arg = solver
         self._c, self._c2, self._y = Gt.createVecRight(), Gt.createVecRight(), Gt.createVecRight()
         self._v = Gt.createVecLeft()
+        self._w = self._xw = None
+        if w is not None:
+            self._w, self._xw = Gt.createVecLeft(), Gt.createVecLeft()
+            self._w.getArray()[:] = w
         lo, hi = self._c.getOwnershipRange()
         self._e_vec = Gt.createVecRight()
         self._e_vec.getArray()[:] = self.e[lo:hi]
         self._range = (lo, hi)
         with event("setup_coarse"):
-            self.matrix = Gt.transposeMatMult(Gt)
+            if self._w is None:
+                self.matrix = Gt.transposeMatMult(Gt)
+            else:  # (diag(w) Gt)ᵀ(diag(w) Gt) from a copy that lives only for the product
+                scaled = Gt.copy()
+                scaled.diagonalScale(L=self._w)
+                self.matrix = scaled.transposeMatMult(scaled)
+                scaled.destroy()
             self.matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
             self.layout = "redundant" if self.comm.size == 1 else layout
             self.solver = solver if solver != "auto" else (
@@ -126,6 +143,13 @@ class CoarseSpace:
             self.destroy()
             raise ValueError(f"Gt: G Gᵀ is singular (condition estimate {self.condition:.1e} "
                              f"> {SINGULAR_CONDITION:.0e}), expected G of full row rank")
+
+    def scaled(self, weights: np.ndarray) -> CoarseSpace:
+        """The coarse space of G diag(weights) (same Gt and e, no copy of Gt; collective):
+        the equality constraints in variables x = diag(weights) y."""
+        w = np.asarray(weights, dtype=float)
+        return CoarseSpace(self.Gt, self.e, None, self._solver_arg, self.layout,
+                           weights=w if self.weights is None else self.weights * w)
 
     # ---- factorisation ----------------------------------------------------------------------
     def _factorise(self) -> None:
@@ -209,11 +233,17 @@ class CoarseSpace:
 
     def G(self, x: PETSc.Vec, out: PETSc.Vec) -> None:
         """out = G x (coarse, collective)."""
-        self.Gt.multTranspose(x, out)
+        if self._w is None:
+            self.Gt.multTranspose(x, out)
+            return
+        self._xw.pointwiseMult(x, self._w)
+        self.Gt.multTranspose(self._xw, out)
 
     def Gt_mult(self, y: PETSc.Vec, out: PETSc.Vec) -> None:
         """out = Gᵀ y (layout of x, collective)."""
         self.Gt.mult(y, out)
+        if self._w is not None:
+            out.pointwiseMult(out, self._w)
 
     @timed("coarse")
     def solve(self, y: PETSc.Vec, out: PETSc.Vec) -> None:
@@ -274,10 +304,8 @@ class CoarseSpace:
             same = mask.shape == rows.shape and bool(np.array_equal(mask, rows))
             if self.comm.allreduce(int(same), op=MPI.MIN):
                 return space
-        if self._rows_mask is not None:
-            rows = rows & self._rows_mask
         space = CoarseSpace(self.Gt, self.e, rows, self._solver_arg, self.layout,
-                            require_full_rank=False)
+                            require_full_rank=False, weights=self.weights)
         self._restricted.append((rows.copy(), space))
         return space
 
@@ -286,9 +314,9 @@ class CoarseSpace:
         for _, space in self._restricted:
             space.destroy()
         self._restricted = []
-        objs = [self._c, self._c2, self._y, self._v, self._e_vec, getattr(self, "matrix", None),
-                getattr(self, "_ksp", None)]
-        if self._rows_mask is not None:
+        objs = [self._c, self._c2, self._y, self._v, self._e_vec, self._w, self._xw,
+                getattr(self, "matrix", None), getattr(self, "_ksp", None)]
+        if self._owns_gt:
             objs.append(self.Gt)
         if getattr(self, "_factored", None) is not None and self._factored is not self.matrix:
             objs.append(self._factored)

@@ -312,7 +312,10 @@ class Decomposition:
             sel = self.group_index[at] == g
             out[sel, :6] = grp.kernel[grp.surface_dofs][asked[sel] - self.surface_offsets[at[sel]]]
         out[:, 6] = self.subdomains[at]  # exact in a double
-        back = ask.reply(out)[inverse.ravel()]
+        back = ask.reply(out)
+        del out
+        if len(uniq) != len(inverse):  # repeated columns: one copy of the rows per column
+            back = back[inverse.ravel()]
         return back[:, 6].astype(np.int64), back[:, :6]
 
     def require_complete(self, what: str) -> None:

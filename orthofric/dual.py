@@ -147,6 +147,39 @@ def _aij(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, row_range: tuple[
     return mat
 
 
+def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
+                 n_local_rows: int, n_rows: int, local_cols: int, comm: MPI.Comm) -> PETSc.Mat:
+    """Gᵀ = B R as a distributed AIJ matrix, in CSR built directly from B's triplets: the
+    entries of a row in one subdomain s summed into the 6 columns of s (contact rows have
+    three per side), exact zeros of R left out (a translation row of R has 3 of 6). No COO
+    copy of Gᵀ is formed: the transient is one (nnz(B), 6) array (level 6: 80 MB, where the
+    COO path peaked at 0.6 GB)."""
+    uniq, inverse = np.unique(cols, return_inverse=True)
+    sub_u, r_u = decomp.kernel_at(uniq)  # R once per column
+    sub = sub_u[inverse]
+    order = np.lexsort((sub, rows))  # by row, then subdomain: the CSR order
+    r_sorted, s_sorted = rows[order], sub[order]
+    del sub
+    start = np.flatnonzero(np.r_[True, (r_sorted[1:] != r_sorted[:-1])
+                                 | (s_sorted[1:] != s_sorted[:-1])]) if len(order) else \
+        np.zeros(0, dtype=np.int64)
+    entries = r_u[inverse[order]]  # (nnz(B), 6): the one transient of Gᵀ's size
+    del r_u
+    entries *= vals[order, None]
+    blocks = np.add.reduceat(entries, start, axis=0) if len(order) else np.zeros((0, 6))
+    del entries
+    block_row, block_sub = r_sorted[start], s_sorted[start]
+    keep = blocks != 0.0
+    per_row = np.bincount(np.repeat(block_row, keep.sum(axis=1)), minlength=n_local_rows)
+    indptr = np.concatenate([[0], np.cumsum(per_row)]).astype(PETSc.IntType)
+    indices = (6 * block_sub[:, None] + np.arange(6))[keep].astype(PETSc.IntType)
+    mat = PETSc.Mat().createAIJ(
+        size=((n_local_rows, n_rows), (local_cols, 6 * decomp.n_subdomains)),
+        csr=(indptr, indices, blocks[keep]), comm=comm)
+    mat.assemble()
+    return mat
+
+
 class _BlasThreads:
     """OpenBLAS thread count. One thread by default, everywhere: level-1 BLAS on vectors of
     1e5 entries gains nothing from threads, and on shared cores threaded OpenBLAS loses badly
@@ -338,13 +371,8 @@ class DualProblem:
 
         # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace).
         # R at the columns of other ranks' subdomains is asked of them (kernel_at).
-        sub_of_col, r_at = decomp.kernel_at(cols)
-        g_vals = vals[:, None] * r_at
-        g_rows = np.repeat(rows, 6)
-        g_cols = (6 * sub_of_col[:, None] + np.arange(6)).ravel()
-        n_eq = 6 * decomp.n_subdomains
-        self.Gt = _aij(g_rows, g_cols, g_vals.ravel(), self.row_range, (t.n_rows, n_eq),
-                       6 * len(solvers.local), comm)
+        self.Gt = _kernel_rows(decomp, rows, cols, vals, t.n_local_rows, t.n_rows,
+                               6 * len(solvers.local), comm)
         self.e = solvers.e
         self.coarse = CoarseSpace(self.Gt, self.e)
 

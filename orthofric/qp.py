@@ -82,6 +82,7 @@ class QPProblem:
 
     Attributes:
         eq: the ``CoarseSpace`` of G x = e, or None.
+        Gt: the matrix of ``eq`` (G = Gtᵀ diag(eq.weights) where the space has weights).
     """
 
     def __init__(
@@ -174,12 +175,9 @@ class CircularTransform:
         A.setUp()
         b = qp.b.duplicate()
         b.pointwiseMult(qp.b, D)
-        Gt = None
-        if qp.Gt is not None:
-            Gt = qp.Gt.copy()
-            Gt.diagonalScale(L=D)
-        e = qp.eq.e if qp.eq is not None else None
-        self.problem = QPProblem(A, b, ProductSet(blocks, qp.sets.n_local), Gt, e)
+        # G x = G D y: the same Gt with row weights D (no copy of Gt)
+        coarse = qp.eq.scaled(D.getArray(readonly=True)) if qp.eq is not None else None
+        self.problem = QPProblem(A, b, ProductSet(blocks, qp.sets.n_local), coarse=coarse)
 
     def to_original(self, y: PETSc.Vec, x: PETSc.Vec) -> None:
         """x = D y."""
@@ -217,25 +215,26 @@ def estimate_norm(mult, template: PETSc.Vec, max_it: int = 20, rtol: float = 1e-
     lo, hi = v.getOwnershipRange()
     v.array[:] = 1.0 + 0.5 * np.sin(np.arange(lo, hi) * 1.2345 + 0.1)
     v.scale(1.0 / vec_norm(v))
-    basis: list[np.ndarray] = []
+    # the Lanczos vectors as rows of one buffer: pages of unused rows are never touched
+    basis = np.empty((max_it, hi - lo))
     alphas: list[float] = []
     betas: list[float] = []
     estimate, its = 0.0, 0
     try:
         for its in range(1, max_it + 1):  # noqa: B007
-            basis.append(v.getArray(readonly=True).copy())
+            basis[its - 1] = v.getArray(readonly=True)
             mult(v, w)
             wa = w.getArray()
-            a = comm.allreduce(float(basis[-1] @ wa), op=MPI.SUM)
+            a = comm.allreduce(float(basis[its - 1] @ wa), op=MPI.SUM)
             nw = vec_norm(w)
             if nw == 0.0 and its == 1:
                 return 0.0, its
             if a < -np.sqrt(np.finfo(float).eps) * nw:
                 return float(a), its
             alphas.append(a)
-            V = np.stack(basis, axis=1)
+            V = basis[:its]  # a view, no copy
             for _ in range(2):  # full reorthogonalisation, twice is enough
-                wa -= V @ comm.allreduce(V.T @ wa, op=MPI.SUM)
+                wa -= comm.allreduce(V @ wa, op=MPI.SUM) @ V
             beta = vec_norm(w)
             theta, s = scipy.linalg.eigh_tridiagonal(np.array(alphas), np.array(betas))
             estimate = float(theta[-1])
