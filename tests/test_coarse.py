@@ -136,6 +136,48 @@ def test_solve_projector_and_least_norm_against_dense(solver, layout):
 
 
 @pytest.mark.mpi
+def test_scaled_and_restricted_spaces_share_gt():
+    """A space with row weights (``scaled``, as the circular variables need) and its
+    restriction to free rows solve with G diag(w) and its row subset as dense algebra does,
+    while every space holds the one Gt it was given (no copy)."""
+    gt_global = block_gt(seed=2)
+    n, n_eq = gt_global.shape
+    e = np.random.default_rng(6).normal(size=n_eq)
+    w = 1.0 + np.random.default_rng(7).uniform(size=n)
+    gt = distributed_gt(gt_global)
+    base = CoarseSpace(gt, e)
+    space = base.scaled(w[local_rows(n)])
+    free = np.ones(n, dtype=bool)
+    free[30:32] = False
+    sub = space.restricted(free[local_rows(n)])
+    assert base.Gt.handle == space.Gt.handle == sub.Gt.handle == gt.handle
+    gw = sp.diags(w) @ gt_global  # (G diag(w))ᵀ
+    for sp_, g_ref, mask in ((space, gw, None), (sub, gw[np.flatnonzero(free)], free)):
+        ggt = (g_ref.T @ g_ref).toarray()
+        ln = gt.createVecLeft()
+        sp_.least_norm(ln)
+        ref = np.zeros(n)
+        sel = np.arange(n) if mask is None else np.flatnonzero(mask)
+        ref[sel] = g_ref @ np.linalg.solve(ggt, e)
+        assert np.linalg.norm(gather(ln) - ref) <= 1e-11 * np.linalg.norm(ref)
+        assert sp_.residual_norm(ln) <= 1e-11 * np.linalg.norm(e)
+        x = np.random.default_rng(8).normal(size=n)
+        xv, px = to_vec(x, gt.createVecLeft()), gt.createVecLeft()
+        sp_.project(xv, px)
+        full = np.zeros((n, n_eq))
+        full[sel] = g_ref.toarray()
+        q_ref = full @ np.linalg.solve(ggt, full.T @ x)
+        assert np.linalg.norm(x - gather(px) - q_ref) <= 1e-12 * np.linalg.norm(x)
+        for v in (ln, xv, px):
+            v.destroy()
+    sub.destroy()
+    space.destroy()
+    base.destroy()
+    assert gt.getSize() == (n, n_eq)  # still alive: the spaces did not own it
+    gt.destroy()
+
+
+@pytest.mark.mpi
 @pytest.mark.parametrize("solver", ["dense", "mumps", "cholmod", "petsc"])
 def test_singular_refused_or_flagged(solver):
     """The first subdomain's Dirichlet rows removed: the chain floats, G Gᵀ has a 6-dim
