@@ -125,26 +125,21 @@ def describe(model) -> str:
     """What ``check`` prints: bodies, groups, subdomains, contact pairs, loads."""
     from mpi4py import MPI
 
-    from orthofric.contact import facet_node_weights
-
-    p, rec, decomp = model.problem, model.record, model.decomp
+    p, summary, decomp = model.problem, model.mesh_summary, model.decomp
     comm = decomp.comm  # collective: the subdomains are spread over the ranks
     lines = None
-    if comm.rank == 0:  # the whole mesh is on rank 0
-        lines = [f"problem {p.name}: mesh {p.mesh} ({rec.cell_type}, {len(rec.points)} nodes, "
-                 f"{len(rec.cells)} cells), law {p.law}"]
+    if comm.rank == 0:  # the counts of the whole mesh are on rank 0
+        lines = [f"problem {p.name}: mesh {p.mesh} ({summary['cell_type']}, "
+                 f"{summary['nodes']} nodes, {summary['cells']} cells), law {p.law}"]
         lines.append("bodies:")
         for b, body in enumerate(p.bodies):
-            cells = rec.cell_body == b
-            n_sub = int(np.sum(rec.subdomain_body == b))
-            lines.append(f"  {rec.body_names[b]}: E {body.E:g} Pa, nu {body.nu:g}, "
-                         f"{int(cells.sum())} cells, {len(np.unique(rec.cells[cells]))} nodes, "
-                         f"{n_sub} subdomain(s) ({body.subdomains})")
+            lines.append(f"  {model.body_names[b]}: E {body.E:g} Pa, nu {body.nu:g}, "
+                         f"{summary['body_cells'][b]} cells, {summary['body_nodes'][b]} nodes, "
+                         f"{summary['body_subdomains'][b]} subdomain(s) ({body.subdomains})")
         lines.append("surface groups:")
         for label, g in model.surfaces.items():
-            area = facet_node_weights(rec.points, g.facets).sum()
             lines.append(f"  {label}: {len(g.facets)} facets, {len(g.nodes)} nodes, area "
-                         f"{area:.6g} m^2, body {rec.body_names[int(g.body[0])]}")
+                         f"{g.area:.6g} m^2, body {model.body_names[int(g.body[0])]}")
     lines = comm.bcast(lines, root=0)
     sizes = [len(n) for n in decomp.local_nodes]
     smallest = comm.allreduce(min(sizes, default=10**18), op=MPI.MIN)

@@ -32,7 +32,7 @@ import numpy as np
 
 from orthofric.contact import ContactInterface
 from orthofric.elasticity import rigid_body_modes
-from orthofric.geometry import FaceIndex
+from orthofric.geometry import FaceIndex, sorted_lookup
 
 log = logging.getLogger(__name__)
 
@@ -43,16 +43,6 @@ _KEY_RESOLUTION = 1e-7
 def block_ranges(n: int, size: int) -> np.ndarray:
     """(size + 1,) starts of ``size`` contiguous nearly equal blocks of range(n)."""
     return np.array([(n * r) // size for r in range(size + 1)], dtype=np.int64)
-
-
-def sorted_lookup(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(pos, found): the index of each value in the sorted array ``keys`` and whether it is
-    there (``pos`` is meaningful only where ``found``)."""
-    values = np.asarray(values)
-    if len(keys) == 0:
-        return np.zeros(len(values), dtype=np.int64), np.zeros(len(values), dtype=bool)
-    pos = np.minimum(np.searchsorted(keys, values), len(keys) - 1)
-    return pos, keys[pos] == values
 
 
 class Exchange:

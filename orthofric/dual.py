@@ -26,8 +26,9 @@ import scipy.linalg.blas
 import scipy.sparse as sp
 
 from orthofric.coarse import CoarseSpace
-from orthofric.decomposition import Decomposition, sorted_lookup
+from orthofric.decomposition import Decomposition
 from orthofric.elasticity import assemble_stiffness
+from orthofric.geometry import sorted_lookup
 from orthofric.profiling import timed
 from orthofric.tearing import ContactScene, GeneralisedInverse, tear
 

@@ -190,6 +190,16 @@ def facet_cells(cells: np.ndarray, cell_type: str, facets: np.ndarray) -> np.nda
     return np.where(adj >= 0, near[np.maximum(adj, 0)], -1)
 
 
+def sorted_lookup(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(pos, found): the index of each value in the sorted array ``keys`` and whether it is
+    there (``pos`` is meaningful only where ``found``)."""
+    values = np.asarray(values)
+    if len(keys) == 0:
+        return np.zeros(len(values), dtype=np.int64), np.zeros(len(values), dtype=bool)
+    pos = np.minimum(np.searchsorted(keys, values), len(keys) - 1)
+    return pos, keys[pos] == values
+
+
 @dataclass(frozen=True)
 class TwoBodyNumbering:
     """Node numbering of the two bodies torn apart at Γc (the primal, untorn-by-TFETI mesh).
@@ -205,14 +215,53 @@ class TwoBodyNumbering:
     def primal_node(self, body: int, mesh_nodes: np.ndarray) -> np.ndarray:
         """Primal node indices of the given mesh nodes as nodes of ``body``."""
         sel = np.flatnonzero(self.body == body)
-        pos = np.minimum(np.searchsorted(self.mesh_node[sel], mesh_nodes), max(len(sel) - 1, 0))
-        if len(mesh_nodes) and (len(sel) == 0 or np.any(self.mesh_node[sel][pos] != mesh_nodes)):
+        pos, found = sorted_lookup(self.mesh_node[sel], mesh_nodes)
+        if not np.all(found):
             raise ValueError(f"mesh_nodes: some nodes do not belong to body {body}")
         return sel[pos]
 
     def body_of(self, primal: np.ndarray) -> np.ndarray:
         """Body of primal nodes."""
         return self.body[primal]
+
+
+@dataclass(frozen=True)
+class PartNumbering:
+    """The lookups of a ``TwoBodyNumbering`` for a part of a mesh on the part's own node
+    numbering (the cells rank 0 keeps to check a problem: ``model.discretise.surface_layer``,
+    ``BeamLattice.boundary_layer``): the primal node of each (body, node) of the part."""
+
+    n_nodes: int  # nodes of the part
+    keys: np.ndarray  # sorted body * n_nodes + node, one per (body, node) of the part
+    key_primal: np.ndarray  # the primal node of each key
+    primal: np.ndarray  # the part's primal nodes, sorted
+    primal_body: np.ndarray  # the body of each
+
+    @classmethod
+    def of_cells(cls, cells: np.ndarray, primal_cells: np.ndarray,
+                 primal_body: np.ndarray) -> PartNumbering:
+        """From the part's cells on its node numbering, the same cells on the primal
+        numbering, and the body of each vertex of ``primal_cells`` (same shape)."""
+        primal, first = np.unique(primal_cells.ravel(), return_index=True)
+        node, body = cells.ravel()[first], np.asarray(primal_body).ravel()[first]
+        n = int(cells.max(initial=-1)) + 1
+        keys = body.astype(np.int64) * n + node
+        order = np.argsort(keys)
+        return cls(n, keys[order], primal[order], primal, body)
+
+    def primal_node(self, body: int, mesh_nodes: np.ndarray) -> np.ndarray:
+        """Primal node indices of the part's nodes as nodes of ``body``."""
+        pos, found = sorted_lookup(self.keys, body * self.n_nodes + np.asarray(mesh_nodes))
+        if not np.all(found):
+            raise ValueError(f"mesh_nodes: some nodes do not belong to body {body}")
+        return self.key_primal[pos]
+
+    def body_of(self, primal: np.ndarray) -> np.ndarray:
+        """Body of primal nodes of the part."""
+        pos, found = sorted_lookup(self.primal, primal)
+        if not np.all(found):
+            raise ValueError("primal: some nodes are not in the part")
+        return self.primal_body[pos]
 
 
 def two_body_numbering(mesh: TwoBeamMesh) -> TwoBodyNumbering:
@@ -439,11 +488,6 @@ class BeamLattice:
         x = local // (shape[:, 2] * shape[:, 1])
         return np.stack([x, y, z], axis=1) + self.boxes[body, 0]
 
-    def contains(self, body: int, lattice: np.ndarray) -> np.ndarray:
-        """Which lattice nodes lie in the box of ``body``."""
-        lo, hi = self.boxes[body]
-        return np.all((lattice >= lo) & (lattice <= hi), axis=1)
-
     def points(self, lattice: np.ndarray) -> np.ndarray:
         """Coordinates (m) of lattice nodes."""
         return lattice / self.n + self.origin
@@ -554,7 +598,8 @@ class BeamLattice:
     def boundary_layer(self) -> dict[str, object]:
         """The cells with a vertex on the boundary of their body's box (every cell that
         touches a named face or Γc), on their own node numbering ordered as the mesh's:
-        cell_subdomain (global), cells, points, lattice (of each node), named facets."""
+        cell_subdomain (global), cell_body, cells, points, primal_cells (the cells on the
+        body numbering), mesh_node (of each node), named facets."""
         firsts, bodies = [], []
         for i, (lo, hi) in enumerate(self.boxes):
             ranges = [np.arange(lo[a], hi[a]) for a in range(3)]
@@ -575,29 +620,8 @@ class BeamLattice:
         lattice = np.empty((len(nodes), 3), dtype=np.int64)
         lattice[cells.ravel()] = self.vertices(first).reshape(-1, 3)
         return dict(cell_subdomain=sub, cells=cells, points=self.points(lattice),
-                    lattice=lattice, mesh_node=nodes, facets=self.named_facets(first, body,
-                                                                                cells))
-
-
-@dataclass(frozen=True)
-class LatticeNumbering:
-    """The lookups of a ``TwoBodyNumbering`` for a part of the lattice mesh (the boundary
-    layer) on its own node numbering: primal nodes from lattice coordinates, so that the
-    part gives the same primal numbers as the whole mesh."""
-
-    lattice: BeamLattice
-    node_lattice: np.ndarray  # (n, 3) lattice coordinates of the part's nodes
-
-    def primal_node(self, body: int, mesh_nodes: np.ndarray) -> np.ndarray:
-        """Primal node indices of the part's nodes as nodes of ``body``."""
-        at = self.node_lattice[np.asarray(mesh_nodes, dtype=np.int64)]
-        if not np.all(self.lattice.contains(body, at)):
-            raise ValueError(f"mesh_nodes: some nodes do not belong to body {body}")
-        return self.lattice.primal(body, at)
-
-    def body_of(self, primal: np.ndarray) -> np.ndarray:
-        """Body of primal nodes."""
-        return self.lattice.body_of_primal(primal)
+                    cell_body=body, primal_cells=self.primal_cells(first, body),
+                    mesh_node=nodes, facets=self.named_facets(first, body, cells))
 
 
 def _box_nodes_before(lo: np.ndarray, hi: np.ndarray, lattice: np.ndarray) -> np.ndarray:

@@ -28,7 +28,8 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg
 
-from orthofric.decomposition import Decomposition, sorted_lookup
+from orthofric.decomposition import Decomposition
+from orthofric.geometry import sorted_lookup
 
 log = logging.getLogger(__name__)
 

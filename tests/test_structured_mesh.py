@@ -124,17 +124,21 @@ def test_lattice_pieces_are_the_pieces_of_the_whole_mesh(level):
 @pytest.mark.parametrize("config", ["A", "B"])
 def test_lattice_source_gives_the_model_of_the_whole_mesh(config):
     """The problem checked on the boundary layer only (``LatticeSource``) gives the contact
-    pairs, Dirichlet dofs, subdomain loads and gluing of the whole mesh, bit for bit, while
-    rank 0 holds a fraction of the cells."""
+    pairs, Dirichlet dofs, subdomain loads and gluing of the whole mesh, bit for bit; what
+    rank 0 keeps afterwards (the cells touching a surface: 7,376 of 32,000) gives another
+    load case as the whole mesh does."""
     from mpi4py import MPI
 
-    from orthofric.model.two_beams import discretise_lattice, discretise_two_beams
+    from orthofric.model.two_beams import (
+        discretise_lattice,
+        discretise_two_beams,
+        two_beam_problem,
+    )
     from orthofric.problem import get_configuration
 
     cfg = get_configuration(config)
     a = discretise_two_beams(build_mesh(2, comm=MPI.COMM_SELF), cfg, MPI.COMM_SELF)
     b = discretise_lattice(2, cfg, MPI.COMM_SELF)
-    assert len(b.record.cells) < 0.25 * len(a.record.cells)  # the layer: 7,376 of 32,000
     for f in ("primal1", "primal2", "points", "normal", "weights", "faces", "gap"):
         assert np.array_equal(getattr(a.decomp.contact, f), getattr(b.decomp.contact, f)), f
     assert np.array_equal(a.loads.dofs, b.loads.dofs)
@@ -144,6 +148,22 @@ def test_lattice_source_gives_the_model_of_the_whole_mesh(config):
                               b.loads.subdomain_load(b.decomp, s)), s
     for f in ("nodes", "points", "node_owner", "gluing", "first_nodes", "first_columns"):
         assert np.array_equal(getattr(a.decomp, f), getattr(b.decomp, f)), f
+    assert a.mesh_summary == b.mesh_summary  # counts of the whole mesh, kept by neither
+    # another load case on what rank 0 kept (the cells touching a surface) is the load case
+    # of the whole mesh: a.loads was resolved on the whole record
+    other = two_beam_problem(get_configuration("B" if config == "A" else "A"))
+    again = two_beam_problem(cfg)
+    for model in (a, b):
+        assert len(model.record.cells) == 7_376
+        kept = model.loads_of(again)
+        assert np.array_equal(kept.dofs, a.loads.dofs)
+        for s in range(a.decomp.n_subdomains):
+            assert np.array_equal(kept.subdomain_load(model.decomp, s),
+                                  a.loads.subdomain_load(a.decomp, s)), s
+    la, lb = a.loads_of(other), b.loads_of(other)
+    assert np.array_equal(la.dofs, lb.dofs) and np.array_equal(la.values, lb.values)
+    for s in range(a.decomp.n_subdomains):
+        assert np.array_equal(la.subdomain_load(a.decomp, s), lb.subdomain_load(b.decomp, s))
 
 
 def test_lattice_source_refuses_other_bodies():

@@ -162,8 +162,8 @@ def test_generalised_inverse_methods_agree():
 @pytest.mark.mpi
 @pytest.mark.parametrize("source", ["read on rank 0", "lattice"])
 def test_each_rank_holds_only_its_subdomains(source):
-    """On P ranks only rank 0 holds a mesh record: the whole mesh it read, or with the lattice
-    source only the boundary layer the problem is checked on; each rank's
+    """On P ranks only rank 0 holds a mesh record, and of it only the cells touching a surface
+    group (read whole and cut down, or the lattice's boundary layer); each rank's
     decomposition lists only its block of subdomains, its node arrays are those of its
     subdomains' nodes, each node has one owner, and the ranks' rows of
     B together are the serial B, row by row (``Tearing.row_keys``; λ is ordered per rank)."""
@@ -181,8 +181,8 @@ def test_each_rank_holds_only_its_subdomains(source):
         model = discretise_two_beams(mesh, get_configuration("A"), comm)
     decomp = model.decomp
     assert (model.record is None) == (comm.rank > 0)  # the checked mesh: only on rank 0
-    if comm.rank == 0:
-        assert len(model.record.cells) == (7_376 if source == "lattice" else 32_000)
+    if comm.rank == 0:  # and of it only the cells touching a surface, of 32,000
+        assert len(model.record.cells) == 7_376
     block = block_ranges(32, comm.size)
     assert np.array_equal(decomp.subdomains, np.arange(block[comm.rank], block[comm.rank + 1]))
     assert len(decomp.local_nodes) == len(decomp.group_index) == len(decomp.subdomains)

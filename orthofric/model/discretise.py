@@ -36,7 +36,12 @@ from orthofric.contact import (
     tangent_frames,
 )
 from orthofric.elasticity import SurfaceLoads
-from orthofric.geometry import TwoBodyNumbering, facet_cells, two_body_numbering
+from orthofric.geometry import (
+    PartNumbering,
+    TwoBodyNumbering,
+    facet_cells,
+    two_body_numbering,
+)
 from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
 from orthofric.model.problem import Contact, Problem, ProblemError
 from orthofric.problem import FrictionCase
@@ -50,6 +55,9 @@ from orthofric.decomposition import (
 from orthofric.tearing import ContactScene
 
 log = logging.getLogger(__name__)
+
+Numbering = TwoBodyNumbering | PartNumbering
+"""The body numbering of a whole mesh record, or of a part of one (the lookups are the same)."""
 
 MATCH_TOL = 1e-3
 """Largest tangential offset of a slave node from its master node, relative to the facet size
@@ -65,6 +73,7 @@ class SurfaceGroup:
     body: np.ndarray  # (k,) body of the cell on each facet (first body for a shared facet)
     other_body: np.ndarray  # (k,) body on the other side (-1 on the boundary)
     cell: np.ndarray  # (k,) a cell of ``body`` on the facet
+    area: float = 0.0  # m²
 
     @property
     def nodes(self) -> np.ndarray:
@@ -87,7 +96,8 @@ def _surface(model: GmshModel, record: MeshRecord, ref, where: str) -> SurfaceGr
     swap = (bodies[:, 1] >= 0) & (bodies[:, 1] < bodies[:, 0])  # first listed body first
     cells[swap] = cells[swap][:, ::-1]
     bodies[swap] = bodies[swap][:, ::-1]
-    return SurfaceGroup(label, facets, bodies[:, 0], bodies[:, 1], cells[:, 0])
+    area = float(facet_node_weights(record.points, facets).sum())
+    return SurfaceGroup(label, facets, bodies[:, 0], bodies[:, 1], cells[:, 0], area)
 
 
 def _boundary(group: SurfaceGroup, where: str, record: MeshRecord) -> SurfaceGroup:
@@ -106,7 +116,7 @@ def _outward(points: np.ndarray, cells: np.ndarray, group: SurfaceGroup) -> np.n
     return points[group.facets].mean(axis=1) - points[cells[group.cell]].mean(axis=1)
 
 
-def _shared_contact(record: MeshRecord, numbering: TwoBodyNumbering, group: SurfaceGroup,
+def _shared_contact(record: MeshRecord, numbering: Numbering, group: SurfaceGroup,
                     contact: Contact, where: str) -> ContactInterface:
     """Pairs of a surface shared by two bodies in a conforming mesh."""
     if np.any(group.other_body < 0) or np.any(group.other_body == group.body):
@@ -125,7 +135,7 @@ def _shared_contact(record: MeshRecord, numbering: TwoBodyNumbering, group: Surf
                            f"bodies; expected one interface per contact entry") from None
 
 
-def _slave_master_contact(record: MeshRecord, numbering: TwoBodyNumbering,
+def _slave_master_contact(record: MeshRecord, numbering: Numbering,
                           slave: SurfaceGroup, master: SurfaceGroup, contact: Contact,
                           where: str) -> ContactInterface:
     """Pairs of slave nodes with the master nodes that coincide with them or face them along
@@ -189,7 +199,7 @@ class ModelLoads:
         dof_group: index into ``problem.dirichlet`` of the group that fixes each dof.
     """
 
-    def __init__(self, problem: Problem, record: MeshRecord, numbering: TwoBodyNumbering,
+    def __init__(self, problem: Problem, record: MeshRecord, numbering: Numbering,
                  dirichlet: list[SurfaceGroup], tractions: list[SurfaceGroup]) -> None:
         self.problem, self.name = problem, problem.name
         dofs, values, owner = [], [], []
@@ -247,7 +257,7 @@ def _surface_resolver(model: GmshModel, record: MeshRecord,
     return surface
 
 
-def _loads(problem: Problem, surface, record: MeshRecord, numbering: TwoBodyNumbering
+def _loads(problem: Problem, surface, record: MeshRecord, numbering: Numbering
            ) -> tuple[ModelLoads, list[SurfaceGroup]]:
     """The load case of a problem (Dirichlet and traction groups resolved and checked)."""
     dirichlet = [surface(d.group, f"dirichlet {d.group!r}") for d in problem.dirichlet]
@@ -267,12 +277,13 @@ def _per_pair(values, sizes: tuple[int, ...]) -> np.ndarray:
 @dataclass
 class Model:
     """A problem discretised on its mesh: on every rank its own subdomains (``decomp``) and
-    the surfaces (contact pairs, load case); the whole mesh (``record``) on rank 0 only."""
+    the surfaces (contact pairs, load case); on rank 0 the cells touching the surface groups
+    (``record``), for another load case on the same mesh. No rank keeps the whole mesh."""
 
     problem: Problem
     gmsh: GmshModel
-    record: MeshRecord | None  # the mesh the problem was checked on, rank 0 only: the whole
-    # mesh read from a file, or a structured mesh's boundary layer (``MeshSource``)
+    record: MeshRecord | None  # rank 0 only: the cells touching a surface group, all that
+    # ``loads_of`` reads (``surface_layer``; the whole mesh is not kept)
     decomp: Decomposition
     loads: ModelLoads
     scene: ContactScene
@@ -280,7 +291,8 @@ class Model:
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
     body_names: tuple[str, ...] = ()
-    numbering: TwoBodyNumbering | None = None  # of ``record``, on rank 0
+    numbering: PartNumbering | None = None  # of ``record``, on rank 0
+    mesh_summary: dict | None = None  # counts of the whole mesh (``mesh_summary``), rank 0
 
     @property
     def slip(self) -> np.ndarray | None:
@@ -338,7 +350,7 @@ class _Whole:
     """What rank 0 finds on the whole mesh, before it is cut into the ranks' pieces."""
 
     record: MeshRecord
-    numbering: TwoBodyNumbering
+    numbering: Numbering
     groups: GmshModel
     loads: ModelLoads
     contact: ContactInterface
@@ -381,6 +393,45 @@ class MeshSource:
         """This rank's piece, or None: rank 0 cuts it from the record and sends it."""
         return None
 
+    def summary(self, record: MeshRecord) -> dict:
+        """Counts of the whole mesh (on rank 0, of the record ``checked`` gave)."""
+        return mesh_summary(record)
+
+    def kept(self, record: MeshRecord, numbering: TwoBodyNumbering
+             ) -> tuple[MeshRecord, PartNumbering]:
+        """What rank 0 keeps of the checked mesh once the pieces are sent."""
+        return surface_layer(record, numbering)
+
+
+def mesh_summary(record: MeshRecord) -> dict:
+    """Nodes, cells, and per body cells, nodes and subdomains of a whole mesh record."""
+    cell_body = record.cell_body
+    bodies = range(len(record.body_names))
+    return dict(cell_type=record.cell_type, nodes=len(record.points), cells=len(record.cells),
+                body_cells=[int(np.sum(cell_body == b)) for b in bodies],
+                body_nodes=[len(np.unique(record.cells[cell_body == b])) for b in bodies],
+                body_subdomains=[int(np.sum(record.subdomain_body == b)) for b in bodies])
+
+
+def surface_layer(record: MeshRecord, numbering: TwoBodyNumbering
+                  ) -> tuple[MeshRecord, PartNumbering]:
+    """The cells with a node on a facet of a surface group, on their own node numbering (in
+    the record's order), and their body numbering: every cell ``_surface`` and the load
+    case look at, a surface-sized part of the mesh."""
+    on = np.zeros(len(record.points), dtype=bool)
+    for f in record.facets.values():
+        on[f.ravel()] = True
+    keep = np.flatnonzero(on[record.cells].any(axis=1))
+    nodes, cells = np.unique(record.cells[keep], return_inverse=True)
+    cells = cells.reshape(len(keep), -1)
+    primal_cells = numbering.cells[keep]
+    layer = MeshRecord(
+        cell_type=record.cell_type, points=record.points[nodes], cells=cells,
+        cell_subdomain=record.cell_subdomain[keep], subdomain_body=record.subdomain_body,
+        facets={k: np.searchsorted(nodes, f) for k, f in record.facets.items()},
+        body_names=record.body_names, level=record.level)
+    return layer, PartNumbering.of_cells(cells, primal_cells, numbering.body[primal_cells])
+
 
 def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
                model: GmshModel | None = None, source: MeshSource | None = None) -> Model:
@@ -399,6 +450,7 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
 
     def check_whole() -> tuple:  # the checks and pairs, on rank 0
         held["whole"] = _check(problem, *source.checked(problem))
+        held["summary"] = source.summary(held["whole"].record)
         return held["whole"].shared
 
     shared = _on_root(comm, check_whole)
@@ -419,16 +471,19 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     decomp = decompose(piece, contact, {b: (body.E, body.nu)
                                         for b, body in enumerate(problem.bodies)}, comm)
     del piece
+    record = numbering = None
+    if whole is not None:  # rank 0 keeps the cells touching the surfaces, not the mesh
+        record, numbering = source.kept(whole.record, whole.numbering)
+        del whole, held["whole"]
     log.info("discretise: %d bodies, %d subdomains, %d contact pairs; rank %d holds %d "
              "subdomains", len(problem.bodies), n_subdomains, contact.size, comm.rank,
              len(decomp.subdomains))
-    return Model(problem, groups, whole.record if whole is not None else None, decomp, loads,
-                 scene, case, surfaces, sizes, body_names,
-                 whole.numbering if whole is not None else None)
+    return Model(problem, groups, record, decomp, loads, scene, case, surfaces, sizes,
+                 body_names, numbering, held.get("summary"))
 
 
 def _check(problem: Problem, model: GmshModel, record: MeshRecord,
-           numbering: TwoBodyNumbering) -> _Whole:
+           numbering: Numbering) -> _Whole:
     """The checks, contact pairs and load case on the mesh record (rank 0)."""
     surfaces: dict[str, SurfaceGroup] = {}
     surface = _surface_resolver(model, record, surfaces)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from orthofric.decomposition import MeshPiece
-from orthofric.geometry import BeamLattice, LatticeNumbering, TwoBeamMesh
+from orthofric.geometry import CELLS_PER_EDGE, BeamLattice, PartNumbering, TwoBeamMesh
 from orthofric.model.discretise import MeshSource, Model, ModelLoads, discretise
 from orthofric.model.mesh import GmshModel, MeshRecord, PhysicalGroup
 from orthofric.model.problem import (
@@ -56,7 +56,7 @@ class LatticeSource(MeshSource):
     def __init__(self, level: int) -> None:
         self.lattice = BeamLattice(level)
 
-    def checked(self, problem: Problem) -> tuple[GmshModel, MeshRecord, LatticeNumbering]:
+    def checked(self, problem: Problem) -> tuple[GmshModel, MeshRecord, PartNumbering]:
         """The layer as a gmsh model and mesh record, on the lattice's body numbering."""
         names = tuple(BODY_GROUPS.values())
         if tuple(b.group for b in problem.bodies) != names or any(
@@ -79,11 +79,29 @@ class LatticeSource(MeshSource):
             cell_type="hexahedron", points=layer["points"], cells=layer["cells"],
             cell_subdomain=layer["cell_subdomain"], subdomain_body=lat.subdomain_body,
             facets=layer["facets"], body_names=names, level=lat.level)
-        return model, record, LatticeNumbering(lat, layer["lattice"])
+        numbering = PartNumbering.of_cells(layer["cells"], layer["primal_cells"],
+                                           lat.body_of_primal(layer["primal_cells"]))
+        return model, record, numbering
 
     def piece(self, subdomains: np.ndarray) -> MeshPiece:
         """This rank's cells, nodes and coordinates, from the lattice alone."""
         return MeshPiece(**self.lattice.piece(subdomains))
+
+    def summary(self, record: MeshRecord) -> dict:
+        """Counts of the whole lattice mesh, in closed form."""
+        lat = self.lattice
+        cubes = np.diff(lat.sub_offsets)
+        beyond = np.array([[lat.boxes[:, 1, 0].max() + 1, 0, 0]])  # after every node
+        return dict(cell_type="hexahedron", nodes=int(lat.mesh_node(beyond)[0]),
+                    cells=lat.n_subdomains * CELLS_PER_EDGE ** 3,
+                    body_cells=[int(c) * CELLS_PER_EDGE ** 3 for c in cubes],
+                    body_nodes=[int(np.prod(s)) for s in lat.node_shape],
+                    body_subdomains=[int(c) for c in cubes])
+
+    def kept(self, record: MeshRecord, numbering: PartNumbering
+             ) -> tuple[MeshRecord, PartNumbering]:
+        """The boundary layer itself (already surface-sized)."""
+        return record, numbering
 
 
 def two_beam_problem(config: Configuration, case: FrictionCase | None = None,
