@@ -161,6 +161,11 @@ class SubdomainGroup:
         """Orthonormal rigid-body modes R (n_dofs x 6), the same for every member."""
         return rigid_body_modes(self.points)
 
+    @cached_property
+    def surface_kernel(self) -> np.ndarray:
+        """The rows of R at the surface dofs (n_Γ x 6): R at a member's Γ columns."""
+        return np.ascontiguousarray(self.kernel[self.surface_dofs])
+
 
 @dataclass(frozen=True, eq=False)
 class Decomposition:
@@ -292,21 +297,40 @@ class Decomposition:
 
     def kernel_at(self, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(subdomain, (k, 6) rows of R) at Γ columns of any rank (collective: columns of
-        other ranks are asked of the ranks that hold them, ``Exchange``)."""
-        uniq, inverse = np.unique(np.asarray(cols, dtype=np.int64), return_inverse=True)
-        ask = Exchange(self.comm, self.rank_of_column(uniq))
+        other ranks are asked of the ranks that hold them, ``Exchange``, once each). The rows
+        are written into one (k, 6) array: no temporary of that size."""
+        cols = np.asarray(cols, dtype=np.int64)
+        sub, rows = np.empty(len(cols), dtype=np.int64), np.empty((len(cols), 6))
+        far = self.rank_of_column(cols) != self.comm.rank
+        if not far.any():
+            self._kernel_here(cols, sub, rows)
+        else:
+            here = np.flatnonzero(~far)
+            s_here, r_here = np.empty(len(here), dtype=np.int64), np.empty((len(here), 6))
+            self._kernel_here(cols[here], s_here, r_here)
+            sub[here], rows[here] = s_here, r_here
+            del s_here, r_here
+        uniq, inverse = np.unique(cols[far], return_inverse=True)
+        ask = Exchange(self.comm, self.rank_of_column(uniq))  # collective, also when empty
         asked = ask.send(uniq)
-        at = np.searchsorted(self.surface_offsets, asked, side="right") - 1
-        out = np.empty((len(asked), 7))
+        s_asked, r_asked = np.empty(len(asked), dtype=np.int64), np.empty((len(asked), 6))
+        self._kernel_here(asked, s_asked, r_asked)
+        sub[far] = ask.reply(s_asked)[inverse.ravel()]
+        rows[far] = ask.reply(r_asked)[inverse.ravel()]
+        return sub, rows
+
+    def _kernel_here(self, cols: np.ndarray, sub: np.ndarray, rows: np.ndarray) -> None:
+        """Subdomain and R rows at Γ columns of this rank, written into ``sub``, ``rows``."""
+        at = np.searchsorted(self.surface_offsets, cols, side="right") - 1
+        sub[:] = self.subdomains[at]
+        local = cols - self.surface_offsets[at]
+        if len(self.groups) == 1:  # every cube a translate: straight into ``rows``
+            np.take(self.groups[0].surface_kernel, local, axis=0, out=rows)
+            return
+        group = self.group_index[at]
         for g, grp in enumerate(self.groups):
-            sel = self.group_index[at] == g
-            out[sel, :6] = grp.kernel[grp.surface_dofs][asked[sel] - self.surface_offsets[at[sel]]]
-        out[:, 6] = self.subdomains[at]  # exact in a double
-        back = ask.reply(out)
-        del out
-        if len(uniq) != len(inverse):  # repeated columns: one copy of the rows per column
-            back = back[inverse.ravel()]
-        return back[:, 6].astype(np.int64), back[:, :6]
+            sel = np.flatnonzero(group == g)
+            rows[sel] = grp.surface_kernel[local[sel]]
 
     def require_complete(self, what: str) -> None:
         """Refuse a serial check on a decomposition spread over ranks."""

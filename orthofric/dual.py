@@ -153,23 +153,19 @@ def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
     """Gᵀ = B R as a distributed AIJ matrix, in CSR built directly from B's triplets: the
     entries of a row in one subdomain s summed into the 6 columns of s (contact rows have
     three per side), exact zeros of R left out (a translation row of R has 3 of 6). No COO
-    copy of Gᵀ is formed: the transient is one (nnz(B), 6) array (level 6: 80 MB, where the
-    COO path peaked at 0.6 GB)."""
-    uniq, inverse = np.unique(cols, return_inverse=True)
-    sub_u, r_u = decomp.kernel_at(uniq)  # R once per column
-    sub = sub_u[inverse]
-    order = np.lexsort((sub, rows))  # by row, then subdomain: the CSR order
-    r_sorted, s_sorted = rows[order], sub[order]
-    del sub
-    start = np.flatnonzero(np.r_[True, (r_sorted[1:] != r_sorted[:-1])
-                                 | (s_sorted[1:] != s_sorted[:-1])]) if len(order) else \
-        np.zeros(0, dtype=np.int64)
-    entries = r_u[inverse[order]]  # (nnz(B), 6): the one transient of Gᵀ's size
-    del r_u
+    copy of Gᵀ is formed: the transient is one (nnz(B), 6) array, R written into it by
+    ``Decomposition.kernel_at`` (level 6: 80 MB; the COO path peaked 0.6 GB above the start)."""
+    order = np.lexsort((cols, rows))  # by row, then column: a subdomain's columns are
+    # contiguous, so the entries of one (row, subdomain) are adjacent, subdomains ascending
+    sub, entries = decomp.kernel_at(cols[order])  # (nnz(B), 6): the one transient of its size
     entries *= vals[order, None]
+    r_sorted = rows[order]
+    start = np.flatnonzero(np.r_[True, (r_sorted[1:] != r_sorted[:-1])
+                                 | (sub[1:] != sub[:-1])]) if len(order) else \
+        np.zeros(0, dtype=np.int64)
     blocks = np.add.reduceat(entries, start, axis=0) if len(order) else np.zeros((0, 6))
     del entries
-    block_row, block_sub = r_sorted[start], s_sorted[start]
+    block_row, block_sub = r_sorted[start], sub[start]
     keep = blocks != 0.0
     per_row = np.bincount(np.repeat(block_row, keep.sum(axis=1)), minlength=n_local_rows)
     indptr = np.concatenate([[0], np.cumsum(per_row)]).astype(PETSc.IntType)
