@@ -7,9 +7,10 @@ a subset of the rows, the rigid-body coefficients of the primal recovery.
 G Gᵀ = Gtᵀ Gt is a PETSc AIJ product: subdomain i couples only with its neighbours, so it is
 sparse, with 6 x 6 blocks. It is factorised by a sparse Cholesky through PETSc (CHOLMOD by
 default; MUMPS or PETSc's own on request; dense LAPACK on request up to ``DENSE_MAX``
-unknowns). On several ranks the factor is redundant: each rank factorises a gathered copy
-and a coarse solve is one gather of the right-hand side, no communication in the triangular
-solves. Measured (BENCHMARKS.md, "Coarse space"): CHOLMOD solves fastest from 192 unknowns
+unknowns). On several ranks the factor is redundant: each rank assembles the whole G Gᵀ
+from the ranks' sequential products of their rows of Gt (one allgather of sparse entries) and
+factorises it, and a coarse solve is one gather of the right-hand side, no communication in
+the triangular solves. Measured (BENCHMARKS.md, "Coarse space"): CHOLMOD solves fastest from 192 unknowns
 on (level 2) to 12,288 (level 8, synthetic), on 1 and 2 ranks; a distributed MUMPS factor is
 3-6x slower per solve on 2 ranks; dense LAPACK is slower from level 2 on.
 
@@ -22,6 +23,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import numpy as np
+import scipy.sparse as sp
 
 from orthofric.profiling import event, timed
 
@@ -59,7 +61,8 @@ class CoarseSpace:
     Attributes:
         n_eq: number of equality constraints (columns of Gt).
         e: replicated right-hand side.
-        matrix: G Gᵀ (AIJ, rows in the column layout of Gt).
+        matrix: G Gᵀ (AIJ): in the column layout of Gt for the distributed layout, the whole
+            matrix on every rank (SeqAIJ) for the redundant one.
         condition: estimate of the condition number of G Gᵀ (inverse iteration).
         singular: condition > SINGULAR_CONDITION.
         solver: the factorisation used.
@@ -123,7 +126,14 @@ class CoarseSpace:
         self._e_vec.getArray()[:] = self.e[lo:hi]
         self._range = (lo, hi)
         with event("setup_coarse"):
-            if self._w is None:
+            self.layout = "redundant" if self.comm.size == 1 else layout
+            self.solver = solver if solver != "auto" else (
+                "mumps" if self.layout == "distributed" else "cholmod")
+            if self.layout == "distributed" and self.solver != "mumps":
+                raise ValueError(f"layout: distributed needs solver mumps, got {self.solver!r}")
+            if self.layout == "redundant" and self.comm.size > 1:
+                self.matrix = self._gram_everywhere(w)
+            elif self._w is None:
                 self.matrix = Gt.transposeMatMult(Gt)
             else:  # (diag(w) Gt)ᵀ(diag(w) Gt) from a copy that lives only for the product
                 scaled = Gt.copy()
@@ -131,11 +141,6 @@ class CoarseSpace:
                 self.matrix = scaled.transposeMatMult(scaled)
                 scaled.destroy()
             self.matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-            self.layout = "redundant" if self.comm.size == 1 else layout
-            self.solver = solver if solver != "auto" else (
-                "mumps" if self.layout == "distributed" else "cholmod")
-            if self.layout == "distributed" and self.solver != "mumps":
-                raise ValueError(f"layout: distributed needs solver mumps, got {self.solver!r}")
             self._factorise()
             self.condition = self._condition_estimate()
         self.singular = not self.condition <= SINGULAR_CONDITION
@@ -151,14 +156,46 @@ class CoarseSpace:
         return CoarseSpace(self.Gt, self.e, None, self._solver_arg, self.layout,
                            weights=w if self.weights is None else self.weights * w)
 
+    def _gram_everywhere(self, w: np.ndarray | None) -> PETSc.Mat:
+        """The whole G Gᵀ on every rank (SeqAIJ), for the redundant factor: each rank's rows
+        r of Gt give (diag(w) Gt_r)ᵀ(diag(w) Gt_r) by a sequential product, and one
+        allgather of those sparse products' entries sums them (G Gᵀ has 76 entries a row).
+        The parallel MPIAIJ product and the gather of its result cost each rank 3x the
+        serial product's memory (level 6 on 2 ranks: +0.14 GB per restricted space)."""
+        comm, n_eq = self.comm, self.n_eq
+        ai, aj, av = self.Gt.getValuesCSR()  # local rows, global columns
+        if w is not None:
+            av = av * np.repeat(w, np.diff(ai))
+        local = PETSc.Mat().createAIJ(size=(len(ai) - 1, n_eq), csr=(ai, aj, av),
+                                      comm=PETSc.COMM_SELF)
+        del ai, aj, av
+        part = local.transposeMatMult(local)
+        local.destroy()
+        pi, pj, pv = part.getValuesCSR()
+        part.destroy()
+        pr = np.repeat(np.arange(n_eq, dtype=np.int64), np.diff(pi))
+        counts = np.array(comm.allgather(len(pv)), dtype=np.int64)
+        everything = []
+        for mine, dtype in ((pr, np.int64), (pj.astype(np.int64), np.int64), (pv, float)):
+            out = np.empty(int(counts.sum()), dtype=dtype)
+            comm.Allgatherv(np.ascontiguousarray(mine, dtype=dtype), [out, counts])
+            everything.append(out)
+        total = sp.csr_matrix((everything[2], (everything[0], everything[1])),
+                              shape=(n_eq, n_eq))
+        del everything
+        total.sum_duplicates()
+        return PETSc.Mat().createAIJ(
+            size=(n_eq, n_eq), csr=(total.indptr.astype(PETSc.IntType),
+                                    total.indices.astype(PETSc.IntType), total.data),
+            comm=PETSc.COMM_SELF)
+
     # ---- factorisation ----------------------------------------------------------------------
     def _factorise(self) -> None:
         if self.layout == "distributed":
             mat, comm = self.matrix, self.comm
             self._scatter = None
         else:
-            mat = self.matrix if self.comm.size == 1 else self.matrix.getRedundantMatrix(
-                self.comm.size)
+            mat = self.matrix  # the whole G Gᵀ on every rank (``_gram_everywhere``)
             comm = PETSc.COMM_SELF
             self._scatter, self._full = PETSc.Scatter.toAll(self._c)
             self._full_out = self._full.duplicate()
