@@ -10,8 +10,8 @@ default; MUMPS or PETSc's own on request; dense LAPACK on request up to ``DENSE_
 unknowns). On several ranks the factor is redundant: each rank assembles the whole G Gᵀ
 from the ranks' sequential products of their rows of Gt (one allgather of sparse entries) and
 factorises it, and a coarse solve is one gather of the right-hand side, no communication in
-the triangular solves. Measured (BENCHMARKS.md, "Coarse space"): CHOLMOD solves fastest from 192 unknowns
-on (level 2) to 12,288 (level 8, synthetic), on 1 and 2 ranks; a distributed MUMPS factor is
+the triangular solves. Measured (BENCHMARKS.md, "Coarse space"): CHOLMOD solves fastest from
+192 unknowns on (level 2) to 12,288 (level 8, synthetic), on 1 and 2 ranks; a distributed MUMPS factor is
 3-6x slower per solve on 2 ranks; dense LAPACK is slower from level 2 on.
 
 Coarse vectors are PETSc Vecs in the column layout of Gt (``create_vec``); e is replicated.

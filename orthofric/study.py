@@ -245,9 +245,10 @@ def contact_fields(run: CaseRun, u: np.ndarray | NodalField) -> dict[str, np.nda
 
     Keys: pairs (their contact-pair numbers; all m unless clamped pairs were dropped),
     points, faces (``face_cells``), weights, t1, t2, lam_n, lam_t (in t1, t2 components),
-    friction ((F1, F2) per pair), and the fields of the contact files (``output.CONTACT_FIELDS``: normal_stress,
-    tangential_stress (xyz), tangential_stress_norm, scaled_tangential_stress_norm,
-    relative_tangential_displacement_norm, contact_status) plus relative_normal_displacement.
+    friction ((F1, F2) per pair), and the fields of the contact files
+    (``output.CONTACT_FIELDS``: normal_stress, tangential_stress (xyz), tangential_stress_norm,
+    scaled_tangential_stress_norm, relative_tangential_displacement_norm, contact_status) plus
+    relative_normal_displacement.
     ``u``: ``run.dual.recover_local(run.lam)`` (or the replicated ``recover``). Collective.
     """
     dual, cqp, comm = run.dual, run.contact, run.dual.comm
@@ -433,8 +434,8 @@ def displacement_function(dual: DualProblem, field: NodalField):
     # P1 on a P1 geometry: the i-th dof of a cell sits on its i-th geometry node
     geometry_nodes = msh.geometry.dofmap.ravel()
     by_number = np.argsort(number)
-    local = by_number[np.searchsorted(number[by_number],
-                                      np.asarray(msh.geometry.input_global_indices)[geometry_nodes])]
+    inputs = np.asarray(msh.geometry.input_global_indices)[geometry_nodes]
+    local = by_number[np.searchsorted(number[by_number], inputs)]
     uh.x.array.reshape(-1, 3)[V.dofmap.list.ravel()] = field.values[
         np.searchsorted(field.nodes, decomp.nodes[local])]
     return uh

@@ -68,7 +68,8 @@ class LatticeSource(MeshSource):
         layer = lat.boundary_layer()
         cell_body = lat.subdomain_body[layer["cell_subdomain"]]
         volumes = [PhysicalGroup(name, 3, b) for b, name in BODY_GROUPS.items()]
-        surfaces = [PhysicalGroup(name, 2, i + 1) for i, name in enumerate(sorted(layer["facets"]))]
+        surfaces = [PhysicalGroup(name, 2, i + 1)
+                    for i, name in enumerate(sorted(layer["facets"]))]
         model = GmshModel(
             cell_type="hexahedron", points=layer["points"], cells=layer["cells"],
             cell_entity=layer["cell_subdomain"].astype(np.int32),
