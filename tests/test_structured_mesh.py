@@ -6,6 +6,7 @@ import pytest
 
 from orthofric import geometry
 from orthofric.geometry import STRUCTURED_LEVELS, build_mesh, two_body_numbering
+from orthofric.lattice import BeamLattice
 from orthofric.model.mesh import read_gmsh
 
 
@@ -112,7 +113,7 @@ def test_lattice_pieces_are_the_pieces_of_the_whole_mesh(level):
     model = two_beam_model(build_mesh(level))
     record = mesh_record(model, [g for g in model.groups if g.dim == 3], ["mesh", "mesh"])
     numbering = two_body_numbering(record)
-    lattice = geometry.BeamLattice(level)
+    lattice = BeamLattice(level)
     n = lattice.n_subdomains
     assert n == record.n_subdomains
     for block in (np.arange(n), np.arange(n // 3, n // 2 + 1)):

@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from orthofric.decomposition import MeshPiece
-from orthofric.geometry import CELLS_PER_EDGE, BeamLattice, PartNumbering, TwoBeamMesh
+from orthofric.geometry import CELLS_PER_EDGE, PartNumbering, TwoBeamMesh
+from orthofric.lattice import BeamLattice
 from orthofric.model.discretise import MeshSource, Model, ModelLoads, discretise
 from orthofric.model.mesh import GmshModel, MeshRecord, PhysicalGroup
 from orthofric.model.problem import (
@@ -48,7 +49,7 @@ def two_beam_model(mesh: TwoBeamMesh) -> GmshModel:
 
 
 class LatticeSource(MeshSource):
-    """The structured two-beam mesh (``geometry.BeamLattice``) as a mesh source: each rank
+    """The structured two-beam mesh (``lattice.BeamLattice``) as a mesh source: each rank
     makes the piece of its subdomains from lattice coordinates, and rank 0 checks the problem
     on the boundary layer (the cells with a vertex on a body's boundary: every cell a named
     face or Γc touches, 6 % of the cells at level 8). No rank forms the whole mesh."""
