@@ -11,8 +11,8 @@ unknowns). On several ranks the factor is redundant: each rank assembles the who
 from the ranks' sequential products of their rows of Gt (one allgather of sparse entries) and
 factorises it, and a coarse solve is one gather of the right-hand side, no communication in
 the triangular solves. Measured (BENCHMARKS.md, "Coarse space"): CHOLMOD solves fastest from
-192 unknowns on (level 2) to 12,288 (level 8, synthetic), on 1 and 2 ranks; a distributed MUMPS factor is
-3-6x slower per solve on 2 ranks; dense LAPACK is slower from level 2 on.
+192 unknowns on (level 2) to 12,288 (level 8, synthetic), on 1 and 2 ranks; a distributed
+MUMPS factor is 3-6x slower per solve on 2 ranks; dense LAPACK is slower from level 2 on.
 
 Coarse vectors are PETSc Vecs in the column layout of Gt (``create_vec``); e is replicated.
 """
@@ -97,17 +97,21 @@ class CoarseSpace:
         if not np.isfinite(Gt.norm(PETSc.NormType.INFINITY)):
             raise ValueError("Gt: expected finite entries")
         n_loc = Gt.getLocalSize()[0]
-        w = None
-        for name, given in (("rows", rows), ("weights", weights)):
-            if given is None:
-                continue
-            given = np.asarray(given, dtype=bool if name == "rows" else float)
-            if given.shape != (n_loc,):
-                raise ValueError(f"{name}: expected a local {'mask' if name == 'rows' else 'array'}"
-                                 f" of {n_loc} entries, got shape {given.shape}")
-            if name == "weights" and not np.all(np.isfinite(given)):
+        w = None  # rows mask times weights
+        if rows is not None:
+            rows = np.asarray(rows, dtype=bool)
+            if rows.shape != (n_loc,):
+                raise ValueError(f"rows: expected a local mask of {n_loc} entries, got shape "
+                                 f"{rows.shape}")
+            w = rows.astype(float)
+        if weights is not None:
+            weights = np.asarray(weights, dtype=float)
+            if weights.shape != (n_loc,):
+                raise ValueError(f"weights: expected a local array of {n_loc} entries, got "
+                                 f"shape {weights.shape}")
+            if not np.all(np.isfinite(weights)):
                 raise ValueError("weights: expected finite entries")
-            w = given.astype(float) if w is None else w * given
+            w = weights.copy() if w is None else w * weights  # not the caller's buffer
         self.weights = w  # G = Gtᵀ diag(w): local row weights of Gt, or None (all ones)
         # PETSc's inode kernels (rows of equal pattern: here the 12 entries of every row of
         # B R) make Gᵀy 3.5x slower than the plain CSR product (measured at level 3)

@@ -176,13 +176,21 @@ class FaceIndex:
         return self.faces[self.cells[:, 1] < 0]
 
 
+def cells_touching(cells: np.ndarray, facet_arrays) -> np.ndarray:
+    """Sorted indices of the cells with a node on any of the given facets (arrays of node
+    indices), by a lookup table on the nodes, not np.isin's sort of all cells."""
+    facet_arrays = list(facet_arrays)
+    n = max([int(cells.max(initial=-1))] + [int(f.max(initial=-1)) for f in facet_arrays]) + 1
+    on = np.zeros(n, dtype=bool)
+    for f in facet_arrays:
+        on[np.asarray(f).ravel()] = True
+    return np.flatnonzero(on[cells].any(axis=1))
+
+
 def facet_cells(cells: np.ndarray, cell_type: str, facets: np.ndarray) -> np.ndarray:
     """(k, 2) cells on each facet (-1 where there is none: a boundary facet; both -1 for a
     facet that is no cell face). Indexes only the cells touching the facets."""
-    on_facet = np.zeros(max(int(cells.max(initial=-1)), int(facets.max(initial=-1))) + 1,
-                        dtype=bool)
-    on_facet[facets.ravel()] = True  # a lookup table, not np.isin's sort of all cells
-    near = np.flatnonzero(on_facet[cells].any(axis=1))
+    near = cells_touching(cells, [facets])
     index = FaceIndex.build(cells[near], cell_type)
     face = index.lookup(facets)
     adj = np.where(face[:, None] >= 0, index.cells[np.maximum(face, 0)], -1)

@@ -14,6 +14,8 @@ import numpy as np
 from orthofric.geometry import CELL_FACES, CELLS_PER_EDGE, check_level
 from orthofric.problem import BODY_BOXES, CONTACT_FACES, FACE_NAMES
 
+_VERTEX_BITS = np.array([[i & 1, (i >> 1) & 1, i >> 2] for i in range(8)])
+"""Lattice offsets (x, y, z) of the 8 vertices of a cell from its vertex 0, dolfinx order."""
 
 class BeamLattice:
     """The structured two-beam mesh in closed form, so that any part of it is made without the
@@ -125,10 +127,10 @@ class BeamLattice:
     def corner_offsets(self, body: np.ndarray) -> np.ndarray:
         """(k, 8) primal-node offsets of the 8 vertices of a cell from its vertex 0 (dolfinx
         order) in the box of each ``body``."""
-        bits = np.array([[i & 1, (i >> 1) & 1, i >> 2] for i in range(8)])
+        bits = _VERTEX_BITS[None]
         shape = self.node_shape[body]
-        return (bits[None, :, 0] * shape[:, 1, None] + bits[None, :, 1]) * shape[:, 2, None] \
-            + bits[None, :, 2]
+        return (bits[..., 0] * shape[:, 1, None] + bits[..., 1]) * shape[:, 2, None] \
+            + bits[..., 2]
 
     def primal_cells(self, first: np.ndarray, body: np.ndarray) -> np.ndarray:
         """(k, 8) primal nodes of cells given by vertex 0 and body."""
@@ -154,8 +156,7 @@ class BeamLattice:
 
     def vertices(self, first: np.ndarray) -> np.ndarray:
         """(k, 8, 3) lattice coordinates of the vertices of cells given by vertex 0."""
-        bits = np.array([[i & 1, (i >> 1) & 1, i >> 2] for i in range(8)])
-        return first[:, None, :] + bits[None, :, :]
+        return first[:, None, :] + _VERTEX_BITS[None, :, :]
 
     def piece(self, subdomains: np.ndarray) -> dict[str, object]:
         """The arrays of a ``decomposition.MeshPiece`` of the given subdomains (contiguous,
@@ -197,7 +198,7 @@ class BeamLattice:
         """The cells with a vertex on the boundary of their body's box (every cell that
         touches a named face or Γc), on their own node numbering ordered as the mesh's:
         cell_subdomain (global), cell_body, cells, points, primal_cells (the cells on the
-        body numbering), mesh_node (of each node), named facets."""
+        body numbering), named facets."""
         firsts, bodies = [], []
         for i, (lo, hi) in enumerate(self.boxes):
             ranges = [np.arange(lo[a], hi[a]) for a in range(3)]
@@ -212,14 +213,14 @@ class BeamLattice:
         sub = self.sub_offsets[body] + local[:, 0] + nx * (local[:, 1] + ny * local[:, 2])
         order = np.lexsort((*(first[:, a] for a in (2, 1, 0)), sub))  # as ``cells`` orders
         first, body, sub = first[order], body[order], sub[order]
-        mesh = self.mesh_node(self.vertices(first).reshape(-1, 3)).reshape(-1, 8)
-        nodes, cells = np.unique(mesh, return_inverse=True)
-        cells = cells.reshape(-1, 8)
+        vertices = self.vertices(first).reshape(-1, 3)
+        nodes, cells = np.unique(self.mesh_node(vertices), return_inverse=True)
+        cells = cells.reshape(-1, 8)  # numbered as the mesh's nodes, in the mesh's order
         lattice = np.empty((len(nodes), 3), dtype=np.int64)
-        lattice[cells.ravel()] = self.vertices(first).reshape(-1, 3)
+        lattice[cells.ravel()] = vertices
         return dict(cell_subdomain=sub, cells=cells, points=self.points(lattice),
                     cell_body=body, primal_cells=self.primal_cells(first, body),
-                    mesh_node=nodes, facets=self.named_facets(first, body, cells))
+                    facets=self.named_facets(first, body, cells))
 
 
 def _box_nodes_before(lo: np.ndarray, hi: np.ndarray, lattice: np.ndarray) -> np.ndarray:

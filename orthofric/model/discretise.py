@@ -39,6 +39,7 @@ from orthofric.elasticity import SurfaceLoads
 from orthofric.geometry import (
     PartNumbering,
     TwoBodyNumbering,
+    cells_touching,
     facet_cells,
     two_body_numbering,
 )
@@ -418,10 +419,7 @@ def surface_layer(record: MeshRecord, numbering: TwoBodyNumbering
     """The cells with a node on a facet of a surface group, on their own node numbering (in
     the record's order), and their body numbering: every cell ``_surface`` and the load
     case look at, a surface-sized part of the mesh."""
-    on = np.zeros(len(record.points), dtype=bool)
-    for f in record.facets.values():
-        on[f.ravel()] = True
-    keep = np.flatnonzero(on[record.cells].any(axis=1))
+    keep = cells_touching(record.cells, record.facets.values())
     nodes, cells = np.unique(record.cells[keep], return_inverse=True)
     cells = cells.reshape(len(keep), -1)
     primal_cells = numbering.cells[keep]
@@ -438,9 +436,10 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     """Check the problem against its mesh and build the TFETI data (collective).
 
     Rank 0 reads the model (gmsh is serial), checks the problem on the whole mesh and finds
-    the contact pairs and the load case (surfaces, broadcast); it keeps the mesh record and
-    sends each rank the piece of its block of subdomains (``decomposition.mesh_piece``),
-    which the rank decomposes (``decompose``): no other rank forms the whole mesh.
+    the contact pairs and the load case (surfaces, broadcast); it sends each rank the piece
+    of its block of subdomains (``decomposition.mesh_piece``), which the rank decomposes
+    (``decompose``), and then keeps only the cells touching a surface group
+    (``surface_layer``): no other rank forms the whole mesh, and none keeps it.
     ``model``: the gmsh model, on rank 0 (ignored on the others); None reads
     ``problem.mesh``. ``source``: another ``MeshSource`` (e.g. one whose ranks make their
     own pieces, so that no rank forms the whole mesh). Refusals are ProblemError, raised on

@@ -67,7 +67,7 @@ class LatticeSource(MeshSource):
                                f"{[(b.group, b.subdomains) for b in problem.bodies]}")
         lat = self.lattice
         layer = lat.boundary_layer()
-        cell_body = lat.subdomain_body[layer["cell_subdomain"]]
+        cell_body = layer["cell_body"]
         volumes = [PhysicalGroup(name, 3, b) for b, name in BODY_GROUPS.items()]
         surfaces = [PhysicalGroup(name, 2, i + 1)
                     for i, name in enumerate(sorted(layer["facets"]))]
