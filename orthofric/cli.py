@@ -82,7 +82,7 @@ USAGE = ("Give them after the study's own options, e.g. -qps_rtol 1e-6 -qps_moni
 
 def solver_options_text() -> str:
     """The solver's option table with defaults (``orthofric.solver.options_help``)."""
-    from orthofric.solver import options_help
+    from orthofric.qp.solver import options_help
 
     return options_help() + "\n" + USAGE
 
@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "check":
         PETSc.Sys.Print(describe(model))
         return 0
-    from orthofric.model.run import run_model
+    from orthofric.run import run_model
 
     try:
         summary = run_model(model, args.out, pictures=False if args.no_pictures else None)

@@ -83,7 +83,7 @@ fi
 
 # ---- step 3: orthofric, editable, with test extras -------------------------------------
 stamp=.venv/.orthofric-installed
-if [ -f "$stamp" ] && [ "$stamp" -nt pyproject.toml ] && .venv/bin/python -c 'import orthofric, clarabel' 2>/dev/null; then
+if [ -f "$stamp" ] && [ "$stamp" -nt pyproject.toml ] && .venv/bin/python -c 'import orthofric, clarabel' 2>/dev/null && [ -x .venv/bin/ruff ]; then
   say "orthofric: already installed in .venv (editable)"
 else
   say "pip install -e .[test] into .venv"

@@ -2,7 +2,8 @@
 
     PYTHONPATH=$PWD .venv/bin/python studies/benchmark_coarse.py --levels 1 2 3 4 --synthetic 4 8
     mpirun -n 2 .venv/bin/python studies/benchmark_coarse.py --levels 2 3 4 --synthetic 8
-    .venv/bin/python studies/benchmark_coarse.py --levels 6 8 --synthetic --solvers mumps cholmod --no-former
+    .venv/bin/python studies/benchmark_coarse.py --levels 6 8 --synthetic \
+        --solvers mumps cholmod --no-former
 
 For the Example 4 dual of each level (the real Gᵀ = B R; levels 1-8 with the structured
 mesh) and for synthetic Gᵀ with the block pattern of a level (two beams of 2k³ cubic
@@ -29,7 +30,7 @@ def synthetic_gt(level: int, comm, rows_face: int = 12, rows_edge: int = 6,
     """Gᵀ with the coarse block pattern of ``level`` (random values), rows split over ranks."""
     from petsc4py import PETSc
 
-    from orthofric.dual import _aij
+    from orthofric.feti.dual import _aij
 
     k = level
     shape = (2 * k, k, k)  # one beam; the second is on top (z + k)
@@ -69,9 +70,10 @@ def synthetic_gt(level: int, comm, rows_face: int = 12, rows_edge: int = 6,
 def former_dense(gt, comm) -> tuple[float, float]:
     """Set-up and one solve of the former path: scipy Gᵀ, dense G Gᵀ replicated, Cholesky,
     two triangular solves."""
+    from mpi4py import MPI
+
     import scipy.linalg
     import scipy.sparse as sp
-    from mpi4py import MPI
 
     t0 = time.perf_counter()
     ai, aj, av = gt.getValuesCSR()
@@ -114,7 +116,7 @@ def measure(label: str, gt, comm, lam_like: bool, configs, out: list,
             former: bool = True) -> None:
     from petsc4py import PETSc
 
-    from orthofric.coarse import DENSE_MAX, CoarseSpace
+    from orthofric.qp.coarse import DENSE_MAX, CoarseSpace
 
     n_eq = gt.getSize()[1]
     for solver, layout in configs:
@@ -128,8 +130,9 @@ def measure(label: str, gt, comm, lam_like: bool, configs, out: list,
         y, z, x = space.create_vec(), space.create_vec(), gt.createVecLeft()
         y.setRandom()
         x.setRandom()
-        solve = per_call(lambda: space.solve(y, z), comm)
-        proj = per_call(lambda: space.project(x, x), comm) if lam_like else float("nan")
+        solve = per_call(lambda: space.solve(y, z), comm)  # noqa: B023 (called at once)
+        proj = (per_call(lambda: space.project(x, x), comm)  # noqa: B023
+                if lam_like else float("nan"))
         x.destroy()
         nnz = space.matrix.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
         out.append((label, n_eq, int(nnz), f"{solver}/{layout}", setup, solve, proj,
@@ -158,9 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     petsc4py.init([sys.argv[0], *petsc_args])
     from mpi4py import MPI
 
-    from orthofric.dual import DualProblem
-    from orthofric.problem import get_friction_case
-    from orthofric.study import build_scene
+    from orthofric.benchmarks.two_beams.cases import get_friction_case
+    from orthofric.benchmarks.two_beams.study import build_scene
+    from orthofric.feti.dual import DualProblem
 
     comm = MPI.COMM_WORLD
     configs = [(s, "redundant") for s in args.solvers]
@@ -169,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: list = []
     for level in args.levels:
         scene = build_scene(level, "A", comm=comm)
-        dual = DualProblem(scene.solvers, scene.contact_scene(get_friction_case("d")))
+        dual = DualProblem(scene.solvers, scene.rows_of(get_friction_case("d")))
         measure(f"level {level}", dual.Gt, comm, True, configs, rows, not args.no_former)
         dual.destroy()
     for level in args.synthetic:

@@ -13,7 +13,7 @@ is at most 1e-3 and 1e-6 (an upper bound of the work needed) and the log-log int
 between the sweep points around the crossing (the table shows the latter).
 
 With ``--random``, instead: Hessian multiplications of KPRGP (no equality constraints) to rtol
-1e-8 on random QPs of tests/qp_reference.py (dense A of condition 1e3 / 1e4, 60 free variables
+1e-8 on random QPs of orthofric.qp.testing (dense A of condition 1e3 / 1e4, 60 free variables
 and 2 x 40 contact triples, eccentricities 1 (circles) to 1e6), per lever (options of the KPRGP
 iteration only), written to ``<out>/inner_random.json``.
 
@@ -111,7 +111,7 @@ def error_u(u: np.ndarray, uref: np.ndarray) -> float:
 
 def reference(scene, case: str, out: Path) -> np.ndarray:
     """The tight reference u* of a case (cached)."""
-    from orthofric.study import run_case
+    from orthofric.benchmarks.two_beams.study import run_case
 
     fn = out / f"ref_{scene.level}{scene.config.name}{case}.npy"
     if fn.exists():
@@ -132,7 +132,7 @@ def sweep(scene, case: str, variant: str, lever: str, uref: np.ndarray, rtols,
           constraints: str = "ellipse") -> list[dict]:
     """One lever's rtol sweep on one case; stops after the first point below 1e-7 error.
     With ``constraints="circle"`` the orthotropic cases use Remark 2.1 (lever name + -circle)."""
-    from orthofric.study import run_case
+    from orthofric.benchmarks.two_beams.study import run_case
 
     rows = []
     for rtol in rtols:
@@ -217,10 +217,8 @@ _ATTRS = {"qps_kprgp_variant": "kprgp_variant", "qps_kprgp_split": "kprgp_split"
 
 def random_study(levers: list[str], out: Path) -> None:
     """Hessian multiplications to rtol 1e-8 on the random QPs, per lever (KPRGP options only)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from qp_reference import random_qp, to_petsc
-
-    from orthofric.solver import QPSolver
+    from orthofric.qp.solver import QPSolver
+    from orthofric.qp.testing import random_qp, to_petsc
 
     rows = []
     for lever in levers:
@@ -260,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     petsc4py.init([sys.argv[0]])
     from mpi4py import MPI
 
-    from orthofric.study import build_scene
+    from orthofric.benchmarks.two_beams.study import build_scene
 
     if MPI.COMM_WORLD.size != 1:
         raise SystemExit("benchmark_inner: run on one rank")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from orthofric.ellipse import METHODS, project_ellipse, projection_residuals
+from orthofric.qp.ellipse import METHODS, project_ellipse, projection_residuals
 
 parser = argparse.ArgumentParser(description=__doc__)
 parser.add_argument("--points", type=int, default=1_000_000, help="points per eccentricity")

@@ -5,7 +5,7 @@
     .venv/bin/python studies/benchmark_scaling.py --markdown output/benchmarks/scaling/scaling.json
 
 For every level, case and rank count, one run of the two-beam study (the steps of
-``study.run_two_beams``, no pictures) in a fresh process (``mpirun -n R`` for R > 1, so every
+``run_two_beams``, no pictures) in a fresh process (``mpirun -n R`` for R > 1, so every
 run starts with clean memory), killed when its processes hold more than ``--max-memory-gb``.
 The profile comes from the PETSc log events of ``orthofric.profiling`` (time and count per
 event; the run's ``-log_view`` is written to ``runs/<tag>/log_view.txt``) and from wall clocks
@@ -41,7 +41,7 @@ import sys
 import time
 from pathlib import Path
 
-from orthofric.geometry import STRUCTURED_LEVELS
+from orthofric.benchmarks.two_beams.cases import STRUCTURED_LEVELS
 
 EXAMPLE_OF_CASE = {"a": ("1", "none"), "b": ("2", "circle"), "c": ("3", None), "d": ("4", None)}
 PROFILE_KEYS = (
@@ -72,7 +72,7 @@ def _gemm_bound(solvers, repeats: int = 7) -> dict:
     """Time numpy GEMMs of the shapes of one F application (this rank's groups)."""
     import numpy as np
 
-    from orthofric.dual import BLAS_THREADS
+    from orthofric.feti.kplus import BLAS_THREADS
 
     shapes = [(len(op.local_members), op.schur.shape[0]) for op in solvers.groups.values()]
     rng = np.random.default_rng(0)
@@ -120,9 +120,12 @@ def worker(args: argparse.Namespace) -> int:
     from petsc4py import PETSc
 
     PETSc.Log.begin()
-    from orthofric import dual as dual_mod, study
-    from orthofric.model.two_beams import discretise_lattice
-    from orthofric.problem import get_configuration
+    from orthofric.benchmarks.two_beams.cases import get_configuration
+    from orthofric.benchmarks.two_beams.problem import discretise_lattice
+    from orthofric.benchmarks.two_beams.study import Scene, run_case, summarise
+    from orthofric.feti.kplus import SubdomainSolvers
+    from orthofric.post import contact_fields
+    from orthofric.run import write_run
 
     comm = MPI.COMM_WORLD
     load_before = os.getloadavg()
@@ -136,25 +139,25 @@ def worker(args: argparse.Namespace) -> int:
         clock[key] = time.perf_counter() - t0
         return out
 
-    # each rank makes its own subdomains of the lattice (as study.build_scene): the mesh is
+    # each rank makes its own subdomains of the lattice (as build_scene): the mesh is
     # part of "decompose", no separate stage
     clock["mesh"] = 0.0
     model = timed("decompose", discretise_lattice, args.level, cfg, comm)
-    solvers = timed("solvers", dual_mod.SubdomainSolvers, model.decomp, model.loads, comm)
+    solvers = timed("solvers", SubdomainSolvers, model.decomp, model.loads, comm)
     after_solvers = _events()
-    scene = study.Scene(args.level, cfg, model, solvers, time.perf_counter() - t_start)
+    scene = Scene(args.level, cfg, model, solvers, time.perf_counter() - t_start)
     out_dir = Path(args.out) / "runs" / f"{args.tag}"
-    # the steps of study.run_two_beams, clocked one by one
+    # the steps of run_two_beams, clocked one by one
     t_run = time.perf_counter()
-    run = timed("case", study.run_case, scene, args.case, args.constraints, args.variant,
+    run = timed("case", run_case, scene, args.case, args.constraints, args.variant,
                 args.rtol)
     ev = _events()  # the case's: the output's F applications (recovery) come after
     t0 = time.perf_counter()
     u = run.dual.recover_local(run.lam)
-    fields = study.contact_fields(run, u)
-    summary = study.summarise(scene, run, u, time.perf_counter() - t_run)
+    fields = contact_fields(run, u)
+    summary = summarise(scene, run, u, time.perf_counter() - t_run)
     summary.update(rtol=args.rtol, stopping="error", variant=args.variant)
-    summary = study.write_run(out_dir, run, u, fields, summary, False, t_run, scene=scene)
+    summary = write_run(out_dir, run, u, fields, summary, False, t_run)
     clock["output"] = time.perf_counter() - t0
     t_total = time.perf_counter() - t_start
     ev_run = _events()
@@ -251,7 +254,7 @@ def _machine() -> dict:
 
 def _paper_counts(case: str, constraints: str, level: int) -> tuple[int | None, int | None]:
     try:
-        from orthofric.output import paper_table1
+        from orthofric.io.tables import paper_table1
 
         table = paper_table1()
     except (ImportError, FileNotFoundError, OSError):
@@ -537,12 +540,11 @@ def kplus_before_after(commit: str = "4602655") -> int:
 
     import numpy as np
 
-    from orthofric.dual import BLAS_THREADS
-    from orthofric.elasticity import assemble_stiffness
-    from orthofric.geometry import build_mesh
-    from orthofric.model.two_beams import discretise_two_beams
-    from orthofric.problem import get_configuration
-    from orthofric.tearing import GeneralisedInverse
+    from orthofric.benchmarks.two_beams.cases import get_configuration
+    from orthofric.benchmarks.two_beams.mesh import build_mesh
+    from orthofric.benchmarks.two_beams.problem import discretise_two_beams
+    from orthofric.fem.elasticity import assemble_stiffness
+    from orthofric.feti.kplus import BLAS_THREADS, GeneralisedInverse
 
     root = Path(__file__).resolve().parents[1]
     src = subprocess.run(["git", "-C", str(root), "show", f"{commit}:orthofric/tearing.py"],

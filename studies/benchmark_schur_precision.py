@@ -7,7 +7,8 @@ issue 9 (``study.displacement_errors``: err_u and the worst max|u_i|) against th
 the F applications and the time of the dense part of one F application. Writes
 ``<out>/schur_precision.json`` and a markdown table (``--markdown``). Not a test.
 
-    .venv/bin/python studies/benchmark_schur_precision.py --levels 1 2 4 --out output/benchmarks/schur
+    .venv/bin/python studies/benchmark_schur_precision.py --levels 1 2 4 \
+        --out output/benchmarks/schur
 """
 
 from __future__ import annotations
@@ -36,12 +37,12 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def solve(scene, case: str, rtol: float, precision: str) -> dict:
     """One solve with S in the given precision: u (replicated), counts and F timings."""
-    from orthofric.dual import DualProblem
-    from orthofric.problem import get_friction_case
-    from orthofric.study import solve_dual
+    from orthofric.benchmarks.two_beams.cases import get_friction_case
+    from orthofric.feti.dual import DualProblem
+    from orthofric.friction.solve import solve_dual
 
     fc = get_friction_case(case)
-    dual = DualProblem(scene.solvers, scene.contact_scene(fc))
+    dual = DualProblem(scene.solvers, scene.rows_of(fc))
     dual._shell.set_precision(precision)
     t0 = time.perf_counter()
     run = solve_dual(dual, fc, rtol=rtol, monitor=False)
@@ -59,7 +60,8 @@ def solve(scene, case: str, rtol: float, precision: str) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
-    from orthofric.study import build_scene, displacement_errors
+    from orthofric.benchmarks.two_beams.study import build_scene
+    from orthofric.post import displacement_errors
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,8 @@
 """Work-precision benchmark (issue 6): error in λ and u against wall time, all methods.
 
-    .venv/bin/python studies/benchmark_work_precision.py --levels 1 2 --out output/benchmarks/work_precision
-    .venv/bin/python studies/benchmark_work_precision.py --quick      # level 1, Example 3, few points
+    .venv/bin/python studies/benchmark_work_precision.py --levels 1 2 \
+        --out output/benchmarks/work_precision
+    .venv/bin/python studies/benchmark_work_precision.py --quick  # level 1, Example 3, few points
 
 For Examples 2, 3, 4 (friction cases b, c, d of Table 1) and each level, the reference is our
 solver (exact ellipses, Coulomb exact variant) at rtol 1e-9 (SMALSE-M at 1e-10); at level 1 it
@@ -100,14 +101,14 @@ class Example:
     """One example at one level: the dual, the primal, the reference and the error measures."""
 
     def __init__(self, scene, number: int, args) -> None:
-        from orthofric.dual import DualProblem
-        from orthofric.elasticity import assemble_primal
-        from orthofric.problem import get_friction_case
-        from orthofric.tearing import clamped_pairs
+        from orthofric.benchmarks.two_beams.cases import get_friction_case
+        from orthofric.fem.elasticity import assemble_primal
+        from orthofric.feti.dual import DualProblem
+        from orthofric.feti.tearing import clamped_pairs
 
         self.scene, self.number, self.args = scene, number, args
         self.case = get_friction_case(EXAMPLES[number])
-        self.dual = DualProblem(scene.solvers, scene.contact_scene(self.case))
+        self.dual = DualProblem(scene.solvers, scene.rows_of(self.case))
         self.pairs = self.dual.contact_pairs
         self.m = scene.decomp.contact.size
         # where both nodes of a pair are clamped its contact row is redundant with the
@@ -150,8 +151,8 @@ class Example:
     # ---------------------------------------------------------------- our solver
     def run_ours(self, problem: str, constraints: str, tol: float, variant: str = "exact",
                  inner: str = "kprgp", max_it: int | None = None):
-        from orthofric.baselines import inner_solver
-        from orthofric.friction import ContactQP, tolerances
+        from orthofric.friction.contact_qp import ContactQP, tolerances
+        from orthofric.qp.firstorder import inner_solver
 
         stop = tolerances(tol, variant)
         qp_rtol = tol if problem == "tresca" else stop.qp_rtol
@@ -182,7 +183,7 @@ class Example:
 
     # ---------------------------------------------------------------- Clarabel
     def clarabel_primal_tresca(self, tol: float, polygon: int | None, slip: np.ndarray):
-        from orthofric.reference import solve_tresca_clarabel
+        from orthofric.friction.reference import solve_tresca_clarabel
 
         return solve_tresca_clarabel(self.K, self.f, self.N, self.T1, self.T2, slip=slip,
                                      F1=self.case.f1, F2=self.case.f2, tol=tol, polygon=polygon)
@@ -191,7 +192,7 @@ class Example:
         """W, q of the condensed contact dual and a factorisation of K for u (level 1)."""
         import scipy.sparse.linalg as spla
 
-        from orthofric.fclib import condense_contact, contact_operator
+        from orthofric.io.fclib import condense_contact, contact_operator
 
         t0 = time.perf_counter()
         cp = condense_contact(self.K, self.f, self.N, self.T1, self.T2, self.case.f1,
@@ -208,7 +209,7 @@ class Example:
         return self.primal_u(self.lu.solve(self.f + self.H.T @ r))
 
     def condensed_tresca(self, tol: float, polygon: int | None, slip: np.ndarray):
-        from orthofric.baselines import solve_condensed_clarabel
+        from orthofric.friction.reference import solve_condensed_clarabel
 
         cp = self.condensed
         return solve_condensed_clarabel(cp.W_unscaled, cp.q_unscaled, slip, self.case.f1,
@@ -233,7 +234,7 @@ def _record(rows: list, ex: Example, problem: str, method: str, param, wall: flo
 
 
 def run_example(ex: Example, args, sweeps: dict, rows: list, meta: dict) -> None:
-    from orthofric.baselines import coulomb_fixed_point
+    from orthofric.friction.fixed_point import coulomb_fixed_point
 
     level, num = ex.scene.level, ex.number
     info = meta.setdefault(f"k{level}_ex{num}", {})
@@ -373,7 +374,7 @@ def plot(rows: list, out: Path) -> list[Path]:
                     e = [max(r[key], 1e-16) for r in pts]
                     ax.plot(t, e, styles.get(level, "-"), marker="o", ms=4, color=colours[m],
                             label=f"{m} k={level}")
-                    for r, ti, ei in zip(pts, t, e):
+                    for r, ti, ei in zip(pts, t, e, strict=False):
                         if not r["converged"]:
                             ax.plot(ti, ei, "x", color="k", ms=8)
                         ax.annotate(f"{r['param']:g}", (ti, ei), fontsize=5, alpha=0.7,
@@ -508,8 +509,8 @@ def main(argv: list[str] | None = None) -> int:
     print_solver_help(petsc_args)
     from mpi4py import MPI
 
-    from orthofric.output import write_summary
-    from orthofric.study import build_scene
+    from orthofric.benchmarks.two_beams.study import build_scene
+    from orthofric.io.summary import write_summary
 
     if MPI.COMM_WORLD.size != 1:
         raise SystemExit("benchmark_work_precision: run on one rank (Clarabel is serial)")

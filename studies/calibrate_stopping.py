@@ -40,7 +40,7 @@ CASES = ("a", "b", "c", "d")
 
 def reference(scene, case: str, rtol: float, out: Path) -> np.ndarray:
     """u of the tight run (cached in ``out``)."""
-    from orthofric.study import run_case
+    from orthofric.benchmarks.two_beams.study import run_case
 
     path = out / f"ref_k{scene.level}_{scene.config.name}_{case}_{rtol:.0e}.npy"
     if path.exists():
@@ -146,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
 
     petsc4py.init([sys.argv[0], *petsc])
     print_solver_help(petsc)
-    from orthofric.study import build_scene, displacement_errors, run_case
+    from orthofric.benchmarks.two_beams.study import build_scene, run_case
+    from orthofric.post import displacement_errors
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -22,13 +22,19 @@ from pathlib import Path
 
 import dolfinx.io
 
-from orthofric import output
-from orthofric.dual import DualProblem, SubdomainSolvers
-from orthofric.elasticity import tagged_dolfinx_mesh
-from orthofric.geometry import STRUCTURED_LEVELS, build_mesh
-from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, get_configuration
-from orthofric.model.two_beams import discretise_two_beams
-from orthofric.tearing import ContactScene, tear
+from orthofric.benchmarks.two_beams.cases import (
+    CONFIGURATIONS,
+    DEFAULT_CONFIGURATION,
+    STRUCTURED_LEVELS,
+    get_configuration,
+)
+from orthofric.benchmarks.two_beams.mesh import build_mesh, tagged_dolfinx_mesh
+from orthofric.benchmarks.two_beams.problem import discretise_two_beams
+from orthofric.feti.dual import DualProblem
+from orthofric.feti.kplus import SubdomainSolvers
+from orthofric.feti.tearing import ContactRows, tear
+from orthofric.io.summary import write_summary
+from orthofric.io.tables import format_comparison, paper_table1
 
 COMM = MPI.COMM_WORLD
 log = logging.getLogger("discretisation")
@@ -74,7 +80,7 @@ def main(argv: list[str]) -> int:
     out = Path(args.out)
     config = get_configuration(args.config)
     try:
-        paper = output.paper_table1()
+        paper = paper_table1()
     except FileNotFoundError as err:  # ORTHOFRIC_PAPER_DIR names a missing folder: ours only
         log.warning("%s", err)
         paper = {}
@@ -91,7 +97,7 @@ def main(argv: list[str]) -> int:
         mesh = build_mesh(k, comm=COMM, msh_path=msh_path)
         model = discretise_two_beams(mesh, config, COMM)
         decomp = model.decomp
-        tearing = tear(decomp, model.loads, ContactScene())
+        tearing = tear(decomp, model.loads, ContactRows())
         counts = {
             "subdomains": decomp.n_subdomains, "primal dofs": decomp.n_primal_dofs,
             "dual dofs": tearing.n_rows, "  gluing": tearing.counts["gluing"],
@@ -107,7 +113,7 @@ def main(argv: list[str]) -> int:
             solvers = SubdomainSolvers(decomp, model.loads, COMM)
             info["factorisation_seconds"] = time.perf_counter() - start
             start = time.perf_counter()
-            dual = DualProblem(solvers, ContactScene())
+            dual = DualProblem(solvers, ContactRows())
             info["dual_seconds"] = time.perf_counter() - start
             info["F_seconds"] = time_f(dual, args.repeat)
             dual.destroy()
@@ -136,7 +142,7 @@ def main(argv: list[str]) -> int:
                 row += [levels[k]["counts"][label], ref]
             rows.append(row)
         print(f"Two beams, configuration {config.name}, ranks {COMM.size}")
-        print(output.format_comparison(rows, headers))
+        print(format_comparison(rows, headers))
         if args.setup:
             for k in args.levels:
                 info = levels[k]
@@ -147,7 +153,7 @@ def main(argv: list[str]) -> int:
                     for i in range(len(args.levels)) if row[2 + 2 * i] is not None)
         if paper:
             print("all counts equal Table 1" if match else "COUNTS DIFFER FROM TABLE 1")
-    output.write_summary(out / "summary.json",
+    write_summary(out / "summary.json",
                          dict(config=config.name, ranks=COMM.size,
                               levels={str(k): v for k, v in levels.items()}), COMM)
     return 0

@@ -28,8 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from orthofric.elasticity import assemble_primal
-from orthofric.fclib import (
+from orthofric.benchmarks.two_beams.cases import CONFIGURATIONS, FRICTION_CASES, get_friction_case
+from orthofric.benchmarks.two_beams.study import build_scene, run_case
+from orthofric.fem.elasticity import assemble_primal
+from orthofric.io.fclib import (
     FclibInfo,
     condense_contact,
     fclib_residual,
@@ -38,8 +40,7 @@ from orthofric.fclib import (
     read_fclib_solution,
     write_fclib_local,
 )
-from orthofric.problem import CONFIGURATIONS, FRICTION_CASES, get_friction_case
-from orthofric.study import build_scene, contact_fields, run_case
+from orthofric.post import contact_fields
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

@@ -13,12 +13,12 @@ rank 0::
 
 from __future__ import annotations
 
+from mpi4py import MPI
+
 import argparse
 import json
 import resource
 from pathlib import Path
-
-from mpi4py import MPI
 
 COMM = MPI.COMM_WORLD
 
@@ -48,24 +48,26 @@ def main() -> None:
                   flush=True)
 
     stage("start")
-    from orthofric import study
-    from orthofric.dual import SubdomainSolvers
-    from orthofric.model.two_beams import discretise_lattice
-    from orthofric.problem import get_configuration
+    from orthofric.benchmarks.two_beams.cases import get_configuration
+    from orthofric.benchmarks.two_beams.problem import discretise_lattice
+    from orthofric.benchmarks.two_beams.study import Scene, run_case
+    from orthofric.feti.kplus import SubdomainSolvers
+    from orthofric.post import contact_fields
+    from orthofric.run import write_outputs
 
     stage("imports")
     config = get_configuration("A")
     model = discretise_lattice(args.level, config, COMM)  # each rank its own subdomains
     stage("discretise")
     solvers = SubdomainSolvers(model.decomp, model.loads)
-    scene = study.Scene(args.level, config, model, solvers, 0.0)
+    scene = Scene(args.level, config, model, solvers, 0.0)
     stage("solvers")
-    run = study.run_case(scene, "d", monitor=False)
+    run = run_case(scene, "d", monitor=False)
     stage("solve")
     u = run.dual.recover_local(run.lam, run.contact.sticking(run.lam))
     stage("recover")
     out = args.out / f"memory_stages_k{args.level}_np{COMM.size}"
-    study.write_outputs(out, run, u, study.contact_fields(run, u), pictures=False)
+    write_outputs(out, run, u, contact_fields(run, u), pictures=False)
     stage("outputs")
     if COMM.rank == 0:
         path = args.out / f"memory_stages_k{args.level}_np{COMM.size}.json"

@@ -53,8 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     print_solver_help(petsc_args)
     from mpi4py import MPI
 
-    from orthofric.output import format_comparison, paper_table1, write_summary
-    from orthofric.study import build_scene, run_case, summarise
+    from orthofric.benchmarks.two_beams.study import build_scene, run_case, summarise
+    from orthofric.io.summary import write_summary
+    from orthofric.io.tables import format_comparison, paper_table1
 
     comm = MPI.COMM_WORLD
     paper = paper_table1()

@@ -45,9 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     print_solver_help(petsc_args)
     from mpi4py import MPI
 
-    from orthofric.output import format_comparison, paper_table2, write_summary
-    from orthofric.problem import DEFAULT_P
-    from orthofric.study import build_scene, run_case, summarise
+    from orthofric.benchmarks.two_beams.cases import DEFAULT_P
+    from orthofric.benchmarks.two_beams.study import build_scene, run_case, summarise
+    from orthofric.io.summary import write_summary
+    from orthofric.io.tables import format_comparison, paper_table2
 
     comm = MPI.COMM_WORLD
     say = print if comm.rank == 0 else (lambda *a, **k: None)

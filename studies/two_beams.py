@@ -20,11 +20,21 @@ import argparse
 import math
 import sys
 
-from orthofric.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, split_petsc
+from orthofric.benchmarks.two_beams.cases import (
+    CONFIGURATIONS,
+    DEFAULT_CONFIGURATION,
+    DEFAULT_P,
+    FRICTION_CASES,
+    STRUCTURED_LEVELS,
+)
+from orthofric.cli import (
+    EXIT_BAD_INPUT,
+    EXIT_NOT_CONVERGED,
+    add_solver_help,
+    print_solver_help,
+    split_petsc,
+)
 from orthofric.cli import Parser as _Parser
-from orthofric.cli import add_solver_help, print_solver_help
-from orthofric.geometry import STRUCTURED_LEVELS
-from orthofric.problem import CONFIGURATIONS, DEFAULT_CONFIGURATION, DEFAULT_P, FRICTION_CASES
 
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
@@ -89,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
 
     petsc4py.init([sys.argv[0], *petsc_args])
     print_solver_help(petsc_args)
-    from orthofric.study import run_two_beams
+    from orthofric.benchmarks.two_beams.study import run_two_beams
 
     try:
         summary = run_two_beams(

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orthofric.dual import DualProblem
-from orthofric.friction import ContactQP, FrictionResult, tolerances
-from orthofric.problem import FrictionCase
-from orthofric.study import CaseRun, Scene, summarise
-from orthofric.tearing import ContactScene
+from orthofric.benchmarks.two_beams.study import Scene, summarise
+from orthofric.feti.dual import DualProblem
+from orthofric.friction.contact_qp import ContactQP, FrictionResult, tolerances
+from orthofric.friction.law import FrictionCase
+from orthofric.friction.solve import CaseRun
 
 COMM = MPI.COMM_WORLD
 
@@ -73,7 +73,7 @@ def solve_case(scene: Scene, case: FrictionCase, constraints: str = "ellipse",
     False solves every Tresca problem of the exact variant to ``qp_rtol`` (the plain
     successive approximations, for tests of the fixed point itself).
     """
-    dual = DualProblem(scene.solvers, scene.contact_scene(case))
+    dual = DualProblem(scene.solvers, scene.rows_of(case))
     if qp_rtol is None:
         qp_rtol = tolerances(rtol, variant, case.frictionless).qp_rtol
     cqp = ContactQP(dual, case, constraints, qp_rtol=qp_rtol)
@@ -100,8 +100,8 @@ def clarabel_coulomb(scene: Scene, case: FrictionCase, rtol: float = 1e-8,
                      comm: MPI.Comm = COMM) -> Reference:
     """Coulomb by successive approximations, every Tresca step by Clarabel on the untorn
     dolfinx-assembled K (rank 0, then broadcast). Shares no code with TFETI/KPRGP/SMALSE-M."""
-    from orthofric.elasticity import assemble_primal
-    from orthofric.reference import solve_coulomb_clarabel, solve_tresca_clarabel
+    from orthofric.fem.elasticity import assemble_primal
+    from orthofric.friction.reference import solve_coulomb_clarabel, solve_tresca_clarabel
 
     ref = None
     if comm.rank == 0:
@@ -188,7 +188,7 @@ def serial_and_parallel(scene: Scene, case: str, **kwargs) -> tuple[Solved, Solv
     and on all ranks: (serial, parallel). Serially both are the same run. Collective."""
     import gc
 
-    from orthofric.study import run_case
+    from orthofric.benchmarks.two_beams.study import run_case
 
     comm = scene.solvers.comm
     ref = None

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from friction_helpers import serial_and_parallel
 
-from orthofric.study import Scene, build_scene, displacement_errors, run_case
+from orthofric.benchmarks.two_beams.study import Scene, build_scene, run_case
+from orthofric.post import displacement_errors
 
 COMM = MPI.COMM_WORLD
 TIGHT = 1e-9
@@ -28,7 +29,7 @@ def _say(msg: str) -> None:
 @pytest.fixture(scope="module")
 def scenes() -> dict[str, Scene]:
     scene_b = build_scene(1, "B", comm=COMM)
-    from orthofric.problem import get_configuration
+    from orthofric.benchmarks.two_beams.cases import get_configuration
 
     return {"A": scene_b.with_config(get_configuration("A")), "B": scene_b}
 

@@ -3,18 +3,14 @@ Clarabel on random small QPs; the condensed-dual Clarabel solve against the prim
 
 import numpy as np
 import pytest
-from qp_reference import clarabel_solve, gather, random_contact, random_qp, to_petsc
 
-import orthofric.smalsem
-from orthofric.baselines import (
-    coulomb_fixed_point,
-    fista,
-    inner_solver,
-    solve_condensed_clarabel,
-    spg,
-)
-from orthofric.kprgp import ConvergedReason, kprgp
-from orthofric.solver import QPSolver
+import orthofric.qp.smalsem
+from orthofric.friction.fixed_point import coulomb_fixed_point
+from orthofric.friction.reference import solve_condensed_clarabel
+from orthofric.qp.firstorder import fista, inner_solver, spg
+from orthofric.qp.kprgp import ConvergedReason, kprgp
+from orthofric.qp.solver import QPSolver
+from orthofric.qp.testing import clarabel_solve, gather, random_contact, random_qp, to_petsc
 
 
 @pytest.mark.parametrize("inner", ["spg", "fista"])
@@ -29,7 +25,7 @@ def test_first_order_against_clarabel(inner, n_eq):
     x = qp.create_vec()
     with inner_solver(inner):
         res = solver.solve(x)
-    assert orthofric.smalsem.kprgp is kprgp  # restored
+    assert orthofric.qp.smalsem.kprgp is kprgp  # restored
     assert res.reason == ConvergedReason.CONVERGED_RTOL
     assert res.n_cg == res.n_proportioning == 0 and res.n_expansion == res.iterations
     xg = gather(x)
@@ -41,16 +37,16 @@ def test_inner_solver_signature_and_restore():
         with inner_solver("cg"):
             pass
     with inner_solver("spg"):
-        assert orthofric.smalsem.kprgp is spg
+        assert orthofric.qp.smalsem.kprgp is spg
     with inner_solver("fista"):
-        assert orthofric.smalsem.kprgp is fista
-    assert orthofric.smalsem.kprgp is kprgp
+        assert orthofric.qp.smalsem.kprgp is fista
+    assert orthofric.qp.smalsem.kprgp is kprgp
 
 
 @pytest.mark.parametrize("polygon", [None, 8])
 def test_condensed_dual_matches_primal(polygon):
-    from orthofric.fclib import condense_contact
-    from orthofric.reference import solve_tresca_clarabel
+    from orthofric.friction.reference import solve_tresca_clarabel
+    from orthofric.io.fclib import condense_contact
 
     K, f, N, T1, T2 = random_contact()
     m = N.shape[0]
@@ -62,8 +58,9 @@ def test_condensed_dual_matches_primal(polygon):
                                     polygon=polygon)
     assert "Solved" in dual.status
     scale = np.abs(primal.lam_n).max()
-    np.testing.assert_allclose(dual.lam_n, primal.lam_n, atol=1e-5 * scale)  # interior-point accuracy of both
-    np.testing.assert_allclose(dual.lam_t, primal.lam_t, atol=1e-5 * scale)  # interior-point accuracy of both
+    # the interior-point accuracy of both
+    np.testing.assert_allclose(dual.lam_n, primal.lam_n, atol=1e-5 * scale)
+    np.testing.assert_allclose(dual.lam_t, primal.lam_t, atol=1e-5 * scale)
 
 
 def test_coulomb_fixed_point_contraction():

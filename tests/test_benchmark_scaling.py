@@ -2,12 +2,13 @@
 solver's F applications, the tables carry Table 1's sizes, and a run over its memory limit is
 killed and reported, not recorded."""
 
+from mpi4py import MPI
+
 import json
 import runpy
 from pathlib import Path
 
 import pytest
-from mpi4py import MPI
 
 ROOT = Path(__file__).parents[1]
 

@@ -22,9 +22,9 @@ import pytest
 import scipy.linalg
 import scipy.sparse as sp
 
-from orthofric.coarse import DENSE_MAX, SINGULAR_CONDITION, CoarseSpace
-from orthofric.dual import _aij
-from orthofric.qp import estimate_norm
+from orthofric.feti.dual import _aij
+from orthofric.qp.coarse import DENSE_MAX, SINGULAR_CONDITION, CoarseSpace
+from orthofric.qp.problem import estimate_norm
 
 COMM = MPI.COMM_WORLD
 CONFIGS = [("dense", "redundant"), ("mumps", "redundant"), ("cholmod", "redundant"),
@@ -232,12 +232,12 @@ def test_bad_input_refused():
 
 @pytest.fixture(scope="module")
 def dual_a():
-    from orthofric.dual import DualProblem
-    from orthofric.problem import get_friction_case
-    from orthofric.study import build_scene
+    from orthofric.benchmarks.two_beams.cases import get_friction_case
+    from orthofric.benchmarks.two_beams.study import build_scene
+    from orthofric.feti.dual import DualProblem
 
     scene = build_scene(1, "A", comm=COMM)
-    dual = DualProblem(scene.solvers, scene.contact_scene(get_friction_case("a")))
+    dual = DualProblem(scene.solvers, scene.rows_of(get_friction_case("a")))
     yield dual
     dual.destroy()
 
@@ -351,11 +351,11 @@ def test_recovery_of_a_body_held_in_z_by_contact_only(tmp_path):
     are open and the recovery refuses, naming lam."""
     from model_helpers import stacked_geo
 
-    from orthofric.elasticity import assemble_primal
+    from orthofric.fem.elasticity import assemble_primal
+    from orthofric.friction.reference import solve_tresca_clarabel
     from orthofric.model.discretise import discretise
     from orthofric.model.problem import Body, Contact, Dirichlet, Problem, Traction
-    from orthofric.model.run import solve_model
-    from orthofric.reference import solve_tresca_clarabel
+    from orthofric.run import solve_model
 
     geo = stacked_geo(tmp_path / "stacked.geo", 2)
 
@@ -371,7 +371,8 @@ def test_recovery_of_a_body_held_in_z_by_contact_only(tmp_path):
     assert run.result.converged
     assert run.dual.coarse.restricted(run.dual.equality_rows()).singular
     u = run.dual.recover(run.lam)
-    primal = assemble_primal(model.decomp, model.loads, model.scene.t1, model.scene.t2)
+    rows = model.contact_rows
+    primal = assemble_primal(model.decomp, model.loads, rows.t1, rows.t2)
     k, f, n_op = primal.K, primal.f, primal.N
     dofs, values, free = primal.dirichlet_dofs, primal.dirichlet_values, primal.free_dofs
     ref = solve_tresca_clarabel(k[free][:, free], f[free] - k[free][:, dofs] @ values,

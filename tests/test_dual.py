@@ -7,16 +7,15 @@ dolfinx solve of the glued bodies (orthofric.elasticity.solve_glued), on 1 and o
 
 from mpi4py import MPI
 
-
 import numpy as np
 import pytest
 
-from orthofric.dual import DualProblem
-from orthofric.elasticity import solve_glued
-from orthofric.pcg import solve_equality_dual
-from orthofric.problem import get_configuration
-from orthofric.study import build_scene
-from orthofric.tearing import ContactScene
+from orthofric.benchmarks.two_beams.cases import get_configuration
+from orthofric.benchmarks.two_beams.study import build_scene
+from orthofric.fem.elasticity import solve_glued
+from orthofric.feti.dual import DualProblem
+from orthofric.feti.pcg import solve_equality_dual
+from orthofric.feti.tearing import ContactRows
 
 COMM = MPI.COMM_WORLD
 
@@ -31,10 +30,10 @@ def solvers_a1(scene_a1):
     return scene_a1.solvers
 
 
-def bilateral_error(scene, contact_scene):
+def bilateral_error(scene, contact_rows):
     """Relative error of u and largest jump at Γc, bilateral gluing vs the untorn solve (of
     the scene on rank 0 alone)."""
-    dual = DualProblem(scene.solvers, contact_scene)
+    dual = DualProblem(scene.solvers, contact_rows)
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0, result
     u = dual.recover(lam)
@@ -52,7 +51,7 @@ def bilateral_error(scene, contact_scene):
 
 @pytest.mark.mpi
 def test_bilateral_gluing_level1(scene_a1):
-    error, jumps = bilateral_error(scene_a1, ContactScene())
+    error, jumps = bilateral_error(scene_a1, ContactRows())
     assert error < 1e-8 and jumps < 1e-8
 
 
@@ -60,13 +59,13 @@ def test_bilateral_gluing_level1(scene_a1):
 def test_bilateral_gluing_level1_b_dropped_pairs(scene_a1, solvers_a1):
     scene_b = scene_a1.with_config(get_configuration("B", p=5e5))
     assert scene_b.solvers.groups[0].kplus is solvers_a1.groups[0].kplus
-    error, jumps = bilateral_error(scene_b, ContactScene(drop_clamped_pairs=True))
+    error, jumps = bilateral_error(scene_b, ContactRows(drop_clamped_pairs=True))
     assert error < 1e-8 and jumps < 1e-8
 
 
 @pytest.mark.mpi
 def test_bilateral_gluing_tetrahedra():
-    error, jumps = bilateral_error(build_scene(1, "A", comm=COMM, h=0.34), ContactScene())
+    error, jumps = bilateral_error(build_scene(1, "A", comm=COMM, h=0.34), ContactRows())
     assert error < 1e-8 and jumps < 1e-8
 
 
@@ -82,7 +81,7 @@ def _probe(dual):
 
 @pytest.mark.mpi
 def test_dual_layout_and_symmetry(solvers_a1):
-    dual = DualProblem(solvers_a1, ContactScene(t1=(0.0, 1.0, 0.0), t2=(-1.0, 0.0, 0.0)))
+    dual = DualProblem(solvers_a1, ContactRows(t1=(0.0, 1.0, 0.0), t2=(-1.0, 0.0, 0.0)))
     assert dual.counts["dual"] == 2145 and dual.counts["equality"] == len(dual.e) == 24
     m = COMM.allreduce(len(dual.normal_idx))
     assert m == 231
@@ -99,7 +98,7 @@ def test_dual_layout_and_symmetry(solvers_a1):
     dual.F.mult(y, fy)
     assert x.dot(fy) == pytest.approx(y.dot(fx), rel=1e-12)
     assert x.dot(fx) > 0.0
-    frictionless = DualProblem(solvers_a1, ContactScene(frictional=False))
+    frictionless = DualProblem(solvers_a1, ContactRows(frictional=False))
     assert frictionless.tangent_idx is None and frictionless.counts["dual"] == 2145 - 462
     for v in (x, y, fx, fy):
         v.destroy()
@@ -115,7 +114,7 @@ def test_same_numbers_on_any_number_of_ranks(scene_a1):
     Projected, because a rank factorises its own representative of a group, possibly with
     other fixing dofs: another generalised inverse, which changes F and d (K⁺ is unique only
     up to the kernel R) but not the dual problem on {Gλ = e}, nor u."""
-    scene = ContactScene()
+    scene = ContactRows()
     dual = DualProblem(scene_a1.solvers, scene)
     serial = DualProblem(scene_a1.serial().solvers, scene) if COMM.size > 1 else dual
     values = []

@@ -7,11 +7,11 @@ import gc
 import numpy as np
 import pytest
 
-from orthofric.dual import DualProblem
-from orthofric.elasticity import solve_glued
-from orthofric.pcg import solve_equality_dual
-from orthofric.study import build_scene
-from orthofric.tearing import ContactScene
+from orthofric.benchmarks.two_beams.study import build_scene
+from orthofric.fem.elasticity import solve_glued
+from orthofric.feti.dual import DualProblem
+from orthofric.feti.pcg import solve_equality_dual
+from orthofric.feti.tearing import ContactRows
 
 COMM = MPI.COMM_WORLD
 
@@ -20,7 +20,7 @@ COMM = MPI.COMM_WORLD
 def test_bilateral_gluing_level2():
     """Contact rows as gluing: TFETI + projected CG equals one untorn solve to 1e-8."""
     scene = build_scene(2, "A", comm=COMM)
-    dual = DualProblem(scene.solvers, ContactScene())
+    dual = DualProblem(scene.solvers, ContactRows())
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0, result
     u = dual.recover(lam)

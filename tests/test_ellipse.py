@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from orthofric.ellipse import project_circle, project_ellipse, projection_residuals
+from orthofric.qp.ellipse import project_circle, project_ellipse, projection_residuals
 
 METHODS = ["mu", "angle"]
 EPS = np.finfo(float).eps

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from orthofric.fclib import (
+from orthofric.friction.reference import solve_coulomb_clarabel, solve_tresca_clarabel
+from orthofric.io.fclib import (
     CondensedProblem,
     FclibInfo,
     condense_contact,
@@ -16,7 +17,6 @@ from orthofric.fclib import (
     read_fclib_solution,
     write_fclib_local,
 )
-from orthofric.reference import solve_coulomb_clarabel, solve_tresca_clarabel
 
 F1, F2 = 0.5, 0.1
 
@@ -218,10 +218,10 @@ def test_export_study_names_and_records(tmp_path):
     """studies/export_fclib.py at level 1, configuration A: the configuration in the file name
     (A and B side by side in one --out), load, configuration, case and pair coordinates in
     the file, zero reactions at the 11 clamped pairs (zero rows of W and q)."""
+    from mpi4py import MPI
+
     import runpy
     from pathlib import Path
-
-    from mpi4py import MPI
 
     if MPI.COMM_WORLD.size > 1:
         pytest.skip("the export is serial")

@@ -22,14 +22,18 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
-
 import numpy as np
 import pytest
-from friction_helpers import (Solved, assert_coulomb_conditions, clarabel_coulomb, rel_max,
-                             solve_case)
+from friction_helpers import (
+    Solved,
+    assert_coulomb_conditions,
+    clarabel_coulomb,
+    rel_max,
+    solve_case,
+)
 
-from orthofric.problem import get_configuration, get_friction_case
-from orthofric.study import Scene, build_scene
+from orthofric.benchmarks.two_beams.cases import get_configuration, get_friction_case
+from orthofric.benchmarks.two_beams.study import Scene, build_scene
 
 COMM = MPI.COMM_WORLD
 FP_RTOL = 1e-7

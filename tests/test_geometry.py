@@ -5,18 +5,18 @@ from mpi4py import MPI
 import numpy as np
 import pytest
 
-from orthofric.contact import facet_node_weights, shared_surface_interface
-from orthofric.geometry import build_mesh, two_body_numbering
-from orthofric.problem import (
+from orthofric.benchmarks.two_beams.cases import (
     CONFIGURATIONS,
     FRICTION_CASES,
     Configuration,
-    FrictionCase,
-    Traction,
-    check_axes,
+    FaceTraction,
     get_configuration,
     get_friction_case,
 )
+from orthofric.benchmarks.two_beams.mesh import build_mesh
+from orthofric.fem.contact import check_axes, facet_node_weights, shared_surface_interface
+from orthofric.fem.mesh import body_numbering
+from orthofric.friction.law import FrictionCase
 
 
 @pytest.mark.mpi
@@ -30,7 +30,7 @@ def test_structured_mesh_sizes(level):
     assert len(mesh.points) == (2 * n + 1) * (n + 1) * (2 * n + 1)  # conforming, Γc shared
     assert np.array_equal(np.bincount(mesh.cell_subdomain), np.full(mesh.n_subdomains, 1000))
     assert np.array_equal(np.bincount(mesh.subdomain_body)[1:], [2 * level**3] * 2)
-    numbering = two_body_numbering(mesh)
+    numbering = body_numbering(mesh)
     assert len(numbering.mesh_node) == 2 * (2 * n + 1) * (n + 1) ** 2  # Γc doubled
     # every face is where it should be, with its area
     for name, facets in mesh.facets.items():
@@ -55,7 +55,7 @@ def test_tetrahedral_mesh_conforming():
     p = mesh.points[mesh.cells]
     vol = np.abs(np.linalg.det(np.stack([p[:, i] - p[:, 0] for i in (1, 2, 3)], axis=1))) / 6
     assert vol.sum() == pytest.approx(4.0, rel=1e-12)
-    numbering = two_body_numbering(mesh)
+    numbering = body_numbering(mesh)
     contact = shared_surface_interface(mesh.points, mesh.cells, mesh.cell_type, mesh.cell_body,
                                        numbering, mesh.facets["contact"])
     assert contact.weights.sum() == pytest.approx(2.0, rel=1e-12)
@@ -84,7 +84,7 @@ def test_configurations_are_data():
     assert mu == pytest.approx(2.1e11 / 2.6) and lmbda == pytest.approx(2.1e11 * 0.3 / 0.52)
     # a new configuration is a new entry, no code
     c = Configuration("C", clamped=((1, "x0"), (2, "x0"), (2, "x1")),
-                      tractions=(Traction(1, "y0", (0.0, 1.0, 0.0), 5.0),))
+                      tractions=(FaceTraction(1, "y0", (0.0, 1.0, 0.0), 5.0),))
     assert c.tractions[0].vector.tolist() == [0.0, 5.0, 0.0]
 
 
@@ -105,7 +105,7 @@ def test_bad_load(p):
     with pytest.raises(ValueError, match="p must be a finite"):
         get_configuration("A", p=p)
     with pytest.raises(ValueError, match="direction"):
-        Traction(2, "z1", (0.0, 0.0, 0.0), 1.0)
+        FaceTraction(2, "z1", (0.0, 0.0, 0.0), 1.0)
 
 
 def test_friction_cases_and_axes():
@@ -136,7 +136,7 @@ def test_tagged_mesh_and_study(tmp_path):
     import runpy
     from pathlib import Path
 
-    from orthofric.elasticity import tagged_dolfinx_mesh
+    from orthofric.benchmarks.two_beams.mesh import tagged_dolfinx_mesh
 
     mesh = build_mesh(1)
     _, cell_tags, facet_tags, legend = tagged_dolfinx_mesh(mesh)

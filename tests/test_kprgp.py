@@ -3,15 +3,13 @@
 from mpi4py import MPI
 from petsc4py import PETSc
 
-
 import numpy as np
 import pytest
-from qp_reference import clarabel_solve, objective, random_qp, to_petsc
-from qp_reference import solve as _solve
 
-from orthofric.kprgp import ConvergedReason
-from orthofric.solver import QPSolver
-
+from orthofric.qp.kprgp import ConvergedReason
+from orthofric.qp.solver import QPSolver
+from orthofric.qp.testing import clarabel_solve, objective, random_qp, to_petsc
+from orthofric.qp.testing import solve as _solve
 
 CASES = {
     "mild-circle": dict(n_free=60, m=40, cond=10.0, circle=True),

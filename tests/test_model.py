@@ -16,12 +16,13 @@ import numpy as np
 import pytest
 from model_helpers import partitioned_msh, punch_geo, stacked_geo
 
-from orthofric.dual import DualProblem, SubdomainSolvers
-from orthofric.elasticity import assemble_primal, solve_glued
+from orthofric.fem.elasticity import assemble_primal, solve_glued
+from orthofric.feti.dual import DualProblem
+from orthofric.feti.kplus import SubdomainSolvers
+from orthofric.feti.pcg import solve_equality_dual
+from orthofric.feti.tearing import ContactRows
 from orthofric.model.discretise import discretise
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, ProblemError, Traction
-from orthofric.pcg import solve_equality_dual
-from orthofric.tearing import ContactScene
 
 COMM = MPI.COMM_WORLD
 
@@ -62,7 +63,7 @@ def test_bilateral_gluing_against_untorn_solve(geo_dir, cells, subdomains):
     model = discretise(stacked(geo, subdomains))
     assert model.decomp.n_subdomains >= 2 * subdomains
     solvers = SubdomainSolvers(model.decomp, model.loads, COMM)
-    dual = DualProblem(solvers, ContactScene(True, model.scene.t1, model.scene.t2))
+    dual = DualProblem(solvers, ContactRows(True, model.contact_rows.t1, model.contact_rows.t2))
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0
     u = dual.recover(lam)
@@ -90,7 +91,7 @@ def test_subdomains_from_partitions_stored_in_the_file(geo_dir):
     # gmsh cuts the whole mesh in 3: each body holds some of the parts, 4 to 6 in all
     assert 4 <= sum(cuts) <= 6 and min(cuts) >= 1, cuts
     dual = DualProblem(SubdomainSolvers(model.decomp, model.loads, COMM),
-                       ContactScene(True, model.scene.t1, model.scene.t2))
+                       ContactRows(True, model.contact_rows.t1, model.contact_rows.t2))
     lam, result = solve_equality_dual(dual, rtol=1e-11)
     assert result.reason > 0
     reference = COMM.bcast(glued_reference(model.problem) if COMM.rank == 0 else None, root=0)
@@ -110,7 +111,8 @@ def test_contact_normals_and_frames_of_a_shared_surface(geo_dir):
     contact = model.decomp.contact
     assert np.allclose(contact.normal, [0.0, 0.0, 1.0])  # outward of "lower", listed first
     s = np.sqrt(0.5)
-    assert np.allclose(model.scene.t1, [s, s, 0.0]) and np.allclose(model.scene.t2, [-s, s, 0])
+    rows = model.contact_rows
+    assert np.allclose(rows.t1, [s, s, 0.0]) and np.allclose(rows.t2, [-s, s, 0])
     assert contact.weights.sum() == pytest.approx(1.0)
     assert np.allclose(contact.gap, 0.0)
 

@@ -19,20 +19,21 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 from model_helpers import punch_geo, two_punches_geo
 
+from orthofric.benchmarks.two_beams.cases import FRICTION_CASES
+from orthofric.benchmarks.two_beams.study import build_scene, run_case
 from orthofric.cli import main
-from orthofric.contact import tangent_frames
-from orthofric.dual import DualProblem, SubdomainSolvers
-from orthofric.elasticity import assemble_primal
+from orthofric.fem.contact import tangent_frames
+from orthofric.fem.elasticity import assemble_primal
+from orthofric.feti.dual import DualProblem
+from orthofric.feti.kplus import SubdomainSolvers
+from orthofric.feti.tearing import ContactRows
+from orthofric.friction.solve import solve_dual
 from orthofric.model.discretise import discretise
 from orthofric.model.mesh import read_gmsh
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings, Traction
-from orthofric.model.run import solve_model
-from orthofric.problem import FRICTION_CASES
-from orthofric.study import build_scene, run_case, solve_dual
-from orthofric.tearing import ContactScene
+from orthofric.run import solve_model
 
 COMM = MPI.COMM_WORLD
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,7 +74,7 @@ def test_two_beams_through_a_problem_file_equal_the_study(config):
     normal = model.decomp.contact.normal
     for name, case in FRICTION_CASES.items():
         t1, t2 = tangent_frames(normal, np.asarray(case.t1))
-        dual = DualProblem(solvers, ContactScene(not case.frictionless, t1, t2))
+        dual = DualProblem(solvers, ContactRows(not case.frictionless, t1, t2))
         run = solve_dual(dual, case, rtol=BEAM_RTOL, monitor=False)
         reference = run_case(scene, name, rtol=BEAM_RTOL, monitor=False)
         assert run.result.converged and reference.result.converged
@@ -130,15 +131,16 @@ def test_subdomains_do_not_change_the_solution(geo_dir):
 def clarabel_reference(model):
     """u (n, 3) and λ_ν of the model's Coulomb problem by the primal Clarabel fixed point on
     the untorn K (prescribed values eliminated; independent of TFETI)."""
-    from orthofric.reference import solve_coulomb_clarabel
+    from orthofric.friction.reference import solve_coulomb_clarabel
 
-    primal = assemble_primal(model.decomp, model.loads, model.scene.t1, model.scene.t2)
+    rows = model.contact_rows
+    primal = assemble_primal(model.decomp, model.loads, rows.t1, rows.t2)
     k, f = primal.K, primal.f
     dofs, values, free = primal.dirichlet_dofs, primal.dirichlet_values, primal.free_dofs
     assert np.all(abs(primal.N[:, dofs]).sum(axis=1) == 0)  # no contact node is prescribed
     f1, f2 = model.case.f1, model.case.f2
-    if model.scene.friction is not None:  # coefficients per contact
-        f1, f2 = model.scene.friction[:, 0], model.scene.friction[:, 1]
+    if model.contact_rows.friction is not None:  # coefficients per contact
+        f1, f2 = model.contact_rows.friction[:, 0], model.contact_rows.friction[:, 1]
     ref = solve_coulomb_clarabel(k[free][:, free], f[free] - k[free][:, dofs] @ values,
                                  primal.N[:, free], primal.T1[:, free], primal.T2[:, free],
                                  f1, f2)
@@ -178,7 +180,8 @@ def test_contacts_with_their_own_friction_against_clarabel(geo_dir):
     model = discretise(problem, MPI.COMM_SELF)
     sizes = model.contact_sizes
     assert sizes == (20, 20)
-    assert np.array_equal(model.scene.friction, np.repeat([[0.5, 0.1], [0.3, 0.3]], sizes, 0))
+    expected = np.repeat([[0.5, 0.1], [0.3, 0.3]], sizes, 0)
+    assert np.array_equal(model.contact_rows.friction, expected)
     run, _, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
     assert run.result.converged and run.contact.kind == "ellipse"
     u = run.dual.recover(run.lam)
@@ -226,7 +229,7 @@ def test_a_floating_body_pushed_sideways_says_why_it_does_not_converge(punch_geo
                       tractions=(Traction("punch_top", (1e6, 0.0, -1e7)),))
     model = discretise(problem, MPI.COMM_SELF)
     run = solve_dual(DualProblem(SubdomainSolvers(model.decomp, model.loads, MPI.COMM_SELF),
-                                 model.scene), model.case, rtol=RTOL, monitor=False)
+                                 model.contact_rows), model.case, rtol=RTOL, monitor=False)
     assert not run.result.converged
     assert "first fixed-point step, whose slip bound is 0" in run.result.reason
 
@@ -276,7 +279,7 @@ def test_command_refuses_bad_input_with_one_line(tmp_path, change, message):
 def test_tresca_and_pure_elasticity_balance_the_forces(tmp_path):
     """The reactions balance the loads: punch and slab against each other under Tresca
     friction; one slab with a pressure and no contact (u.xdmf only, no contact output)."""
-    from orthofric.model.run import run_model
+    from orthofric.run import run_model
 
     geo = punch_geo(tmp_path / "punch.geo", 2)
     tresca = Problem(geo, (Body("slab", 2e11, 0.3, 2), Body("punch", 2e11, 0.3)),

@@ -3,18 +3,39 @@
 from mpi4py import MPI
 
 import json
-import os
 from pathlib import Path
-
-import numpy as np
-import pytest
 
 import dolfinx
 import dolfinx.fem
 import dolfinx.mesh
 import h5py
+import numpy as np
+import pytest
 
-from orthofric import output, pictures
+from orthofric.io import display
+from orthofric.io import tables as tables_module
+from orthofric.io.display import offscreen_display
+from orthofric.io.fields import (
+    contact_face_functions,
+    contact_face_mesh,
+    field_files,
+    read_grid,
+    write_contact_xdmf,
+    write_displacement_xdmf,
+)
+from orthofric.io.pictures import (
+    DPI,
+    FIGSIZE,
+    STATUS_COLOURS,
+    Picture,
+    plot_contact_field,
+    plot_contact_status,
+    plot_friction_ellipses,
+    render,
+    warp_factor,
+)
+from orthofric.io.summary import write_summary
+from orthofric.io.tables import format_comparison, paper_dir, paper_table1, paper_table2
 
 COMM = MPI.COMM_WORLD
 NX, NY = 21, 11  # level-1 contact face: 21 x 11 nodes on [0,2]x[0,1], z = 1
@@ -72,11 +93,11 @@ def on_rank0(*arrays: np.ndarray) -> list[np.ndarray]:
 def test_contact_functions_sit_on_their_nodes(kind):
     points, cells = face_grid(kind)
     pts, cls, s, v = on_rank0(points, cells, scalar_field(points), vector_field(points))
-    mesh = output.contact_face_mesh(COMM, pts, cls)
+    mesh = contact_face_mesh(COMM, pts, cls)
     assert (mesh.topology.dim, mesh.geometry.dim) == (2, 3)
     assert mesh.topology.index_map(2).size_global == len(cells)
     assert mesh.geometry.index_map().size_global == NX * NY
-    fs, fv = output.contact_face_functions(mesh, {"normal_stress": s, "tangential_stress": v})
+    fs, fv = contact_face_functions(mesh, {"normal_stress": s, "tangential_stress": v})
     assert (fs.name, fv.name) == ("normal_stress", "tangential_stress")
     xs = fs.function_space.tabulate_dof_coordinates()
     np.testing.assert_allclose(fs.x.array, scalar_field(xs), rtol=0, atol=1e-12)
@@ -95,7 +116,7 @@ def test_write_contact_xdmf_reads_back(kind, shared_tmp):
     }
     pts, cls, *values = on_rank0(points, cells, *fields.values())
     path = shared_tmp / "contact" / f"face_{kind}.xdmf"
-    output.write_contact_xdmf(path, COMM, pts, cls, dict(zip(fields, values, strict=True)))
+    write_contact_xdmf(path, COMM, pts, cls, dict(zip(fields, values, strict=True)))
     COMM.barrier()
     if COMM.rank == 0:
         assert path.is_file()
@@ -116,7 +137,7 @@ def test_write_contact_xdmf_reads_back(kind, shared_tmp):
         assert 'Name="tangential_stress" AttributeType="Vector"' in text
         # the same fields as VTK, through the reader the README names (one piece per rank,
         # the nodes they share merged): every node once, every field at its node
-        grid = pictures.read_grid(path.with_suffix(".pvd"))
+        grid = read_grid(path.with_suffix(".pvd"))
         assert grid.n_points == NX * NY and grid.n_cells == len(cells)
         assert set(fields) <= set(grid.point_data.keys())
         np.testing.assert_allclose(grid.point_data["normal_stress"], scalar_field(grid.points),
@@ -124,7 +145,7 @@ def test_write_contact_xdmf_reads_back(kind, shared_tmp):
         np.testing.assert_allclose(grid.point_data["tangential_stress"],
                                    vector_field(grid.points), atol=1e-12)
         assert len(list(path.parent.glob(f"face_{kind}_p*_000000.vtu"))) == COMM.size
-        assert {p.name for p in output.field_files(path)} >= {
+        assert {p.name for p in field_files(path)} >= {
             f"face_{kind}.xdmf", f"face_{kind}.h5", f"face_{kind}.pvd"}
 
 
@@ -134,8 +155,8 @@ def test_contact_rows_split_over_ranks():
     points, cells = face_grid("quad")
     chunks = np.array_split(np.arange(len(points)), COMM.size)[COMM.rank]
     cls = cells if COMM.rank == COMM.size - 1 else np.zeros((0, 4), dtype=np.int64)
-    mesh = output.contact_face_mesh(COMM, points[chunks], cls)
-    (f,) = output.contact_face_functions(mesh, {"s": scalar_field(points)[chunks]})
+    mesh = contact_face_mesh(COMM, points[chunks], cls)
+    (f,) = contact_face_functions(mesh, {"s": scalar_field(points)[chunks]})
     xs = f.function_space.tabulate_dof_coordinates()
     np.testing.assert_allclose(f.x.array, scalar_field(xs), atol=1e-12)
 
@@ -147,13 +168,13 @@ def test_contact_errors_raise_on_every_rank():
     points, cells = face_grid("quad")
     pts, cls = on_rank0(points, cells[:, [0, 1, 3, 2]])
     with pytest.raises(ValueError, match="counter-clockwise"):
-        output.contact_face_mesh(COMM, pts, cls)
+        contact_face_mesh(COMM, pts, cls)
     pts, cls = on_rank0(points, cells)
-    mesh = output.contact_face_mesh(COMM, pts, [] if COMM.rank else cls)
+    mesh = contact_face_mesh(COMM, pts, [] if COMM.rank else cls)
     bad = np.zeros((len(pts), 2))
     with pytest.raises(ValueError, match="shape"):
-        output.contact_face_functions(mesh, {"t": bad})
-    (f,) = output.contact_face_functions(
+        contact_face_functions(mesh, {"t": bad})
+    (f,) = contact_face_functions(
         mesh, {"t": vector_field(points) if COMM.rank == 0 else []}
     )
     x = f.function_space.tabulate_dof_coordinates()
@@ -163,20 +184,20 @@ def test_contact_errors_raise_on_every_rank():
 def test_contact_bad_input():
     points, cells = face_grid("quad", permute=False)
     with pytest.raises(ValueError, match="points"):
-        output.contact_face_mesh(MPI.COMM_SELF, points[:, :2], cells)
+        contact_face_mesh(MPI.COMM_SELF, points[:, :2], cells)
     with pytest.raises(ValueError, match="cells"):
-        output.contact_face_mesh(MPI.COMM_SELF, points, cells[:, :2])
+        contact_face_mesh(MPI.COMM_SELF, points, cells[:, :2])
     with pytest.raises(ValueError, match="counter-clockwise"):
-        output.contact_face_mesh(MPI.COMM_SELF, points, cells[:, [0, 1, 3, 2]])
+        contact_face_mesh(MPI.COMM_SELF, points, cells[:, [0, 1, 3, 2]])
     with pytest.raises(ValueError, match="beyond"):
-        output.contact_face_mesh(MPI.COMM_SELF, points[:-1], cells)
-    mesh = output.contact_face_mesh(MPI.COMM_SELF, points, cells)
+        contact_face_mesh(MPI.COMM_SELF, points[:-1], cells)
+    mesh = contact_face_mesh(MPI.COMM_SELF, points, cells)
     with pytest.raises(ValueError, match="rows"):
-        output.contact_face_functions(mesh, {"s": np.zeros(len(points) - 1)})
+        contact_face_functions(mesh, {"s": np.zeros(len(points) - 1)})
     with pytest.raises(ValueError, match="shape"):
-        output.contact_face_functions(mesh, {"s": np.zeros((len(points), 2))})
+        contact_face_functions(mesh, {"s": np.zeros((len(points), 2))})
     with pytest.raises(ValueError, match="xdmf"):
-        output.write_contact_xdmf("face.h5", MPI.COMM_SELF, points, cells, {})
+        write_contact_xdmf("face.h5", MPI.COMM_SELF, points, cells, {})
 
 
 @pytest.mark.mpi
@@ -194,7 +215,7 @@ def test_write_displacement_xdmf(degree, shared_tmp):
     u.interpolate(exact)
     before = u.x.array.copy()
     path = shared_tmp / f"u{degree}.xdmf"
-    output.write_displacement_xdmf(path, u)
+    write_displacement_xdmf(path, u)
     COMM.barrier()
     np.testing.assert_array_equal(u.x.array, before)
     assert u.name == "u"
@@ -204,7 +225,7 @@ def test_write_displacement_xdmf(degree, shared_tmp):
             values = h5["Function/displacement/0"][:]
         assert x.shape == (5 * 3 * 3, 3)
         np.testing.assert_allclose(values, exact(x.T).T, atol=1e-15)
-        grid = pictures.read_grid(path.with_suffix(".pvd"))
+        grid = read_grid(path.with_suffix(".pvd"))
         assert grid.n_points == 5 * 3 * 3 and grid.n_cells == 4 * 2 * 2
         np.testing.assert_allclose(grid.point_data["displacement"], exact(grid.points.T).T,
                                    atol=1e-15)
@@ -226,7 +247,7 @@ def test_write_summary(shared_tmp):
         "nan": float("nan"),
         "nested": {"path": path, 3: (np.float64(2.0), None)},
     }
-    output.write_summary(path, summary)
+    write_summary(path, summary)
     COMM.barrier()
     data = json.loads(path.read_text())
     assert data == {
@@ -241,7 +262,7 @@ def test_write_summary(shared_tmp):
     if COMM.rank == 0:
         # A failed write keeps the old file and leaves no temporary file behind.
         with pytest.raises(TypeError, match=r"summary\['bad'\]"):
-            output.write_summary(path, {"bad": object()})
+            write_summary(path, {"bad": object()})
         assert json.loads(path.read_text())["level"] == 1
         assert sorted(p.name for p in path.parent.iterdir()) == ["summary.json"]
 
@@ -252,11 +273,11 @@ def test_write_summary(shared_tmp):
 
 
 def test_paper_tables():
-    t1 = output.paper_table1()
+    t1 = paper_table1()
     assert t1[("all", "", "dual_variables")] == (2145, 24519, 90957, 225291)
     assert t1[("3", "ellipse", "hessian_multiplications")] == (121, 221, 363, 469)
     assert t1[("1", "none", "bound_active")][0] == 11
-    t2 = output.paper_table2()
+    t2 = paper_table2()
     assert sorted(t2) == ["a", "b", "c", "d"]
     assert t2["a"] == {
         "max_u1": 1.93765, "max_u2": 0.13952, "max_u3": 3.64374, "max_norm_u": 4.12538
@@ -266,16 +287,16 @@ def test_paper_tables():
 def test_paper_dir_override(tmp_path, monkeypatch):
     monkeypatch.setenv("ORTHOFRIC_PAPER_DIR", str(tmp_path / "missing"))
     with pytest.raises(FileNotFoundError, match="ORTHOFRIC_PAPER_DIR"):
-        output.paper_table1()
+        paper_table1()
     monkeypatch.setenv("ORTHOFRIC_PAPER_DIR", str(tmp_path))
     with pytest.raises(FileNotFoundError, match="table2.csv"):
-        output.paper_table2()
+        paper_table2()
     (tmp_path / "table2.csv").write_text("# Table 2\n# case,max_u1,max_u3\n\na,1.5,2.5\n")
-    assert output.paper_table2() == {"a": {"max_u1": 1.5, "max_u3": 2.5}}
+    assert paper_table2() == {"a": {"max_u1": 1.5, "max_u3": 2.5}}
 
 
 def test_format_comparison():
-    text = output.format_comparison(
+    text = format_comparison(
         [("max u3 (mm)", 3.6412345, 3.64374), ("Hessian mults", 87, None)],
         ["quantity", "ours", "paper"],
     )
@@ -286,7 +307,7 @@ def test_format_comparison():
         "Hessian mults       87        -",
     ]
     with pytest.raises(ValueError, match=r"rows\[0\]"):
-        output.format_comparison([("a", 1)], ["quantity", "ours", "paper"])
+        format_comparison([("a", 1)], ["quantity", "ours", "paper"])
 
 
 # ---------------------------------------------------------------------------------------
@@ -301,13 +322,13 @@ def read_png(path) -> np.ndarray:
     return matplotlib.image.imread(str(path))[..., :3]
 
 
-def colour_at(img: np.ndarray, pic: pictures.Picture, x: float, y: float) -> np.ndarray:
+def colour_at(img: np.ndarray, pic: Picture, x: float, y: float) -> np.ndarray:
     """Median colour of a 7 x 7 pixel patch at the face point (x, y) of a top-view picture."""
     row, col = (int(round(v)) for v in pic.pixel(x, y))
     return np.median(img[row - 3 : row + 4, col - 3 : col + 4].reshape(-1, 3), axis=0)
 
 
-def ink_near(img: np.ndarray, pic: pictures.Picture, x: float, y: float, r: int = 9) -> float:
+def ink_near(img: np.ndarray, pic: Picture, x: float, y: float, r: int = 9) -> float:
     """Fraction of not-white pixels within r pixels of the face point (x, y)."""
     row, col = (int(round(v)) for v in pic.pixel(x, y))
     patch = img[row - r : row + r + 1, col - r : col + r + 1]
@@ -318,14 +339,14 @@ def hex_rgb(colour: str) -> np.ndarray:
     return np.array([int(colour[i : i + 2], 16) for i in (1, 3, 5)]) / 255.0
 
 
-SIZE = (round(pictures.FIGSIZE[1] * pictures.DPI), round(pictures.FIGSIZE[0] * pictures.DPI))
+SIZE = (round(FIGSIZE[1] * DPI), round(FIGSIZE[0] * DPI))
 
 
 @pytest.mark.parametrize("kind", ["quad", "triangle"])
 def test_plot_contact_field(kind, tmp_path):
     points, cells = face_grid(kind)
     png = tmp_path / f"field_{kind}.png"
-    pic = pictures.plot_contact_field(png, points, cells, 1e6 * points[:, 0], "σ_ν, ‖σ_t‖",
+    pic = plot_contact_field(png, points, cells, 1e6 * points[:, 0], "σ_ν, ‖σ_t‖",
                                       "x (MPa)", scale=1e-6)
     img = read_png(png)
     assert img.shape[:2] == SIZE == pic.size
@@ -339,13 +360,13 @@ def test_plot_contact_status(tmp_path):
     points, cells = face_grid("quad")
     x = points[:, 0]
     status = np.where(x < 0.55, 0, np.where(x < 1.25, 1, 2))
-    pic = pictures.plot_contact_status(tmp_path / "s.png", points, cells, status, "status")
+    pic = plot_contact_status(tmp_path / "s.png", points, cells, status, "status")
     img = read_png(pic.path)
     assert pic.info["counts"] == {"open": 6 * NY, "stick": 7 * NY, "slip": 8 * NY}
-    for xs, colour in zip((0.25, 0.9, 1.65), pictures.STATUS_COLOURS, strict=True):
+    for xs, colour in zip((0.25, 0.9, 1.65), STATUS_COLOURS, strict=True):
         np.testing.assert_allclose(colour_at(img, pic, xs, 0.55), hex_rgb(colour), atol=0.03)
     with pytest.raises(ValueError, match="status"):
-        pictures.plot_contact_status(tmp_path / "t.png", points, cells, status + 1, "status")
+        plot_contact_status(tmp_path / "t.png", points, cells, status + 1, "status")
 
 
 def fine_face(nx: int = 61, ny: int = 31) -> np.ndarray:
@@ -365,17 +386,17 @@ def test_plot_friction_ellipses(tmp_path):
     lam_t = np.c_[0.5 * F1 * lam_n, np.zeros(len(points))]
     t1 = np.array([np.sqrt(0.5), -np.sqrt(0.5), 0.0])
     t2 = np.array([np.sqrt(0.5), np.sqrt(0.5), 0.0])
-    pic = pictures.plot_friction_ellipses(tmp_path / "e.png", points, lam_n, lam_t, t1, t2,
+    pic = plot_friction_ellipses(tmp_path / "e.png", points, lam_n, lam_t, t1, t2,
                                           F1, F2)
     assert pic.info["stride"] == 3 and pic.info["drawn"] == 21 * 11
     largest = F1 * lam_n.max()
     assert pic.info["scale_m_per_unit"] * largest == pytest.approx(0.45 * 3 * h)
-    zoom = pictures.plot_friction_ellipses(
+    zoom = plot_friction_ellipses(
         tmp_path / "z.png", points, lam_n, lam_t, np.tile(t1, (len(points), 1)), t2,
         np.full(len(points), F1), F2, zone=(0.0, 0.6, 0.0, 0.5), weights=np.full(len(points), 2.0))
     assert zoom.info["stride"] == 1 and zoom.info["drawn"] == 19 * 16
     assert zoom.info["scale_m_per_unit"] * largest / 2.0 == pytest.approx(0.45 * h)
-    circle = pictures.plot_friction_ellipses(tmp_path / "c.png", points, lam_n,
+    circle = plot_friction_ellipses(tmp_path / "c.png", points, lam_n,
                                              lam_t * 0.3 / F1, [1, 0, 0], [0, 1, 0], 0.3, 0.3)
     for p in (pic, zoom, circle):
         img = read_png(p.path)
@@ -395,17 +416,17 @@ def test_render_a_field_file(tmp_path):
     V = dolfinx.fem.functionspace(mesh, ("Lagrange", 1, (3,)))
     u = dolfinx.fem.Function(V, name="u")
     u.interpolate(lambda x: np.vstack([0 * x[0], 0 * x[0], -1e-4 * x[0] ** 2]))
-    output.write_displacement_xdmf(tmp_path / "u.xdmf", u)
-    assert pictures.warp_factor(mesh.geometry.x, [[0, 0, 4e-4]]) == 500.0  # 0.1·2.449/4e-4
-    pic = pictures.render(tmp_path / "u.pvd", "displacement", tmp_path / "u.png",
+    write_displacement_xdmf(tmp_path / "u.xdmf", u)
+    assert warp_factor(mesh.geometry.x, [[0, 0, 4e-4]]) == 500.0  # 0.1·2.449/4e-4
+    pic = render(tmp_path / "u.pvd", "displacement", tmp_path / "u.png",
                           warp="displacement", scale=1e3, label="‖u‖ (mm)", title="u")
     assert pic.info["factor"] == 500.0 and pic.size == SIZE
     img = read_png(pic.path)
     assert img.shape[:2] == SIZE and np.mean(np.all(img > 0.99, axis=2)) < 0.9
     with pytest.raises(ValueError, match=r"'stress' is not a point field .*'displacement'"):
-        pictures.render(tmp_path / "u.pvd", "stress", tmp_path / "x.png")
+        render(tmp_path / "u.pvd", "stress", tmp_path / "x.png")
     with pytest.raises(ValueError, match="XDMF"):
-        pictures.render(tmp_path / "u.xdmf", "displacement", tmp_path / "x.png")
+        render(tmp_path / "u.xdmf", "displacement", tmp_path / "x.png")
     assert not (tmp_path / "x.png").exists()
 
 
@@ -414,36 +435,36 @@ def test_plot_bad_input(tmp_path):
     m = len(points)
     png = tmp_path / "x.png"
     with pytest.raises(ValueError, match="values"):
-        pictures.plot_contact_field(png, points, cells, np.zeros(m - 1), "t", "l")
+        plot_contact_field(png, points, cells, np.zeros(m - 1), "t", "l")
     args = (png, points, np.ones(m), np.zeros((m, 2)), [1, 0, 0], [0, 1, 0])
     with pytest.raises(ValueError, match="lam_t"):
-        pictures.plot_friction_ellipses(png, points, np.ones(m), np.zeros((m, 3)), *args[4:], 1, 1)
+        plot_friction_ellipses(png, points, np.ones(m), np.zeros((m, 3)), *args[4:], 1, 1)
     with pytest.raises(ValueError, match="t1"):
-        pictures.plot_friction_ellipses(*args[:4], np.zeros((m, 2)), args[5], 1, 1)
+        plot_friction_ellipses(*args[:4], np.zeros((m, 2)), args[5], 1, 1)
     with pytest.raises(ValueError, match="F1 and F2"):
-        pictures.plot_friction_ellipses(*args, 0.0, 1.0)
+        plot_friction_ellipses(*args, 0.0, 1.0)
     with pytest.raises(ValueError, match="zone"):
-        pictures.plot_friction_ellipses(*args, 1.0, 1.0, zone=(1.0, 0.0, 0.0, 1.0))
+        plot_friction_ellipses(*args, 1.0, 1.0, zone=(1.0, 0.0, 0.0, 1.0))
     with pytest.raises(ValueError, match="no contact node"):
-        pictures.plot_friction_ellipses(*args, 1.0, 1.0, zone=(5.0, 6.0, 0.0, 1.0))
+        plot_friction_ellipses(*args, 1.0, 1.0, zone=(5.0, 6.0, 0.0, 1.0))
     with pytest.raises(ValueError, match="weights"):
-        pictures.plot_friction_ellipses(*args, 1.0, 1.0, weights=np.zeros(m))
+        plot_friction_ellipses(*args, 1.0, 1.0, weights=np.zeros(m))
     assert not png.exists()
 
 
 def test_no_xvfb_is_a_clear_error(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.setattr(pictures.shutil, "which", lambda name: None)
-    monkeypatch.setattr(pictures, "_vtk_needs_x", lambda: True)
-    with pytest.raises(RuntimeError, match="Xvfb"), pictures.offscreen_display():
+    monkeypatch.setattr(display.shutil, "which", lambda name: None)
+    monkeypatch.setattr(display, "_vtk_needs_x", lambda: True)
+    with pytest.raises(RuntimeError, match="Xvfb"), offscreen_display():
         pass
 
 
 def test_shipped_paper_tables_match_the_paper_folder(monkeypatch):
     """orthofric/data holds verbatim copies of ../shared/paper/table*.csv (when that exists)."""
     monkeypatch.delenv("ORTHOFRIC_PAPER_DIR", raising=False)
-    shared = Path(output.__file__).resolve().parents[2] / "shared" / "paper"
+    shared = Path(tables_module.__file__).resolve().parents[3] / "shared" / "paper"
     if not shared.is_dir():
         pytest.skip("no ../shared/paper beside this checkout")
     for name in ("table1.csv", "table2.csv"):
-        assert (output.paper_dir() / name).read_bytes() == (shared / name).read_bytes()
+        assert (paper_dir() / name).read_bytes() == (shared / name).read_bytes()

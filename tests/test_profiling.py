@@ -9,8 +9,8 @@ from petsc4py import PETSc
 
 import pytest
 
+from orthofric.benchmarks.two_beams.study import build_scene, run_case, summarise
 from orthofric.profiling import EVENTS, event
-from orthofric.study import build_scene, run_case, summarise
 
 COMM = MPI.COMM_WORLD
 

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from qp_reference import random_contact
 
-from orthofric.reference import solve_coulomb_clarabel, solve_tresca_clarabel
+from orthofric.friction.reference import solve_coulomb_clarabel, solve_tresca_clarabel
+from orthofric.qp.testing import random_contact
 
 
 @pytest.mark.parametrize("F", [(0.3, 0.3), (0.5, 0.1), (1e-3, 2.0)])

@@ -10,13 +10,13 @@ from mpi4py import MPI
 
 import numpy as np
 import pytest
-from qp_reference import clarabel_solve, random_qp, to_petsc
-from qp_reference import solve as _solve
 
-from orthofric.kprgp import ConvergedReason
-from orthofric.qp import estimate_norm, global_norm
-from orthofric.sets import BoundSet, CircleSet, EllipseSet
-from orthofric.solver import QPSolver
+from orthofric.qp.kprgp import ConvergedReason
+from orthofric.qp.problem import estimate_norm, global_norm
+from orthofric.qp.sets import BoundSet, CircleSet, EllipseSet
+from orthofric.qp.solver import QPSolver
+from orthofric.qp.testing import clarabel_solve, random_qp, to_petsc
+from orthofric.qp.testing import solve as _solve
 
 
 def _true_residual(gq, x, alpha):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from orthofric.sets import BoundSet, CircleSet, EllipseSet, ProductSet
+from orthofric.qp.sets import BoundSet, CircleSet, EllipseSet, ProductSet
 
 
 def _product(rng, m=50, g_zero=0.2):

@@ -2,13 +2,12 @@
 
 from mpi4py import MPI
 
-
 import numpy as np
 import pytest
-from qp_reference import clarabel_solve, gather, objective, random_qp, to_petsc
 
-from orthofric.kprgp import ConvergedReason
-from orthofric.solver import QPSolver
+from orthofric.qp.kprgp import ConvergedReason
+from orthofric.qp.solver import QPSolver
+from orthofric.qp.testing import clarabel_solve, gather, objective, random_qp, to_petsc
 
 
 def _solver(gq, rtol=1e-8, **attrs):
@@ -137,17 +136,17 @@ def test_distributed_equals_serial():
 
 def test_two_beams_frictionless_level1():
     """SMALSE-M + KPRGP on the frictionless TFETI dual at k = 1 against a primal Clarabel solve."""
-    from orthofric.dual import DualProblem
-    from orthofric.elasticity import assemble_primal
-    from orthofric.qp import QPProblem
-    from orthofric.reference import solve_tresca_clarabel
-    from orthofric.sets import BoundSet
-    from orthofric.study import build_scene
-    from orthofric.tearing import ContactScene
+    from orthofric.benchmarks.two_beams.study import build_scene
+    from orthofric.fem.elasticity import assemble_primal
+    from orthofric.feti.dual import DualProblem
+    from orthofric.feti.tearing import ContactRows
+    from orthofric.friction.reference import solve_tresca_clarabel
+    from orthofric.qp.problem import QPProblem
+    from orthofric.qp.sets import BoundSet
 
     comm = MPI.COMM_WORLD
     scene = build_scene(1, "A", comm=comm)
-    dual = DualProblem(scene.solvers, ContactScene(False))
+    dual = DualProblem(scene.solvers, ContactRows(False))
     qp = QPProblem(dual.F, dual.d, [BoundSet(dual.normal_idx, 0.0)], dual.Gt, dual.e)
     solver = QPSolver(qp)
     solver.rtol = 1e-10

@@ -32,16 +32,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from orthofric.dual import DualProblem
-from orthofric.friction import ContactQP, FrictionResult, tolerances
-from orthofric.problem import (
-    FrictionCase,
-    Traction,
-    get_configuration,
-    get_friction_case,
-)
-from orthofric.study import CaseRun, Scene, build_scene, summarise
-from orthofric.tearing import ContactScene, clamped_pairs
+from orthofric.benchmarks.two_beams.cases import FaceTraction, get_configuration, get_friction_case
+from orthofric.benchmarks.two_beams.study import Scene, build_scene, summarise
+from orthofric.feti.dual import DualProblem
+from orthofric.feti.tearing import ContactRows, clamped_pairs
+from orthofric.friction.contact_qp import ContactQP, FrictionResult, tolerances
+from orthofric.friction.law import FrictionCase
+from orthofric.friction.solve import CaseRun
 
 COMM = MPI.COMM_WORLD
 H = 0.5
@@ -88,10 +85,10 @@ def _allgather_pairs(pairs: np.ndarray, values: np.ndarray, m: int) -> np.ndarra
 
 
 def solve(beams: Scene, case: FrictionCase, constraints: str = "ellipse",
-          scene: ContactScene | None = None, slip: np.ndarray | None = None,
+          scene: ContactRows | None = None, slip: np.ndarray | None = None,
           rtol: float = RTOL, qp_rtol: float | None = None) -> Outcome:
     """Coulomb (slip None) or Tresca (slip = nodal bounds per contact pair r) solve. Collective."""
-    scene = scene or beams.contact_scene(case)
+    scene = scene or beams.rows_of(case)
     dual = DualProblem(beams.solvers, scene)
     if qp_rtol is None:
         qp_rtol = tolerances(rtol, "exact", case.frictionless).qp_rtol
@@ -132,7 +129,8 @@ def assert_sane(out: Outcome) -> None:
     assert out.lam_finite, "NaN/inf in λ"
     for name in ("u", "lam_n", "lam_t", "un", "ut"):
         assert np.all(np.isfinite(getattr(out, name))), f"NaN/inf in {name}"
-    assert not _finite_summary(out.summary), f"non-finite summary keys {_finite_summary(out.summary)}"
+    bad = _finite_summary(out.summary)
+    assert not bad, f"non-finite summary keys {bad}"
     assert out.summary["converged"] is True
 
 
@@ -255,8 +253,8 @@ def test_large_slip_bound_is_stick(beams):
 def test_mixed_radii_rotated_axes_against_clarabel(beams):
     """Half the radii zero, half positive, a different axis angle at every node: dual solve
     against an independent primal Clarabel solve of the same Tresca problem."""
-    from orthofric.elasticity import assemble_primal
-    from orthofric.reference import solve_tresca_clarabel
+    from orthofric.fem.elasticity import assemble_primal
+    from orthofric.friction.reference import solve_tresca_clarabel
 
     decomp = beams.decomp
     m = decomp.contact.size
@@ -266,7 +264,7 @@ def test_mixed_radii_rotated_axes_against_clarabel(beams):
     case = FrictionCase("mixed", 0.5, 0.05)
     free = solve(beams, get_friction_case("a"))
     slip = np.where(np.arange(m) % 2 == 0, 0.0, 0.3 * free.lam_n.max())
-    out = solve(beams, case, scene=ContactScene(True, t1, t2), slip=slip, qp_rtol=1e-9)
+    out = solve(beams, case, scene=ContactRows(True, t1, t2), slip=slip, qp_rtol=1e-9)
     _report("Tresca mixed radii, per-node axes", out)
     assert_sane(out)
     assert np.all(out.lam_t[slip == 0] == 0.0)
@@ -297,12 +295,12 @@ def test_rotated_axes_and_swap(beams, per_node):
     t1, t2 = _rotated(theta)
     f1, f2 = 0.5, 0.1
     base = solve(beams, FrictionCase("rot", f1, f2),
-                 scene=ContactScene(True, t1 if per_node else t1[...], t2))
+                 scene=ContactRows(True, t1 if per_node else t1[...], t2))
     _report(f"rotated axes ({'per node' if per_node else '0.3 rad'})", base)
     assert_sane(base)
     assert_contact_conditions(base, f1, f2, base.lam_n, tol=1e-3)
     s1, s2 = _rotated(theta + np.pi / 2)  # s1 = t2, s2 = -t1
-    swapped = solve(beams, FrictionCase("rot90", f2, f1), scene=ContactScene(True, s1, s2))
+    swapped = solve(beams, FrictionCase("rot90", f2, f1), scene=ContactRows(True, s1, s2))
     _report("rotated by 90° with F1, F2 swapped", swapped)
     assert_sane(swapped)
     d = rel(swapped.u, base.u)
@@ -321,9 +319,9 @@ def test_rotated_axes_and_swap(beams, per_node):
 @pytest.mark.mpi
 @pytest.mark.parametrize("case_name", ["a", "c"])
 def test_opening_load(beams, case_name):
-    """Traction (0, 0, +p) on the top face pulls Ω² away from Ω¹: the contact opens."""
+    """FaceTraction (0, 0, +p) on the top face pulls Ω² away from Ω¹: the contact opens."""
     cfg = replace(get_configuration("A"),
-                  tractions=(Traction(body=2, face="z1", direction=(0.0, 0.0, 1.0), p=1e6),))
+                  tractions=(FaceTraction(body=2, face="z1", direction=(0.0, 0.0, 1.0), p=1e6),))
     pull = beams.with_config(cfg)
     out = solve(pull, get_friction_case(case_name))
     _report(f"opening load, case {case_name}", out)

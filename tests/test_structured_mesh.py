@@ -4,15 +4,16 @@ replaces, its .msh output read back through gmsh, and its sizes at the large lev
 import numpy as np
 import pytest
 
-from orthofric import geometry
-from orthofric.geometry import STRUCTURED_LEVELS, build_mesh, two_body_numbering
-from orthofric.lattice import BeamLattice
+from orthofric.benchmarks.two_beams.cases import CELLS_PER_EDGE, STRUCTURED_LEVELS
+from orthofric.benchmarks.two_beams.lattice import BeamLattice
+from orthofric.benchmarks.two_beams.mesh import _generate, build_mesh
+from orthofric.fem.mesh import body_numbering
 from orthofric.model.mesh import read_gmsh
 
 
 def _keys(points: np.ndarray, level: int) -> np.ndarray:
     """Node coordinates in lattice units (integers: h = 1/(10 k)), checked to be on it."""
-    q = points * geometry.CELLS_PER_EDGE * level
+    q = points * CELLS_PER_EDGE * level
     keys = np.rint(q).astype(np.int64)
     assert np.abs(q - keys).max() < 1e-9
     return keys
@@ -41,7 +42,7 @@ def _same_mesh(points, cells, by_subdomain, facets, mesh) -> None:
 def test_same_mesh_as_occ_fragment(level):
     """Same nodes, the same cells in every subdomain, the same facets under every label as the
     gmsh OCC fragment of 2k³ transfinite cubes (the generator before)."""
-    occ = geometry._generate(level, None, None)
+    occ = _generate(level, None, None)
     mesh = build_mesh(level)
     assert occ["cell_type"] == mesh.cell_type == "hexahedron"
     assert np.array_equal(occ["subdomain_body"], mesh.subdomain_body)
@@ -78,7 +79,7 @@ def test_large_level_sizes(level):
     assert level in STRUCTURED_LEVELS and mesh.n_subdomains == 4 * level**3
     assert len(mesh.points) == (2 * n + 1) * (n + 1) * (2 * n + 1)
     assert np.array_equal(np.bincount(mesh.cell_subdomain), np.full(mesh.n_subdomains, 1000))
-    numbering = two_body_numbering(mesh)
+    numbering = body_numbering(mesh)
     assert len(numbering.mesh_node) == 2 * (2 * n + 1) * (n + 1) ** 2
     # every subdomain is one cube of edge 1/k at its lattice place, cubes numbered x fastest
     lo = np.full((mesh.n_subdomains, 3), np.inf)
@@ -106,13 +107,13 @@ def test_lattice_pieces_are_the_pieces_of_the_whole_mesh(level):
     """Each rank's piece made from lattice coordinates alone (``BeamLattice.piece``) is
     exactly the piece cut from the whole mesh record (``decomposition.mesh_piece``): same
     cells, nodes, coordinates, body and mesh numbering, for the whole mesh and for a block."""
-    from orthofric.decomposition import mesh_piece
+    from orthofric.benchmarks.two_beams.problem import two_beam_model
+    from orthofric.feti.decomposition import mesh_piece
     from orthofric.model.mesh import mesh_record
-    from orthofric.model.two_beams import two_beam_model
 
     model = two_beam_model(build_mesh(level))
     record = mesh_record(model, [g for g in model.groups if g.dim == 3], ["mesh", "mesh"])
-    numbering = two_body_numbering(record)
+    numbering = body_numbering(record)
     lattice = BeamLattice(level)
     n = lattice.n_subdomains
     assert n == record.n_subdomains
@@ -130,12 +131,12 @@ def test_lattice_source_gives_the_model_of_the_whole_mesh(config):
     load case as the whole mesh does."""
     from mpi4py import MPI
 
-    from orthofric.model.two_beams import (
+    from orthofric.benchmarks.two_beams.cases import get_configuration
+    from orthofric.benchmarks.two_beams.problem import (
         discretise_lattice,
         discretise_two_beams,
         two_beam_problem,
     )
-    from orthofric.problem import get_configuration
 
     cfg = get_configuration(config)
     a = discretise_two_beams(build_mesh(2, comm=MPI.COMM_SELF), cfg, MPI.COMM_SELF)
@@ -169,14 +170,14 @@ def test_lattice_source_gives_the_model_of_the_whole_mesh(config):
 
 def test_lattice_source_refuses_other_bodies():
     """A problem whose bodies are not the lattice's is refused by name before any work."""
-    import dataclasses
-
     from mpi4py import MPI
 
+    import dataclasses
+
+    from orthofric.benchmarks.two_beams.cases import get_configuration
+    from orthofric.benchmarks.two_beams.problem import LatticeSource, two_beam_problem
     from orthofric.model.discretise import discretise
     from orthofric.model.problem import ProblemError
-    from orthofric.model.two_beams import LatticeSource, two_beam_problem
-    from orthofric.problem import get_configuration
 
     problem = two_beam_problem(get_configuration("A"))
     body = dataclasses.replace(problem.bodies[0], subdomains=4)

@@ -17,12 +17,18 @@ import numpy as np
 import pytest
 from friction_helpers import assert_coulomb_conditions, collect, rel_max, serial_and_parallel
 
-from orthofric.dual import DualProblem
-from orthofric.friction import ContactQP
-from orthofric.problem import get_friction_case
-from orthofric.study import (OPEN_RTOL, SLIP_RTOL, STATUS_OPEN, STATUS_SLIP, STATUS_STICK,
-                              Scene, build_scene, contact_fields, run_case, run_two_beams)
-from orthofric.tearing import ContactScene
+from orthofric.benchmarks.two_beams.cases import get_friction_case
+from orthofric.benchmarks.two_beams.study import Scene, build_scene, run_case, run_two_beams
+from orthofric.feti.dual import DualProblem
+from orthofric.friction.contact_qp import ContactQP
+from orthofric.post import (
+    OPEN_RTOL,
+    SLIP_RTOL,
+    STATUS_OPEN,
+    STATUS_SLIP,
+    STATUS_STICK,
+    contact_fields,
+)
 
 COMM = MPI.COMM_WORLD
 ROOT = Path(__file__).resolve().parents[1]
@@ -151,8 +157,8 @@ def test_u_is_recovered_and_written_per_rank(scene_b, out_dir):
     reads back with every node and the values of the replicated recover."""
     import h5py
 
-    from orthofric.output import write_displacement_xdmf
-    from orthofric.study import displacement_function
+    from orthofric.io.fields import write_displacement_xdmf
+    from orthofric.run import displacement_function
 
     run = run_case(scene_b, "c", monitor=False)
     dual = run.dual
@@ -208,10 +214,10 @@ def test_frictionless_scene_has_no_tangential_rows(scene_b, out_dir):
 def test_constraint_sets_per_scene(scene_b, case_name, constraints, kind):
     """Each scene carries only what it needs: frictionless no cone, isotropic discs,
     orthotropic ellipses or (option) the circular transformation of Remark 2.1."""
-    from orthofric.sets import CircleSet, EllipseSet
+    from orthofric.qp.sets import CircleSet, EllipseSet
 
     case = get_friction_case(case_name)
-    dual = DualProblem(scene_b.solvers, scene_b.contact_scene(case))
+    dual = DualProblem(scene_b.solvers, scene_b.rows_of(case))
     cqp = ContactQP(dual, case, constraints)
     assert cqp.kind == kind
     assert (dual.tangent_idx is None) == case.frictionless
@@ -351,8 +357,7 @@ def test_cli_converged_with_pictures(example4):
     """The CLI on case (d), configuration A: exit code 0, ellipses, XDMF, VTK and all
     pictures; each field file reads back through pictures.read_grid with every field at
     every node."""
-    from orthofric.output import CONTACT_FIELDS
-    from orthofric.pictures import read_grid
+    from orthofric.io.fields import CONTACT_FIELDS, read_grid
 
     proc, out = example4
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
@@ -439,7 +444,7 @@ STUDIES_WITH_SOLVER = ("two_beams", "table1", "table2", "calibrate_stopping",
 def test_help_lists_solver_options(study):
     """--help of every study that solves lists each -qps_* option with its default, from
     the solver's own table."""
-    from orthofric.solver import OPTIONS, options_help
+    from orthofric.qp.solver import OPTIONS, options_help
 
     if COMM.rank != 0:
         pytest.skip("serial CLI run (rank 0 only)")
@@ -454,7 +459,7 @@ def test_help_lists_solver_options(study):
 
 def test_cli_dash_help_prints_solver_options_and_runs(tmp_path):
     """-help (PETSc's option) prints the solver's table as well, and the run goes on."""
-    from orthofric.solver import options_help
+    from orthofric.qp.solver import options_help
 
     if COMM.rank != 0:
         pytest.skip("serial CLI run (rank 0 only)")

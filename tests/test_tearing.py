@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from orthofric.elasticity import assemble_primal, assemble_stiffness, rigid_body_modes
-from orthofric.geometry import build_mesh
-from orthofric.model.two_beams import discretise_two_beams, two_beam_loads
-from orthofric.problem import get_configuration
-from orthofric.tearing import ContactScene, GeneralisedInverse, tear
+from orthofric.benchmarks.two_beams.cases import get_configuration
+from orthofric.benchmarks.two_beams.mesh import build_mesh
+from orthofric.benchmarks.two_beams.problem import discretise_two_beams, two_beam_loads
+from orthofric.fem.elasticity import assemble_primal, assemble_stiffness, rigid_body_modes
+from orthofric.feti.kplus import GeneralisedInverse
+from orthofric.feti.tearing import ContactRows, tear
 
 # Table 1 of the paper (orthofric/data/table1.csv) and its dual split (docs/DESIGN.md §1)
 TABLE1 = {
@@ -38,7 +39,7 @@ def decomp1(model1):
 def test_table1_counts(level):
     model = two_beams(level)
     decomp = model.decomp
-    t = tear(decomp, model.loads, ContactScene())
+    t = tear(decomp, model.loads, ContactRows())
     expected = TABLE1[level]
     assert decomp.n_subdomains == expected["subdomains"]
     assert decomp.n_primal_dofs == expected["primal"]
@@ -52,23 +53,23 @@ def test_table1_counts(level):
 
 def test_scenes_and_redundant_pairs(model1, decomp1):
     config = model1.loads
-    frictionless = tear(decomp1, config, ContactScene(frictional=False))
+    frictionless = tear(decomp1, config, ContactRows(frictional=False))
     assert frictionless.counts["contact"] == 231 and frictionless.n_rows == 2145 - 462
     # configuration A: the 11 pairs on the clamped edge x = 0 have both nodes clamped
-    dropped = tear(decomp1, config, ContactScene(drop_clamped_pairs=True))
+    dropped = tear(decomp1, config, ContactRows(drop_clamped_pairs=True))
     assert len(dropped.pairs) == 220
     assert np.all(decomp1.contact.points[np.setdiff1d(np.arange(231), dropped.pairs), 0] == 0.0)
     # configuration B clamps Ω² at x = 2: no pair has both nodes clamped
     assert len(tear(decomp1, two_beam_loads(model1, get_configuration("B")),
-                    ContactScene(drop_clamped_pairs=True)).pairs) == 231
+                    ContactRows(drop_clamped_pairs=True)).pairs) == 231
     with pytest.raises(ValueError, match="contact plane"):
-        tear(decomp1, config, ContactScene(t1=(0.0, 0.0, 1.0), t2=(0.0, 1.0, 0.0)))
+        tear(decomp1, config, ContactRows(t1=(0.0, 0.0, 1.0), t2=(0.0, 1.0, 0.0)))
     with pytest.raises(ValueError, match="unit length"):
-        tear(decomp1, config, ContactScene(t1=(1.0, 1.0, 0.0), t2=(0.0, 1.0, 0.0)))
+        tear(decomp1, config, ContactRows(t1=(1.0, 1.0, 0.0), t2=(0.0, 1.0, 0.0)))
 
 
 def test_b_structure(model1, decomp1):
-    t = tear(decomp1, model1.loads, ContactScene(t1=(np.sqrt(0.5), -np.sqrt(0.5), 0),
+    t = tear(decomp1, model1.loads, ContactRows(t1=(np.sqrt(0.5), -np.sqrt(0.5), 0),
                                                            t2=(np.sqrt(0.5), np.sqrt(0.5), 0)))
     b = t.matrix()
     gram = (b @ b.T).toarray()
@@ -169,9 +170,8 @@ def test_each_rank_holds_only_its_subdomains(source):
     B together are the serial B, row by row (``Tearing.row_keys``; λ is ordered per rank)."""
     from mpi4py import MPI
 
-    from orthofric.decomposition import block_ranges
-
-    from orthofric.model.two_beams import discretise_lattice
+    from orthofric.benchmarks.two_beams.problem import discretise_lattice
+    from orthofric.feti.decomposition import block_ranges
 
     comm = MPI.COMM_WORLD
     if source == "lattice":  # every rank makes its own subdomains; rank 0 the boundary layer
@@ -194,7 +194,7 @@ def test_each_rank_holds_only_its_subdomains(source):
     if comm.size > 1:
         assert len(decomp.nodes) < decomp.n_primal_nodes
     assert comm.allreduce(int(np.sum(decomp.node_owner == comm.rank))) == decomp.n_primal_nodes
-    scene = ContactScene()
+    scene = ContactRows()
     t = tear(decomp, model.loads, scene)
     assert t.counts == {"gluing": 19_290, "dirichlet": 2_646, "contact": 2_583, "pairs": 861}
     rows = comm.gather((t.row_keys(), t.matrix()), root=0)

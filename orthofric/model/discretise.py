@@ -28,36 +28,36 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.spatial
 
-from orthofric.contact import (
+from orthofric.fem.contact import (
     ContactInterface,
     facet_node_weights,
     nodal_normals,
     shared_surface_interface,
     tangent_frames,
 )
-from orthofric.elasticity import SurfaceLoads
-from orthofric.geometry import (
+from orthofric.fem.elasticity import SurfaceLoads
+from orthofric.fem.mesh import (
+    BodyNumbering,
     PartNumbering,
-    TwoBodyNumbering,
+    body_numbering,
     cells_touching,
     facet_cells,
-    two_body_numbering,
 )
-from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
-from orthofric.model.problem import Contact, Problem, ProblemError
-from orthofric.problem import FrictionCase
-from orthofric.decomposition import (
+from orthofric.feti.decomposition import (
     Decomposition,
     MeshPiece,
     block_ranges,
     decompose,
     mesh_piece,
 )
-from orthofric.tearing import ContactScene
+from orthofric.feti.tearing import ContactRows
+from orthofric.friction.law import FrictionCase
+from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
+from orthofric.model.problem import Contact, Problem, ProblemError
 
 log = logging.getLogger(__name__)
 
-Numbering = TwoBodyNumbering | PartNumbering
+Numbering = BodyNumbering | PartNumbering
 """The body numbering of a whole mesh record, or of a part of one (the lookups are the same)."""
 
 MATCH_TOL = 1e-3
@@ -287,7 +287,7 @@ class Model:
     # ``loads_of`` reads (``surface_layer``; the whole mesh is not kept)
     decomp: Decomposition
     loads: ModelLoads
-    scene: ContactScene
+    contact_rows: ContactRows
     case: FrictionCase
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
@@ -316,13 +316,13 @@ class Model:
 
         return _on_root(comm, resolve)
 
-    def contact_scene(self, case: FrictionCase, drop_clamped_pairs: bool = False
-                      ) -> ContactScene:
+    def rows_of(self, case: FrictionCase, drop_clamped_pairs: bool = False
+                      ) -> ContactRows:
         """The contact rows of a friction case on this model's pairs: ν only when it is
         frictionless, else ν, t1, t2 with t1 the projection of ``case.t1`` onto the tangent
         plane at each pair (``tangent_frames``), as for a problem file's ``axis``."""
         t1, t2 = tangent_frames(self.decomp.contact.normal, np.asarray(case.t1))
-        return ContactScene(not case.frictionless, t1, t2, drop_clamped_pairs)
+        return ContactRows(not case.frictionless, t1, t2, drop_clamped_pairs)
 
 
 def _on_root(comm: MPI.Comm, make):
@@ -355,7 +355,7 @@ class _Whole:
     groups: GmshModel
     loads: ModelLoads
     contact: ContactInterface
-    scene: ContactScene
+    contact_rows: ContactRows
     case: FrictionCase
     surfaces: dict[str, SurfaceGroup]
     sizes: tuple[int, ...]
@@ -363,7 +363,7 @@ class _Whole:
     @property
     def shared(self) -> tuple:
         """What every rank gets (surfaces and totals, no volume arrays)."""
-        return (self.groups, self.loads, self.contact, self.scene, self.case, self.surfaces,
+        return (self.groups, self.loads, self.contact, self.contact_rows, self.case, self.surfaces,
                 self.sizes, self.record.n_subdomains, tuple(self.record.body_names))
 
 
@@ -377,7 +377,7 @@ class MeshSource:
     def __init__(self, model: GmshModel | None = None) -> None:
         self.model = model  # None: read problem.mesh
 
-    def checked(self, problem: Problem) -> tuple[GmshModel, MeshRecord, TwoBodyNumbering]:
+    def checked(self, problem: Problem) -> tuple[GmshModel, MeshRecord, BodyNumbering]:
         """On rank 0: the gmsh groups, the mesh record the surfaces are found on (every cell
         touching a surface group at least) and its body numbering."""
         model = self.model if self.model is not None else read_gmsh(problem.mesh,
@@ -388,7 +388,7 @@ class MeshSource:
             raise ProblemError(f"body: group: the same physical volume given twice "
                                f"({labels})")
         record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
-        return model, record, two_body_numbering(record)
+        return model, record, body_numbering(record)
 
     def piece(self, subdomains: np.ndarray) -> MeshPiece | None:
         """This rank's piece, or None: rank 0 cuts it from the record and sends it."""
@@ -398,7 +398,7 @@ class MeshSource:
         """Counts of the whole mesh (on rank 0, of the record ``checked`` gave)."""
         return mesh_summary(record)
 
-    def kept(self, record: MeshRecord, numbering: TwoBodyNumbering
+    def kept(self, record: MeshRecord, numbering: BodyNumbering
              ) -> tuple[MeshRecord, PartNumbering]:
         """What rank 0 keeps of the checked mesh once the pieces are sent."""
         return surface_layer(record, numbering)
@@ -414,7 +414,7 @@ def mesh_summary(record: MeshRecord) -> dict:
                 body_subdomains=[int(np.sum(record.subdomain_body == b)) for b in bodies])
 
 
-def surface_layer(record: MeshRecord, numbering: TwoBodyNumbering
+def surface_layer(record: MeshRecord, numbering: BodyNumbering
                   ) -> tuple[MeshRecord, PartNumbering]:
     """The cells with a node on a facet of a surface group, on their own node numbering (in
     the record's order), and their body numbering: every cell ``_surface`` and the load
@@ -454,7 +454,7 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
 
     shared = _on_root(comm, check_whole)
     whole = held.get("whole")
-    groups, loads, contact, scene, case, surfaces, sizes, n_subdomains, body_names = shared
+    groups, loads, contact, contact_rows, case, surfaces, sizes, n_subdomains, body_names = shared
     ranges = block_ranges(n_subdomains, comm.size)
 
     def block(r: int) -> np.ndarray:
@@ -477,7 +477,7 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     log.info("discretise: %d bodies, %d subdomains, %d contact pairs; rank %d holds %d "
              "subdomains", len(problem.bodies), n_subdomains, contact.size, comm.rank,
              len(decomp.subdomains))
-    return Model(problem, groups, record, decomp, loads, scene, case, surfaces, sizes,
+    return Model(problem, groups, record, decomp, loads, contact_rows, case, surfaces, sizes,
                  body_names, numbering, held.get("summary"))
 
 
@@ -523,7 +523,7 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
     sizes = tuple(p.size for p in parts)
     same = len({c.friction for c in problem.contacts}) <= 1
     friction = None if same else _per_pair([c.friction for c in problem.contacts], sizes)
-    scene = ContactScene(law != "frictionless", t1, t2, friction=friction)
+    contact_rows = ContactRows(law != "frictionless", t1, t2, friction=friction)
     # the model keeps its groups, not a second copy of the mesh arrays (those are in record)
-    return _Whole(record, numbering, model.groups_only(), loads, contact, scene, case,
+    return _Whole(record, numbering, model.groups_only(), loads, contact, contact_rows, case,
                   surfaces, sizes)

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph
 
-from orthofric.geometry import CELL_FACES, FaceIndex, SubdomainMesh
+from orthofric.fem.mesh import CELL_FACES, FaceIndex, SubdomainMesh
 from orthofric.model.problem import Group, ProblemError
 
 log = logging.getLogger(__name__)

@@ -1,0 +1,1 @@
+"""Benchmarks built on the general path: producers of problems, with their studies."""

@@ -1,0 +1,1 @@
+"""The two-beam benchmark of the paper (Examples 1-4, Tables 1-2)."""

@@ -1,0 +1,1 @@
+"""Finite elements: mesh utilities, dolfinx assembly of elasticity, the contact interface."""

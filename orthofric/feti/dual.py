@@ -1,0 +1,398 @@
+"""The TFETI dual problem as PETSc objects: F = B K⁺ Bᵀ, d = B K⁺ f, Gᵀ = B R, e = Rᵀ f.
+
+Set-up is split in two so that the expensive part is done once per study:
+
+- ``SubdomainSolvers`` (collective): subdomains distributed over ranks in contiguous blocks;
+  per group of identical subdomains one assembly of K_s, one factorisation of K⁺ and one dense
+  block S = (K⁺)_{ΓΓ} on the surface dofs; per local subdomain its load f_s and K⁺ f_s.
+- ``DualProblem.build(solvers, contact_rows)`` (collective): B for the contact rows, the shell F, d,
+  Gᵀ, e and the λ layout (see docs/INTERFACES.md).
+
+F is applied as ``B (S (Bᵀ λ))``: Bᵀ λ and B z are PETSc AIJ products (the scatters between
+ranks), S is applied per group as one dense product over all local members.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from orthofric.fem.mesh import sorted_lookup
+from orthofric.feti.kplus import BLAS_THREADS, SubdomainSolvers
+from orthofric.feti.tearing import ContactRows, tear
+from orthofric.profiling import timed
+from orthofric.qp.coarse import CoarseSpace
+
+log = logging.getLogger(__name__)
+
+
+def _aij(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, row_range: tuple[int, int],
+         shape: tuple[int, int], local_cols: int, comm: MPI.Comm) -> PETSc.Mat:
+    """A distributed AIJ matrix from this rank's COO triplets (local row indices)."""
+    r0, r1 = row_range
+    a = sp.csr_matrix((vals, (rows, cols)), shape=(r1 - r0, shape[1]))
+    a.sum_duplicates()
+    mat = PETSc.Mat().createAIJ(
+        size=((r1 - r0, shape[0]), (local_cols, shape[1])),
+        csr=(a.indptr.astype(PETSc.IntType), a.indices.astype(PETSc.IntType), a.data),
+        comm=comm)
+    mat.assemble()
+    return mat
+
+
+def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
+                 n_local_rows: int, n_rows: int, local_cols: int, comm: MPI.Comm) -> PETSc.Mat:
+    """Gᵀ = B R as a distributed AIJ matrix, in CSR built directly from B's triplets: the
+    entries of a row in one subdomain s summed into the 6 columns of s (contact rows have
+    three per side), exact zeros of R left out (a translation row of R has 3 of 6). No COO
+    copy of Gᵀ is formed: the transient is one (nnz(B), 6) array, R written into it by
+    ``Decomposition.kernel_at`` (level 6: 80 MB; the COO path peaked 0.6 GB above the start)."""
+    order = np.lexsort((cols, rows))  # by row, then column: a subdomain's columns are
+    # contiguous, so the entries of one (row, subdomain) are adjacent, subdomains ascending
+    sub, entries = decomp.kernel_at(cols[order])  # (nnz(B), 6): the one transient of its size
+    entries *= vals[order, None]
+    r_sorted = rows[order]
+    start = np.flatnonzero(np.r_[True, (r_sorted[1:] != r_sorted[:-1])
+                                 | (sub[1:] != sub[:-1])]) if len(order) else \
+        np.zeros(0, dtype=np.int64)
+    blocks = np.add.reduceat(entries, start, axis=0) if len(order) else np.zeros((0, 6))
+    del entries
+    block_row, block_sub = r_sorted[start], sub[start]
+    keep = blocks != 0.0
+    per_row = np.bincount(np.repeat(block_row, keep.sum(axis=1)), minlength=n_local_rows)
+    indptr = np.concatenate([[0], np.cumsum(per_row)]).astype(PETSc.IntType)
+    indices = (6 * block_sub[:, None] + np.arange(6))[keep].astype(PETSc.IntType)
+    mat = PETSc.Mat().createAIJ(
+        size=((n_local_rows, n_rows), (local_cols, 6 * decomp.n_subdomains)),
+        csr=(indptr, indices, blocks[keep]), comm=comm)
+    mat.assemble()
+    return mat
+
+
+class _FShell:
+    """Python context of the shell matrix F: λ -> B S Bᵀ λ.
+
+    Per group of identical subdomains, the local members' Γ blocks are contiguous rows of
+    W = (Bᵀλ) viewed as (n_members, n_Γ), so S is applied as one GEMM Z = W S (S symmetric)
+    straight into the Γ array, no gather or scatter. ``time`` accumulates the wall time of
+    each part (Bᵀ, dense, B) for the benchmarks.
+    """
+
+    def __init__(self, b: PETSc.Mat, blocks: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        self.b = b
+        self.w, self.z = b.createVecRight(), b.createVecRight()
+        self.blocks = []  # (S (C order, symmetric), start, n_members, n_Γ) or idx for the rest
+        n_local = self.w.getLocalSize()
+        covered = np.zeros(n_local, dtype=bool)
+        for schur, idx in blocks:
+            schur = np.ascontiguousarray(schur)
+            n_members, n_gamma = idx.shape
+            start = int(idx[0, 0]) if n_members else 0
+            contiguous = n_members == 0 or np.array_equal(
+                idx, start + np.arange(n_members * n_gamma).reshape(n_members, n_gamma))
+            self.blocks.append((schur, start, n_members, n_gamma, None if contiguous else idx))
+            covered[idx.ravel()] = True
+        self.uncovered = np.flatnonzero(~covered)
+        self.single: list[np.ndarray] | None = None  # float32 copies of S (set_precision)
+        self.count = 0
+        self.time = {"Bt": 0.0, "dense": 0.0, "B": 0.0}
+        self.flops = sum(2.0 * m * n * n for _, _, m, n, _ in self.blocks)
+        self._threads = BLAS_THREADS.dense
+
+    def set_precision(self, precision: str) -> None:
+        """"double" (the default) or "single": S stored in float32 and applied by SGEMM
+        (float32 products and sums; numpy has no float32-storage, float64-accumulation
+        GEMM), an experiment of the work-precision study (BENCHMARKS.md), not the default."""
+        if precision not in ("double", "single"):
+            raise ValueError(f"precision: expected 'double' or 'single', got {precision!r}")
+        self.single = None if precision == "double" else [
+            schur.astype(np.float32) for schur, *_ in self.blocks]
+
+    @timed("F")
+    def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        t0 = time.perf_counter()
+        self.b.multTranspose(x, self.w)
+        t1 = time.perf_counter()
+        w = self.w.getArray(readonly=True)
+        z = self.z.getArray()
+        BLAS_THREADS.set(self._threads)
+        try:
+            for k, (schur, start, m, n, idx) in enumerate(self.blocks):
+                if m == 0:
+                    continue
+                if self.single is not None:
+                    rows = idx if idx is not None else slice(start, start + m * n)
+                    block = w[rows].reshape(m, n).astype(np.float32) @ self.single[k]
+                    z[rows] = block.reshape(z[rows].shape)
+                elif idx is None:
+                    np.matmul(w[start:start + m * n].reshape(m, n), schur,
+                              out=z[start:start + m * n].reshape(m, n))
+                else:
+                    z[idx] = w[idx] @ schur
+        finally:
+            BLAS_THREADS.set(1)
+        if len(self.uncovered):
+            z[self.uncovered] = 0.0
+        t2 = time.perf_counter()
+        self.b.mult(self.z, y)
+        t3 = time.perf_counter()
+        self.time["Bt"] += t1 - t0
+        self.time["dense"] += t2 - t1
+        self.time["B"] += t3 - t2
+        self.count += 1
+
+    def multTranspose(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:  # noqa: N802
+        self.mult(mat, x, y)  # F is symmetric
+
+
+@dataclass(frozen=True)
+class NodalField:
+    """A nodal vector field held per rank: the values at the nodes of the rank's subdomains.
+
+    Attributes:
+        nodes: sorted primal (body-numbering) nodes this rank holds.
+        values: (n, 3) the field there.
+        owned: (n,) the rank that reports and writes each node (exactly one rank per node):
+            reductions (maxima, sums) and the parallel files use the owned rows only.
+    """
+
+    nodes: np.ndarray
+    values: np.ndarray
+    owned: np.ndarray
+
+    @classmethod
+    def replicated(cls, u: np.ndarray, comm: MPI.Comm) -> NodalField:
+        """A field given in full on every rank (rank 0 owns every node)."""
+        u = np.asarray(u, dtype=float).reshape(-1, 3)
+        return cls(np.arange(len(u)), u, np.full(len(u), comm.rank == 0))
+
+    def gather(self, nodes: np.ndarray, comm: MPI.Comm) -> np.ndarray:
+        """(k, 3) values at the given primal nodes on every rank, from their owners (an
+        allreduce of k rows: for small sets such as the contact nodes). Collective."""
+        out = np.zeros((len(nodes), 3))
+        pos, found = sorted_lookup(self.nodes, nodes)
+        have = found.copy()
+        have[found] = self.owned[pos[found]]
+        out[have] = self.values[pos[have]]
+        comm.Allreduce(MPI.IN_PLACE, out)
+        return out
+
+
+class DualProblem:
+    """The TFETI dual of one set of contact rows: min ½λᵀFλ - λᵀd s.t. Gλ = e and contact sets.
+
+    Attributes (see docs/INTERFACES.md): ``F`` (shell), ``d``, ``Gt`` (AIJ, rows as λ),
+    ``e`` (replicated), ``coarse`` (``coarse.CoarseSpace``: G Gᵀ sparse, factorised once, shared
+    by the solvers and the recovery), ``normal_idx``, ``tangent_idx`` (local
+    indices), ``contact_pairs`` (global contact index r of each local pair), ``contact_weights``,
+    ``contact_points``, ``contact_t1``, ``contact_t2``, ``contact_normal``; ``counts`` (all
+    ranks) and ``tearing`` (this rank's block [gluing | Dirichlet | contact]) describe λ.
+    """
+
+    @timed("setup_dual")
+    def __init__(self, solvers: SubdomainSolvers, contact_rows: ContactRows) -> None:
+        start = time.perf_counter()
+        comm, decomp = solvers.comm, solvers.decomp
+        self.solvers, self.contact_rows, self.comm = solvers, contact_rows, comm
+        self.tearing = t = tear(decomp, solvers.loads, contact_rows)
+        self.counts = dict(t.counts, dual=t.n_rows, primal=decomp.n_primal_dofs,
+                           equality=6 * decomp.n_subdomains, subdomains=decomp.n_subdomains)
+        self.row_range = (t.row_start, t.row_start + t.n_local_rows)
+        self.col_range = col_range = decomp.column_range
+        rows, cols, vals = t.rows, t.cols, t.vals
+        self.B = _aij(rows, cols, vals, self.row_range, (t.n_rows, t.n_columns),
+                      col_range[1] - col_range[0], comm)
+
+        # F: per group, the local Γ positions of each local member
+        blocks = []
+        for op in solvers.groups.values():
+            n_gamma = len(op.surface_dofs)
+            starts = np.array([decomp.columns_of(s)[0] for s in op.local_members], dtype=np.int64)
+            idx = (starts - col_range[0])[:, None] + np.arange(n_gamma)
+            blocks.append((op.schur, idx))
+        self._shell = _FShell(self.B, blocks)
+        self.F = PETSc.Mat().createPython(
+            ((self.row_range[1] - self.row_range[0], t.n_rows),) * 2, self._shell, comm=comm)
+        self.F.setUp()
+        self.F.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+
+        # d = B K⁺ f
+        self.d = self.B.createVecLeft()
+        self._gamma = self.B.createVecRight()
+        self._gamma.getArray()[:] = self._surface_values(solvers.kplus_load)
+        self.B.mult(self._gamma, self.d)
+        if t.rhs is not None:  # d = B K⁺ f - c: prescribed values and gaps
+            self.d.getArray()[:] -= t.rhs
+
+        # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace).
+        # R at the columns of other ranks' subdomains is asked of them (kernel_at).
+        self.Gt = _kernel_rows(decomp, rows, cols, vals, t.n_local_rows, t.n_rows,
+                               6 * len(solvers.local), comm)
+        self.e = solvers.e
+        self.coarse = CoarseSpace(self.Gt, self.e)
+
+        # contact data of the local pairs, in the INTERFACES.md layout
+        self.normal_idx = (t.contact_start + t.width * np.arange(len(t.pairs))).astype(np.int32)
+        self.tangent_idx = (np.stack([self.normal_idx + 1, self.normal_idx + 2], axis=1)
+                            if t.width == 3 else None)
+        interface = decomp.contact
+        self.contact_pairs = t.pairs
+        self.contact_weights = interface.weights[self.contact_pairs]
+        self.contact_points = interface.points[self.contact_pairs]
+        self.contact_normal = interface.normal[self.contact_pairs]
+        self.contact_t1, self.contact_t2 = t.t1, t.t2
+        friction = contact_rows.friction
+        self.contact_friction = (None if friction is None
+                                 else np.asarray(friction, dtype=float)[self.contact_pairs])
+        log.info("DualProblem: %d dual dofs (%s) built in %.2f s", t.n_rows, t.counts,
+                 time.perf_counter() - start)
+
+    # ---- helpers ----------------------------------------------------------------------------
+    def _surface_values(self, per_subdomain: dict[int, np.ndarray]) -> np.ndarray:
+        """Concatenate the Γ parts of local per-subdomain vectors (local Γ array)."""
+        parts = [per_subdomain[s][self.solvers.group_of(s).surface_dofs]
+                 for s in self.solvers.local]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    @property
+    def hessian_multiplications(self) -> int:
+        """Applications of F so far (the unit of Table 1)."""
+        return self._shell.count
+
+    @property
+    def n_equality_rows(self) -> int:
+        """Rows of the gluing and Dirichlet blocks, over all ranks."""
+        return self.counts["gluing"] + self.counts["dirichlet"]
+
+    def create_vec(self) -> PETSc.Vec:
+        """A zero vector with the layout of λ."""
+        v = self.B.createVecLeft()
+        v.set(0.0)
+        return v
+
+    # ---- primal recovery --------------------------------------------------------------------
+    def equality_rows(self) -> np.ndarray:
+        """Local mask of the gluing and Dirichlet rows (those that hold with equality): the
+        leading part of each rank's block of λ."""
+        return np.arange(self.tearing.n_local_rows) < self.tearing.contact_start
+
+    def rigid_coefficients(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
+                           ) -> np.ndarray:
+        """α (n_eq,) of u = K⁺(f - Bᵀλ) + Rα from the rows where B u = c (collective).
+
+        The gluing and Dirichlet rows E hold with equality at any solution, so B_E u = c_E
+        gives α = (G_E G_Eᵀ)⁻¹ G_E (Fλ - d) exactly when every body has a Dirichlet part
+        (G_E G_Eᵀ from ``coarse.restricted``, the factor SMALSE-M's homogenisation uses too).
+        If some body is held by contact only (G_E G_Eᵀ singular), the normal contact rows with
+        λ_ν > 0 (in contact, B u = c there too) are added, then the tangential rows of the
+        local pairs in ``sticking`` (``ContactQP.sticking``: strictly inside their friction
+        ellipse, so no relative tangential displacement, B_t u = 0). If the rigid motion is
+        still not fixed (e.g. a body that only slides on its contact), ValueError.
+        """
+        rows = self.equality_rows()
+        space = self.coarse.restricted(rows)
+        if space.singular:
+            ln = lam.getArray(readonly=True)[self.normal_idx]
+            scale = self.comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
+            rows[self.normal_idx[ln > 1e-10 * scale]] = True
+            space = self.coarse.restricted(rows)
+            if space.singular and sticking is not None and self.tangent_idx is not None:
+                rows[self.tangent_idx[np.asarray(sticking, dtype=bool)].ravel()] = True
+                space = self.coarse.restricted(rows)
+            if space.singular:
+                raise ValueError(
+                    f"lam: the rigid motions of the subdomains are not fixed by the gluing, "
+                    f"Dirichlet, active normal contact and sticking rows (G_S G_Sᵀ has "
+                    f"condition estimate {space.condition:.1e}): a body held by contact only "
+                    f"must be pressed onto its contact, and stick to it where it is free to "
+                    f"slide, so that those rows fix its rigid motion")
+        r, c, alpha = self.create_vec(), space.create_vec(), space.create_vec()
+        self.F.mult(lam, r)
+        r.axpy(-1.0, self.d)
+        space.G(r, c)
+        space.solve(c, alpha)
+        out = space.gather(alpha)
+        for v in (r, c, alpha):
+            v.destroy()
+        return out
+
+    def _recover_sums(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(nodes, Σ u_s over the local copies, number of local copies) at the sorted primal
+        nodes of this rank's subdomains (collective: Bᵀλ and α; ``sticking`` as in
+        ``rigid_coefficients``)."""
+        alpha = self.rigid_coefficients(lam, sticking)
+        self.B.multTranspose(lam, self._gamma)
+        btl = self._gamma.getArray(readonly=True)
+        decomp = self.solvers.decomp
+        c0 = self.col_range[0]
+        rhs = {}
+        for s in self.solvers.local:
+            op = self.solvers.group_of(s)
+            rhs[s] = self.solvers.load[s].copy()
+            a, b = decomp.columns_of(s)
+            rhs[s][op.surface_dofs] -= btl[a - c0: b - c0]
+        sol = self.solvers.apply_kplus(rhs)
+        nodes = decomp.nodes
+        acc = np.zeros((len(nodes), 3))
+        hits = np.zeros(len(nodes))
+        for s in self.solvers.local:
+            op = self.solvers.group_of(s)
+            u_s = sol[s] + op.kernel @ alpha[6 * s: 6 * s + 6]
+            at = decomp.position(decomp.nodes_of(s))
+            acc[at] += u_s.reshape(-1, 3)
+            hits[at] += 1.0
+        return nodes, acc, hits
+
+    def recover_local(self, lam: PETSc.Vec, sticking: np.ndarray | None = None) -> NodalField:
+        """u = K⁺(f - Bᵀλ) + Rα at the nodes of this rank's subdomains, averaged over their
+        local copies (they agree where the gluing holds); nothing of other ranks is formed.
+        Collective."""
+        nodes, acc, hits = self._recover_sums(lam, sticking)
+        owned = self.solvers.decomp.node_owner == self.comm.rank
+        return NodalField(nodes, acc / hits[:, None], owned)
+
+    def recover(self, lam: PETSc.Vec, sticking: np.ndarray | None = None) -> np.ndarray:
+        """Primal displacement u (n_primal_nodes, 3) on the two-body nodes, replicated on
+        every rank: the average over all copies of each node (collective; for checks and
+        small problems; the studies use ``recover_local``)."""
+        nodes, acc, hits = self._recover_sums(lam, sticking)
+        n_nodes = self.solvers.decomp.n_primal_nodes
+        total, count = np.zeros((n_nodes, 3)), np.zeros(n_nodes)
+        total[nodes], count[nodes] = acc, hits
+        self.comm.Allreduce(MPI.IN_PLACE, total)
+        self.comm.Allreduce(MPI.IN_PLACE, count)
+        return total / count[:, None]
+
+    @property
+    def primal_points(self) -> np.ndarray:
+        """(n_primal_nodes, 3) coordinates of the two-body nodes (order of ``recover``),
+        replicated (collective; for checks and small problems)."""
+        decomp = self.solvers.decomp
+        return decomp.replicate(decomp.points)
+
+    def contact_jumps(self, u: np.ndarray | NodalField
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N u, T1 u, T2 u) at all contact pairs (contact-interface numbering), on every rank,
+        from ``recover`` or ``recover_local`` (then the pair nodes' values are gathered).
+        Collective for a NodalField."""
+        contact = self.solvers.decomp.contact
+        if isinstance(u, NodalField):
+            both = u.gather(np.concatenate([contact.primal1, contact.primal2]), self.comm)
+            jump = both[:contact.size] - both[contact.size:]
+        else:
+            jump = u[contact.primal1] - u[contact.primal2]
+        return contact.project(jump, self.contact_rows.t1, self.contact_rows.t2)
+
+    def destroy(self) -> None:
+        """Free the PETSc objects (collective)."""
+        self.coarse.destroy()
+        for obj in (self.F, self.B, self.Gt, self.d, self._gamma, self._shell.w, self._shell.z):
+            obj.destroy()

@@ -1,0 +1,201 @@
+"""TFETI tearing: the constraint matrix B (each rank its rows) and the rows it holds.
+
+Every subdomain gets its own copy of the nodes it touches; the rows of B are
+
+- gluing: a node with c copies gets c - 1 conditions per component (a chain over the copies
+  sorted by subdomain), so B has full row rank on the gluing block;
+- Dirichlet: one row per fixed two-body dof (node and component), on its first copy, with the
+  prescribed value in the right-hand side c;
+- contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless problem) of
+  (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped
+  is redundant with the Dirichlet rows and kept unless ``ContactRows`` drops it (Table 1
+  counts it).
+
+B acts only on the dofs of each subdomain's surface Γ_s (its boundary nodes), so columns are
+numbered in the "Γ space": subdomain s owns columns offset[s] .. offset[s+1], 3 per surface node
+(``orthofric.feti.decomposition``). Each rank builds only its own rows, from the gluing pairs
+and first copies the decomposition's rendezvous found; λ is ordered rank by rank.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from orthofric.fem.mesh import sorted_lookup
+from orthofric.feti.decomposition import Decomposition
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ContactRows:
+    """Which contact rows a dual has: ν only (frictionless) or ν, t1, t2, and the axes.
+
+    Attributes:
+        frictional: include the tangential rows t1, t2.
+        t1, t2: orthotropy axes, (3,) or (m, 3) per contact pair; default e1, e2.
+        drop_clamped_pairs: leave out pairs whose two nodes are both clamped (redundant rows).
+        friction: (m, 2) coefficients (F1, F2) per contact pair (contacts of a problem with
+            different coefficients); None: those of the friction case, at every pair.
+    """
+
+    frictional: bool = True
+    t1: tuple[float, ...] | np.ndarray | None = None
+    t2: tuple[float, ...] | np.ndarray | None = None
+    drop_clamped_pairs: bool = False
+    friction: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Tearing:
+    """This rank's rows of B in Γ-space columns (COO triplets) and their meaning.
+
+    The rank's block of λ is [gluing | Dirichlet | contact] (rows ``row_start`` onwards): its
+    gluing pairs (``Decomposition.gluing``), the fixed dofs whose node has its first copy
+    here, and the contact pairs whose Ω¹ node has its first copy here, pair-major: local rows
+    ``contact_start + width * i + (0: ν, 1: t1, 2: t2)`` for local pair i, ``width`` 3 or 1.
+    ``counts`` are totals over all ranks (Table 1).
+    """
+
+    rows: np.ndarray  # local row index
+    cols: np.ndarray  # global Γ column
+    vals: np.ndarray
+    n_gluing: int  # local rows of each block
+    n_dirichlet: int
+    pairs: np.ndarray  # this rank's contact pair indices r (contact-interface numbering)
+    width: int
+    t1: np.ndarray  # (n_pairs, 3) axes of this rank's pairs
+    t2: np.ndarray
+    n_columns: int
+    row_start: int
+    n_rows: int  # dual dimension (all ranks)
+    dirichlet_index: np.ndarray  # position in loads.dirichlet(decomp)[0] of each Dirichlet row
+    counts: dict[str, int] = field(default_factory=dict)
+    rhs: np.ndarray | None = None  # local c of B u = c / B u ≤ c (Dirichlet values, gaps)
+
+    @property
+    def contact_start(self) -> int:
+        """First local contact row."""
+        return self.n_gluing + self.n_dirichlet
+
+    @property
+    def n_local_rows(self) -> int:
+        """Rows of λ on this rank."""
+        return self.contact_start + self.width * len(self.pairs)
+
+    def row_keys(self) -> np.ndarray:
+        """(n_local_rows, 3) what each local row is, the same on any number of ranks:
+        (0, a, b) a gluing row between Γ columns a < b, (1, column, 0) a Dirichlet row,
+        (2, r, j) row j (ν, t1, t2) of contact pair r. To compare λ across rank counts."""
+        g, n_dir = self.n_gluing, self.n_dirichlet
+        keys = np.zeros((self.n_local_rows, 3), dtype=np.int64)
+        keys[:g, 1], keys[:g, 2] = self.cols[:g], self.cols[g:2 * g]
+        keys[g:g + n_dir] = np.c_[np.ones(n_dir, dtype=np.int64), self.cols[2 * g:2 * g + n_dir],
+                                  np.zeros(n_dir, dtype=np.int64)]
+        contact = np.arange(self.width * len(self.pairs))
+        keys[g + n_dir:] = np.c_[np.full(len(contact), 2), self.pairs[contact // self.width],
+                                 contact % self.width]
+        return keys
+
+    def matrix(self) -> sp.csr_matrix:
+        """This rank's rows of B as a scipy CSR matrix (n_local_rows x n_columns): B itself
+        on one rank, for serial checks."""
+        return sp.csr_matrix((self.vals, (self.rows, self.cols)),
+                             shape=(self.n_local_rows, self.n_columns))
+
+
+def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """(m,) mask of the contact pairs whose two nodes are both clamped (all components).
+
+    Their contact rows are redundant with the Dirichlet rows, so λ is not unique there (u is);
+    ``ContactRows.drop_clamped_pairs`` leaves them out. ``clamped``: the clamped primal nodes,
+    if already known.
+    """
+    if clamped is None:
+        clamped = _clamped_nodes(loads.dirichlet(decomp)[0])
+    contact = decomp.contact
+    return np.isin(contact.primal1, clamped) & np.isin(contact.primal2, clamped)
+
+
+def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
+    """Nodes all three of whose dofs are in ``dofs``."""
+    nodes, counts = np.unique(np.asarray(dofs) // 3, return_counts=True)
+    return nodes[counts == 3]
+
+
+def _first_columns(decomp: Decomposition, nodes: np.ndarray) -> np.ndarray:
+    """The first Γ column of each given primal node, on every rank (an allreduce over the
+    given nodes: for small sets such as the contact nodes); -1 if on no subdomain surface."""
+    out = np.full(len(nodes), -1, dtype=np.int64)
+    pos, here = sorted_lookup(decomp.first_nodes, nodes)
+    out[here] = decomp.first_columns[pos[here]]
+    decomp.comm.Allreduce(MPI.IN_PLACE, out, op=MPI.MAX)
+    return out
+
+
+def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
+    """This rank's rows of B = [gluing; Dirichlet; contact] and of its right-hand side c for a
+    load case (``orthofric.model.discretise.ModelLoads``: ``dirichlet(decomp)``) and a contact
+    contact rows (collective).
+
+    B u = c on the gluing (0) and Dirichlet rows (the prescribed values), B u ≤ c on the
+    normal contact rows (the gap); the tangential rows have c = 0.
+    """
+    comm, comp = decomp.comm, np.arange(3)
+    # gluing: the chain over the copies of each node (pairs found by decompose)
+    a, b = decomp.gluing[:, 0], decomp.gluing[:, 1]
+    n_glue = 3 * len(a)
+    g_rows = np.arange(n_glue)
+    rows = [g_rows, g_rows]
+    cols = [(a[:, None] + comp).ravel(), (b[:, None] + comp).ravel()]
+    vals = [np.ones(n_glue), -np.ones(n_glue)]
+    # Dirichlet: the fixed dofs whose node has its first copy here
+    dofs, values = loads.dirichlet(decomp)
+    pos, here = sorted_lookup(decomp.first_nodes, dofs // 3)
+    if comm.allreduce(int(here.sum())) != len(dofs):
+        raise ValueError("dirichlet: a fixed node is not on a subdomain surface")
+    n_dir = int(here.sum())
+    rows.append(n_glue + np.arange(n_dir))
+    cols.append(decomp.first_columns[pos[here]] + dofs[here] % 3)
+    vals.append(np.ones(n_dir))
+    # contact: pair-major (ν, t1, t2) rows on the first copies, each pair on the rank of the
+    # first copy of its Ω¹ node
+    contact = decomp.contact
+    t1, t2 = contact.axes(contact_rows.t1, contact_rows.t2)
+    kept = np.arange(contact.size)
+    if contact_rows.drop_clamped_pairs:
+        kept = kept[~clamped_pairs(decomp, loads, _clamped_nodes(dofs))]
+    first = _first_columns(decomp, np.concatenate([contact.primal1[kept],
+                                                   contact.primal2[kept]]))
+    c1, c2 = first[:len(kept)], first[len(kept):]
+    mine = decomp.rank_of_column(c1) == comm.rank
+    pairs, c1, c2 = kept[mine], c1[mine], c2[mine]
+    tangential = [t1[pairs], t2[pairs]] if contact_rows.frictional else []
+    directions = [contact.normal[pairs]] + tangential
+    width = len(directions)
+    start = n_glue + n_dir
+    for j, direction in enumerate(directions):
+        r = np.repeat(start + width * np.arange(len(pairs)) + j, 3)
+        rows += [r, r]
+        cols += [(c1[:, None] + comp).ravel(), (c2[:, None] + comp).ravel()]
+        vals += [direction.ravel(), -direction.ravel()]
+    n_local = start + width * len(pairs)
+    rhs = np.zeros(n_local)
+    rhs[n_glue:start] = values[here]
+    if contact.gap is not None:
+        rhs[start::width] = contact.gap[pairs]
+    totals = comm.allreduce(np.array([n_glue, n_dir, width * len(pairs), len(pairs)]))
+    counts = dict(zip(("gluing", "dirichlet", "contact", "pairs"), map(int, totals),
+                      strict=True))
+    row_start = comm.exscan(n_local)  # None on rank 0
+    return Tearing(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n_glue,
+                   n_dir, pairs, width, t1[pairs], t2[pairs], decomp.n_columns,
+                   int(row_start or 0), int(totals[:3].sum()), np.flatnonzero(here), counts,
+                   rhs)

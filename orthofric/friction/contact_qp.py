@@ -1,0 +1,409 @@
+"""Tresca and orthotropic Coulomb friction on the TFETI dual.
+
+The contact dual of :class:`orthofric.dual.DualProblem` is a QP with λ_ν ≥ 0 and, at every
+contact pair r, the friction set ‖F_r⁻¹ λ_t^r‖ ≤ s_r of radius s_r = ω_r g_r (Tresca with slip
+bound g). Each problem gets only the sets it needs:
+
+- frictionless: bounds only (the dual has no tangential multipliers at all);
+- isotropic (F1 = F2): discs ‖λ_t‖ ≤ F s, closed-form projection (2.4);
+- orthotropic: exact ellipses with semi-axis factors (F1, F2) and radius s, or, with
+  ``constraints="circle"``, the circular transformation of Remark 2.1 (solver option).
+
+Coulomb friction is the fixed point of the successive approximations (3.2), g⁰ = 0,
+g^{k+1} = λ_ν(g^k). With nodal multipliers ω_r g_r^{k+1} = λ_ν,r^k, so the radii are simply the
+current normal multipliers and the cubature weights cancel. Two variants:
+
+- ``exact``: each Tresca problem is solved by SMALSE-M to its tolerance, warm started from the
+  previous λ and μ; stops when ‖λ_ν^{k} - s^{k}‖ ≤ rtol ‖λ_ν^{k}‖ (s^k the radii used).
+- ``inexact`` (the paper's Remark 3.4): one SMALSE-M outer iteration per update of the radii,
+  so both loops are one loop; stops when SMALSE-M's KKT test and the slip test both pass.
+
+The SMALSE-M set-up (norm estimate, projector, factorisations of the dual) is done once per
+problem, not per fixed-point step.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from orthofric.friction.law import FrictionCase
+from orthofric.qp.kprgp import ConvergedReason
+from orthofric.qp.problem import QPProblem
+from orthofric.qp.sets import ACTIVE_RTOL, BoundSet, CircleSet, EllipseSet
+from orthofric.qp.solver import QPResult, QPSolver
+
+log = logging.getLogger(__name__)
+
+
+CONSTRAINTS = ("ellipse", "circle")
+
+
+VARIANTS = ("exact", "inexact")
+
+
+STEP_TYPES = ("cg", "expansion", "proportioning")
+"""KPRGP step types counted in :attr:`FrictionResult.step_types`."""
+
+
+ADAPTIVE_FACTOR = 0.03
+"""Exact variant: step k is solved to max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1)."""
+
+
+ADAPTIVE_MAX_RTOL = 1e-2
+"""...and never looser than this (the first step, whose slip change is 1 by definition)."""
+
+
+@dataclass(frozen=True)
+class FrictionResult:
+    """Outcome of a Tresca or Coulomb solve on the dual.
+
+    Attributes:
+        converged: True when the last QP solve and the fixed-point test both passed.
+        reason: a short text: the converged reason, or why it stopped.
+        steps: updates of the slip bound (1 for Tresca and frictionless problems).
+        outer_iterations: SMALSE-M outer iterations over all steps.
+        iterations: KPRGP iterations over all steps.
+        hessian_multiplications: applications of F over all steps (Table 1's unit), without
+            the set-up's norm estimate.
+        hessian_multiplications_setup: applications of F in the set-up (norm estimate).
+        slip_change: last relative change ‖λ_ν - s‖ / ‖λ_ν‖ of the fixed point.
+        last: the last QP result (KKT residuals).
+        step_types: KPRGP steps of each type over all steps: ``{"cg", "expansion",
+            "proportioning"}`` -> count.
+        history: per QP solve (step, outer its, Hessian mults, ‖r_red‖, ‖Gλ-e‖, slip change);
+            a step has two entries where its loose solve was continued to the final tolerance.
+        wall_time: seconds.
+    """
+
+    converged: bool
+    reason: str
+    steps: int
+    outer_iterations: int
+    iterations: int
+    hessian_multiplications: int
+    hessian_multiplications_setup: int
+    slip_change: float
+    last: QPResult
+    history: tuple = field(default=())
+    wall_time: float = 0.0
+    step_types: dict = field(default_factory=dict)
+
+
+STOPPING = ("error", "paper")
+
+
+QP_RTOL_PER_ERROR = 0.1
+"""KKT tolerance per unit of target error (stopping "error"), calibrated with
+studies/calibrate_stopping.py: a KKT residual ||r^red|| <= τ ||P b̃|| alone gave errors in u of
+up to 30 τ (level 1, configuration B, frictionless); with 0.1 the 113 runs of BENCHMARKS.md
+(levels 1, 2, 4; A and B; cases a-d; both variants) stayed at err_u <= 6.5 rtol."""
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """The stopping tests of one contact solve, derived from one user tolerance.
+
+    Attributes:
+        qp_rtol: SMALSE-M's relative KKT tolerance (``qps_rtol``).
+        rtol_norm: what it is relative to (``qps_rtol_norm``: ``projected`` or ``b``).
+        fixed_point: tolerance of the slip test ||λ_ν - s|| <= fixed_point ||λ_ν||.
+        adaptive: exact variant: early Tresca solves to a tolerance tied to the slip change.
+    """
+
+    qp_rtol: float
+    rtol_norm: str
+    fixed_point: float
+    adaptive: bool
+
+
+def tolerances(rtol: float, variant: str = "exact", frictionless: bool = False,
+               stopping: str = "error") -> Tolerances:
+    """The stopping tests that make ``rtol`` mean what ``stopping`` says.
+
+    - ``"error"`` (default): rtol is the target relative error in u (max over nodes of
+      ||u - u*|| / max ||u*||); KKT tests relative to ||P b̃|| at QP_RTOL_PER_ERROR · rtol, the
+      slip test at rtol, adaptive inner tolerances.
+    - ``"paper"``: the paper's test, KKT relative to ||d|| at rtol (exact variant: 0.1 rtol,
+      tighter than its slip test), no adaptive tolerances; for Table 1 like for like. Its
+      error in u can be 10-3000 rtol (BENCHMARKS.md).
+    """
+    if stopping not in STOPPING:
+        raise ValueError(f"stopping: expected one of {STOPPING}, got {stopping!r}")
+    if not (np.isfinite(rtol) and 0 < rtol < 1):
+        raise ValueError(f"rtol: expected a tolerance in (0, 1), got {rtol!r}")
+    if stopping == "error":
+        return Tolerances(QP_RTOL_PER_ERROR * rtol, "projected", rtol, True)
+    qp = 0.1 * rtol if (variant == "exact" and not frictionless) else rtol
+    return Tolerances(qp, "b", rtol, False)
+
+
+STICK_MARGIN = 1e-3
+"""Relative distance inside the friction ellipse below which a pair counts as sticking for the
+recovery (pairs on the ellipse to the solver tolerance slip)."""
+
+
+class ContactQP:
+    """The dual contact QP of one set of contact rows and one friction case, with settable radii.
+
+    Collective.
+
+    Args:
+        dual: the TFETI dual (its tangential rows must match the case).
+        case: friction coefficients and axes.
+        constraints: ``"ellipse"`` (exact) or ``"circle"`` (Remark 2.1) for orthotropic cases;
+            isotropic cases always use discs, frictionless cases no cone at all.
+        prefix: PETSc options prefix of the QP solver.
+        qp_rtol: relative KKT tolerance of SMALSE-M unless ``-<prefix>qps_rtol`` is given.
+        rtol_norm: what it is relative to unless ``-<prefix>qps_rtol_norm`` is given.
+    """
+
+    def __init__(self, dual, case: FrictionCase, constraints: str = "ellipse",
+                 prefix: str = "", qp_rtol: float | None = None,
+                 rtol_norm: str | None = None) -> None:
+        if constraints not in CONSTRAINTS:
+            raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
+        if case.frictionless != (dual.tangent_idx is None):
+            raise ValueError("case: the dual's tangential rows do not match the friction case "
+                             f"{case.name!r} (build the dual with its ContactRows)")
+        self.dual, self.case = dual, case
+        self.comm: MPI.Comm = dual.comm
+        m = len(dual.normal_idx)
+        self.friction = (np.tile([case.f1, case.f2], (m, 1)) if dual.contact_friction is None
+                         else dual.contact_friction)
+        """(m_local, 2) (F1, F2) of the local pairs (the case's, or the contact rows' per pair)."""
+        if not case.frictionless and np.any(self.friction <= 0):
+            raise ValueError("friction: expected positive coefficients at every contact pair")
+        isotropic = self.comm.allreduce(bool(np.all(self.friction[:, 0] == self.friction[:, 1])),
+                                        op=MPI.LAND)
+        blocks: list = [BoundSet(dual.normal_idx, 0.0)]
+        self.cone: EllipseSet | None = None
+        if case.frictionless:
+            self.kind = "none"
+        elif isotropic:
+            self.kind = "circle"
+            self.cone = CircleSet(dual.tangent_idx[:, 0], dual.tangent_idx[:, 1], 0.0)
+        else:
+            self.kind = constraints
+            self.cone = EllipseSet(dual.tangent_idx[:, 0], dual.tangent_idx[:, 1],
+                                   self.friction[:, 0], self.friction[:, 1], 0.0)
+        self._isotropic = isotropic
+        blocks += [self.cone] if self.cone is not None else []
+        self.qp = QPProblem(dual.F, dual.d, blocks, coarse=dual.coarse)
+        self.solver = QPSolver(self.qp, prefix)
+        self.solver.set_from_options()
+        if qp_rtol is not None and not PETSc.Options(prefix).hasName("qps_rtol"):
+            self.solver.rtol = qp_rtol
+        if rtol_norm is not None and not PETSc.Options(prefix).hasName("qps_rtol_norm"):
+            self.solver.rtol_norm = rtol_norm
+        if self.kind == "circle" and not isotropic:
+            self.solver.circular = True
+        self._set_up = False
+
+    @property
+    def m_local(self) -> int:
+        """Contact pairs owned by this rank."""
+        return len(self.dual.normal_idx)
+
+    def set_slip(self, s: np.ndarray) -> None:
+        """Set the nodal slip bounds s_r = ω_r g_r ≥ 0 of the local pairs (radius of the sets)."""
+        if self.cone is None:
+            return
+        s = np.asarray(s, dtype=float)
+        if s.shape != (self.m_local,) or not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise ValueError(f"slip bounds: expected {self.m_local} finite values >= 0")
+        self.cone.set_radius(self.friction[:, 0] * s if self.kind == "circle" and self._isotropic
+                             else s)
+        if self.solver._smalsem is not None:
+            self.solver._smalsem.set_radius_changed()
+
+    def normal(self, lam: PETSc.Vec) -> np.ndarray:
+        """λ_ν of the local pairs."""
+        return lam.getArray(readonly=True)[self.dual.normal_idx].copy()
+
+    def tangential(self, lam: PETSc.Vec) -> np.ndarray:
+        """(λ_t1, λ_t2) of the local pairs, (m_local, 2); zeros if frictionless."""
+        if self.dual.tangent_idx is None:
+            return np.zeros((self.m_local, 2))
+        return lam.getArray(readonly=True)[self.dual.tangent_idx].copy()
+
+    def sticking(self, lam: PETSc.Vec) -> np.ndarray:
+        """(m_local,) pairs in contact and strictly inside their friction ellipse,
+        ‖F⁻¹λ_t‖ < (1 - STICK_MARGIN) λ_ν: no relative tangential displacement there, which
+        fixes the rigid motion of a body held by friction (``DualProblem.rigid_coefficients``).
+        Collective (the scale of λ_ν)."""
+        ln = self.normal(lam)
+        if self.cone is None:
+            return np.zeros(len(ln), dtype=bool)
+        scale = self.comm.allreduce(float(np.max(ln, initial=0.0)), op=MPI.MAX)
+        lt, f = self.tangential(lam), self.friction
+        inside = np.hypot(lt[:, 0] / f[:, 0], lt[:, 1] / f[:, 1]) < (1 - STICK_MARGIN) * ln
+        return (ln > 1e-10 * scale) & inside
+
+    def _first_step_hint(self, step: int) -> str:
+        """Why the first fixed-point step may fail: its slip bound is 0 (frictionless), which
+        cannot balance a tangential load on a body held by contact only. Collective."""
+        if step != 1 or not self.dual.coarse.restricted(self.dual.equality_rows()).singular:
+            return ""
+        return (" at the first fixed-point step, whose slip bound is 0: a body held by contact "
+                "only cannot carry a tangential load without friction there (a start from a "
+                "non-zero slip bound is not implemented)")
+
+    def set_up(self) -> None:
+        """Norm estimate, projector, SMALSE-M state: once per dual. Collective."""
+        if not self._set_up:
+            self.solver.set_up()
+            self._set_up = True
+
+    def _norm(self, a: np.ndarray) -> float:
+        return float(np.sqrt(self.comm.allreduce(float(a @ a), op=MPI.SUM)))
+
+    def active_counts(self, lam: PETSc.Vec, rtol: float = 1e-8,
+                      cone_rtol: float = ACTIVE_RTOL) -> tuple[int, int]:
+        """(active bounds, active cones) over all ranks, as in Table 1.
+
+        A bound is active where λ_ν ≤ rtol max λ_ν; a cone where the pair lies on its
+        boundary within the relative distance ``cone_rtol`` (default: to round-off, as the
+        algorithm's active set), including degenerate cones (s = 0). The count is sensitive
+        to ``cone_rtol``: many pairs sit just inside their ellipse, at the solver tolerance.
+        """
+        ln = self.normal(lam)
+        scale = self.comm.allreduce(float(np.max(np.abs(ln), initial=0.0)), op=MPI.MAX)
+        nb = int(np.count_nonzero(ln <= rtol * scale))
+        nc = 0
+        if self.cone is not None:
+            mask = np.zeros(lam.getLocalSize(), dtype=bool)
+            self.cone.active(lam.getArray(readonly=True), mask, cone_rtol)
+            nc = int(np.count_nonzero(mask[self.cone.idx1]))
+        return self.comm.allreduce(nb, op=MPI.SUM), self.comm.allreduce(nc, op=MPI.SUM)
+
+    # ------------------------------------------------------------------ solves
+    def solve_tresca(self, lam: PETSc.Vec, slip: np.ndarray | None = None,
+                     x0: PETSc.Vec | None = None) -> FrictionResult:
+        """One Tresca (or frictionless) problem with nodal slip bounds s = ω g. Collective."""
+        t0 = time.perf_counter()
+        self.set_up()
+        if slip is not None:
+            self.set_slip(slip)
+        elif self.cone is not None:
+            raise ValueError("slip: required for a frictional problem")
+        res = self.solver.solve(lam, x0=x0)
+        return FrictionResult(
+            converged=res.converged, reason=res.reason.name, steps=1,
+            outer_iterations=res.outer_iterations, iterations=res.iterations,
+            hessian_multiplications=res.hessian_mults,
+            hessian_multiplications_setup=res.hessian_mults_setup, slip_change=0.0, last=res,
+            history=((1, res.outer_iterations, res.hessian_mults, res.norm_reduced_gradient,
+                      res.norm_equality, 0.0),),
+            wall_time=time.perf_counter() - t0,
+            step_types={k: getattr(res, f"n_{k}") for k in STEP_TYPES},
+        )
+
+    def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
+                      max_steps: int | None = None, monitor: bool = True,
+                      adaptive: bool = True) -> FrictionResult:
+        """Coulomb friction by successive approximations (3.2) from g⁰ = 0. Collective.
+
+        Args:
+            lam: output (and nothing else: the iteration starts from λ = 0, g = 0).
+            variant: ``"exact"`` or ``"inexact"`` (one SMALSE-M outer iteration per step).
+            rtol: relative tolerance of the slip test (the SMALSE-M KKT tolerance is the
+                solver's own ``-qps_rtol``).
+            max_steps: most QP solves (exact; default 200) or outer iterations (inexact, one per
+                update of the slip bound; default 1000).
+            monitor: print one line per fixed-point step on rank 0.
+            adaptive: (exact variant) solve step k only to the KKT tolerance
+                max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1), never looser than
+                step k-1: early Tresca problems, whose slip bounds are still far from the
+                fixed point, are not solved to the final tolerance. When the slip test passes
+                on a loose solve, that solve is continued to qps_rtol with the same slip bound
+                (the same step), so the final test is the same as without it.
+        """
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if not (np.isfinite(rtol) and rtol > 0):
+            raise ValueError(f"rtol must be a positive tolerance, got {rtol!r}")
+        if self.cone is None:
+            return self.solve_tresca(lam)
+        t0 = time.perf_counter()
+        self.set_up()
+        s = np.zeros(self.m_local)
+        outer = its = mults = 0
+        types = dict.fromkeys(STEP_TYPES, 0)
+        history = []
+        converged, reason, change, res = False, "DIVERGED_MAX_STEPS", np.inf, None
+        if variant == "inexact":
+            lam.set(0.0)
+            self.set_slip(s)
+            self.solver.initialise(None, None)
+        final_rtol = self.solver.rtol
+        step_rtol = max(final_rtol, ADAPTIVE_MAX_RTOL)
+        step = 0
+        tighten = False  # re-solve the same slip bound to the final tolerance
+        if max_steps is None:
+            max_steps = 200 if variant == "exact" else 1000
+        for _ in range(max_steps):
+            if not tighten:
+                step += 1
+                self.set_slip(s)
+            if variant == "exact":
+                # never looser than the step before (a loose solve's slip change is noisy)
+                if not adaptive:
+                    step_rtol = final_rtol
+                elif not tighten:
+                    step_rtol = min(step_rtol, max(final_rtol, ADAPTIVE_FACTOR * change))
+                self.solver.rtol = step_rtol
+                try:
+                    res = self.solver.solve(lam, x0=lam if res is not None else None,
+                                            mu0=res.mu if res is not None else None)
+                finally:
+                    self.solver.rtol = final_rtol
+            else:
+                res = self.solver.step(lam)
+            outer += res.outer_iterations
+            its += res.iterations
+            mults += res.hessian_mults
+            for k in STEP_TYPES:
+                types[k] += getattr(res, f"n_{k}")
+            ln = self.normal(lam)
+            change = self._norm(ln - s) / max(self._norm(ln), np.finfo(float).tiny)
+            history.append((step, res.outer_iterations, res.hessian_mults,
+                            res.norm_reduced_gradient, res.norm_equality, change))
+            if monitor:
+                kkt = "" if variant == "inexact" else f" (to {step_rtol:.1e})"
+                PETSc.Sys.Print(
+                    f"Coulomb {variant} step {step:3d}: outer {res.outer_iterations:3d}  "
+                    f"F-mults {res.hessian_mults:5d}  ||r_red||/s "
+                    f"{res.norm_reduced_gradient / res.scale:.3e}{kkt}  "
+                    f"|Δλ_ν|/|λ_ν| {change:.3e}  (s = {self.solver.rtol_norm} norm)",
+                    comm=self.comm)
+            if res.reason < 0:
+                reason = f"QP solver failed: {res.reason.name}" + self._first_step_hint(step)
+                break
+            qp_ok = res.converged if variant == "exact" else (
+                res.reason == ConvergedReason.CONVERGED_RTOL)
+            if variant == "exact" and not qp_ok:
+                reason = f"QP solver failed: {res.reason.name}"
+                break
+            if qp_ok and change <= rtol and (variant == "inexact" or step_rtol <= final_rtol):
+                converged, reason = True, "CONVERGED_FIXED_POINT"
+                break
+            # the slip test passed on a loose solve: finish that solve (same slip bound)
+            tighten = variant == "exact" and qp_ok and change <= rtol
+            if tighten:
+                step_rtol = final_rtol
+            else:
+                s = np.maximum(ln, 0.0)
+        return FrictionResult(
+            converged=converged, reason=reason, steps=step, outer_iterations=outer,
+            iterations=its, hessian_multiplications=mults,
+            hessian_multiplications_setup=res.hessian_mults_setup if res else 0,
+            slip_change=float(change), last=res, history=tuple(history),
+            wall_time=time.perf_counter() - t0, step_types=types,
+        )

@@ -1,0 +1,279 @@
+"""SMALSE-M: semimonotonic augmented Lagrangians for the equality constraints G x = e.
+
+The problem min ½xᵀF x - dᵀx, x ∈ Λ, G x = e is first homogenised, x = x̃ + x_im with
+x_im the least-norm solution of G x = e supported on the unconstrained entries where possible
+(then no bound or centre moves and x̃ = 0 is feasible; otherwise x_im = Gᵀ(GGᵀ)⁻¹e shifts the
+bound limits and ellipse centres), b̃ = d - F x_im, then
+solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LLᵀ):
+
+    L(x̃, μ, ρ) = ½x̃ᵀ(PFP + ρQ)x̃ - x̃ᵀ(P b̃ - Ĝᵀμ),   P = I - Q,  Q = Gᵀ(GGᵀ)⁻¹G,
+
+with the inner minimisation over Λ by KPRGP to ||r^red|| <= min(M ||Ĝx̃||, η), the update
+μ ← μ + ρ Ĝx̃, and M ← M/β when L did not increase by at least ρ/2 ||Ĝx̃||² (Dostál).
+L itself is never formed: with ν = L⁻ᵀμ (the multiplier of G x = e), Ĝᵀμ = Gᵀν,
+||Ĝx̃||² = (Gx̃)ᵀ(GGᵀ)⁻¹Gx̃ and the update is ν ← ν + ρ(GGᵀ)⁻¹Gx̃: every operation is a
+solve with the one factor of ``coarse.CoarseSpace``.
+Stopping: ||r^red|| <= rtol s and ||PFP|| ||G x - e|| <= rtol s (unit-consistent: F maps
+forces to displacements), with the scale s = ||P b̃|| (``rtol_norm="projected"``, the default:
+the part of the load that determines x in ker G, invariant to the arbitrary rigid-body part of
+d = B K⁺ f) or s = ||d|| (``rtol_norm="b"``, the paper's test, for Table 1 like for like).
+
+Collective. The change of μ only shifts the gradient by ρ Q x̃, so no extra F application.
+"""
+
+from __future__ import annotations
+
+from petsc4py import PETSc
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from orthofric.qp.coarse import CoarseSpace
+from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPOptions, KPRGPState, kprgp
+from orthofric.qp.problem import QPProblem, vec_norm
+
+logger = logging.getLogger(__name__)
+
+
+class _AugmentedHessian:
+    """Shell context for PFP + ρQ (one application of F each; KPRGP counts them)."""
+
+    def __init__(self, F: PETSc.Mat, eq: CoarseSpace, rho: float) -> None:
+        self.F, self.eq, self.rho = F, eq, rho
+        self.work, self.out = F.createVecRight(), F.createVecLeft()
+        self.qx = F.createVecRight()
+
+    def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        self.eq.range_part(x, self.qx)
+        self.work.waxpy(-1.0, self.qx, x)
+        self.F.mult(self.work, self.out)
+        self.eq.range_part(self.out, y)
+        y.aypx(-1.0, self.out)
+        y.axpy(self.rho, self.qx)
+
+
+@dataclass
+class SMALSEMParameters:
+    """Parameters of SMALSE-M (absolute values, see solver.py for the scaled defaults).
+
+    Attributes:
+        rho: penalty ρ > 0.
+        M: initial M > 0 of the inner stopping test.
+        eta: η / s > 0 of the inner stopping test (relative to the scale s of the tests).
+        beta: divisor β > 1 of M.
+        alpha: fixed KPRGP step α in (0, 2/||PFP + ρQ||).
+        gamma: proportioning constant Γ.
+        eta_decay: adaptive inner precision (the paper's "adaptive values of ε depend on the
+            precision achieved in the outer loop"): outer iteration k+1 stops its inner solve
+            at ||r^red|| <= min(M ||Ĝx||, η_k) with η_{k+1} = eta_decay * ||r^red_k||, η_0 = η.
+            1 (the default) gives Dostál's plain SMALSE-M with η_{k+1} = min(η_k, ||r^red_k||);
+            < 1 makes the inner solves of later outer iterations tighter than M ||Ĝx|| asks.
+            With the KKT test relative to ||P b̃|| and the adaptive Coulomb tolerances, 1
+            measured 2.5-4x fewer F applications in the frictionless configuration B and the
+            same or fewer elsewhere, at the same error in u (BENCHMARKS.md).
+        norm_A: ||PFP||, the scale that makes the equality test unit-consistent: F maps
+            forces to displacements, so ||Gx - e|| (a force) is compared with rtol s / ||F||
+            (equivalently, ||F|| ||Gx - e|| with rtol s), as if F were scaled to norm 1.
+        kprgp: the levers of the inner KPRGP (None: the paper's algorithm).
+    """
+
+    rho: float
+    M: float
+    eta: float
+    beta: float
+    alpha: float
+    gamma: float
+    norm_A: float = 1.0
+    eta_decay: float = 1.0
+    kprgp: KPRGPOptions | None = None
+
+
+def projected_load(qp: QPProblem, x_im: PETSc.Vec, counters: Counters) -> tuple[PETSc.Vec,
+                                                                                PETSc.Vec]:
+    """The homogenised linear term b̃ = b - A x_im and its projection P b̃ onto ker G, the
+    scale of the "projected" tests. One A application unless x_im = 0, counted in
+    ``counters``. Collective."""
+    b_tilde = qp.b.copy()
+    if x_im.norm() > 0:
+        tmp = qp.create_vec()
+        qp.A.mult(x_im, tmp)
+        counters.hessian += 1
+        b_tilde.axpy(-1.0, tmp)
+        tmp.destroy()
+    pb = qp.create_vec()
+    qp.eq.project(b_tilde, pb)
+    return b_tilde, pb
+
+
+RTOL_NORMS = ("projected", "b")
+"""What the relative tests are relative to: ||P b̃|| after homogenisation, or ||b|| (paper)."""
+
+
+class SMALSEM:
+    """SMALSE-M with KPRGP inside on a :class:`QPProblem` with equality constraints.
+
+    Collective. Keeps its state (x̃, gradient, μ, M) between calls so that a solve can be
+    warm-started, continued, or advanced by exactly one outer iteration (:meth:`step`).
+
+    Args:
+        qp: the problem (must have Gt).
+        params: SMALSE-M parameters.
+        rtol: relative KKT tolerance (on the scale s, see ``rtol_norm``).
+        counters: work counters, updated in place.
+        inner_monitor: per-KPRGP-iteration monitor(it, step, norm_red, norm_eq).
+        outer_monitor: per-outer-iteration monitor(k, norm_red, norm_eq, M, inner_its).
+        rtol_norm: ``"projected"`` (s = ||P b̃||) or ``"b"`` (s = ||b||, the paper's).
+
+    Attributes:
+        scale: s, the norm the tests are relative to (||b|| if ||P b̃|| = 0).
+    """
+
+    def __init__(
+        self,
+        qp: QPProblem,
+        params: SMALSEMParameters,
+        rtol: float,
+        counters: Counters,
+        inner_monitor: Callable | None = None,
+        outer_monitor: Callable | None = None,
+        rtol_norm: str = "projected",
+    ) -> None:
+        if rtol_norm not in RTOL_NORMS:
+            raise ValueError(f"rtol_norm: expected one of {RTOL_NORMS}, got {rtol_norm!r}")
+        if qp.eq is None:
+            raise ValueError("qp: SMALSE-M needs equality constraints (Gt)")
+        self.qp, self.params, self.rtol, self.counters = qp, params, rtol, counters
+        self.inner_monitor, self.outer_monitor = inner_monitor, outer_monitor
+        eq = qp.eq
+        self.eq = eq
+        self.norm_b = vec_norm(qp.b)
+        # homogenisation x = x̃ + x_im
+        self.x_im = qp.create_vec()
+        free = np.ones(qp.b.getLocalSize(), dtype=bool)
+        for blk in qp.sets.blocks:
+            free[blk.indices] = False
+        eq.least_norm(self.x_im, free)
+        self.sets = qp.sets.shifted(-self.x_im.getArray(readonly=True))
+        self.b_tilde, self.Pb = projected_load(qp, self.x_im, counters)
+        norm_pb = vec_norm(self.Pb)
+        self.scale = norm_pb if rtol_norm == "projected" and norm_pb > 0 else self.norm_b
+        self.H = PETSc.Mat().createPython(
+            (qp.A.getSizes()[0], qp.A.getSizes()[1]),
+            _AugmentedHessian(qp.A, eq, params.rho),
+            comm=qp.A.comm,
+        )
+        self.H.setUp()
+        self.b_mu = qp.create_vec()
+        self.mu = eq.create_vec()  # ν = L⁻ᵀμ, see the module docstring
+        self._gx, self._y = eq.create_vec(), eq.create_vec()
+        self._shift = qp.create_vec()
+        self.M = params.M
+        self.eta_k = params.eta * self.scale
+        self.state = KPRGPState(qp.create_vec(), qp.create_vec())
+        self.L_prev: float | None = None
+        self.norm_red = np.inf
+        self.norm_eq = np.inf
+        self._set_b_mu()
+
+    def _set_b_mu(self) -> None:
+        """b_μ = P b̃ - Gᵀν."""
+        self.eq.Gt_mult(self.mu, self.b_mu)
+        self.b_mu.aypx(-1.0, self.Pb)
+
+    def multipliers(self) -> np.ndarray:
+        """ν, the multipliers of G x = e (replicated, collective): the warm start ``mu0``."""
+        return self.eq.gather(self.mu)
+
+    def set_radius_changed(self) -> None:
+        """Note that the radii of Λ changed (the gradient stays valid; x is re-projected)."""
+        self.L_prev = None
+
+    def initialise(self, x0: PETSc.Vec | None = None, mu0: np.ndarray | None = None) -> None:
+        """Set the starting point x0 (original variables) and multipliers ν0 (replicated,
+        from :meth:`multipliers`) (warm start)."""
+        x = self.state.x
+        if x0 is None:
+            x.set(0.0)
+        else:
+            x0.copy(x)
+            x.axpy(-1.0, self.x_im)
+        if mu0 is not None:
+            mu0 = np.asarray(mu0, dtype=float)
+            if mu0.shape != (self.eq.n_eq,) or not np.all(np.isfinite(mu0)):
+                raise ValueError(f"mu0: expected finite array of shape ({self.eq.n_eq},)")
+            self.mu.getArray()[:] = self.eq.local_part(mu0)
+        else:
+            self.mu.set(0.0)
+        self._set_b_mu()
+        self.M = self.params.M
+        self.eta_k = self.params.eta * self.scale
+        self.state.r_valid = False
+        self.L_prev = None
+
+    def solution(self, x: PETSc.Vec) -> None:
+        """Write the current iterate in the original variables, x = x̃ + x_im."""
+        self.state.x.copy(x)
+        x.axpy(1.0, self.x_im)
+
+    def step(self, max_inner: int) -> ConvergedReason:
+        """One outer SMALSE-M iteration: inner KPRGP, convergence test, μ and M updates.
+
+        Returns CONVERGED_RTOL when the KKT test passed (μ is then left unchanged),
+        ITERATING otherwise, or the inner failure reason (non-finite, unbounded).
+        """
+        p, eq, st = self.params, self.eq, self.state
+        tol = self.rtol * self.scale
+        it0 = self.counters.iterations
+
+        def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
+            eq.G(x, self._gx)
+            self.norm_eq = vec_norm(self._gx)
+            ghat = np.sqrt(eq.energy(self._gx, self._y))
+            eq_ok = self.norm_eq * p.norm_A <= tol
+            if norm_red <= tol and eq_ok:
+                return ConvergedReason.CONVERGED_RTOL
+            # Once G x = e holds to the final tolerance a μ update has nothing left to fix:
+            # finish the inner solve instead of stopping it on M ||Ĝx|| (with M large that
+            # would give many outer iterations of zero inner iterations, each moving μ by a
+            # negligible ρ Ĝx).
+            if not eq_ok and norm_red <= min(self.M * ghat, self.eta_k):
+                return ConvergedReason.CONVERGED_INNER
+            return ConvergedReason.ITERATING
+
+        def monitor(it: int, step: str, norm_red: float) -> None:
+            if self.inner_monitor is not None:
+                eq.G(st.x, self._gx)
+                self.inner_monitor(it, step, norm_red, vec_norm(self._gx))
+
+        reason = kprgp(
+            self.H, self.b_mu, self.sets, st, p.alpha, p.gamma, stop, max_inner,
+            self.counters, monitor, options=p.kprgp,
+        )  # fmt: skip
+        self.norm_red = st.norm_red
+        self.eta_k = min(self.eta_k, max(p.eta_decay * self.norm_red, tol))
+        self.counters.outer += 1
+        if self.outer_monitor is not None:
+            self.outer_monitor(
+                self.counters.outer, self.norm_red, self.norm_eq, self.M,
+                self.counters.iterations - it0,
+            )  # fmt: skip
+        if reason == ConvergedReason.CONVERGED_RTOL or reason < 0:
+            return reason
+        # augmented Lagrangian value L(x̃, μ, ρ) = ½ x̃ᵀ(r - b_μ)
+        xa, ra = st.x.getArray(readonly=True), st.r.getArray(readonly=True)
+        comm = self.qp.comm
+        L = 0.5 * comm.allreduce(float(np.dot(xa, ra - self.b_mu.getArray(readonly=True))))
+        eq.G(st.x, self._gx)
+        ghat2 = eq.energy(self._gx, self._y)  # ||Ĝx̃||², self._y = (GGᵀ)⁻¹Gx̃
+        if self.L_prev is not None and L < self.L_prev + 0.5 * p.rho * ghat2:
+            self.M /= p.beta
+        # ν ← ν + ρ(GGᵀ)⁻¹Gx̃ ; b_μ and the gradient shift by ρ Q x̃ (no F application)
+        self.mu.axpy(p.rho, self._y)
+        eq.Gt_mult(self._y, self._shift)
+        self.b_mu.axpy(-p.rho, self._shift)
+        st.r.axpy(p.rho, self._shift)
+        self.L_prev = L
+        return ConvergedReason.ITERATING if reason != ConvergedReason.DIVERGED_ITS else reason

@@ -1,0 +1,261 @@
+"""Solve a model and write what a run gives (``orthofric run`` and every study).
+
+``solve_model`` factorises, builds the dual and solves; ``run_model`` adds the summary and
+writes ``summary.json``, XDMF/VTK field files and PNG pictures (``write_run``). The writer knows
+nothing of the problem it writes: a benchmark passes its own picture subtitle and the offset
+of a lifted body as arguments.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from orthofric.feti.dual import DualProblem, NodalField
+from orthofric.feti.kplus import SubdomainSolvers
+from orthofric.friction.solve import CaseRun, solve_dual
+from orthofric.io.display import offscreen_display
+from orthofric.io.fields import (
+    CONTACT_FIELDS,
+    field_files,
+    write_contact_xdmf,
+    write_displacement_xdmf,
+)
+from orthofric.io.pictures import (
+    plot_contact_field,
+    plot_contact_status,
+    plot_friction_ellipses,
+    render,
+    warp_factor_of_largest,
+)
+from orthofric.io.summary import write_summary
+from orthofric.model.discretise import Model
+from orthofric.post import (
+    MM,
+    MPA,
+    SLIP_RTOL,
+    contact_fields,
+    displacement_maxima,
+    model_summary,
+)
+
+PICTURES = ("deformed.png", "normal_stress.png", "tangential_stress_norm.png",
+            "scaled_tangential_stress_norm.png", "relative_tangential_displacement_norm.png",
+            "contact_status.png", "contact_zone.png")
+"""The pictures a run writes (removed before a run, so that none is stale)."""
+
+
+def displacement_function(dual: DualProblem, field: NodalField):
+    """u as a dolfinx Function on a mesh distributed as the subdomains (collective): rank r
+    holds the cells of its own subdomains and gives the coordinates of the nodes it owns
+    (``Decomposition.node_owner``), numbered rank by rank; the numbers of the nodes it shares
+    but does not own are asked of their owners (``Exchange``). dolfinx writes one file in
+    parallel from the ranks' pieces; the values come from ``field`` (the rank's recovered
+    u, on ``decomp.nodes``), nothing is gathered."""
+    import dolfinx
+    import dolfinx.graph
+
+    from orthofric.fem.elasticity import create_dolfinx_mesh
+    from orthofric.feti.decomposition import Exchange
+
+    decomp, comm = dual.solvers.decomp, dual.comm
+    owned = decomp.node_owner == comm.rank
+    start = comm.exscan(int(owned.sum()))  # None on rank 0
+    number = np.full(len(decomp.nodes), -1, dtype=np.int64)  # output node of each local node
+    number[owned] = (start or 0) + np.arange(int(owned.sum()))
+    ask = Exchange(comm, decomp.node_owner[~owned])
+    asked = ask.send(decomp.nodes[~owned])
+    number[~owned] = ask.reply(number[decomp.position(asked)])
+    cells = np.concatenate([number[decomp.position(decomp.cells_of(s))]
+                            for s in decomp.subdomains])
+
+    def keep_on_rank(c, n_parts, cell_types, topology):  # cells stay with their subdomains
+        n_cells = len(topology[0]) // cells.shape[1]
+        return dolfinx.graph.adjacencylist(np.full(n_cells, c.rank, dtype=np.int32))
+
+    msh = create_dolfinx_mesh(decomp.cell_type, decomp.points[owned], cells, comm,
+                              partitioner=keep_on_rank if comm.size > 1 else None)
+    V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
+    uh = dolfinx.fem.Function(V, name="displacement")
+    # P1 on a P1 geometry: the i-th dof of a cell sits on its i-th geometry node
+    geometry_nodes = msh.geometry.dofmap.ravel()
+    by_number = np.argsort(number)
+    inputs = np.asarray(msh.geometry.input_global_indices)[geometry_nodes]
+    local = by_number[np.searchsorted(number[by_number], inputs)]
+    uh.x.array.reshape(-1, 3)[V.dofmap.list.ravel()] = field.values[
+        np.searchsorted(field.nodes, decomp.nodes[local])]
+    return uh
+
+
+def run_subtitle(run: CaseRun) -> str:
+    """The second line of a picture's title: the law and the Coulomb variant of the run."""
+    if run.case.frictionless:
+        return "frictionless"
+    return f"{run.variant} Coulomb, {run.constraints}s"
+
+
+def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
+                  pictures: bool = True,
+                  zoom: tuple[float, float, float, float] | None = None,
+                  subtitle: str | None = None, explode: float = 0.0) -> list[Path]:
+    """XDMF and VTK of u and of the contact fields, and PNG pictures (collective).
+
+    u.xdmf/u.pvd are written in parallel from each rank's subdomains
+    (``displacement_function``), contact.xdmf/contact.pvd from ``fields`` (``contact_fields``:
+    rank 0, the contact face is small); the pictures are rendered on rank 0 from the files.
+    Pictures (``PICTURES``; each title is the quantity over ``subtitle``, by default the law
+    and variant, ``run_subtitle``):
+    deformed.png (the bodies, warped by the factor in its title, coloured by ‖u‖, the upper
+    body lifted by ``explode`` m so that the contact face shows), on Γc the fields of the
+    paper's Figs. 4-7, 9-12, 15-18 (normal_stress.png, tangential_stress_norm.png,
+    scaled_tangential_stress_norm.png, relative_tangential_displacement_norm.png),
+    contact_status.png, and with friction contact_zone.png (friction ellipses, Figs. 8, 13,
+    19; ``zoom`` = (xmin, xmax, ymin, ymax) in m restricts it to a window, Figs. 14, 20).
+    Returns the files written (on every rank).
+    """
+
+    comm = run.dual.comm
+    root = comm.rank == 0
+    write_displacement_xdmf(out / "u.xdmf", displacement_function(run.dual, u))
+    written = [out / "u.xdmf", out / "u.pvd"]
+    n_pairs = comm.bcast(len(fields["pairs"]) if root else None, root=0)
+    if n_pairs == 0:  # no contact (a problem file without [[contact]]): u only
+        return written
+    empty = {k: np.zeros(0) for k in CONTACT_FIELDS}
+    write_contact_xdmf(out / "contact.xdmf", comm,
+                              fields["points"] if root else np.zeros((0, 3)),
+                              fields["faces"] if root else np.zeros((0, 0), dtype=np.int64),
+                              {k: fields[k] for k in CONTACT_FIELDS} if root else empty)
+    written += [out / "contact.xdmf", out / "contact.pvd"]
+    if not pictures:
+        return written
+    largest = displacement_maxima(u.values[u.owned], comm)["max_norm_u_mm"] / MM
+    corners = run.dual.solvers.decomp.bounding_box()
+    if root:
+        written += _pictures(out, run, fields, largest, corners, zoom,
+                             subtitle or run_subtitle(run), explode)
+    return comm.bcast(written, root=0)
+
+
+def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, corners: np.ndarray,
+              zoom, subtitle: str, explode: float) -> list[Path]:
+    """The PNG pictures of ``write_outputs`` (rank 0, from the files just written);
+    ``largest``: max ‖u‖ (m) over all ranks; ``corners``: the bodies' bounding box."""
+
+    def title(what: str) -> str:
+        return f"{what}\n{subtitle}"
+
+    pts, faces = fields["points"], fields["faces"]
+    factor = warp_factor_of_largest(corners, largest)
+    lifted = f", upper body lifted {explode:g} m to show $Γ_c$" if explode else ""
+    written = []
+    with offscreen_display():
+        render(out / "u.pvd", "displacement", out / "deformed.png", warp="displacement",
+                    factor=factor, explode=explode, scale=MM, label="‖u‖ (mm)",
+                    title=title(f"Deformed bodies: displacement × {factor:g}{lifted}"))
+        plot_contact_field(out / "normal_stress.png", pts, faces, fields["normal_stress"],
+                                title("Contact pressure $-σ_ν$ on $Γ_c$"), "$-σ_ν$ (MPa)",
+                                scale=MPA)
+        plot_contact_field(out / "tangential_stress_norm.png", pts, faces,
+                                fields["tangential_stress_norm"],
+                                title("Tangential contact stress $‖σ_t‖$ on $Γ_c$"),
+                                "$‖σ_t‖$ (MPa)", scale=MPA)
+        plot_contact_field(out / "scaled_tangential_stress_norm.png", pts, faces,
+                                fields["scaled_tangential_stress_norm"],
+                                title("Scaled norm of the tangential contact stress "
+                                      "$‖F^{-1}σ_t‖$ on $Γ_c$"), "$‖F^{-1}σ_t‖$ (MPa)",
+                                scale=MPA)
+        plot_contact_field(out / "relative_tangential_displacement_norm.png", pts, faces,
+                                fields["relative_tangential_displacement_norm"],
+                                title("Relative tangential displacement $‖(u^1 - u^2)_t‖$ on "
+                                      "$Γ_c$"), "$‖(u^1 - u^2)_t‖$ (mm)", scale=MM)
+        plot_contact_status(out / "contact_status.png", pts, faces,
+                                 fields["contact_status"],
+                                 title(f"Contact status on $Γ_c$ (slip: $‖F^{{-1}}λ_t‖ ≥ "
+                                       f"{1 - SLIP_RTOL:g}\\,λ_ν$)"))
+        written += [out / n for n in PICTURES if n != "contact_zone.png"]
+        if run.contact.cone is not None:
+            plot_friction_ellipses(out / "contact_zone.png", pts, fields["lam_n"],
+                                        fields["lam_t"], fields["t1"], fields["t2"],
+                                        fields["friction"][:, 0], fields["friction"][:, 1],
+                                        zone=zoom,
+                                        weights=fields["weights"],
+                                        title=title("Friction ellipses and tangential stress"))
+            written.append(out / "contact_zone.png")
+    return written
+
+
+def write_run(out: Path, run: CaseRun, u: NodalField, fields: dict | None, summary: dict,
+              pictures: bool, t0: float,
+              zoom: tuple[float, float, float, float] | None = None,
+              subtitle: str | None = None, explode: float = 0.0) -> dict:
+    """Write ``out/summary.json`` and, if converged, XDMF, VTK and pictures (stale ones from
+    an earlier run in ``out`` removed first); print what was written or why it did not
+    converge. ``u``: ``run.dual.recover_local(run.lam)``; ``fields``: ``contact_fields``;
+    ``t0``: start time of the run (perf_counter); ``subtitle``, ``explode``: as in
+    ``write_outputs``. Returns the summary (collective)."""
+
+    comm = run.dual.comm
+    say = (lambda msg: PETSc.Sys.Print(msg, comm=comm))
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in [*field_files(out / "u.xdmf"),
+                      *field_files(out / "contact.xdmf"),
+                      *(out / name for name in PICTURES)]:
+            stale.unlink(missing_ok=True)
+    comm.barrier()
+    written = []
+    if summary["converged"]:
+        written = write_outputs(out, run, u, fields, pictures, zoom, subtitle, explode)
+    summary["wall_time_s"] = time.perf_counter() - t0
+    write_summary(out / "summary.json", summary, comm=comm)
+    if summary["converged"]:
+        say(f"  converged ({summary['reason']}): {summary['fixed_point_steps']} fixed-point "
+            f"steps, {summary['outer_iterations']} outer its, "
+            f"{summary['hessian_multiplications']} Hessian mults; max|u| "
+            f"{summary['max_norm_u_mm']:.5f} mm, max u3 {summary['max_u3_mm']:.5f} mm")
+        say(f"  wrote {out / 'summary.json'}" + "".join(f", {p.name}" for p in written))
+    else:
+        say(f"  NOT CONVERGED: {summary['reason']}; last ||r_red|| "
+            f"{summary['norm_reduced_gradient']}, ||Gλ-e|| {summary['norm_equality']}, slip "
+            f"change {summary['slip_change']:.3e}. Only {out / 'summary.json'} was written "
+            f"(converged: false).")
+    return summary
+
+
+def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
+                monitor: bool = True) -> tuple[CaseRun, np.ndarray, float]:
+    """Factorise, build the dual and solve (collective). Returns the run, u at the nodes of
+    this rank's subdomains (``DualProblem.recover_local``) and the set-up time (s)."""
+    t0 = time.perf_counter()
+    solvers = SubdomainSolvers(model.decomp, model.loads, comm)
+    dual = DualProblem(solvers, model.contact_rows)
+    setup = time.perf_counter() - t0
+    settings = model.problem.solver
+    slip = model.slip
+    run = solve_dual(dual, model.case, settings.constraints, settings.variant, settings.rtol,
+                     prefix, monitor, None if slip is None else slip[dual.contact_pairs],
+                     stopping=settings.stopping)
+    return run, dual.recover_local(run.lam, run.contact.sticking(run.lam)), setup
+
+
+def run_model(model: Model, out: Path | str | None = None, comm: MPI.Comm = MPI.COMM_WORLD,
+              pictures: bool | None = None) -> dict:
+    """Solve and write summary.json, u.xdmf, contact.xdmf and pictures to ``out`` (default
+    the problem's output.dir). Returns the summary (collective)."""
+    t0 = time.perf_counter()
+    out = Path(out) if out is not None else model.problem.output.dir
+    pictures = model.problem.output.pictures if pictures is None else pictures
+    PETSc.Sys.Print(f"orthofric run: {model.problem.name}, {len(model.problem.bodies)} "
+                    f"bodies, {model.decomp.n_subdomains} subdomains, "
+                    f"{model.decomp.contact.size} contact pairs, law {model.problem.law}, "
+                    f"{comm.size} rank(s)", comm=comm)
+    run, u, setup = solve_model(model, comm)
+    fields = contact_fields(run, u)
+    summary = model_summary(model, run, u, setup)
+    return write_run(out, run, u, fields, summary, pictures, t0)
