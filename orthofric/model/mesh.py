@@ -16,6 +16,7 @@ from __future__ import annotations
 from mpi4py import MPI
 
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -237,10 +238,19 @@ def _cell_graph(index: FaceIndex, mask: np.ndarray) -> sp.csr_matrix:
     return g.tocsr()
 
 
+SCOTCH_THREADS = "SCOTCH_PTHREAD_NUMBER"
+"""The environment variable of SCOTCH 7's thread count. With more than one thread its
+partition changes from run to run despite the fixed seed (seen on examples/punch: 8,667, 8,685
+and 8,700 primal dofs, 491-981 F applications, from one problem file), so one thread is the
+default; a value set by the user is kept."""
+
+
 def partition_cells(graph: sp.csr_matrix, n_parts: int) -> np.ndarray:
-    """Part 0..n_parts-1 of each vertex of ``graph`` by the SCOTCH partitioner dolfinx ships."""
+    """Part 0..n_parts-1 of each vertex of ``graph`` by the SCOTCH partitioner dolfinx ships,
+    deterministic: one SCOTCH thread unless ``$SCOTCH_PTHREAD_NUMBER`` says otherwise."""
     if n_parts == 1 or graph.shape[0] == 0:
         return np.zeros(graph.shape[0], dtype=np.int64)
+    os.environ.setdefault(SCOTCH_THREADS, "1")
     import dolfinx.cpp.graph
     import dolfinx.graph
 
