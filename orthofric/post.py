@@ -185,7 +185,7 @@ def peak_memory_per_rank_gb(comm: MPI.Comm) -> list[float]:
     return [round(v, 4) for v in comm.allgather(kib * 1024 / 1e9)]
 
 
-def solve_summary(run: CaseRun, u: np.ndarray | NodalField) -> dict:
+def _solve_entries(run: CaseRun, u: np.ndarray | NodalField) -> dict:
     """The keys of a summary that every run has (sizes, solver counts, residuals, maxima),
     from ``u = run.dual.recover_local(run.lam)`` (or the replicated ``recover``). Collective
     (active counts, maxima)."""
@@ -252,18 +252,30 @@ def reactions(model: Model, run: CaseRun) -> dict[str, list[float]]:
 
 
 
-def model_summary(model: Model, run: CaseRun, u: NodalField, setup: float) -> dict:
-    """summary.json of a problem run: the two-beam keys that apply, ``bodies.<group>``
-    maxima, ``contact_force_n`` (N) and ``reactions.<group>`` (N). Collective."""
-    summary = dict(problem=model.problem.name, config=model.problem.name,
-                   mesh=str(model.problem.mesh), cell_type=model.decomp.cell_type,
-                   law=model.problem.law)
-    summary.update(solve_summary(run, u))
-    body = model.decomp.node_body  # aligned with u.nodes
-    summary["bodies"] = {name: displacement_maxima(u.values[u.owned & (body == b)], run.dual.comm)
-                         for b, name in enumerate(model.body_names)}
-    local_n = run.contact.normal(run.lam)
-    summary["contact_force_n"] = float(comm_sum(run.dual.comm, np.array([local_n.sum()]))[0])
-    summary["reactions"] = reactions(model, run)
-    summary["setup_time_s"] = setup
+def run_summary(run: CaseRun, u: np.ndarray | NodalField, setup_time: float | None = None,
+                wall_time: float | None = None, model: Model | None = None,
+                **entries) -> dict:
+    """The summary record of a run (``summary.json``), built here only: the caller's own
+    ``entries`` first (the two-beam benchmark's level, config, load_p, rtol, ...), then, for a
+    problem run (``model``), problem, mesh and cell_type, the keys every run has (sizes,
+    solver counts, residuals, maxima, ``normal_contact_force_N``), for a problem run
+    ``bodies.<group>`` maxima and ``reactions.<group>`` (N), and the times ``setup_time_s``,
+    ``wall_time_s`` when given (``write_run`` sets the final wall time). ``u`` as in
+    ``contact_fields``. Collective."""
+    summary = dict(entries)
+    if model is not None:
+        summary.update(problem=model.problem.name, mesh=str(model.problem.mesh),
+                       cell_type=model.decomp.cell_type)
+    summary.update(_solve_entries(run, u))
+    if model is not None:
+        field = as_field(u, run.dual.comm)
+        body = model.decomp.node_body  # aligned with u.nodes
+        summary["bodies"] = {
+            name: displacement_maxima(field.values[field.owned & (body == b)], run.dual.comm)
+            for b, name in enumerate(model.body_names)}
+        summary["reactions"] = reactions(model, run)
+    if setup_time is not None:
+        summary["setup_time_s"] = setup_time
+    if wall_time is not None:
+        summary["wall_time_s"] = wall_time
     return summary

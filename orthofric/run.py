@@ -41,7 +41,7 @@ from orthofric.post import (
     SLIP_RTOL,
     contact_fields,
     displacement_maxima,
-    model_summary,
+    run_summary,
 )
 
 PICTURES = ("deformed.png", "normal_stress.png", "tangential_stress_norm.png",
@@ -257,5 +257,5 @@ def run_model(model: Model, out: Path | str | None = None, comm: MPI.Comm = MPI.
                     f"{comm.size} rank(s)", comm=comm)
     run, u, setup = solve_model(model, comm)
     fields = contact_fields(run, u)
-    summary = model_summary(model, run, u, setup)
+    summary = run_summary(run, u, setup, model=model)
     return write_run(out, run, u, fields, summary, pictures, t0)

@@ -122,9 +122,9 @@ def worker(args: argparse.Namespace) -> int:
     PETSc.Log.begin()
     from orthofric.benchmarks.two_beams.cases import get_configuration
     from orthofric.benchmarks.two_beams.problem import discretise_lattice
-    from orthofric.benchmarks.two_beams.study import Scene, run_case, summarise
+    from orthofric.benchmarks.two_beams.study import Scene, run_case
     from orthofric.feti.kplus import SubdomainSolvers
-    from orthofric.post import contact_fields
+    from orthofric.post import contact_fields, run_summary
     from orthofric.run import write_run
 
     comm = MPI.COMM_WORLD
@@ -155,8 +155,9 @@ def worker(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     u = run.dual.recover_local(run.lam)
     fields = contact_fields(run, u)
-    summary = summarise(scene, run, u, time.perf_counter() - t_run)
-    summary.update(rtol=args.rtol, stopping="error", variant=args.variant)
+    summary = run_summary(run, u, scene.setup_time, time.perf_counter() - t_run,
+                          **scene.summary_entries, rtol=args.rtol, stopping="error",
+                          variant=args.variant)
     summary = write_run(out_dir, run, u, fields, summary, False, t_run)
     clock["output"] = time.perf_counter() - t0
     t_total = time.perf_counter() - t_start

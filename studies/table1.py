@@ -53,9 +53,10 @@ def main(argv: list[str] | None = None) -> int:
     print_solver_help(petsc_args)
     from mpi4py import MPI
 
-    from orthofric.benchmarks.two_beams.study import build_scene, run_case, summarise
+    from orthofric.benchmarks.two_beams.study import build_scene, run_case
     from orthofric.io.summary import write_summary
     from orthofric.io.tables import format_comparison, paper_table1
+    from orthofric.post import run_summary
 
     comm = MPI.COMM_WORLD
     paper = paper_table1()
@@ -68,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         for label, ex, case, constraints in EXAMPLES:
             run = run_case(scene, case, constraints, args.variant, args.rtol, monitor=False,
                            stopping=args.stopping)
-            s = summarise(scene, run, run.dual.recover(run.lam), run.result.wall_time)
+            s = run_summary(run, run.dual.recover(run.lam), scene.setup_time,
+                            run.result.wall_time, **scene.summary_entries)
             run.dual.destroy()
             records.append(dict(example=label, **s))
             ok &= s["converged"]

@@ -46,9 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     from mpi4py import MPI
 
     from orthofric.benchmarks.two_beams.cases import DEFAULT_P
-    from orthofric.benchmarks.two_beams.study import build_scene, run_case, summarise
+    from orthofric.benchmarks.two_beams.study import build_scene, run_case
     from orthofric.io.summary import write_summary
     from orthofric.io.tables import format_comparison, paper_table2
+    from orthofric.post import run_summary
 
     comm = MPI.COMM_WORLD
     say = print if comm.rank == 0 else (lambda *a, **k: None)
@@ -59,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     probe = build_scene(args.level, args.config, DEFAULT_P, comm=comm)
     run = run_case(probe, "a", args.constraints, args.variant, args.rtol, monitor=False,
                            stopping=args.stopping)
-    s = summarise(probe, run, run.dual.recover(run.lam), run.result.wall_time)
+    s = run_summary(run, run.dual.recover(run.lam), probe.setup_time, run.result.wall_time,
+                    **probe.summary_entries)
     if not s["converged"]:
         say(f"[table2] calibration run (case a) did NOT converge: {s['reason']}")
         return 2
@@ -73,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     for case in "abcd":
         run = run_case(scene, case, args.constraints, args.variant, args.rtol, monitor=False,
                            stopping=args.stopping)
-        results[case] = summarise(scene, run, run.dual.recover(run.lam), run.result.wall_time)
+        results[case] = run_summary(run, run.dual.recover(run.lam), scene.setup_time,
+                                    run.result.wall_time, **scene.summary_entries)
         run.dual.destroy()
         ok &= results[case]["converged"]
         say(f"[table2] case {case}: {results[case]['reason']}, "

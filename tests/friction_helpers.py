@@ -14,11 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from orthofric.benchmarks.two_beams.study import Scene, summarise
+from orthofric.benchmarks.two_beams.study import Scene
 from orthofric.feti.dual import DualProblem
 from orthofric.friction.contact_qp import ContactQP, FrictionResult, tolerances
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 from orthofric.friction.solve import CaseRun
+from orthofric.post import run_summary
 
 COMM = MPI.COMM_WORLD
 
@@ -27,7 +28,7 @@ COMM = MPI.COMM_WORLD
 class Solved:
     """A solved case, every array replicated on all ranks (contact-pair numbering)."""
 
-    case: FrictionCase
+    case: FrictionLaw
     result: FrictionResult
     summary: dict
     u: np.ndarray  # (n_primal_nodes, 3), two-body numbering
@@ -52,7 +53,8 @@ def collect(scene: Scene, run: CaseRun) -> Solved:
     """Recover u and gather the contact data of a solved run (collective)."""
     dual, cqp, comm = run.dual, run.contact, run.dual.comm
     u = dual.recover(run.lam)
-    summary = comm.bcast(summarise(scene, run, u, 0.0), root=0)
+    summary = comm.bcast(run_summary(run, u, scene.setup_time, 0.0, **scene.summary_entries),
+                         root=0)
     interface = scene.decomp.contact
     m = interface.size
     un, ut1, ut2 = dual.contact_jumps(u)
@@ -63,7 +65,7 @@ def collect(scene: Scene, run: CaseRun) -> Solved:
                   interface.points)
 
 
-def solve_case(scene: Scene, case: FrictionCase, constraints: str = "ellipse",
+def solve_case(scene: Scene, case: FrictionLaw, constraints: str = "ellipse",
                variant: str = "exact", rtol: float = 1e-4, qp_rtol: float | None = None,
                monitor: bool = False, adaptive: bool = True) -> Solved:
     """Coulomb friction (or frictionless) on a scene with explicit tolerances (collective).
@@ -96,7 +98,7 @@ class Reference:
     steps: int
 
 
-def clarabel_coulomb(scene: Scene, case: FrictionCase, rtol: float = 1e-8,
+def clarabel_coulomb(scene: Scene, case: FrictionLaw, rtol: float = 1e-8,
                      comm: MPI.Comm = COMM) -> Reference:
     """Coulomb by successive approximations, every Tresca step by Clarabel on the untorn
     dolfinx-assembled K (rank 0, then broadcast). Shares no code with TFETI/KPRGP/SMALSE-M."""

@@ -16,7 +16,7 @@ from orthofric.benchmarks.two_beams.cases import (
 from orthofric.benchmarks.two_beams.mesh import build_mesh
 from orthofric.fem.contact import check_axes, facet_node_weights, shared_surface_interface
 from orthofric.fem.mesh import body_numbering
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 
 
 @pytest.mark.mpi
@@ -122,9 +122,9 @@ def test_friction_cases_and_axes():
     with pytest.raises(ValueError, match="contact plane"):
         check_axes(nu, np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]))
     with pytest.raises(ValueError, match="contact plane"):
-        FrictionCase("x", 0.5, 0.1, t1=(0.0, 0.0, 1.0), t2=(0.0, 1.0, 0.0))
+        FrictionLaw("x", 0.5, 0.1, t1=(0.0, 0.0, 1.0), t2=(0.0, 1.0, 0.0)).check_plane(nu)
     with pytest.raises(ValueError, match="f1"):
-        FrictionCase("x", -0.5, 0.1)
+        FrictionLaw("x", -0.5, 0.1)
     with pytest.raises(ValueError, match="friction case"):
         get_friction_case("e")
 

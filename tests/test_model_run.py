@@ -255,8 +255,8 @@ def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):
     # carries the normal contact force
     react = summary["reactions"]
     assert np.allclose(np.add(react["slab_bottom"], react["punch_top"]), 0.0,
-                       atol=1e-6 * summary["contact_force_n"])
-    assert react["slab_bottom"][2] == pytest.approx(summary["contact_force_n"], rel=1e-6)
+                       atol=1e-6 * summary["normal_contact_force_N"])
+    assert react["slab_bottom"][2] == pytest.approx(summary["normal_contact_force_N"], rel=1e-6)
 
 
 @pytest.mark.parametrize(("change", "message"), [
@@ -293,13 +293,13 @@ def test_tresca_and_pure_elasticity_balance_the_forces(tmp_path):
     assert s["converged"] and s["cone_active"] > 0
     react = s["reactions"]
     assert np.allclose(np.add(react["slab_bottom"], react["punch_top"]), 0.0,
-                       atol=1e-6 * s["contact_force_n"])
-    assert react["slab_bottom"][2] == pytest.approx(s["contact_force_n"], rel=1e-5)
+                       atol=1e-6 * s["normal_contact_force_N"])
+    assert react["slab_bottom"][2] == pytest.approx(s["normal_contact_force_N"], rel=1e-5)
     slab = Problem(geo, (Body("slab", 2e11, 0.3, 2),), dirichlet=(Dirichlet("slab_bottom"),),
                    tractions=(Traction("slab_top", pressure=1e6),),
                    solver=SolverSettings(rtol=RTOL))
     s = run_model(discretise(slab, MPI.COMM_SELF), tmp_path / "slab", MPI.COMM_SELF,
                   pictures=False)
-    assert s["converged"] and s["contact_pairs"] == 0 and s["contact_force_n"] == 0.0
+    assert s["converged"] and s["contact_pairs"] == 0 and s["normal_contact_force_N"] == 0.0
     assert np.allclose(s["reactions"]["slab_bottom"], [0.0, 0.0, 1e6], atol=1e-5 * 1e6)
     assert (tmp_path / "slab/u.xdmf").exists() and not (tmp_path / "slab/contact.xdmf").exists()

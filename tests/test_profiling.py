@@ -9,7 +9,8 @@ from petsc4py import PETSc
 
 import pytest
 
-from orthofric.benchmarks.two_beams.study import build_scene, run_case, summarise
+from orthofric.benchmarks.two_beams.study import build_scene, run_case
+from orthofric.post import run_summary
 from orthofric.profiling import EVENTS, event
 
 COMM = MPI.COMM_WORLD
@@ -39,7 +40,7 @@ def test_events_count_the_work(scene):
     assert delta["coarse"] > 0 and delta["projection"] >= res.iterations
     assert all(event(k).getName() == EVENTS[k] for k in EVENTS)
     u = run.dual.recover(run.lam)
-    summary = summarise(scene, run, u, 0.0)
+    summary = run_summary(run, u, scene.setup_time, 0.0, **scene.summary_entries)
     peak = summary["peak_memory_per_rank_gb"]
     assert len(peak) == COMM.size and all(0.05 < p < 24.0 for p in peak)
     assert "peak_memory_per_rank_gb" in summary["units"]

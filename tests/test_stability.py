@@ -33,12 +33,13 @@ import numpy as np
 import pytest
 
 from orthofric.benchmarks.two_beams.cases import FaceTraction, get_configuration, get_friction_case
-from orthofric.benchmarks.two_beams.study import Scene, build_scene, summarise
+from orthofric.benchmarks.two_beams.study import Scene, build_scene
 from orthofric.feti.dual import DualProblem
 from orthofric.feti.tearing import ContactRows, clamped_pairs
 from orthofric.friction.contact_qp import ContactQP, FrictionResult, tolerances
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 from orthofric.friction.solve import CaseRun
+from orthofric.post import run_summary
 
 COMM = MPI.COMM_WORLD
 H = 0.5
@@ -84,7 +85,7 @@ def _allgather_pairs(pairs: np.ndarray, values: np.ndarray, m: int) -> np.ndarra
     return out
 
 
-def solve(beams: Scene, case: FrictionCase, constraints: str = "ellipse",
+def solve(beams: Scene, case: FrictionLaw, constraints: str = "ellipse",
           scene: ContactRows | None = None, slip: np.ndarray | None = None,
           rtol: float = RTOL, qp_rtol: float | None = None) -> Outcome:
     """Coulomb (slip None) or Tresca (slip = nodal bounds per contact pair r) solve. Collective."""
@@ -100,7 +101,8 @@ def solve(beams: Scene, case: FrictionCase, constraints: str = "ellipse",
         result = cqp.solve_tresca(lam, slip[dual.contact_pairs])
     run = CaseRun(case, cqp.kind, dual, cqp, lam, result)
     u = dual.recover(lam)
-    summary = COMM.bcast(summarise(beams, run, u, 0.0), root=0)
+    summary = COMM.bcast(run_summary(run, u, beams.setup_time, 0.0, **beams.summary_entries),
+                         root=0)
     m = beams.decomp.contact.size
     un, ut1, ut2 = dual.contact_jumps(u)
     lam_finite = COMM.allreduce(bool(np.all(np.isfinite(lam.getArray(readonly=True)))),
@@ -196,7 +198,7 @@ def _rotated(theta: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.parametrize("ratio", [1e2, 1e3, 1e4])
 def test_extreme_friction_ratio(beams, ratio):
     """F1 = 1, F2 = 1/ratio: exact ellipses and the circular transformation agree."""
-    case = FrictionCase(f"ratio{ratio:g}", 1.0, 1.0 / ratio)
+    case = FrictionLaw(f"ratio{ratio:g}", 1.0, 1.0 / ratio)
     outs = {}
     for constraints in ("ellipse", "circle"):
         out = outs[constraints] = solve(beams, case, constraints)
@@ -261,7 +263,7 @@ def test_mixed_radii_rotated_axes_against_clarabel(beams):
     rng = np.random.default_rng(7)
     theta = rng.uniform(-np.pi, np.pi, m)
     t1, t2 = _rotated(theta)
-    case = FrictionCase("mixed", 0.5, 0.05)
+    case = FrictionLaw("mixed", 0.5, 0.05)
     free = solve(beams, get_friction_case("a"))
     slip = np.where(np.arange(m) % 2 == 0, 0.0, 0.3 * free.lam_n.max())
     out = solve(beams, case, scene=ContactRows(True, t1, t2), slip=slip, qp_rtol=1e-9)
@@ -294,13 +296,13 @@ def test_rotated_axes_and_swap(beams, per_node):
     theta = 0.3 + (np.linspace(0.0, 2.5, m) if per_node else 0.0)
     t1, t2 = _rotated(theta)
     f1, f2 = 0.5, 0.1
-    base = solve(beams, FrictionCase("rot", f1, f2),
+    base = solve(beams, FrictionLaw("rot", f1, f2),
                  scene=ContactRows(True, t1 if per_node else t1[...], t2))
     _report(f"rotated axes ({'per node' if per_node else '0.3 rad'})", base)
     assert_sane(base)
     assert_contact_conditions(base, f1, f2, base.lam_n, tol=1e-3)
     s1, s2 = _rotated(theta + np.pi / 2)  # s1 = t2, s2 = -t1
-    swapped = solve(beams, FrictionCase("rot90", f2, f1), scene=ContactRows(True, s1, s2))
+    swapped = solve(beams, FrictionLaw("rot90", f2, f1), scene=ContactRows(True, s1, s2))
     _report("rotated by 90° with F1, F2 swapped", swapped)
     assert_sane(swapped)
     d = rel(swapped.u, base.u)

@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.fixed_point import coulomb_fixed_point
+from orthofric.friction.law import FrictionLaw
 from orthofric.qp.kprgp import ConvergedReason
 from orthofric.qp.problem import QPProblem
 from orthofric.qp.sets import ACTIVE_RTOL, BoundSet, CircleSet, EllipseSet
@@ -94,6 +95,36 @@ class FrictionResult:
     history: tuple = field(default=())
     wall_time: float = 0.0
     step_types: dict = field(default_factory=dict)
+
+
+def _hessian(res: QPResult) -> int:
+    """Applications of F in a QP solve (the one place that reads QPResult's count)."""
+    return res.hessian_mults
+
+
+def _hessian_setup(res: QPResult) -> int:
+    """Applications of F in the QP set-up (norm estimate)."""
+    return res.hessian_mults_setup
+
+
+class _Counts:
+    """The work of the QP solves of one friction solve: sums and per-solve history
+    (:attr:`FrictionResult.history`)."""
+
+    def __init__(self) -> None:
+        self.outer = self.iterations = self.hessian = 0
+        self.types = dict.fromkeys(STEP_TYPES, 0)
+        self.history: list[tuple] = []
+
+    def add(self, step: int, res: QPResult, change: float) -> None:
+        """Count one QP solve of fixed-point step ``step`` with slip change ``change``."""
+        self.outer += res.outer_iterations
+        self.iterations += res.iterations
+        self.hessian += _hessian(res)
+        for k in STEP_TYPES:
+            self.types[k] += getattr(res, f"n_{k}")
+        self.history.append((step, res.outer_iterations, _hessian(res),
+                             res.norm_reduced_gradient, res.norm_equality, change))
 
 
 STOPPING = ("error", "paper")
@@ -164,7 +195,7 @@ class ContactQP:
         rtol_norm: what it is relative to unless ``-<prefix>qps_rtol_norm`` is given.
     """
 
-    def __init__(self, dual, case: FrictionCase, constraints: str = "ellipse",
+    def __init__(self, dual, case: FrictionLaw, constraints: str = "ellipse",
                  prefix: str = "", qp_rtol: float | None = None,
                  rtol_norm: str | None = None) -> None:
         if constraints not in CONSTRAINTS:
@@ -294,15 +325,15 @@ class ContactQP:
         elif self.cone is not None:
             raise ValueError("slip: required for a frictional problem")
         res = self.solver.solve(lam, x0=x0)
+        counts = _Counts()
+        counts.add(1, res, 0.0)
         return FrictionResult(
             converged=res.converged, reason=res.reason.name, steps=1,
             outer_iterations=res.outer_iterations, iterations=res.iterations,
-            hessian_multiplications=res.hessian_mults,
-            hessian_multiplications_setup=res.hessian_mults_setup, slip_change=0.0, last=res,
-            history=((1, res.outer_iterations, res.hessian_mults, res.norm_reduced_gradient,
-                      res.norm_equality, 0.0),),
-            wall_time=time.perf_counter() - t0,
-            step_types={k: getattr(res, f"n_{k}") for k in STEP_TYPES},
+            hessian_multiplications=counts.hessian,
+            hessian_multiplications_setup=_hessian_setup(res), slip_change=0.0, last=res,
+            history=tuple(counts.history), wall_time=time.perf_counter() - t0,
+            step_types=counts.types,
         )
 
     def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
@@ -333,77 +364,72 @@ class ContactQP:
             return self.solve_tresca(lam)
         t0 = time.perf_counter()
         self.set_up()
-        s = np.zeros(self.m_local)
-        outer = its = mults = 0
-        types = dict.fromkeys(STEP_TYPES, 0)
-        history = []
-        converged, reason, change, res = False, "DIVERGED_MAX_STEPS", np.inf, None
-        if variant == "inexact":
-            lam.set(0.0)
-            self.set_slip(s)
-            self.solver.initialise(None, None)
-        final_rtol = self.solver.rtol
-        step_rtol = max(final_rtol, ADAPTIVE_MAX_RTOL)
-        step = 0
-        tighten = False  # re-solve the same slip bound to the final tolerance
         if max_steps is None:
             max_steps = 200 if variant == "exact" else 1000
-        for _ in range(max_steps):
-            if not tighten:
-                step += 1
-                self.set_slip(s)
-            if variant == "exact":
-                # never looser than the step before (a loose solve's slip change is noisy)
-                if not adaptive:
-                    step_rtol = final_rtol
-                elif not tighten:
-                    step_rtol = min(step_rtol, max(final_rtol, ADAPTIVE_FACTOR * change))
-                self.solver.rtol = step_rtol
-                try:
-                    res = self.solver.solve(lam, x0=lam if res is not None else None,
-                                            mu0=res.mu if res is not None else None)
-                finally:
-                    self.solver.rtol = final_rtol
-            else:
-                res = self.solver.step(lam)
-            outer += res.outer_iterations
-            its += res.iterations
-            mults += res.hessian_mults
-            for k in STEP_TYPES:
-                types[k] += getattr(res, f"n_{k}")
-            ln = self.normal(lam)
-            change = self._norm(ln - s) / max(self._norm(ln), np.finfo(float).tiny)
-            history.append((step, res.outer_iterations, res.hessian_mults,
-                            res.norm_reduced_gradient, res.norm_equality, change))
+        exact = variant == "exact"
+        counts = _Counts()
+        final_rtol = self.solver.rtol
+        state = {"rtol": max(final_rtol, ADAPTIVE_MAX_RTOL), "change": np.inf, "res": None}
+
+        def solve(step_rtol: float) -> QPResult:
+            # exact: SMALSE-M to step_rtol, warm started from the previous λ and μ
+            last = state["res"]
+            state["rtol"] = self.solver.rtol = step_rtol
+            try:
+                res = self.solver.solve(lam, x0=lam if last is not None else None,
+                                        mu0=last.mu if last is not None else None)
+            finally:
+                self.solver.rtol = final_rtol
+            return res
+
+        def tresca(s: np.ndarray) -> QPResult:
+            self.set_slip(s)
+            if not exact:
+                return self.solver.step(lam)
+            # never looser than the step before (a loose solve's slip change is noisy)
+            step_rtol = (min(state["rtol"], max(final_rtol, ADAPTIVE_FACTOR * state["change"]))
+                         if adaptive else final_rtol)
+            return solve(step_rtol)
+
+        def observe(step: int, res: QPResult, change: float) -> None:
+            state["res"], state["change"] = res, change
+            counts.add(step, res, change)
             if monitor:
-                kkt = "" if variant == "inexact" else f" (to {step_rtol:.1e})"
+                kkt = "" if not exact else f" (to {state['rtol']:.1e})"
                 PETSc.Sys.Print(
                     f"Coulomb {variant} step {step:3d}: outer {res.outer_iterations:3d}  "
-                    f"F-mults {res.hessian_mults:5d}  ||r_red||/s "
+                    f"F-mults {_hessian(res):5d}  ||r_red||/s "
                     f"{res.norm_reduced_gradient / res.scale:.3e}{kkt}  "
                     f"|Δλ_ν|/|λ_ν| {change:.3e}  (s = {self.solver.rtol_norm} norm)",
                     comm=self.comm)
+
+        def failure(step: int, res: QPResult) -> str | None:
             if res.reason < 0:
-                reason = f"QP solver failed: {res.reason.name}" + self._first_step_hint(step)
-                break
-            qp_ok = res.converged if variant == "exact" else (
+                return f"QP solver failed: {res.reason.name}" + self._first_step_hint(step)
+            if exact and not res.converged:
+                return f"QP solver failed: {res.reason.name}"
+            return None
+
+        def final(res: QPResult) -> bool:
+            # exact: solved to the final tolerance; inexact: SMALSE-M's KKT test passed
+            return state["rtol"] <= final_rtol if exact else (
                 res.reason == ConvergedReason.CONVERGED_RTOL)
-            if variant == "exact" and not qp_ok:
-                reason = f"QP solver failed: {res.reason.name}"
-                break
-            if qp_ok and change <= rtol and (variant == "inexact" or step_rtol <= final_rtol):
-                converged, reason = True, "CONVERGED_FIXED_POINT"
-                break
-            # the slip test passed on a loose solve: finish that solve (same slip bound)
-            tighten = variant == "exact" and qp_ok and change <= rtol
-            if tighten:
-                step_rtol = final_rtol
-            else:
-                s = np.maximum(ln, 0.0)
+
+        if not exact:
+            lam.set(0.0)
+            self.set_slip(np.zeros(self.m_local))
+            self.solver.initialise(None, None)
+        # exact: the slip test passed on a loose solve: finish that solve (same slip bound)
+        fp = coulomb_fixed_point(tresca, self.m_local, rtol, lambda res: self.normal(lam),
+                                 max_steps, norm=self._norm, final=final, failure=failure,
+                                 observe=observe,
+                                 refine=(lambda res: solve(final_rtol)) if exact else None)
+        res = fp.solution
         return FrictionResult(
-            converged=converged, reason=reason, steps=step, outer_iterations=outer,
-            iterations=its, hessian_multiplications=mults,
-            hessian_multiplications_setup=res.hessian_mults_setup if res else 0,
-            slip_change=float(change), last=res, history=tuple(history),
-            wall_time=time.perf_counter() - t0, step_types=types,
+            converged=fp.converged, reason=fp.reason, steps=fp.steps,
+            outer_iterations=counts.outer, iterations=counts.iterations,
+            hessian_multiplications=counts.hessian,
+            hessian_multiplications_setup=_hessian_setup(res) if res else 0,
+            slip_change=fp.slip_change, last=res, history=tuple(counts.history),
+            wall_time=time.perf_counter() - t0, step_types=counts.types,
         )

@@ -1,59 +1,102 @@
 """The Coulomb fixed point around any Tresca solver: the successive approximations (3.2)
-s⁰ = 0, s^{k+1} = λ_ν^k, stopped when ‖λ_ν - s‖ ≤ rtol ‖λ_ν‖ (or at a wall-time cap, reported
-as such)."""
+s⁰ = 0, s^{k+1} = max(λ_ν^k, 0), stopped when ‖λ_ν^k - s^k‖ ≤ rtol ‖λ_ν^k‖ (or at a wall-time
+cap, reported as such). One driver for ContactQP.solve_coulomb (both variants), the Clarabel
+reference and the baselines."""
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 
-log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+CONVERGED = "CONVERGED_FIXED_POINT"
+MAX_STEPS = "DIVERGED_MAX_STEPS"
+CAPPED = "CAPPED_TIME_LIMIT"
 
 
-# --------------------------------------------------------------------------- Coulomb loop
 @dataclass(frozen=True)
-class FixedPointResult:
+class FixedPointResult(Generic[T]):
     """Outcome of :func:`coulomb_fixed_point`.
 
     Attributes:
         solution: the last Tresca solution (whatever the Tresca solver returns).
-        steps: Tresca solves done.
-        converged: the slip test passed.
-        capped: stopped by the wall-time cap (then not converged).
+        steps: slip bounds tried (Tresca problems; a refined solve is the same step).
+        converged: the slip test passed on a final solve.
+        reason: ``CONVERGED``, ``MAX_STEPS``, ``CAPPED`` or the caller's failure reason.
         slip_change: last ‖λ_ν - s‖ / ‖λ_ν‖.
         wall_time: seconds.
     """
 
-    solution: object
+    solution: T
     steps: int
     converged: bool
-    capped: bool
+    reason: str
     slip_change: float
     wall_time: float
 
+    @property
+    def capped(self) -> bool:
+        """Stopped by the wall-time cap (then not converged)."""
+        return self.reason == CAPPED
 
-def coulomb_fixed_point(tresca: Callable[[np.ndarray], object], m: int, rtol: float,
-                        lam_n: Callable[[object], np.ndarray] = lambda s: s.lam_n,
-                        max_steps: int = 200, time_limit: float = np.inf) -> FixedPointResult:
-    """Successive approximations s⁰ = 0, s^{k+1} = max(λ_ν(s^k), 0) around ``tresca(slip)``.
 
-    Stops when ‖λ_ν^k - s^k‖ ≤ rtol ‖λ_ν^k‖ (ContactQP.solve_coulomb's test), after
-    ``max_steps`` solves, or when the elapsed time exceeds ``time_limit`` (capped).
+def coulomb_fixed_point(tresca: Callable[[np.ndarray], T], m: int, rtol: float,
+                        lam_n: Callable[[T], np.ndarray] = lambda sol: sol.lam_n,
+                        max_steps: int = 200, time_limit: float = np.inf, *,
+                        norm: Callable[[np.ndarray], float] = np.linalg.norm,
+                        final: Callable[[T], bool] | None = None,
+                        refine: Callable[[T], T] | None = None,
+                        failure: Callable[[int, T], str | None] | None = None,
+                        observe: Callable[[int, T, float], None] | None = None,
+                        ) -> FixedPointResult[T]:
+    """Successive approximations s⁰ = 0, s^{k+1} = max(λ_ν(s^k), 0) around ``tresca(slip)``
+    (``m`` local slip bounds).
+
+    Stops, converged, when ‖λ_ν^k - s^k‖ ≤ rtol ‖λ_ν^k‖ on a solve that ``final`` accepts
+    (default: every solve); else after ``max_steps`` solves, when ``failure(step, sol)`` names
+    a reason, or when the elapsed time exceeds ``time_limit`` (capped).
+
+    Hooks (all optional):
+        norm: the norm of the test (collective for distributed slip bounds).
+        final: whether a solve may conclude the iteration (e.g. solved to the final tolerance).
+        refine: when the slip test passes on a solve ``final`` refuses, continue that solve
+            with the same slip bound (same step; it counts as a solve); without it the
+            iteration goes on with the next slip bound.
+        failure: a reason to stop, not converged (e.g. the Tresca solver failed).
+        observe: called after every solve with (step, solution, slip change): monitors,
+            counts and histories.
     """
     t0 = time.perf_counter()
     s = np.zeros(m)
-    sol, change = None, np.inf
-    for step in range(1, max_steps + 1):
-        sol = tresca(s)
+    sol, change, step, again = None, np.inf, 0, False
+    reason, converged = MAX_STEPS, False
+    for _ in range(max_steps):
+        if again:
+            sol = refine(sol)
+        else:
+            step += 1
+            sol = tresca(s)
         ln = np.asarray(lam_n(sol))
-        change = float(np.linalg.norm(ln - s) / max(np.linalg.norm(ln), 1e-300))
-        if change <= rtol:
-            return FixedPointResult(sol, step, True, False, change, time.perf_counter() - t0)
+        change = float(norm(ln - s) / max(norm(ln), np.finfo(float).tiny))
+        if observe is not None:
+            observe(step, sol, change)
+        why = failure(step, sol) if failure is not None else None
+        if why:
+            reason = why
+            break
+        ok = final is None or final(sol)
+        if ok and change <= rtol:
+            converged, reason = True, CONVERGED
+            break
         if time.perf_counter() - t0 > time_limit:
-            return FixedPointResult(sol, step, False, True, change, time.perf_counter() - t0)
-        s = np.maximum(ln, 0.0)
-    return FixedPointResult(sol, max_steps, False, False, change, time.perf_counter() - t0)
+            reason = CAPPED
+            break
+        again = refine is not None and change <= rtol
+        if not again:
+            s = np.maximum(ln, 0.0)
+    return FixedPointResult(sol, step, converged, reason, change, time.perf_counter() - t0)

@@ -162,20 +162,22 @@ def solve_coulomb_clarabel(
     rtol: float = 1e-9,
     max_steps: int = 200,
 ) -> ReferenceSolution:
-    """Coulomb friction by successive approximations s⁰ = 0, s^{k+1} = λ_ν(s^k), by Clarabel.
+    """Coulomb friction by successive approximations s⁰ = 0, s^{k+1} = λ_ν(s^k), by Clarabel
+    (:func:`orthofric.friction.fixed_point.coulomb_fixed_point`).
 
     Stops when ‖λ_ν^{k+1} - λ_ν^k‖ ≤ rtol ‖λ_ν^{k+1}‖; raises RuntimeError if it does not.
     """
-    slip = np.zeros(N.shape[0])
-    for step in range(1, max_steps + 1):
-        sol = solve_tresca_clarabel(K, f, N, T1, T2, slip=slip, F1=F1, F2=F2)
-        change = np.linalg.norm(sol.lam_n - slip)
-        log.info("reference Coulomb step %d: |Δλ_ν|/|λ_ν| = %.3e", step,
-                 change / max(np.linalg.norm(sol.lam_n), 1e-300))
-        if change <= rtol * np.linalg.norm(sol.lam_n):
-            return ReferenceSolution(sol.u, sol.lam_n, sol.lam_t, step, sol.status)
-        slip = sol.lam_n
-    raise RuntimeError(f"reference Coulomb fixed point did not converge in {max_steps} steps")
+    from orthofric.friction.fixed_point import coulomb_fixed_point
+
+    fp = coulomb_fixed_point(
+        lambda slip: solve_tresca_clarabel(K, f, N, T1, T2, slip=slip, F1=F1, F2=F2),
+        N.shape[0], rtol, max_steps=max_steps,
+        observe=lambda step, sol, change: log.info(
+            "reference Coulomb step %d: |Δλ_ν|/|λ_ν| = %.3e", step, change))
+    if not fp.converged:
+        raise RuntimeError(f"reference Coulomb fixed point did not converge in {max_steps} steps")
+    sol = fp.solution
+    return ReferenceSolution(sol.u, sol.lam_n, sol.lam_t, fp.steps, sol.status)
 
 
 # --------------------------------------------------------------------------- condensed dual

@@ -15,14 +15,14 @@ from orthofric.friction.contact_qp import (
     FrictionResult,
     tolerances,
 )
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 
 
 @dataclass
 class CaseRun:
     """A solved friction case: the dual, its QP, λ and the solver's result."""
 
-    case: FrictionCase
+    case: FrictionLaw
     constraints: str
     dual: DualProblem
     contact: ContactQP
@@ -31,7 +31,7 @@ class CaseRun:
     variant: str = "exact"
 
 
-def solve_dual(dual: DualProblem, case: FrictionCase, constraints: str = "ellipse",
+def solve_dual(dual: DualProblem, case: FrictionLaw, constraints: str = "ellipse",
                variant: str = "exact", rtol: float = 1e-4, prefix: str = "",
                monitor: bool = True, slip: np.ndarray | None = None,
                stopping: str = "error") -> CaseRun:

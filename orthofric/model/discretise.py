@@ -51,7 +51,7 @@ from orthofric.feti.decomposition import (
     mesh_piece,
 )
 from orthofric.feti.tearing import ContactRows
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
 from orthofric.model.problem import Contact, Problem, ProblemError
 
@@ -288,7 +288,7 @@ class Model:
     decomp: Decomposition
     loads: ModelLoads
     contact_rows: ContactRows
-    case: FrictionCase
+    case: FrictionLaw
     surfaces: dict[str, SurfaceGroup]
     contact_sizes: tuple[int, ...]
     body_names: tuple[str, ...] = ()
@@ -316,7 +316,7 @@ class Model:
 
         return _on_root(comm, resolve)
 
-    def rows_of(self, case: FrictionCase, drop_clamped_pairs: bool = False
+    def rows_of(self, case: FrictionLaw, drop_clamped_pairs: bool = False
                       ) -> ContactRows:
         """The contact rows of a friction case on this model's pairs: ν only when it is
         frictionless, else ν, t1, t2 with t1 the projection of ``case.t1`` onto the tangent
@@ -356,7 +356,7 @@ class _Whole:
     loads: ModelLoads
     contact: ContactInterface
     contact_rows: ContactRows
-    case: FrictionCase
+    case: FrictionLaw
     surfaces: dict[str, SurfaceGroup]
     sizes: tuple[int, ...]
 
@@ -517,7 +517,7 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
     contact = _merge(parts)
     law = problem.law
     f1, f2 = problem.contacts[0].friction if problem.contacts else (0.0, 0.0)
-    case = FrictionCase(law, f1, f2)
+    case = FrictionLaw(law, f1, f2)
     t1 = np.concatenate([a for a, _ in axes]) if axes else np.zeros((0, 3))
     t2 = np.concatenate([b for _, b in axes]) if axes else np.zeros((0, 3))
     sizes = tuple(p.size for p in parts)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 
 FACE_NAMES: tuple[str, ...] = ("x0", "x1", "y0", "y1", "z0", "z1")
 """Sides of a body box: axis letter and 0 (min) or 1 (max)."""
@@ -31,6 +31,10 @@ BODY_BOXES: dict[int, tuple[tuple[float, float, float], tuple[float, float, floa
 
 CONTACT_FACES: tuple[tuple[int, str], tuple[int, str]] = ((1, "z1"), (2, "z0"))
 """The contact interface Γc as seen from Ω¹ (master, normal ν outward) and from Ω²."""
+
+
+CONTACT_NORMAL: tuple[float, float, float] = (0.0, 0.0, 1.0)
+"""ν on Γc: Ω¹'s outward normal on its face z = 1 (the friction axes lie in the plane z = 1)."""
 
 
 def _check_face(body: int, face: str, what: str) -> None:
@@ -153,16 +157,20 @@ def get_configuration(name: str = DEFAULT_CONFIGURATION, p: float | None = None)
 _S = math.sqrt(2.0) / 2.0
 
 
-FRICTION_CASES: dict[str, FrictionCase] = {
-    "a": FrictionCase("a", 0.0, 0.0, description="frictionless (Example 1)"),
-    "b": FrictionCase("b", 0.3, 0.3, description="isotropic (Example 2)"),
-    "c": FrictionCase("c", 0.5, 0.1, description="orthotropic, axes x, y (Example 3)"),
-    "d": FrictionCase("d", 0.5, 0.1, t1=(_S, -_S, 0.0), t2=(_S, _S, 0.0),
-                      description="orthotropic, milled axes (Example 4)"),
-}
+FRICTION_CASES: dict[str, FrictionLaw] = {law.name: law for law in (
+    FrictionLaw("a", 0.0, 0.0, description="frictionless (Example 1)"),
+    FrictionLaw("b", 0.3, 0.3, description="isotropic (Example 2)"),
+    FrictionLaw("c", 0.5, 0.1, description="orthotropic, axes x, y (Example 3)"),
+    FrictionLaw("d", 0.5, 0.1, t1=(_S, -_S, 0.0), t2=(_S, _S, 0.0),
+                description="orthotropic, milled axes (Example 4)"),
+)}
+"""The friction cases of the paper's Examples 1-4, by name; their axes lie in the contact
+plane (CONTACT_NORMAL)."""
+for _law in FRICTION_CASES.values():
+    _law.check_plane(np.array(CONTACT_NORMAL))
 
 
-def get_friction_case(name: str) -> FrictionCase:
+def get_friction_case(name: str) -> FrictionLaw:
     """Look up a friction case (a, b, c, d) by name."""
     if name not in FRICTION_CASES:
         raise ValueError(f"friction case must be one of {sorted(FRICTION_CASES)}, got {name!r}")

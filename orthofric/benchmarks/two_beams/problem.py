@@ -21,7 +21,7 @@ from orthofric.benchmarks.two_beams.lattice import BeamLattice
 from orthofric.benchmarks.two_beams.mesh import TwoBeamMesh
 from orthofric.fem.mesh import PartNumbering
 from orthofric.feti.decomposition import MeshPiece
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 from orthofric.model.discretise import MeshSource, Model, ModelLoads, discretise
 from orthofric.model.mesh import GmshModel, MeshRecord, PhysicalGroup
 from orthofric.model.problem import (
@@ -108,13 +108,13 @@ class LatticeSource(MeshSource):
         return record, numbering
 
 
-def two_beam_problem(config: Configuration, case: FrictionCase | None = None,
+def two_beam_problem(config: Configuration, case: FrictionLaw | None = None,
                      solver: SolverSettings | None = None) -> Problem:
     """A two-beam configuration and friction case as problem data (clamped faces as zero
     Dirichlet groups, tractions as traction vectors, Γc as a shared contact surface).
     Without a case the contact is frictionless (the friction case of a run is chosen later,
     ``Model.contact_rows``)."""
-    case = case or FrictionCase("a", 0.0, 0.0)
+    case = case or FrictionLaw("a", 0.0, 0.0)
     law = "frictionless" if case.frictionless else "coulomb"
     return Problem(
         mesh=Path("two_beams.msh"),  # the mesh comes from two_beam_model, not from a file

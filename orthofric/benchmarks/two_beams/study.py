@@ -18,8 +18,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from orthofric.benchmarks.two_beams.cases import (
     STRUCTURED_LEVELS,
     Configuration,
@@ -33,17 +31,17 @@ from orthofric.benchmarks.two_beams.problem import (
     two_beam_loads,
 )
 from orthofric.feti.decomposition import Decomposition
-from orthofric.feti.dual import DualProblem, NodalField
+from orthofric.feti.dual import DualProblem
 from orthofric.feti.kplus import SubdomainSolvers
 from orthofric.feti.tearing import ContactRows
 from orthofric.friction.contact_qp import (
     CONSTRAINTS,
     VARIANTS,
 )
-from orthofric.friction.law import FrictionCase
+from orthofric.friction.law import FrictionLaw
 from orthofric.friction.solve import CaseRun, solve_dual
 from orthofric.model.discretise import Model, ModelLoads
-from orthofric.post import MPA, contact_fields, solve_summary
+from orthofric.post import MPA, contact_fields, run_summary
 from orthofric.run import run_subtitle, write_run
 
 log = logging.getLogger(__name__)
@@ -88,10 +86,17 @@ class Scene:
                                    reuse=self.solvers if same else None)
         return Scene(self.level, config, self.model, solvers, 0.0, self.h)
 
-    def rows_of(self, case: FrictionCase, drop_clamped_pairs: bool = False
+    def rows_of(self, case: FrictionLaw, drop_clamped_pairs: bool = False
                       ) -> ContactRows:
         """The contact rows of a friction case (``Model.contact_rows``)."""
         return self.model.rows_of(case, drop_clamped_pairs)
+
+    @property
+    def summary_entries(self) -> dict:
+        """The benchmark's own summary entries (level, config, load_p in Pa), passed to
+        ``orthofric.post.run_summary`` with the scene's ``setup_time``."""
+        return dict(level=self.level, config=self.config.name,
+                    load_p=self.config.tractions[0].p if self.config.tractions else 0.0)
 
 
 def build_scene(level: int, config: str | Configuration = "A", load_p: float | None = None,
@@ -119,32 +124,20 @@ def build_scene(level: int, config: str | Configuration = "A", load_p: float | N
     return Scene(level, cfg, model, solvers, time.perf_counter() - t0, h)
 
 
-def run_case(scene: Scene, case: str | FrictionCase, constraints: str = "ellipse",
+def run_case(scene: Scene, case: str | FrictionLaw, constraints: str = "ellipse",
              variant: str = "exact", rtol: float = 1e-4, drop_clamped_pairs: bool = False,
              prefix: str = "", monitor: bool = True, stopping: str = "error") -> CaseRun:
     """Build the dual of one friction case on a scene and solve it (collective).
 
     ``rtol`` and ``stopping`` as in :func:`orthofric.friction.tolerances`: by default rtol is
     the target relative error in u."""
-    fc = case if isinstance(case, FrictionCase) else get_friction_case(case)
+    fc = case if isinstance(case, FrictionLaw) else get_friction_case(case)
     if constraints not in CONSTRAINTS:
         raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     dual = DualProblem(scene.solvers, scene.rows_of(fc, drop_clamped_pairs))
     return solve_dual(dual, fc, constraints, variant, rtol, prefix, monitor, stopping=stopping)
-
-
-def summarise(scene: Scene, run: CaseRun, u: np.ndarray | NodalField,
-              wall_time: float) -> dict:
-    """The summary record of one two-beam run (the keys of issue 5), from
-    ``u = run.dual.recover_local(run.lam)`` (or ``recover``). Collective: the active counts
-    and maxima reduce over the ranks."""
-    summary = dict(level=scene.level, config=scene.config.name,
-                   load_p=scene.config.tractions[0].p if scene.config.tractions else 0.0)
-    summary.update(solve_summary(run, u))
-    summary.update(setup_time_s=scene.setup_time, wall_time_s=wall_time)
-    return summary
 
 
 EXAMPLE = {"a": 1, "b": 2, "c": 3, "d": 4}
@@ -200,7 +193,7 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
                    stopping=stopping)
     u = run.dual.recover_local(run.lam, run.contact.sticking(run.lam))
     fields = contact_fields(run, u)
-    summary = summarise(scene, run, u, time.perf_counter() - t0)
-    summary.update(rtol=rtol, stopping=stopping, variant=variant)
+    summary = run_summary(run, u, scene.setup_time, **scene.summary_entries, rtol=rtol,
+                          stopping=stopping, variant=variant)
     return write_run(out, run, u, fields, summary, pictures, t0, zoom=zoom,
                      subtitle=picture_subtitle(run, scene), explode=EXPLODE)
