@@ -122,8 +122,7 @@ class _FShell:
         t1 = time.perf_counter()
         w = self.w.getArray(readonly=True)
         z = self.z.getArray()
-        BLAS_THREADS.set(self._threads)
-        try:
+        with BLAS_THREADS(self._threads):
             for k, (schur, start, m, n, idx) in enumerate(self.blocks):
                 if m == 0:
                     continue
@@ -136,8 +135,6 @@ class _FShell:
                               out=z[start:start + m * n].reshape(m, n))
                 else:
                     z[idx] = w[idx] @ schur
-        finally:
-            BLAS_THREADS.set(1)
         if len(self.uncovered):
             z[self.uncovered] = 0.0
         t2 = time.perf_counter()

@@ -2,15 +2,21 @@
 group of identical subdomains (``SubdomainSolvers``): the factorisations, the surface blocks
 S = (K⁺)_ΓΓ that F applies, the kernels R and the loads of this rank's subdomains.
 
-``BLAS_THREADS`` sets OpenBLAS's thread count for the dense kernels (one by default).
+``with BLAS_THREADS():`` gives the dense kernels OpenBLAS threads (one by default, and one
+outside them).
 """
 
 from __future__ import annotations
 
 from mpi4py import MPI
 
+import contextlib
+import ctypes
+import functools
 import logging
+import os
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -237,14 +243,11 @@ class SubdomainSolvers:
         self.local = decomp.subdomains
         self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
-        BLAS_THREADS.set(BLAS_THREADS.dense)
-        try:
+        with BLAS_THREADS():  # see _BlasThreads: one thread outside the dense kernels
             for g, grp in enumerate(decomp.groups):
                 if g not in self._factorised:
                     self._factorised[g] = self._factorise(g)
                 self.groups[g] = _GroupOperators(*self._factorised[g], grp.members)
-        finally:
-            BLAS_THREADS.set(1)  # see _BlasThreads: one thread outside the dense kernels
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
         t0 = time.perf_counter()
         self.load = {int(s): self.loads.subdomain_load(decomp, int(s)) for s in self.local}
@@ -299,28 +302,50 @@ class _BlasThreads:
     the 1806 x 1806 x 256 GEMM of F 1.3x slower). ``ORTHOFRIC_BLAS_THREADS=n`` gives the dense
     kernels (factorisation, the F product) n threads, e.g. on an idle machine; the count is
     fixed, not chosen by timing, because it changes the rounding of the GEMM and with it the
-    iteration counts. No-op without OpenBLAS."""
+    iteration counts. No-op without OpenBLAS.
+
+    Nothing happens at import: the library is looked up and the variable read at first use;
+    ``with BLAS_THREADS():`` runs the dense kernels with ``dense`` threads and leaves one."""
 
     def __init__(self) -> None:
-        import ctypes
-        import os
+        self._set: Callable[[int], None] | None = None
+        self._looked_up = False
 
-        self._set = None
-        try:
-            with open("/proc/self/maps") as fh:  # the OpenBLAS numpy/scipy/PETSc loaded
-                paths = sorted({ln.split()[-1] for ln in fh
-                                if "openblas" in ln and ".so" in ln.split()[-1]})
-            for p in paths:
-                self._set = ctypes.CDLL(p).openblas_set_num_threads
-                break
-        except (OSError, AttributeError):
-            self._set = None
+    def _setter(self) -> Callable[[int], None] | None:
+        """openblas_set_num_threads of the OpenBLAS numpy/scipy/PETSc loaded (looked up once)."""
+        if not self._looked_up:
+            self._looked_up = True
+            try:
+                with open("/proc/self/maps") as fh:
+                    paths = sorted({ln.split()[-1] for ln in fh
+                                    if "openblas" in ln and ".so" in ln.split()[-1]})
+                for p in paths:
+                    self._set = ctypes.CDLL(p).openblas_set_num_threads
+                    break
+            except (OSError, AttributeError):
+                self._set = None
+        return self._set
+
+    @functools.cached_property
+    def dense(self) -> int:
+        """Threads of the dense kernels: ``ORTHOFRIC_BLAS_THREADS`` (read once), default 1."""
         env = os.environ.get("ORTHOFRIC_BLAS_THREADS")
-        self.dense = max(1, int(env)) if env else 1
+        return max(1, int(env)) if env else 1
 
     def set(self, n: int) -> None:
-        if self._set is not None:
-            self._set(int(n))
+        """Set OpenBLAS's thread count to n."""
+        setter = self._setter()
+        if setter is not None:
+            setter(int(n))
+
+    @contextlib.contextmanager
+    def __call__(self, n: int | None = None) -> Iterator[None]:
+        """n threads (default ``dense``) inside the block, one after it."""
+        self.set(self.dense if n is None else n)
+        try:
+            yield
+        finally:
+            self.set(1)
 
 
 BLAS_THREADS = _BlasThreads()
