@@ -3,44 +3,80 @@ Clarabel on random small QPs; the condensed-dual Clarabel solve against the prim
 
 import numpy as np
 import pytest
+from petsc4py import PETSc
 
-import orthofric.qp.smalsem
 from orthofric.friction.fixed_point import coulomb_fixed_point
 from orthofric.friction.reference import solve_condensed_clarabel
-from orthofric.qp.firstorder import fista, inner_solver, spg
-from orthofric.qp.kprgp import ConvergedReason, kprgp
+from orthofric.qp.kprgp import ConvergedReason
 from orthofric.qp.solver import QPSolver
 from orthofric.qp.testing import clarabel_solve, gather, random_contact, random_qp, to_petsc
+
+
+def _set_from(values: dict[str, str], qp=None, prefix: str = "bl_", n_eq: int = 0
+              ) -> QPSolver:
+    """A solver of ``qp`` (default a small random QP with ``n_eq`` equality constraints)
+    after set_from_options with ``values`` in the options database (removed afterwards)."""
+    if qp is None:
+        qp = to_petsc(random_qp(n_free=6, m=4, seed=4, n_eq=n_eq))
+    opts = PETSc.Options()
+    for k, v in values.items():
+        opts[k] = v
+    try:
+        solver = QPSolver(qp, prefix)
+        solver.set_from_options()
+    finally:
+        for k in values:
+            opts.delValue(k)
+    return solver
 
 
 @pytest.mark.parametrize("inner", ["spg", "fista"])
 @pytest.mark.parametrize("n_eq", [0, 5], ids=["kprgp-slot", "smalsem"])
 def test_first_order_against_clarabel(inner, n_eq):
+    """SPG and FISTA alone (-qps_type, where KPRGP would run) and inside SMALSE-M
+    (-qps_smalsem_inner_qps_type), chosen by option."""
     gq = random_qp(n_free=30, m=20, seed=3, cond=30.0, ecc=10.0, n_eq=n_eq)
     ref = clarabel_solve(gq)
     qp = to_petsc(gq)
-    solver = QPSolver(qp)
+    option = "bl_qps_type" if n_eq == 0 else "bl_qps_smalsem_inner_qps_type"
+    solver = _set_from({option: inner}, qp)
+    assert solver.impl.describe() == (inner if n_eq == 0 else f"smalsem (inner {inner})")
     solver.rtol = 1e-9
     solver.max_it = 200000
     x = qp.create_vec()
-    with inner_solver(inner):
-        res = solver.solve(x)
-    assert orthofric.qp.smalsem.kprgp is kprgp  # restored
+    res = solver.solve(x)
     assert res.reason == ConvergedReason.CONVERGED_RTOL
     assert res.n_cg == res.n_proportioning == 0 and res.n_expansion == res.iterations
     xg = gather(x)
     assert np.linalg.norm(xg - ref) <= 1e-6 * np.linalg.norm(ref)
 
 
-def test_inner_solver_signature_and_restore():
-    with pytest.raises(ValueError, match="inner solver"):
-        with inner_solver("cg"):
-            pass
-    with inner_solver("spg"):
-        assert orthofric.qp.smalsem.kprgp is spg
-    with inner_solver("fista"):
-        assert orthofric.qp.smalsem.kprgp is fista
-    assert orthofric.qp.smalsem.kprgp is kprgp
+def test_unknown_option_refused_by_name():
+    with pytest.raises(ValueError, match=r"option -bl_qps_kprgp_gama is an unknown option; "
+                                         r"this solver is kprgp"):
+        _set_from({"bl_qps_kprgp_gama": "2"})
+
+
+def test_option_of_another_type_refused():
+    with pytest.raises(ValueError, match=r"option -bl_qps_smalsem_rho belongs to type smalsem; "
+                                         r"this solver is kprgp"):
+        _set_from({"bl_qps_type": "kprgp", "bl_qps_smalsem_rho": "2"})
+    # KPRGP's options are refused when SMALSE-M runs SPG inside, accepted with KPRGP inside
+    with pytest.raises(ValueError, match=r"option -bl_qps_kprgp_gamma belongs to type kprgp; "
+                                         r"this solver is smalsem \(inner spg\)"):
+        _set_from({"bl_qps_smalsem_inner_qps_type": "spg", "bl_qps_kprgp_gamma": "2"}, n_eq=2)
+    solver = _set_from({"bl_qps_kprgp_gamma": "2", "bl_qps_smalsem_rho": "2"}, n_eq=2)
+    assert solver.impl.inner.gamma == 2.0 and solver.impl.rho_factor == 2.0
+    # the step alpha is every inner type's
+    assert _set_from({"bl_qps_type": "fista", "bl_qps_kprgp_alpha": "1"}).impl.alpha_factor == 1
+
+
+def test_options_of_another_prefix_ignored():
+    """Only -<prefix>qps_* options are checked: another solver's are its business."""
+    solver = _set_from({"other_qps_smalsem_rho": "2", "qps_smalsem_rho": "2",
+                        "bl_other_qps_foo": "1"})
+    assert solver.impl.describe() == "kprgp"
+    assert _set_from({"bl_qps_smalsem_rho": "2"}, prefix="").impl.name == "kprgp"
 
 
 @pytest.mark.parametrize("polygon", [None, 8])

@@ -32,7 +32,7 @@ def test_against_clarabel(name):
     assert objective(gq, x) <= objective(gq, ref) + 1e-9 * abs(objective(gq, ref))
     # one A per CG and proportioning step, two per expansion (the failed CG trial's A p is
     # used for the half step to the boundary), one for the initial gradient
-    assert res.hessian_mults == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
+    assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
     assert res.iterations == res.n_cg + res.n_expansion + res.n_proportioning
 
 
@@ -87,7 +87,7 @@ def test_options_database_and_monitor(capsys):
     finally:
         for k in ("t1_qps_rtol", "t1_qps_kprgp_gamma", "t1_qps_monitor"):
             opts.delValue(k)
-    assert solver.rtol == 1e-9 and solver.gamma == 2.0 and solver.monitor
+    assert solver.rtol == 1e-9 and solver.impl.gamma == 2.0 and solver.monitor
     res = solver.solve(qp.create_vec())
     solver.view()
     out = capsys.readouterr().out
@@ -100,10 +100,10 @@ def test_bad_input():
     gq = random_qp(seed=16, n_free=5, m=3)
     qp = to_petsc(gq)
     solver = QPSolver(qp)
-    solver.alpha_factor = 2.5
+    solver.impl.alpha_factor = 2.5
     with pytest.raises(ValueError, match="qps_kprgp_alpha"):
         solver.set_up()
-    solver.alpha_factor = 1.9
+    solver.impl.alpha_factor = 1.9
     x0 = qp.create_vec()
     x0.set(np.nan)
     with pytest.raises(ValueError, match="x0"):
@@ -167,13 +167,13 @@ def test_levers_against_clarabel(lever, case):
     assert res.violation <= 1e-12 * np.abs(x).max()
     assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
     assert objective(gq, x) <= objective(gq, ref) + 1e-9 * abs(objective(gq, ref))
-    assert res.hessian_mults == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
+    assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
 
 
 def test_lever_options_validated():
     gq = random_qp(seed=16, n_free=5, m=3)
     solver = QPSolver(to_petsc(gq))
-    solver.kprgp_expansion_length = "steepest"
+    solver.impl.expansion_length = "steepest"
     with pytest.raises(ValueError, match="qps_kprgp_expansion_length"):
         solver.set_up()
 

@@ -92,7 +92,7 @@ def test_nonsymmetric_refused_and_probe_cost():
     solver = QPSolver(qp)
     solver.set_up()
     _, its = estimate_norm(qp.A.mult, qp.b, solver.norm_its)
-    assert solver.counters_setup.hessian == its + 2
+    assert solver.counters_setup.hessian_multiplications == its + 2
     rng = np.random.default_rng(34)
     k = rng.normal(size=gq.A.shape)
     gq.A = gq.A + 1e-3 * 100.0 * (k - k.T) / np.linalg.norm(k - k.T, 2)

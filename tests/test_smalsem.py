@@ -88,12 +88,12 @@ def test_warm_start_one_step_and_radius_change():
     assert steps[-1].reason == ConvergedReason.CONVERGED_RTOL
     assert all(s.outer_iterations == 1 for s in steps)
     out = qp.create_vec()
-    solver._smalsem.solution(out)
+    solver.impl.smalsem.solution(out)
     assert np.linalg.norm(gather(out) - ref) <= 1e-6 * np.linalg.norm(ref)
     # fewer F applications than a cold solve of the changed problem
     _, fresh = _solver(gq)
     cold2 = fresh.solve(qp.create_vec())
-    assert sum(s.hessian_mults for s in steps) < cold2.hessian_mults
+    assert sum(s.hessian_multiplications for s in steps) < cold2.hessian_multiplications
 
 
 def test_iteration_limit_is_a_reason():
@@ -110,10 +110,10 @@ def test_bad_input():
     with pytest.raises(ValueError, match="qps_type"):
         solver.set_up()
     solver.type = "smalsem"
-    solver.beta = 1.0
+    solver.impl.beta = 1.0
     with pytest.raises(ValueError, match="qps_smalsem_beta"):
         solver.set_up()
-    solver.beta = 2.0
+    solver.impl.beta = 2.0
     with pytest.raises(ValueError, match="mu0"):
         solver.solve(qp.create_vec(), mu0=np.ones(2))
 

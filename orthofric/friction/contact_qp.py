@@ -220,8 +220,7 @@ class ContactQP:
             raise ValueError(f"slip bounds: expected {self.m_local} finite values >= 0")
         self.cone.set_radius(self.friction[:, 0] * s if self.kind == "circle" and self._isotropic
                              else s)
-        if self.solver._smalsem is not None:
-            self.solver._smalsem.set_radius_changed()
+        self.solver.set_radius_changed()
 
     def normal(self, lam: PETSc.Vec) -> np.ndarray:
         """λ_ν of the local pairs."""
@@ -297,10 +296,11 @@ class ContactQP:
         return FrictionResult(
             converged=res.converged, reason=res.reason.name, steps=1,
             outer_iterations=res.outer_iterations, iterations=res.iterations,
-            hessian_multiplications=res.hessian_mults,
-            hessian_multiplications_setup=res.hessian_mults_setup, slip_change=0.0, last=res,
-            history=((1, res.outer_iterations, res.hessian_mults, res.norm_reduced_gradient,
-                      res.norm_equality, 0.0),),
+            hessian_multiplications=res.hessian_multiplications,
+            hessian_multiplications_setup=res.hessian_multiplications_setup, slip_change=0.0,
+            last=res,
+            history=((1, res.outer_iterations, res.hessian_multiplications,
+                      res.norm_reduced_gradient, res.norm_equality, 0.0),),
             wall_time=time.perf_counter() - t0,
             step_types={k: getattr(res, f"n_{k}") for k in STEP_TYPES},
         )
@@ -368,18 +368,18 @@ class ContactQP:
                 res = self.solver.step(lam)
             outer += res.outer_iterations
             its += res.iterations
-            mults += res.hessian_mults
+            mults += res.hessian_multiplications
             for k in STEP_TYPES:
                 types[k] += getattr(res, f"n_{k}")
             ln = self.normal(lam)
             change = self._norm(ln - s) / max(self._norm(ln), np.finfo(float).tiny)
-            history.append((step, res.outer_iterations, res.hessian_mults,
+            history.append((step, res.outer_iterations, res.hessian_multiplications,
                             res.norm_reduced_gradient, res.norm_equality, change))
             if monitor:
                 kkt = "" if variant == "inexact" else f" (to {step_rtol:.1e})"
                 PETSc.Sys.Print(
                     f"Coulomb {variant} step {step:3d}: outer {res.outer_iterations:3d}  "
-                    f"F-mults {res.hessian_mults:5d}  ||r_red||/s "
+                    f"F-mults {res.hessian_multiplications:5d}  ||r_red||/s "
                     f"{res.norm_reduced_gradient / res.scale:.3e}{kkt}  "
                     f"|Δλ_ν|/|λ_ν| {change:.3e}  (s = {self.solver.rtol_norm} norm)",
                     comm=self.comm)
@@ -403,7 +403,7 @@ class ContactQP:
         return FrictionResult(
             converged=converged, reason=reason, steps=step, outer_iterations=outer,
             iterations=its, hessian_multiplications=mults,
-            hessian_multiplications_setup=res.hessian_mults_setup if res else 0,
+            hessian_multiplications_setup=res.hessian_multiplications_setup if res else 0,
             slip_change=float(change), last=res, history=tuple(history),
             wall_time=time.perf_counter() - t0, step_types=types,
         )

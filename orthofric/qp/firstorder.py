@@ -1,7 +1,9 @@
-"""First-order inner solvers with the call signature of :func:`orthofric.qp.kprgp.kprgp`, so
-that they run inside the *same* SMALSE-M augmented-Lagrangian loop (same ρ, M, η, same
-stopping tests on the same reduced gradient r^red = (x - P_Λ(x - α r))/α, same projections,
-one A application per iteration); baselines of the work-precision benchmark:
+"""First-order solvers of the bound-constrained QP, registered as the solver types ``spg`` and
+``fista`` (:class:`SPGType`, :class:`FISTAType`): alone (``-qps_type spg``) or as SMALSE-M's
+inner solver (``-qps_smalsem_inner_qps_type spg``), inside the *same* SMALSE-M
+augmented-Lagrangian loop (same ρ, M, η, same stopping tests on the same reduced gradient
+r^red = (x - P_Λ(x - α r))/α, same projections, one A application per iteration); baselines
+of the work-precision benchmark:
 
 * :func:`spg`: spectral projected gradient (Birgin, Martínez, Raydan) with Barzilai-Borwein
   steps; for a quadratic the line search along d = P_Λ(x - α_BB r) - x is exact and
@@ -17,17 +19,14 @@ from __future__ import annotations
 from mpi4py import MPI
 from petsc4py import PETSc
 
-import contextlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import numpy as np
 
 from orthofric._mpi import global_dot
-from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPState
+from orthofric.qp.kprgp import BoundConstrained, ConvergedReason, Counters, KPRGPState
+from orthofric.qp.registry import register
 from orthofric.qp.sets import ProductSet
-
-INNER_SOLVERS = ("kprgp", "spg", "fista")
-
 
 
 def _start(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
@@ -39,7 +38,7 @@ def _start(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
     if not state.r_valid:
         A.mult(x, r)
         r.axpy(-1.0, b)
-        counters.hessian += 1
+        counters.hessian_multiplications += 1
         state.r_valid = True
     elif comm.allreduce(int(not np.array_equal(old, x.array)), op=MPI.MAX):
         d = x.duplicate()
@@ -47,7 +46,7 @@ def _start(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
         d.array[:] = x.array - old
         A.mult(d, Ad)
         r.axpy(1.0, Ad)
-        counters.hessian += 1
+        counters.hessian_multiplications += 1
         d.destroy()
         Ad.destroy()
 
@@ -72,13 +71,14 @@ def _test(sets: ProductSet, state: KPRGPState, alpha: float, stop: Callable, it:
 
 
 def spg(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha: float,
-        gamma: float, stop: Callable[[float, PETSc.Vec], ConvergedReason], max_it: int,
-        counters: Counters, monitor: Callable | None = None, options=None) -> ConvergedReason:
-    """Spectral projected gradient for min ½xᵀAx - bᵀx, x ∈ Λ (signature of kprgp).
+        stop: Callable[[float, PETSc.Vec], ConvergedReason], max_it: int,
+        counters: Counters, monitor: Callable | None = None) -> ConvergedReason:
+    """Spectral projected gradient for min ½xᵀAx - bᵀx, x ∈ Λ (a
+    :data:`orthofric.qp.kprgp.Minimiser`).
 
     Iteration: d = P_Λ(x - σ r) - x, exact line search t = min(1, -rᵀd / dᵀAd), x ← x + t d,
     BB step σ = dᵀd / dᵀAd (safeguarded to [1e-6 α, 1e6 α]); σ₀ = α. One A per iteration.
-    ``gamma`` and ``options`` are unused (the signature is kprgp's). Collective.
+    Collective.
     """
     comm = b.getComm().tompi4py()
     _start(A, b, sets, state, counters, comm)
@@ -94,7 +94,7 @@ def spg(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha: 
             xa, ra = x.array, r.array
             d.array[:] = sets.projected_step(xa, ra, sigma) - xa
             A.mult(d, Ad)
-            counters.hessian += 1
+            counters.hessian_multiplications += 1
             counters.expansion += 1
             dd = global_dot(comm, d.array, d.array)
             dad = global_dot(comm, d.array, Ad.array)
@@ -120,13 +120,14 @@ def spg(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha: 
 
 
 def fista(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha: float,
-          gamma: float, stop: Callable[[float, PETSc.Vec], ConvergedReason], max_it: int,
-          counters: Counters, monitor: Callable | None = None, options=None) -> ConvergedReason:
-    """FISTA with gradient adaptive restart for min ½xᵀAx - bᵀx, x ∈ Λ (signature of kprgp).
+          stop: Callable[[float, PETSc.Vec], ConvergedReason], max_it: int,
+          counters: Counters, monitor: Callable | None = None) -> ConvergedReason:
+    """FISTA with gradient adaptive restart for min ½xᵀAx - bᵀx, x ∈ Λ (a
+    :data:`orthofric.qp.kprgp.Minimiser`).
 
     y = x + β(x - x_prev), x⁺ = P_Λ(y - h ∇q(y)), h = α/2 ≤ 1/||A||; the momentum is reset
     (t = 1) when ∇q(y)ᵀ(x⁺ - x) > 0. ∇q(y) comes from the kept gradients by linearity, so
-    one A per iteration. ``gamma`` and ``options`` are unused. Collective.
+    one A per iteration. Collective.
     """
     comm = b.getComm().tompi4py()
     _start(A, b, sets, state, counters, comm)
@@ -150,7 +151,7 @@ def fista(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha
             sets.project(new)
             step.array[:] = new - y
             A.mult(step, Astep)
-            counters.hessian += 1
+            counters.hessian_multiplications += 1
             counters.expansion += 1
             restart = global_dot(comm, ry, new - xa) > 0.0
             x_prev[:], r_prev[:] = xa, ra
@@ -164,23 +165,33 @@ def fista(A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState, alpha
     return reason
 
 
-@contextlib.contextmanager
-def inner_solver(name: str) -> Iterator[None]:
-    """Use ``name`` ("kprgp", "spg", "fista") as the inner solver of QPSolver / SMALSE-M.
+@register
+class SPGType(BoundConstrained):
+    """``-qps_type spg``: :func:`spg` (option: the first step α, ``qps_kprgp_alpha``)."""
 
-    Replaces the module-level ``kprgp`` that orthofric.smalsem and orthofric.solver call, for
-    the duration of the ``with`` block (not thread-safe; the benchmark is single-threaded).
-    """
-    import orthofric.qp.smalsem as smalsem
-    import orthofric.qp.solver as solver
+    name = "spg"
 
-    if name not in INNER_SOLVERS:
-        raise ValueError(f"inner solver must be one of {INNER_SOLVERS}, got {name!r}")
-    fn = {"spg": spg, "fista": fista}.get(name)
-    saved = smalsem.kprgp, solver.kprgp
-    try:
-        if fn is not None:
-            smalsem.kprgp = solver.kprgp = fn
-        yield
-    finally:
-        smalsem.kprgp, solver.kprgp = saved
+    def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
+                 alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
+                 max_it: int, counters: Counters,
+                 monitor: Callable[[int, str, float], None] | None) -> ConvergedReason:
+        return spg(A, b, sets, state, alpha, stop, max_it, counters, monitor)
+
+    def view(self) -> str:
+        return f"SPG, sigma_0*||A|| {self.alpha_factor:g}"
+
+
+@register
+class FISTAType(BoundConstrained):
+    """``-qps_type fista``: :func:`fista` (option: twice its step, ``qps_kprgp_alpha``)."""
+
+    name = "fista"
+
+    def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
+                 alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
+                 max_it: int, counters: Counters,
+                 monitor: Callable[[int, str, float], None] | None) -> ConvergedReason:
+        return fista(A, b, sets, state, alpha, stop, max_it, counters, monitor)
+
+    def view(self) -> str:
+        return f"FISTA, 2h*||A|| {self.alpha_factor:g}"

@@ -44,11 +44,13 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Any
 
 import numpy as np
 
 from orthofric._mpi import global_dot, global_min
 from orthofric.qp.problem import global_norm
+from orthofric.qp.registry import Option, QPType, register
 from orthofric.qp.sets import ProductSet
 
 logger = logging.getLogger(__name__)
@@ -77,13 +79,14 @@ class Counters:
     """Mutable work counters shared by KPRGP and SMALSE-M.
 
     Attributes:
-        hessian: applications of A (the "Hessian multiplications" of Table 1).
+        hessian_multiplications: applications of A (the "Hessian multiplications" of
+            Table 1).
         cg, expansion, proportioning: steps of each type.
         iterations: KPRGP iterations (sum of the three step counts).
         outer: SMALSE-M outer iterations.
     """
 
-    hessian: int = 0
+    hessian_multiplications: int = 0
     cg: int = 0
     expansion: int = 0
     proportioning: int = 0
@@ -243,13 +246,13 @@ def kprgp(
     if not state.r_valid:
         A.mult(x, r)
         r.axpy(-1.0, b)
-        counters.hessian += 1
+        counters.hessian_multiplications += 1
         state.r_valid = True
     elif comm.allreduce(int(not np.array_equal(old, xa)), op=MPI.MAX):
         d.array[:] = xa - old
         A.mult(d, Ap)
         r.axpy(1.0, Ap)
-        counters.hessian += 1
+        counters.hessian_multiplications += 1
     cg_on = False
     reason = ConvergedReason.DIVERGED_ITS
 
@@ -312,7 +315,7 @@ def kprgp(
                 else:
                     pa[:] = r_free
                 A.mult(p, Ap)
-                counters.hessian += 1
+                counters.hessian_multiplications += 1
                 pAp = p.dot(Ap)
                 if not np.isfinite(pAp):  # overflow (huge b): no step length is meaningful
                     reason = ConvergedReason.DIVERGED_NANORINF
@@ -365,10 +368,139 @@ def kprgp(
                 search = opt.proportioning_length != "fixed"
                 counters.proportioning += 1
             _segment_step(comm, A, x, r, new, d, Ap, search, state)
-            counters.hessian += 1
+            counters.hessian_multiplications += 1
             state.history.append((step, norm_red))
             cg_on = False
     finally:
         for v in (p, Ap, d):
             v.destroy()
     return reason
+
+
+Minimiser = Callable[..., ConvergedReason]
+"""minimise(A, b, sets, state, alpha, stop, max_it, counters, monitor) -> reason: a run of a
+bound-constrained solver from state.x (the inner solve of SMALSE-M, or the whole solve)."""
+
+
+ALPHA = Option("qps_kprgp_alpha", "alpha_factor", float, 1.9,
+               "alpha ||A|| (alpha in (0, 2/||A||)): the gradient step (all inner types)",
+               "a value in (0, 2)", lambda v: 0 < v < 2)
+"""The step α ||A|| of KPRGP, also the first step of SPG and twice FISTA's: one option of
+every bound-constrained type (its name kept from when KPRGP was the only one)."""
+
+
+class BoundConstrained(QPType):
+    """A solver of min ½xᵀAx - bᵀx, x ∈ Λ without G x = e: the set-up (||A||, α) and the
+    solve shared by KPRGP, SPG and FISTA, each of which supplies :meth:`minimise`. The same
+    object is SMALSE-M's inner solver (then only ``minimise`` is called).
+
+    The ``qps`` of the lifecycle methods is the owning :class:`orthofric.qp.solver.QPSolver`.
+    """
+
+    OPTIONS: tuple[Option, ...] = (ALPHA,)
+
+    def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
+                 alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
+                 max_it: int, counters: Counters,
+                 monitor: Callable[[int, str, float], None] | None) -> ConvergedReason:
+        """Run from state.x until ``stop`` says so or max_it iterations are done."""
+        raise NotImplementedError
+
+    def set_up(self, qps: Any) -> None:
+        """||A|| by Lanczos, α = alpha ||A|| / ||A||, the state vectors. Collective."""
+        qp = qps.work_qp
+        qps.norm_A = qps.norm_estimate(qp)
+        qps.alpha = self.alpha_factor / qps.norm_A
+        self.state = KPRGPState(qp.create_vec(), qp.create_vec())
+
+    def solve(self, qps: Any, x0: PETSc.Vec | None, mu0: np.ndarray | None,
+              restart: bool) -> tuple[ConvergedReason, list]:
+        """One run of :meth:`minimise` from x0 (zero if None) to the solver's tolerance, in
+        the original variables under qps_circular. ``mu0``, ``restart`` are unused."""
+        qp, st = qps.work_qp, self.state
+        x0 = qps.to_work(x0)
+        if x0 is None:
+            st.x.set(0.0)
+        else:
+            x0.copy(st.x)
+        st.r_valid = False
+        st.history = []
+        tol = qps.tolerance()
+        rel = qps.rtol * qps.scale >= qps.atol
+
+        def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
+            if qps.transform is not None:
+                norm_red = qps.original_kkt(
+                    x.getArray(readonly=True), st.r.getArray(readonly=True)
+                )[0]
+            if norm_red <= tol:
+                return ConvergedReason.CONVERGED_RTOL if rel else ConvergedReason.CONVERGED_ATOL
+            return ConvergedReason.ITERATING
+
+        def monitor(it: int, step: str, norm_red: float) -> None:
+            qps.inner_monitor(it, step, norm_red, 0.0)
+
+        reason = self.minimise(qp.A, qp.b, qp.sets, st, qps.alpha, stop, qps.max_it,
+                               qps.counters, monitor if qps.monitor else None)
+        return reason, st.history
+
+    def solution(self, qps: Any) -> tuple[PETSc.Vec, float, float, np.ndarray | None]:
+        """(x in the working variables, ||r^red|| in the original ones, ||Gx - e|| = 0, no
+        multipliers) after :meth:`solve`."""
+        st = self.state
+        norm_red = st.norm_red
+        if qps.transform is not None:
+            norm_red = qps.original_kkt(st.x.getArray(readonly=True),
+                                        st.r.getArray(readonly=True))[0]
+        return st.x, norm_red, 0.0, None
+
+
+KPRGP_VARIANTS = ("paper", "tuned")
+
+
+@register
+class KPRGPType(BoundConstrained):
+    """``-qps_type kprgp``: :func:`kprgp` with its levers (:class:`KPRGPOptions`)."""
+
+    name = "kprgp"
+    OPTIONS = (
+        ALPHA,
+        Option("qps_kprgp_gamma", "gamma", float, 1.0, "Gamma of the proportioning test (2.3)",
+               "> 0", lambda v: v > 0),
+        Option("qps_kprgp_variant", "variant", str, "tuned",
+               "paper: the paper's KPRGP (fixed alpha steps, ignores the four options below); "
+               "tuned: the levers below", choices=KPRGP_VARIANTS),
+        Option("qps_kprgp_split", "split", str, "kprgp",
+               "gradient splitting: kprgp (active blocks chopped) or mpgp (sliding ellipses "
+               "free)", choices=SPLITS),
+        Option("qps_kprgp_expansion", "expansion", str, "std",
+               "expansion: std (half step + free gradient step) or projcg (projected CG step)",
+               choices=EXPANSIONS),
+        Option("qps_kprgp_expansion_length", "expansion_length", str, "fixed",
+               "expansion step length: fixed alpha, opt (exact on the projected segment), "
+               "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
+        Option("qps_kprgp_proportioning_length", "proportioning_length", str, "fixed",
+               "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
+    )
+
+    @property
+    def options(self) -> KPRGPOptions:
+        """The levers of the chosen variant."""
+        if self.variant == "paper":
+            return PAPER
+        return KPRGPOptions(self.split, self.expansion, self.expansion_length,
+                            self.proportioning_length)
+
+    def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
+                 alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
+                 max_it: int, counters: Counters,
+                 monitor: Callable[[int, str, float], None] | None) -> ConvergedReason:
+        return kprgp(A, b, sets, state, alpha, self.gamma, stop, max_it, counters, monitor,
+                     options=self.options)
+
+    def view(self) -> str:
+        levers = "" if self.variant == "paper" else (
+            f" (split {self.split}, expansion {self.expansion}, lengths "
+            f"{self.expansion_length}/{self.proportioning_length})")
+        return f"alpha*||A|| {self.alpha_factor:g}, Gamma {self.gamma:g}, KPRGP {self.variant}" \
+            + levers

@@ -8,8 +8,8 @@ solved by augmented Lagrangians in the orthonormalised Ĝ = L⁻¹G (GGᵀ = LL�
 
     L(x̃, μ, ρ) = ½x̃ᵀ(PFP + ρQ)x̃ - x̃ᵀ(P b̃ - Ĝᵀμ),   P = I - Q,  Q = Gᵀ(GGᵀ)⁻¹G,
 
-with the inner minimisation over Λ by KPRGP to ||r^red|| <= min(M ||Ĝx̃||, η), the update
-μ ← μ + ρ Ĝx̃, and M ← M/β when L did not increase by at least ρ/2 ||Ĝx̃||² (Dostál).
+with the inner minimisation over Λ by KPRGP (or SPG, FISTA) to ||r^red|| <= min(M ||Ĝx̃||, η),
+the update μ ← μ + ρ Ĝx̃, and M ← M/β when L did not increase by at least ρ/2 ||Ĝx̃||² (Dostál).
 L itself is never formed: with ν = L⁻ᵀμ (the multiplier of G x = e), Ĝᵀμ = Gᵀν,
 ||Ĝx̃||² = (Gx̃)ᵀ(GGᵀ)⁻¹Gx̃ and the update is ν ← ν + ρ(GGᵀ)⁻¹Gx̃: every operation is a
 solve with the one factor of ``coarse.CoarseSpace``.
@@ -19,6 +19,10 @@ the part of the load that determines x in ker G, invariant to the arbitrary rigi
 d = B K⁺ f) or s = ||d|| (``rtol_norm="b"``, the paper's test, for Table 1 like for like).
 
 Collective. The change of μ only shifts the gradient by ρ Q x̃, so no extra F application.
+
+:class:`SMALSEMType` is the solver type ``smalsem``: its options (ρ, M, η, β scaled by ||PFP||)
+and its inner solver, chosen by ``-qps_smalsem_inner_qps_type`` (default kprgp) and configured
+by that type's own options under the same prefix (``-qps_kprgp_gamma``, ...).
 """
 
 from __future__ import annotations
@@ -28,12 +32,14 @@ from petsc4py import PETSc
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from orthofric.qp.coarse import CoarseSpace
-from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPOptions, KPRGPState, kprgp
+from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPState, Minimiser
 from orthofric.qp.problem import QPProblem, vec_norm
+from orthofric.qp.registry import TYPES, Option, QPType, register
 
 logger = logging.getLogger(__name__)
 
@@ -64,8 +70,7 @@ class SMALSEMParameters:
         M: initial M > 0 of the inner stopping test.
         eta: η / s > 0 of the inner stopping test (relative to the scale s of the tests).
         beta: divisor β > 1 of M.
-        alpha: fixed KPRGP step α in (0, 2/||PFP + ρQ||).
-        gamma: proportioning constant Γ.
+        alpha: step α in (0, 2/||PFP + ρQ||) of the inner solver.
         eta_decay: adaptive inner precision (the paper's "adaptive values of ε depend on the
             precision achieved in the outer loop"): outer iteration k+1 stops its inner solve
             at ||r^red|| <= min(M ||Ĝx||, η_k) with η_{k+1} = eta_decay * ||r^red_k||, η_0 = η.
@@ -77,7 +82,6 @@ class SMALSEMParameters:
         norm_A: ||PFP||, the scale that makes the equality test unit-consistent: F maps
             forces to displacements, so ||Gx - e|| (a force) is compared with rtol s / ||F||
             (equivalently, ||F|| ||Gx - e|| with rtol s), as if F were scaled to norm 1.
-        kprgp: the levers of the inner KPRGP (None: the paper's algorithm).
     """
 
     rho: float
@@ -85,10 +89,8 @@ class SMALSEMParameters:
     eta: float
     beta: float
     alpha: float
-    gamma: float
     norm_A: float = 1.0
     eta_decay: float = 1.0
-    kprgp: KPRGPOptions | None = None
 
 
 def projected_load(qp: QPProblem, x_im: PETSc.Vec, counters: Counters) -> tuple[PETSc.Vec,
@@ -100,7 +102,7 @@ def projected_load(qp: QPProblem, x_im: PETSc.Vec, counters: Counters) -> tuple[
     if x_im.norm() > 0:
         tmp = qp.create_vec()
         qp.A.mult(x_im, tmp)
-        counters.hessian += 1
+        counters.hessian_multiplications += 1
         b_tilde.axpy(-1.0, tmp)
         tmp.destroy()
     pb = qp.create_vec()
@@ -113,7 +115,8 @@ RTOL_NORMS = ("projected", "b")
 
 
 class SMALSEM:
-    """SMALSE-M with KPRGP inside on a :class:`QPProblem` with equality constraints.
+    """SMALSE-M with a bound-constrained solver inside (KPRGP, SPG or FISTA) on a
+    :class:`QPProblem` with equality constraints.
 
     Collective. Keeps its state (x̃, gradient, μ, M) between calls so that a solve can be
     warm-started, continued, or advanced by exactly one outer iteration (:meth:`step`).
@@ -135,6 +138,7 @@ class SMALSEM:
         self,
         qp: QPProblem,
         params: SMALSEMParameters,
+        inner: Minimiser,
         rtol: float,
         counters: Counters,
         inner_monitor: Callable | None = None,
@@ -146,6 +150,7 @@ class SMALSEM:
         if qp.eq is None:
             raise ValueError("qp: SMALSE-M needs equality constraints (Gt)")
         self.qp, self.params, self.rtol, self.counters = qp, params, rtol, counters
+        self.inner = inner
         self.inner_monitor, self.outer_monitor = inner_monitor, outer_monitor
         eq = qp.eq
         self.eq = eq
@@ -219,7 +224,7 @@ class SMALSEM:
         x.axpy(1.0, self.x_im)
 
     def step(self, max_inner: int) -> ConvergedReason:
-        """One outer SMALSE-M iteration: inner KPRGP, convergence test, μ and M updates.
+        """One outer SMALSE-M iteration: inner solve, convergence test, μ and M updates.
 
         Returns CONVERGED_RTOL when the KKT test passed (μ is then left unchanged),
         ITERATING otherwise, or the inner failure reason (non-finite, unbounded).
@@ -248,10 +253,8 @@ class SMALSEM:
                 eq.G(st.x, self._gx)
                 self.inner_monitor(it, step, norm_red, vec_norm(self._gx))
 
-        reason = kprgp(
-            self.H, self.b_mu, self.sets, st, p.alpha, p.gamma, stop, max_inner,
-            self.counters, monitor, options=p.kprgp,
-        )  # fmt: skip
+        reason = self.inner(self.H, self.b_mu, self.sets, st, p.alpha, stop, max_inner,
+                            self.counters, monitor)
         self.norm_red = st.norm_red
         self.eta_k = min(self.eta_k, max(p.eta_decay * self.norm_red, tol))
         self.counters.outer += 1
@@ -277,3 +280,191 @@ class SMALSEM:
         st.r.axpy(p.rho, self._shift)
         self.L_prev = L
         return ConvergedReason.ITERATING if reason != ConvergedReason.DIVERGED_ITS else reason
+
+
+INNER_TYPES = ("kprgp", "spg", "fista")
+"""The registered bound-constrained types SMALSE-M can run inside."""
+
+
+@register
+class SMALSEMType(QPType):
+    """``-qps_type smalsem``: :class:`SMALSEM` with its parameters relative to ||PFP|| and its
+    inner solver (a bound-constrained type object, :attr:`inner`).
+
+    The ``qps`` of the lifecycle methods is the owning :class:`orthofric.qp.solver.QPSolver`.
+    """
+
+    name = "smalsem"
+    equality = True
+    OPTIONS = (
+        Option("qps_max_outer", "max_outer", int, 1000, "SMALSE-M outer iterations", ">= 1",
+               lambda v: v >= 1),
+        Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
+               lambda v: v > 0),
+        Option("qps_smalsem_M", "M_factor", float, 100.0, "initial M / ||PFP||", "> 0",
+               lambda v: v > 0),
+        Option("qps_smalsem_eta", "eta_factor", float, 0.1,
+               "eta / s of the inner stopping test", "> 0", lambda v: v > 0),
+        Option("qps_smalsem_beta", "beta", float, 2.0, "divisor beta of M", "> 1",
+               lambda v: v > 1),
+        Option("qps_smalsem_eta_decay", "eta_decay", float, 1.0,
+               "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off: Dostál's plain "
+               "SMALSE-M, measured 2.5-4x fewer F applications on the contact dual)",
+               "a value in (0, 1]", lambda v: 0 < v <= 1),
+        Option("qps_smalsem_inner_qps_type", "inner_type", str, "kprgp",
+               "the inner solver over Lambda (its options keep their names, -qps_kprgp_...)",
+               choices=INNER_TYPES),
+    )
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._inner: QPType | None = None
+        self.smalsem: SMALSEM | None = None
+        """The algorithm's state after set_up."""
+
+    @property
+    def inner(self) -> Any:
+        """The inner solver's type object (a ``BoundConstrained`` of ``inner_type``)."""
+        if self._inner is None or self._inner.name != self.inner_type:
+            self.OPTIONS[-1].check(self.inner_type)
+            self._inner = TYPES[self.inner_type]()
+        return self._inner
+
+    def set_from_options(self, opts: PETSc.Options) -> None:
+        super().set_from_options(opts)
+        self.inner.set_from_options(opts)
+
+    def option_names(self) -> set[str]:
+        return super().option_names() | self.inner.option_names()
+
+    def validate(self) -> None:
+        super().validate()
+        self.inner.validate()
+
+    def describe(self) -> str:
+        return f"{self.name} (inner {self.inner_type})"
+
+    def norm_factor(self) -> float:
+        """||PFP + ρQ|| / ||PFP|| as α assumes it: max(1, ρ / ||PFP||)."""
+        return max(1.0, self.rho_factor)
+
+    def view(self) -> str:
+        return (f"rho/||PFP|| {self.rho_factor:g}, M0/||PFP|| {self.M_factor:g}, eta/s "
+                f"{self.eta_factor:g}, beta {self.beta:g}, eta decay {self.eta_decay:g}, "
+                f"max_outer {self.max_outer}, inner {self.inner_type}: {self.inner.view()}")
+
+    # ------------------------------------------------------------------ set-up
+    def set_up(self, qps: Any) -> None:
+        """||PFP||, ρ, M, α; the homogenisation and the state (x̃ = 0, μ = 0). Collective."""
+        qp = qps.work_qp
+        norm_pfp = qps.norm_estimate(qp)
+        qps.norm_pfp = norm_pfp
+        rho = self.rho_factor * norm_pfp
+        qps.norm_A = max(norm_pfp, rho)
+        qps.alpha = self.inner.alpha_factor / qps.norm_A
+        params = SMALSEMParameters(
+            rho=rho,
+            M=self.M_factor * norm_pfp,
+            eta=self.eta_factor,
+            beta=self.beta,
+            alpha=qps.alpha,
+            norm_A=norm_pfp,
+            eta_decay=self.eta_decay,
+        )
+        self.smalsem = SMALSEM(
+            qp,
+            params,
+            self.inner.minimise,
+            qps.rtol,
+            qps.counters_setup,
+            inner_monitor=qps.inner_monitor if qps.monitor else None,
+            outer_monitor=self._outer_monitor(qps) if qps.monitor else None,
+            rtol_norm=qps.rtol_norm,
+        )
+        qps.scale = self.smalsem.scale
+        if qps.transform is not None and qps.rtol_norm == "projected":
+            qps.scale = self._original_projected_scale(qps)
+        self.smalsem.initialise()
+
+    def _original_projected_scale(self, qps: Any) -> float:
+        """Under qps_circular: ||P b̃|| of the original problem (x_im = D y_im, b̃ = b - A x_im,
+        P onto ker G), so that the tests in the original variables have the scale they would
+        have without the transformation. One A application. Collective."""
+        x_im = qps.qp.create_vec()
+        qps.transform.to_original(self.smalsem.x_im, x_im)
+        b_tilde, pb = projected_load(qps.qp, x_im, qps.counters_setup)
+        scale = vec_norm(pb)
+        for v in (x_im, b_tilde, pb):
+            v.destroy()
+        return scale if scale > 0 else qps.norm_b
+
+    def _outer_monitor(self, qps: Any) -> Callable:
+        def monitor(k: int, norm_red: float, norm_eq: float, M: float, its: int) -> None:
+            qps.print(f"SMALSE-M outer {k:4d}: {qps.relative(norm_red, norm_eq)}  "
+                      f"M/||PFP|| {M / qps.norm_pfp:.3e}  inner its {its}")
+        return monitor
+
+    def set_radius_changed(self) -> None:
+        if self.smalsem is not None:
+            self.smalsem.set_radius_changed()
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, qps: Any, x0: PETSc.Vec | None, mu0: np.ndarray | None,
+              restart: bool) -> tuple[ConvergedReason, list]:
+        """Outer iterations to the solver's tolerance from x0, μ0 (or the current state if
+        not ``restart``), within qps_max_it inner iterations in all."""
+        sm = self.smalsem
+        sm.counters = qps.counters
+        if restart:
+            sm.initialise(qps.to_work(x0), mu0)
+        sm.rtol = qps.tolerance() / qps.scale if qps.scale > 0 else qps.rtol
+        sm.state.history = []
+        reason = ConvergedReason.DIVERGED_ITS
+        for _ in range(self.max_outer):
+            left = qps.max_it - qps.counters.iterations
+            if left <= 0:
+                reason = ConvergedReason.DIVERGED_ITS
+                break
+            reason = self._original_reason(qps, sm.step(left))
+            if reason != ConvergedReason.ITERATING:
+                break
+        else:
+            reason = ConvergedReason.DIVERGED_ITS
+        return reason, sm.state.history
+
+    def step(self, qps: Any) -> tuple[ConvergedReason, list]:
+        """Exactly one outer iteration from the current state."""
+        sm = self.smalsem
+        sm.counters = qps.counters
+        sm.state.history = []
+        reason = self._original_reason(qps, sm.step(qps.max_it))
+        return reason, sm.state.history
+
+    def initialise(self, qps: Any, x0: PETSc.Vec | None, mu0: np.ndarray | None) -> None:
+        """Reset the state to x0 (original variables), μ0."""
+        self.smalsem.initialise(qps.to_work(x0), mu0)
+
+    def _original_reason(self, qps: Any, reason: ConvergedReason) -> ConvergedReason:
+        """Under qps_circular, a KKT test passed in the circular variables only becomes
+        ITERATING, with the inner tolerance halved for the next outer steps."""
+        if (reason == ConvergedReason.CONVERGED_RTOL and qps.transform is not None
+                and max(self._original_kkt(qps)) > qps.tolerance()):
+            self.smalsem.rtol *= 0.5
+            return ConvergedReason.ITERATING
+        return reason
+
+    def _original_kkt(self, qps: Any) -> tuple[float, float]:
+        sm = self.smalsem
+        y = sm.state.x.getArray(readonly=True) + sm.x_im.getArray(readonly=True)
+        return qps.original_kkt(y, sm.state.r.getArray(readonly=True))
+
+    def solution(self, qps: Any) -> tuple[PETSc.Vec, float, float, np.ndarray]:
+        """(x in the working variables, ||r^red|| in the original ones, ||Gx - e||, ν)."""
+        sm = self.smalsem
+        out = qps.work_qp.create_vec()
+        sm.solution(out)
+        norm_eq = qps.work_qp.eq.residual_norm(out)
+        norm_red, mu = sm.norm_red, sm.multipliers()
+        if qps.transform is not None:
+            norm_red = self._original_kkt(qps)[0]
+        return out, norm_red, norm_eq, mu

@@ -1,8 +1,12 @@
 """QP solver object in the style of PETSc's KSP / PermonQP's QPS.
 
 Lifecycle: ``QPSolver(qp, prefix)`` → ``set_from_options()`` → ``set_up()`` → ``solve()`` →
-``view()``. Options (all under ``-<prefix>``) are the entries of :data:`OPTIONS`;
-:func:`options_help` prints them with their defaults.
+``view()``. The algorithm is a registered type (:data:`TYPES`, chosen by ``-qps_type``:
+kprgp, spg, fista without equality constraints, smalsem with them; auto: smalsem iff Gt is
+given), which has its own option table and its own set-up and solve; SMALSE-M owns its inner
+solver (``-qps_smalsem_inner_qps_type``). Options (all under ``-<prefix>``) are the common
+ones of :data:`OPTIONS` and the chosen types'; any other ``-<prefix>qps_*`` option is
+refused by ``set_from_options``. :func:`options_help` prints them all with their defaults.
 
 ``solve`` never raises on non-convergence: the reason is in the returned :class:`QPResult`
 (positive converged, negative diverged). Non-finite input is refused with ValueError, and so
@@ -20,23 +24,12 @@ from petsc4py import PETSc
 
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from orthofric.qp.kprgp import (
-    EXPANSION_LENGTHS,
-    EXPANSIONS,
-    PAPER,
-    PROPORTIONING_LENGTHS,
-    SPLITS,
-    ConvergedReason,
-    Counters,
-    KPRGPOptions,
-    KPRGPState,
-    kprgp,
-)
+from orthofric.qp.firstorder import FISTAType, SPGType
+from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPType
 from orthofric.qp.problem import (
     QPProblem,
     _check_finite_vec,
@@ -45,50 +38,32 @@ from orthofric.qp.problem import (
     global_norm,
     vec_norm,
 )
-from orthofric.qp.smalsem import RTOL_NORMS, SMALSEM, SMALSEMParameters, projected_load
+from orthofric.qp.registry import (
+    TYPES,
+    Option,
+    QPType,
+    owner_of,
+    read_options,
+    set_defaults,
+    validate_options,
+)
+from orthofric.qp.smalsem import RTOL_NORMS, SMALSEMType
 from orthofric.qp.transforms import CircularTransform
 
 logger = logging.getLogger(__name__)
 
-
-TYPES = ("auto", "kprgp", "smalsem")
-
-
-KPRGP_VARIANTS = ("paper", "tuned")
+REGISTERED: tuple[type[QPType], ...] = (KPRGPType, SPGType, FISTAType, SMALSEMType)
+"""The types of :data:`TYPES` (registered when their modules are imported, here)."""
 
 
 #: qps_circular is refused when the tolerance is below ROUNDOFF_SAFETY ε κ(D) ||b||.
 ROUNDOFF_SAFETY = 10.0
 
 
-@dataclass(frozen=True)
-class Option:
-    """One solver option: ``-<prefix><name>``, stored as attribute ``attr`` of the solver.
-
-    Attributes:
-        name: option name without the prefix (``qps_rtol``).
-        attr: attribute of :class:`QPSolver` that holds the value.
-        kind: str, float, int or bool.
-        default: default value.
-        help: one line: what it means.
-        expected: what a valid value is (for the error message); None if any value is.
-        valid: predicate on the value, or None.
-        choices: the allowed values of a string option, or None.
-    """
-
-    name: str
-    attr: str
-    kind: type
-    default: object
-    help: str
-    expected: str | None = None
-    valid: Callable[[object], bool] | None = None
-    choices: tuple[str, ...] | None = None
-
-
 OPTIONS: tuple[Option, ...] = (
-    Option("qps_type", "type", str, "auto", "kprgp or smalsem (auto: smalsem iff Gt given)",
-           choices=TYPES),
+    Option("qps_type", "type", str, "auto",
+           f"{', '.join(TYPES)} (auto: smalsem iff Gt given, else kprgp)",
+           choices=("auto", *TYPES)),
     Option("qps_rtol", "rtol", float, 1e-6,
            "relative KKT tolerance: ||r^red|| <= rtol s, ||PFP|| ||Gx - e|| <= rtol s",
            ">= 0", lambda v: v >= 0),
@@ -97,58 +72,29 @@ OPTIONS: tuple[Option, ...] = (
            choices=RTOL_NORMS),
     Option("qps_atol", "atol", float, 0.0, "absolute floor of both tests", ">= 0",
            lambda v: v >= 0),
-    Option("qps_max_it", "max_it", int, 10000, "total KPRGP iterations", ">= 0",
-           lambda v: v >= 0),
-    Option("qps_max_outer", "max_outer", int, 1000, "SMALSE-M outer iterations", ">= 1",
-           lambda v: v >= 1),
-    Option("qps_kprgp_alpha", "alpha_factor", float, 1.9, "alpha ||A|| (alpha in (0, 2/||A||))",
-           "a value in (0, 2)", lambda v: 0 < v < 2),
-    Option("qps_kprgp_gamma", "gamma", float, 1.0, "Gamma of the proportioning test (2.3)",
-           "> 0", lambda v: v > 0),
-    Option("qps_kprgp_variant", "kprgp_variant", str, "tuned",
-           "paper: the paper's KPRGP (fixed alpha steps, ignores the four options below); "
-           "tuned: the levers below", choices=KPRGP_VARIANTS),
-    Option("qps_kprgp_split", "kprgp_split", str, "kprgp",
-           "gradient splitting: kprgp (active blocks chopped) or mpgp (sliding ellipses free)",
-           choices=SPLITS),
-    Option("qps_kprgp_expansion", "kprgp_expansion", str, "std",
-           "expansion: std (half step + free gradient step) or projcg (projected CG step)",
-           choices=EXPANSIONS),
-    Option("qps_kprgp_expansion_length", "kprgp_expansion_length", str, "fixed",
-           "expansion step length: fixed alpha, opt (exact on the projected segment), "
-           "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
-    Option("qps_kprgp_proportioning_length", "kprgp_proportioning_length", str, "fixed",
-           "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
-    Option("qps_smalsem_rho", "rho_factor", float, 1.1, "penalty rho / ||PFP||", "> 0",
-           lambda v: v > 0),
-    Option("qps_smalsem_M", "M_factor", float, 100.0, "initial M / ||PFP||", "> 0",
-           lambda v: v > 0),
-    Option("qps_smalsem_eta", "eta_factor", float, 0.1, "eta / s of the inner stopping test",
-           "> 0", lambda v: v > 0),
-    Option("qps_smalsem_beta", "beta", float, 2.0, "divisor beta of M", "> 1",
-           lambda v: v > 1),
-    Option("qps_smalsem_eta_decay", "eta_decay", float, 1.0,
-           "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off: Dostál's plain "
-           "SMALSE-M, measured 2.5-4x fewer F applications on the contact dual)",
-           "a value in (0, 1]", lambda v: 0 < v <= 1),
+    Option("qps_max_it", "max_it", int, 10000, "total iterations (of the inner solver)",
+           ">= 0", lambda v: v >= 0),
     Option("qps_circular", "circular", bool, False,
            "solve in the circular variables of Remark 2.1"),
     Option("qps_monitor", "monitor", bool, False, "print one line per iteration on rank 0"),
     Option("qps_norm_its", "norm_its", int, 20, "most Lanczos steps for ||A||", ">= 1",
            lambda v: v >= 1),
 )
-"""The options of :class:`QPSolver`, read under its prefix; the one table behind
-``set_from_options``, the validation and :func:`options_help`."""
+"""The options common to every type, read under the solver's prefix; each type's own are in
+its ``OPTIONS`` (:data:`TYPES`)."""
 
 
 def options_help(prefix: str = "") -> str:
-    """The option table as text (for ``--help`` and ``-help`` of the studies)."""
-    width = max(len(prefix) + len(o.name) for o in OPTIONS) + 2
+    """The option tables as text, the common one and one per type (for ``--help`` and
+    ``-help`` of the studies)."""
+    groups = [("common to all types", OPTIONS)] + [
+        (f"type {name}" + ("" if cls.equality else " (also SMALSE-M's inner solver)"),
+         cls.OPTIONS) for name, cls in TYPES.items()]
+    width = max(len(prefix) + len(o.name) for _, table in groups for o in table) + 2
     lines = [f"QP solver options (PETSc options database, prefix '{prefix}'):"]
-    for o in OPTIONS:
-        default = str(o.default).lower() if o.kind is bool else f"{o.default:g}" if o.kind in (
-            float, int) else o.default
-        lines.append(f"  -{prefix + o.name:<{width}} {o.help} (default {default})")
+    for title, table in groups:
+        lines.append(f" {title}:")
+        lines += [o.help_line(prefix, width) for o in table]
     return "\n".join(lines)
 
 
@@ -158,10 +104,11 @@ class QPResult:
 
     Attributes:
         reason: converged reason (positive converged, negative diverged).
-        iterations: KPRGP iterations.
+        iterations: iterations of the (inner) solver.
         outer_iterations: SMALSE-M outer iterations (0 for plain KPRGP).
-        hessian_mults: applications of A (F for SMALSE-M) in the solve, incl. the final
-            gradient check; ``hessian_mults_setup`` counts those of the norm estimate.
+        hessian_multiplications: applications of A (F for SMALSE-M) in the solve, incl. the
+            final gradient check; ``hessian_multiplications_setup`` counts those of the set-up
+            (symmetry check, norm estimate, homogenisation).
         n_cg, n_expansion, n_proportioning: steps of each type.
         norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M),
             in the original variables also under ``qps_circular`` (the history is in the
@@ -179,8 +126,8 @@ class QPResult:
     reason: ConvergedReason
     iterations: int
     outer_iterations: int
-    hessian_mults: int
-    hessian_mults_setup: int
+    hessian_multiplications: int
+    hessian_multiplications_setup: int
     n_cg: int
     n_expansion: int
     n_proportioning: int
@@ -199,122 +146,111 @@ class QPResult:
 
 
 class QPSolver:
-    """KPRGP / SMALSE-M solver for a :class:`QPProblem`. Collective.
+    """The QP solver object: the lifecycle and the common options; the algorithm is the
+    chosen type's (:data:`TYPES`: KPRGP, SPG, FISTA without G x = e, SMALSE-M with it).
+    Collective.
 
     Args:
         qp: the problem.
         prefix: options prefix (e.g. ``"dual_"`` reads ``-dual_qps_rtol``).
+
+    Attributes:
+        type: the ``qps_type`` option (``auto``: smalsem iff ``qp`` has Gt, else kprgp).
+        impl: the chosen type's object, which holds that type's options (e.g.
+            ``impl.gamma``, ``impl.beta``, ``impl.inner.split``).
     """
 
     def __init__(self, qp: QPProblem, prefix: str = "") -> None:
         self.qp = qp
         self.prefix = prefix
         self.comm: MPI.Comm = qp.comm
-        for opt in OPTIONS:
-            setattr(self, opt.attr, opt.default)
+        set_defaults(self, OPTIONS)
+        self._impls: dict[str, QPType] = {}
         self._ready = False
-        self._smalsem: SMALSEM | None = None
         self.norm_A: float | None = None
+        self.norm_pfp: float | None = None
+        """||PFP|| under SMALSE-M (the scale of the equality test), else None."""
+
+    # ------------------------------------------------------------------ type
+    @property
+    def type_name(self) -> str:
+        """The chosen type: ``type`` with auto resolved."""
+        OPTIONS[0].check(self.type)
+        if self.type == "auto":
+            return "smalsem" if self.qp.eq is not None else "kprgp"
+        return self.type
+
+    @property
+    def impl(self) -> QPType:
+        """The chosen type's object (made with its defaults the first time it is chosen)."""
+        name = self.type_name
+        if name not in self._impls:
+            self._impls[name] = TYPES[name]()
+        return self._impls[name]
 
     # ------------------------------------------------------------------ options
     def set_from_options(self) -> None:
-        """Read the options database under the prefix (every entry of :data:`OPTIONS`)."""
+        """Read the common options and the chosen type's under the prefix; refuse any other
+        ``-<prefix>qps_*`` option in the database (ValueError naming it and its type)."""
         opts = PETSc.Options(self.prefix)
-        getters = {str: opts.getString, float: opts.getReal, int: opts.getInt,
-                   bool: opts.getBool}
-        for opt in OPTIONS:
-            setattr(self, opt.attr, getters[opt.kind](opt.name, getattr(self, opt.attr)))
+        read_options(self, OPTIONS, opts)
+        self.impl.set_from_options(opts)
+        self._check_foreign_options()
         self._ready = False
 
+    def _check_foreign_options(self) -> None:
+        """Refuse an option under ``-<prefix>qps_`` that neither the common table nor the
+        chosen type (with its inner solver) reads: it would be silently ignored."""
+        known = {o.name for o in OPTIONS} | self.impl.option_names()
+        mine = self.prefix + "qps_"
+        for key in sorted(PETSc.Options().getAll()):
+            name = key[len(self.prefix):]
+            if not key.startswith(mine) or name in known:
+                continue
+            owner = owner_of(name)
+            where = f"belongs to type {owner}" if owner else "is an unknown option"
+            raise ValueError(f"option -{key} {where}; this solver is {self.impl.describe()}")
+
     def _validate(self) -> None:
-        for opt in OPTIONS:
-            value = getattr(self, opt.attr)
-            if opt.choices is not None and value not in opt.choices:
-                raise ValueError(f"{opt.name}: expected one of {opt.choices}, got {value!r}")
-            if opt.valid is not None and not opt.valid(value):
-                raise ValueError(f"{opt.name}: expected {opt.expected}, got {value!r}")
+        validate_options(self, OPTIONS)
         if self.rtol == 0 and self.atol == 0:
             raise ValueError("qps_rtol, qps_atol: expected at least one positive tolerance")
+        impl = self.impl
+        if impl.equality and self.qp.eq is None:
+            raise ValueError(f"qps_type: {impl.name} needs equality constraints (Gt)")
+        if not impl.equality and self.qp.eq is not None:
+            raise ValueError(f"qps_type: {impl.name} cannot handle equality constraints, use "
+                             f"smalsem")
+        impl.validate()
 
     # ------------------------------------------------------------------ set-up
     def set_up(self) -> None:
-        """Estimate ||A||, choose α (and ρ, M, η), build SMALSE-M if needed. Collective."""
+        """Check the options, estimate ||A||, let the type choose α (and ρ, M, η). Collective."""
         self._validate()
         self.counters_setup = Counters()
-        self._transform = CircularTransform(self.qp) if self.circular else None
-        qp = self._transform.problem if self._transform else self.qp
-        self._work_qp = qp
-        kind = self.type
-        if kind == "auto":
-            kind = "smalsem" if qp.eq is not None else "kprgp"
-        if kind == "kprgp" and qp.eq is not None:
-            raise ValueError("qps_type: kprgp cannot handle equality constraints, use smalsem")
-        if kind == "smalsem" and qp.eq is None:
-            raise ValueError("qps_type: smalsem needs equality constraints (Gt)")
-        self.kind = kind
-        self.kprgp_options = PAPER if self.kprgp_variant == "paper" else KPRGPOptions(
-            self.kprgp_split, self.kprgp_expansion, self.kprgp_expansion_length,
-            self.kprgp_proportioning_length)
+        self.transform = CircularTransform(self.qp) if self.circular else None
+        self.work_qp = self.transform.problem if self.transform else self.qp
+        """The problem the type iterates on (the circular one under qps_circular)."""
         self.norm_b = vec_norm(self.qp.b)  # the original b: the scale of every reported test
         self.scale = self.norm_b  # SMALSE-M replaces it by ||P b̃|| (qps_rtol_norm projected)
         self.counters = Counters()
-        self.counters_setup.hessian += check_symmetric(self.qp.A, self.qp.b)
-        if kind == "kprgp":
-            self.norm_A = self._norm_estimate(qp)
-            self.alpha = self.alpha_factor / self.norm_A
-            self._state = KPRGPState(qp.create_vec(), qp.create_vec())
-        else:
-            norm_pfp = self._norm_estimate(qp)
-            self._norm_pfp = norm_pfp
-            rho = self.rho_factor * norm_pfp
-            self.norm_A = max(norm_pfp, rho)
-            self.alpha = self.alpha_factor / self.norm_A
-            params = SMALSEMParameters(
-                rho=rho,
-                M=self.M_factor * norm_pfp,
-                eta=self.eta_factor,
-                beta=self.beta,
-                alpha=self.alpha,
-                gamma=self.gamma,
-                norm_A=norm_pfp,
-                eta_decay=self.eta_decay,
-                kprgp=self.kprgp_options,
-            )
-            self._smalsem = SMALSEM(
-                qp,
-                params,
-                self.rtol,
-                self.counters_setup,
-                inner_monitor=self._inner_monitor if self.monitor else None,
-                outer_monitor=self._outer_monitor if self.monitor else None,
-                rtol_norm=self.rtol_norm,
-            )
-            self.scale = self._smalsem.scale
-            if self._transform is not None and self.rtol_norm == "projected":
-                self.scale = self._original_projected_scale()
-            self._smalsem.initialise()
-        if self._transform is not None:
+        self.counters_setup.hessian_multiplications += check_symmetric(self.qp.A, self.qp.b)
+        self.norm_A = self.norm_pfp = None
+        self.impl.set_up(self)
+        if self.transform is not None:
             self._check_circular()
             # the α and ||A|| (||PAP||) of the original problem, for its own KKT test (only
             # their scale matters: 1 % is enough, a few A applications)
-            self._norm_original = self._norm_estimate(self.qp, rtol=1e-2)
+            self._norm_original = self.norm_estimate(self.qp, rtol=1e-2)
             self._alpha_original = self.alpha_factor / (
-                self._norm_original * (1.0 if kind == "kprgp" else max(1.0, self.rho_factor))
-            )
+                self._norm_original * self.impl.norm_factor())
         self._ready = True
-        logger.info("set up %s: ||A|| ~ %.4e, alpha = %.4e", kind, self.norm_A, self.alpha)
 
-    def _original_projected_scale(self) -> float:
-        """Under qps_circular: ||P b̃|| of the original problem (x_im = D y_im, b̃ = b - A x_im,
-        P onto ker G), so that the tests in the original variables have the scale they would
-        have without the transformation. One A application. Collective."""
-        x_im = self.qp.create_vec()
-        self._transform.to_original(self._smalsem.x_im, x_im)
-        b_tilde, pb = projected_load(self.qp, x_im, self.counters_setup)
-        scale = vec_norm(pb)
-        for v in (x_im, b_tilde, pb):
-            v.destroy()
-        return scale if scale > 0 else self.norm_b
+    @property
+    def alpha_factor(self) -> float:
+        """α ||A|| of the chosen type (of SMALSE-M's inner solver): ``qps_kprgp_alpha``."""
+        impl = self.impl
+        return (impl.inner if impl.equality else impl).alpha_factor
 
     def _check_circular(self) -> None:
         """Refuse qps_circular where its residual cannot reach the tolerance.
@@ -328,27 +264,27 @@ class QPSolver:
         4-10x the Hessian multiplications of exact ellipses from eccentricity 10 on.
         Collective.
         """
-        d = self._transform.D.getArray(readonly=True)
+        d = self.transform.D.getArray(readonly=True)
         d_max = self.comm.allreduce(float(np.max(d, initial=1.0)), op=MPI.MAX)
         d_min = self.comm.allreduce(float(np.min(d, initial=1.0)), op=MPI.MIN)
-        ecc = self.comm.allreduce(self._transform.eccentricity, op=MPI.MAX)
+        ecc = self.comm.allreduce(self.transform.eccentricity, op=MPI.MAX)
         stagnation = np.finfo(float).eps * d_max / d_min
-        if self._tolerance() < ROUNDOFF_SAFETY * stagnation * self.norm_b:
+        if self.tolerance() < ROUNDOFF_SAFETY * stagnation * self.norm_b:
             raise ValueError(
                 f"qps_circular: ellipses of eccentricity up to {ecc:.3g} give the circular "
                 f"variables a scaling D with max d / min d = {d_max / d_min:.3g}; the residual "
                 f"in the original variables then stagnates near {stagnation:.1e} ||b||, too "
-                f"close to the tolerance {self._tolerance() / self.norm_b:.1e} ||b|| (margin "
+                f"close to the tolerance {self.tolerance() / self.norm_b:.1e} ||b|| (margin "
                 f"{ROUNDOFF_SAFETY:g} needed): use exact ellipses (qps_circular false) or a "
                 f"looser qps_rtol"
             )
 
-    def _norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
+    def norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
         """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by Lanczos to the
         relative bound ``rtol``, counted in the set-up counter. Collective."""
-        if self.kind == "kprgp":
+        if not self.impl.equality:
             norm, its = estimate_norm(qp.A.mult, qp.b, self.norm_its, rtol)
-            self.counters_setup.hessian += its
+            self.counters_setup.hessian_multiplications += its
             return self._hessian_scale(norm, qp, "A")
         eq = qp.eq
 
@@ -361,10 +297,10 @@ class QPSolver:
 
         norm, its = estimate_norm(pfp, qp.b, self.norm_its, rtol)
         w.destroy()
-        self.counters_setup.hessian += its
+        self.counters_setup.hessian_multiplications += its
         return self._hessian_scale(norm, qp, "P A P")
 
-    def _original_kkt(self, y: np.ndarray, r_y: np.ndarray) -> tuple[float, float]:
+    def original_kkt(self, y: np.ndarray, r_y: np.ndarray) -> tuple[float, float]:
         """Under qps_circular: (||r^red||, ||PAP|| ||Gx - e||) in the original variables.
 
         x = D y and r_x = D⁻¹ r_y (the gradient of q(D y) is D times that of q at x; for
@@ -372,7 +308,7 @@ class QPSolver:
         O(||Gx - e||)), reduced with the original sets and the α of the original problem:
         the test a solve without the transformation makes. Collective; no A application.
         """
-        d = self._transform.D.getArray(readonly=True)
+        d = self.transform.D.getArray(readonly=True)
         x = d * y
         red = self.qp.sets.reduced_gradient(x, r_y / d, self._alpha_original)
         norm_eq = 0.0
@@ -405,25 +341,22 @@ class QPSolver:
         return scale
 
     # ------------------------------------------------------------------ monitors
-    def _print(self, msg: str) -> None:
+    def print(self, msg: str) -> None:
         PETSc.Sys.Print(msg, comm=self.comm)
 
-    def _relative(self, norm_red: float, norm_eq: float) -> str:
+    def relative(self, norm_red: float, norm_eq: float) -> str:
         """The two residuals of the stopping test, relative to its scale s."""
         s = self.scale if self.scale > 0 else 1.0
-        eq = f"  ||PFP|| ||Gx-e||/s {self._norm_pfp * norm_eq / s:.3e}" if self.kind == "smalsem" \
-            else ""
+        eq = "" if self.norm_pfp is None else \
+            f"  ||PFP|| ||Gx-e||/s {self.norm_pfp * norm_eq / s:.3e}"
         return f"||r_red||/s {norm_red / s:.3e}{eq}"
 
-    def _inner_monitor(self, it: int, step: str, norm_red: float, norm_eq: float) -> None:
-        self._print(f"  {it:5d} {step:>13s}  {self._relative(norm_red, norm_eq)}")
-
-    def _outer_monitor(self, k: int, norm_red: float, norm_eq: float, M: float, its: int) -> None:
-        self._print(f"SMALSE-M outer {k:4d}: {self._relative(norm_red, norm_eq)}  "
-                    f"M/||PFP|| {M / self._norm_pfp:.3e}  inner its {its}")
+    def inner_monitor(self, it: int, step: str, norm_red: float, norm_eq: float) -> None:
+        """One line per iteration (qps_monitor)."""
+        self.print(f"  {it:5d} {step:>13s}  {self.relative(norm_red, norm_eq)}")
 
     # ------------------------------------------------------------------ solve
-    def _tolerance(self) -> float:
+    def tolerance(self) -> float:
         return max(self.rtol * self.scale, self.atol)
 
     def solve(
@@ -448,87 +381,15 @@ class QPSolver:
             _check_finite_vec(x0, "x0")
         t0 = time.perf_counter()
         self.counters = Counters()
-        if self.kind == "kprgp":
-            reason, history = self._solve_kprgp(x0)
-        else:
-            reason, history = self._solve_smalsem(x0, mu0, restart)
+        reason, history = self.impl.solve(self, x0, mu0, restart)
         return self._finish(x, reason, history, time.perf_counter() - t0)
 
-    def _to_work(self, x0: PETSc.Vec | None) -> PETSc.Vec | None:
-        if x0 is None or self._transform is None:
+    def to_work(self, x0: PETSc.Vec | None) -> PETSc.Vec | None:
+        if x0 is None or self.transform is None:
             return x0
         y = x0.duplicate()
-        self._transform.to_transformed(x0, y)
+        self.transform.to_transformed(x0, y)
         return y
-
-    def _solve_kprgp(self, x0: PETSc.Vec | None) -> tuple[ConvergedReason, list]:
-        qp, st = self._work_qp, self._state
-        x0 = self._to_work(x0)
-        if x0 is None:
-            st.x.set(0.0)
-        else:
-            x0.copy(st.x)
-        st.r_valid = False
-        st.history = []
-        tol = self._tolerance()
-        rel = self.rtol * self.scale >= self.atol
-
-        def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
-            if self._transform is not None:
-                norm_red = self._original_kkt(
-                    x.getArray(readonly=True), st.r.getArray(readonly=True)
-                )[0]
-            if norm_red <= tol:
-                return ConvergedReason.CONVERGED_RTOL if rel else ConvergedReason.CONVERGED_ATOL
-            return ConvergedReason.ITERATING
-
-        def monitor(it: int, step: str, norm_red: float) -> None:
-            self._inner_monitor(it, step, norm_red, 0.0)
-
-        reason = kprgp(
-            qp.A, qp.b, qp.sets, st, self.alpha, self.gamma, stop, self.max_it, self.counters,
-            monitor if self.monitor else None, options=self.kprgp_options,
-        )  # fmt: skip
-        return reason, st.history
-
-    def _solve_smalsem(
-        self, x0: PETSc.Vec | None, mu0: np.ndarray | None, restart: bool
-    ) -> tuple[ConvergedReason, list]:
-        sm = self._smalsem
-        self._bind_counters()
-        if restart:
-            sm.initialise(self._to_work(x0), mu0)
-        sm.rtol = self._tolerance() / self.scale if self.scale > 0 else self.rtol
-        sm.state.history = []
-        reason = ConvergedReason.DIVERGED_ITS
-        for _ in range(self.max_outer):
-            left = self.max_it - self.counters.iterations
-            if left <= 0:
-                reason = ConvergedReason.DIVERGED_ITS
-                break
-            reason = self._original_reason(sm.step(left))
-            if reason != ConvergedReason.ITERATING:
-                break
-        else:
-            reason = ConvergedReason.DIVERGED_ITS
-        return reason, sm.state.history
-
-    def _original_reason(self, reason: ConvergedReason) -> ConvergedReason:
-        """Under qps_circular, a SMALSE-M KKT test passed in the circular variables only
-        becomes ITERATING, with the inner tolerance halved for the next outer steps."""
-        if (reason == ConvergedReason.CONVERGED_RTOL and self._transform is not None
-                and max(self._smalsem_original_kkt()) > self._tolerance()):
-            self._smalsem.rtol *= 0.5
-            return ConvergedReason.ITERATING
-        return reason
-
-    def _smalsem_original_kkt(self) -> tuple[float, float]:
-        sm = self._smalsem
-        y = sm.state.x.getArray(readonly=True) + sm.x_im.getArray(readonly=True)
-        return self._original_kkt(y, sm.state.r.getArray(readonly=True))
-
-    def _bind_counters(self) -> None:
-        self._smalsem.counters = self.counters
 
     def step(self, x: PETSc.Vec | None = None) -> QPResult:
         """Exactly one SMALSE-M outer iteration from the current state (one-loop Coulomb).
@@ -540,48 +401,39 @@ class QPSolver:
         """
         if not self._ready:
             self.set_up()
-        if self.kind != "smalsem":
-            raise ValueError("qps_type: step() is only defined for smalsem")
+        self._require_equality("step()")
         t0 = time.perf_counter()
         self.counters = Counters()
-        self._bind_counters()
-        self._smalsem.state.history = []
-        reason = self._original_reason(self._smalsem.step(self.max_it))
+        reason, history = self.impl.step(self)
         if x is None:
             x = self.qp.create_vec()
-        return self._finish(x, reason, self._smalsem.state.history, time.perf_counter() - t0)
+        return self._finish(x, reason, history, time.perf_counter() - t0)
 
     def initialise(self, x0: PETSc.Vec | None = None, mu0: np.ndarray | None = None) -> None:
         """Reset the SMALSE-M state to x0, μ0 (for :meth:`step`)."""
         if not self._ready:
             self.set_up()
+        self._require_equality("initialise()")
         if x0 is not None:
             _check_finite_vec(x0, "x0")
-        self._smalsem.initialise(self._to_work(x0), mu0)
+        self.impl.initialise(self, x0, mu0)
+
+    def _require_equality(self, what: str) -> None:
+        if not self.impl.equality:
+            raise ValueError(f"qps_type: {what} is only defined for smalsem, not "
+                             f"{self.impl.name}")
+
+    def set_radius_changed(self) -> None:
+        """Note that the radii of Λ changed (the kept gradient stays valid; the iterate is
+        re-projected at the next solve)."""
+        self.impl.set_radius_changed()
 
     def _finish(
         self, x: PETSc.Vec, reason: ConvergedReason, history: list, wall: float
     ) -> QPResult:
-        qp = self._work_qp
-        if self.kind == "kprgp":
-            st = self._state
-            out = st.x
-            norm_eq, mu = 0.0, None
-            norm_red = st.norm_red
-            if self._transform is not None:
-                norm_red = self._original_kkt(out.getArray(readonly=True),
-                                              st.r.getArray(readonly=True))[0]
-        else:
-            sm = self._smalsem
-            out = qp.create_vec()
-            sm.solution(out)
-            norm_eq = qp.eq.residual_norm(out)
-            norm_red, mu = sm.norm_red, sm.multipliers()
-            if self._transform is not None:
-                norm_red = self._smalsem_original_kkt()[0]
-            st = sm.state
-        if self._transform is not None:
-            self._transform.to_original(out, x)
+        out, norm_red, norm_eq, mu = self.impl.solution(self)
+        if self.transform is not None:
+            self.transform.to_original(out, x)
         else:
             out.copy(x)
         violation = self.comm.allreduce(
@@ -592,8 +444,8 @@ class QPSolver:
             reason=ConvergedReason(reason),
             iterations=c.iterations,
             outer_iterations=c.outer,
-            hessian_mults=c.hessian,
-            hessian_mults_setup=self.counters_setup.hessian,
+            hessian_multiplications=c.hessian_multiplications,
+            hessian_multiplications_setup=self.counters_setup.hessian_multiplications,
             n_cg=c.cg,
             n_expansion=c.expansion,
             n_proportioning=c.proportioning,
@@ -607,26 +459,19 @@ class QPSolver:
             mu=mu,
         )
         if self.monitor:
-            self._print(
-                f"QPSolver {self.kind}: {res.reason.name} after {res.iterations} its "
-                f"({res.outer_iterations} outer), {res.hessian_mults} Hessian mults, "
-                f"{self._relative(norm_red, norm_eq)} (s = {self.rtol_norm} norm "
+            self.print(
+                f"QPSolver {self.impl.describe()}: {res.reason.name} after {res.iterations} its "
+                f"({res.outer_iterations} outer), {res.hessian_multiplications} Hessian mults, "
+                f"{self.relative(norm_red, norm_eq)} (s = {self.rtol_norm} norm "
                 f"{self.scale:.3e})"
             )
-        del st
         return res
 
     def view(self) -> None:
         """Print the configuration on rank 0."""
-        self._print(
-            f"QPSolver (prefix '{self.prefix}'): type {self.type}, rtol {self.rtol:g}, "
-            f"atol {self.atol:g}, max_it {self.max_it}, alpha*||A|| {self.alpha_factor:g}, "
-            f"Gamma {self.gamma:g}, rho/||PFP|| {self.rho_factor:g}, M0/||PFP|| "
-            f"{self.M_factor:g}, eta/s {self.eta_factor:g}, beta {self.beta:g}, "
-            f"circular {self.circular}, rtol relative to the {self.rtol_norm} norm, "
-            f"KPRGP {self.kprgp_variant}"
-            + ("" if self.kprgp_variant == "paper" else
-               f" (split {self.kprgp_split}, expansion {self.kprgp_expansion}, lengths "
-               f"{self.kprgp_expansion_length}/{self.kprgp_proportioning_length})")
+        self.print(
+            f"QPSolver (prefix '{self.prefix}'): type {self.type} = {self.impl.describe()}, "
+            f"rtol {self.rtol:g}, atol {self.atol:g}, max_it {self.max_it}, circular "
+            f"{self.circular}, rtol relative to the {self.rtol_norm} norm, {self.impl.view()}"
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )

@@ -140,13 +140,25 @@ def to_petsc(gq: GlobalQP, comm: MPI.Comm = MPI.COMM_WORLD, method: str = "mu") 
     return QPProblem(A, b, blocks, Gt, gq.e)
 
 
-def solve(gq: GlobalQP, rtol: float = 1e-8, method: str = "mu", **attrs):
-    """Solve the QP with a QPSolver (attributes set from ``attrs``): (global x, result, solver)."""
+TESTING_PREFIX = "testing_"
+"""The options prefix of :func:`solve`'s solvers."""
+
+
+def solve(gq: GlobalQP, rtol: float = 1e-8, method: str = "mu", **options):
+    """Solve the QP with a QPSolver: (global x, result, solver). Each keyword is an option
+    without its ``qps_`` (``kprgp_split="mpgp"`` is ``-qps_kprgp_split mpgp``), read by
+    ``set_from_options`` under :data:`TESTING_PREFIX` (and removed again)."""
     qp = to_petsc(gq, method=method)
-    solver = QPSolver(qp)
+    solver = QPSolver(qp, TESTING_PREFIX)
+    opts = PETSc.Options(TESTING_PREFIX)
+    for k, v in options.items():
+        opts[f"qps_{k}"] = v
+    try:
+        solver.set_from_options()
+    finally:
+        for k in options:
+            opts.delValue(f"qps_{k}")
     solver.rtol = rtol
-    for k, v in attrs.items():
-        setattr(solver, k, v)
     x = qp.create_vec()
     res = solver.solve(x)
     return gather(x), res, solver
