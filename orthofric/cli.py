@@ -12,7 +12,8 @@ pictures. Exit code 0 on success, 1 on refused input (one line on stderr, no tra
 Also the command-line helpers the studies share: ``split_petsc``, the exit codes, and the QP
 solver's ``-qps_*`` options in ``--help`` and ``-help`` (``add_solver_help``,
 ``print_solver_help``). The options are read by orthofric's own solver object
-(``orthofric.solver.OPTIONS``), not by a PETSc object, so PETSc's ``-help`` does not list them.
+(``orthofric.qp.solver.OPTIONS`` and the solver types' tables), not by a PETSc object, so
+PETSc's ``-help`` does not list them.
 This module does not import PETSc at import time: the studies hand their PETSc options to
 ``petsc4py.init`` after parsing their own, and PETSc reads the command line only once.
 """
@@ -81,7 +82,7 @@ USAGE = ("Give them after the study's own options, e.g. -qps_rtol 1e-6 -qps_moni
 
 
 def solver_options_text() -> str:
-    """The solver's option table with defaults (``orthofric.solver.options_help``)."""
+    """The solver's option tables with defaults (``orthofric.qp.solver.options_help``)."""
     from orthofric.qp.solver import options_help
 
     return options_help() + "\n" + USAGE

@@ -209,10 +209,11 @@ def table(summ: list[dict]) -> str:
 
 RANDOM_QPS = [dict(n_free=60, m=40, cond=1e3, ecc=e, circle=(e == 1)) for e in (1, 1e2, 1e4, 1e6)]
 RANDOM_QPS += [dict(n_free=60, m=40, cond=1e4, ecc=1e3)]
-_ATTRS = {"qps_kprgp_variant": "kprgp_variant", "qps_kprgp_split": "kprgp_split",
-          "qps_kprgp_expansion": "kprgp_expansion",
-          "qps_kprgp_expansion_length": "kprgp_expansion_length",
-          "qps_kprgp_proportioning_length": "kprgp_proportioning_length"}
+_ATTRS = {"qps_kprgp_variant": "variant", "qps_kprgp_split": "split",
+          "qps_kprgp_expansion": "expansion",
+          "qps_kprgp_expansion_length": "expansion_length",
+          "qps_kprgp_proportioning_length": "proportioning_length"}
+"""The KPRGP type's attributes of the lever options."""
 
 
 def random_study(levers: list[str], out: Path) -> None:
@@ -228,13 +229,13 @@ def random_study(levers: list[str], out: Path) -> None:
             solver.rtol, solver.max_it = 1e-8, 100000
             for k, v in LEVERS[lever].items():
                 if k in _ATTRS:
-                    setattr(solver, _ATTRS[k], v)
+                    setattr(solver.impl, _ATTRS[k], v)
             res = solver.solve(qp.create_vec())
             rows.append(dict(lever=lever, **spec, converged=bool(res.converged),
-                             hessian_mults=res.hessian_mults, cg=res.n_cg,
+                             hessian_mults=res.hessian_multiplications, cg=res.n_cg,
                              expansion=res.n_expansion, proportioning=res.n_proportioning))
             _say(f"random {lever:14s} cond {spec['cond']:.0e} ecc {spec['ecc']:.0e}: "
-                 f"{res.hessian_mults} A mults, {res.reason.name}")
+                 f"{res.hessian_multiplications} A mults, {res.reason.name}")
     (out / "inner_random.json").write_text(json.dumps(rows, indent=1))
 
 

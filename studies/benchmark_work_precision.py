@@ -151,22 +151,28 @@ class Example:
     # ---------------------------------------------------------------- our solver
     def run_ours(self, problem: str, constraints: str, tol: float, variant: str = "exact",
                  inner: str = "kprgp", max_it: int | None = None):
+        from petsc4py import PETSc
+
         from orthofric.friction.contact_qp import ContactQP, tolerances
-        from orthofric.qp.firstorder import inner_solver
 
         stop = tolerances(tol, variant)
         qp_rtol = tol if problem == "tresca" else stop.qp_rtol
-        cqp = ContactQP(self.dual, self.case, constraints, qp_rtol=qp_rtol,
-                        rtol_norm=stop.rtol_norm)
+        # SMALSE-M's inner solver by its option, read when ContactQP sets up its solver
+        opts = PETSc.Options()
+        opts["qps_smalsem_inner_qps_type"] = inner
+        try:
+            cqp = ContactQP(self.dual, self.case, constraints, qp_rtol=qp_rtol,
+                            rtol_norm=stop.rtol_norm)
+        finally:
+            opts.delValue("qps_smalsem_inner_qps_type")
         if max_it is not None:
             cqp.solver.max_it = max_it
         lam = self.dual.create_vec()
-        with inner_solver(inner):
-            if problem == "tresca":
-                res = cqp.solve_tresca(lam, self.slip_ref[self.pairs])
-            else:
-                res = cqp.solve_coulomb(lam, variant=variant, rtol=stop.fixed_point, monitor=False,
-                                        adaptive=stop.adaptive)
+        if problem == "tresca":
+            res = cqp.solve_tresca(lam, self.slip_ref[self.pairs])
+        else:
+            res = cqp.solve_coulomb(lam, variant=variant, rtol=stop.fixed_point, monitor=False,
+                                    adaptive=stop.adaptive)
         lam_c, u = self.ours(cqp, lam)
         lam.destroy()
         return res, lam_c, u

@@ -1,9 +1,10 @@
 """Baselines of the work-precision benchmark: SPG and FISTA inside QPSolver / SMALSE-M against
 Clarabel on random small QPs; the condensed-dual Clarabel solve against the primal one."""
 
+from petsc4py import PETSc
+
 import numpy as np
 import pytest
-from petsc4py import PETSc
 
 from orthofric.friction.fixed_point import coulomb_fixed_point
 from orthofric.friction.reference import solve_condensed_clarabel

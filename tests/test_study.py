@@ -444,7 +444,7 @@ STUDIES_WITH_SOLVER = ("two_beams", "table1", "table2", "calibrate_stopping",
 def test_help_lists_solver_options(study):
     """--help of every study that solves lists each -qps_* option with its default, from
     the solver's own table."""
-    from orthofric.qp.solver import OPTIONS, options_help
+    from orthofric.qp.solver import OPTIONS, TYPES, options_help
 
     if COMM.rank != 0:
         pytest.skip("serial CLI run (rank 0 only)")
@@ -452,7 +452,8 @@ def test_help_lists_solver_options(study):
                           capture_output=True, text=True, timeout=120, cwd=ROOT, env=_env())
     assert proc.returncode == 0, proc.stderr[-2000:]
     table = options_help().splitlines()
-    assert len(table) == len(OPTIONS) + 1
+    # a title, then a heading and the options of the common table and of each type
+    assert len(table) == 1 + 1 + len(OPTIONS) + sum(1 + len(t.OPTIONS) for t in TYPES.values())
     for line in table:
         assert line in proc.stdout, (study, line)
 
