@@ -85,6 +85,11 @@ class QPType:
         name: the value of ``-qps_type`` (or of SMALSE-M's inner type) that chooses it.
         OPTIONS: the type's own options.
         equality: whether it solves problems with G x = e (and only those).
+
+    Besides these, a type supplies ``alpha_factor`` (its step α ||A||), ``set_up(qps)``,
+    ``solve(qps, x0, mu0, restart) -> (reason, history)`` and ``solution(qps) -> (x,
+    ||r^red||, ||Gx - e||, ν)``, ``qps`` being the owning QPSolver; a type with G x = e also
+    ``step(qps)`` and ``initialise(qps, x0, mu0)``.
     """
 
     name: ClassVar[str]

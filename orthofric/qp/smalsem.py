@@ -344,6 +344,11 @@ class SMALSEMType(QPType):
     def describe(self) -> str:
         return f"{self.name} (inner {self.inner_type})"
 
+    @property
+    def alpha_factor(self) -> float:
+        """α ||PFP + ρQ||: the inner solver's ``qps_kprgp_alpha``."""
+        return self.inner.alpha_factor
+
     def norm_factor(self) -> float:
         """||PFP + ρQ|| / ||PFP|| as α assumes it: max(1, ρ / ||PFP||)."""
         return max(1.0, self.rho_factor)
@@ -361,7 +366,7 @@ class SMALSEMType(QPType):
         qps.norm_pfp = norm_pfp
         rho = self.rho_factor * norm_pfp
         qps.norm_A = max(norm_pfp, rho)
-        qps.alpha = self.inner.alpha_factor / qps.norm_A
+        qps.alpha = self.alpha_factor / qps.norm_A
         params = SMALSEMParameters(
             rho=rho,
             M=self.M_factor * norm_pfp,

@@ -242,15 +242,9 @@ class QPSolver:
             # the α and ||A|| (||PAP||) of the original problem, for its own KKT test (only
             # their scale matters: 1 % is enough, a few A applications)
             self._norm_original = self.norm_estimate(self.qp, rtol=1e-2)
-            self._alpha_original = self.alpha_factor / (
+            self._alpha_original = self.impl.alpha_factor / (
                 self._norm_original * self.impl.norm_factor())
         self._ready = True
-
-    @property
-    def alpha_factor(self) -> float:
-        """α ||A|| of the chosen type (of SMALSE-M's inner solver): ``qps_kprgp_alpha``."""
-        impl = self.impl
-        return (impl.inner if impl.equality else impl).alpha_factor
 
     def _check_circular(self) -> None:
         """Refuse qps_circular where its residual cannot reach the tolerance.
