@@ -97,15 +97,6 @@ class FrictionResult:
     step_types: dict = field(default_factory=dict)
 
 
-def _hessian(res: QPResult) -> int:
-    """Applications of F in a QP solve (the one place that reads QPResult's count)."""
-    return res.hessian_mults
-
-
-def _hessian_setup(res: QPResult) -> int:
-    """Applications of F in the QP set-up (norm estimate)."""
-    return res.hessian_mults_setup
-
 
 class _Counts:
     """The work of the QP solves of one friction solve: sums and per-solve history
@@ -120,10 +111,10 @@ class _Counts:
         """Count one QP solve of fixed-point step ``step`` with slip change ``change``."""
         self.outer += res.outer_iterations
         self.iterations += res.iterations
-        self.hessian += _hessian(res)
+        self.hessian += res.hessian_multiplications
         for k in STEP_TYPES:
             self.types[k] += getattr(res, f"n_{k}")
-        self.history.append((step, res.outer_iterations, _hessian(res),
+        self.history.append((step, res.outer_iterations, res.hessian_multiplications,
                              res.norm_reduced_gradient, res.norm_equality, change))
 
 
@@ -251,8 +242,7 @@ class ContactQP:
             raise ValueError(f"slip bounds: expected {self.m_local} finite values >= 0")
         self.cone.set_radius(self.friction[:, 0] * s if self.kind == "circle" and self._isotropic
                              else s)
-        if self.solver._smalsem is not None:
-            self.solver._smalsem.set_radius_changed()
+        self.solver.set_radius_changed()
 
     def normal(self, lam: PETSc.Vec) -> np.ndarray:
         """λ_ν of the local pairs."""
@@ -331,7 +321,7 @@ class ContactQP:
             converged=res.converged, reason=res.reason.name, steps=1,
             outer_iterations=res.outer_iterations, iterations=res.iterations,
             hessian_multiplications=counts.hessian,
-            hessian_multiplications_setup=_hessian_setup(res), slip_change=0.0, last=res,
+            hessian_multiplications_setup=res.hessian_multiplications_setup, slip_change=0.0, last=res,
             history=tuple(counts.history), wall_time=time.perf_counter() - t0,
             step_types=counts.types,
         )
@@ -398,7 +388,7 @@ class ContactQP:
                 kkt = "" if not exact else f" (to {state['rtol']:.1e})"
                 PETSc.Sys.Print(
                     f"Coulomb {variant} step {step:3d}: outer {res.outer_iterations:3d}  "
-                    f"F-mults {_hessian(res):5d}  ||r_red||/s "
+                    f"F-mults {res.hessian_multiplications:5d}  ||r_red||/s "
                     f"{res.norm_reduced_gradient / res.scale:.3e}{kkt}  "
                     f"|Δλ_ν|/|λ_ν| {change:.3e}  (s = {self.solver.rtol_norm} norm)",
                     comm=self.comm)
@@ -429,7 +419,7 @@ class ContactQP:
             converged=fp.converged, reason=fp.reason, steps=fp.steps,
             outer_iterations=counts.outer, iterations=counts.iterations,
             hessian_multiplications=counts.hessian,
-            hessian_multiplications_setup=_hessian_setup(res) if res else 0,
+            hessian_multiplications_setup=res.hessian_multiplications_setup if res else 0,
             slip_change=fp.slip_change, last=res, history=tuple(counts.history),
             wall_time=time.perf_counter() - t0, step_types=counts.types,
         )
