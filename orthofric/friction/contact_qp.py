@@ -321,7 +321,8 @@ class ContactQP:
             converged=res.converged, reason=res.reason.name, steps=1,
             outer_iterations=res.outer_iterations, iterations=res.iterations,
             hessian_multiplications=counts.hessian,
-            hessian_multiplications_setup=res.hessian_multiplications_setup, slip_change=0.0, last=res,
+            hessian_multiplications_setup=res.hessian_multiplications_setup, slip_change=0.0,
+            last=res,
             history=tuple(counts.history), wall_time=time.perf_counter() - t0,
             step_types=counts.types,
         )
