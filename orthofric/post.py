@@ -112,7 +112,7 @@ def contact_fields(run: CaseRun, u: np.ndarray | NodalField) -> dict[str, np.nda
     Keys: pairs (their contact-pair numbers; all m unless clamped pairs were dropped),
     points, faces (``face_cells``), weights, t1, t2, lam_n, lam_t (in t1, t2 components),
     friction ((F1, F2) per pair), and the fields of the contact files
-    (``output.CONTACT_FIELDS``: normal_stress, tangential_stress (xyz), tangential_stress_norm,
+    (``io.fields.CONTACT_FIELDS``: normal_stress, tangential_stress (xyz), tangential_stress_norm,
     scaled_tangential_stress_norm, relative_tangential_displacement_norm, contact_status) plus
     relative_normal_displacement.
     ``u``: ``run.dual.recover_local(run.lam)`` (or the replicated ``recover``). Collective.

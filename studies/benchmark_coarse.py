@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--levels", type=int, nargs="*", default=[1, 2, 3, 4])
     parser.add_argument("--synthetic", type=int, nargs="*", default=[4, 8])
     parser.add_argument("--solvers", nargs="*", default=["dense", "mumps", "cholmod", "petsc"],
-                        help="factorisations to time (orthofric.coarse.SOLVERS)")
+                        help="factorisations to time (orthofric.qp.coarse.SOLVERS)")
     parser.add_argument("--no-former", action="store_true",
                         help="skip the former dense path (1.2 GB and 46 s at level 8)")
     args, petsc_args = parser.parse_known_args(sys.argv[1:] if argv is None else argv)

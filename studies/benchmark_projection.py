@@ -1,7 +1,7 @@
 # %% [markdown]
 # # Projection onto ellipses: micro-benchmark (issue 6)
 #
-# Time per point and worst error of the two projection methods of `orthofric.ellipse`
+# Time per point and worst error of the two projection methods of `orthofric.qp.ellipse`
 # (Newton in the multiplier mu, and the paper's Newton + bisection in the angle t) over
 # `--points` random points per eccentricity a1/a2 = 1 .. 1e8. Points are spread over six
 # decades of distance (inside, near, far), both orientations of the long axis. Errors:

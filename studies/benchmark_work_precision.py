@@ -17,12 +17,13 @@ Methods:
 - ``kprgp-ellipse`` (our default, rtol sweep 1e-2..1e-8), ``kprgp-circle`` (Remark 2.1;
   Examples 3, 4 only, Example 2 is isotropic and uses discs anyway), ``kprgp-inexact``
   (Coulomb only: the paper's one loop);
-- ``spg``, ``fista``: the first-order baselines of orthofric.baselines as the inner solver of
+- ``spg``, ``fista``: the first-order baselines of orthofric.qp.firstorder as the inner solver of
   the same SMALSE-M loop (same tests, same projections);
-- ``clarabel-primal``: Clarabel on the primal SOCP with sparse K (orthofric.reference), a sweep
+- ``clarabel-primal``: Clarabel on the primal SOCP with sparse K (orthofric.friction.reference), a
+  sweep
   of its tolerance; ``clarabel-primal-polygon``: inscribed p-gon, p = 8, 16, 32, linear cones;
 - ``clarabel-dense-dual`` and ``clarabel-dense-dual-polygon``: Clarabel on the dense condensed
-  contact dual W = H K⁻¹ Hᵀ (orthofric.fclib.condense_contact; level 1 only: W needs one
+  contact dual W = H K⁻¹ Hᵀ (orthofric.io.fclib.condense_contact; level 1 only: W needs one
   sparse factorisation of K and 3m solves; its set-up time is reported separately).
 
 Errors: err_lambda = ‖λ_c - λ_c^ref‖ / ‖λ_c^ref‖ over the contact multipliers (λ_ν, λ_t1,
@@ -78,7 +79,7 @@ def _say(msg: str) -> None:
 def clarabel_time_limit(seconds: float):
     """Give every clarabel.DefaultSettings() created inside the block a time limit.
 
-    orthofric.reference builds its own settings and exposes no time limit; a capped solve
+    orthofric.friction.reference builds its own settings and exposes no time limit; a capped solve
     there raises RuntimeError (status MaxTime), which the caller reports as capped.
     """
     import clarabel

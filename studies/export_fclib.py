@@ -2,7 +2,7 @@
 
 For each level asked: the untorn problem assembled by dolfinx is condensed onto the contact
 unknowns (Delassus matrix W = H K⁻¹ Hᵀ, free velocity q = H K⁻¹ f; orthotropic cones mapped to
-unit isotropic ones by S_r = diag(1, F1, F2), see ``orthofric.fclib``), written as an FCLIB
+unit isotropic ones by S_r = diag(1, F1, F2), see ``orthofric.io.fclib``), written as an FCLIB
 *local* problem together with orthofric's own solution (TFETI + SMALSE-M/KPRGP, exact
 Coulomb fixed point), read back, and checked: the file's data equal what was written, and our
 solution satisfies the FCLIB problem (natural-map residual of De Saxcé's complementarity form).

@@ -73,7 +73,7 @@ class ContactInterface:
 
     Attributes:
         mesh_node: (m,) node at pair r of the mesh the pairs were found on (the conforming
-            mesh, or the boundary layer of a structured one: ``model.two_beams``).
+            mesh, or the boundary layer of a structured one: ``benchmarks.two_beams.problem``).
         primal1, primal2: (m,) two-body primal node of the Ω¹ and Ω² copy.
         points: (m, 3) coordinates a_r.
         normal: (m, 3) unit outward normal ν of Ω¹.

@@ -227,7 +227,7 @@ class SubdomainSolvers:
         start = time.perf_counter()
         if not hasattr(loads, "subdomain_load"):
             raise TypeError(f"loads: expected a load case (ModelLoads; for the two beams "
-                            f"study.build_scene or model.two_beams.two_beam_loads), got "
+                            f"benchmarks.two_beams.problem.two_beam_loads), got "
                             f"{type(loads).__name__}")
         self.loads = loads
         if reuse is not None and (reuse.decomp is not decomp

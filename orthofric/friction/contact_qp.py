@@ -1,6 +1,6 @@
 """Tresca and orthotropic Coulomb friction on the TFETI dual.
 
-The contact dual of :class:`orthofric.dual.DualProblem` is a QP with λ_ν ≥ 0 and, at every
+The contact dual of :class:`orthofric.feti.dual.DualProblem` is a QP with λ_ν ≥ 0 and, at every
 contact pair r, the friction set ‖F_r⁻¹ λ_t^r‖ ≤ s_r of radius s_r = ω_r g_r (Tresca with slip
 bound g). Each problem gets only the sets it needs:
 

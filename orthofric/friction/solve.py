@@ -37,7 +37,7 @@ def solve_dual(dual: DualProblem, case: FrictionLaw, constraints: str = "ellipse
                stopping: str = "error") -> CaseRun:
     """Solve the contact QP of a dual: Coulomb by the fixed point (frictionless: one solve),
     or, with nodal slip bounds ``slip`` (local pairs), one Tresca problem (collective).
-    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.tolerances`."""
+    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`."""
     tol = tolerances(rtol, variant, case.frictionless, stopping)
     cqp = ContactQP(dual, case, constraints, prefix, qp_rtol=tol.qp_rtol,
                     rtol_norm=tol.rtol_norm)

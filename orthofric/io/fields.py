@@ -44,7 +44,7 @@ CONTACT_FIELDS = (
     "tangential_stress_norm",
     "scaled_tangential_stress_norm",  # ||F^{-1} lambda_t||
     "relative_tangential_displacement_norm",
-    "contact_status",  # 0 open, 1 stick, 2 slip (orthofric.study.contact_status)
+    "contact_status",  # 0 open, 1 stick, 2 slip (orthofric.post.contact_status)
 )
 
 
@@ -271,7 +271,7 @@ def write_displacement_xdmf(
 
 
 def read_grid(path: str | os.PathLike) -> pyvista.DataSet:
-    """A field file written by :mod:`orthofric.output` (.pvd, .pvtu or .vtu) as one pyvista
+    """A field file written by :mod:`orthofric.io.fields` (.pvd, .pvtu or .vtu) as one pyvista
     grid with all its point fields and one copy of every node (``pyvista.read``; a .pvd's
     blocks are merged, so are the nodes that the pieces of a parallel run share).
 

@@ -18,7 +18,7 @@ logger = logging.getLogger(__name__)
 
 def paper_dir() -> Path:
     """Folder of the paper's tables: $ORTHOFRIC_PAPER_DIR if set, else the copy shipped in
-    ``orthofric/data`` (table1.csv and table2.csv: the paper's Tables 1 and 2, verbatim).
+    ``orthofric/io/data`` (table1.csv and table2.csv: the paper's Tables 1 and 2, verbatim).
 
     Raises:
         FileNotFoundError: if $ORTHOFRIC_PAPER_DIR names a folder that does not exist.

@@ -1,5 +1,5 @@
 """A problem on its gmsh model: checks against the mesh, contact pairs, Dirichlet data and
-loads, as the decomposition and load case of the TFETI path (``orthofric.dual``).
+loads, as the decomposition and load case of the TFETI path (``orthofric.feti.dual``).
 
 ``discretise(problem)`` resolves every group (name or number, right dimension), refuses a
 surface that is on no body or inside one, a body that is neither supported by a Dirichlet
@@ -372,7 +372,7 @@ class MeshSource:
     (``checked``) and the piece of each rank (``piece``). This one reads a gmsh model on
     rank 0, checks the problem on the whole mesh and cuts the pieces from it, which rank 0
     sends; a source of a mesh known in closed form gives each rank its piece directly and
-    rank 0 only what the checks read (``model.two_beams.LatticeSource``)."""
+    rank 0 only what the checks read (``benchmarks.two_beams.problem.LatticeSource``)."""
 
     def __init__(self, model: GmshModel | None = None) -> None:
         self.model = model  # None: read problem.mesh

@@ -6,7 +6,8 @@ volume is a set of cells, each physical surface a set of facets (node indices in
 ``points``). Nodes are those of the file: a conforming (fragmented) model shares the nodes of
 an interface between volumes, separate volumes have their own nodes.
 
-``MeshRecord`` has the attributes of :class:`orthofric.geometry.TwoBeamMesh` that the TFETI
+``MeshRecord`` has the attributes of :class:`orthofric.benchmarks.two_beams.mesh.TwoBeamMesh` that
+the TFETI
 path reads (points, cells, cell_subdomain, subdomain_body, facets), so the same decomposition,
 tearing and dual serve both.
 """

@@ -22,7 +22,8 @@ COMPONENTS = ("x", "y", "z")
 CONSTRAINTS = ("ellipse", "circle")
 VARIANTS = ("exact", "inexact")
 STOPPING = ("error", "paper")
-"""What solver.rtol means (orthofric.friction.tolerances; kept here so that reading a problem
+"""What solver.rtol means (orthofric.friction.contact_qp.tolerances; kept here so that reading a
+problem
 file imports no PETSc)."""
 
 

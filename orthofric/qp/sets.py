@@ -140,7 +140,7 @@ class EllipseSet(ConvexSet):
         a1, a2: semi-axis factors (> 0).
         g: radii (>= 0).
         c1, c2: centres.
-        method: ellipse projection method, ``"mu"`` or ``"angle"`` (see orthofric.ellipse).
+        method: ellipse projection method, ``"mu"`` or ``"angle"`` (see orthofric.qp.ellipse).
     """
 
     def __init__(

@@ -1,8 +1,9 @@
 """The structured two-beam mesh in closed form (``BeamLattice``), so that any part of it is
 made without the rest: a rank's subdomains (``piece``), the cells along the boundary that
 rank 0 checks a problem on (``boundary_layer``), or the whole mesh (``whole``, what
-``geometry.build_mesh`` returns). The conventions (body boxes, face names, vertex order,
-10 cells per subdomain edge) are those of ``orthofric.geometry``.
+``benchmarks.two_beams.mesh.build_mesh`` returns). The conventions (body boxes, face names, vertex
+order,
+10 cells per subdomain edge) are those of ``benchmarks.two_beams.mesh``.
 """
 
 from __future__ import annotations

@@ -5,9 +5,11 @@ subdomains; the clamped faces, loaded faces and the contact face Γc are named. 
 
 - structured (``build_mesh(k)``, k in ``STRUCTURED_LEVELS``): 10 x 10 x 10 trilinear hexahedra
   per cube, H/h = 10, the paper's discretisation (Table 1). The mesh is known in closed form
-  (``orthofric.lattice.BeamLattice``): every node, cell, subdomain and node number follows
+  (``benchmarks.two_beams.lattice.BeamLattice``): every node, cell, subdomain and node number
+  follows
   from integer lattice coordinates, so any rank makes the piece of its subdomains alone,
-  with no communication and without the rest of the mesh (``model.two_beams.LatticeSource``;
+  with no communication and without the rest of the mesh
+  (``benchmarks.two_beams.problem.LatticeSource``;
   half of level 8 in 0.8 s); ``BeamLattice.whole()`` is the whole mesh. gmsh is bypassed
   because meshing even
   one transfinite box per body and reading its nodes and hexahedra back took 8.4 s at level 8

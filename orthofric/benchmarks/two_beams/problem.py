@@ -1,6 +1,7 @@
 """The two-beam benchmark as one producer of the problem description.
 
-``two_beam_model(mesh)`` turns the built-in gmsh mesh (``geometry.build_mesh``) into the
+``two_beam_model(mesh)`` turns the built-in gmsh mesh (``benchmarks.two_beams.mesh.build_mesh``)
+into the
 arrays of a gmsh model with physical groups: volumes "body1", "body2" (each cube its own
 geometric volume, so ``subdomains = "mesh"`` gives the paper's cubes) and the named faces
 ("1x0", ..., "contact"). ``two_beam_problem(config, case)`` writes a configuration and a

@@ -102,10 +102,11 @@ class Scene:
 def build_scene(level: int, config: str | Configuration = "A", load_p: float | None = None,
                 comm: MPI.Comm = MPI.COMM_WORLD, h: float | None = None) -> Scene:
     """Mesh, decompose and factorise the two-beam problem at level k (collective): the
-    configuration as problem data (``model.two_beams``) through the general ``discretise``,
+    configuration as problem data (``benchmarks.two_beams.problem``) through the general
+    ``discretise``,
     on the structured hexahedra, of which each rank makes only its own subdomains
     (``LatticeSource``). ``h``: P1 tetrahedra of about that size instead, meshed by gmsh on
-    rank 0 (``geometry.build_mesh``)."""
+    rank 0 (``benchmarks.two_beams.mesh.build_mesh``)."""
     if h is None and level not in STRUCTURED_LEVELS:
         raise ValueError(f"level must be one of {STRUCTURED_LEVELS}, got {level!r}")
     if load_p is not None and not math.isfinite(load_p):
@@ -129,7 +130,8 @@ def run_case(scene: Scene, case: str | FrictionLaw, constraints: str = "ellipse"
              prefix: str = "", monitor: bool = True, stopping: str = "error") -> CaseRun:
     """Build the dual of one friction case on a scene and solve it (collective).
 
-    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.tolerances`: by default rtol is
+    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`: by default
+    rtol is
     the target relative error in u."""
     fc = case if isinstance(case, FrictionLaw) else get_friction_case(case)
     if constraints not in CONSTRAINTS:
