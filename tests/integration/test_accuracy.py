@@ -29,10 +29,9 @@ def _say(msg: str) -> None:
 
 @pytest.fixture(scope="module")
 def scenes(scene1_b) -> dict[str, Scene]:
-    scene_b = scene1_b
     from orthofric.benchmarks.two_beams.cases import get_configuration
 
-    return {"A": scene_b.with_config(get_configuration("A")), "B": scene_b}
+    return {"A": scene1_b.with_config(get_configuration("A")), "B": scene1_b}
 
 
 def _u(scene: Scene, case: str, **kw) -> tuple[np.ndarray, object]:
