@@ -144,7 +144,7 @@ def test_tagged_mesh_and_study(tmp_path):
     counts = np.bincount(facet_tags.values, minlength=len(legend) + 1)
     for name, tag in legend.items():
         assert counts[tag] == len(mesh.facets[name]), name
-    root = Path(__file__).parents[1]
+    root = Path(__file__).parents[2]
     before = sorted((root / "meshes").iterdir())
     study = runpy.run_path(str(root / "studies" / "discretisation.py"))
     assert study["main"](["--levels", "1", "--msh", "--out", str(tmp_path)]) == 0

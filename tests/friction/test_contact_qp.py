@@ -24,16 +24,16 @@ from mpi4py import MPI
 
 import numpy as np
 import pytest
-from friction_helpers import (
+
+from orthofric.benchmarks.two_beams.cases import get_configuration, get_friction_case
+from orthofric.benchmarks.two_beams.study import Scene, build_scene
+from tests.friction_helpers import (
     Solved,
     assert_coulomb_conditions,
     clarabel_coulomb,
     rel_max,
     solve_case,
 )
-
-from orthofric.benchmarks.two_beams.cases import get_configuration, get_friction_case
-from orthofric.benchmarks.two_beams.study import Scene, build_scene
 
 COMM = MPI.COMM_WORLD
 FP_RTOL = 1e-7

@@ -11,10 +11,10 @@ from mpi4py import MPI
 
 import numpy as np
 import pytest
-from friction_helpers import serial_and_parallel
 
 from orthofric.benchmarks.two_beams.study import Scene, build_scene, run_case
 from orthofric.post import displacement_errors
+from tests.friction_helpers import serial_and_parallel
 
 COMM = MPI.COMM_WORLD
 TIGHT = 1e-9

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from model_helpers import punch_geo, two_punches_geo
 
 from orthofric.benchmarks.two_beams.cases import FRICTION_CASES
 from orthofric.benchmarks.two_beams.study import build_scene, run_case
@@ -34,9 +33,10 @@ from orthofric.model.discretise import discretise
 from orthofric.model.mesh import read_gmsh
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings, Traction
 from orthofric.run import solve_model
+from tests.model_helpers import punch_geo, two_punches_geo
 
 COMM = MPI.COMM_WORLD
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 RTOL = 1e-6
 BEAM_RTOL = 1e-5
 

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from friction_helpers import assert_coulomb_conditions, collect, rel_max, serial_and_parallel
 
 from orthofric.benchmarks.two_beams.cases import get_friction_case
 from orthofric.benchmarks.two_beams.study import Scene, build_scene, run_case, run_two_beams
@@ -29,9 +28,10 @@ from orthofric.post import (
     STATUS_STICK,
     contact_fields,
 )
+from tests.friction_helpers import assert_coulomb_conditions, collect, rel_max, serial_and_parallel
 
 COMM = MPI.COMM_WORLD
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CLI = ROOT / "studies" / "two_beams.py"
 M = 231
 """Contact pairs at level 1 (21 x 11)."""

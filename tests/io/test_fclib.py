@@ -225,7 +225,7 @@ def test_export_study_names_and_records(tmp_path):
 
     if MPI.COMM_WORLD.size > 1:
         pytest.skip("the export is serial")
-    study = runpy.run_path(str(Path(__file__).parents[1] / "studies" / "export_fclib.py"))
+    study = runpy.run_path(str(Path(__file__).parents[2] / "studies" / "export_fclib.py"))
     for config in ("A", "B"):
         assert study["main"](["--levels", "1", "--case", "d", "--config", config, "--rtol",
                               "1e-4", "--out", str(tmp_path)]) == 0

@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from model_helpers import partitioned_msh, punch_geo, stacked_geo
 
 from orthofric.fem.elasticity import assemble_primal, solve_glued
 from orthofric.feti.dual import DualProblem
@@ -23,6 +22,7 @@ from orthofric.feti.pcg import solve_equality_dual
 from orthofric.feti.tearing import ContactRows
 from orthofric.model.discretise import discretise
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, ProblemError, Traction
+from tests.model_helpers import partitioned_msh, punch_geo, stacked_geo
 
 COMM = MPI.COMM_WORLD
 

@@ -349,13 +349,12 @@ def test_recovery_of_a_body_held_in_z_by_contact_only(tmp_path):
     recovery adds the normal contact rows in contact. u against the primal Clarabel
     reference (frictionless, Dirichlet dofs eliminated); without a pressure the contact rows
     are open and the recovery refuses, naming lam."""
-    from model_helpers import stacked_geo
-
     from orthofric.fem.elasticity import assemble_primal
     from orthofric.friction.reference import solve_tresca_clarabel
     from orthofric.model.discretise import discretise
     from orthofric.model.problem import Body, Contact, Dirichlet, Problem, Traction
     from orthofric.run import solve_model
+    from tests.model_helpers import stacked_geo
 
     geo = stacked_geo(tmp_path / "stacked.geo", 2)
 

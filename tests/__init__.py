@@ -1,0 +1,1 @@
+"""The test suite: its folders mirror orthofric's sub-packages (imported as tests.<folder>)."""

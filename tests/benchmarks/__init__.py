@@ -1,0 +1,1 @@
+"""Tests of the two-beam benchmark (orthofric.benchmarks.two_beams)."""

@@ -1,0 +1,1 @@
+"""End-to-end runs: the studies, the orthofric command, accuracy against references."""
