@@ -1,4 +1,5 @@
-"""Tests of the TFETI tearing: Table 1 counts, groups, B, K⁺ (orthofric.tearing, .elasticity)."""
+"""Tests of the TFETI tearing (orthofric.feti.tearing): Table 1 counts, redundant pairs, B, and
+each rank's part of the decomposition and of B."""
 
 import numpy as np
 import pytest
@@ -7,8 +8,6 @@ import scipy.sparse as sp
 from orthofric.benchmarks.two_beams.cases import get_configuration
 from orthofric.benchmarks.two_beams.mesh import build_mesh
 from orthofric.benchmarks.two_beams.problem import discretise_two_beams, two_beam_loads
-from orthofric.fem.elasticity import assemble_primal, assemble_stiffness, rigid_body_modes
-from orthofric.feti.kplus import GeneralisedInverse
 from orthofric.feti.tearing import ContactRows, tear
 
 # Table 1 of the paper (orthofric/data/table1.csv) and its dual split (docs/DESIGN.md §1)
@@ -26,18 +25,13 @@ def two_beams(level: int, h: float | None = None):
 
 
 @pytest.fixture(scope="module")
-def model1():
-    return two_beams(1)
-
-
-@pytest.fixture(scope="module")
 def decomp1(model1):
     return model1.decomp
 
 
 @pytest.mark.parametrize("level", [1, 2])
-def test_table1_counts(level):
-    model = two_beams(level)
+def test_table1_counts(level, request):
+    model = request.getfixturevalue("model1") if level == 1 else two_beams(level)
     decomp = model.decomp
     t = tear(decomp, model.loads, ContactRows())
     expected = TABLE1[level]
@@ -81,83 +75,6 @@ def test_b_structure(model1, decomp1):
     triples = gram[cs:, cs:].reshape(len(t.pairs), 3, len(t.pairs), 3)
     diag = triples[np.arange(len(t.pairs)), :, np.arange(len(t.pairs)), :]
     assert np.allclose(diag, 2.0 * np.eye(3))
-
-
-def test_groups_have_identical_stiffness(decomp1):
-    """Two members of a group, each assembled from its own coordinates, give the same K."""
-    config = get_configuration("A")
-    grp = decomp1.groups[0]
-    ks = []
-    for s in (0, 3):
-        points = decomp1.points_of(decomp1.nodes_of(s))
-        ks.append(assemble_stiffness(decomp1.cell_type, points, grp.cells, config))
-    assert abs(ks[0] - ks[1]).max() <= 1e-12 * abs(ks[0]).max()
-
-
-@pytest.mark.parametrize("tet", [False, True])
-def test_generalised_inverse(tet):
-    """K R = 0 to round-off and K K⁺ K = K on each distinct block (structured and tet)."""
-    config = get_configuration("A")
-    decomp = two_beams(1, 0.3 if tet else None).decomp
-    assert len(decomp.groups) == 1 or tet
-    for grp in decomp.groups:
-        k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells, config)
-        r = rigid_body_modes(grp.points)
-        assert np.allclose(r.T @ r, np.eye(6), atol=1e-12)
-        scale = abs(k).max()
-        assert abs(k @ r).max() <= 1e-12 * scale
-        kplus = GeneralisedInverse(k, r)
-        # K K⁺ K = K, probed on random vectors (an identity of linear maps)
-        kx = k @ np.random.default_rng(0).standard_normal((k.shape[0], 12))
-        assert np.abs(k @ kplus.solve(kx) - kx).max() <= 1e-10 * np.abs(kx).max()
-        # K⁺ is symmetric positive definite
-        y = kplus.solve(kx)
-        assert np.allclose(kx.T @ y, y.T @ kx, rtol=1e-10, atol=0)
-        assert np.linalg.eigvalsh(kx.T @ y).min() > 0.0
-
-
-def test_assemble_primal_matches_tearing(model1, decomp1):
-    """The untorn primal K is the sum of the subdomain K_s; loads sum to the total traction."""
-    config = get_configuration("B", p=3.0)
-    primal = assemble_primal(decomp1, two_beam_loads(model1, config))
-    grp = decomp1.groups[0]
-    k_s = assemble_stiffness(decomp1.cell_type, grp.points, grp.cells, config)
-    n = len(primal.f)
-    total = sp.csr_matrix((n, n))
-    for nodes in decomp1.local_nodes:
-        dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
-        p = sp.csr_matrix((np.ones(len(dofs)), (dofs, np.arange(len(dofs)))),
-                          shape=(n, len(dofs)))
-        total = total + p @ k_s @ p.T
-    assert abs(total - primal.K).max() <= 1e-12 * abs(primal.K).max()
-    assert primal.f.reshape(-1, 3).sum(axis=0) == pytest.approx([0.0, 0.0, -6.0], abs=1e-12)
-    assert len(primal.dirichlet_dofs) == 726
-    assert primal.N.shape == (231, n) and primal.T1.nnz == 231 * 2  # t1 = e1: one entry per body
-
-
-def test_generalised_inverse_methods_agree():
-    """Dense Cholesky and MUMPS interior + Schur give the same K⁺ and S = (K⁺)_ΓΓ; S is the
-    block of the solve (one consistent K⁺)."""
-    config = get_configuration("A")
-    decomp = two_beams(1, 0.3).decomp
-    grp = decomp.groups[0]
-    k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells, config)
-    dofs = grp.surface_dofs
-    dense = GeneralisedInverse(k, grp.kernel, dofs, method="dense")
-    sparse = GeneralisedInverse(k, grp.kernel, dofs, method="sparse")
-    s_dense, s_sparse = dense.surface_block(), sparse.surface_block()
-    assert np.array_equal(s_dense, s_dense.T)
-    assert np.abs(s_dense - s_sparse).max() <= 1e-10 * np.abs(s_dense).max()
-    kx = k @ np.random.default_rng(1).standard_normal((k.shape[0], 3))
-    for kplus in (dense, sparse):
-        assert np.abs(k @ kplus.solve(kx) - kx).max() <= 1e-10 * np.abs(kx).max()
-        assert np.abs(k @ kplus.solve(kx[:, 0]) - kx[:, 0]).max() <= 1e-10 * np.abs(kx).max()
-        cols = kplus.solve(np.eye(k.shape[0])[:, dofs[:5]])[dofs]
-        assert np.abs(cols - kplus.surface_block()[:, :5]).max() <= 1e-10 * np.abs(s_dense).max()
-    # another set of dofs: by solves with unit columns
-    other = dofs[::7]
-    scale = np.abs(s_dense).max()
-    assert np.abs(dense.surface_block(other) - s_dense[::7, ::7]).max() <= 1e-10 * scale
 
 
 @pytest.mark.mpi
