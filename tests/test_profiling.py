@@ -9,16 +9,11 @@ from petsc4py import PETSc
 
 import pytest
 
-from orthofric.benchmarks.two_beams.study import build_scene, run_case
+from orthofric.benchmarks.two_beams.study import run_case
 from orthofric.post import run_summary
 from orthofric.profiling import EVENTS, event
 
 COMM = MPI.COMM_WORLD
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return build_scene(1, "A", comm=COMM)
 
 
 def _counts() -> dict[str, int]:
@@ -26,10 +21,10 @@ def _counts() -> dict[str, int]:
 
 
 @pytest.mark.mpi
-def test_events_count_the_work(scene):
+def test_events_count_the_work(scene1):
     PETSc.Log.begin()
     before = _counts()
-    run = run_case(scene, "d", monitor=False)
+    run = run_case(scene1, "d", monitor=False)
     res = run.result
     after = _counts()
     delta = {k: after[k] - before[k] for k in EVENTS}
@@ -40,7 +35,7 @@ def test_events_count_the_work(scene):
     assert delta["coarse"] > 0 and delta["projection"] >= res.iterations
     assert all(event(k).getName() == EVENTS[k] for k in EVENTS)
     u = run.dual.recover(run.lam)
-    summary = run_summary(run, u, scene.setup_time, 0.0, **scene.summary_entries)
+    summary = run_summary(run, u, scene1.setup_time, 0.0, **scene1.summary_entries)
     peak = summary["peak_memory_per_rank_gb"]
     assert len(peak) == COMM.size and all(0.05 < p < 24.0 for p in peak)
     assert "peak_memory_per_rank_gb" in summary["units"]

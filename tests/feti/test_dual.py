@@ -16,18 +16,14 @@ from orthofric.fem.elasticity import solve_glued
 from orthofric.feti.dual import DualProblem
 from orthofric.feti.pcg import solve_equality_dual
 from orthofric.feti.tearing import ContactRows
+from tests.marks import parallel_only
 
 COMM = MPI.COMM_WORLD
 
 
 @pytest.fixture(scope="module")
-def scene_a1():
-    return build_scene(1, "A", comm=COMM)
-
-
-@pytest.fixture(scope="module")
-def solvers_a1(scene_a1):
-    return scene_a1.solvers
+def solvers_a1(scene1):
+    return scene1.solvers
 
 
 def bilateral_error(scene, contact_rows):
@@ -50,14 +46,14 @@ def bilateral_error(scene, contact_rows):
 
 
 @pytest.mark.mpi
-def test_bilateral_gluing_level1(scene_a1):
-    error, jumps = bilateral_error(scene_a1, ContactRows())
+def test_bilateral_gluing_level1(scene1):
+    error, jumps = bilateral_error(scene1, ContactRows())
     assert error < 1e-8 and jumps < 1e-8
 
 
 @pytest.mark.mpi
-def test_bilateral_gluing_level1_b_dropped_pairs(scene_a1, solvers_a1):
-    scene_b = scene_a1.with_config(get_configuration("B", p=5e5))
+def test_bilateral_gluing_level1_b_dropped_pairs(scene1, solvers_a1):
+    scene_b = scene1.with_config(get_configuration("B", p=5e5))
     assert scene_b.solvers.groups[0].kplus is solvers_a1.groups[0].kplus
     error, jumps = bilateral_error(scene_b, ContactRows(drop_clamped_pairs=True))
     assert error < 1e-8 and jumps < 1e-8
@@ -107,7 +103,8 @@ def test_dual_layout_and_symmetry(solvers_a1):
 
 
 @pytest.mark.mpi
-def test_same_numbers_on_any_number_of_ranks(scene_a1):
+@parallel_only
+def test_same_numbers_on_any_number_of_ranks(scene1):
     """The projected gradient P(Fλ - d) at a λ with Gλ = e, G x and e of the distributed
     dual equal those of a serial dual (the scene built on COMM_SELF), row by row: λ is
     ordered rank by rank, so rows are matched by what they are (``Tearing.row_keys``).
@@ -115,8 +112,8 @@ def test_same_numbers_on_any_number_of_ranks(scene_a1):
     other fixing dofs: another generalised inverse, which changes F and d (K⁺ is unique only
     up to the kernel R) but not the dual problem on {Gλ = e}, nor u."""
     scene = ContactRows()
-    dual = DualProblem(scene_a1.solvers, scene)
-    serial = DualProblem(scene_a1.serial().solvers, scene) if COMM.size > 1 else dual
+    dual = DualProblem(scene1.solvers, scene)
+    serial = DualProblem(scene1.serial().solvers, scene)
     values = []
     for d in (dual, serial):
         keys = np.concatenate(d.comm.allgather(d.tearing.row_keys()))
@@ -144,5 +141,4 @@ def test_same_numbers_on_any_number_of_ranks(scene_a1):
             print(f"\n[dual] {COMM.size} ranks vs one: {name} differs by {err:.1e}")
         assert err <= 1e-10, name
     dual.destroy()
-    if serial is not dual:
-        serial.destroy()
+    serial.destroy()

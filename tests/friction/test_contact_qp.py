@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from orthofric.benchmarks.two_beams.cases import get_configuration, get_friction_case
-from orthofric.benchmarks.two_beams.study import Scene, build_scene
+from orthofric.benchmarks.two_beams.study import Scene
 from tests.friction_helpers import (
     Solved,
     assert_coulomb_conditions,
@@ -48,8 +48,8 @@ def _say(msg: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def scene_b() -> Scene:
-    return build_scene(1, "B", comm=COMM)
+def scene_b(scene1_b) -> Scene:
+    return scene1_b
 
 
 @pytest.fixture(scope="module")

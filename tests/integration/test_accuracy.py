@@ -12,9 +12,10 @@ from mpi4py import MPI
 import numpy as np
 import pytest
 
-from orthofric.benchmarks.two_beams.study import Scene, build_scene, run_case
+from orthofric.benchmarks.two_beams.study import Scene, run_case
 from orthofric.post import displacement_errors
 from tests.friction_helpers import serial_and_parallel
+from tests.marks import parallel_only
 
 COMM = MPI.COMM_WORLD
 TIGHT = 1e-9
@@ -27,8 +28,8 @@ def _say(msg: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def scenes() -> dict[str, Scene]:
-    scene_b = build_scene(1, "B", comm=COMM)
+def scenes(scene1_b) -> dict[str, Scene]:
+    scene_b = scene1_b
     from orthofric.benchmarks.two_beams.cases import get_configuration
 
     return {"A": scene_b.with_config(get_configuration("A")), "B": scene_b}
@@ -71,6 +72,7 @@ def test_rtol_bounds_the_error(scenes, config, case):
 
 
 @pytest.mark.mpi
+@parallel_only
 def test_parallel_equals_serial_at_default(scenes):
     """Example 4 on B at the default settings: all ranks (COMM_SELF on rank 0, sharing the
     factorisations) are as accurate as one rank: each within the default's 1e-3 of a tight

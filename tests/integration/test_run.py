@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from orthofric.benchmarks.two_beams.cases import FRICTION_CASES
-from orthofric.benchmarks.two_beams.study import build_scene, run_case
+from orthofric.benchmarks.two_beams.study import run_case
 from orthofric.cli import main
 from orthofric.fem.contact import tangent_frames
 from orthofric.fem.elasticity import assemble_primal
@@ -54,7 +54,7 @@ def by_position(points: np.ndarray, body: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("config", ["A", "B"])
-def test_two_beams_through_a_problem_file_equal_the_study(config):
+def test_two_beams_through_a_problem_file_equal_the_study(config, request):
     """(serial only: 16 level-1 solves; the parallel path is covered by the punch tests)"""
     gmsh_model = read_gmsh(ROOT / "examples/two_beams/two_beams.geo", COMM)
     clamp = {"A": "upper_x0", "B": "upper_x1"}[config]
@@ -65,7 +65,7 @@ def test_two_beams_through_a_problem_file_equal_the_study(config):
                       contacts=(Contact(group="contact", friction=0.3),))
     model = discretise(problem, COMM, gmsh_model)
     solvers = SubdomainSolvers(model.decomp, model.loads, COMM)
-    scene = build_scene(1, config, comm=COMM)
+    scene = request.getfixturevalue({"A": "scene1", "B": "scene1_b"}[config])
     assert model.decomp.n_primal_dofs == scene.decomp.n_primal_dofs == 15972  # Table 1
     mine = by_position(solvers.decomp.replicate(solvers.decomp.points),
                        solvers.decomp.replicate(solvers.decomp.node_body))

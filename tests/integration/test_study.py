@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from orthofric.benchmarks.two_beams.cases import get_friction_case
-from orthofric.benchmarks.two_beams.study import Scene, build_scene, run_case, run_two_beams
+from orthofric.benchmarks.two_beams.study import Scene, run_case, run_two_beams
 from orthofric.feti.dual import DualProblem
 from orthofric.friction.contact_qp import ContactQP
 from orthofric.post import (
@@ -29,6 +29,7 @@ from orthofric.post import (
     contact_fields,
 )
 from tests.friction_helpers import assert_coulomb_conditions, collect, rel_max, serial_and_parallel
+from tests.marks import parallel_only
 
 COMM = MPI.COMM_WORLD
 ROOT = Path(__file__).resolve().parents[2]
@@ -60,8 +61,8 @@ def _say(msg: str) -> None:
 
 
 @pytest.fixture(scope="module")
-def scene_b() -> Scene:
-    return build_scene(1, "B", comm=COMM)
+def scene_b(scene1_b) -> Scene:
+    return scene1_b
 
 
 @pytest.fixture
@@ -233,12 +234,12 @@ def test_constraint_sets_per_scene(scene_b, case_name, constraints, kind):
 
 
 @pytest.mark.mpi
+@parallel_only
 def test_parallel_equals_serial(scene_b):
     """Case (b) on B solved on all ranks = solved on one rank (COMM_SELF on rank 0, sharing
     the factorisations), to the solver tolerance: maxima of u, active counts, iteration
     counts; the summary records the number of ranks, and the distributed solution satisfies
-    the friction law at every node. (Serially the run on all ranks is the serial run: only
-    its own checks are left.)"""
+    the friction law at every node. (Skipped on one rank, where both runs are the same run.)"""
     ref, out = serial_and_parallel(scene_b, "b", rtol=MPI_RTOL)
     s = out.summary
     r = ref.summary

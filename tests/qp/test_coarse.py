@@ -231,13 +231,11 @@ def test_bad_input_refused():
 
 
 @pytest.fixture(scope="module")
-def dual_a():
+def dual_a(scene1):
     from orthofric.benchmarks.two_beams.cases import get_friction_case
-    from orthofric.benchmarks.two_beams.study import build_scene
     from orthofric.feti.dual import DualProblem
 
-    scene = build_scene(1, "A", comm=COMM)
-    dual = DualProblem(scene.solvers, scene.rows_of(get_friction_case("a")))
+    dual = DualProblem(scene1.solvers, scene1.rows_of(get_friction_case("a")))
     yield dual
     dual.destroy()
 

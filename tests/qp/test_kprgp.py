@@ -10,6 +10,7 @@ from orthofric.qp.kprgp import ConvergedReason
 from orthofric.qp.solver import QPSolver
 from orthofric.qp.testing import clarabel_solve, objective, random_qp, to_petsc
 from orthofric.qp.testing import solve as _solve
+from tests.marks import parallel_only
 
 CASES = {
     "mild-circle": dict(n_free=60, m=40, cond=10.0, circle=True),
@@ -114,6 +115,7 @@ def test_bad_input():
 
 
 @pytest.mark.mpi
+@parallel_only
 def test_distributed_equals_serial():
     """Under mpirun -n 2 the distributed solve reproduces the serial one."""
     gq = random_qp(seed=17, n_free=30, m=20, cond=100.0, ecc=1e4)

@@ -8,6 +8,7 @@ import pytest
 from orthofric.qp.kprgp import ConvergedReason
 from orthofric.qp.solver import QPSolver
 from orthofric.qp.testing import clarabel_solve, gather, objective, random_qp, to_petsc
+from tests.marks import parallel_only
 
 
 def _solver(gq, rtol=1e-8, **attrs):
@@ -119,6 +120,7 @@ def test_bad_input():
 
 
 @pytest.mark.mpi
+@parallel_only
 def test_distributed_equals_serial():
     gq = random_qp(seed=26, n_free=30, m=20, cond=100.0, ecc=1e3, n_eq=5)
     qp, solver = _solver(gq, rtol=1e-10)
@@ -134,9 +136,8 @@ def test_distributed_equals_serial():
     np.testing.assert_allclose(xg, xs.getArray(), rtol=0, atol=1e-8 * np.abs(xg).max())
 
 
-def test_two_beams_frictionless_level1():
+def test_two_beams_frictionless_level1(scene1):
     """SMALSE-M + KPRGP on the frictionless TFETI dual at k = 1 against a primal Clarabel solve."""
-    from orthofric.benchmarks.two_beams.study import build_scene
     from orthofric.fem.elasticity import assemble_primal
     from orthofric.feti.dual import DualProblem
     from orthofric.feti.tearing import ContactRows
@@ -144,8 +145,7 @@ def test_two_beams_frictionless_level1():
     from orthofric.qp.problem import QPProblem
     from orthofric.qp.sets import BoundSet
 
-    comm = MPI.COMM_WORLD
-    scene = build_scene(1, "A", comm=comm)
+    scene = scene1
     dual = DualProblem(scene.solvers, ContactRows(False))
     qp = QPProblem(dual.F, dual.d, [BoundSet(dual.normal_idx, 0.0)], dual.Gt, dual.e)
     solver = QPSolver(qp)
