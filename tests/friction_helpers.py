@@ -1,6 +1,6 @@
-"""Shared helpers of test_friction.py and test_study.py (issue 5): solve a friction case on a
-two-beam scene and collect everything the checks need, replicated on every rank, and an
-independent primal Clarabel reference of the same discrete Coulomb problem.
+"""Shared helpers of friction/test_contact_qp.py and the integration tests (issue 5): solve a
+friction case on a two-beam scene and collect everything the checks need, replicated on every
+rank, and an independent primal Clarabel reference of the same discrete Coulomb problem.
 
 All arrays returned here are replicated on every rank (contact-pair numbering of
 ``decomp.contact``), so assertions on them agree across ranks under MPI.

@@ -1,4 +1,4 @@
-"""The tearing check of tests/test_dual.py at level 2 (32 subdomains, 24,519 dual dofs)."""
+"""The tearing check of tests/feti/test_dual.py at level 2 (32 subdomains, 24,519 dual dofs)."""
 
 from mpi4py import MPI
 

@@ -1,6 +1,6 @@
 """Robustness of the QP solver (issue 9, point 4): one test per degenerate or bad input.
 
-Each test builds a random QP of the form (2.1) with the helpers of qp_reference.py and breaks
+Each test builds a random QP of the form (2.1) with the helpers of orthofric.qp.testing and breaks
 one assumption: A = 0, A negative definite, A indefinite, A non-symmetric, a huge b, data
 arrays shorter than their index arrays, and the circular transformation of Remark 2.1 on
 eccentric ellipses. The solver tests also run on 2 ranks (the probes and norms are collective).
