@@ -150,6 +150,7 @@ def describe(model) -> str:
                  f"identical stiffness{' (summed over ranks)' if comm.size > 1 else ''}, "
                  f"{3 * smallest}..{3 * largest} dofs each, "
                  f"{decomp.n_primal_dofs} primal dofs")
+    lines.append(kplus_line(model))
     start = 0
     for c, n in zip(p.contacts, model.contact_sizes, strict=True):
         gap = decomp.contact.gap[start:start + n]
@@ -167,6 +168,27 @@ def describe(model) -> str:
             f"pressure {t.pressure:g} Pa"
         lines.append(f"load {t.group}: {what}")
     return "\n".join(lines)
+
+
+def kplus_line(model) -> str:
+    """The ``check`` line of how F will apply K⁺ (``feti.kplus.kplus_plan``: each group
+    factorised sparse for the cost model, no S formed; collective)."""
+    from mpi4py import MPI
+
+    from orthofric.feti.kplus import kplus_plan, kplus_totals
+
+    decomp, option = model.decomp, model.problem.solver.kplus
+    costs = kplus_plan(decomp, model.loads, option)
+    items = [(c.method, len(g.members), c.bytes_dense if c.method == "dense" else c.bytes_sparse)
+             for c, g in zip(costs, decomp.groups, strict=True)]
+    tot = kplus_totals(items, decomp.comm)
+    per_f = decomp.comm.allreduce(sum(c.time_dense if c.method == "dense" else c.time_sparse
+                                      for c in costs), op=MPI.MAX)
+    dense, sparse = tot["dense"], tot["sparse"]
+    return (f"K+ (kplus {option}): dense S for {dense['subdomains']} subdomain(s) in "
+            f"{dense['groups']} group(s), {dense['memory_gb']:.3g} GB; sparse solves for "
+            f"{sparse['subdomains']} subdomain(s), {sparse['memory_gb']:.3g} GB; "
+            f"~{1e3 * per_f:.3g} ms per F application per rank (cost model)")
 
 
 def main(argv: list[str] | None = None) -> int:

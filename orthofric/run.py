@@ -233,10 +233,10 @@ def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
     """Factorise, build the dual and solve (collective). Returns the run, u at the nodes of
     this rank's subdomains (``DualProblem.recover_local``) and the set-up time (s)."""
     t0 = time.perf_counter()
-    solvers = SubdomainSolvers(model.decomp, model.loads, comm)
+    settings = model.problem.solver
+    solvers = SubdomainSolvers(model.decomp, model.loads, comm, kplus=settings.kplus)
     dual = DualProblem(solvers, model.contact_rows)
     setup = time.perf_counter() - t0
-    settings = model.problem.solver
     slip = model.slip
     run = solve_dual(dual, model.case, settings.constraints, settings.variant, settings.rtol,
                      prefix, monitor, None if slip is None else slip[dual.contact_pairs],

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
+import hashlib
 import logging
 from dataclasses import dataclass
 from functools import cached_property
@@ -139,6 +140,8 @@ class SubdomainGroup:
         surface: (n_Γ,) sorted local nodes on the subdomain boundary (the dofs B touches).
         body: the body of the first member (all members share its material; a group may
             hold subdomains of several bodies of one material).
+        key: a digest of the grouping key, the same on every rank for identical subdomains
+            (groups are per rank; ``kplus.global_members`` matches them by it).
     """
 
     members: np.ndarray
@@ -146,6 +149,7 @@ class SubdomainGroup:
     cells: np.ndarray
     surface: np.ndarray
     body: int = 0
+    key: bytes = b""
 
     @property
     def n_dofs(self) -> int:
@@ -369,7 +373,7 @@ def decompose(piece: MeshPiece, contact: ContactInterface,
                          f"rank {comm.rank}, got {len(piece.subdomains)} others")
     keys: dict[bytes, int] = {}
     members: list[list[int]] = []
-    reps: list[tuple[np.ndarray, np.ndarray, int]] = []
+    reps: list[tuple[np.ndarray, np.ndarray, int, bytes]] = []
     local_nodes, group_index = [], []
     order = np.argsort(piece.cell_subdomain, kind="stable")
     bounds = np.searchsorted(piece.cell_subdomain[order], np.r_[expected, ranges[comm.rank + 1]])
@@ -392,13 +396,13 @@ def decompose(piece: MeshPiece, contact: ContactInterface,
         if key not in keys:
             keys[key] = len(members)
             members.append([])
-            reps.append((x, cells, body))
+            reps.append((x, cells, body, hashlib.sha1(key).digest()))
         group_index.append(keys[key])
         members[keys[key]].append(int(s))
         local_nodes.append(nodes)
     groups = [SubdomainGroup(np.array(m, dtype=np.int64), pts, cells,
-                             _surface_nodes(cells, piece.cell_type), body)
-              for m, (pts, cells, body) in zip(members, reps, strict=True)]
+                             _surface_nodes(cells, piece.cell_type), body, digest)
+              for m, (pts, cells, body, digest) in zip(members, reps, strict=True)]
     group_index = np.array(group_index, dtype=np.int64)
     sizes = np.array([3 * len(groups[g].surface) for g in group_index], dtype=np.int64)
     column_ranges = np.concatenate([[0], np.cumsum(comm.allgather(int(sizes.sum())))])

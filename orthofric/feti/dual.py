@@ -3,13 +3,15 @@
 Set-up is split in two so that the expensive part is done once per study:
 
 - ``SubdomainSolvers`` (collective): subdomains distributed over ranks in contiguous blocks;
-  per group of identical subdomains one assembly of K_s, one factorisation of K⁺ and one dense
-  block S = (K⁺)_{ΓΓ} on the surface dofs; per local subdomain its load f_s and K⁺ f_s.
+  per group of identical subdomains one assembly of K_s, one factorisation of K⁺ and, where
+  the cost model says it pays (``kplus.kplus_cost``), one dense block S = (K⁺)_{ΓΓ} on the
+  surface dofs; per local subdomain its load f_s and K⁺ f_s.
 - ``DualProblem.build(solvers, contact_rows)`` (collective): B for the contact rows, the shell F, d,
   Gᵀ, e and the λ layout (see docs/INTERFACES.md).
 
-F is applied as ``B (S (Bᵀ λ))``: Bᵀ λ and B z are PETSc AIJ products (the scatters between
-ranks), S is applied per group as one dense product over all local members.
+F is applied as ``B (K⁺_ΓΓ (Bᵀ λ))``: Bᵀ λ and B z are PETSc AIJ products (the scatters
+between ranks), K⁺_ΓΓ is applied per group as one dense product S over all local members, or
+by their sparse solves on Γ (``GeneralisedInverse.solve_surface``).
 """
 
 from __future__ import annotations
@@ -77,22 +79,24 @@ def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
 
 
 class _FShell:
-    """Python context of the shell matrix F: λ -> B S Bᵀ λ.
+    """Python context of the shell matrix F: λ -> B K⁺_ΓΓ Bᵀ λ.
 
     Per group of identical subdomains, the local members' Γ blocks are contiguous rows of
     W = (Bᵀλ) viewed as (n_members, n_Γ), so S is applied as one GEMM Z = W S (S symmetric)
-    straight into the Γ array, no gather or scatter. ``time`` accumulates the wall time of
-    each part (Bᵀ, dense, B) for the benchmarks.
+    straight into the Γ array, no gather or scatter; a group without S (an object with
+    ``solve_surface`` in its place) by its sparse solves on the same rows. ``time``
+    accumulates the wall time of each part (Bᵀ, dense, sparse, B) for the benchmarks.
     """
 
-    def __init__(self, b: PETSc.Mat, blocks: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    def __init__(self, b: PETSc.Mat, blocks: list[tuple[object, np.ndarray]]) -> None:
         self.b = b
         self.w, self.z = b.createVecRight(), b.createVecRight()
-        self.blocks = []  # (S (C order, symmetric), start, n_members, n_Γ) or idx for the rest
+        self.blocks = []  # (S (C order, symmetric) or K⁺, start, n_members, n_Γ, idx or None)
         n_local = self.w.getLocalSize()
         covered = np.zeros(n_local, dtype=bool)
         for schur, idx in blocks:
-            schur = np.ascontiguousarray(schur)
+            if isinstance(schur, np.ndarray):
+                schur = np.ascontiguousarray(schur)
             n_members, n_gamma = idx.shape
             start = int(idx[0, 0]) if n_members else 0
             contiguous = n_members == 0 or np.array_equal(
@@ -102,8 +106,9 @@ class _FShell:
         self.uncovered = np.flatnonzero(~covered)
         self.single: list[np.ndarray] | None = None  # float32 copies of S (set_precision)
         self.count = 0
-        self.time = {"Bt": 0.0, "dense": 0.0, "B": 0.0}
-        self.flops = sum(2.0 * m * n * n for _, _, m, n, _ in self.blocks)
+        self.time = {"Bt": 0.0, "dense": 0.0, "sparse": 0.0, "B": 0.0}
+        self.flops = sum(2.0 * m * n * n if isinstance(op, np.ndarray)
+                         else 4.0 * m * op.factor_bytes / 8 for op, _, m, n, _ in self.blocks)
         self._threads = BLAS_THREADS.dense
 
     def set_precision(self, precision: str) -> None:
@@ -122,11 +127,17 @@ class _FShell:
         t1 = time.perf_counter()
         w = self.w.getArray(readonly=True)
         z = self.z.getArray()
+        t_sparse = 0.0
         with BLAS_THREADS(self._threads):
             for k, (schur, start, m, n, idx) in enumerate(self.blocks):
                 if m == 0:
                     continue
-                if self.single is not None:
+                if not isinstance(schur, np.ndarray):  # sparse solves on Γ
+                    ts = time.perf_counter()
+                    rows = idx if idx is not None else slice(start, start + m * n)
+                    z[rows] = schur.solve_surface(w[rows].reshape(m, n)).reshape(z[rows].shape)
+                    t_sparse += time.perf_counter() - ts
+                elif self.single is not None:
                     rows = idx if idx is not None else slice(start, start + m * n)
                     block = w[rows].reshape(m, n).astype(np.float32) @ self.single[k]
                     z[rows] = block.reshape(z[rows].shape)
@@ -141,7 +152,8 @@ class _FShell:
         self.b.mult(self.z, y)
         t3 = time.perf_counter()
         self.time["Bt"] += t1 - t0
-        self.time["dense"] += t2 - t1
+        self.time["dense"] += t2 - t1 - t_sparse
+        self.time["sparse"] += t_sparse
         self.time["B"] += t3 - t2
         self.count += 1
 
@@ -213,7 +225,7 @@ class DualProblem:
             n_gamma = len(op.surface_dofs)
             starts = np.array([decomp.columns_of(s)[0] for s in op.local_members], dtype=np.int64)
             idx = (starts - col_range[0])[:, None] + np.arange(n_gamma)
-            blocks.append((op.schur, idx))
+            blocks.append((op.kplus if op.schur is None else op.schur, idx))
         self._shell = _FShell(self.B, blocks)
         self.F = PETSc.Mat().createPython(
             ((self.row_range[1] - self.row_range[0], t.n_rows),) * 2, self._shell, comm=comm)

@@ -1,6 +1,14 @@
 """The generalised inverse K⁺ of each floating subdomain and the factory that makes one per
-group of identical subdomains (``SubdomainSolvers``): the factorisations, the surface blocks
-S = (K⁺)_ΓΓ that F applies, the kernels R and the loads of this rank's subdomains.
+group of identical subdomains (``SubdomainSolvers``): the factorisations, how F applies K⁺ on
+the surface Γ (a dense block S = (K⁺)_ΓΓ, or sparse solves), the kernels R and the loads of
+this rank's subdomains.
+
+How each group pays for K⁺ (``KPLUS_METHODS``, the ``kplus`` option): "dense" keeps S and F
+applies it by one GEMM over the group's members (the identical cubes of the two beams: S is
+shared by hundreds of members); "sparse" keeps only a sparse Cholesky factor of K + ρEEᵀ and F
+applies K⁺ by solves with right-hand sides supported on Γ (a gmsh mesh cut by SCOTCH: every
+subdomain its own group, where S would cost 8 n_Γ² bytes and its forming a dense n x n
+factorisation); "auto" chooses per group by the cost model ``kplus_cost``.
 
 ``with BLAS_THREADS():`` gives the dense kernels OpenBLAS threads (one by default, and one
 outside them).
@@ -33,10 +41,87 @@ log = logging.getLogger(__name__)
 
 
 DENSE_MAX_DOFS = 6000
-"""Subdomains up to this many dofs are factorised densely (LAPACK Cholesky, BLAS-3): for the
-3,993-dof cube that is ~1 s where a sparse multi-right-hand-side solve took tens of seconds.
-Larger ones use a sparse Cholesky of the interior block (MUMPS via PETSc) and a dense Schur
-complement on the surface."""
+"""Groups that keep S are factorised densely up to this many dofs (LAPACK Cholesky, BLAS-3):
+for the 3,993-dof cube that is ~1 s where a sparse multi-right-hand-side solve took tens of
+seconds. Larger ones use a sparse Cholesky of the interior block (MUMPS via PETSc) and a dense
+Schur complement on the surface. Groups applied by sparse solves never form S."""
+
+KPLUS_METHODS = ("auto", "dense", "sparse")
+"""The ``kplus`` option: "dense" S for every group, "sparse" solves for every group, or "auto"
+(``kplus_cost`` per group)."""
+
+# ---- the cost model ------------------------------------------------------------------------
+# Rates measured on this 2-core machine (shared with other engineers; load average 1.7-2.2 while
+# measuring), one BLAS thread, 21 Dec 2026, by ``studies/benchmark_kplus.py --rates`` (best of
+# 7): the GEMM Z = W S with S of n_Γ = 1806 (the two beams' cube) for W of m rows, and the solves
+# with the CHOLMOD factor of K + ρEEᵀ of that cube (3,993 dofs, 1.11e6 factor entries) and of a
+# SCOTCH punch subdomain (5,313 dofs, 1.54e6 entries) for m right-hand sides on Γ. Per-F time of
+# a group of m members: dense 2 m n_Γ² / GEMM_RATE(m); sparse m * entries * SOLVE_TIME(m), both
+# interpolated in log m between the measured m and constant beyond them.
+GEMM_RATE = {1: 3.6e9, 2: 3.3e9, 4: 5.8e9, 8: 10.0e9, 16: 15.2e9, 32: 22.3e9, 64: 26.7e9,
+             256: 31.2e9}
+"""Flop/s of the dense product W (m x n_Γ) S (n_Γ x n_Γ), by m (OpenBLAS DGEMM, one thread)."""
+SOLVE_TIME = {1: 1.30e-9, 2: 1.30e-9, 4: 1.21e-9, 8: 0.69e-9, 16: 0.53e-9, 32: 0.42e-9}
+"""Seconds per factor entry and right-hand side of the forward + backward solve, by the number
+of right-hand sides m (CHOLMOD through PETSc; m ≤ 2 are solved one column at a time, faster
+here than CHOLMOD's two-column block)."""
+DENSE_MAX_BYTES = 2**30
+SPARSE_SOLVER: str | None = None
+"""The sparse Cholesky of the "sparse" method (a PETSc solver type); None: CHOLMOD where PETSc
+has SuiteSparse, else MUMPS. Measured as the rates above: CHOLMOD factorised the cube in
+0.082 s against MUMPS's 0.087 s and the punch subdomain in 0.109 s against 0.145 s, with
+25 % fewer entries (1.11e6 against 1.47e6 on the cube), and solved one right-hand side in
+1.44 ms against 3.16 ms (the cube), 3.24 ms against 4.79 ms (the punch subdomain)."""
+""""auto" never keeps an S larger than this (1 GiB: n_Γ ≈ 11,600), whatever the time."""
+
+
+def _rate(table: dict[int, float], m: int) -> float:
+    """``table`` interpolated in log m (constant beyond its first and last m)."""
+    keys = np.array(sorted(table), dtype=float)
+    return float(np.interp(np.log(max(m, 1)), np.log(keys), [table[int(k)] for k in keys]))
+
+
+@dataclass(frozen=True)
+class KplusCost:
+    """What one group's K⁺ costs each way (``kplus_cost``): seconds per F application and bytes
+    kept, and the method chosen ("dense" or "sparse").
+
+    ``members`` is the group's count over all ranks, so that the choice, and with it the
+    rounding and the iterations, does not depend on the number of ranks."""
+
+    n_dofs: int
+    n_gamma: int
+    members: int
+    factor_entries: int
+    time_dense: float
+    time_sparse: float
+    bytes_dense: int
+    bytes_sparse: int
+    method: str
+
+
+def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
+               method: str = "auto") -> KplusCost:
+    """The cost model of one group: "dense" where one GEMM of the members against S is faster
+    per F application than their solves with the sparse factor (``GEMM_RATE``,
+    ``SOLVE_TIME``) and S is at most ``DENSE_MAX_BYTES``; "sparse" otherwise. ``method``
+    "dense" or "sparse" overrides the choice (the costs are reported all the same).
+
+    Set-up is left out on purpose: forming S costs a dense factorisation (or n_Γ solves), which
+    the sparse path never pays, so "dense" is chosen only where the GEMM wins every F
+    application; where it does not, sparse wins set-up, memory and time alike."""
+    if method not in KPLUS_METHODS:
+        raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {method!r}")
+    m = max(int(members), 1)
+    t_dense = 2.0 * m * n_gamma**2 / _rate(GEMM_RATE, m)
+    t_sparse = m * factor_entries * _rate(SOLVE_TIME, m)
+    s_bytes = 8 * n_gamma**2
+    factor_bytes = 8 * int(factor_entries)
+    dense_factor = 8 * n_dofs**2 if n_dofs <= DENSE_MAX_DOFS else factor_bytes
+    if method == "auto":
+        method = "dense" if t_dense < t_sparse and s_bytes <= DENSE_MAX_BYTES else "sparse"
+    return KplusCost(int(n_dofs), int(n_gamma), m, int(factor_entries), t_dense, t_sparse,
+                     s_bytes + dense_factor, factor_bytes, method)
 
 
 class GeneralisedInverse:
@@ -47,29 +132,35 @@ class GeneralisedInverse:
     SPD and A R = ρ E EᵀR, hence Eᵀ A⁻¹ E = I/ρ and K A⁻¹ K = A - 2ρEEᵀ + ρ² E (EᵀA⁻¹E) Eᵀ = K.
     ρ is the mean diagonal of K so that A is as well scaled as K.
 
-    One factorisation of A serves everything (the S block, K⁺f for d, and primal recovery), with
-    the ``surface`` dofs ordered last, A = [[A_II, A_IΓ], [A_ΓI, A_ΓΓ]]:
+    One factorisation of A serves everything (S or the surface solves of F, K⁺f for d, and
+    primal recovery): one consistent K⁺. With the ``surface`` dofs ordered last,
+    A = [[A_II, A_IΓ], [A_ΓI, A_ΓΓ]]:
 
-    - dense (n ≤ ``DENSE_MAX_DOFS``): A = L Lᵀ (LAPACK); the trailing block L_ΓΓ of L gives
+    - "dense": A = L Lᵀ (LAPACK); the trailing block L_ΓΓ of L gives
       S = (A⁻¹)_ΓΓ = (L_ΓΓ L_ΓΓᵀ)⁻¹ (``dpotri``), and K⁺ b = L⁻ᵀ L⁻¹ b;
-    - sparse: a Cholesky of A_II (MUMPS), the Schur complement C = A_ΓΓ - A_ΓI A_II⁻¹ A_IΓ
+    - "schur": a Cholesky of A_II (MUMPS), the Schur complement C = A_ΓΓ - A_ΓI A_II⁻¹ A_IΓ
       (dense, by multi-right-hand-side solves) and its Cholesky; S = C⁻¹, and K⁺ b by block
-      elimination with the same two factors.
+      elimination with the same two factors;
+    - "sparse": a sparse Cholesky of the whole A (``SPARSE_SOLVER``), no S: F applies K⁺ on Γ
+      by ``solve_surface``, and ``surface_block`` forms S by solves only when asked;
+    - "auto": "dense" up to ``DENSE_MAX_DOFS`` dofs, else "schur" (S is formed).
 
     Args:
         stiffness: K (n x n, sparse, symmetric positive semidefinite).
         kernel: orthonormal basis R (n x k, k ≥ 1) of the kernel of K.
-        surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``);
-            S rows are in this order.
-        method: "dense", "sparse" or "auto" (dense up to ``DENSE_MAX_DOFS`` dofs).
+        surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``),
+            or on which ``solve_surface`` acts; S rows are in this order.
+        method: "dense", "schur", "sparse" or "auto".
     """
+
+    METHODS = ("auto", "dense", "schur", "sparse")
 
     def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray,
                  surface: np.ndarray | None = None, method: str = "auto") -> None:
         if kernel.shape[1] == 0:
             raise ValueError("kernel: a floating subdomain needs its rigid-body modes")
-        if method not in ("auto", "dense", "sparse"):
-            raise ValueError(f"method must be 'auto', 'dense' or 'sparse', got {method!r}")
+        if method not in self.METHODS:
+            raise ValueError(f"method: expected one of {list(self.METHODS)}, got {method!r}")
         _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
         self.fixing_dofs = np.sort(piv[: kernel.shape[1]])
         rho = float(stiffness.diagonal().mean())
@@ -86,9 +177,14 @@ class GeneralisedInverse:
             raise ValueError("surface: dofs must be distinct")
         self._interior = np.flatnonzero(~is_surface)
         self._perm = np.concatenate([self._interior, self.surface])
-        self.method = ("dense" if n <= DENSE_MAX_DOFS else "sparse") if method == "auto" \
+        self.method = ("dense" if n <= DENSE_MAX_DOFS else "schur") if method == "auto" \
             else method
+        self._schur_inv: np.ndarray | None = None
         m = len(self.surface)
+        if self.method == "sparse":
+            self._factor = _SparseCholesky(a.tocsr(), SPARSE_SOLVER or _sparse_solver())
+            self.factor_bytes = 8 * self._factor.entries
+            return
         if self.method == "dense":
             # symmetric, so the transpose is the same matrix: its F-ordered view is
             # factorised in place (a C-ordered array would be copied by LAPACK's wrapper)
@@ -96,6 +192,7 @@ class GeneralisedInverse:
             self._chol, info = scipy.linalg.lapack.dpotrf(ap, lower=1, overwrite_a=1, clean=1)
             if info != 0:
                 raise np.linalg.LinAlgError(f"K + ρEEᵀ not positive definite (dpotrf {info})")
+            self.factor_bytes = self._chol.nbytes
             if m:
                 s, info = scipy.linalg.lapack.dpotri(self._chol[n - m:, n - m:], lower=1)
                 self._schur_inv = s
@@ -103,6 +200,7 @@ class GeneralisedInverse:
             ii = a[self._interior][:, self._interior].tocsr()
             self._a_gi = a[self.surface][:, self._interior].tocsr()
             self._interior_factor = _SparseCholesky(ii)
+            self.factor_bytes = 8 * self._interior_factor.entries + 8 * m * m
             if m:
                 c = a[self.surface][:, self.surface].toarray()
                 chunk = max(1, min(m, 2**27 // max(1, 8 * len(self._interior))))
@@ -119,6 +217,8 @@ class GeneralisedInverse:
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """K⁺ rhs for a vector (n,) or a block of columns (n, k)."""
         b = np.asarray(rhs, dtype=float)
+        if self.method == "sparse":
+            return self._factor.solve(b)
         bp = b[self._perm]
         if self.method == "dense":
             xp, info = scipy.linalg.lapack.dpotrs(self._chol, bp, lower=1)
@@ -135,23 +235,42 @@ class GeneralisedInverse:
         out[self._perm] = xp
         return out
 
+    def solve_surface(self, w: np.ndarray) -> np.ndarray:
+        """(K⁺)_ΓΓ applied to the rows of w (m, n_Γ), as F needs it: each row scattered into an
+        n-vector on Γ, solved, gathered on Γ. Returns (m, n_Γ); the S-free path of F."""
+        w = np.asarray(w, dtype=float)
+        rhs = np.zeros((self.n, w.shape[0]), order="F")
+        rhs[self.surface] = w.T
+        return self.solve(rhs)[self.surface].T
+
     def surface_block(self, dofs: np.ndarray | None = None) -> np.ndarray:
         """The dense block S = (K⁺)[dofs, dofs], symmetric; from the factorisation when ``dofs``
-        is the construction's ``surface`` (the default), else by solves with unit columns."""
+        is the construction's ``surface`` (the default) and S was formed, else by solves with
+        unit columns."""
         if dofs is None or np.array_equal(np.asarray(dofs), self.surface):
             if len(self.surface) == 0:
                 return np.zeros((0, 0))
-            return self._schur_inv
+            if self._schur_inv is not None:
+                return self._schur_inv
+            dofs = self.surface
         rhs = np.zeros((self.n, len(dofs)))
         rhs[dofs, np.arange(len(dofs))] = 1.0
         s = self.solve(rhs)[dofs]
         return 0.5 * (s + s.T)
 
 
-class _SparseCholesky:
-    """A sparse SPD factorisation (PETSc Cholesky by MUMPS, serial) with multi-column solves."""
+def _sparse_solver() -> str:
+    """CHOLMOD where PETSc has SuiteSparse, else MUMPS (see ``SPARSE_SOLVER``)."""
+    from petsc4py import PETSc
 
-    def __init__(self, a: sp.csr_matrix) -> None:
+    return "cholmod" if PETSc.Sys.hasExternalPackage("suitesparse") else "mumps"
+
+
+class _SparseCholesky:
+    """A sparse SPD factorisation (PETSc Cholesky, serial: MUMPS by default, or ``solver``)
+    with multi-column solves; ``entries``: the entries of its factor."""
+
+    def __init__(self, a: sp.csr_matrix, solver: str = "mumps") -> None:
         from petsc4py import PETSc
 
         self._PETSc = PETSc
@@ -163,9 +282,12 @@ class _SparseCholesky:
         self._pc = PETSc.PC().create(PETSc.COMM_SELF)
         self._pc.setOperators(self._mat)
         self._pc.setType("cholesky")
-        self._pc.setFactorSolverType("mumps")
+        self._pc.setFactorSolverType(solver)
         self._pc.setUp()
         self._factor = self._pc.getFactorMatrix()
+        self.solver = solver
+        self.entries = (int(self._factor.getMumpsInfog(29)) if solver == "mumps"
+                        else int(self._factor.getInfo()["nz_used"]))
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """A⁻¹ rhs for a vector or a block of columns."""
@@ -181,6 +303,8 @@ class _SparseCholesky:
             return x
         if b.shape[1] == 0:
             return np.zeros_like(b)
+        if b.shape[1] <= 2 and self.solver == "cholmod":  # faster than its 2-column block here
+            return np.stack([self.solve(b[:, j]) for j in range(b.shape[1])], axis=1)
         bf = np.asfortranarray(b)
         xf = np.zeros_like(bf, order="F")
         bm = PETSc.Mat().createDense(bf.shape, array=bf, comm=PETSc.COMM_SELF)
@@ -205,12 +329,75 @@ class _GroupOperators:
     kplus: GeneralisedInverse
     kernel: np.ndarray  # R (n_dofs, 6), orthonormal
     surface_dofs: np.ndarray  # local dofs of Γ
-    schur: np.ndarray  # S = (K⁺)_{ΓΓ}, dense
+    schur: np.ndarray | None  # S = (K⁺)_{ΓΓ}, dense; None: F applies kplus.solve_surface
+    cost: KplusCost  # the cost model's figures and the method used
     local_members: np.ndarray  # member subdomains owned by this rank
+
+    @property
+    def method(self) -> str:
+        """How F applies K⁺ here: "dense" (S) or "sparse" (solves)."""
+        return "sparse" if self.schur is None else "dense"
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes kept: the factor, and S if any."""
+        return int(self.kplus.factor_bytes + (0 if self.schur is None else self.schur.nbytes))
+
+
+def global_members(decomp: Decomposition) -> list[int]:
+    """Members of each local group over all ranks (groups matched by ``SubdomainGroup.key``;
+    collective): what the cost model counts, so that the choice is the same on any number of
+    ranks."""
+    local: dict[bytes, int] = {}
+    for grp in decomp.groups:
+        local[grp.key] = local.get(grp.key, 0) + len(grp.members)
+    total: dict[bytes, int] = {}
+    for part in decomp.comm.allgather(local):
+        for key, m in part.items():
+            total[key] = total.get(key, 0) + m
+    return [total[grp.key] for grp in decomp.groups]
+
+
+def _check_kplus(kplus: str) -> str:
+    if kplus not in KPLUS_METHODS:
+        raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {kplus!r}")
+    return kplus
+
+
+def kplus_plan(decomp: Decomposition, loads, kplus: str = "auto") -> list[KplusCost]:
+    """The cost model's figures and choice for each local group, as ``SubdomainSolvers`` would
+    make them (collective), without forming S: what ``orthofric check`` reports. Each group's
+    stiffness is assembled and factorised sparse (the factor's entries are the model's input;
+    a fraction of the set-up where S is formed)."""
+    _check_kplus(kplus)
+    costs = []
+    with BLAS_THREADS():
+        for grp, m in zip(decomp.groups, global_members(decomp), strict=True):
+            k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells,
+                                   loads.material(grp.body))
+            sparse = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
+            costs.append(kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
+                                    sparse.factor_bytes // 8, kplus))
+            del sparse
+    return costs
+
+
+def kplus_totals(items: list[tuple[str, int, int]], comm: MPI.Comm) -> dict:
+    """{"dense": {...}, "sparse": {...}} of (method, local members, bytes) per group, summed over
+    ranks: subdomains, groups (counted on each rank that holds members) and memory in GB
+    (collective)."""
+    out = {}
+    for method in ("dense", "sparse"):
+        mine = [(m, b) for how, m, b in items if how == method]
+        n_sub, n_grp, nbytes = comm.allreduce(
+            np.array([sum(m for m, _ in mine), len(mine), sum(b for _, b in mine)], dtype=float))
+        out[method] = dict(subdomains=int(n_sub), groups=int(n_grp),
+                           memory_gb=round(nbytes / 2**30, 4))
+    return out
 
 
 class SubdomainSolvers:
-    """Factorisations, surface blocks and loads of the subdomains of this rank (collective).
+    """Factorisations, surface operators and loads of the subdomains of this rank (collective).
 
     Args:
         decomp: this rank's part of the decomposition (``decomposition.decompose``).
@@ -220,20 +407,26 @@ class SubdomainSolvers:
             with ``ranges[r] <= s < ranges[r + 1]``.
         reuse: solvers of the same decomposition and material (another load) whose
             factorisations and S blocks are shared instead of recomputed.
+        kplus: how F applies K⁺ per group (``KPLUS_METHODS``): "auto" (``kplus_cost``),
+            "dense" (S everywhere: the path before the cost model) or "sparse".
     """
 
     def __init__(self, decomp: Decomposition, loads, comm: MPI.Comm | None = None,
-                 reuse: SubdomainSolvers | None = None) -> None:
+                 reuse: SubdomainSolvers | None = None, kplus: str = "auto") -> None:
         start = time.perf_counter()
         if not hasattr(loads, "subdomain_load"):
             raise TypeError(f"loads: expected a load case (ModelLoads; for the two beams "
                             f"study.build_scene or model.two_beams.two_beam_loads), got "
                             f"{type(loads).__name__}")
         self.loads = loads
+        self.kplus = _check_kplus(kplus)
         if reuse is not None and (reuse.decomp is not decomp
                                   or reuse.loads.material_key() != self.loads.material_key()):
             raise ValueError("reuse: solvers must share the decomposition and the material "
                              "(E, ν) of loads")
+        if reuse is not None and reuse.kplus != kplus:
+            raise ValueError(f"kplus: the reused solvers were made with kplus "
+                             f"{reuse.kplus!r}, got {kplus!r}")
         if comm is not None and (comm.size, comm.rank) != (decomp.comm.size, decomp.comm.rank):
             raise ValueError(f"comm: the decomposition is spread over {decomp.comm.size} "
                              f"rank(s), got a communicator of {comm.size}; decompose on it")
@@ -243,10 +436,11 @@ class SubdomainSolvers:
         self.local = decomp.subdomains
         self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
+        members = global_members(decomp) if reuse is None else [0] * len(decomp.groups)
         with BLAS_THREADS():  # see _BlasThreads: one thread outside the dense kernels
             for g, grp in enumerate(decomp.groups):
                 if g not in self._factorised:
-                    self._factorised[g] = self._factorise(g)
+                    self._factorised[g] = self._factorise(g, members[g])
                 self.groups[g] = _GroupOperators(*self._factorised[g], grp.members)
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
         t0 = time.perf_counter()
@@ -262,17 +456,40 @@ class SubdomainSolvers:
                  len(self.local), len(self.groups), time.perf_counter() - start)
 
     @timed("setup_kplus")
-    def _factorise(self, g: int) -> tuple[GeneralisedInverse, np.ndarray, np.ndarray, np.ndarray]:
-        """K⁺, R, the surface dofs and S = (K⁺)_{ΓΓ} of group g (the expensive part).
+    def _factorise(self, g: int, members: int
+                   ) -> tuple[GeneralisedInverse, np.ndarray, np.ndarray, np.ndarray | None,
+                              KplusCost]:
+        """K⁺, R, the surface dofs, S = (K⁺)_{ΓΓ} (None where F solves instead) and the cost
+        model's figures of group g (``members``: over all ranks; the expensive part).
 
-        One factorisation of K + ρEEᵀ with the surface dofs ordered last gives S from its
-        trailing block, and serves K⁺f (d) and primal recovery: one consistent K⁺.
+        "auto" factorises sparse first (the cost model needs the factor's entries) and keeps
+        that factor where sparse solves win; where S wins, K + ρEEᵀ is factorised as before
+        (``GeneralisedInverse`` "auto": dense, or the Schur complement beyond
+        ``DENSE_MAX_DOFS``), one factorisation with the surface dofs last giving S from its
+        trailing block and serving K⁺f (d) and primal recovery: one consistent K⁺ either way.
         """
         grp = self.decomp.groups[g]
         k = assemble_stiffness(self.decomp.cell_type, grp.points, grp.cells,
                                self.loads.material(grp.body))
-        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
-        return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block()
+        n_gamma = len(grp.surface_dofs)
+        kplus = None
+        if self.kplus != "dense":
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
+            cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8, self.kplus)
+        else:
+            cost = kplus_cost(grp.n_dofs, n_gamma, members, 0, "dense")
+        if cost.method == "dense":
+            del kplus
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
+            return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(), cost
+        return kplus, grp.kernel, grp.surface_dofs, None, cost
+
+    def kplus_report(self) -> dict:
+        """What K⁺ costs by method, summed over ranks (collective): ``{"option": ..., "dense":
+        {"subdomains", "groups", "memory_gb"}, "sparse": {...}}``; memory is the factors' and
+        the S blocks' bytes (for summary.json)."""
+        items = [(op.method, len(op.local_members), op.nbytes) for op in self.groups.values()]
+        return dict(option=self.kplus, **kplus_totals(items, self.comm))
 
     def apply_kplus(self, vectors: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
         """K⁺_s v_s for local subdomains s (dict s -> v_s); one multi-column solve per group,

@@ -24,6 +24,9 @@ VARIANTS = ("exact", "inexact")
 STOPPING = ("error", "paper")
 """What solver.rtol means (orthofric.friction.tolerances; kept here so that reading a problem
 file imports no PETSc)."""
+KPLUS = ("auto", "dense", "sparse")
+"""How F applies K⁺ per group of subdomains (solver.kplus: orthofric.feti.kplus.KPLUS_METHODS,
+kept here for the same reason)."""
 
 
 class ProblemError(ValueError):
@@ -213,13 +216,15 @@ class Contact:
 @dataclass(frozen=True)
 class SolverSettings:
     """The options of studies/two_beams.py: constraints, Coulomb variant, tolerance and what
-    it means (``stopping``: "error", rtol is the target relative error in u; "paper"), and
+    it means (``stopping``: "error", rtol is the target relative error in u; "paper"), how F
+    applies K⁺ (``kplus``: "auto", the cost model per group; "dense" S; "sparse" solves), and
     PETSc options (e.g. ["-qps_monitor"])."""
 
     constraints: str = "ellipse"
     variant: str = "exact"
     rtol: float = 1e-4
     stopping: str = "error"
+    kplus: str = "auto"
     petsc: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -234,6 +239,9 @@ class SolverSettings:
         if self.stopping not in STOPPING:
             raise ProblemError(f"solver: stopping: expected one of {list(STOPPING)}, "
                                f"got {self.stopping!r}")
+        if self.kplus not in KPLUS:
+            raise ProblemError(f"solver: kplus: expected one of {list(KPLUS)}, "
+                               f"got {self.kplus!r}")
         if not isinstance(self.petsc, list | tuple) or not all(
                 isinstance(p, str) for p in self.petsc):
             raise ProblemError(f"solver: petsc: expected a list of strings, got {self.petsc!r}")
@@ -306,7 +314,7 @@ _TABLES = {
     "dirichlet": ("group", "value", "components"),
     "traction": ("group", "value", "pressure"),
     "contact": ("group", "slave", "master", "law", "friction", "axis", "slip_bound", "gap"),
-    "solver": ("constraints", "variant", "rtol", "stopping", "petsc"),
+    "solver": ("constraints", "variant", "rtol", "stopping", "kplus", "petsc"),
     "output": ("dir", "pictures"),
 }
 _ARRAYS = ("body", "dirichlet", "traction", "contact")

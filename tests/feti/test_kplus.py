@@ -1,6 +1,7 @@
 """The generalised inverse K⁺ of a floating subdomain (orthofric.feti.kplus): K K⁺ K = K, K⁺
-symmetric positive definite, and the dense and sparse (MUMPS interior + Schur) methods agree,
-on the level-1 two-beam blocks (structured hexahedra and tetrahedra)."""
+symmetric positive definite, and the dense, Schur (MUMPS interior + Schur) and sparse (a sparse
+factor, no S) methods agree, on the level-1 two-beam blocks (structured hexahedra and
+tetrahedra)."""
 
 import numpy as np
 import pytest
@@ -33,20 +34,22 @@ def test_generalised_inverse(tet, request):
 
 
 def test_generalised_inverse_methods_agree(model1_tet):
-    """Dense Cholesky and MUMPS interior + Schur give the same K⁺ and S = (K⁺)_ΓΓ; S is the
-    block of the solve (one consistent K⁺)."""
+    """Dense Cholesky, MUMPS interior + Schur and a sparse factor give the same K⁺ and
+    S = (K⁺)_ΓΓ; S is the block of the solve (one consistent K⁺)."""
     config = get_configuration("A")
     decomp = model1_tet.decomp
     grp = decomp.groups[0]
     k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells, config)
     dofs = grp.surface_dofs
     dense = GeneralisedInverse(k, grp.kernel, dofs, method="dense")
-    sparse = GeneralisedInverse(k, grp.kernel, dofs, method="sparse")
+    sparse = GeneralisedInverse(k, grp.kernel, dofs, method="schur")
+    solves = GeneralisedInverse(k, grp.kernel, dofs, method="sparse")
     s_dense, s_sparse = dense.surface_block(), sparse.surface_block()
+    assert np.abs(s_dense - solves.surface_block()).max() <= 1e-10 * np.abs(s_dense).max()
     assert np.array_equal(s_dense, s_dense.T)
     assert np.abs(s_dense - s_sparse).max() <= 1e-10 * np.abs(s_dense).max()
     kx = k @ np.random.default_rng(1).standard_normal((k.shape[0], 3))
-    for kplus in (dense, sparse):
+    for kplus in (dense, sparse, solves):
         assert np.abs(k @ kplus.solve(kx) - kx).max() <= 1e-10 * np.abs(kx).max()
         assert np.abs(k @ kplus.solve(kx[:, 0]) - kx[:, 0]).max() <= 1e-10 * np.abs(kx).max()
         cols = kplus.solve(np.eye(k.shape[0])[:, dofs[:5]])[dofs]
