@@ -51,27 +51,30 @@ KPLUS_METHODS = ("auto", "dense", "sparse")
 (``kplus_cost`` per group)."""
 
 # ---- the cost model ------------------------------------------------------------------------
-# Rates measured on this 2-core machine (shared with other engineers; load average 1.7-2.2 while
-# measuring), one BLAS thread, 21 Dec 2026, by ``studies/benchmark_kplus.py --rates`` (best of
-# 7): the GEMM Z = W S with S of n_Γ = 1806 (the two beams' cube) for W of m rows, and the solves
-# with the CHOLMOD factor of K + ρEEᵀ of that cube (3,993 dofs, 1.11e6 factor entries) and of a
-# SCOTCH punch subdomain (5,313 dofs, 1.54e6 entries) for m right-hand sides on Γ. Per-F time of
-# a group of m members: dense 2 m n_Γ² / GEMM_RATE(m); sparse m * entries * SOLVE_TIME(m), both
-# interpolated in log m between the measured m and constant beyond them.
+# Rates measured on this 2-core machine (shared with other engineers; load average 1.6-2.2 while
+# measuring), one BLAS thread, 21 Dec 2026, best of 7 (``studies/benchmark_kplus.py --rates``
+# for the cube): the GEMM Z = W S with S of n_Γ = 1806 (the two beams' cube) for W of m rows,
+# and the solves with the CHOLMOD factor of K + ρEEᵀ of that cube (3,993 dofs, 1.11e6 factor
+# entries: 1.44 ms for one right-hand side) and of a SCOTCH subdomain of examples/punch refined
+# to h = 0.2/6 (5,313 dofs, 1.54e6 entries: 3.24 ms, its factor no longer in cache) for m
+# right-hand sides on Γ. Per-F time of a group of m members: dense 2 m n_Γ² / GEMM_RATE(m);
+# sparse m * entries * SOLVE_TIME(m), both interpolated in log m, constant beyond the table.
 GEMM_RATE = {1: 3.6e9, 2: 3.3e9, 4: 5.8e9, 8: 10.0e9, 16: 15.2e9, 32: 22.3e9, 64: 26.7e9,
              256: 31.2e9}
 """Flop/s of the dense product W (m x n_Γ) S (n_Γ x n_Γ), by m (OpenBLAS DGEMM, one thread)."""
-SOLVE_TIME = {1: 1.30e-9, 2: 1.30e-9, 4: 1.21e-9, 8: 0.69e-9, 16: 0.53e-9, 32: 0.42e-9}
+SOLVE_TIME = {1: 2.1e-9, 2: 2.1e-9, 4: 1.21e-9, 8: 0.69e-9, 16: 0.53e-9, 32: 0.42e-9,
+              64: 0.42e-9}
 """Seconds per factor entry and right-hand side of the forward + backward solve, by the number
-of right-hand sides m (CHOLMOD through PETSc; m ≤ 2 are solved one column at a time, faster
-here than CHOLMOD's two-column block)."""
-DENSE_MAX_BYTES = 2**30
+of right-hand sides m (CHOLMOD through PETSc: m = 1, 2 from the punch subdomain, solved one
+column at a time, faster here than CHOLMOD's two-column block; m ≥ 4 from the cube, where the
+two agreed within 15 %)."""
 SPARSE_SOLVER: str | None = None
 """The sparse Cholesky of the "sparse" method (a PETSc solver type); None: CHOLMOD where PETSc
-has SuiteSparse, else MUMPS. Measured as the rates above: CHOLMOD factorised the cube in
+has it (SuiteSparse), else MUMPS. Measured as the rates above: CHOLMOD factorised the cube in
 0.082 s against MUMPS's 0.087 s and the punch subdomain in 0.109 s against 0.145 s, with
 25 % fewer entries (1.11e6 against 1.47e6 on the cube), and solved one right-hand side in
 1.44 ms against 3.16 ms (the cube), 3.24 ms against 4.79 ms (the punch subdomain)."""
+DENSE_MAX_BYTES = 2**30
 """"auto" never keeps an S larger than this (1 GiB: n_Γ ≈ 11,600), whatever the time."""
 
 
@@ -102,14 +105,19 @@ class KplusCost:
 
 def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
                method: str = "auto") -> KplusCost:
-    """The cost model of one group: "dense" where one GEMM of the members against S is faster
-    per F application than their solves with the sparse factor (``GEMM_RATE``,
-    ``SOLVE_TIME``) and S is at most ``DENSE_MAX_BYTES``; "sparse" otherwise. ``method``
-    "dense" or "sparse" overrides the choice (the costs are reported all the same).
+    """The cost model of one group: "dense" where
 
-    Set-up is left out on purpose: forming S costs a dense factorisation (or n_Γ solves), which
-    the sparse path never pays, so "dense" is chosen only where the GEMM wins every F
-    application; where it does not, sparse wins set-up, memory and time alike."""
+    - time: one GEMM of the members against S is faster per F application than their solves
+      with the sparse factor (``GEMM_RATE``, ``SOLVE_TIME``), and
+    - memory: S, shared by the group's members, takes at most one factor per member
+      (8 n_Γ² ≤ members * 8 entries) and at most ``DENSE_MAX_BYTES``;
+
+    "sparse" otherwise. ``method`` "dense" or "sparse" overrides the choice (the costs are
+    reported all the same). A lone subdomain thus never keeps S: its n_Γ² exceeds its factor's
+    entries on any 3D mesh, and its GEMV is no faster than two triangular solves (both stream
+    their matrix once). Set-up is left out on purpose: forming S costs a dense factorisation
+    (or n_Γ solves) that the sparse path never pays, so where the rule keeps S it is for the
+    F applications (the identical cubes of the two beams: 4 at level 1, 32 at level 2)."""
     if method not in KPLUS_METHODS:
         raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {method!r}")
     m = max(int(members), 1)
@@ -119,7 +127,8 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
     factor_bytes = 8 * int(factor_entries)
     dense_factor = 8 * n_dofs**2 if n_dofs <= DENSE_MAX_DOFS else factor_bytes
     if method == "auto":
-        method = "dense" if t_dense < t_sparse and s_bytes <= DENSE_MAX_BYTES else "sparse"
+        fits = s_bytes <= min(m * factor_bytes, DENSE_MAX_BYTES)
+        method = "dense" if t_dense < t_sparse and fits else "sparse"
     return KplusCost(int(n_dofs), int(n_gamma), m, int(factor_entries), t_dense, t_sparse,
                      s_bytes + dense_factor, factor_bytes, method)
 
@@ -263,7 +272,7 @@ def _sparse_solver() -> str:
     """CHOLMOD where PETSc has SuiteSparse, else MUMPS (see ``SPARSE_SOLVER``)."""
     from petsc4py import PETSc
 
-    return "cholmod" if PETSc.Sys.hasExternalPackage("suitesparse") else "mumps"
+    return "cholmod" if PETSc.Sys.hasExternalPackage("cholmod") else "mumps"
 
 
 class _SparseCholesky:
