@@ -69,15 +69,16 @@ def _repo_python() -> str:
 # ---- worker: one run, in its own process ---------------------------------------------------
 
 def _gemm_bound(solvers, repeats: int = 7) -> dict:
-    """Time numpy GEMMs of the shapes of one F application (this rank's groups)."""
+    """Time numpy GEMMs of the shapes of one F application (this rank's groups that keep S)."""
     import numpy as np
 
     from orthofric.feti.kplus import BLAS_THREADS
 
-    shapes = [(len(op.local_members), op.schur.shape[0]) for op in solvers.groups.values()]
+    dense = [op for op in solvers.groups.values() if op.schur is not None]
+    shapes = [(len(op.local_members), op.schur.shape[0]) for op in dense]
     rng = np.random.default_rng(0)
     mats = [(rng.standard_normal((m, n)), np.ascontiguousarray(op.schur), np.empty((m, n)))
-            for (m, n), op in zip(shapes, solvers.groups.values(), strict=True)]
+            for (m, n), op in zip(shapes, dense, strict=True)]
     from mpi4py import MPI
 
     ranks_here = MPI.COMM_WORLD.Split_type(MPI.COMM_TYPE_SHARED).size

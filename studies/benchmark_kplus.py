@@ -1,0 +1,214 @@
+"""K⁺ by dense S against the cost model's choice (issue 20 item 1) on refinements of
+examples/punch, and the rates behind the cost model. Not a test.
+
+Default: problem files made in a temporary folder from examples/punch/punch.geo with the mesh
+size h = 0.2 / n (``--n``; n = 6, 10, 12 give ~25k, ~100k, ~200k primal dofs) and subdomains
+raised with size (about ``--dofs-per-subdomain`` each, split between slab and punch by their
+dofs), each run by ``orthofric run`` in its own process (so that the peak memory is the run's)
+with ``solver.kplus = "dense"`` (the path before the cost model) and ``"auto"``, one after the
+other. Writes ``<out>/benchmark_kplus.json`` and prints a table: dofs, subdomains, method,
+set-up and solve time, F applications, peak memory per rank, max|u| and the difference of
+max|u| between the two paths.
+
+``--rates``: the GEMM and sparse-solve rates of ``orthofric.feti.kplus`` (``GEMM_RATE``,
+``SOLVE_TIME``): the two beams' level-1 cube (S of n_Γ = 1806 against its CHOLMOD and MUMPS
+factors) for m = 1..256 right-hand sides, best of 7; written to ``<out>/kplus_rates.json``.
+
+    .venv/bin/python studies/benchmark_kplus.py --out output/benchmarks/kplus
+    .venv/bin/python studies/benchmark_kplus.py --rates --out output/benchmarks/kplus
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PUNCH = ROOT / "examples" / "punch"
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--n", type=int, nargs="+", default=[6, 10, 12],
+                        help="refinements: mesh size h = 0.2 / n")
+    parser.add_argument("--methods", nargs="+", default=["dense", "auto"],
+                        choices=["auto", "dense", "sparse"])
+    parser.add_argument("--dofs-per-subdomain", type=int, default=5000)
+    parser.add_argument("--rates", action="store_true", help="measure the cost model's rates")
+    parser.add_argument("--out", default="output/benchmarks/kplus")
+    return parser.parse_args(argv)
+
+
+def punch_problem(folder: Path, n: int, dofs_per_subdomain: int) -> tuple[Path, dict]:
+    """examples/punch refined to h = 0.2 / n in ``folder``: punch.geo and problem.toml with
+    subdomains ≈ body dofs / ``dofs_per_subdomain`` (at least one per body)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    geo = (PUNCH / "punch.geo").read_text()
+    geo, count = re.subn(r"^h = [^;]*;", f"h = 0.2 / {n};", geo, flags=re.M)
+    if count != 1:
+        raise ValueError("punch.geo: expected one line 'h = ...;' to scale")
+    (folder / "punch.geo").write_text(geo)
+    slab = 3 * (5 * n + 1) ** 2 * (n + 1)  # nodes on the Q1 grids of punch.geo, times 3
+    punch = 3 * (2 * n + 1) ** 2 * (n + 1)
+    parts = {"slab": max(1, round(slab / dofs_per_subdomain)),
+             "punch": max(1, round(punch / dofs_per_subdomain))}
+    text = (PUNCH / "problem.toml").read_text()
+    blocks = text.split("[[body]]")
+    for i, block in enumerate(blocks[1:], start=1):
+        name = re.search(r'group = "(\w+)"', block).group(1)
+        blocks[i] = re.sub(r"subdomains = \d+", f"subdomains = {parts[name]}", block)
+    (folder / "problem.toml").write_text("[[body]]".join(blocks))
+    return folder / "problem.toml", parts
+
+
+def with_kplus(problem: Path, method: str) -> Path:
+    """A copy of the problem file beside it with solver.kplus = method."""
+    text = problem.read_text()
+    text = re.sub(r"^\[solver\]\n", f'[solver]\nkplus = "{method}"\n', text, flags=re.M)
+    path = problem.with_name(f"problem_{method}.toml")
+    path.write_text(text)
+    return path
+
+
+def run_one(problem: Path, out: Path) -> dict:
+    """``orthofric run`` in a process of its own; the figures of its summary.json."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "orthofric.cli", "run", str(problem),
+                           "--out", str(out), "--no-pictures"], env=env, capture_output=True,
+                          text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{problem}: orthofric run failed:\n{proc.stderr[-3000:]}")
+    s = json.loads((out / "summary.json").read_text())
+    return dict(primal_dofs=s["primal_dofs"], subdomains=s["subdomains"],
+                setup_s=s["setup_time_s"], solve_s=s["solve_time_s"], wall_s=wall,
+                f_applications=s["hessian_multiplications"],
+                f_applications_setup=s["hessian_multiplications_setup"],
+                peak_gb=max(s["peak_memory_per_rank_gb"]), max_u_mm=s["max_norm_u_mm"],
+                kplus=s["kplus"], converged=s["converged"])
+
+
+def load_average() -> float:
+    """The 1-minute load average (the machine is shared)."""
+    return os.getloadavg()[0]
+
+
+def benchmark(args: argparse.Namespace) -> dict:
+    out = Path(args.out)
+    records = []
+    with tempfile.TemporaryDirectory(prefix="benchmark_kplus_") as tmp:
+        for n in args.n:
+            problem, parts = punch_problem(Path(tmp) / f"n{n}", n, args.dofs_per_subdomain)
+            for method in args.methods:
+                load = load_average()
+                rec = run_one(with_kplus(problem, method), out / f"n{n}_{method}")
+                rec.update(n=n, h=0.2 / n, method=method, parts=parts, load_before=load,
+                           load_after=load_average())
+                records.append(rec)
+                print(f"n {n} {method}: {rec['primal_dofs']} dofs, set-up {rec['setup_s']:.1f} s, "
+                      f"solve {rec['solve_s']:.1f} s, {rec['f_applications']} F, "
+                      f"{rec['peak_gb']:.2f} GB", flush=True)
+    return dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), machine=os.uname()[1],
+                cores=os.cpu_count(), note="2-core machine shared with other engineers; "
+                "load_before/after: 1-minute load average", runs=records)
+
+
+def table(result: dict) -> str:
+    """The markdown table of ``benchmark``'s runs, with max|u|'s difference to the first
+    method of the same n."""
+    lines = ["| n | primal dofs | subdomains | kplus | dense/sparse subdomains | set-up s | "
+             "solve s | F mults | peak GB | max\\|u\\| mm | rel. diff | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    first: dict[int, float] = {}
+    for r in result["runs"]:
+        ref = first.setdefault(r["n"], r["max_u_mm"])
+        k = r["kplus"]
+        lines.append(
+            f"| {r['n']} | {r['primal_dofs']:,} | {r['subdomains']} | {r['method']} | "
+            f"{k['dense']['subdomains']}/{k['sparse']['subdomains']} | {r['setup_s']:.1f} | "
+            f"{r['solve_s']:.1f} | {r['f_applications']} | {r['peak_gb']:.2f} | "
+            f"{r['max_u_mm']:.6f} | {abs(r['max_u_mm'] - ref) / ref:.1e} | "
+            f"{r['load_before']:.1f}-{r['load_after']:.1f} |")
+    return "\n".join(lines)
+
+
+def _best(f, repeat: int = 7) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        f()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def rates() -> dict:
+    """The GEMM rate and the sparse solve time per factor entry of the cost model, on the
+    two beams' level-1 cube."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from orthofric.benchmarks.two_beams.study import build_scene
+    from orthofric.fem.elasticity import assemble_stiffness
+    from orthofric.feti.kplus import BLAS_THREADS, GeneralisedInverse, _SparseCholesky
+
+    scene = build_scene(1, "A")
+    decomp = scene.solvers.decomp
+    grp = decomp.groups[0]
+    k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells,
+                           scene.model.loads.material(grp.body))
+    fix = GeneralisedInverse(k, grp.kernel).fixing_dofs
+    a = (sp.csr_matrix(k) + sp.csr_matrix((np.full(len(fix), k.diagonal().mean()),
+                                           (fix, fix)), shape=k.shape)).tocsr()
+    n, dofs = a.shape[0], grp.surface_dofs
+    rng = np.random.default_rng(0)
+    out = dict(n_dofs=n, n_gamma=len(dofs), load_before=load_average(), solve={}, gemm={})
+    for solver in ("cholmod", "mumps"):
+        t0 = time.perf_counter()
+        factor = _SparseCholesky(a, solver)
+        rec = dict(factorise_s=time.perf_counter() - t0, entries=factor.entries, per_entry={})
+        for m in (1, 2, 4, 8, 16, 32):
+            b = np.zeros((n, m))
+            b[dofs] = rng.standard_normal((len(dofs), m))
+            rhs = b[:, 0] if m == 1 else b
+            rec["per_entry"][m] = _best(lambda: factor.solve(rhs)) / m / factor.entries  # noqa: B023
+        out["solve"][solver] = rec
+    s = rng.standard_normal((len(dofs), len(dofs)))
+    with BLAS_THREADS():
+        for m in (1, 2, 4, 8, 16, 32, 64, 256):
+            w, z = rng.standard_normal((m, len(dofs))), np.empty((m, len(dofs)))
+            t = _best(lambda: np.matmul(w, s, out=z))  # noqa: B023
+            out["gemm"][m] = 2.0 * m * len(dofs) ** 2 / t
+    out["load_after"] = load_average()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.rates:
+        result = rates()
+        (out / "kplus_rates.json").write_text(json.dumps(result, indent=2))
+        print("GEMM flop/s by m: " + ", ".join(f"{m}: {r:.3g}" for m, r in result["gemm"].items()))
+        for solver, rec in result["solve"].items():
+            print(f"{solver}: factorised in {rec['factorise_s']:.3f} s, {rec['entries']} entries; "
+                  "s per entry and column by m: "
+                  + ", ".join(f"{m}: {t:.3g}" for m, t in rec["per_entry"].items()))
+        return 0
+    result = benchmark(args)
+    (out / "benchmark_kplus.json").write_text(json.dumps(result, indent=2))
+    print(table(result))
+    print(f"wrote {out / 'benchmark_kplus.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
