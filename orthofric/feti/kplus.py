@@ -62,12 +62,14 @@ KPLUS_METHODS = ("auto", "dense", "sparse")
 GEMM_RATE = {1: 3.6e9, 2: 3.3e9, 4: 5.8e9, 8: 10.0e9, 16: 15.2e9, 32: 22.3e9, 64: 26.7e9,
              256: 31.2e9}
 """Flop/s of the dense product W (m x n_Γ) S (n_Γ x n_Γ), by m (OpenBLAS DGEMM, one thread)."""
-SOLVE_TIME = {1: 2.1e-9, 2: 2.1e-9, 4: 1.21e-9, 8: 0.69e-9, 16: 0.53e-9, 32: 0.42e-9,
+SOLVE_TIME = {1: 3.0e-9, 2: 3.0e-9, 4: 1.21e-9, 8: 0.69e-9, 16: 0.53e-9, 32: 0.42e-9,
               64: 0.42e-9}
 """Seconds per factor entry and right-hand side of the forward + backward solve, by the number
-of right-hand sides m (CHOLMOD through PETSc: m = 1, 2 from the punch subdomain, solved one
-column at a time, faster here than CHOLMOD's two-column block; m ≥ 4 from the cube, where the
-two agreed within 15 %)."""
+of right-hand sides m (CHOLMOD through PETSc; m ≥ 4 from the cube, where the cube and the punch
+subdomain agreed within 15 %; m = 1, 2, solved one column at a time (faster here than
+CHOLMOD's two-column block): 1.3e-9 on the cube, 2.1e-9 on the punch subdomain alone, and
+3.0-3.3e-9 inside the F applications of ``benchmark_kplus.py`` (24 such subdomains one after
+the other at h = 0.2/10, 130 ms per F: the factors no longer in cache); the latter is taken)."""
 SPARSE_SOLVER: str | None = None
 """The sparse Cholesky of the "sparse" method (a PETSc solver type); None: CHOLMOD where PETSc
 has it (SuiteSparse), else MUMPS. Measured as the rates above: CHOLMOD factorised the cube in
@@ -113,9 +115,11 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
       (8 n_Γ² ≤ members * 8 entries) and at most ``DENSE_MAX_BYTES``;
 
     "sparse" otherwise. ``method`` "dense" or "sparse" overrides the choice (the costs are
-    reported all the same). A lone subdomain thus never keeps S: its n_Γ² exceeds its factor's
-    entries on any 3D mesh, and its GEMV is no faster than two triangular solves (both stream
-    their matrix once). Set-up is left out on purpose: forming S costs a dense factorisation
+    reported all the same). A lone subdomain thus keeps S only if n_Γ² is below its factor's
+    entries, which no 3D subdomain measured comes near (the punch's: 6.0e6 against 1.5e6):
+    its GEMV is faster than the two triangular solves (1.3-1.4x per F application here, both
+    streaming their matrix once), but S takes 4x the factor's memory and a dense
+    factorisation to form (12x the set-up at h = 0.2/10). Set-up is left out on purpose: forming S costs a dense factorisation
     (or n_Γ solves) that the sparse path never pays, so where the rule keeps S it is for the
     F applications (the identical cubes of the two beams: 4 at level 1, 32 at level 2)."""
     if method not in KPLUS_METHODS:

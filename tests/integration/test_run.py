@@ -242,6 +242,7 @@ def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):
     assert main(["check", str(small)]) == 0
     out = capsys.readouterr().out
     assert "slab: E 7e+10 Pa, nu 0.33, 32 cells" in out and "9 pairs, gap 1e-05..1e-05" in out
+    assert "K+ (kplus auto): dense S for " in out and "ms per F application per rank" in out
     assert main(["run", str(small), "--out", str(tmp_path / "out"), "--no-pictures"]) == 0
     summary = json.loads((tmp_path / "out/summary.json").read_text())
     assert summary["converged"] and (tmp_path / "out/u.xdmf").exists()
@@ -250,6 +251,9 @@ def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):
                 "primal_dofs", "dual_dofs", "contact_pairs"):
         assert key in summary
     assert set(summary["bodies"]) == {"slab", "punch"}
+    kplus = summary["kplus"]  # how F applied K⁺: subdomains and memory per method
+    assert kplus["option"] == "auto"
+    assert kplus["dense"]["subdomains"] + kplus["sparse"]["subdomains"] == summary["subdomains"]
     assert summary["bodies"]["punch"]["max_u3_mm"] == pytest.approx(0.11, rel=1e-3)
     # the two supports hold the punch and the slab against each other; the slab's bottom
     # carries the normal contact force
