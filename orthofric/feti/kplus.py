@@ -119,9 +119,10 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
     entries, which no 3D subdomain measured comes near (the punch's: 6.0e6 against 1.5e6):
     its GEMV is faster than the two triangular solves (1.3-1.4x per F application here, both
     streaming their matrix once), but S takes 4x the factor's memory and a dense
-    factorisation to form (12x the set-up at h = 0.2/10). Set-up is left out on purpose: forming S costs a dense factorisation
-    (or n_Γ solves) that the sparse path never pays, so where the rule keeps S it is for the
-    F applications (the identical cubes of the two beams: 4 at level 1, 32 at level 2)."""
+    factorisation to form (12x the set-up at h = 0.2/10). Set-up is left out of the time on
+    purpose: forming S costs a dense factorisation (or n_Γ solves) that the sparse path never
+    pays, so where the rule keeps S it is for the F applications (the identical cubes of the
+    two beams: 4 at level 1, 32 at level 2)."""
     if method not in KPLUS_METHODS:
         raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {method!r}")
     m = max(int(members), 1)
