@@ -67,9 +67,11 @@ SOLVE_TIME = {1: 3.0e-9, 2: 3.0e-9, 4: 1.21e-9, 8: 0.69e-9, 16: 0.53e-9, 32: 0.4
 """Seconds per factor entry and right-hand side of the forward + backward solve, by the number
 of right-hand sides m (CHOLMOD through PETSc; m ≥ 4 from the cube, where the cube and the punch
 subdomain agreed within 15 %; m = 1, 2, solved one column at a time (faster here than
-CHOLMOD's two-column block): 1.3e-9 on the cube, 2.1e-9 on the punch subdomain alone, and
-3.0-3.3e-9 inside the F applications of ``benchmark_kplus.py`` (24 such subdomains one after
-the other at h = 0.2/10, 130 ms per F: the factors no longer in cache); the latter is taken)."""
+CHOLMOD's two-column block): 1.3e-9 on the cube, 2.1e-9 on the punch subdomain alone. Inside
+the F applications of ``benchmark_kplus.py`` (20 such subdomains one after the other at
+h = 0.2/10, the factors no longer in cache) the solve phase ran 1.27x slower than with S where
+2.1e-9 predicted the solves 1.3x faster; 3.0e-9 (1.4x slower) is taken. Under load (other
+engineers' jobs) single solves varied 1.5-5.7e-9 where the GEMV held within 2x."""
 SPARSE_SOLVER: str | None = None
 """The sparse Cholesky of the "sparse" method (a PETSc solver type); None: CHOLMOD where PETSc
 has it (SuiteSparse), else MUMPS. Measured as the rates above: CHOLMOD factorised the cube in
