@@ -2,12 +2,12 @@
 
 Set-up is split in two so that the expensive part is done once per study:
 
-- ``SubdomainSolvers`` (collective): subdomains distributed over ranks in contiguous blocks;
+- ``kplus.SubdomainSolvers`` (collective): subdomains distributed over ranks in contiguous blocks;
   per group of identical subdomains one assembly of K_s, one factorisation of K⁺ and, where
   the cost model says it pays (``kplus.kplus_cost``), one dense block S = (K⁺)_{ΓΓ} on the
   surface dofs; per local subdomain its load f_s and K⁺ f_s.
-- ``DualProblem.build(solvers, contact_rows)`` (collective): B for the contact rows, the shell F, d,
-  Gᵀ, e and the λ layout (see docs/INTERFACES.md).
+- ``DualProblem(solvers, contact_rows)`` (collective): B for the contact rows, the shell F,
+  d, Gᵀ, e and the λ layout (see docs/INTERFACES.md).
 
 F is applied as ``B (K⁺_ΓΓ (Bᵀ λ))``: Bᵀ λ and B z are PETSc AIJ products (the scatters
 between ranks), K⁺_ΓΓ is applied per group as one dense product S over all local members, or
