@@ -104,7 +104,7 @@ class _FShell:
             self.blocks.append((schur, start, n_members, n_gamma, None if contiguous else idx))
             covered[idx.ravel()] = True
         self.uncovered = np.flatnonzero(~covered)
-        self.single: list[np.ndarray] | None = None  # float32 copies of S (set_precision)
+        self.single: list[np.ndarray | None] | None = None  # float32 S (set_precision)
         self.count = 0
         self.time = {"Bt": 0.0, "dense": 0.0, "sparse": 0.0, "B": 0.0}
         self.flops = sum(2.0 * m * n * n if isinstance(op, np.ndarray)
@@ -117,8 +117,9 @@ class _FShell:
         GEMM), an experiment of the work-precision study (BENCHMARKS.md), not the default."""
         if precision not in ("double", "single"):
             raise ValueError(f"precision: expected 'double' or 'single', got {precision!r}")
-        self.single = None if precision == "double" else [
-            schur.astype(np.float32) for schur, *_ in self.blocks]
+        self.single = None if precision == "double" else [  # groups without S stay double
+            schur.astype(np.float32) if isinstance(schur, np.ndarray) else None
+            for schur, *_ in self.blocks]
 
     @timed("F")
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
