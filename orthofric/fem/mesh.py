@@ -12,15 +12,6 @@ from functools import cached_property
 
 import numpy as np
 
-_GMSH_HEX, _GMSH_TET, _GMSH_QUAD, _GMSH_TRI = 5, 4, 3, 2
-
-
-# gmsh -> dolfinx vertex order (dolfinx uses tensor-product order for quadrilaterals/hexahedra)
-_HEX_PERM = np.array([0, 1, 3, 2, 4, 5, 7, 6])
-
-
-_QUAD_PERM = np.array([0, 1, 3, 2])
-
 
 @dataclass(frozen=True)
 class SubdomainMesh:

@@ -30,12 +30,16 @@ from orthofric.model.problem import Group, ProblemError
 
 log = logging.getLogger(__name__)
 
-_GMSH_TYPES = {5: ("hexahedron", 3, 8), 4: ("tetrahedron", 3, 4), 3: ("quadrilateral", 2, 4),
-               2: ("triangle", 2, 3)}
-# gmsh -> dolfinx vertex order (tensor-product order for quadrilaterals/hexahedra)
-_TO_DOLFINX = {"hexahedron": np.array([0, 1, 3, 2, 4, 5, 7, 6]),
-               "quadrilateral": np.array([0, 1, 3, 2]),
-               "tetrahedron": np.arange(4), "triangle": np.arange(3)}
+GMSH_TYPES = {5: ("hexahedron", 3, 8), 4: ("tetrahedron", 3, 4), 3: ("quadrilateral", 2, 4),
+              2: ("triangle", 2, 3)}
+"""gmsh element type -> (cell type, dimension, vertices) of the cells orthofric reads."""
+GMSH_CODE = {name: code for code, (name, _, _) in GMSH_TYPES.items()}
+"""Cell type -> gmsh element type."""
+GMSH_TO_DOLFINX = {"hexahedron": np.array([0, 1, 3, 2, 4, 5, 7, 6]),
+                   "quadrilateral": np.array([0, 1, 3, 2]),
+                   "tetrahedron": np.arange(4), "triangle": np.arange(3)}
+"""gmsh -> dolfinx vertex order (tensor-product order for quadrilaterals/hexahedra); each is
+its own inverse, so it also takes dolfinx's order to gmsh's."""
 FACET_TYPE = {"hexahedron": "quadrilateral", "tetrahedron": "triangle"}
 
 
@@ -138,15 +142,15 @@ def _read(path: Path) -> dict:
                 types, _, nodes = gmsh.model.mesh.getElements(dim, entity)
                 if len(types) == 0:
                     entity_elements[dim, entity] = (-1, np.zeros((0, 0), dtype=np.int64))
-                elif len(types) > 1 or int(types[0]) not in _GMSH_TYPES:
+                elif len(types) > 1 or int(types[0]) not in GMSH_TYPES:
                     raise ProblemError(f"mesh: file: expected linear hexahedra or tetrahedra "
                                        f"(and their quadrilateral or triangle facets), got "
                                        f"gmsh element types {list(map(int, types))} on "
                                        f"entity ({dim}, {entity})")
                 else:
-                    name, _, nv = _GMSH_TYPES[int(types[0])]
+                    name, _, nv = GMSH_TYPES[int(types[0])]
                     conn = index[nodes[0].astype(np.int64)].reshape(-1, nv)
-                    entity_elements[dim, entity] = (int(types[0]), conn[:, _TO_DOLFINX[name]])
+                    entity_elements[dim, entity] = (int(types[0]), conn[:, GMSH_TO_DOLFINX[name]])
             return entity_elements[dim, entity]
 
         cell_blocks, entity_of, volume_entities = [], [], {}
@@ -163,7 +167,7 @@ def _read(path: Path) -> dict:
             raise ProblemError(f"mesh: file: expected one 3D cell type (hexahedra or "
                                f"tetrahedra) in the physical volumes, got gmsh types "
                                f"{sorted(cell_types)}")
-        cell_type = _GMSH_TYPES[cell_types.pop()][0]
+        cell_type = GMSH_TYPES[cell_types.pop()][0]
         # a partitioned file lists the parent volume (no elements) beside its partitions
         cells = np.concatenate([c for _, c in cell_blocks if len(c)])
         cell_entity = np.concatenate(entity_of)

@@ -47,15 +47,10 @@ from orthofric.benchmarks.two_beams.cases import (
 )
 from orthofric.fem.elasticity import create_dolfinx_mesh, node_facet_tags
 from orthofric.fem.mesh import (
-    _GMSH_HEX,
-    _GMSH_QUAD,
-    _GMSH_TET,
-    _GMSH_TRI,
-    _HEX_PERM,
-    _QUAD_PERM,
     SubdomainMesh,
     body_numbering,
 )
+from orthofric.model.mesh import GMSH_CODE, GMSH_TO_DOLFINX
 
 log = logging.getLogger(__name__)
 
@@ -178,20 +173,21 @@ def _generate(level: int, h: float | None, msh_path: Path | None) -> dict[str, o
         index = np.zeros(int(node_tags.max()) + 1, dtype=np.int64)
         index[node_tags.astype(np.int64)] = np.arange(len(node_tags))
         points = coords.reshape(-1, 3)
-        cell_type, vtype, ftype = (("hexahedron", _GMSH_HEX, _GMSH_QUAD) if structured
-                                   else ("tetrahedron", _GMSH_TET, _GMSH_TRI))
+        cell_type, facet_type = (("hexahedron", "quadrilateral") if structured
+                                 else ("tetrahedron", "triangle"))
+        vtype, ftype = GMSH_CODE[cell_type], GMSH_CODE[facet_type]
         cells, cell_sub = [], []
         for s, v in enumerate(volumes):
             nodes = gmsh.model.mesh.getElementsByType(vtype, v)[1]
             c = index[nodes.astype(np.int64)].reshape(-1, 8 if structured else 4)
-            cells.append(c[:, _HEX_PERM] if structured else c)
+            cells.append(c[:, GMSH_TO_DOLFINX["hexahedron"]] if structured else c)
             cell_sub.append(np.full(len(c), s, dtype=np.int32))
         facets = {}
         for name, surfs in face_tags.items():
             parts = [index[gmsh.model.mesh.getElementsByType(ftype, t)[1].astype(np.int64)]
                      for t in surfs]
             f = np.concatenate(parts).reshape(-1, 4 if structured else 3)
-            facets[name] = f[:, _QUAD_PERM] if structured else f
+            facets[name] = f[:, GMSH_TO_DOLFINX["quadrilateral"]] if structured else f
     used = np.unique(np.concatenate([c.ravel() for c in cells]))
     renumber = np.full(len(points), -1, dtype=np.int64)
     renumber[used] = np.arange(len(used))
@@ -229,15 +225,16 @@ def _write_msh(data: dict[str, object], path: Path) -> None:
         gmsh.model.mesh.addNodes(3, 1, np.arange(1, len(points) + 1), points.ravel())
         for s in range(n_sub):
             sel = order[bounds[s]:bounds[s + 1]]
-            gmsh.model.mesh.addElementsByType(s + 1, _GMSH_HEX, sel + 1,
-                                              (cells[sel][:, _HEX_PERM] + 1).ravel())
+            to_gmsh = GMSH_TO_DOLFINX["hexahedron"]  # its own inverse
+            gmsh.model.mesh.addElementsByType(s + 1, GMSH_CODE["hexahedron"], sel + 1,
+                                              (cells[sel][:, to_gmsh] + 1).ravel())
             gmsh.model.addPhysicalGroup(3, [s + 1], tag=s + 1, name=f"subdomain_{s}")
         next_cell = len(cells) + 1
         for i, (name, f) in enumerate(sorted(data["facets"].items())):
             gmsh.model.addDiscreteEntity(2, i + 1)
-            gmsh.model.mesh.addElementsByType(i + 1, _GMSH_QUAD,
+            gmsh.model.mesh.addElementsByType(i + 1, GMSH_CODE["quadrilateral"],
                                               np.arange(next_cell, next_cell + len(f)),
-                                              (f[:, _QUAD_PERM] + 1).ravel())
+                                              (f[:, GMSH_TO_DOLFINX["quadrilateral"]] + 1).ravel())
             next_cell += len(f)
             gmsh.model.addPhysicalGroup(2, [i + 1], tag=i + 1, name=name)
         path.parent.mkdir(parents=True, exist_ok=True)
