@@ -16,6 +16,12 @@ each node by column and returns the first one to every holder. That gives
 - the first copy of each node (the Dirichlet and contact rows act on it) and the owner of
   each node (the rank of its first copy: the rank that reports and writes it).
 
+Dirichlet conditions go either into B (TFETI, the paper: every subdomain floats, its kernel
+R the six rigid-body modes) or, with ``fixed`` given to ``decompose``, into each subdomain's
+stiffness ("K": the fixed dofs are eliminated from K_s, whose kernel shrinks to the rigid
+motions that leave them at rest, possibly none). Then the coarse space has one column per
+remaining mode (``kernel_offsets``), not six per subdomain.
+
 Nothing of another rank's subdomains is formed; the arrays of this module are of the size of
 the rank's piece, plus the contact pairs (a surface, replicated) and a few numbers per rank.
 """
@@ -26,7 +32,7 @@ from mpi4py import MPI
 
 import hashlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -142,6 +148,7 @@ class SubdomainGroup:
             hold subdomains of several bodies of one material).
         key: a digest of the grouping key, the same on every rank for identical subdomains
             (groups are per rank; ``kplus.global_members`` matches them by it).
+        fixed: sorted local dofs eliminated from K_s (Dirichlet "K"; part of the key).
     """
 
     members: np.ndarray
@@ -150,6 +157,7 @@ class SubdomainGroup:
     surface: np.ndarray
     body: int = 0
     key: bytes = b""
+    fixed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def n_dofs(self) -> int:
@@ -163,13 +171,36 @@ class SubdomainGroup:
 
     @cached_property
     def kernel(self) -> np.ndarray:
-        """Orthonormal rigid-body modes R (n_dofs x 6), the same for every member."""
-        return rigid_body_modes(self.points)
+        """Orthonormal basis R (n_dofs x k) of the kernel of K_s, the same for every member:
+        the six rigid-body modes, or (``fixed`` dofs) those of their combinations that vanish
+        on the fixed dofs, k < 6 (the null space of R[fixed], by SVD)."""
+        return constrained_kernel(rigid_body_modes(self.points), self.fixed)
+
+    @property
+    def n_kernel(self) -> int:
+        """k: the columns of R (6 for a floating subdomain)."""
+        return int(self.kernel.shape[1])
 
     @cached_property
     def surface_kernel(self) -> np.ndarray:
-        """The rows of R at the surface dofs (n_Γ x 6): R at a member's Γ columns."""
-        return np.ascontiguousarray(self.kernel[self.surface_dofs])
+        """The rows of R at the surface dofs (n_Γ x 6, zero beyond its k columns): R at a
+        member's Γ columns."""
+        out = np.zeros((len(self.surface_dofs), 6))
+        out[:, :self.n_kernel] = self.kernel[self.surface_dofs]
+        return out
+
+
+def constrained_kernel(modes: np.ndarray, fixed: np.ndarray, tol: float = 1e-10
+                       ) -> np.ndarray:
+    """The combinations of ``modes`` (orthonormal, n x 6) that vanish on the ``fixed`` dofs,
+    orthonormal (n x k): R N with N the null space of R[fixed]; exactly zero on ``fixed``."""
+    if len(fixed) == 0:
+        return modes
+    _, sv, vt = np.linalg.svd(modes[fixed], full_matrices=True)
+    rank = int(np.sum(sv > tol * max(1.0, float(sv[0]) if len(sv) else 1.0)))
+    out = modes @ vt[rank:].T
+    out[fixed] = 0.0
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,6 +225,10 @@ class Decomposition:
         first_nodes, first_columns: the surface nodes whose first copy (lowest column) is
             here, sorted, and that column.
         contact: the contact pairs (all of them: a surface, replicated).
+        fixed: sorted primal dofs eliminated from the subdomains' K (Dirichlet "K"), None:
+            the Dirichlet conditions are rows of B (TFETI).
+        kernel_sizes: (n_subdomains,) k of every subdomain, on every rank;
+            ``kernel_offsets`` (n_subdomains + 1) the first coarse column of each.
     """
 
     cell_type: str
@@ -218,6 +253,22 @@ class Decomposition:
     first_nodes: np.ndarray
     first_columns: np.ndarray
     contact: ContactInterface
+    kernel_sizes: np.ndarray
+    fixed: np.ndarray | None = None
+
+    @cached_property
+    def kernel_offsets(self) -> np.ndarray:
+        """(n_subdomains + 1,) first coarse column (of G's rows, α's entries) of each."""
+        return np.concatenate([[0], np.cumsum(self.kernel_sizes)]).astype(np.int64)
+
+    @property
+    def n_kernel(self) -> int:
+        """Columns of R over all subdomains: the size of α and e."""
+        return int(self.kernel_offsets[-1])
+
+    def kernel_slice(self, s: int) -> slice:
+        """The entries of α (or e) of subdomain s."""
+        return slice(int(self.kernel_offsets[s]), int(self.kernel_offsets[s + 1]))
 
     @property
     def n_columns(self) -> int:
@@ -337,6 +388,21 @@ class Decomposition:
             sel = np.flatnonzero(group == g)
             rows[sel] = grp.surface_kernel[local[sel]]
 
+    def fixed_columns(self, cols: np.ndarray) -> np.ndarray:
+        """Mask of the Γ columns of this rank that are dofs eliminated from K (``fixed``)."""
+        cols = np.asarray(cols, dtype=np.int64)
+        out = np.zeros(len(cols), dtype=bool)
+        if self.fixed is None or len(cols) == 0:
+            return out
+        at = np.searchsorted(self.surface_offsets, cols, side="right") - 1
+        local = cols - self.surface_offsets[at]
+        group = self.group_index[at]
+        for g, grp in enumerate(self.groups):
+            sel = np.flatnonzero(group == g)
+            if len(grp.fixed) and len(sel):
+                out[sel] = np.isin(grp.surface_dofs[local[sel]], grp.fixed)
+        return out
+
     def require_complete(self, what: str) -> None:
         """Refuse a serial check on a decomposition spread over ranks."""
         if not self.complete:
@@ -351,7 +417,8 @@ def _surface_nodes(cells: np.ndarray, cell_type: str) -> np.ndarray:
 
 def decompose(piece: MeshPiece, contact: ContactInterface,
               materials: dict[int, tuple] | None = None,
-              comm: MPI.Comm = MPI.COMM_WORLD) -> Decomposition:
+              comm: MPI.Comm = MPI.COMM_WORLD, fixed: np.ndarray | None = None
+              ) -> Decomposition:
     """Order this rank's subdomains canonically, group identical ones and match their
     surfaces with the other ranks' (collective; see the module docstring).
 
@@ -365,6 +432,8 @@ def decompose(piece: MeshPiece, contact: ContactInterface,
         contact: the contact pairs on the body numbering (``model.discretise``).
         materials: body -> material (e.g. (E, ν)) when bodies differ; default one material.
         comm: the ranks the subdomains are spread over (``piece`` holds this rank's block).
+        fixed: primal dofs 3 p + c to eliminate from the subdomains' stiffness (Dirichlet
+            "K"; the same on every rank); None: none, they become rows of B (TFETI).
     """
     ranges = block_ranges(piece.n_subdomains, comm.size)
     expected = np.arange(ranges[comm.rank], ranges[comm.rank + 1])
@@ -392,18 +461,22 @@ def decompose(piece: MeshPiece, contact: ContactInterface,
         canon = canon[np.lexsort(canon.T[::-1])]
         body = int(piece.subdomain_body[i])
         material = () if materials is None else materials[body]
-        key = piece.cell_type.encode() + repr(material).encode() + q.tobytes() + canon.tobytes()
+        local_fixed = _local_fixed(nodes, fixed)
+        key = (piece.cell_type.encode() + repr(material).encode() + q.tobytes()
+               + canon.tobytes() + b"fixed" + local_fixed.tobytes())
         if key not in keys:
             keys[key] = len(members)
             members.append([])
-            reps.append((x, cells, body, hashlib.sha1(key).digest()))
+            reps.append((x, cells, body, hashlib.sha1(key).digest(), local_fixed))
         group_index.append(keys[key])
         members[keys[key]].append(int(s))
         local_nodes.append(nodes)
     groups = [SubdomainGroup(np.array(m, dtype=np.int64), pts, cells,
-                             _surface_nodes(cells, piece.cell_type), body, digest)
-              for m, (pts, cells, body, digest) in zip(members, reps, strict=True)]
+                             _surface_nodes(cells, piece.cell_type), body, digest, fix)
+              for m, (pts, cells, body, digest, fix) in zip(members, reps, strict=True)]
     group_index = np.array(group_index, dtype=np.int64)
+    kernel_sizes = np.concatenate(comm.allgather(
+        np.array([groups[g].n_kernel for g in group_index], dtype=np.int64)))
     sizes = np.array([3 * len(groups[g].surface) for g in group_index], dtype=np.int64)
     column_ranges = np.concatenate([[0], np.cumsum(comm.allgather(int(sizes.sum())))])
     offsets = column_ranges[comm.rank] + np.concatenate([[0], np.cumsum(sizes)])
@@ -430,7 +503,18 @@ def decompose(piece: MeshPiece, contact: ContactInterface,
         nodes=piece.nodes, points=piece.points,
         node_body=piece.node_body, node_mesh=piece.node_mesh, node_owner=owner,
         column_ranges=column_ranges, gluing=gluing, first_nodes=first_nodes[by_node],
-        first_columns=first_columns[by_node], contact=contact)
+        first_columns=first_columns[by_node], contact=contact, kernel_sizes=kernel_sizes,
+        fixed=None if fixed is None else np.asarray(fixed, dtype=np.int64))
+
+
+def _local_fixed(nodes: np.ndarray, fixed: np.ndarray | None) -> np.ndarray:
+    """Sorted local dofs 3 i + c of a subdomain (primal ``nodes`` in local order) that are in
+    the sorted primal dofs ``fixed``."""
+    if fixed is None or len(fixed) == 0:
+        return np.zeros(0, dtype=np.int64)
+    dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
+    _, found = sorted_lookup(np.asarray(fixed, dtype=np.int64), dofs)
+    return np.flatnonzero(found).astype(np.int64)
 
 
 def _match_copies(comm: MPI.Comm, prim: np.ndarray, col: np.ndarray, n_nodes: int,

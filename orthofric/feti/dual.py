@@ -52,7 +52,7 @@ def _aij(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, row_range: tuple[
 def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
                  n_local_rows: int, n_rows: int, local_cols: int, comm: MPI.Comm) -> PETSc.Mat:
     """Gᵀ = B R as a distributed AIJ matrix, in CSR built directly from B's triplets: the
-    entries of a row in one subdomain s summed into the 6 columns of s (contact rows have
+    entries of a row in one subdomain s summed into the k ≤ 6 columns of s (contact rows have
     three per side), exact zeros of R left out (a translation row of R has 3 of 6). No COO
     copy of Gᵀ is formed: the transient is one (nnz(B), 6) array, R written into it by
     ``Decomposition.kernel_at`` (level 6: 80 MB; the COO path peaked 0.6 GB above the start)."""
@@ -67,12 +67,13 @@ def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
     blocks = np.add.reduceat(entries, start, axis=0) if len(order) else np.zeros((0, 6))
     del entries
     block_row, block_sub = r_sorted[start], sub[start]
-    keep = blocks != 0.0
+    keep = (blocks != 0.0) & (np.arange(6) < decomp.kernel_sizes[block_sub][:, None])
     per_row = np.bincount(np.repeat(block_row, keep.sum(axis=1)), minlength=n_local_rows)
     indptr = np.concatenate([[0], np.cumsum(per_row)]).astype(PETSc.IntType)
-    indices = (6 * block_sub[:, None] + np.arange(6))[keep].astype(PETSc.IntType)
+    indices = (decomp.kernel_offsets[block_sub][:, None] + np.arange(6))[keep].astype(
+        PETSc.IntType)
     mat = PETSc.Mat().createAIJ(
-        size=((n_local_rows, n_rows), (local_cols, 6 * decomp.n_subdomains)),
+        size=((n_local_rows, n_rows), (local_cols, decomp.n_kernel)),
         csr=(indptr, indices, blocks[keep]), comm=comm)
     mat.assemble()
     return mat
@@ -213,7 +214,7 @@ class DualProblem:
         self.solvers, self.contact_rows, self.comm = solvers, contact_rows, comm
         self.tearing = t = tear(decomp, solvers.loads, contact_rows)
         self.counts = dict(t.counts, dual=t.n_rows, primal=decomp.n_primal_dofs,
-                           equality=6 * decomp.n_subdomains, subdomains=decomp.n_subdomains)
+                           equality=decomp.n_kernel, subdomains=decomp.n_subdomains)
         self.row_range = (t.row_start, t.row_start + t.n_local_rows)
         self.col_range = col_range = decomp.column_range
         rows, cols, vals = t.rows, t.cols, t.vals
@@ -243,8 +244,10 @@ class DualProblem:
 
         # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace).
         # R at the columns of other ranks' subdomains is asked of them (kernel_at).
+        lo, hi = decomp.subdomains[[0, -1]] if len(decomp.subdomains) else (0, -1)
         self.Gt = _kernel_rows(decomp, rows, cols, vals, t.n_local_rows, t.n_rows,
-                               6 * len(solvers.local), comm)
+                               int(decomp.kernel_offsets[hi + 1] - decomp.kernel_offsets[lo]),
+                               comm)
         self.e = solvers.e
         self.coarse = CoarseSpace(self.Gt, self.e)
 
@@ -355,7 +358,9 @@ class DualProblem:
         hits = np.zeros(len(nodes))
         for s in self.solvers.local:
             op = self.solvers.group_of(s)
-            u_s = sol[s] + op.kernel @ alpha[6 * s: 6 * s + 6]
+            u_s = sol[s] + op.kernel @ alpha[decomp.kernel_slice(s)]
+            if len(op.fixed):  # eliminated from K: the prescribed values
+                u_s[op.fixed] = self.solvers.fixed_values[s]
             at = decomp.position(decomp.nodes_of(s))
             acc[at] += u_s.reshape(-1, 3)
             hits[at] += 1.0

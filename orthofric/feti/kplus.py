@@ -34,6 +34,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg
 
 from orthofric.fem.elasticity import assemble_stiffness
+from orthofric.fem.mesh import sorted_lookup
 from orthofric.feti.decomposition import Decomposition
 from orthofric.profiling import timed
 
@@ -163,7 +164,8 @@ class GeneralisedInverse:
 
     Args:
         stiffness: K (n x n, sparse, symmetric positive semidefinite).
-        kernel: orthonormal basis R (n x k, k ≥ 1) of the kernel of K.
+        kernel: orthonormal basis R (n x k) of the kernel of K; k = 0 for a subdomain whose
+            Dirichlet dofs were eliminated from K so that it no longer floats (K is SPD).
         surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``),
             or on which ``solve_surface`` acts; S rows are in this order.
         method: "dense", "schur", "sparse" or "auto".
@@ -173,8 +175,9 @@ class GeneralisedInverse:
 
     def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray,
                  surface: np.ndarray | None = None, method: str = "auto") -> None:
-        if kernel.shape[1] == 0:
-            raise ValueError("kernel: a floating subdomain needs its rigid-body modes")
+        if kernel.ndim != 2 or kernel.shape[0] != stiffness.shape[0]:
+            raise ValueError(f"kernel: expected an ({stiffness.shape[0]}, k) basis of the "
+                             f"kernel of K, got shape {kernel.shape}")
         if method not in self.METHODS:
             raise ValueError(f"method: expected one of {list(self.METHODS)}, got {method!r}")
         _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
@@ -275,6 +278,27 @@ class GeneralisedInverse:
         return 0.5 * (s + s.T)
 
 
+def group_stiffness(decomp: Decomposition, grp, loads) -> tuple[sp.csr_matrix,
+                                                                  sp.csr_matrix | None]:
+    """K_s of a group and, if it has fixed dofs (Dirichlet "K"), K_s with them eliminated
+    and the columns K_s[:, fixed] that carry their prescribed values into the load.
+
+    Elimination keeps the dofs: their rows and columns are zeroed and their diagonal set to
+    the mean diagonal of K_s, so that K_s stays as well scaled, its kernel is R (zero on
+    the fixed dofs) and K⁺ b vanishes there for any b that does."""
+    k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells, loads.material(grp.body))
+    if len(grp.fixed) == 0:
+        return k, None
+    k = sp.csr_matrix(k)
+    lift = k[:, grp.fixed].tocsr()
+    keep = np.ones(k.shape[0])
+    keep[grp.fixed] = 0.0
+    diag = np.zeros(k.shape[0])
+    diag[grp.fixed] = k.diagonal().mean()
+    mask = sp.diags(keep)
+    return (mask @ k @ mask + sp.diags(diag)).tocsr(), lift
+
+
 def _sparse_solver() -> str:
     """CHOLMOD where PETSc has SuiteSparse, else MUMPS (see ``SPARSE_SOLVER``)."""
     from petsc4py import PETSc
@@ -343,10 +367,12 @@ class _GroupOperators:
     """What one rank keeps for one group of identical subdomains."""
 
     kplus: GeneralisedInverse
-    kernel: np.ndarray  # R (n_dofs, 6), orthonormal
+    kernel: np.ndarray  # R (n_dofs, k), orthonormal
     surface_dofs: np.ndarray  # local dofs of Γ
     schur: np.ndarray | None  # S = (K⁺)_{ΓΓ}, dense; None: F applies kplus.solve_surface
     cost: KplusCost  # the cost model's figures and the method used
+    lift: sp.csr_matrix | None  # K_s[:, fixed]: the load of the prescribed values
+    fixed: np.ndarray  # local dofs eliminated from K_s (Dirichlet "K"), sorted
     local_members: np.ndarray  # member subdomains owned by this rank
 
     @property
@@ -389,8 +415,7 @@ def kplus_plan(decomp: Decomposition, loads, kplus: str = "auto") -> list[KplusC
     costs = []
     with BLAS_THREADS():
         for grp, m in zip(decomp.groups, global_members(decomp), strict=True):
-            k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells,
-                                   loads.material(grp.body))
+            k, _ = group_stiffness(decomp, grp, loads)
             sparse = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
             costs.append(kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
                                     sparse.factor_bytes // 8, kplus))
@@ -461,6 +486,7 @@ class SubdomainSolvers:
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
         t0 = time.perf_counter()
         self.load = {int(s): self.loads.subdomain_load(decomp, int(s)) for s in self.local}
+        self.fixed_values = self._lift_fixed()
         self.timings["load"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         self.kplus_load = self.apply_kplus(self.load)
@@ -472,11 +498,10 @@ class SubdomainSolvers:
                  len(self.local), len(self.groups), time.perf_counter() - start)
 
     @timed("setup_kplus")
-    def _factorise(self, g: int, members: int
-                   ) -> tuple[GeneralisedInverse, np.ndarray, np.ndarray, np.ndarray | None,
-                              KplusCost]:
-        """K⁺, R, the surface dofs, S = (K⁺)_{ΓΓ} (None where F solves instead) and the cost
-        model's figures of group g (``members``: over all ranks; the expensive part).
+    def _factorise(self, g: int, members: int) -> tuple:
+        """K⁺, R, the surface dofs, S = (K⁺)_{ΓΓ} (None where F solves instead), the cost
+        model's figures, K_s[:, fixed] and the fixed dofs of group g (``members``: over all
+        ranks; the expensive part).
 
         "auto" factorises sparse first (the cost model needs the factor's entries) and keeps
         that factor where sparse solves win; where S wins, K + ρEEᵀ is factorised as before
@@ -485,8 +510,7 @@ class SubdomainSolvers:
         trailing block and serving K⁺f (d) and primal recovery: one consistent K⁺ either way.
         """
         grp = self.decomp.groups[g]
-        k = assemble_stiffness(self.decomp.cell_type, grp.points, grp.cells,
-                               self.loads.material(grp.body))
+        k, lift = group_stiffness(self.decomp, grp, self.loads)
         n_gamma = len(grp.surface_dofs)
         kplus = None
         if self.kplus != "dense":
@@ -497,8 +521,30 @@ class SubdomainSolvers:
         if cost.method == "dense":
             del kplus
             kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
-            return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(), cost
-        return kplus, grp.kernel, grp.surface_dofs, None, cost
+            return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(), cost, lift, \
+                grp.fixed
+        return kplus, grp.kernel, grp.surface_dofs, None, cost, lift, grp.fixed
+
+    def _lift_fixed(self) -> dict[int, np.ndarray]:
+        """Dirichlet "K": the prescribed values u_D of each local subdomain's fixed dofs, with
+        f_s ← f_s − K_s[:, D] u_D and f_D ← 0 (the load of the eliminated problem)."""
+        dofs, values = self.loads.dirichlet(self.decomp)
+        if self.decomp.fixed is None:
+            return {}
+        if not np.array_equal(self.decomp.fixed, dofs):
+            raise ValueError("loads: its Dirichlet dofs differ from those the decomposition "
+                             "eliminated from K (decompose(fixed=...)); decompose again")
+        out = {}
+        for s in self.local:
+            op = self.group_of(s)
+            if len(op.fixed) == 0:
+                continue
+            nodes = self.decomp.nodes_of(s)
+            pos, _ = sorted_lookup(dofs, 3 * nodes[op.fixed // 3] + op.fixed % 3)
+            out[s] = np.asarray(values, dtype=float)[pos]
+            self.load[s] = self.load[s] - op.lift @ out[s]
+            self.load[s][op.fixed] = 0.0
+        return out
 
     def kplus_report(self) -> dict:
         """What K⁺ costs by method, summed over ranks (collective): ``{"option": ..., "dense":

@@ -5,7 +5,10 @@ Every subdomain gets its own copy of the nodes it touches; the rows of B are
 - gluing: a node with c copies gets c - 1 conditions per component (a chain over the copies
   sorted by subdomain), so B has full row rank on the gluing block;
 - Dirichlet: one row per fixed two-body dof (node and component), on its first copy, with the
-  prescribed value in the right-hand side c;
+  prescribed value in the right-hand side c; none when the decomposition eliminated them from
+  the subdomains' K (``Decomposition.fixed``, Dirichlet "K"): then the gluing rows of fixed
+  dofs are left out (every copy is fixed to the same value), and a contact row's entries at
+  fixed dofs move to its right-hand side (c - B_D u_D), pairs clamped on both sides dropped;
 - contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless problem) of
   (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped
   is redundant with the Dirichlet rows and kept unless ``ContactRows`` drops it (Table 1
@@ -130,6 +133,15 @@ def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
     return nodes[counts == 3]
 
 
+def _fixed_values(dofs: np.ndarray, values: np.ndarray, nodes: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(free, u): (m, 3) masks of the components of ``nodes`` not among the sorted fixed
+    ``dofs``, and their prescribed values (0 where free)."""
+    pos, found = sorted_lookup(dofs, (3 * nodes[:, None] + np.arange(3)).ravel())
+    u = np.where(found, values[pos] if len(values) else 0.0, 0.0)
+    return ~found.reshape(-1, 3), u.reshape(-1, 3)
+
+
 def _first_columns(decomp: Decomposition, nodes: np.ndarray) -> np.ndarray:
     """The first Γ column of each given primal node, on every rank (an allreduce over the
     given nodes: for small sets such as the contact nodes); -1 if on no subdomain surface."""
@@ -149,18 +161,28 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     normal contact rows (the gap); the tangential rows have c = 0.
     """
     comm, comp = decomp.comm, np.arange(3)
+    dofs, values = loads.dirichlet(decomp)
+    eliminated = decomp.fixed is not None
+    if eliminated and not np.array_equal(decomp.fixed, dofs):
+        raise ValueError("loads: its Dirichlet dofs differ from those the decomposition "
+                         "eliminated from K (decompose(fixed=...)); decompose again for them")
     # gluing: the chain over the copies of each node (pairs found by decompose)
-    a, b = decomp.gluing[:, 0], decomp.gluing[:, 1]
-    n_glue = 3 * len(a)
+    a = (decomp.gluing[:, 0, None] + comp).ravel()
+    b = (decomp.gluing[:, 1, None] + comp).ravel()
+    if eliminated:  # all copies of a fixed dof are fixed to one value: no gluing row
+        free = ~decomp.fixed_columns(a)
+        a, b = a[free], b[free]
+    n_glue = len(a)
     g_rows = np.arange(n_glue)
     rows = [g_rows, g_rows]
-    cols = [(a[:, None] + comp).ravel(), (b[:, None] + comp).ravel()]
+    cols = [a, b]
     vals = [np.ones(n_glue), -np.ones(n_glue)]
     # Dirichlet: the fixed dofs whose node has its first copy here
-    dofs, values = loads.dirichlet(decomp)
     pos, here = sorted_lookup(decomp.first_nodes, dofs // 3)
     if comm.allreduce(int(here.sum())) != len(dofs):
         raise ValueError("dirichlet: a fixed node is not on a subdomain surface")
+    if eliminated:
+        here[:] = False
     n_dir = int(here.sum())
     rows.append(n_glue + np.arange(n_dir))
     cols.append(decomp.first_columns[pos[here]] + dofs[here] % 3)
@@ -170,7 +192,7 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     contact = decomp.contact
     t1, t2 = contact.axes(contact_rows.t1, contact_rows.t2)
     kept = np.arange(contact.size)
-    if contact_rows.drop_clamped_pairs:
+    if contact_rows.drop_clamped_pairs or eliminated:
         kept = kept[~clamped_pairs(decomp, loads, _clamped_nodes(dofs))]
     first = _first_columns(decomp, np.concatenate([contact.primal1[kept],
                                                    contact.primal2[kept]]))
@@ -181,16 +203,24 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     directions = [contact.normal[pairs]] + tangential
     width = len(directions)
     start = n_glue + n_dir
-    for j, direction in enumerate(directions):
-        r = np.repeat(start + width * np.arange(len(pairs)) + j, 3)
-        rows += [r, r]
-        cols += [(c1[:, None] + comp).ravel(), (c2[:, None] + comp).ravel()]
-        vals += [direction.ravel(), -direction.ravel()]
     n_local = start + width * len(pairs)
     rhs = np.zeros(n_local)
     rhs[n_glue:start] = values[here]
     if contact.gap is not None:
         rhs[start::width] = contact.gap[pairs]
+    # fixed dofs of the pair nodes (Dirichlet "K"): their values, and which entries are free
+    free1 = free2 = np.ones((len(pairs), 3), dtype=bool)
+    u1 = u2 = np.zeros((len(pairs), 3))
+    if eliminated:
+        (free1, u1), (free2, u2) = (_fixed_values(dofs, values, p[pairs])
+                                     for p in (contact.primal1, contact.primal2))
+    for j, direction in enumerate(directions):
+        at = start + width * np.arange(len(pairs)) + j
+        r = np.repeat(at, 3)
+        rows += [r[free1.ravel()], r[free2.ravel()]]
+        cols += [(c1[:, None] + comp)[free1], (c2[:, None] + comp)[free2]]
+        vals += [direction[free1], -direction[free2]]
+        rhs[at] -= np.sum(direction * (u1 - u2), axis=1)  # c - B_D u_D
     totals = comm.allreduce(np.array([n_glue, n_dir, width * len(pairs), len(pairs)]))
     counts = dict(zip(("gluing", "dirichlet", "contact", "pairs"), map(int, totals),
                       strict=True))

@@ -467,8 +467,9 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
         piece = mesh_piece(whole.record, whole.numbering, block(0))
     elif piece is None:
         piece = comm.recv(source=0, tag=11)
+    fixed = loads.dofs if problem.solver.dirichlet == "K" else None
     decomp = decompose(piece, contact, {b: (body.E, body.nu)
-                                        for b, body in enumerate(problem.bodies)}, comm)
+                                        for b, body in enumerate(problem.bodies)}, comm, fixed)
     del piece
     record = numbering = None
     if whole is not None:  # rank 0 keeps the cells touching the surfaces, not the mesh

@@ -25,6 +25,11 @@ STOPPING = ("error", "paper")
 """What solver.rtol means (orthofric.friction.contact_qp.tolerances; kept here so that reading a
 problem
 file imports no PETSc)."""
+DIRICHLET = ("K", "B")
+"""Where the Dirichlet conditions go (solver.dirichlet): "K", eliminated from the stiffness of
+the subdomains they touch (their kernel shrinks; the dual keeps only gluing and contact rows
+and does not inherit K's conditioning), or "B", rows of B as in TFETI (the paper: every
+subdomain floats)."""
 KPLUS = ("auto", "dense", "sparse")
 """How F applies K⁺ per group of subdomains (solver.kplus: orthofric.feti.kplus.KPLUS_METHODS,
 kept here for the same reason)."""
@@ -218,14 +223,16 @@ class Contact:
 class SolverSettings:
     """The options of studies/two_beams.py: constraints, Coulomb variant, tolerance and what
     it means (``stopping``: "error", rtol is the target relative error in u; "paper"), how F
-    applies K⁺ (``kplus``: "auto", the cost model per group; "dense" S; "sparse" solves), and
-    PETSc options (e.g. ["-qps_monitor"])."""
+    applies K⁺ (``kplus``: "auto", the cost model per group; "dense" S; "sparse" solves), where
+    the Dirichlet conditions go (``dirichlet``: "K" eliminated from the subdomains' stiffness,
+    "B" rows of B as in TFETI), and PETSc options (e.g. ["-qps_monitor"])."""
 
     constraints: str = "ellipse"
     variant: str = "exact"
     rtol: float = 1e-4
     stopping: str = "error"
     kplus: str = "auto"
+    dirichlet: str = "K"
     petsc: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
@@ -240,6 +247,9 @@ class SolverSettings:
         if self.stopping not in STOPPING:
             raise ProblemError(f"solver: stopping: expected one of {list(STOPPING)}, "
                                f"got {self.stopping!r}")
+        if self.dirichlet not in DIRICHLET:
+            raise ProblemError(f"solver: dirichlet: expected one of {list(DIRICHLET)}, "
+                               f"got {self.dirichlet!r}")
         if self.kplus not in KPLUS:
             raise ProblemError(f"solver: kplus: expected one of {list(KPLUS)}, "
                                f"got {self.kplus!r}")
@@ -315,7 +325,7 @@ _TABLES = {
     "dirichlet": ("group", "value", "components"),
     "traction": ("group", "value", "pressure"),
     "contact": ("group", "slave", "master", "law", "friction", "axis", "slip_bound", "gap"),
-    "solver": ("constraints", "variant", "rtol", "stopping", "kplus", "petsc"),
+    "solver": ("constraints", "variant", "rtol", "stopping", "kplus", "dirichlet", "petsc"),
     "output": ("dir", "pictures"),
 }
 _ARRAYS = ("body", "dirichlet", "traction", "contact")
