@@ -19,6 +19,7 @@ from mpi4py import MPI
 import numpy as np
 
 from orthofric._mpi import comm_sum, gather_rows
+from orthofric.fem.mesh import sorted_lookup
 from orthofric.feti.dual import NodalField
 from orthofric.friction.solve import CaseRun
 from orthofric.model.discretise import Model
@@ -239,14 +240,13 @@ MPA = 1.0e-6
 
 
 def reactions(model: Model, run: CaseRun) -> dict[str, list[float]]:
-    """Force vector (N) each Dirichlet group exerts on its body: -Σ λ over its rows (K u =
-    f - Bᵀλ, the Dirichlet rows are +1 on their dof). Collective."""
+    """Force vector (N) each Dirichlet group exerts on its body: the sum over its fixed dofs
+    of ``DualProblem.reactions``. Collective."""
     dual = run.dual
-    t = dual.tearing  # this rank's Dirichlet rows, and which fixed dofs they are
-    lam = run.lam.getArray(readonly=True)[t.n_gluing:t.contact_start]
+    dofs, forces = dual.reactions(run.lam, run.contact.sticking(run.lam))
     force = np.zeros((len(model.problem.dirichlet), 3))
-    i = t.dirichlet_index
-    np.add.at(force, (model.loads.dof_group[i], model.loads.dofs[i] % 3), -lam)
+    pos, _ = sorted_lookup(model.loads.dofs, dofs)
+    np.add.at(force, (model.loads.dof_group[pos], dofs % 3), forces)
     force = comm_sum(dual.comm, force)
     labels = [model.gmsh.group(d.group, 2, "dirichlet").label for d in model.problem.dirichlet]
     return {label: force[k].tolist() for k, label in enumerate(labels)}

@@ -336,10 +336,10 @@ class DualProblem:
             v.destroy()
         return out
 
-    def _recover_sums(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(nodes, Σ u_s over the local copies, number of local copies) at the sorted primal
-        nodes of this rank's subdomains (collective: Bᵀλ and α; ``sticking`` as in
+    def _subdomain_displacements(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
+                                 ) -> dict[int, np.ndarray]:
+        """u_s = K⁺(f_s - B_sᵀλ) + R_s α_s of every local subdomain, the prescribed values at
+        dofs eliminated from K (collective: Bᵀλ and α; ``sticking`` as in
         ``rigid_coefficients``)."""
         alpha = self.rigid_coefficients(lam, sticking)
         self.B.multTranspose(lam, self._gamma)
@@ -353,14 +353,24 @@ class DualProblem:
             a, b = decomp.columns_of(s)
             rhs[s][op.surface_dofs] -= btl[a - c0: b - c0]
         sol = self.solvers.apply_kplus(rhs)
+        for s in self.solvers.local:
+            op = self.solvers.group_of(s)
+            sol[s] += op.kernel @ alpha[decomp.kernel_slice(s)]
+            if len(op.fixed):  # eliminated from K: the prescribed values
+                sol[s][op.fixed] = self.solvers.fixed_values[s]
+        return sol
+
+    def _recover_sums(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(nodes, Σ u_s over the local copies, number of local copies) at the sorted primal
+        nodes of this rank's subdomains (collective, as ``_subdomain_displacements``)."""
+        sol = self._subdomain_displacements(lam, sticking)
+        decomp = self.solvers.decomp
         nodes = decomp.nodes
         acc = np.zeros((len(nodes), 3))
         hits = np.zeros(len(nodes))
         for s in self.solvers.local:
-            op = self.solvers.group_of(s)
-            u_s = sol[s] + op.kernel @ alpha[decomp.kernel_slice(s)]
-            if len(op.fixed):  # eliminated from K: the prescribed values
-                u_s[op.fixed] = self.solvers.fixed_values[s]
+            u_s = sol[s]
             at = decomp.position(decomp.nodes_of(s))
             acc[at] += u_s.reshape(-1, 3)
             hits[at] += 1.0
@@ -385,6 +395,36 @@ class DualProblem:
         self.comm.Allreduce(MPI.IN_PLACE, total)
         self.comm.Allreduce(MPI.IN_PLACE, count)
         return total / count[:, None]
+
+    def reactions(self, lam: PETSc.Vec, sticking: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """(dofs, forces): the force each support exerts at the fixed primal dofs, summed on
+        this rank (add over ranks); collective.
+
+        Dirichlet "B": −λ of the Dirichlet rows (K u = f − Bᵀλ, the rows are +1 on their
+        dof). Dirichlet "K": the same force from the primal, (K_s u_s − f_s) at the fixed
+        dofs of every local copy, plus the contact force there that B no longer carries
+        (``Tearing.fixed_entries``), so that both give one number."""
+        t = self.tearing
+        dofs, _ = self.solvers.loads.dirichlet(self.solvers.decomp)
+        lam_local = lam.getArray(readonly=True)
+        if self.solvers.decomp.fixed is None:
+            i = t.dirichlet_index
+            return dofs[i], -lam_local[t.n_gluing:t.contact_start]
+        decomp = self.solvers.decomp
+        sol = self._subdomain_displacements(lam, sticking)
+        out_dofs, out = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+        for s in self.solvers.local:
+            op = self.solvers.group_of(s)
+            if len(op.fixed):
+                nodes = decomp.nodes_of(s)
+                out_dofs.append(3 * nodes[op.fixed // 3] + op.fixed % 3)
+                out.append(op.lift.T @ sol[s] - self.solvers.fixed_load[s])
+        if t.fixed_entries is not None:
+            rows, primal, vals = t.fixed_entries
+            out_dofs.append(primal)
+            out.append(vals * lam_local[rows])
+        return np.concatenate(out_dofs), np.concatenate(out)
 
     @property
     def primal_points(self) -> np.ndarray:

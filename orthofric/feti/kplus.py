@@ -529,6 +529,7 @@ class SubdomainSolvers:
         """Dirichlet "K": the prescribed values u_D of each local subdomain's fixed dofs, with
         f_s ← f_s − K_s[:, D] u_D and f_D ← 0 (the load of the eliminated problem)."""
         dofs, values = self.loads.dirichlet(self.decomp)
+        self.fixed_load: dict[int, np.ndarray] = {}  # f_s at the fixed dofs, before lifting
         if self.decomp.fixed is None:
             return {}
         if not np.array_equal(self.decomp.fixed, dofs):
@@ -542,6 +543,7 @@ class SubdomainSolvers:
             nodes = self.decomp.nodes_of(s)
             pos, _ = sorted_lookup(dofs, 3 * nodes[op.fixed // 3] + op.fixed % 3)
             out[s] = np.asarray(values, dtype=float)[pos]
+            self.fixed_load[s] = self.load[s][op.fixed].copy()
             self.load[s] = self.load[s] - op.lift @ out[s]
             self.load[s][op.fixed] = 0.0
         return out

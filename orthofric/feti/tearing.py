@@ -81,6 +81,9 @@ class Tearing:
     dirichlet_index: np.ndarray  # position in loads.dirichlet(decomp)[0] of each Dirichlet row
     counts: dict[str, int] = field(default_factory=dict)
     rhs: np.ndarray | None = None  # local c of B u = c / B u ≤ c (Dirichlet values, gaps)
+    fixed_entries: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    # Dirichlet "K": the contact entries left out at fixed dofs (local row, primal dof,
+    # value): the contact force there that the support carries (``DualProblem.reactions``)
 
     @property
     def contact_start(self) -> int:
@@ -214,18 +217,25 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     if eliminated:
         (free1, u1), (free2, u2) = (_fixed_values(dofs, values, p[pairs])
                                      for p in (contact.primal1, contact.primal2))
+    dropped: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    dofs1, dofs2 = (3 * p[pairs][:, None] + comp for p in (contact.primal1, contact.primal2))
     for j, direction in enumerate(directions):
         at = start + width * np.arange(len(pairs)) + j
         r = np.repeat(at, 3)
         rows += [r[free1.ravel()], r[free2.ravel()]]
         cols += [(c1[:, None] + comp)[free1], (c2[:, None] + comp)[free2]]
         vals += [direction[free1], -direction[free2]]
-        rhs[at] -= np.sum(direction * (u1 - u2), axis=1)  # c - B_D u_D
+        if eliminated:
+            rhs[at] -= np.sum(direction * (u1 - u2), axis=1)  # c - B_D u_D
+            dropped += [(r[~free1.ravel()], dofs1[~free1], direction[~free1]),
+                        (r[~free2.ravel()], dofs2[~free2], -direction[~free2])]
     totals = comm.allreduce(np.array([n_glue, n_dir, width * len(pairs), len(pairs)]))
     counts = dict(zip(("gluing", "dirichlet", "contact", "pairs"), map(int, totals),
                       strict=True))
     row_start = comm.exscan(n_local)  # None on rank 0
+    fixed_entries = (tuple(np.concatenate(x) for x in zip(*dropped, strict=True))
+                     if dropped else None)
     return Tearing(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), n_glue,
                    n_dir, pairs, width, t1[pairs], t2[pairs], decomp.n_columns,
                    int(row_start or 0), int(totals[:3].sum()), np.flatnonzero(here), counts,
-                   rhs)
+                   rhs, fixed_entries)

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orthofric.fem.elasticity import assemble_stiffness
 from orthofric.feti.dual import DualProblem
 from orthofric.feti.kplus import (
     GeneralisedInverse,
     SubdomainSolvers,
     global_members,
+    group_stiffness,
     kplus_cost,
     kplus_plan,
 )
@@ -78,12 +78,14 @@ def test_sparse_apply_equals_dense(punch):
 
 def test_sparse_generalised_inverse(punch):
     """K K⁺ K = K and K⁺ symmetric on random vectors, for the sparse factor of each group;
-    its solve_surface is the block of its solve, and surface_block its S."""
+    its solve_surface is the block of its solve, and surface_block its S. K is the group's
+    (``group_stiffness``: with the Dirichlet dofs eliminated, of a smaller kernel, where the
+    subdomain touches a support)."""
     decomp = punch.decomp
     rng = np.random.default_rng(2)
+    assert any(grp.n_kernel < 6 for grp in decomp.groups)
     for grp in decomp.groups:
-        k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells,
-                               punch.loads.material(grp.body))
+        k, _ = group_stiffness(decomp, grp, punch.loads)
         kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
         kx = k @ rng.standard_normal((k.shape[0], 5))
         y = kplus.solve(kx)

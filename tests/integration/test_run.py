@@ -62,7 +62,8 @@ def test_two_beams_through_a_problem_file_equal_the_study(config, request):
                       (Body("lower", 2.1e11, 0.3, "mesh"), Body("upper", 2.1e11, 0.3, "mesh")),
                       dirichlet=(Dirichlet("lower_x0"), Dirichlet(clamp)),
                       tractions=(Traction("upper_top", (0.0, 0.0, -1e6)),),
-                      contacts=(Contact(group="contact", friction=0.3),))
+                      contacts=(Contact(group="contact", friction=0.3),),
+                      solver=SolverSettings(dirichlet="B"))  # the study's TFETI rows
     model = discretise(problem, COMM, gmsh_model)
     solvers = SubdomainSolvers(model.decomp, model.loads, COMM)
     scene = request.getfixturevalue({"A": "scene1", "B": "scene1_b"}[config])

@@ -114,7 +114,8 @@ def two_beam_problem(config: Configuration, case: FrictionLaw | None = None,
     """A two-beam configuration and friction case as problem data (clamped faces as zero
     Dirichlet groups, tractions as traction vectors, Γc as a shared contact surface).
     Without a case the contact is frictionless (the friction case of a run is chosen later,
-    ``Model.contact_rows``)."""
+    ``Model.contact_rows``). The Dirichlet conditions are rows of B by default (the paper's
+    TFETI, whose counts Table 1 reports; configurations A and B share one decomposition)."""
     case = case or FrictionLaw("a", 0.0, 0.0)
     law = "frictionless" if case.frictionless else "coulomb"
     return Problem(
@@ -126,7 +127,7 @@ def two_beam_problem(config: Configuration, case: FrictionLaw | None = None,
                         for t in config.tractions),
         contacts=(Contact(group="contact", law=law, friction=(case.f1, case.f2),
                           axis=case.t1),),
-        solver=solver or SolverSettings(),
+        solver=solver or SolverSettings(dirichlet="B"),
         name=f"two_beams_{config.name}{case.name}",
     )
 
