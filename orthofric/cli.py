@@ -150,6 +150,13 @@ def describe(model) -> str:
                  f"identical stiffness{' (summed over ranks)' if comm.size > 1 else ''}, "
                  f"{3 * smallest}..{3 * largest} dofs each, "
                  f"{decomp.n_primal_dofs} primal dofs")
+    floating = int(np.sum(decomp.kernel_sizes == 6))
+    lines.append(f"Dirichlet conditions (solver.dirichlet {p.solver.dirichlet!r}): "
+                 + (f"eliminated from K; {floating} subdomain(s) float (6 rigid modes), "
+                    f"{decomp.n_subdomains - floating} touch a support (fewer); "
+                    f"{decomp.n_kernel} rigid modes in the coarse space"
+                    if decomp.fixed is not None else
+                    f"rows of B (TFETI); all {decomp.n_subdomains} subdomains float"))
     lines.append(kplus_line(model))
     start = 0
     for c, n in zip(p.contacts, model.contact_sizes, strict=True):
