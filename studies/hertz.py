@@ -9,8 +9,9 @@ with Coulomb friction, on meshes with n elements across the design contact width
 Writes ``hertz.json`` (per run: dofs, F applications, P, a and p0 measured and Johnson's,
 their relative errors), ``pressure_<plane>.png`` (p/p0 against x/a, Johnson's curve and each
 n), ``friction_<plane>.png`` (frictionless and Coulomb pressures and the Coulomb shear on the
-finest mesh) and the meshes (.msh). Plane stress is the default: the plane-strain slice
-(u_y = 0 on every node, all of them Dirichlet rows of B) does not converge yet.
+finest mesh where all converged) and the meshes (.msh). Plane stress is the default: the
+plane-strain slice (u_y = 0 on every node, all of them Dirichlet rows of B) needs ten times
+the F applications at n = 10 and does not converge at n = 20 yet.
 """
 
 from __future__ import annotations
@@ -36,8 +37,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="free y faces (stress, default) or u_y = 0 on them (strain)")
     parser.add_argument("--friction", type=float, nargs="+", default=[0.0, 0.3],
                         help="Coulomb coefficients, 0 frictionless (default 0 0.3)")
-    parser.add_argument("--a-over-R", type=float, default=0.05,
-                        help="design half-width over the radius R = 0.05 m (default 0.05)")
+    parser.add_argument("--a-over-R", type=float, default=None,
+                        help="design half-width over the radius R = 0.05 m (default 0.05, "
+                             "the HertzMesh default)")
     parser.add_argument("--rtol", type=float, default=1e-4, help="solver tolerance")
     parser.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
     parser.add_argument("--out", default="output/hertz", help="output folder")
@@ -46,7 +48,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         parser.error(f"--n: expected integers >= 2, got {args.n}")
     if any(f < 0 for f in args.friction):
         parser.error(f"--friction: expected coefficients >= 0, got {args.friction}")
-    if not 0 < args.a_over_R < 0.3:
+    if args.a_over_R is not None and not 0 < args.a_over_R < 0.3:
         parser.error(f"--a-over-R: expected a ratio in (0, 0.3), got {args.a_over_R}")
     return args
 
@@ -100,7 +102,7 @@ def _friction_picture(path: Path, runs: list, plane: str) -> None:
     ax.set_ylabel("traction / p0")
     ax.set_title(f"Hertz line contact, plane {plane}, n = {runs[0][0].n}")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="center")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -110,11 +112,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     comm = MPI.COMM_WORLD
     out = Path(args.out)
-    R = 0.05
+    R = HertzMesh().R
     results = {}
     for mu in args.friction:
         for n in args.n:
-            mesh = HertzMesh(R=R, a=args.a_over_R * R, n=n)
+            mesh = (HertzMesh(n=n) if args.a_over_R is None
+                    else HertzMesh(R=R, a=args.a_over_R * R, n=n))
             got = run_hertz(mesh, out, args.plane, mu, rtol=args.rtol, comm=comm)
             if got is not None:
                 r = got[0]
@@ -128,13 +131,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     records = [r.record() for r, _, _ in results.values()]
     (out / "hertz.json").write_text(json.dumps(dict(
-        plane=args.plane, R=R, a_over_R=args.a_over_R, runs=records), indent=1))
+        plane=args.plane, R=R, a_johnson_over_R=records[0]["a_johnson"] / R if records else None,
+        runs=records), indent=1))
     if not args.no_pictures:
         first = args.friction[0]
         _pressure_picture(out / f"pressure_{args.plane}.png",
                           [results[first, n] for n in args.n], args.plane)
-        if len(args.friction) > 1:
-            finest = max(args.n)
+        if len(args.friction) > 1:  # on the finest mesh where every case converged
+            done = [n for n in args.n if all(results[mu, n][0].converged
+                                              for mu in args.friction)]
+            finest = max(done or args.n)
             _friction_picture(out / f"friction_{args.plane}.png",
                               [results[mu, finest] for mu in args.friction], args.plane)
     print(f"wrote {out / 'hertz.json'}")

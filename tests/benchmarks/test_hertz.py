@@ -136,23 +136,24 @@ def test_bad_parameters():
 # ---- the plane-stress slice against Johnson -------------------------------------------------
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """The plane-stress slice, 20 elements across 2a, frictionless and μ = 0.3."""
+    """The plane-stress slice, 10 elements across 2a, frictionless and μ = 0.3."""
     from orthofric.benchmarks.hertz.study import run_hertz
 
     out = tmp_path_factory.mktemp("hertz_runs")
-    return {mu: run_hertz(HertzMesh(n=20), out, "stress", mu) for mu in (0.0, 0.3)}
+    return {mu: run_hertz(HertzMesh(n=10), out, "stress", mu) for mu in (0.0, 0.3)}
 
 
 def test_plane_stress_slice_against_johnson(runs):
-    # measured (n = 20, a/R = 0.047): p0 +0.50 %, a -2.1 % (the last node's lumped pressure
-    # pulls the interpolated edge in; -1.0 % at n = 40)
+    # measured (n = 10, a/R = 0.05): p0 +0.44 %, a +0.58 %; n = 20: +0.34 %, +0.18 %;
+    # n = 40: +0.28 %, -0.05 % (studies/hertz.py)
     for mu, (run, profile, hertz) in runs.items():
         assert run.converged, mu
         assert run.P == pytest.approx(run.P_reaction, rel=1e-5)  # contact force = reaction
         assert abs(run.p0_error) < 0.01, mu
-        assert abs(run.a_error) < 0.03, mu
+        assert abs(run.a_error) < 0.015, mu
         assert np.all(np.abs(profile.x[profile.in_contact]) < hertz.a + 1.01 * run.h)
         inside = np.abs(profile.x) < 0.8 * hertz.a
+        # measured: within 1.3 % of p0 (n = 10)
         assert profile.p[inside] == pytest.approx(hertz.pressure(profile.x[inside]),
                                                   abs=0.02 * hertz.p0)
 
@@ -160,5 +161,6 @@ def test_plane_stress_slice_against_johnson(runs):
 def test_friction_leaves_the_pressure(runs):
     (_, free, _), (run, coulomb, hertz) = runs[0.0], runs[0.3]
     assert np.array_equal(free.x, coulomb.x)
+    # measured (n = 10): 9e-5 p0 apart, Q/P = -2e-5
     assert np.abs(coulomb.p - free.p).max() < 0.01 * hertz.p0
     assert abs(run.Q) < 1e-3 * run.P  # identical materials: no net shear

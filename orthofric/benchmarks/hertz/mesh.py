@@ -2,19 +2,22 @@
 one hexahedron thick along y.
 
 In the x-z plane the cylinder is the lower half-disc of radius R centred at (0, R), its flat
-top at z = R (``cylinder_top``), touching the block [-W, W] x [-D, 0] at the origin. Both
-are meshed with quadrilaterals (gmsh frontal-Delaunay for quads, blossom recombination) and
-extruded along y by t in one layer of hexahedra, so that every node lies on a y face: a
-``components = ["y"]`` Dirichlet on the ``*_y_faces`` groups makes it plane strain, free
-faces give plane stress.
+top at z = R (``cylinder_top``), touching the block [-W, W] x [-W, 0] at the origin. gmsh
+meshes this section with quadrilaterals: a structured patch on each side of the contact zone
+(columns h wide, layers growing from h), the rest unstructured (frontal-Delaunay for quads,
+blossom recombination, then gmsh's subdivision into four, so that no triangle is left; the
+geometry is meshed at twice the sizes for it), the element size growing linearly with the
+distance from the patches (h + growth·d, at most ``h_max``). The section is extruded along
+y by t into one layer of hexahedra, written as discrete gmsh entities (``read_gmsh`` reads
+them), so that every node lies on a y face: a ``components = ["y"]`` Dirichlet on the
+``*_y_faces`` groups makes it plane strain, free faces give plane stress.
 
-The contact zone |x| ≤ x_c = ``zone`` a is cut into straight segments of one element each:
-on the block top at x_i = -x_c + i h, on the cylinder's arc at the points (x_i, R - sqrt(R² -
-x_i²)) of the circle, so that every slave node (cylinder) faces a master node (block) along
-the block's normal z, as ``model.discretise._slave_master_contact`` pairs them. Outside the
-zone the element size grows linearly with the distance from it (size h + growth·d, at most
-``h_max``). ``matching=False`` spaces the cylinder's segments by ``slave_ratio`` h instead:
-a non-matching pair for mortar contact (node-to-node pairing refuses it).
+The contact zone |x| ≤ x_c = ``zone`` a has nodes at x_i = -x_c + i h on the block's top
+and at (x_i, R - sqrt(R² - x_i²)) on the cylinder's arc, so that every slave node
+(cylinder) faces a master node (block) along the block's normal z, as
+``model.discretise._slave_master_contact`` pairs them. ``matching=False`` spaces the
+cylinder's nodes by about ``slave_ratio`` h instead: a non-matching pair for mortar contact
+(node-to-node pairing refuses it).
 """
 
 from __future__ import annotations
@@ -47,7 +50,10 @@ class HertzMesh:
             (rounded up to whole elements).
         block: block half-width W and depth D, in units of a.
         thickness: t of the slice; None: h.
-        growth: element size h + growth·d at a distance d from the contact zone.
+        growth: element size h + growth·d at a distance d from the patches.
+        patch: depth of the structured patches above and below the zone, in units of a:
+            columns of h-wide quadrilaterals, their height growing from h by patch_growth.
+        patch_growth: ratio of the heights of successive layers of a patch (>= 1).
         h_max: the largest element size; None: R/4.
         matching: the cylinder's nodes face the block's (False: spaced by slave_ratio·h).
         slave_ratio: spacing of the cylinder's nodes in the zone over h when not matching.
@@ -60,12 +66,15 @@ class HertzMesh:
     block: float = 24.0
     thickness: float | None = None
     growth: float = 0.3
+    patch: float = 0.75
+    patch_growth: float = 1.1
     h_max: float | None = None
     matching: bool = True
     slave_ratio: float = 0.7
 
     def __post_init__(self) -> None:
-        for name in ("R", "a", "zone", "block", "growth", "slave_ratio"):
+        for name in ("R", "a", "zone", "block", "growth", "patch", "patch_growth",
+                     "slave_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"HertzMesh: {name}: expected a positive number, got {v!r}")
@@ -76,6 +85,9 @@ class HertzMesh:
                                  f"got {v!r}")
         if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 2:
             raise ValueError(f"HertzMesh: n: expected an integer >= 2, got {self.n!r}")
+        if self.patch_growth < 1.0:
+            raise ValueError(f"HertzMesh: patch_growth: expected a ratio >= 1, got "
+                             f"{self.patch_growth!r}")
         if self.zone < 1.0:
             raise ValueError(f"HertzMesh: zone: expected >= 1 (the zone covers the contact "
                              f"strip |x| <= a), got {self.zone!r}")
@@ -85,6 +97,14 @@ class HertzMesh:
         if self.block * self.a <= self.x_c:
             raise ValueError(f"HertzMesh: block: expected the block wider than the contact "
                              f"zone ({self.block!r} a <= {self.zone!r} a)")
+
+    @property
+    def patch_layers(self) -> int:
+        """Layers of a patch (even): k with h (r^k - 1)/(r - 1) ≥ patch a, r = patch_growth,
+        rounded up to even (the coarse mesh's layers are split in two)."""
+        r, d = self.patch_growth, self.patch * self.a / self.h
+        k = d if r == 1 else math.log(1 + d * (r - 1)) / math.log(r)
+        return 2 * max(1, math.ceil(k / 2))
 
     @property
     def h(self) -> float:
@@ -129,16 +149,14 @@ class HertzMesh:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         with _gmsh_session():
-            _build(self)
-            import gmsh
-
-            gmsh.write(str(path))
+            section = _section(self)
+            _write_slice(section, self.t, path)
         return path
 
 
 @contextlib.contextmanager
 def _gmsh_session():
-    """A fresh quiet gmsh model; gmsh finalised afterwards if it was started here."""
+    """A quiet gmsh session; gmsh finalised afterwards if it was started here."""
     import gmsh
 
     initialised_here = not gmsh.isInitialized()
@@ -146,18 +164,31 @@ def _gmsh_session():
         gmsh.initialize(interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
-        gmsh.clear()
-        gmsh.model.add("hertz")
         yield
     finally:
         if initialised_here:
             gmsh.finalize()
 
 
-def _build(m: HertzMesh) -> None:
-    """The geometry, sizes, mesh and physical groups in the current gmsh model."""
+@dataclass(frozen=True)
+class _Section:
+    """The quadrilateral mesh of the x-z section: points (k, 2) as (x, z), the quadrilaterals
+    of each body (gmsh order) and the edges (pairs of points) of each named boundary."""
+
+    points: np.ndarray
+    quads: dict[str, np.ndarray]
+    edges: dict[str, np.ndarray]
+
+
+def _section(m: HertzMesh) -> _Section:
+    """Mesh the section with gmsh: a mesh twice as coarse (contact segments 2h, patches of
+    2h-wide columns), recombined into quadrilaterals and split into four each (gmsh's
+    subdivision, so that no triangle is left); the nodes the split adds on the cylinder's
+    contact chords are put back on the arc."""
     import gmsh
 
+    gmsh.clear()
+    gmsh.model.add("hertz_section")
     geo = gmsh.model.geo
     R, W = m.R, m.block * m.a
     h_max = m.h_max if m.h_max is not None else 0.25 * R
@@ -168,75 +199,140 @@ def _build(m: HertzMesh) -> None:
     def polyline(pts: list[int]) -> list[int]:
         return [geo.addLine(p, q) for p, q in zip(pts[:-1], pts[1:], strict=True)]
 
-    # cylinder: left arc, contact segments, right arc, top (counter-clockwise in x-z)
-    xs = m.contact_x("cylinder")
+    layers = m.patch_layers // 2
+
+    def progression(curve: int) -> None:  # the patch's sides, growing from the contact
+        geo.mesh.setTransfiniteCurve(curve, layers + 1, "Progression", m.patch_growth ** 2)
+
+    depth = m.patch * m.a
+    # cylinder: the patch between the contact arc and the line z = arc_z(x_c) + depth, and
+    # the rest: left arc, patch side, patch top, patch side, right arc, top
+    xs = m.contact_x("cylinder")[::2]
     centre = point(0.0, R)
     left, right = point(-R, R), point(R, R)
     arc_pts = [point(x, z) for x, z in zip(xs, m.arc_z(xs), strict=True)]
+    far_z = float(m.arc_z(m.x_c)) + depth
+    t0, t1 = point(xs[0], far_z), point(xs[-1], far_z)
     cyl_contact = polyline(arc_pts)
+    cyl_far, cyl_side0, cyl_side1 = (geo.addLine(t0, t1), geo.addLine(arc_pts[0], t0),
+                                     geo.addLine(arc_pts[-1], t1))
     cyl_left = geo.addCircleArc(left, centre, arc_pts[0])
     cyl_right = geo.addCircleArc(arc_pts[-1], centre, right)
     cyl_top = geo.addLine(right, left)
-    cyl_loop = [cyl_left, *cyl_contact, cyl_right, cyl_top]
-    cyl_surface = geo.addPlaneSurface([geo.addCurveLoop(cyl_loop)])
+    cyl_patch = geo.addPlaneSurface([geo.addCurveLoop(
+        [*cyl_contact, cyl_side1, -cyl_far, -cyl_side0])])
+    cyl_rest = geo.addPlaneSurface([geo.addCurveLoop(
+        [cyl_left, cyl_side0, cyl_far, -cyl_side1, cyl_right, cyl_top])])
+    geo.mesh.setTransfiniteCurve(cyl_far, len(xs))
+    geo.mesh.setTransfiniteSurface(cyl_patch, cornerTags=[arc_pts[0], arc_pts[-1], t1, t0])
 
-    # block: bottom, right side, top right, contact segments (right to left), top left, left
-    xb = m.contact_x("block")
+    # block: the patch [-x_c, x_c] x [-depth, 0] under the contact, and the rest: bottom,
+    # right side, top right, patch side, patch bottom, patch side, top left, left side
+    xb = m.contact_x("block")[::2]
     c0, c1, c2, c3 = point(-W, -W), point(W, -W), point(W, 0.0), point(-W, 0.0)
-    top_pts = [point(x, 0.0) for x in xb[::-1]]
+    top_pts = [point(x, 0.0) for x in xb]
+    b0, b1 = point(xb[0], -depth), point(xb[-1], -depth)
     blk_contact = polyline(top_pts)
+    blk_far, blk_side0, blk_side1 = (geo.addLine(b0, b1), geo.addLine(top_pts[0], b0),
+                                     geo.addLine(top_pts[-1], b1))
     blk_bottom = geo.addLine(c0, c1)
-    blk_loop = [blk_bottom, geo.addLine(c1, c2), geo.addLine(c2, top_pts[0]), *blk_contact,
-                geo.addLine(top_pts[-1], c3), geo.addLine(c3, c0)]
-    blk_surface = geo.addPlaneSurface([geo.addCurveLoop(blk_loop)])
+    blk_patch = geo.addPlaneSurface([geo.addCurveLoop(
+        [blk_far, -blk_side1, *[-c for c in blk_contact[::-1]], blk_side0])])
+    blk_rest = geo.addPlaneSurface([geo.addCurveLoop(
+        [blk_bottom, geo.addLine(c1, c2), geo.addLine(c2, top_pts[-1]), blk_side1, -blk_far,
+         -blk_side0, geo.addLine(top_pts[0], c3), geo.addLine(c3, c0)])])
+    geo.mesh.setTransfiniteCurve(blk_far, len(xb))
+    geo.mesh.setTransfiniteSurface(blk_patch, cornerTags=[b0, b1, top_pts[-1], top_pts[0]])
 
     for c in cyl_contact + blk_contact:
         geo.mesh.setTransfiniteCurve(c, 2)
-    # an even number of edges around each surface, so that blossom leaves no triangle: the
-    # zone is even and the rest is left-right symmetric but for the cylinder's top and the
-    # block's bottom, given an even number of elements of about h_max
-    for c, length in ((cyl_top, 2.0 * R), (blk_bottom, 2.0 * W)):
-        geo.mesh.setTransfiniteCurve(c, 2 * math.ceil(0.5 * length / h_max) + 1)
-    for s in (cyl_surface, blk_surface):
+    for c in (cyl_side0, cyl_side1, blk_side0, blk_side1):
+        progression(c)
+    for s in (cyl_patch, cyl_rest, blk_patch, blk_rest):
         geo.mesh.setRecombine(2, s)
-    ext = {s: geo.extrude([(2, s)], 0.0, m.t, 0.0, numElements=[1], recombine=True)
-           for s in (cyl_surface, blk_surface)}
     geo.synchronize()
 
-    def lateral(s: int, loop: list[int], curves: list[int]) -> list[int]:
-        """The surfaces swept by ``curves`` of the loop of surface s (extrude lists them in
-        the loop's order after the top face and the volume)."""
-        swept = [tag for dim, tag in ext[s][2:] if dim == 2]
-        if len(swept) != len(loop):
-            raise RuntimeError(f"gmsh extrude gave {len(swept)} lateral surfaces for a loop "
-                               f"of {len(loop)} curves")
-        return [swept[loop.index(c)] for c in curves]
-
-    # sizes: h in the zone, growing with the distance from it
-    dist = gmsh.model.mesh.field.add("Distance")
-    gmsh.model.mesh.field.setNumbers(dist, "CurvesList", cyl_contact + blk_contact)
-    gmsh.model.mesh.field.setNumber(dist, "Sampling", 4)
-    size = gmsh.model.mesh.field.add("MathEval")
-    gmsh.model.mesh.field.setString(size, "F", f"min({h_max!r}, {m.h!r} + {m.growth!r} * F{dist})")
-    gmsh.model.mesh.field.setAsBackgroundMesh(size)
+    # sizes (of the coarse mesh, twice the final ones): h near the patches, growing away
+    field = gmsh.model.mesh.field
+    dist = field.add("Distance")
+    field.setNumbers(dist, "CurvesList", [cyl_far, cyl_side0, cyl_side1, blk_far, blk_side0,
+                                          blk_side1])
+    field.setNumber(dist, "Sampling", 8)
+    size = field.add("MathEval")
+    field.setString(size, "F", f"2 * min({h_max!r}, {m.h!r} + {m.growth!r} * F{dist})")
+    field.setAsBackgroundMesh(size)
     for name, value in (("Mesh.MeshSizeExtendFromBoundary", 0), ("Mesh.MeshSizeFromPoints", 0),
-                        ("Mesh.MeshSizeFromCurvature", 0), ("Mesh.Algorithm", 5),
-                        ("Mesh.RecombinationAlgorithm", 1), ("Mesh.RecombineAll", 1)):
+                        ("Mesh.MeshSizeFromCurvature", 0), ("Mesh.Algorithm", 8),
+                        ("Mesh.RecombinationAlgorithm", 1), ("Mesh.RecombineAll", 1),
+                        ("Mesh.SubdivisionAlgorithm", 1)):
         gmsh.option.setNumber(name, value)
+    gmsh.model.mesh.generate(2)
 
-    volume = {s: next(tag for dim, tag in ext[s] if dim == 3) for s in ext}
-    top_face = {s: ext[s][0][1] for s in ext}
-    add = gmsh.model.addPhysicalGroup
-    add(3, [volume[cyl_surface]], name="cylinder")
-    add(3, [volume[blk_surface]], name="block")
-    add(2, lateral(cyl_surface, cyl_loop, [cyl_top]), name="cylinder_top")
-    add(2, lateral(blk_surface, blk_loop, [blk_bottom]), name="block_bottom")
-    add(2, lateral(cyl_surface, cyl_loop, cyl_contact), name="cylinder_contact")
-    add(2, lateral(blk_surface, blk_loop, blk_contact), name="block_contact")
-    add(2, [cyl_surface, top_face[cyl_surface]], name="cylinder_y_faces")
-    add(2, [blk_surface, top_face[blk_surface]], name="block_y_faces")
-    gmsh.model.mesh.generate(3)
-    types = {int(t) for t in gmsh.model.mesh.getElementTypes(3)}
-    if types != {5}:
-        raise RuntimeError(f"the Hertz slice is not all hexahedra (gmsh element types "
-                           f"{sorted(types)}): the quadrilateral recombination left triangles")
+    tags, coords, _ = gmsh.model.mesh.getNodes()
+    index = np.zeros(int(tags.max()) + 1, dtype=np.int64)
+    index[tags.astype(np.int64)] = np.arange(len(tags))
+    points = coords.reshape(-1, 3)[:, [0, 2]].copy()
+
+    def elements(dim: int, entities: list[int], code: int, nv: int) -> np.ndarray:
+        found = []
+        for e in entities:
+            types = [int(t) for t in gmsh.model.mesh.getElementTypes(dim, e)]
+            if types != [code]:
+                raise RuntimeError(f"the Hertz section: gmsh element types {types} on entity "
+                                   f"({dim}, {e}); expected only type {code}")
+            found.append(index[gmsh.model.mesh.getElementsByType(code, e)[1].astype(
+                np.int64)].reshape(-1, nv))
+        return np.concatenate(found)
+
+    quads = {"cylinder": elements(2, [cyl_patch, cyl_rest], 3, 4),
+             "block": elements(2, [blk_patch, blk_rest], 3, 4)}
+    edges = {"cylinder_top": elements(1, [cyl_top], 1, 2),
+             "block_bottom": elements(1, [blk_bottom], 1, 2),
+             "cylinder_contact": elements(1, cyl_contact, 1, 2),
+             "block_contact": elements(1, blk_contact, 1, 2)}
+    on_arc = np.unique(edges["cylinder_contact"])
+    points[on_arc, 1] = m.arc_z(points[on_arc, 0])  # the split's chord midpoints -> the arc
+    gmsh.clear()
+    return _Section(points, quads, edges)
+
+
+def _write_slice(section: _Section, t: float, path: Path) -> None:
+    """Extrude the section by t along y into one layer of hexahedra and write it as a gmsh
+    model of discrete entities: a volume per body, a surface per named boundary (its edges
+    swept) and per body's y faces (its quadrilaterals at y = 0 and y = t)."""
+    import gmsh
+
+    from orthofric.model.mesh import GMSH_CODE
+
+    k = len(section.points)
+    xz = section.points
+    points = np.concatenate([np.c_[xz[:, 0], np.zeros(k), xz[:, 1]],
+                             np.c_[xz[:, 0], np.full(k, t), xz[:, 1]]])
+    gmsh.model.add("hertz")
+    gmsh.model.addDiscreteEntity(3, 1)
+    gmsh.model.mesh.addNodes(3, 1, np.arange(1, 2 * k + 1), points.ravel())
+    next_element, next_entity = 1, 1
+
+    def add(dim: int, name: str, kind: str, conn: np.ndarray) -> None:
+        nonlocal next_element, next_entity
+        tag = next_entity if dim == 2 else {"cylinder": 1, "block": 2}[name]
+        if dim == 2:
+            next_entity += 1
+        if not (dim == 3 and tag == 1):
+            gmsh.model.addDiscreteEntity(dim, tag)
+        gmsh.model.mesh.addElementsByType(tag, GMSH_CODE[kind],
+                                          np.arange(next_element, next_element + len(conn)),
+                                          (conn + 1).ravel())
+        next_element += len(conn)
+        gmsh.model.addPhysicalGroup(dim, [tag], name=name)
+
+    for body, quads in section.quads.items():
+        p = xz[quads]  # orient every quadrilateral so that its hexahedron has volume > 0
+        turn = ((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 3, 1] - p[:, 0, 1])
+                - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 3, 0] - p[:, 0, 0]))
+        quads = np.where((turn > 0)[:, None], quads[:, ::-1], quads)  # x-z clockwise: +y
+        add(3, body, "hexahedron", np.c_[quads, quads + k])
+        add(2, f"{body}_y_faces", "quadrilateral", np.r_[quads, quads + k])
+    for name, edges in section.edges.items():
+        add(2, name, "quadrilateral", np.c_[edges, edges[:, ::-1] + k])
+    gmsh.write(str(path))

@@ -19,7 +19,7 @@ from orthofric.model.problem import Problem, problem_from_dict
 STEEL = (2.1e11, 0.3)
 """E (Pa) and ν of both bodies."""
 
-COMPLIANCE = {"stress": 2.27, "strain": 2.27}
+COMPLIANCE = {"stress": 2.44, "strain": 2.41}
 """δ E*/P of the default slice (HertzMesh() geometry, measured on it): the approach of the
 cylinder's top to the block's bottom per load, in units of 1/E*, used to choose δ for a
 wanted half-width (``approach``). It grows like ln(R/a) (Johnson §5.6), so it is only a
@@ -45,11 +45,13 @@ def approach(mesh: HertzMesh, plane: str = "stress", a: float | None = None,
     return COMPLIANCE[plane] * P
 
 
-def hertz_problem(mesh_file: Path | str, mesh: HertzMesh, plane: str = "stress",
-                  friction: float = 0.0, delta: float | None = None,
-                  material: tuple[float, float] = STEEL, subdomains: tuple[int, int] = (1, 1),
-                  rtol: float = 1e-4, out: Path | str = "output/hertz") -> Problem:
-    """The problem on the slice written to ``mesh_file`` (``mesh.write``).
+def hertz_problem_data(mesh_file: Path | str, mesh: HertzMesh, plane: str = "stress",
+                       friction: float = 0.0, delta: float | None = None, shift: float = 0.0,
+                       material: tuple[float, float] = STEEL,
+                       subdomains: tuple[int, int] = (1, 1), rtol: float = 1e-4,
+                       out: Path | str = "output/hertz") -> dict:
+    """The problem on the slice written to ``mesh_file`` (``mesh.write``) in its TOML form
+    (the tables of ``model.problem.problem_from_dict``), to be changed before it is read.
 
     Args:
         mesh_file: the .msh of ``mesh``.
@@ -57,6 +59,7 @@ def hertz_problem(mesh_file: Path | str, mesh: HertzMesh, plane: str = "stress",
         plane: "stress" (free y faces) or "strain" (u_y = 0 on the y faces).
         friction: Coulomb μ on the contact; 0 is frictionless.
         delta: downward displacement of the cylinder's top (m); None: ``approach``.
+        shift: displacement of the cylinder's top along x (m), a tangential load.
         material: (E, ν) of both bodies.
         subdomains: TFETI subdomains of the cylinder and of the block.
         rtol: the solver's tolerance.
@@ -69,21 +72,31 @@ def hertz_problem(mesh_file: Path | str, mesh: HertzMesh, plane: str = "stress",
     delta = approach(mesh, plane, material=material) if delta is None else delta
     if not (isinstance(delta, int | float) and math.isfinite(delta) and delta > 0):
         raise ValueError(f"delta: expected a positive displacement in m, got {delta!r}")
+    if not (isinstance(shift, int | float) and math.isfinite(shift)):
+        raise ValueError(f"shift: expected a finite displacement in m, got {shift!r}")
     E, nu = material
     mesh_file = Path(mesh_file).resolve()
     dirichlet = [dict(group="block_bottom"),
-                 dict(group="cylinder_top", value=[0.0, 0.0, -float(delta)])]
+                 dict(group="cylinder_top", value=[float(shift), 0.0, -float(delta)])]
     if plane == "strain":
         dirichlet += [dict(group=f"{body}_y_faces", components=["y"])
                       for body in ("cylinder", "block")]
     contact = dict(slave="cylinder_contact", master="block_contact", axis=[1.0, 0.0, 0.0])
     contact.update(dict(law="coulomb", friction=float(friction)) if friction > 0
                    else dict(law="frictionless"))
-    data = dict(
+    return dict(
         mesh=dict(file=str(mesh_file)),
         body=[dict(group="cylinder", E=E, nu=nu, subdomains=subdomains[0]),
               dict(group="block", E=E, nu=nu, subdomains=subdomains[1])],
         dirichlet=dirichlet, contact=[contact], solver=dict(rtol=rtol),
         output=dict(dir=str(Path(out).resolve()), pictures=False))
+
+
+def hertz_problem(mesh_file: Path | str, mesh: HertzMesh, plane: str = "stress",
+                  friction: float = 0.0, delta: float | None = None, shift: float = 0.0,
+                  **options) -> Problem:
+    """The Problem of ``hertz_problem_data`` (same arguments; ``options``: material,
+    subdomains, rtol, out), named hertz_plane_<plane>_<frictionless or mu...>."""
+    data = hertz_problem_data(mesh_file, mesh, plane, friction, delta, shift, **options)
     name = f"hertz_plane_{plane}_" + (f"mu{friction:g}" if friction > 0 else "frictionless")
-    return problem_from_dict(data, mesh_file.parent, name)
+    return problem_from_dict(data, Path(mesh_file).resolve().parent, name)

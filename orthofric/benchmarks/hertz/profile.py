@@ -21,9 +21,10 @@ class ContactProfile:
     Attributes:
         x: (k,) sorted x of the slave nodes (m).
         p: (k,) contact pressure λ_ν/ω (Pa).
-        q: (k,) x component of the tangential traction on the block (Pa).
+        q: (k,) x component of the tangential traction acting on the cylinder (Pa; Ω², the
+            slave side: ``post.contact_fields`` tangential_stress).
         P: normal force per unit length Σ λ_ν / t (N/m), both faces.
-        Q: tangential force per unit length along x, Σ λ_t·e_x / t (N/m).
+        Q: tangential force per unit length along x on the cylinder, Σ λ_t·e_x / t (N/m).
     """
 
     x: np.ndarray
@@ -77,3 +78,18 @@ class ContactProfile:
             bound = self.x[open_] ** 2 if 0 <= open_ < len(self.x) else math.inf
             found.append(math.sqrt(min(max(a2, x2), bound)))
         return 0.5 * (found[0] + found[1])
+
+    def fit(self, inner: float = 0.8) -> tuple[float, float]:
+        """(p0, a) of the Hertz profile fitted to the nodes with |x| ≤ ``inner`` times the
+        ``half_width``: p² = p0² (1 - x²/a²) is linear in x², fitted by least squares.
+        The edge nodes are left out (their lumped pressure averages across the edge)."""
+        keep = np.abs(self.x) <= inner * self.half_width()
+        keep &= self.p > 0
+        if keep.sum() < 3:
+            raise ValueError(f"fit: {int(keep.sum())} node(s) inside {inner} a; expected at "
+                             f"least 3")
+        slope, p0_2 = np.polyfit(self.x[keep] ** 2, self.p[keep] ** 2, 1)
+        if p0_2 <= 0 or slope >= 0:
+            raise ValueError("fit: the pressure does not decrease from the centre; not a "
+                             "Hertz profile")
+        return math.sqrt(p0_2), math.sqrt(-p0_2 / slope)

@@ -31,8 +31,8 @@ class HertzRun:
         plane, friction: the case.
         n, h, t: elements across the design 2a, element size and thickness (m).
         primal_dofs, dual_dofs, dirichlet_rows: sizes of the problem and of its dual.
-        converged, hessian_multiplications, setup_time_s, solve_time_s: the solve (F
-            applications; times on a loaded machine).
+        converged, reason, hessian_multiplications, setup_time_s, solve_time_s: the solve
+            (its stopping reason, F applications; times on a loaded machine).
         P, P_reaction: force per unit length (N/m) from Σ λ_ν / t and from the reaction of
             the block's bottom over t.
         a, a_johnson, p0, p0_johnson: measured and closed-form half-width (m), peak (Pa).
@@ -48,6 +48,7 @@ class HertzRun:
     dual_dofs: int
     dirichlet_rows: int
     converged: bool
+    reason: str
     hessian_multiplications: int
     setup_time_s: float
     solve_time_s: float
@@ -75,17 +76,19 @@ class HertzRun:
 
 
 def run_hertz(mesh: HertzMesh, out: Path | str, plane: str = "stress", friction: float = 0.0,
-              delta: float | None = None, rtol: float = 1e-4, comm: MPI.Comm = MPI.COMM_WORLD
+              delta: float | None = None, shift: float = 0.0, rtol: float = 1e-4,
+              comm: MPI.Comm = MPI.COMM_WORLD
               ) -> tuple[HertzRun, ContactProfile, HertzLine] | None:
     """Write the slice's mesh to ``out``/hertz_n<n>.msh, solve the case and measure it
-    (collective). Returns (run, profile, Johnson's contact for its P) on rank 0, None
+    (collective); ``delta``, ``shift``: the cylinder top's displacement down and along x
+    (``problem.hertz_problem``). Returns (run, profile, Johnson's contact for its P) on rank 0, None
     elsewhere; an unconverged run is returned too (``converged`` False)."""
     out = Path(out)
     path = out / f"hertz_n{mesh.n}{'' if mesh.matching else '_nonmatching'}.msh"
     if comm.rank == 0:
         mesh.write(path)
     comm.barrier()
-    problem = hertz_problem(path, mesh, plane, friction, delta, rtol=rtol, out=out)
+    problem = hertz_problem(path, mesh, plane, friction, delta, shift, rtol=rtol, out=out)
     model = discretise(problem, comm)
     t0 = time.perf_counter()
     run, u, setup = solve_model(model, comm, monitor=False)
@@ -101,6 +104,7 @@ def run_hertz(mesh: HertzMesh, out: Path | str, plane: str = "stress", friction:
         plane=plane, friction=friction, n=mesh.n, h=mesh.h, t=mesh.t,
         primal_dofs=counts["primal"], dual_dofs=counts["dual"],
         dirichlet_rows=counts["dirichlet"], converged=bool(run.result.converged),
+        reason=str(run.result.reason),
         hessian_multiplications=int(run.result.hessian_multiplications),
         setup_time_s=setup, solve_time_s=solve, P=profile.P, P_reaction=reaction / mesh.t,
         Q=profile.Q, a=profile.half_width(), a_johnson=hertz.a, p0=profile.p0,
