@@ -19,11 +19,12 @@ from orthofric.model.problem import Problem, problem_from_dict
 STEEL = (2.1e11, 0.3)
 """E (Pa) and ν of both bodies."""
 
-COMPLIANCE = {"stress": 2.44, "strain": 2.41}
-"""δ E*/P of the default slice (HertzMesh() geometry, measured on it): the approach of the
-cylinder's top to the block's bottom per load, in units of 1/E*, used to choose δ for a
-wanted half-width (``approach``). It grows like ln(R/a) (Johnson §5.6), so it is only a
-starting value for other geometries: the run's own P is what the closed forms are given."""
+COMPLIANCE = {"stress": 2.42, "strain": 2.39}
+"""δ E*/P of the default slice (HertzMesh() geometry, measured on it at n = 10): the
+approach of the cylinder's top to the block's bottom per load, in units of 1/E*, used to
+choose δ for a wanted half-width (``approach``). In 2D the approach is not local (it grows
+with the logarithm of the bodies' size over a), so this is only a starting value for other
+geometries: the run's own P is what the closed forms are given."""
 
 
 def johnson(mesh: HertzMesh, P: float, plane: str = "stress",
