@@ -151,12 +151,11 @@ def describe(model) -> str:
                  f"{3 * smallest}..{3 * largest} dofs each, "
                  f"{decomp.n_primal_dofs} primal dofs")
     floating = int(np.sum(decomp.kernel_sizes == 6))
-    lines.append(f"Dirichlet conditions (solver.dirichlet {p.solver.dirichlet!r}): "
-                 + (f"eliminated from K; {floating} subdomain(s) float (6 rigid modes), "
-                    f"{decomp.n_subdomains - floating} touch a support (fewer); "
-                    f"{decomp.n_kernel} rigid modes in the coarse space"
-                    if decomp.fixed is not None else
-                    f"rows of B (TFETI); all {decomp.n_subdomains} subdomains float"))
+    n_fixed = 0 if decomp.fixed is None else len(decomp.fixed)
+    lines.append(f"Dirichlet conditions (solver.dirichlet {p.solver.dirichlet!r}): {n_fixed} "
+                 f"of {len(model.loads.dofs)} fixed dofs eliminated from K, the others rows "
+                 f"of B; {floating} of {decomp.n_subdomains} subdomain(s) float (6 rigid "
+                 f"modes), {decomp.n_kernel} rigid modes in the coarse space")
     lines.append(kplus_line(model))
     start = 0
     for c, n in zip(p.contacts, model.contact_sizes, strict=True):

@@ -206,7 +206,8 @@ def _solve_entries(run: CaseRun, u: np.ndarray | NodalField) -> dict:
         ranks=comm.size, primal_dofs=counts["primal"], dual_dofs=counts["dual"],
         dual_gluing=counts.get("gluing"), dual_dirichlet=counts.get("dirichlet"),
         dual_contact=counts.get("contact"),
-        dirichlet="B" if dual.solvers.decomp.fixed is None else "K",
+        dirichlet_eliminated=0 if dual.solvers.decomp.fixed is None
+        else len(dual.solvers.decomp.fixed),
         equality_constraints=counts["equality"], contact_pairs=m,
         bound_constraints=m, bound_active=nb,
         cone_constraints=0 if run.contact.cone is None else m,

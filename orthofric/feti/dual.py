@@ -401,19 +401,18 @@ class DualProblem:
         """(dofs, forces): the force each support exerts at the fixed primal dofs, summed on
         this rank (add over ranks); collective.
 
-        Dirichlet "B": −λ of the Dirichlet rows (K u = f − Bᵀλ, the rows are +1 on their
-        dof). Dirichlet "K": the same force from the primal, (K_s u_s − f_s) at the fixed
-        dofs of every local copy, plus the contact force there that B no longer carries
+        At a Dirichlet row: −λ of the row (K u = f − Bᵀλ, the rows are +1 on their dof). At
+        a dof eliminated from K: the same force from the primal, (K_s u_s − f_s) there on
+        every local copy, plus the contact force there that B no longer carries
         (``Tearing.fixed_entries``), so that both give one number."""
-        t = self.tearing
-        dofs, _ = self.solvers.loads.dirichlet(self.solvers.decomp)
+        t, decomp = self.tearing, self.solvers.decomp
+        dofs, _ = self.solvers.loads.dirichlet(decomp)
         lam_local = lam.getArray(readonly=True)
-        if self.solvers.decomp.fixed is None:
-            i = t.dirichlet_index
-            return dofs[i], -lam_local[t.n_gluing:t.contact_start]
-        decomp = self.solvers.decomp
+        out_dofs = [dofs[t.dirichlet_index]]
+        out = [-lam_local[t.n_gluing:t.contact_start]]
+        if decomp.fixed is None or len(decomp.fixed) == 0:
+            return out_dofs[0], out[0]
         sol = self._subdomain_displacements(lam, sticking)
-        out_dofs, out = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
         for s in self.solvers.local:
             op = self.solvers.group_of(s)
             if len(op.fixed):

@@ -532,8 +532,8 @@ class SubdomainSolvers:
         self.fixed_load: dict[int, np.ndarray] = {}  # f_s at the fixed dofs, before lifting
         if self.decomp.fixed is None:
             return {}
-        if not np.array_equal(self.decomp.fixed, dofs):
-            raise ValueError("loads: its Dirichlet dofs differ from those the decomposition "
+        if not np.all(sorted_lookup(dofs, self.decomp.fixed)[1]):
+            raise ValueError("loads: its Dirichlet dofs do not hold those the decomposition "
                              "eliminated from K (decompose(fixed=...)); decompose again")
         out = {}
         for s in self.local:

@@ -5,10 +5,11 @@ Every subdomain gets its own copy of the nodes it touches; the rows of B are
 - gluing: a node with c copies gets c - 1 conditions per component (a chain over the copies
   sorted by subdomain), so B has full row rank on the gluing block;
 - Dirichlet: one row per fixed two-body dof (node and component), on its first copy, with the
-  prescribed value in the right-hand side c; none when the decomposition eliminated them from
-  the subdomains' K (``Decomposition.fixed``, Dirichlet "K"): then the gluing rows of fixed
-  dofs are left out (every copy is fixed to the same value), and a contact row's entries at
-  fixed dofs move to its right-hand side (c - B_D u_D), pairs clamped on both sides dropped;
+  prescribed value in the right-hand side c; none for the dofs the decomposition eliminated
+  from the subdomains' K (``Decomposition.fixed``, solver.dirichlet "K" or "auto"): their
+  gluing rows are left out (every copy is fixed to the same value), and a contact row's
+  entries there move to its right-hand side (c - B_D u_D), pairs clamped on both sides
+  dropped;
 - contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless problem) of
   (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped
   is redundant with the Dirichlet rows and kept unless ``ContactRows`` drops it (Table 1
@@ -165,10 +166,12 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     """
     comm, comp = decomp.comm, np.arange(3)
     dofs, values = loads.dirichlet(decomp)
-    eliminated = decomp.fixed is not None
-    if eliminated and not np.array_equal(decomp.fixed, dofs):
-        raise ValueError("loads: its Dirichlet dofs differ from those the decomposition "
+    fixed = np.zeros(0, dtype=np.int64) if decomp.fixed is None else decomp.fixed
+    in_k = np.isin(dofs, fixed)  # the Dirichlet dofs eliminated from K: no rows
+    if int(in_k.sum()) != len(fixed):
+        raise ValueError("loads: its Dirichlet dofs do not hold those the decomposition "
                          "eliminated from K (decompose(fixed=...)); decompose again for them")
+    eliminated = len(fixed) > 0
     # gluing: the chain over the copies of each node (pairs found by decompose)
     a = (decomp.gluing[:, 0, None] + comp).ravel()
     b = (decomp.gluing[:, 1, None] + comp).ravel()
@@ -184,8 +187,7 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     pos, here = sorted_lookup(decomp.first_nodes, dofs // 3)
     if comm.allreduce(int(here.sum())) != len(dofs):
         raise ValueError("dirichlet: a fixed node is not on a subdomain surface")
-    if eliminated:
-        here[:] = False
+    here &= ~in_k
     n_dir = int(here.sum())
     rows.append(n_glue + np.arange(n_dir))
     cols.append(decomp.first_columns[pos[here]] + dofs[here] % 3)
@@ -195,8 +197,9 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     contact = decomp.contact
     t1, t2 = contact.axes(contact_rows.t1, contact_rows.t2)
     kept = np.arange(contact.size)
-    if contact_rows.drop_clamped_pairs or eliminated:
-        kept = kept[~clamped_pairs(decomp, loads, _clamped_nodes(dofs))]
+    if contact_rows.drop_clamped_pairs or eliminated:  # clamped in K: rows without entries
+        kept = kept[~clamped_pairs(decomp, loads, _clamped_nodes(
+            dofs if contact_rows.drop_clamped_pairs else fixed))]
     first = _first_columns(decomp, np.concatenate([contact.primal1[kept],
                                                    contact.primal2[kept]]))
     c1, c2 = first[:len(kept)], first[len(kept):]
@@ -215,7 +218,7 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     free1 = free2 = np.ones((len(pairs), 3), dtype=bool)
     u1 = u2 = np.zeros((len(pairs), 3))
     if eliminated:
-        (free1, u1), (free2, u2) = (_fixed_values(dofs, values, p[pairs])
+        (free1, u1), (free2, u2) = (_fixed_values(fixed, values[in_k], p[pairs])
                                      for p in (contact.primal1, contact.primal2))
     dropped: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     dofs1, dofs2 = (3 * p[pairs][:, None] + comp for p in (contact.primal1, contact.primal2))

@@ -236,6 +236,11 @@ class ModelLoads:
         """(E, ν) of every body."""
         return tuple((b.E, b.nu) for b in self.problem.bodies)
 
+    def eliminated(self, mode: str) -> np.ndarray | None:
+        """The Dirichlet dofs to eliminate from the subdomains' K for solver.dirichlet
+        ``mode``: all ("K"), or none (None, "B": they are rows of B)."""
+        return {"K": self.dofs, "B": None}[mode]
+
     def dirichlet(self, decomp: Decomposition) -> tuple[np.ndarray, np.ndarray]:
         """Fixed primal dofs and their prescribed values (m)."""
         return self.dofs, self.values
@@ -467,7 +472,7 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
         piece = mesh_piece(whole.record, whole.numbering, block(0))
     elif piece is None:
         piece = comm.recv(source=0, tag=11)
-    fixed = loads.dofs if problem.solver.dirichlet == "K" else None
+    fixed = loads.eliminated(problem.solver.dirichlet)
     decomp = decompose(piece, contact, {b: (body.E, body.nu)
                                         for b, body in enumerate(problem.bodies)}, comm, fixed)
     del piece

@@ -26,10 +26,11 @@ STOPPING = ("error", "paper")
 problem
 file imports no PETSc)."""
 DIRICHLET = ("K", "B")
-"""Where the Dirichlet conditions go (solver.dirichlet): "K", eliminated from the stiffness of
-the subdomains they touch (their kernel shrinks; the dual keeps only gluing and contact rows
-and does not inherit K's conditioning), or "B", rows of B as in TFETI (the paper: every
-subdomain floats)."""
+"""Where the Dirichlet conditions go (solver.dirichlet): "K", the default, eliminated from the
+stiffness of the subdomains they touch (their kernel shrinks, and with it the coarse space;
+the dual keeps only gluing and contact rows), or "B", rows of B as in TFETI (the paper: every
+subdomain floats; a volume of fixed dofs, as in a plane-strain slice, then makes the dual as
+ill-conditioned as K: studies/benchmark_dirichlet.py)."""
 KPLUS = ("auto", "dense", "sparse")
 """How F applies K⁺ per group of subdomains (solver.kplus: orthofric.feti.kplus.KPLUS_METHODS,
 kept here for the same reason)."""
@@ -225,7 +226,8 @@ class SolverSettings:
     it means (``stopping``: "error", rtol is the target relative error in u; "paper"), how F
     applies K⁺ (``kplus``: "auto", the cost model per group; "dense" S; "sparse" solves), where
     the Dirichlet conditions go (``dirichlet``: "K" eliminated from the subdomains' stiffness,
-    "B" rows of B as in TFETI), and PETSc options (e.g. ["-qps_monitor"])."""
+    "B" rows of B as in TFETI; see ``DIRICHLET``), and PETSc options
+    (e.g. ["-qps_monitor"])."""
 
     constraints: str = "ellipse"
     variant: str = "exact"

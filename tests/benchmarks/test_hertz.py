@@ -164,3 +164,20 @@ def test_friction_leaves_the_pressure(runs):
     # measured (n = 10): 9e-5 p0 apart, Q/P = -2e-5
     assert np.abs(coulomb.p - free.p).max() < 0.01 * hertz.p0
     assert abs(run.Q) < 1e-3 * run.P  # identical materials: no net shear
+
+
+# ---- the plane-strain slice: u_y = 0 on every node ------------------------------------------
+def test_plane_strain_slice_converges_with_dirichlet_in_k(tmp_path):
+    """The plane-strain slice (Dirichlet "K", the default: u_y = 0 eliminated from K, where as
+    rows of B they made the dual as ill-conditioned as K: not converged in 3,000 F
+    applications, studies/benchmark_dirichlet.py). Converged in a few dozen F applications,
+    p0 within 1 % of Johnson's plane-strain value."""
+    from orthofric.benchmarks.hertz.study import run_hertz
+
+    for n in (10, 20):
+        run, profile, hertz = run_hertz(HertzMesh(n=n), tmp_path, "strain", 0.0)
+        # measured: n = 10 13 F, p0 +0.33 %; n = 20 20 F, p0 +0.51 % (2 subdomains)
+        assert run.converged and run.dirichlet_rows == 0, n
+        assert run.hessian_multiplications <= 100, n
+        assert abs(run.p0_error) < 0.01, n
+        assert run.P == pytest.approx(run.P_reaction, rel=1e-5)

@@ -56,7 +56,7 @@ def test_constrained_kernel_vanishes_on_the_fixed_dofs():
 def test_eliminated_stiffness_has_the_constrained_kernel(punch_file):
     """K_s with its fixed dofs eliminated annihilates the group's (smaller) kernel, and the
     subdomains on a support lose modes: all six for a clamped face."""
-    model = discretise(punch(punch_file, 2), COMM)
+    model = discretise(_with(punch(punch_file, 2), dirichlet="K"), COMM)
     decomp = model.decomp
     assert decomp.fixed is not None and len(decomp.fixed) == len(model.loads.dofs)
     for grp in decomp.groups:
