@@ -68,6 +68,19 @@ def test_cattaneo_mindlin(ratio):
         CattaneoMindlin(hertz, mu, 1.01 * mu * hertz.P)
 
 
+def test_profile_measures_an_exact_hertz_profile():
+    from orthofric.benchmarks.hertz.profile import ContactProfile
+
+    hertz = HertzLine(1.0e6, 0.05, effective_modulus(E, NU, E, NU))
+    x = np.linspace(-1.5, 1.5, 31) * hertz.a * 1.013  # a falls between nodes
+    p = hertz.pressure(x)
+    prof = ContactProfile(x, p, np.zeros_like(x), hertz.P, 0.0)
+    assert prof.half_width() == pytest.approx(hertz.a, rel=1e-12)  # p² is linear in x²
+    assert prof.fit() == pytest.approx((hertz.p0, hertz.a), rel=1e-10)
+    left, right = prof.edges()
+    assert -hertz.a < left < -hertz.a + 0.11 * hertz.a and right == pytest.approx(-left)
+
+
 # ---- the mesh -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def coarse(tmp_path_factory):
@@ -148,6 +161,7 @@ def test_plane_stress_slice_against_johnson(runs):
     # n = 40: +0.28 %, -0.05 % (studies/hertz.py)
     for mu, (run, profile, hertz) in runs.items():
         assert run.converged, mu
+        assert run.a_johnson == pytest.approx(HertzMesh().a, rel=0.05)  # problem.approach
         assert run.P == pytest.approx(run.P_reaction, rel=1e-5)  # contact force = reaction
         assert abs(run.p0_error) < 0.01, mu
         assert abs(run.a_error) < 0.015, mu
