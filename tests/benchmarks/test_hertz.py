@@ -157,8 +157,8 @@ def runs(tmp_path_factory):
 
 
 def test_plane_stress_slice_against_johnson(runs):
-    # measured (n = 10, a/R = 0.05): p0 +0.44 %, a +0.58 %; n = 20: +0.34 %, +0.18 %;
-    # n = 40: +0.28 %, -0.05 % (studies/hertz.py)
+    # measured (a/R = 0.05; studies/hertz.py): p0 +0.46 %, a +0.89 % at n = 10; +0.35 %,
+    # +0.50 % at n = 20; +0.27 %, +0.26 % at n = 40; +0.27 %, +0.13 % at n = 80
     for mu, (run, profile, hertz) in runs.items():
         assert run.converged, mu
         assert run.a_johnson == pytest.approx(HertzMesh().a, rel=0.05)  # problem.approach
