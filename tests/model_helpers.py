@@ -6,6 +6,8 @@
 - ``punch_geo``: a slab [0,1]x[0,1]x[0,.25] and a punch [.25,.75]^2 x [.25+gap, .5+gap],
   separate volumes (own nodes), Q1 hexahedra on matching grids: surfaces slab_bottom,
   slab_top, punch_bottom, punch_top.
+- ``blocks_geo``: the two boxes of ``stacked_geo`` meshed separately with their own sizes
+  (non-matching at z = .5), for the mortar patch test.
 """
 
 from __future__ import annotations
@@ -130,3 +132,45 @@ def partitioned_msh(geo: Path, parts: int) -> Path:
     finally:
         gmsh.finalize()
     return msh
+
+
+BLOCKS = """
+SetFactory("OpenCASCADE");
+Box(1) = {{0, 0, 0, 1, 1, 0.5}};
+Box(2) = {{0, 0, 0.5, 1, 1, 0.5}};
+lower[] = Boundary{{ Volume{{1}}; }};
+upper[] = Boundary{{ Volume{{2}}; }};
+Physical Volume("lower") = {{1}};
+Physical Volume("upper") = {{2}};
+Physical Surface("lower_x0") = {{lower[0]}};
+Physical Surface("lower_y0") = {{lower[2]}};
+Physical Surface("lower_bottom") = {{lower[4]}};
+Physical Surface("lower_top") = {{lower[5]}};
+Physical Surface("upper_x0") = {{upper[0]}};
+Physical Surface("upper_y0") = {{upper[2]}};
+Physical Surface("upper_bottom") = {{upper[4]}};
+Physical Surface("upper_top") = {{upper[5]}};
+{meshing}
+"""
+BLOCKS_HEX = """
+Transfinite Curve{{1:12}} = {n1};
+Transfinite Curve{{13:24}} = {n2};
+Transfinite Surface{{:}};
+Recombine Surface{{:}};
+Transfinite Volume{{:}};
+"""
+BLOCKS_TET = """
+MeshSize{{ PointsOf{{ Volume{{1}}; }} }} = {h1};
+MeshSize{{ PointsOf{{ Volume{{2}}; }} }} = {h2};
+"""
+
+
+def blocks_geo(path: Path, lower: float, upper: float, cells: str = "hex") -> Path:
+    """Write two boxes [0,1]² x [0,.5] ("lower") and [0,1]² x [.5,1] ("upper") meshed
+    separately (own nodes, non-matching at z = .5 unless the sizes agree): Q1 hexahedra with
+    ``lower``, ``upper`` cells per edge, or P1 tetrahedra of those sizes. Surfaces lower_x0,
+    lower_y0, lower_bottom, lower_top and the same for upper."""
+    meshing = (BLOCKS_HEX.format(n1=int(lower) + 1, n2=int(upper) + 1) if cells == "hex"
+               else BLOCKS_TET.format(h1=lower, h2=upper))
+    path.write_text(textwrap.dedent(BLOCKS.format(meshing=meshing)))
+    return path

@@ -2,8 +2,22 @@
 (t1, t2) from the orthotropy axes, and the pairing of two surfaces.
 
 Contact pair r couples a node of the slave surface with the node of the master surface facing
-it (on a mesh shared at Γc: the two copies of one node). The frame of every pair is checked to
-be orthonormal with t1, t2 in the tangent plane (``check_axes``).
+it (on a mesh shared at Γc: the two copies of one node), or, on non-matching surfaces, with
+several master nodes by the dual mortar weights (``mortar_interface``). The frame of every
+pair is checked to be orthonormal with t1, t2 in the tangent plane (``check_axes``).
+
+Mortar rows. With the dual basis Φ_j on the slave side (``fem.mortar``) the constraint of
+slave node j is ν_j · (Σ_k M_jk u_k − D_jj u_j) ≤ g̃_j with D diagonal; each row is divided by
+D_jj (by Σ_k M_jk, which equals D_jj where the master covers the node's support, partition of
+unity), so that pair r reads ν_r · (Σ_k c_rk u_k − u_r) ≤ g_r with Σ_k c_rk = 1. On matching
+meshes M = D = diag and c_rk = δ: exactly the node-to-node row. The scaling keeps λ_r the
+nodal force on the slave node (Bᵀλ puts −λ_r ν_r on it, ``weights`` ω_r = D_jj = ∫ N_j ds as
+for node-to-node pairs), so the Coulomb bounds and ellipses, and stresses λ_r / ω_r, mean what
+they did; and it keeps B's rows well conditioned: every contact row has the coefficient 1
+(times the unit ν, t1 or t2) on its own slave node, whose columns no other contact row touches,
+so the contact block has full row rank with singular values ≥ 1 whatever the master
+coefficients (bounded: |c_rk| ≤ Σ_k |M_rk| / Σ_k M_rk, at most a few for the dual basis,
+``COVERAGE_MIN``).
 """
 
 from __future__ import annotations
@@ -14,6 +28,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from orthofric.fem.mesh import BodyNumbering, facet_cells
+from orthofric.fem.mortar import MortarCoupling
+
+COVERAGE_MIN = 0.5
+"""A slave node gets a mortar pair when the master covers at least this part of its weight
+(Σ_k M_jk ≥ COVERAGE_MIN D_jj): nodes at the edge of the overlap, where the dual basis
+function's integral over the covered part can be small or negative, are left out."""
+
+ROUNDING = 1e-12
+"""Mortar weights |M_jk| below this part of D_jj are rounding (zero)."""
 
 
 def check_axes(normal: np.ndarray, t1: np.ndarray, t2: np.ndarray, tol: float = 1e-10) -> None:
@@ -80,6 +103,12 @@ class ContactInterface:
         weights: (m,) cubature weights ω_r = ∫_Γc φ_r ds.
         faces: (n_faces, 4 or 3) contact face cells in pair numbering (for output).
         gap: (m,) initial normal gap g_r (m), non-penetration (u¹ - u²)·ν ≤ g; None is 0.
+        master_ptr, master_nodes, master_coef: mortar pairs (None: node to node, u¹ at
+            ``primal1``): u¹ at pair r is Σ c_k u[k] over k in master_nodes[ptr[r]:ptr[r+1]]
+            (Ω¹ primal nodes) with c = master_coef (summing to 1; ``primal1`` is the node of
+            the largest c, for the body and the rank of the pair).
+        covered: (m,) the part Σ_k M_rk of ω_r facing Ω¹ (mortar; None: all of ω_r); their
+            sum is the overlap area.
     """
 
     mesh_node: np.ndarray
@@ -90,11 +119,45 @@ class ContactInterface:
     weights: np.ndarray
     faces: np.ndarray
     gap: np.ndarray | None = None
+    master_ptr: np.ndarray | None = None
+    master_nodes: np.ndarray | None = None
+    master_coef: np.ndarray | None = None
+    covered: np.ndarray | None = None
 
     @property
     def size(self) -> int:
         """Number of contact pairs m."""
         return len(self.mesh_node)
+
+    @property
+    def is_mortar(self) -> bool:
+        """Whether a pair may couple several Ω¹ nodes (mortar weights)."""
+        return self.master_ptr is not None
+
+    def coupling(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ptr (m+1,), Ω¹ primal nodes, coefficients): u¹ at pair r is
+        Σ coef[e] u[nodes[e]] over e in ptr[r]:ptr[r+1]; node to node: ``primal1``, 1."""
+        if self.master_ptr is None:
+            return np.arange(self.size + 1), self.primal1, np.ones(self.size)
+        return self.master_ptr, self.master_nodes, self.master_coef
+
+    def entry_pair(self) -> np.ndarray:
+        """The pair of each Ω¹ entry of ``coupling``."""
+        return np.repeat(np.arange(self.size), np.diff(self.coupling()[0]))
+
+    def overlap_weights(self) -> np.ndarray:
+        """(m,) the part of each ω_r facing Ω¹ (``covered``, or ``weights``)."""
+        return self.weights if self.covered is None else self.covered
+
+    def master_values(self, values: np.ndarray) -> np.ndarray:
+        """Σ_k c_rk v_k per pair (m, ...) from values (n_entries, ...) at the Ω¹ entries."""
+        ptr, _, coef = self.coupling()
+        if self.master_ptr is None:
+            return values
+        out = np.zeros((self.size,) + values.shape[1:])
+        np.add.at(out, self.entry_pair(), coef.reshape((-1,) + (1,) * (values.ndim - 1))
+                  * values)
+        return out
 
     def axes(self, t1: np.ndarray | None = None,
              t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -113,14 +176,16 @@ class ContactInterface:
                   t2: np.ndarray | None = None) -> tuple[sp.csr_matrix, ...]:
         """N, T1, T2 (m x 3 n_primal_nodes, scipy CSR) on the two-body dofs 3 p + c."""
         t1, t2 = self.axes(t1, t2)
-        rows = np.repeat(np.arange(self.size), 6)
-        cols = np.concatenate([3 * self.primal1[:, None] + np.arange(3),
-                               3 * self.primal2[:, None] + np.arange(3)], axis=1).ravel()
+        _, nodes, coef = self.coupling()
+        pair = self.entry_pair()
+        rows = np.r_[np.repeat(pair, 3), np.repeat(np.arange(self.size), 3)]
+        cols = np.r_[(3 * nodes[:, None] + np.arange(3)).ravel(),
+                     (3 * self.primal2[:, None] + np.arange(3)).ravel()]
         shape = (self.size, 3 * n_primal_nodes)
         ops = []
         for d in (self.normal, t1, t2):
-            op = sp.csr_matrix((np.concatenate([d, -d], axis=1).ravel(), (rows, cols)),
-                               shape=shape)
+            vals = np.r_[(coef[:, None] * d[pair]).ravel(), -d.ravel()]
+            op = sp.csr_matrix((vals, (rows, cols)), shape=shape)
             op.eliminate_zeros()
             ops.append(op)
         return tuple(ops)
@@ -128,7 +193,7 @@ class ContactInterface:
     def jumps(self, u: np.ndarray, t1: np.ndarray | None = None,
               t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Relative displacements (N u, T1 u, T2 u) at the pairs from primal nodal u (n_p, 3)."""
-        return self.project(u[self.primal1] - u[self.primal2], t1, t2)
+        return self.project(self.master_values(u[self.coupling()[1]]) - u[self.primal2], t1, t2)
 
     def project(self, jump: np.ndarray, t1: np.ndarray | None = None,
                 t2: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -183,3 +248,48 @@ def shared_surface_interface(points: np.ndarray, cells: np.ndarray, cell_type: s
         faces=np.searchsorted(nodes, facets),
         gap=np.full(len(nodes), float(gap)),
     )
+
+
+def mortar_interface(points: np.ndarray, coupling: MortarCoupling, slave_facets: np.ndarray,
+                     slave_primal: np.ndarray, master_primal: np.ndarray,
+                     gap: float = 0.0) -> ContactInterface:
+    """Mortar pairs of a slave surface on a master surface (Ω¹ the master, as node to node).
+
+    Pair r is a slave node covered by the master (``COVERAGE_MIN``): u² at the node itself,
+    u¹ = Σ_k c_rk u_k with c_rk = M_rk / Σ_k M_rk (the scaled mortar row, module docstring),
+    ν = minus the slave nodal normal (area-averaged facet normals: the outward normal of the
+    master side), ω_r = D_rr, and the weighted gap g_r = ν·(x_r − Σ_k c_rk x_k) + ``gap``
+    (n_j·(Σ_k M_jk x_k − D_jj x_j) / D_jj with the nodal normal n_j = −ν_r).
+
+    Args:
+        points: (n, 3) mesh coordinates; ``slave_facets`` the slave facets (mesh nodes).
+        coupling: D and M (``mortar.mortar_coupling``).
+        slave_primal, master_primal: the two-body primal nodes of ``coupling.slave_nodes``
+            and ``coupling.master_nodes``.
+    """
+    M = sp.csr_matrix(coupling.M)
+    rounding = np.abs(M.data) <= ROUNDING * np.repeat(coupling.D, np.diff(M.indptr))
+    M.data[rounding] = 0.0  # e.g. the neighbours of a facing node on matching meshes
+    M.eliminate_zeros()
+    covered = np.asarray(M.sum(axis=1)).ravel()
+    keep = covered >= COVERAGE_MIN * coupling.D
+    if not np.any(keep):
+        raise ValueError("the master surface covers no slave node")
+    M, covered = M[np.flatnonzero(keep)], covered[keep]
+    ptr, master = M.indptr.astype(np.int64), M.indices.astype(np.int64)
+    coef = M.data / np.repeat(covered, np.diff(ptr))
+    slave = coupling.slave_nodes[keep]
+    normal = -nodal_normals(points, slave_facets, coupling.facet_normal)[slave]
+    mean = np.zeros((len(slave), 3))
+    np.add.at(mean, np.repeat(np.arange(len(slave)), np.diff(ptr)),
+              coef[:, None] * points[coupling.master_nodes[master]])
+    largest = ptr[:-1] + np.array([int(np.argmax(coef[a:b])) for a, b in
+                                   zip(ptr[:-1], ptr[1:], strict=True)], dtype=np.int64)
+    whole = np.all(np.isin(slave_facets, slave), axis=1)  # output faces of kept nodes only
+    return ContactInterface(
+        mesh_node=slave, primal1=master_primal[master[largest]],
+        primal2=slave_primal[keep], points=points[slave], normal=normal,
+        weights=coupling.D[keep], faces=np.searchsorted(slave, slave_facets[whole]),
+        gap=np.sum(normal * (points[slave] - mean), axis=1) + float(gap),
+        master_ptr=ptr, master_nodes=master_primal[master], master_coef=coef,
+        covered=covered)

@@ -394,11 +394,12 @@ class DualProblem:
         from ``recover`` or ``recover_local`` (then the pair nodes' values are gathered).
         Collective for a NodalField."""
         contact = self.solvers.decomp.contact
+        master = contact.coupling()[1]
         if isinstance(u, NodalField):
-            both = u.gather(np.concatenate([contact.primal1, contact.primal2]), self.comm)
-            jump = both[:contact.size] - both[contact.size:]
+            both = u.gather(np.concatenate([master, contact.primal2]), self.comm)
+            jump = contact.master_values(both[:len(master)]) - both[len(master):]
         else:
-            jump = u[contact.primal1] - u[contact.primal2]
+            jump = contact.master_values(u[master]) - u[contact.primal2]
         return contact.project(jump, self.contact_rows.t1, self.contact_rows.t2)
 
     def destroy(self) -> None:

@@ -7,9 +7,11 @@ Every subdomain gets its own copy of the nodes it touches; the rows of B are
 - Dirichlet: one row per fixed two-body dof (node and component), on its first copy, with the
   prescribed value in the right-hand side c;
 - contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless problem) of
-  (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped
+  (u¹ - u²) taken on the first copies, the gap in c; a pair whose nodes are all clamped
   is redundant with the Dirichlet rows and kept unless ``ContactRows`` drops it (Table 1
-  counts it).
+  counts it). On a mortar pair u¹ is the weighted sum Σ_k c_rk u_k over its master nodes
+  (``fem.contact``: the scaled dual mortar row, its coefficient 1 on the slave node keeping
+  the contact block of full row rank), whose first copies may be on any rank.
 
 B acts only on the dofs of each subdomain's surface Γ_s (its boundary nodes), so columns are
 numbered in the "Γ space": subdomain s owns columns offset[s] .. offset[s+1], 3 per surface node
@@ -112,7 +114,7 @@ class Tearing:
 
 def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = None
                   ) -> np.ndarray:
-    """(m,) mask of the contact pairs whose two nodes are both clamped (all components).
+    """(m,) mask of the contact pairs whose nodes are all clamped (all components).
 
     Their contact rows are redundant with the Dirichlet rows, so λ is not unique there (u is);
     ``ContactRows.drop_clamped_pairs`` leaves them out. ``clamped``: the clamped primal nodes,
@@ -121,7 +123,9 @@ def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = Non
     if clamped is None:
         clamped = _clamped_nodes(loads.dirichlet(decomp)[0])
     contact = decomp.contact
-    return np.isin(contact.primal1, clamped) & np.isin(contact.primal2, clamped)
+    _, master, _ = contact.coupling()
+    free = np.bincount(contact.entry_pair(), ~np.isin(master, clamped), contact.size)
+    return (free == 0) & np.isin(contact.primal2, clamped)
 
 
 def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
@@ -172,20 +176,29 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     kept = np.arange(contact.size)
     if contact_rows.drop_clamped_pairs:
         kept = kept[~clamped_pairs(decomp, loads, _clamped_nodes(dofs))]
+    _, master, coef = contact.coupling()
+    entry_pair = contact.entry_pair()
+    entries = np.flatnonzero(np.isin(entry_pair, kept))
     first = _first_columns(decomp, np.concatenate([contact.primal1[kept],
-                                                   contact.primal2[kept]]))
-    c1, c2 = first[:len(kept)], first[len(kept):]
+                                                   contact.primal2[kept], master[entries]]))
+    c1, c2, ce = np.split(first, [len(kept), 2 * len(kept)])
     mine = decomp.rank_of_column(c1) == comm.rank
-    pairs, c1, c2 = kept[mine], c1[mine], c2[mine]
-    tangential = [t1[pairs], t2[pairs]] if contact_rows.frictional else []
-    directions = [contact.normal[pairs]] + tangential
+    pairs, c2 = kept[mine], c2[mine]
+    local = np.full(contact.size, -1, dtype=np.int64)
+    local[pairs] = np.arange(len(pairs))
+    ours = local[entry_pair[entries]] >= 0
+    entries, ce = entries[ours], ce[ours]
+    e_local = local[entry_pair[entries]]
+    tangential = [t1, t2] if contact_rows.frictional else []
+    directions = [contact.normal] + tangential
     width = len(directions)
     start = n_glue + n_dir
-    for j, direction in enumerate(directions):
-        r = np.repeat(start + width * np.arange(len(pairs)) + j, 3)
-        rows += [r, r]
-        cols += [(c1[:, None] + comp).ravel(), (c2[:, None] + comp).ravel()]
-        vals += [direction.ravel(), -direction.ravel()]
+    for j, direction in enumerate(directions):  # Ω¹: Σ_k c_rk u_k, Ω²: u at the slave node
+        rows += [np.repeat(start + width * e_local + j, 3),
+                 np.repeat(start + width * np.arange(len(pairs)) + j, 3)]
+        cols += [(ce[:, None] + comp).ravel(), (c2[:, None] + comp).ravel()]
+        vals += [(coef[entries, None] * direction[entry_pair[entries]]).ravel(),
+                 -direction[pairs].ravel()]
     n_local = start + width * len(pairs)
     rhs = np.zeros(n_local)
     rhs[n_glue:start] = values[here]

@@ -3,15 +3,17 @@ loads, as the decomposition and load case of the TFETI path (``orthofric.feti.du
 
 ``discretise(problem)`` resolves every group (name or number, right dimension), refuses a
 surface that is on no body or inside one, a body that is neither supported by a Dirichlet
-group nor in contact (singular), and contact sides that do not match node to node; then it
-builds
+group nor in contact (singular), and slave and master surfaces that do not face each other;
+then it builds
 
 - the mesh record cut into subdomains (``orthofric.model.mesh``), the body numbering (nodes
   shared by two bodies get one copy each) and the decomposition, whose groups of identical
   subdomains are detected (same shape up to a translation, same material);
 - the contact pairs: on a shared surface (conforming mesh) the two copies of each node, ν the
   outward normal of the first body listed; for slave and master surfaces each slave node with
-  the master node facing it along the master normal, the gap their distance along it. Nodal
+  the master node facing it along the master normal, the gap their distance along it, when
+  every slave node has one (matching meshes); otherwise the dual mortar pairs of each slave
+  node with the master nodes under its support (``fem.contact.mortar_interface``). Nodal
   normals are area-averaged facet normals, t1 the projection of ``axis`` onto the tangent
   plane, t2 = ν x t1;
 - the load case (``ModelLoads``): the material of each body, the Dirichlet dofs with their
@@ -31,6 +33,7 @@ import scipy.spatial
 from orthofric.fem.contact import (
     ContactInterface,
     facet_node_weights,
+    mortar_interface,
     nodal_normals,
     shared_surface_interface,
     tangent_frames,
@@ -43,6 +46,7 @@ from orthofric.fem.mesh import (
     cells_touching,
     facet_cells,
 )
+from orthofric.fem.mortar import mortar_coupling
 from orthofric.feti.decomposition import (
     Decomposition,
     MeshPiece,
@@ -125,9 +129,9 @@ def _shared_contact(record: MeshRecord, numbering: Numbering, group: SurfaceGrou
         side = (f"bound body {record.body_names[int(one[0])]!r} only" if len(one)
                 else "lie inside one body")
         raise ProblemError(f"{where}: group {group.label!r}: its facets {side}; expected a "
-                           f"surface shared by two bodies in a conforming mesh (non-matching "
-                           f"meshes need mortar contact, a later issue; separate surfaces are "
-                           f"given as slave and master)")
+                           f"surface shared by two bodies in a conforming mesh (separate "
+                           f"surfaces, their meshes matching or not, are given as slave and "
+                           f"master)")
     try:
         return shared_surface_interface(record.points, record.cells, record.cell_type,
                                         record.cell_body, numbering, group.facets, contact.gap)
@@ -140,7 +144,9 @@ def _slave_master_contact(record: MeshRecord, numbering: Numbering,
                           slave: SurfaceGroup, master: SurfaceGroup, contact: Contact,
                           where: str) -> ContactInterface:
     """Pairs of slave nodes with the master nodes that coincide with them or face them along
-    the master normal."""
+    the master normal when every slave node has one (node to node, as before mortar);
+    otherwise the dual mortar pairs of non-matching surfaces (``fem.contact.mortar_interface``,
+    Ω¹ the master in both)."""
     bs, bm = set(slave.body.tolist()), set(master.body.tolist())
     if len(bs) != 1 or len(bm) != 1 or bs == bm:
         raise ProblemError(f"{where}: expected slave and master each on one body, two "
@@ -162,18 +168,36 @@ def _slave_master_contact(record: MeshRecord, numbering: Numbering,
     best = np.argmin(tangential, axis=1)
     rows = np.arange(len(ns))
     match, offset = cand[rows, best], tangential[rows, best]
-    bad = offset > MATCH_TOL * h
-    if np.any(bad) or len(np.unique(match)) != len(match):
-        n_bad = int(bad.sum()) or len(match) - len(np.unique(match))
-        raise ProblemError(f"{where}: {n_bad} of {len(ns)} slave node(s) of "
-                           f"{slave.label!r} have no master node of {master.label!r} facing "
-                           f"them along the normal; the two sides do not match (non-matching "
-                           f"meshes need mortar contact, a later issue)")
+    if np.any(offset > MATCH_TOL * h) or len(np.unique(match)) != len(match):
+        return _mortar_contact(record, numbering, slave, master, b_slave, b_master, contact,
+                               where)
     return ContactInterface(
         mesh_node=ns, primal1=numbering.primal_node(b_master, nm[match]),
         primal2=numbering.primal_node(b_slave, ns), points=pts[ns], normal=normal_m[match],
         weights=facet_node_weights(pts, slave.facets)[ns], faces=np.searchsorted(ns, slave.facets),
         gap=dn[rows, best] + contact.gap)
+
+
+def _mortar_contact(record: MeshRecord, numbering: Numbering, slave: SurfaceGroup,
+                    master: SurfaceGroup, b_slave: int, b_master: int, contact: Contact,
+                    where: str) -> ContactInterface:
+    """Dual mortar pairs of a slave surface on a non-matching master surface."""
+    pts, cells = record.points, record.cells
+    try:
+        coupling = mortar_coupling(pts, slave.facets, _outward(pts, cells, slave),
+                                   master.facets, _outward(pts, cells, master))
+        pairs = mortar_interface(pts, coupling, slave.facets,
+                                 numbering.primal_node(b_slave, coupling.slave_nodes),
+                                 numbering.primal_node(b_master, coupling.master_nodes),
+                                 contact.gap)
+    except ValueError as exc:
+        raise ProblemError(f"{where}: the slave {slave.label!r} and master {master.label!r} "
+                           f"do not face each other ({exc}); expected two surfaces in contact "
+                           f"or close to it, their outward normals opposite") from None
+    log.info("%s: mortar contact, %d of %d slave nodes of %r facing %r, overlap %.6g m^2 "
+             "(slave %.6g, master %.6g)", where, pairs.size, len(slave.nodes), slave.label,
+             master.label, float(pairs.covered.sum()), slave.area, master.area)
+    return pairs
 
 
 def _merge(parts: list[ContactInterface]) -> ContactInterface:
@@ -185,11 +209,22 @@ def _merge(parts: list[ContactInterface]) -> ContactInterface:
         return parts[0]
     offsets = np.cumsum([0] + [p.size for p in parts])
     cat = (lambda name: np.concatenate([getattr(p, name) for p in parts]))
+    mortar = {}
+    if any(p.is_mortar for p in parts):  # node-to-node parts as mortar pairs of one node
+        coupled = [p.coupling() for p in parts]
+        ends = np.cumsum([0] + [len(c[1]) for c in coupled])
+        mortar = dict(
+            master_ptr=np.concatenate([c[0][:-1] + e for c, e in zip(coupled, ends,
+                                                                      strict=False)]
+                                      + [ends[-1:]]),
+            master_nodes=np.concatenate([c[1] for c in coupled]),
+            master_coef=np.concatenate([c[2] for c in coupled]),
+            covered=np.concatenate([p.overlap_weights() for p in parts]))
     return ContactInterface(
         mesh_node=cat("mesh_node"), primal1=cat("primal1"), primal2=cat("primal2"),
         points=cat("points"), normal=cat("normal"), weights=cat("weights"),
         faces=np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=False)]),
-        gap=cat("gap"))
+        gap=cat("gap"), **mortar)
 
 
 class ModelLoads:

@@ -169,15 +169,29 @@ def test_refuses_a_group_of_the_wrong_dimension(punch):
                        "physical volume")
 
 
-def test_refuses_contact_sides_that_do_not_match(geo_dir, punch):
+def test_refuses_a_shared_contact_group_on_one_body(punch):
     message = refused(with_(punch, contacts=(Contact(group="slab_top", law="frictionless"),)))
-    assert "bound body 'slab' only" in message and "mortar contact, a later issue" in message
+    assert "bound body 'slab' only" in message
+    assert "their meshes matching or not, are given as slave and master" in message
+
+
+def test_non_matching_slave_and_master_give_mortar_pairs(geo_dir, punch):
     geo = geo_dir / "punch_coarse.geo"  # slab nodes every 1/2, punch nodes every 1/4
     geo.write_text(punch.mesh.read_text().replace("2 * n + 1", "n + 1"))
-    message = refused(with_(punch, mesh=geo))
-    assert message.startswith("contact 'punch_bottom/slab_top': 8 of 9 slave node(s) of "
-                              "'punch_bottom' have no master node of 'slab_top' facing them")
-    assert message.endswith("(non-matching meshes need mortar contact, a later issue)")
+    model = discretise(with_(punch, mesh=geo), MPI.COMM_SELF)
+    contact = model.decomp.contact
+    assert contact.is_mortar and contact.size == 9  # every punch-bottom node, covered
+    assert contact.weights.sum() == pytest.approx(0.25, rel=1e-13)
+    assert contact.covered.sum() == pytest.approx(0.25, rel=1e-13)  # the overlap area
+    assert np.allclose(contact.normal, [0, 0, 1]) and np.allclose(contact.gap, 0, atol=1e-15)
+    ptr, master, coef = contact.coupling()
+    assert np.allclose(np.add.reduceat(coef, ptr[:-1]), 1.0, rtol=0, atol=1e-14)
+    points = model.decomp.replicate(model.decomp.points)
+    # the weighted master position is the slave node's (linear fields reproduced)
+    assert np.allclose(contact.master_values(points[master]), points[contact.primal2],
+                       rtol=0, atol=1e-14)
+    body = model.decomp.replicate(model.decomp.node_body)
+    assert np.all(body[master] == 0) and np.all(body[contact.primal2] == 1)
 
 
 def test_refuses_a_singular_body(punch):

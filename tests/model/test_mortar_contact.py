@@ -1,0 +1,98 @@
+"""Mortar contact of non-matching surfaces through the problem file (slave, master).
+
+- The contact patch test: two blocks meshed separately with different sizes (hexahedra 3 on
+  4 per edge, tetrahedra of sizes 0.35 and 0.25), pressed together by a prescribed
+  displacement of the top, rollers on the bottom and on the faces x = 0 and y = 0: uniaxial
+  stress, σ = δ / (h/E1 + h/E2). The mortar rows pass it exactly: the contact pressure
+  λ_r / ω_r is σ at every slave node to 1e-8 relative and u is the closed-form linear field
+  (u_z piecewise linear in z, u_x = ν_i σ x / E_i) to 1e-8 of its largest value.
+- On matching surfaces discretise keeps the node-to-node pairs, and the mortar rows built on
+  the same surfaces are those pairs to rounding.
+"""
+
+from mpi4py import MPI
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orthofric.fem.contact import mortar_interface
+from orthofric.fem.mortar import mortar_coupling
+from orthofric.model.discretise import discretise
+from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings
+from orthofric.post import contact_fields
+from orthofric.run import solve_model
+from tests.model_helpers import blocks_geo, punch_geo
+
+DELTA = 1e-4  # m, the top pressed down
+LOWER, UPPER = Body("lower", 2.0e11, 0.3), Body("upper", 7.0e10, 0.33)
+
+
+def blocks(geo: Path) -> Problem:
+    rollers = tuple(Dirichlet(f"{b}_{x}", (0.0, 0.0, 0.0), (c,))
+                    for b in ("lower", "upper") for x, c in (("x0", "x"), ("y0", "y")))
+    return Problem(
+        geo, (LOWER, UPPER),
+        dirichlet=(Dirichlet("lower_bottom", (0.0, 0.0, 0.0), ("z",)),
+                   Dirichlet("upper_top", (0.0, 0.0, -DELTA), ("z",))) + rollers,
+        contacts=(Contact(slave="upper_bottom", master="lower_top", law="frictionless"),),
+        solver=SolverSettings(rtol=1e-12))
+
+
+def closed_form(points: np.ndarray, body: np.ndarray) -> tuple[float, np.ndarray]:
+    """σ (compression, Pa) and u of the uniaxial stress state (lower body 0, upper 1)."""
+    h = 0.5
+    sigma = DELTA / (h / LOWER.E + h / UPPER.E)
+    E = np.where(body == 0, LOWER.E, UPPER.E)
+    nu = np.where(body == 0, LOWER.nu, UPPER.nu)
+    z = points[:, 2]
+    uz = np.where(body == 0, -sigma * z / LOWER.E,
+                  -sigma * h / LOWER.E - sigma * (z - h) / UPPER.E)
+    lateral = (nu * sigma / E)[:, None] * points[:, :2]
+    return sigma, np.c_[lateral, uz]
+
+
+@pytest.mark.parametrize(("cells", "lower", "upper"), [("hex", 3, 4), ("tet", 0.35, 0.25)])
+def test_contact_patch_test_on_non_matching_meshes(tmp_path, cells, lower, upper):
+    model = discretise(blocks(blocks_geo(tmp_path / "blocks.geo", lower, upper, cells)),
+                       MPI.COMM_SELF)
+    contact = model.decomp.contact
+    assert contact.is_mortar
+    assert contact.covered.sum() == pytest.approx(1.0, rel=1e-12)  # the overlap: the square
+    run, field, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    assert run.result.converged
+    u = run.dual.recover(run.lam)
+    points = run.dual.primal_points
+    sigma, u_ref = closed_form(points, model.decomp.replicate(model.decomp.node_body))
+    p = contact_fields(run, field)["normal_stress"]
+    assert len(p) == contact.size
+    assert np.abs(p / sigma - 1.0).max() < 1e-8
+    assert np.abs(u - u_ref).max() < 1e-8 * np.abs(u_ref).max()
+
+
+def test_matching_surfaces_keep_the_node_to_node_rows(tmp_path):
+    geo = punch_geo(tmp_path / "punch.geo", 2, gap=0.01)
+    problem = Problem(geo, (Body("slab", 2e11, 0.3), Body("punch", 2e11, 0.3)),
+                      dirichlet=(Dirichlet("slab_bottom"), Dirichlet("punch_top", (0, 0, -0.02))),
+                      contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                        law="frictionless"),))
+    model = discretise(problem, MPI.COMM_SELF)
+    pairs = model.decomp.contact
+    assert not pairs.is_mortar and pairs.size == 9
+    # the mortar rows of the same surfaces, built from the record discretise kept
+    record, numbering = model.record, model.numbering
+    s, m = model.surfaces["punch_bottom"], model.surfaces["slab_top"]
+    pts, cells = record.points, record.cells
+    out = (lambda g: pts[g.facets].mean(axis=1) - pts[cells[g.cell]].mean(axis=1))
+    coupling = mortar_coupling(pts, s.facets, out(s), m.facets, out(m))
+    mortar = mortar_interface(pts, coupling, s.facets,
+                              numbering.primal_node(1, coupling.slave_nodes),
+                              numbering.primal_node(0, coupling.master_nodes))
+    ptr, master, coef = mortar.coupling()
+    assert np.array_equal(np.diff(ptr), np.ones(9))  # one master node per slave node
+    assert np.allclose(coef, 1.0, rtol=0, atol=1e-13)
+    for name in ("primal1", "primal2"):
+        assert np.array_equal(getattr(mortar, name), getattr(pairs, name))
+    for name in ("normal", "weights", "gap"):
+        assert np.allclose(getattr(mortar, name), getattr(pairs, name), rtol=1e-13, atol=1e-15)
