@@ -6,6 +6,8 @@
   stress, σ = δ / (h/E1 + h/E2). The mortar rows pass it exactly: the contact pressure
   λ_r / ω_r is σ at every slave node to 1e-8 relative and u is the closed-form linear field
   (u_z piecewise linear in z, u_x = ν_i σ x / E_i) to 1e-8 of its largest value.
+  With two subdomains per body, on one rank and (mpi) on two, where master nodes of a pair
+  are on the other rank.
 - On matching surfaces discretise keeps the node-to-node pairs, and the mortar rows built on
   the same surfaces are those pairs to rounding.
 """
@@ -26,7 +28,8 @@ from orthofric.run import solve_model
 from tests.model_helpers import blocks_geo, punch_geo
 
 DELTA = 1e-4  # m, the top pressed down
-LOWER, UPPER = Body("lower", 2.0e11, 0.3), Body("upper", 7.0e10, 0.33)
+LOWER, UPPER = Body("lower", 2.0e11, 0.3, 2), Body("upper", 7.0e10, 0.33, 2)
+COMM = MPI.COMM_WORLD
 
 
 def blocks(geo: Path) -> Problem:
@@ -53,22 +56,25 @@ def closed_form(points: np.ndarray, body: np.ndarray) -> tuple[float, np.ndarray
     return sigma, np.c_[lateral, uz]
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize(("cells", "lower", "upper"), [("hex", 3, 4), ("tet", 0.35, 0.25)])
-def test_contact_patch_test_on_non_matching_meshes(tmp_path, cells, lower, upper):
-    model = discretise(blocks(blocks_geo(tmp_path / "blocks.geo", lower, upper, cells)),
-                       MPI.COMM_SELF)
+def test_contact_patch_test_on_non_matching_meshes(tmp_path_factory, cells, lower, upper):
+    geo = (blocks_geo(tmp_path_factory.mktemp("blocks") / "blocks.geo", lower, upper, cells)
+           if COMM.rank == 0 else None)
+    model = discretise(blocks(Path(COMM.bcast(str(geo) if geo else None, root=0))), COMM)
     contact = model.decomp.contact
     assert contact.is_mortar
     assert contact.covered.sum() == pytest.approx(1.0, rel=1e-12)  # the overlap: the square
-    run, field, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    run, field, _ = solve_model(model, COMM, monitor=False)
     assert run.result.converged
     u = run.dual.recover(run.lam)
     points = run.dual.primal_points
     sigma, u_ref = closed_form(points, model.decomp.replicate(model.decomp.node_body))
-    p = contact_fields(run, field)["normal_stress"]
-    assert len(p) == contact.size
-    assert np.abs(p / sigma - 1.0).max() < 1e-8
+    fields = contact_fields(run, field)
     assert np.abs(u - u_ref).max() < 1e-8 * np.abs(u_ref).max()
+    if COMM.rank == 0:
+        assert len(fields["normal_stress"]) == contact.size
+        assert np.abs(fields["normal_stress"] / sigma - 1.0).max() < 1e-8
 
 
 def test_matching_surfaces_keep_the_node_to_node_rows(tmp_path):
