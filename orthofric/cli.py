@@ -158,6 +158,7 @@ def describe(model) -> str:
         lo, hi = (gap.min(), gap.max()) if n else (0.0, 0.0)
         lines.append(f"contact {name}: {n} pairs, gap {lo:.3g}..{hi:.3g} m, law {c.law}, "
                      f"friction {list(c.friction)}, axis {list(c.axis)}")
+        lines.append("  " + _overlap_text(model, c, slice(start, start + n)))
         start += n
     for d in p.dirichlet:
         n = int(np.sum(model.loads.dof_group == p.dirichlet.index(d)))
@@ -168,6 +169,21 @@ def describe(model) -> str:
             f"pressure {t.pressure:g} Pa"
         lines.append(f"load {t.group}: {what}")
     return "\n".join(lines)
+
+
+def _overlap_text(model, contact, pairs: slice) -> str:
+    """How a contact's pairs were made and the area they carry (Σ of the part of each ω_r
+    facing the other side) against each surface's area."""
+    interface = model.decomp.contact
+    overlap = float(interface.overlap_weights()[pairs].sum())
+    area = (lambda ref: model.surfaces[model.gmsh.group(ref, 2, "contact").label].area)
+    if contact.group is not None:
+        return (f"node to node (shared surface), overlap {overlap:.6g} m^2 of "
+                f"{area(contact.group):.6g} m^2")
+    kind = ("mortar (non-matching meshes)" if np.any(interface.mortar_pairs()[pairs])
+            else "node to node")
+    return (f"{kind}, overlap {overlap:.6g} m^2: slave {contact.slave} {area(contact.slave):.6g} "
+            f"m^2, master {contact.master} {area(contact.master):.6g} m^2")
 
 
 def kplus_line(model) -> str:

@@ -141,6 +141,13 @@ class ContactInterface:
             return np.arange(self.size + 1), self.primal1, np.ones(self.size)
         return self.master_ptr, self.master_nodes, self.master_coef
 
+    def mortar_pairs(self) -> np.ndarray:
+        """(m,) the pairs that couple other than one Ω¹ node with weight 1."""
+        ptr, _, coef = self.coupling()
+        single = np.diff(ptr) == 1
+        single[single] = coef[ptr[:-1][single]] == 1.0
+        return ~single
+
     def entry_pair(self) -> np.ndarray:
         """The pair of each Ω¹ entry of ``coupling``."""
         return np.repeat(np.arange(self.size), np.diff(self.coupling()[0]))

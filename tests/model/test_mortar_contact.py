@@ -8,12 +8,15 @@
   (u_z piecewise linear in z, u_x = ν_i σ x / E_i) to 1e-8 of its largest value.
   With two subdomains per body, on one rank and (mpi) on two, where master nodes of a pair
   are on the other rank.
+- ``orthofric check`` reports the overlap against both surfaces' areas; ``run`` writes the
+  contact output of mortar pairs, and the support carries the contact force.
 - On matching surfaces discretise keeps the node-to-node pairs, and the mortar rows built on
   the same surfaces are those pairs to rounding.
 """
 
 from mpi4py import MPI
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +28,7 @@ from orthofric.model.discretise import discretise
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings
 from orthofric.post import contact_fields
 from orthofric.run import solve_model
-from tests.model_helpers import blocks_geo, punch_geo
+from tests.model_helpers import blocks_geo, problem_toml, punch_geo
 
 DELTA = 1e-4  # m, the top pressed down
 LOWER, UPPER = Body("lower", 2.0e11, 0.3, 2), Body("upper", 7.0e10, 0.33, 2)
@@ -102,3 +105,43 @@ def test_matching_surfaces_keep_the_node_to_node_rows(tmp_path):
         assert np.array_equal(getattr(mortar, name), getattr(pairs, name))
     for name in ("normal", "weights", "gap"):
         assert np.allclose(getattr(mortar, name), getattr(pairs, name), rtol=1e-13, atol=1e-15)
+
+
+def test_check_reports_the_overlap_and_run_writes_the_mortar_contact(tmp_path, capsys):
+    from orthofric.cli import main
+
+    blocks_geo(tmp_path / "blocks.geo", 3, 4)
+    problem = problem_toml(tmp_path / "problem.toml", f"""
+        [mesh]
+        file = "blocks.geo"
+        [[body]]
+        group = "lower"
+        E = {LOWER.E}
+        nu = {LOWER.nu}
+        [[body]]
+        group = "upper"
+        E = {UPPER.E}
+        nu = {UPPER.nu}
+        [[dirichlet]]
+        group = "lower_bottom"
+        [[dirichlet]]
+        group = "upper_top"
+        value = [0.0, 0.0, {-DELTA}]
+        [[contact]]
+        slave = "upper_bottom"
+        master = "lower_top"
+        law = "coulomb"
+        friction = 0.3
+        [solver]
+        rtol = 1e-6
+        """)
+    assert main(["check", str(problem)]) == 0
+    out = capsys.readouterr().out
+    assert ("25 pairs, gap " in out and "mortar (non-matching meshes), overlap 1 m^2: "
+            "slave upper_bottom 1 m^2, master lower_top 1 m^2" in out)
+    assert main(["run", str(problem), "--out", str(tmp_path / "out"), "--no-pictures"]) == 0
+    summary = json.loads((tmp_path / "out/summary.json").read_text())
+    assert summary["converged"] and (tmp_path / "out/contact.xdmf").exists()
+    # the bottom carries the contact force: Σ_r λ_r on the slave nodes
+    react = summary["reactions"]
+    assert react["lower_bottom"][2] == pytest.approx(summary["normal_contact_force_N"], rel=1e-5)
