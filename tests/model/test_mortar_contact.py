@@ -10,6 +10,8 @@
   are on the other rank.
 - ``orthofric check`` reports the overlap against both surfaces' areas; ``run`` writes the
   contact output of mortar pairs, and the support carries the contact force.
+- Orthotropic Coulomb on non-matching meshes: the dual with the mortar rows against the
+  primal Clarabel reference on the same operators.
 - On matching surfaces discretise keeps the node-to-node pairs, and the mortar rows built on
   the same surfaces are those pairs to rounding.
 """
@@ -145,3 +147,28 @@ def test_check_reports_the_overlap_and_run_writes_the_mortar_contact(tmp_path, c
     # the bottom carries the contact force: Σ_r λ_r on the slave nodes
     react = summary["reactions"]
     assert react["lower_bottom"][2] == pytest.approx(summary["normal_contact_force_N"], rel=1e-5)
+
+
+def test_coulomb_on_non_matching_meshes_against_clarabel(tmp_path):
+    """A punch (nodes every 1/4) dragged sideways on a slab (nodes every 1/2) with orthotropic
+    friction: the TFETI dual with the mortar rows against the primal Clarabel fixed point on
+    the untorn K with the same mortar operators N, T1, T2 (``ContactInterface.operators``)."""
+    from tests.integration.test_run import clarabel_reference
+
+    geo = punch_geo(tmp_path / "punch.geo", 2)
+    geo.write_text(geo.read_text().replace("2 * n + 1", "n + 1"))
+    problem = Problem(geo, (Body("slab", 7e10, 0.33, 2), Body("punch", 2.1e11, 0.3)),
+                      dirichlet=(Dirichlet("slab_bottom"),
+                                 Dirichlet("punch_top", (2e-5, 0.0, -1e-4))),
+                      contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                        friction=(0.4, 0.2), axis=(1.0, 1.0, 0.0)),),
+                      solver=SolverSettings(rtol=1e-6))
+    model = discretise(problem, MPI.COMM_SELF)
+    assert model.decomp.contact.is_mortar
+    run, _, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    assert run.result.converged
+    u = run.dual.recover(run.lam)
+    u_ref, lam_ref = clarabel_reference(model)
+    assert np.abs(u - u_ref).max() < 1e-4 * np.abs(u_ref).max()
+    lam_n = run.contact.normal(run.lam)[np.argsort(run.dual.contact_pairs)]
+    assert np.linalg.norm(lam_n - lam_ref) < 1e-3 * np.linalg.norm(lam_ref)
