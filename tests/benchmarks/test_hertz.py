@@ -1,6 +1,7 @@
 """Tests of the Hertz line-contact benchmark (orthofric.benchmarks.hertz): Johnson's closed
 forms, the slice's mesh (hexahedra one thick, node-matching contact, the non-matching
-variant refused by node-to-node pairing) and the plane-stress slice against Johnson."""
+variant paired by mortar) and the plane-stress slice against Johnson, on matching and on
+non-matching meshes (mortar)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,6 @@ from orthofric.benchmarks.hertz.closed_form import (
 )
 from orthofric.benchmarks.hertz.mesh import SURFACES, VOLUMES, HertzMesh
 from orthofric.benchmarks.hertz.problem import hertz_problem
-from orthofric.model.problem import ProblemError
 
 E, NU = 2.1e11, 0.3
 
@@ -108,7 +108,7 @@ def test_mesh_is_node_matching(coarse):
     assert pairs.weights.sum() == pytest.approx(chords * mesh.t, rel=1e-12)
 
 
-def test_nonmatching_mesh_is_refused_by_node_to_node(tmp_path):
+def test_nonmatching_mesh_gets_mortar_pairs(tmp_path):
     from orthofric.model.discretise import discretise
     from orthofric.model.mesh import read_gmsh
 
@@ -118,8 +118,13 @@ def test_nonmatching_mesh_is_refused_by_node_to_node(tmp_path):
     xs = np.unique(np.round(g.points[np.unique(g.group_facets["cylinder_contact"]), 0], 12))
     xm = np.unique(np.round(g.points[np.unique(g.group_facets["block_contact"]), 0], 12))
     assert len(xs) == mesh.slave_segments + 1 != len(xm) == mesh.segments + 1
-    with pytest.raises(ProblemError, match="do not match"):
-        discretise(hertz_problem(path, mesh, "stress"))
+    model = discretise(hertz_problem(path, mesh, "stress"))
+    pairs = model.decomp.contact
+    assert pairs.is_mortar and pairs.size == len(model.surfaces["cylinder_contact"].nodes)
+    x = mesh.contact_x("cylinder")
+    chords = np.hypot(np.diff(x), np.diff(mesh.arc_z(x))).sum()  # the slave facets' length
+    assert pairs.weights.sum() == pytest.approx(chords * mesh.t, rel=1e-12)
+    assert pairs.gap == pytest.approx(mesh.arc_z(pairs.points[:, 0]), rel=0.01, abs=1e-12)
 
 
 def test_bad_parameters():
@@ -162,3 +167,34 @@ def test_friction_leaves_the_pressure(runs):
     assert np.array_equal(free.x, coulomb.x)
     assert np.abs(coulomb.p - free.p).max() < 0.01 * hertz.p0
     assert abs(run.Q) < 1e-3 * run.P  # identical materials: no net shear
+
+
+# ---- the non-matching slice (mortar) against Johnson ----------------------------------------
+@pytest.fixture(scope="module")
+def mortar_runs(tmp_path_factory):
+    """The plane-stress slice on non-matching meshes: 30 block elements across 2a, the
+    cylinder's spaced 1.4 times wider (21 across 2a), frictionless and μ = 0.3."""
+    from orthofric.benchmarks.hertz.study import run_hertz
+
+    out = tmp_path_factory.mktemp("hertz_mortar")
+    mesh = HertzMesh(n=30, matching=False, slave_ratio=1.4)
+    assert np.sum(np.abs(mesh.contact_x("cylinder")) < mesh.a) >= 21
+    return {mu: run_hertz(mesh, out, "stress", mu) for mu in (0.0, 0.3)}
+
+
+def test_non_matching_slice_against_johnson(mortar_runs):
+    # measured: a -0.24 %, p0 +1.14 % (μ = 0.3: -0.19 %, +1.08 %), the nodal pressures within
+    # 1.8 % of p0 of Johnson's inside 0.8 a. A cylinder spaced finer than the block
+    # (slave_ratio 0.7) oscillates more: a -1.9 %, p0 +1.7 % at n = 30
+    for mu, (run, profile, hertz) in mortar_runs.items():
+        assert run.converged, mu
+        # the force on the cylinder along its (tilted) normals, a little above the reaction
+        assert run.P == pytest.approx(run.P_reaction, rel=1e-3)
+        assert abs(run.p0_error) < 0.02, mu
+        assert abs(run.a_error) < 0.02, mu
+        inside = np.abs(profile.x) < 0.8 * hertz.a
+        assert profile.p[inside] == pytest.approx(hertz.pressure(profile.x[inside]),
+                                                  abs=0.02 * hertz.p0)
+    (free, p_free, _), (coulomb, p_coulomb, hertz) = mortar_runs[0.0], mortar_runs[0.3]
+    assert abs(coulomb.p0 / free.p0 - 1) < 0.01 and abs(coulomb.a / free.a - 1) < 0.01
+    assert np.abs(p_coulomb.p - p_free.p).max() < 0.01 * hertz.p0
