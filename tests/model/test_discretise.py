@@ -194,6 +194,17 @@ def test_non_matching_slave_and_master_give_mortar_pairs(geo_dir, punch):
     assert np.all(body[master] == 0) and np.all(body[contact.primal2] == 1)
 
 
+def test_refuses_slave_and_master_that_do_not_face_each_other(geo_dir, punch):
+    geo = geo_dir / "punch_coarse_top.geo"  # non-matching: mortar, whose normals must oppose
+    geo.write_text(punch.mesh.read_text().replace("2 * n + 1", "n + 1"))
+    message = refused(with_(punch, mesh=geo, contacts=(
+        Contact(slave="punch_top", master="slab_top", law="frictionless"),)))
+    assert message == ("contact 'punch_top/slab_top': the slave 'punch_top' and master "
+                       "'slab_top' do not face each other (the master surface covers no slave "
+                       "node); expected two surfaces in contact or close to it, their outward "
+                       "normals opposite")
+
+
 def test_refuses_a_singular_body(punch):
     message = refused(with_(punch, dirichlet=(Dirichlet("slab_bottom"),), contacts=()))
     assert message.startswith("body 'punch': neither supported by a dirichlet group nor in "
