@@ -50,6 +50,10 @@ QUAD_RULE = (np.stack(np.meshgrid(_G3, _G3, indexing="ij"), axis=-1).reshape(-1,
              np.outer(_W3, _W3).ravel())
 """3 x 3 Gauss–Legendre on the unit square [0, 1]², exact to degree 5 per direction."""
 
+FACING_MIN = 0.1
+"""A master facet faces a slave facet when n_s · n_m < -FACING_MIN (at most 84° from
+opposite): steeper ones would project onto the slave's plane as slivers."""
+
 CLIP_TOL = 1e-12
 """Clip polygons smaller than this fraction of the slave facet's area are no overlap."""
 
@@ -192,8 +196,8 @@ def mortar_coupling(points: np.ndarray, slave_facets: np.ndarray, slave_towards:
         slave_towards, master_towards: (k, 3) a direction out of the body of each facet
             (e.g. from the centroid of the cell inside to the facet's), orienting the normals.
         search: a master facet is a candidate for a slave facet when their centroids are
-            closer than this (m) and their normals oppose; default twice the largest facet
-            diameter of the two surfaces.
+            closer than this (m) and their normals oppose (``FACING_MIN``); default twice the
+            largest facet diameter of the two surfaces.
     """
     slave_facets, master_facets = np.asarray(slave_facets), np.asarray(master_facets)
     for name, f in (("slave_facets", slave_facets), ("master_facets", master_facets)):
@@ -225,7 +229,7 @@ def mortar_coupling(points: np.ndarray, slave_facets: np.ndarray, slave_towards:
             clip = clip[::-1]
         tol = CLIP_TOL * abs(polygon_area(clip))
         for f in near[e]:
-            if np.dot(n_s[e], n_m[f]) >= 0.0:
+            if np.dot(n_s[e], n_m[f]) >= -FACING_MIN:
                 continue
             vm = (points[master_facets[f]] - cs[e]) @ axes.T
             subject = vm[order_m]
