@@ -12,6 +12,7 @@
   contact output of mortar pairs, and the support carries the contact force.
 - Orthotropic Coulomb on non-matching meshes: the dual with the mortar rows against the
   primal Clarabel reference on the same operators.
+- Two contacts, one node to node and one mortar, merged: each keeps its kind, against Clarabel.
 - On matching surfaces discretise keeps the node-to-node pairs, and the mortar rows built on
   the same surfaces are those pairs to rounding.
 """
@@ -30,7 +31,7 @@ from orthofric.model.discretise import discretise
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings
 from orthofric.post import contact_fields
 from orthofric.run import solve_model
-from tests.model_helpers import blocks_geo, problem_toml, punch_geo
+from tests.model_helpers import blocks_geo, problem_toml, punch_geo, two_punches_geo
 
 DELTA = 1e-4  # m, the top pressed down
 LOWER, UPPER = Body("lower", 2.0e11, 0.3, 2), Body("upper", 7.0e10, 0.33, 2)
@@ -172,3 +173,38 @@ def test_coulomb_on_non_matching_meshes_against_clarabel(tmp_path):
     assert np.abs(u - u_ref).max() < 1e-4 * np.abs(u_ref).max()
     lam_n = run.contact.normal(run.lam)[np.argsort(run.dual.contact_pairs)]
     assert np.linalg.norm(lam_n - lam_ref) < 1e-3 * np.linalg.norm(lam_ref)
+
+
+def test_node_to_node_and_mortar_contacts_in_one_problem(tmp_path):
+    """Two punches on one slab, the first on the slab's grid (node to node), the second not
+    (mortar): the merged pairs keep each kind, check says which, and the dual with both
+    against the primal Clarabel reference."""
+    from orthofric.cli import describe
+    from tests.integration.test_run import clarabel_reference
+
+    geo = two_punches_geo(tmp_path / "two_punches.geo")
+    geo.write_text(geo.read_text().replace("Transfinite Curve{5, 7, 9, 11} = 4;",
+                                           "Transfinite Curve{5, 7} = 4;\nTransfinite Curve"
+                                           "{9, 11} = 3;")
+                   .replace("Transfinite Curve{6, 8, 10, 12} = 5;",
+                            "Transfinite Curve{6, 8} = 5;\nTransfinite Curve{10, 12} = 4;"))
+    problem = Problem(
+        geo, (Body("slab", 7e10, 0.33), Body("a", 2.1e11, 0.3), Body("b", 2.1e11, 0.3)),
+        dirichlet=(Dirichlet("slab_bottom"), Dirichlet("a_top", (3e-5, 0.0, -1e-4)),
+                   Dirichlet("b_top", (2e-5, 2e-5, -1e-4))),
+        contacts=(Contact(slave="a_bottom", master="slab_top", friction=(0.5, 0.1),
+                          axis=(1.0, 1.0, 0.0)),
+                  Contact(slave="b_bottom", master="slab_top", friction=0.3)),
+        solver=SolverSettings(rtol=1e-6))
+    model = discretise(problem, MPI.COMM_SELF)
+    contact, (n_a, n_b) = model.decomp.contact, model.contact_sizes
+    assert (n_a, n_b) == (20, 12) and contact.is_mortar
+    mortar = contact.mortar_pairs()
+    assert not mortar[:n_a].any() and mortar[n_a:].all()
+    text = describe(model)
+    assert "node to node, overlap 0.12 m^2" in text and "mortar (non-matching meshes)" in text
+    run, _, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+    assert run.result.converged
+    u = run.dual.recover(run.lam)
+    u_ref, _ = clarabel_reference(model)
+    assert np.abs(u - u_ref).max() < 1e-4 * np.abs(u_ref).max()
