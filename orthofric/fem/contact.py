@@ -14,8 +14,9 @@ meshes M = D = diag and c_rk = δ: exactly the node-to-node row. The scaling kee
 nodal force on the slave node (Bᵀλ puts −λ_r ν_r on it, ``weights`` ω_r = D_jj = ∫ N_j ds as
 for node-to-node pairs), so the Coulomb bounds and ellipses, and stresses λ_r / ω_r, mean what
 they did; and it keeps B's rows well conditioned: every contact row has the coefficient 1
-(times the unit ν, t1 or t2) on its own slave node, whose columns no other contact row touches,
-so the contact block has full row rank with singular values ≥ 1 whatever the master
+(times the unit ν, t1 or t2) on its own slave node, and the three orthonormal rows of a slave
+node are the only rows of the contact on its columns, so the contact block has full row rank
+with singular values ≥ 1 (B_c B_cᵀ = I + M_c M_cᵀ, M_c its master part) whatever the master
 coefficients (bounded: |c_rk| ≤ Σ_k |M_rk| / Σ_k M_rk, at most a few for the dual basis,
 ``COVERAGE_MIN``).
 """
@@ -158,9 +159,9 @@ class ContactInterface:
 
     def master_values(self, values: np.ndarray) -> np.ndarray:
         """Σ_k c_rk v_k per pair (m, ...) from values (n_entries, ...) at the Ω¹ entries."""
-        ptr, _, coef = self.coupling()
         if self.master_ptr is None:
             return values
+        coef = self.master_coef
         out = np.zeros((self.size,) + values.shape[1:])
         np.add.at(out, self.entry_pair(), coef.reshape((-1,) + (1,) * (values.ndim - 1))
                   * values)
