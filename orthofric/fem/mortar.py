@@ -70,12 +70,16 @@ def shape_functions(xi: np.ndarray, n_vertices: int) -> np.ndarray:
 
 def _shape_gradients(xi: np.ndarray, n_vertices: int) -> np.ndarray:
     """∂N_i/∂(s, t) at xi, (p, n_vertices, 2)."""
-    s, t = xi[:, 0], xi[:, 1]
     if n_vertices == 3:
         return np.broadcast_to(np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]]),
                                (len(xi), 3, 2))
-    return np.stack([np.stack([t - 1, s - 1], 1), np.stack([1 - t, -s], 1),
-                     np.stack([-t, 1 - s], 1), np.stack([t, s], 1)], axis=1)
+    s, t = xi[:, 0], xi[:, 1]
+    g = np.empty((len(xi), 4, 2))
+    g[:, 0, 0], g[:, 0, 1] = t - 1, s - 1
+    g[:, 1, 0], g[:, 1, 1] = 1 - t, -s
+    g[:, 2, 0], g[:, 2, 1] = -t, 1 - s
+    g[:, 3, 0], g[:, 3, 1] = t, s
+    return g
 
 
 def inverse_map(vertices: np.ndarray, x: np.ndarray, iterations: int = 20) -> np.ndarray:
@@ -87,42 +91,43 @@ def inverse_map(vertices: np.ndarray, x: np.ndarray, iterations: int = 20) -> np
         jac = np.stack([vertices[1] - vertices[0], vertices[2] - vertices[0]], axis=1)
         return np.linalg.solve(jac, (x - vertices[0]).T).T
     xi = np.full((len(x), 2), 0.5)
+    tol = 1e-15 * np.abs(vertices).max()
     for _ in range(iterations):
         r = shape_functions(xi, n) @ vertices - x
-        jac = np.einsum("pia,ib->pba", _shape_gradients(xi, n), vertices)
-        step = np.linalg.solve(jac, r[..., None])[..., 0]
-        xi -= step
-        if np.max(np.abs(step)) < 1e-15:
+        if np.abs(r).max() <= tol:
             break
+        jac = np.einsum("pia,ib->pba", _shape_gradients(xi, n), vertices)
+        xi -= np.linalg.solve(jac, r[..., None])[..., 0]
     return xi
 
 
 def polygon_area(poly: np.ndarray) -> float:
     """Signed area of a 2D polygon (k, 2), positive counter-clockwise (shoelace)."""
     x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    return 0.5 * float(x[:-1] @ y[1:] - y[:-1] @ x[1:] + x[-1] * y[0] - y[-1] * x[0])
 
 
 def clip_polygon(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
     """Sutherland–Hodgman: the part of polygon ``subject`` inside the convex counter-clockwise
-    polygon ``clip`` (both (k, 2)); (0, 2) if they do not overlap."""
-    out = subject
-    for a, b in zip(clip, np.roll(clip, -1, axis=0), strict=True):
-        if len(out) == 0:
+    polygon ``clip`` (both (k, 2)); (0, 2) if they do not overlap. Plain floats inside: the
+    polygons have a handful of vertices."""
+    out = [tuple(p) for p in subject.tolist()]
+    corners = clip.tolist()
+    for (ax, ay), (bx, by) in zip(corners, corners[1:] + corners[:1], strict=True):
+        if not out:
             break
-        edge = b - a
-        side = edge[0] * (out[:, 1] - a[1]) - edge[1] * (out[:, 0] - a[0])  # > 0: inside
+        ex, ey = bx - ax, by - ay
+        side = [ex * (y - ay) - ey * (x - ax) for x, y in out]  # >= 0: inside
         kept = []
-        for i in range(len(out)):
-            p, q, sp_, sq = out[i - 1], out[i], side[i - 1], side[i]
+        for i, (qx, qy) in enumerate(out):
+            (px, py), sp_, sq = out[i - 1], side[i - 1], side[i]
+            if (sq >= 0) != (sp_ >= 0):  # the edge p-q crosses the clip line
+                t = sp_ / (sp_ - sq)
+                kept.append((px + t * (qx - px), py + t * (qy - py)))
             if sq >= 0:
-                if sp_ < 0:
-                    kept.append(p + (q - p) * (sp_ / (sp_ - sq)))
-                kept.append(q)
-            elif sp_ >= 0:
-                kept.append(p + (q - p) * (sp_ / (sp_ - sq)))
-        out = np.array(kept).reshape(-1, 2)
-    return out
+                kept.append((qx, qy))
+        out = kept
+    return np.array(out, dtype=float).reshape(-1, 2)
 
 
 def _boundary_order(n_vertices: int) -> np.ndarray:
@@ -195,9 +200,10 @@ def mortar_coupling(points: np.ndarray, slave_facets: np.ndarray, slave_towards:
         slave_facets, master_facets: (k, 3 or 4) mesh nodes of each facet (dolfinx order).
         slave_towards, master_towards: (k, 3) a direction out of the body of each facet
             (e.g. from the centroid of the cell inside to the facet's), orienting the normals.
-        search: a master facet is a candidate for a slave facet when their centroids are
-            closer than this (m) and their normals oppose (``FACING_MIN``); default twice the
-            largest facet diameter of the two surfaces.
+        search: how far (m) a master facet may be from a slave facet to be a candidate
+            (beyond their sizes: centroids closer than both facets' radii plus this), if it
+            faces it (``FACING_MIN``) and their projections' bounding boxes overlap; default
+            the largest facet diameter of the two surfaces.
     """
     slave_facets, master_facets = np.asarray(slave_facets), np.asarray(master_facets)
     for name, f in (("slave_facets", slave_facets), ("master_facets", master_facets)):
@@ -208,10 +214,10 @@ def mortar_coupling(points: np.ndarray, slave_facets: np.ndarray, slave_towards:
     n_s = facet_normals(points, slave_facets, slave_towards)
     n_m = facet_normals(points, master_facets, master_towards)
     cs, cm = points[slave_facets].mean(axis=1), points[master_facets].mean(axis=1)
-    diam = [np.linalg.norm(points[f] - c[:, None], axis=2).max() * 2
-            for f, c in ((slave_facets, cs), (master_facets, cm))]
-    radius = float(search) if search is not None else 2.0 * max(diam)
-    near = scipy.spatial.cKDTree(cm).query_ball_point(cs, radius)
+    r_s, r_m = (np.linalg.norm(points[f] - c[:, None], axis=2).max(axis=1)
+                for f, c in ((slave_facets, cs), (master_facets, cm)))
+    search = 2.0 * max(r_s.max(), r_m.max()) if search is None else float(search)
+    near = scipy.spatial.cKDTree(cm).query_ball_point(cs, r_s + r_m.max() + search)
     order_s, order_m = _boundary_order(slave_facets.shape[1]), _boundary_order(
         master_facets.shape[1])
     xi_t, w_t = TRIANGLE_RULE
@@ -228,10 +234,12 @@ def mortar_coupling(points: np.ndarray, slave_facets: np.ndarray, slave_towards:
         if polygon_area(clip) < 0:
             clip = clip[::-1]
         tol = CLIP_TOL * abs(polygon_area(clip))
-        for f in near[e]:
-            if np.dot(n_s[e], n_m[f]) >= -FACING_MIN:
-                continue
-            vm = (points[master_facets[f]] - cs[e]) @ axes.T
+        cand = np.asarray(near[e], dtype=np.int64)
+        cand = cand[n_m[cand] @ n_s[e] < -FACING_MIN]
+        proj = (points[master_facets[cand]] - cs[e]) @ axes.T  # (c, nv, 2)
+        lo, hi = vs.min(axis=0), vs.max(axis=0)
+        boxed = np.all((proj.max(axis=1) > lo) & (proj.min(axis=1) < hi), axis=1)
+        for f, vm in zip(cand[boxed], proj[boxed], strict=True):
             subject = vm[order_m]
             if polygon_area(subject) < 0:
                 subject = subject[::-1]
