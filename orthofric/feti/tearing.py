@@ -6,14 +6,16 @@ Every subdomain gets its own copy of the nodes it touches; the rows of B are
   sorted by subdomain), so B has full row rank on the gluing block;
 - Dirichlet: one row per fixed two-body dof (node and component), on its first copy, with the
   prescribed value in the right-hand side c; none for the dofs the decomposition eliminated
-  from the subdomains' K (``Decomposition.fixed``, solver.dirichlet "K" or "auto"): their
+  from the subdomains' K (``Decomposition.fixed``, solver.dirichlet "K"): their
   gluing rows are left out (every copy is fixed to the same value), and a contact row's
   entries there move to its right-hand side (c - B_D u_D), pairs clamped on both sides
   dropped;
 - contact: per contact pair, the rows ν, t1, t2 (ν only for a frictionless problem) of
-  (u¹ - u²) taken on the first copies, the gap in c; a pair whose two nodes are both clamped
+  (u¹ - u²) taken on the first copies, the gap in c; a pair whose nodes are all clamped
   is redundant with the Dirichlet rows and kept unless ``ContactRows`` drops it (Table 1
-  counts it).
+  counts it). On a mortar pair u¹ is the weighted sum Σ_k c_rk u_k over its master nodes
+  (``fem.contact``: the scaled dual mortar row, its coefficient 1 on the slave node keeping
+  the contact block of full row rank), whose first copies may be on any rank.
 
 B acts only on the dofs of each subdomain's surface Γ_s (its boundary nodes), so columns are
 numbered in the "Γ space": subdomain s owns columns offset[s] .. offset[s+1], 3 per surface node
@@ -119,7 +121,7 @@ class Tearing:
 
 def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = None
                   ) -> np.ndarray:
-    """(m,) mask of the contact pairs whose two nodes are both clamped (all components).
+    """(m,) mask of the contact pairs whose nodes are all clamped (all components).
 
     Their contact rows are redundant with the Dirichlet rows, so λ is not unique there (u is);
     ``ContactRows.drop_clamped_pairs`` leaves them out. ``clamped``: the clamped primal nodes,
@@ -128,7 +130,9 @@ def clamped_pairs(decomp: Decomposition, loads, clamped: np.ndarray | None = Non
     if clamped is None:
         clamped = _clamped_nodes(loads.dirichlet(decomp)[0])
     contact = decomp.contact
-    return np.isin(contact.primal1, clamped) & np.isin(contact.primal2, clamped)
+    _, master, _ = contact.coupling()
+    free = np.bincount(contact.entry_pair(), ~np.isin(master, clamped), contact.size)
+    return (free == 0) & np.isin(contact.primal2, clamped)
 
 
 def _clamped_nodes(dofs: np.ndarray) -> np.ndarray:
@@ -200,13 +204,21 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     if contact_rows.drop_clamped_pairs or eliminated:  # clamped in K: rows without entries
         kept = kept[~clamped_pairs(decomp, loads, _clamped_nodes(
             dofs if contact_rows.drop_clamped_pairs else fixed))]
+    _, master, coef = contact.coupling()
+    entry_pair = contact.entry_pair()
+    entries = np.flatnonzero(np.isin(entry_pair, kept))
     first = _first_columns(decomp, np.concatenate([contact.primal1[kept],
-                                                   contact.primal2[kept]]))
-    c1, c2 = first[:len(kept)], first[len(kept):]
+                                                   contact.primal2[kept], master[entries]]))
+    c1, c2, ce = np.split(first, [len(kept), 2 * len(kept)])
     mine = decomp.rank_of_column(c1) == comm.rank
-    pairs, c1, c2 = kept[mine], c1[mine], c2[mine]
-    tangential = [t1[pairs], t2[pairs]] if contact_rows.frictional else []
-    directions = [contact.normal[pairs]] + tangential
+    pairs, c2 = kept[mine], c2[mine]
+    local = np.full(contact.size, -1, dtype=np.int64)
+    local[pairs] = np.arange(len(pairs))
+    ours = local[entry_pair[entries]] >= 0
+    entries, ce = entries[ours], ce[ours]
+    e_local = local[entry_pair[entries]]
+    tangential = [t1, t2] if contact_rows.frictional else []
+    directions = [contact.normal] + tangential
     width = len(directions)
     start = n_glue + n_dir
     n_local = start + width * len(pairs)
@@ -214,24 +226,30 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     rhs[n_glue:start] = values[here]
     if contact.gap is not None:
         rhs[start::width] = contact.gap[pairs]
-    # fixed dofs of the pair nodes (Dirichlet "K"): their values, and which entries are free
-    free1 = free2 = np.ones((len(pairs), 3), dtype=bool)
-    u1 = u2 = np.zeros((len(pairs), 3))
+    # Dirichlet "K": the entries at fixed dofs (Ω¹ entries, Ω² slave nodes) and their values
+    free_e = np.ones((len(entries), 3), dtype=bool)
+    free2 = np.ones((len(pairs), 3), dtype=bool)
+    u_e, u2 = np.zeros((len(entries), 3)), np.zeros((len(pairs), 3))
     if eliminated:
-        (free1, u1), (free2, u2) = (_fixed_values(fixed, values[in_k], p[pairs])
-                                     for p in (contact.primal1, contact.primal2))
+        free_e, u_e = _fixed_values(fixed, values[in_k], master[entries])
+        free2, u2 = _fixed_values(fixed, values[in_k], contact.primal2[pairs])
+    dofs_e = 3 * master[entries][:, None] + comp
+    dofs2 = 3 * contact.primal2[pairs][:, None] + comp
     dropped: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    dofs1, dofs2 = (3 * p[pairs][:, None] + comp for p in (contact.primal1, contact.primal2))
-    for j, direction in enumerate(directions):
+    for j, direction in enumerate(directions):  # Ω¹: Σ_k c_rk u_k, Ω²: u at the slave node
         at = start + width * np.arange(len(pairs)) + j
-        r = np.repeat(at, 3)
-        rows += [r[free1.ravel()], r[free2.ravel()]]
-        cols += [(c1[:, None] + comp)[free1], (c2[:, None] + comp)[free2]]
-        vals += [direction[free1], -direction[free2]]
-        if eliminated:
-            rhs[at] -= np.sum(direction * (u1 - u2), axis=1)  # c - B_D u_D
-            dropped += [(r[~free1.ravel()], dofs1[~free1], direction[~free1]),
-                        (r[~free2.ravel()], dofs2[~free2], -direction[~free2])]
+        r_e, r2 = np.repeat(start + width * e_local + j, 3), np.repeat(at, 3)
+        v_e = coef[entries, None] * direction[entry_pair[entries]]
+        v2 = -direction[pairs]
+        rows += [r_e[free_e.ravel()], r2[free2.ravel()]]
+        cols += [(ce[:, None] + comp)[free_e], (c2[:, None] + comp)[free2]]
+        vals += [v_e[free_e], v2[free2]]
+        if eliminated:  # c - B_D u_D
+            shift = np.sum(v2 * u2, axis=1)
+            np.add.at(shift, e_local, np.sum(v_e * u_e, axis=1))
+            rhs[at] -= shift
+            dropped += [(r_e[~free_e.ravel()], dofs_e[~free_e], v_e[~free_e]),
+                        (r2[~free2.ravel()], dofs2[~free2], v2[~free2])]
     totals = comm.allreduce(np.array([n_glue, n_dir, width * len(pairs), len(pairs)]))
     counts = dict(zip(("gluing", "dirichlet", "contact", "pairs"), map(int, totals),
                       strict=True))

@@ -1,6 +1,7 @@
 """Tests of the Hertz line-contact benchmark (orthofric.benchmarks.hertz): Johnson's closed
 forms, the slice's mesh (hexahedra one thick, node-matching contact, the non-matching
-variant refused by node-to-node pairing) and the plane-stress slice against Johnson."""
+variant paired by mortar) and the plane-stress slice against Johnson, on matching and on
+non-matching meshes (mortar)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,6 @@ from orthofric.benchmarks.hertz.closed_form import (
 )
 from orthofric.benchmarks.hertz.mesh import SURFACES, VOLUMES, HertzMesh
 from orthofric.benchmarks.hertz.problem import hertz_problem
-from orthofric.model.problem import ProblemError
 
 E, NU = 2.1e11, 0.3
 
@@ -121,7 +121,7 @@ def test_mesh_is_node_matching(coarse):
     assert pairs.weights.sum() == pytest.approx(chords * mesh.t, rel=1e-12)
 
 
-def test_nonmatching_mesh_is_refused_by_node_to_node(tmp_path):
+def test_nonmatching_mesh_gets_mortar_pairs(tmp_path):
     from orthofric.model.discretise import discretise
     from orthofric.model.mesh import read_gmsh
 
@@ -131,8 +131,13 @@ def test_nonmatching_mesh_is_refused_by_node_to_node(tmp_path):
     xs = np.unique(np.round(g.points[np.unique(g.group_facets["cylinder_contact"]), 0], 12))
     xm = np.unique(np.round(g.points[np.unique(g.group_facets["block_contact"]), 0], 12))
     assert len(xs) == mesh.slave_segments + 1 != len(xm) == mesh.segments + 1
-    with pytest.raises(ProblemError, match="do not match"):
-        discretise(hertz_problem(path, mesh, "stress"))
+    model = discretise(hertz_problem(path, mesh, "stress"))
+    pairs = model.decomp.contact
+    assert pairs.is_mortar and pairs.size == len(model.surfaces["cylinder_contact"].nodes)
+    x = mesh.contact_x("cylinder")
+    chords = np.hypot(np.diff(x), np.diff(mesh.arc_z(x))).sum()  # the slave facets' length
+    assert pairs.weights.sum() == pytest.approx(chords * mesh.t, rel=1e-12)
+    assert pairs.gap == pytest.approx(mesh.arc_z(pairs.points[:, 0]), rel=0.01, abs=1e-12)
 
 
 def test_bad_parameters():
@@ -190,8 +195,38 @@ def test_plane_strain_slice_converges_with_dirichlet_in_k(tmp_path):
 
     for n in (10, 20):
         run, profile, hertz = run_hertz(HertzMesh(n=n), tmp_path, "strain", 0.0)
-        # measured: n = 10 13 F, p0 +0.33 %; n = 20 20 F, p0 +0.51 % (2 subdomains)
+        # measured: n = 10 13 F, p0 +0.49 %; n = 20 17 F, p0 +0.37 % (2 subdomains)
         assert run.converged and run.dirichlet_rows == 0, n
         assert run.hessian_multiplications <= 100, n
         assert abs(run.p0_error) < 0.01, n
         assert run.P == pytest.approx(run.P_reaction, rel=1e-5)
+
+
+# ---- the non-matching slice (mortar) against Johnson ----------------------------------------
+@pytest.fixture(scope="module")
+def mortar_runs(tmp_path_factory):
+    """The plane-strain slice on non-matching meshes: 30 block elements across 2a, the
+    cylinder's spaced 1.4 times wider (21 across 2a), frictionless and μ = 0.3."""
+    from orthofric.benchmarks.hertz.study import run_hertz
+
+    out = tmp_path_factory.mktemp("hertz_mortar")
+    mesh = HertzMesh(n=30, matching=False, slave_ratio=1.4)
+    assert np.sum(np.abs(mesh.contact_x("cylinder")) < mesh.a) >= 21
+    return {mu: run_hertz(mesh, out, "strain", mu) for mu in (0.0, 0.3)}
+
+
+def test_non_matching_slice_against_johnson(mortar_runs):
+    # measured (plane strain, Dirichlet "K"): a -0.93 %, p0 +0.31 %, 18 F (μ = 0.3: -0.86 %,
+    # +0.27 %, 38 F), the nodal pressures within 0.43 % of p0 of Johnson's inside 0.8 a
+    for mu, (run, profile, hertz) in mortar_runs.items():
+        assert run.converged, mu
+        # the force on the cylinder along its (tilted) normals, a little above the reaction
+        assert run.P == pytest.approx(run.P_reaction, rel=1e-3)
+        assert abs(run.p0_error) < 0.02, mu
+        assert abs(run.a_error) < 0.02, mu
+        inside = np.abs(profile.x) < 0.8 * hertz.a
+        assert profile.p[inside] == pytest.approx(hertz.pressure(profile.x[inside]),
+                                                  abs=0.02 * hertz.p0)
+    (free, p_free, _), (coulomb, p_coulomb, hertz) = mortar_runs[0.0], mortar_runs[0.3]
+    assert abs(coulomb.p0 / free.p0 - 1) < 0.01 and abs(coulomb.a / free.a - 1) < 0.01
+    assert np.abs(p_coulomb.p - p_free.p).max() < 0.01 * hertz.p0
