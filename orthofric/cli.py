@@ -197,7 +197,12 @@ def kplus_line(model) -> str:
     factorised sparse for the cost model, no S formed; collective)."""
     from mpi4py import MPI
 
-    from orthofric.feti.kplus import kplus_plan, kplus_totals
+    from orthofric.feti.kplus import (
+        available_memory,
+        kplus_plan,
+        kplus_totals,
+        memory_estimate,
+    )
 
     decomp, option = model.decomp, model.problem.solver.kplus
     costs = kplus_plan(decomp, model.loads, option)
@@ -207,10 +212,14 @@ def kplus_line(model) -> str:
     per_f = decomp.comm.allreduce(sum(c.time_dense if c.method == "dense" else c.time_sparse
                                       for c in costs), op=MPI.MAX)
     dense, sparse = tot["dense"], tot["sparse"]
+    need, have = memory_estimate(decomp, option), available_memory(decomp.comm)
+    fits = ("" if have is None else f" of {have / 2**30:.3g} GB available"
+            + ("" if need <= have else ": it will NOT fit, see orthofric run's refusal"))
     return (f"K+ (kplus {option}): dense S for {dense['subdomains']} subdomain(s) in "
             f"{dense['groups']} group(s), {dense['memory_gb']:.3g} GB; sparse solves for "
             f"{sparse['subdomains']} subdomain(s), {sparse['memory_gb']:.3g} GB; "
-            f"~{1e3 * per_f:.3g} ms per F application per rank (cost model)")
+            f"~{1e3 * per_f:.3g} ms per F application per rank (cost model); peak memory "
+            f"~{need / 2**30:.3g} GB per rank (estimate){fits}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -264,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         summary = run_model(model, args.out, pictures=False if args.no_pictures else None)
-    except ValueError as exc:  # e.g. a -qps_* option out of range
+    except (ValueError, MemoryError) as exc:  # e.g. a -qps_* option out of range, too big
         return refuse(exc)
     return 0 if summary["converged"] else EXIT_NOT_CONVERGED
 

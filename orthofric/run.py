@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from orthofric.feti.dual import DualProblem, NodalField
-from orthofric.feti.kplus import SubdomainSolvers
+from orthofric.feti.kplus import SubdomainSolvers, check_memory
 from orthofric.friction.solve import CaseRun, solve_dual
 from orthofric.io.display import offscreen_display
 from orthofric.io.fields import (
@@ -234,6 +234,7 @@ def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
     this rank's subdomains (``DualProblem.recover_local``) and the set-up time (s)."""
     t0 = time.perf_counter()
     settings = model.problem.solver
+    check_memory(model.decomp, settings.kplus)  # refuse before the set-up if it cannot fit
     solvers = SubdomainSolvers(model.decomp, model.loads, comm, kplus=settings.kplus)
     dual = DualProblem(solvers, model.contact_rows)
     setup = time.perf_counter() - t0

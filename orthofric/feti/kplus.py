@@ -83,6 +83,19 @@ DENSE_MAX_BYTES = 2**30
 """"auto" never keeps an S larger than this (1 GiB: n_Γ ≈ 11,600), whatever the time."""
 
 
+FILL = 17.5
+"""Entries of the sparse Cholesky factor of a 3D subdomain of n dofs, about FILL n^(4/3)
+(CHOLMOD's nested dissection; measured: the two beams' cube, 3,993 dofs, 1.11e6 entries: 17.5;
+a SCOTCH subdomain of examples/punch refined, 5,313 dofs, 1.54e6: 16.6). The memory estimate
+uses it before anything is factorised."""
+BASE_BYTES = int(0.35 * 2**30)
+"""A rank's memory before the set-up: the interpreter, numpy/scipy, dolfinx, PETSc, gmsh
+(measured 0.3-0.35 GB at import)."""
+BYTES_PER_DOF = 1000
+"""Memory per primal dof of a rank beside K⁺: its mesh piece, loads, the dual's vectors and
+the recovery (examples/punch refined to 196k dofs: 0.86 GB peak with 0.33 GB of factors)."""
+
+
 def _rate(table: dict[int, float], m: int) -> float:
     """``table`` interpolated in log m (constant beyond its first and last m)."""
     keys = np.array(sorted(table), dtype=float)
@@ -421,6 +434,51 @@ def kplus_plan(decomp: Decomposition, loads, kplus: str = "auto") -> list[KplusC
                                     sparse.factor_bytes // 8, kplus))
             del sparse
     return costs
+
+
+def memory_estimate(decomp: Decomposition, kplus: str = "auto") -> float:
+    """Estimated peak bytes of the busiest rank (collective), before any factorisation:
+    ``BASE_BYTES``, the cost model's choice per group with the factor's entries from ``FILL``
+    (S and its dense factorisation where "dense", the sparse factor elsewhere) and
+    ``BYTES_PER_DOF`` per primal dof of the rank."""
+    _check_kplus(kplus)
+    total = 0
+    for grp, m in zip(decomp.groups, global_members(decomp), strict=True):
+        cost = kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
+                          int(FILL * grp.n_dofs ** (4 / 3)), kplus)
+        total += cost.bytes_dense if cost.method == "dense" else cost.bytes_sparse
+    dofs = sum(3 * len(nodes) for nodes in decomp.local_nodes)
+    return float(decomp.comm.allreduce(BASE_BYTES + total + BYTES_PER_DOF * dofs,
+                                       op=MPI.MAX))
+
+
+def available_memory(comm: MPI.Comm) -> float | None:
+    """Bytes available to each rank: MemAvailable of /proc/meminfo shared by the ranks on the
+    same node (collective); None where the system does not say."""
+    try:
+        with open("/proc/meminfo") as fh:
+            fields = dict(line.split(":", 1) for line in fh)
+        free = float(fields["MemAvailable"].split()[0]) * 1024
+    except (OSError, KeyError, ValueError):
+        free = -1.0
+    node = comm.Split_type(MPI.COMM_TYPE_SHARED)
+    ranks = node.size
+    node.Free()
+    free = comm.allreduce(free, op=MPI.MIN)
+    return None if free < 0 else free / ranks
+
+
+def check_memory(decomp: Decomposition, kplus: str = "auto") -> tuple[float, float | None]:
+    """(estimate, available) per rank in bytes; MemoryError, with what to change, where the
+    run would not fit (collective)."""
+    need, have = memory_estimate(decomp, kplus), available_memory(decomp.comm)
+    if have is not None and need > have:
+        raise MemoryError(
+            f"the run needs about {need / 2**30:.1f} GB per rank ({decomp.n_subdomains} "
+            f"subdomains on {decomp.comm.size} rank(s)) and {have / 2**30:.1f} GB is available "
+            f"per rank here: run on more ranks over more nodes, or cut the bodies into more "
+            f"subdomains (smaller factors: [[body]] subdomains), or kplus = \"sparse\"")
+    return need, have
 
 
 def kplus_totals(items: list[tuple[str, int, int]], comm: MPI.Comm) -> dict:

@@ -135,3 +135,20 @@ def test_bad_kplus_refused(scene1):
     with pytest.raises(ValueError, match="kplus: the reused solvers"):
         SubdomainSolvers(scene1.solvers.decomp, scene1.model.loads, reuse=scene1.solvers,
                          kplus="sparse")
+
+
+@pytest.mark.mpi
+def test_memory_estimate_and_refusal(punch, monkeypatch):
+    """The estimate covers what the factors take (FILL n^(4/3) entries against the real
+    factors) plus the base, and a run that will not fit is refused before the set-up, saying
+    what to change."""
+    from orthofric.feti import kplus as kp
+
+    solvers = SubdomainSolvers(punch.decomp, punch.loads, COMM)
+    report = solvers.kplus_report()
+    kept = COMM.allreduce(sum(op.nbytes for op in solvers.groups.values()), op=MPI.MAX)
+    need = kp.memory_estimate(punch.decomp)
+    assert kp.BASE_BYTES + 0.5 * kept < need < kp.BASE_BYTES + 4 * kept + 2**28, report
+    monkeypatch.setattr(kp, "available_memory", lambda comm: need / 2)
+    with pytest.raises(MemoryError, match="more subdomains"):
+        kp.check_memory(punch.decomp)
