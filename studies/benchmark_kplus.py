@@ -24,14 +24,12 @@ import argparse
 import json
 import os
 import re
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-PUNCH = ROOT / "examples" / "punch"
+from orthofric.benchmarks.refined import refined_punch, run_problem
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -46,28 +44,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def punch_problem(folder: Path, n: int, dofs_per_subdomain: int) -> tuple[Path, dict]:
-    """examples/punch refined to h = 0.2 / n in ``folder``: punch.geo and problem.toml with
-    subdomains ≈ body dofs / ``dofs_per_subdomain`` (at least one per body)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    geo = (PUNCH / "punch.geo").read_text()
-    geo, count = re.subn(r"^h = [^;]*;", f"h = 0.2 / {n};", geo, flags=re.M)
-    if count != 1:
-        raise ValueError("punch.geo: expected one line 'h = ...;' to scale")
-    (folder / "punch.geo").write_text(geo)
-    slab = 3 * (5 * n + 1) ** 2 * (n + 1)  # nodes on the Q1 grids of punch.geo, times 3
-    punch = 3 * (2 * n + 1) ** 2 * (n + 1)
-    parts = {"slab": max(1, round(slab / dofs_per_subdomain)),
-             "punch": max(1, round(punch / dofs_per_subdomain))}
-    text = (PUNCH / "problem.toml").read_text()
-    blocks = text.split("[[body]]")
-    for i, block in enumerate(blocks[1:], start=1):
-        name = re.search(r'group = "(\w+)"', block).group(1)
-        blocks[i] = re.sub(r"subdomains = \d+", f"subdomains = {parts[name]}", block)
-    (folder / "problem.toml").write_text("[[body]]".join(blocks))
-    return folder / "problem.toml", parts
-
-
 def with_kplus(problem: Path, method: str) -> Path:
     """A copy of the problem file beside it with solver.kplus = method."""
     text = problem.read_text()
@@ -75,25 +51,6 @@ def with_kplus(problem: Path, method: str) -> Path:
     path = problem.with_name(f"problem_{method}.toml")
     path.write_text(text)
     return path
-
-
-def run_one(problem: Path, out: Path) -> dict:
-    """``orthofric run`` in a process of its own; the figures of its summary.json."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "orthofric.cli", "run", str(problem),
-                           "--out", str(out), "--no-pictures"], env=env, capture_output=True,
-                          text=True)
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise RuntimeError(f"{problem}: orthofric run failed:\n{proc.stderr[-3000:]}")
-    s = json.loads((out / "summary.json").read_text())
-    return dict(primal_dofs=s["primal_dofs"], subdomains=s["subdomains"],
-                setup_s=s["setup_time_s"], solve_s=s["solve_time_s"], wall_s=wall,
-                f_applications=s["hessian_multiplications"],
-                f_applications_setup=s["hessian_multiplications_setup"],
-                peak_gb=max(s["peak_memory_per_rank_gb"]), max_u_mm=s["max_norm_u_mm"],
-                kplus=s["kplus"], converged=s["converged"])
 
 
 def load_average() -> float:
@@ -106,10 +63,10 @@ def benchmark(args: argparse.Namespace) -> dict:
     records = []
     with tempfile.TemporaryDirectory(prefix="benchmark_kplus_") as tmp:
         for n in args.n:
-            problem, parts = punch_problem(Path(tmp) / f"n{n}", n, args.dofs_per_subdomain)
+            problem, parts = refined_punch(Path(tmp) / f"n{n}", n, args.dofs_per_subdomain)
             for method in args.methods:
                 load = load_average()
-                rec = run_one(with_kplus(problem, method), out / f"n{n}_{method}")
+                rec = run_problem(with_kplus(problem, method), out / f"n{n}_{method}")
                 rec.update(n=n, h=0.2 / n, method=method, parts=parts, load_before=load,
                            load_after=load_average())
                 records.append(rec)
