@@ -63,11 +63,15 @@ PEER_PYTHON = "/usr/bin/python3"  # the interpreter Debian's dolfinx (and so the
 THREADS = {k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                             "BLIS_NUM_THREADS")}
 LAWS = ("coulomb", "frictionless")
+PEER_PETSC = {"hertz": {"ksp_type": "preonly", "pc_type": "lu", "ksp_norm_type": "none"}}
+"""The peer's linear solver where its demo's CG + GAMG fails: on the one-element-thick Hertz
+slice CG needs 600-900 iterations per Newton step and then stops at its 10,000 (Coulomb)."""
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--scenes", nargs="+", default=["punch4", "beams1", "hertz", "punch6", "punch8", "beams2"],
+    parser.add_argument("--scenes", nargs="+",
+                        default=["punch4", "beams1", "hertz", "punch6", "punch8", "beams2"],
                         help="beams<level>, punch<n> (h = 0.2/n; 4 is examples/punch), hertz")
     parser.add_argument("--laws", nargs="+", default=list(LAWS), choices=LAWS)
     parser.add_argument("--friction", type=float, default=0.3, help="isotropic Coulomb F")
@@ -392,11 +396,17 @@ def peer_worker(spec: dict) -> dict:
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fpetsc.set_bc(b, bcs, x, -1.0)
 
+    bc_rows = np.unique(np.concatenate([bc.dof_indices()[0] for bc in bcs])).astype(np.int32)
+
     def compute_jacobian(x, a_mat, coeffs):
         a_mat.zeroEntries()
         problem.assemble_matrix(a_mat, V)
         fpetsc.assemble_matrix(a_mat, J_compiled, bcs=bcs)
         a_mat.assemble()
+        # The contact terms are added to every row, a Dirichlet dof's too where a clamped face
+        # meets the contact surface (the two beams): clear those rows and columns again, or
+        # CG + GAMG breaks down (DIVERGED_INDEFINITE_PC). Serial: local = global numbers.
+        a_mat.zeroRowsColumns(bc_rows, 1.0)
 
     a_mat = problem.create_matrix(J_compiled)
     b = fpetsc.create_vector(F_compiled)
@@ -447,7 +457,8 @@ def peer_worker(spec: dict) -> dict:
         "pc_type": "gamg", "pc_mg_cycles": 1, "mg_levels_ksp_type": "chebyshev",
         "mg_levels_pc_type": "jacobi", "pc_gamg_type": "agg", "pc_gamg_coarse_eq_limit": 1000,
         "pc_gamg_agg_nsmooths": 1, "pc_gamg_threshold": 0.015, "pc_gamg_square_graph": 2,
-        "pc_gamg_reuse_interpolation": True, "ksp_norm_type": "unpreconditioned"})
+        "pc_gamg_reuse_interpolation": True, "ksp_norm_type": "unpreconditioned",
+        **spec.get("petsc", {})})
     setup = time.perf_counter() - t0 - jit
     import contextlib
     import io
@@ -590,11 +601,13 @@ def benchmark(args) -> dict:
             for law in args.laws:
                 scene[law] = dict(orthofric=run_orthofric(problem, law, args, folder))
                 if spec is not None:
-                    scene[law]["peer"] = run_peer(spec, law, args, folder)
+                    scene[law]["peer"] = run_peer(dict(spec, petsc=PEER_PETSC.get(name, {})),
+                                                  law, args, folder)
                 scene[law].update(summarise(scene, law, group, args))
             if (spec is not None and args.closest_point_check and name.startswith("punch")
                     and "coulomb" in args.laws and "closest_point" not in result):
-                cp = run_peer(spec, "coulomb", args, folder, search="closest_point")
+                cp = run_peer(dict(spec, petsc=PEER_PETSC.get(name, {})), "coulomb", args,
+                              folder, search="closest_point")
                 ray = scene["coulomb"].get("peer", {})
                 if "error" not in cp and "error" not in ray:
                     result["closest_point"] = dict(
