@@ -89,6 +89,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="orthofric subdomains of the refined punch (benchmark_kplus)")
     parser.add_argument("--no-peer", action="store_true", help="run orthofric alone")
     parser.add_argument("--no-plot", action="store_true")
+    parser.add_argument("--report", metavar="JSON",
+                        help="only the table and figure of an earlier run's benchmark_peer.json")
     parser.add_argument("--worker", choices=["orthofric", "peer"], help=argparse.SUPPRESS)
     parser.add_argument("--spec", help=argparse.SUPPRESS)
     parser.add_argument("--out", default="output/benchmarks/peer")
@@ -568,7 +570,27 @@ def summarise(scene: dict, law: str, group: str, args) -> dict:
                     reaction=_rel(p["reactions"][group][2], tight["reactions"][group][2]),
                     max_u_orthofric=tight["max_norm_u"], max_u_peer=p["max_norm_u"],
                     max_u=_rel(p["max_norm_u"], tight["max_norm_u"]))
-    return dict(rows=rows, discretisation_difference=diff)
+    return dict(rows=rows, discretisation_difference=diff, time_to=time_to(rows))
+
+
+ERROR_TARGETS = (1e-3, 1e-6)
+"""err_u at which the two are compared (issue 21: >= 10x faster at 1e-3, >= 3x at 1e-6)."""
+
+
+def time_to(rows: list[dict]) -> dict:
+    """Per err_u target: each method's time at its loosest tolerance that reached it (what a
+    user who knew the error would choose; orthofric: its rtol, the peer: its Newton residual
+    tolerance), and the peer's time over orthofric's."""
+    out = {}
+    for target in ERROR_TARGETS:
+        best = {}
+        for m in ("orthofric", "peer"):
+            hits = [r for r in rows if r["method"] == m and r["err_u"] <= target]
+            best[m] = max(hits, key=lambda r: r["tol"])["time_s"] if hits else None
+        ratio = (best["peer"] / best["orthofric"] if best["peer"] and best["orthofric"]
+                 else None)
+        out[f"{target:g}"] = dict(best, peer_over_orthofric=ratio)
+    return out
 
 
 def benchmark(args) -> dict:
@@ -637,7 +659,11 @@ def table(result: dict) -> str:
             dofs = {"orthofric": next((r.get("primal_dofs") for r in o.get("runs", {}).values()
                                        if "primal_dofs" in r), "-"),
                     "peer": p.get("dofs", "-") if p else "-"}
+            shown = set()
             for row in scene[law]["rows"]:
+                if row["method"] == "peer" and row["work"] in shown:
+                    continue  # a looser tolerance already stopped at this Newton iterate
+                shown.add(row["work"] if row["method"] == "peer" else None)
                 lines.append(f"| {name} | {law} | {row['method']} | {dofs[row['method']]} | "
                              f"{row['tol']:.0e} | {row['time_s']:.2f} | {row['err_u']:.1e} | "
                              f"{row['err_reaction']:.1e} | {row['work']} | "
@@ -645,6 +671,11 @@ def table(result: dict) -> str:
             for who, r in (("orthofric", o), ("peer", p)):
                 if r and "error" in r:
                     notes.append(f"{name} {law} {who} failed: {r['error'][-300:]}")
+            for target, t in scene[law].get("time_to", {}).items():
+                if t["peer_over_orthofric"]:
+                    notes.append(f"{name} {law}: to err_u {target}: orthofric "
+                                 f"{t['orthofric']:.2f} s, peer {t['peer']:.2f} s "
+                                 f"(peer/orthofric {t['peer_over_orthofric']:.1f}x)")
             d = scene[law]["discretisation_difference"]
             if d:
                 notes.append(f"{name} {law}: the two discretisations differ by "
@@ -658,14 +689,22 @@ def table(result: dict) -> str:
         notes.append(f"peer's closest-point search ({c['scene']}, Coulomb): reaction "
                      f"{c['reaction_closest_point']:.4g} N against {c['reaction_raytracing']:.4g}"
                      f" N by ray tracing with a search radius ({c['difference']:.1%} off)")
+    for name, opts in PEER_PETSC.items():
+        if name in result["scenes"] and "skipped" not in result["scenes"][name]:
+            notes.append(f"{name}: the peer's linear solver {opts} (CG + GAMG fails there)")
     if not result["peer"]["available"]:
         notes.append(f"PEER ABSENT: {result['peer']['status']}")
     return "\n".join(lines + [""] + [f"- {n}" for n in notes])
 
 
+ERROR_FLOOR = 1e-10
+"""Where an error of 0 (the tight run itself, or a Newton iterate equal to it) is drawn."""
+
+
 def plot(result: dict, path: Path) -> None:
-    """Wall time against err_u, one panel per scene; the discretisations' difference in the
-    reaction as a dotted vertical line."""
+    """Wall time against the error against the method's own tight solution, one column per
+    scene: err_u (top) and the reaction's error (bottom); a vertical line marks the two
+    discretisations' difference in max ‖u‖ (top) and in the reaction (bottom)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -674,33 +713,41 @@ def plot(result: dict, path: Path) -> None:
     scenes = {k: v for k, v in result["scenes"].items() if "skipped" not in v}
     if not scenes:
         return
-    fig, axes = plt.subplots(1, len(scenes), figsize=(4.2 * len(scenes), 4), squeeze=False)
+    fig, axes = plt.subplots(2, len(scenes), figsize=(3.6 * len(scenes), 6.6), squeeze=False)
     colours = {"orthofric": "tab:blue", "peer": "tab:orange"}
-    for ax, (name, scene) in zip(axes[0], scenes.items(), strict=True):
-        for law, style in (("coulomb", "-o"), ("frictionless", "--s")):
-            if law not in scene:
-                continue
-            for method in ("orthofric", "peer"):
-                rows = [r for r in scene[law]["rows"] if r["method"] == method and r["err_u"] > 0]
-                if rows:
-                    rows.sort(key=lambda r: r["time_s"])
-                    ax.loglog([r["err_u"] for r in rows], [r["time_s"] for r in rows], style,
-                              color=colours[method], label=f"{method} {law}", ms=4)
-            d = scene[law]["discretisation_difference"]
-            if d:
-                ax.axvline(d["reaction"], color="grey", ls=":" if law == "coulomb" else "-.",
-                           lw=1)
+    measures = (("err_u", "max_u", "err_u"), ("err_reaction", "reaction", "reaction error"))
+    for col, (name, scene) in enumerate(scenes.items()):
+        for row, (key, diff_key, label) in enumerate(measures):
+            ax = axes[row][col]
+            for law, style in (("coulomb", "-o"), ("frictionless", "--s")):
+                if law not in scene:
+                    continue
+                for method in ("orthofric", "peer"):
+                    rows = sorted((r for r in scene[law]["rows"] if r["method"] == method),
+                                  key=lambda r: -r["tol"])
+                    if rows:
+                        ax.loglog([max(r[key], ERROR_FLOOR) for r in rows],
+                                  [r["time_s"] for r in rows], style, color=colours[method],
+                                  label=f"{method} {law}", ms=4, lw=1)
+                d = scene[law]["discretisation_difference"]
+                if d and d[diff_key] > 1e-8:  # max|u| of the punch and Hertz is prescribed
+                    ax.axvline(d[diff_key], color="grey", lw=1,
+                               ls=":" if law == "coulomb" else "-.")
+            ax.axvline(ERROR_FLOOR, color="black", lw=0.5)
+            ax.grid(True, which="major", alpha=0.3)
+            ax.set_xlabel(f"{label} against own tight solution", fontsize=8)
+            ax.tick_params(labelsize=7)
         dofs = next((r.get("primal_dofs") for law in LAWS if law in scene
                      for r in scene[law]["orthofric"].get("runs", {}).values()
                      if "primal_dofs" in r), "?")
-        ax.set_title(f"{name} ({dofs} dofs)", fontsize=10)
-        ax.set_xlabel("err_u against own tight solution")
-        ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].set_ylabel("wall time s (set-up + solve, 1 rank)")
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"orthofric against dolfinx_contact, {result['date']}, {result['machine']} "
-                 f"(2 cores, shared); dotted: the discretisations' difference in the reaction "
-                 f"(Coulomb; dash-dot frictionless)", fontsize=8)
+        axes[0][col].set_title(f"{name} ({dofs} primal dofs)", fontsize=9)
+    for row in range(2):
+        axes[row][0].set_ylabel("time s (set-up + solve, 1 rank)", fontsize=8)
+    axes[0][0].legend(fontsize=6)
+    fig.suptitle(f"orthofric against dolfinx_contact, {result['date']}, 2-core machine shared "
+                 f"with other jobs. Grey: the discretisations' difference (top: max|u|, bottom: "
+                 f"reaction; dotted Coulomb, dash-dot frictionless). Error 0 drawn at "
+                 f"{ERROR_FLOOR:g} (black line)", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -713,8 +760,16 @@ def main(argv: list[str] | None = None) -> int:
         result = (orthofric_worker if args.worker == "orthofric" else peer_worker)(spec)
         Path(spec["result"]).write_text(json.dumps(result))
         return 0
-    result = benchmark(args)
-    out = Path(args.out)
+    if args.report:
+        result = json.loads(Path(args.report).read_text())
+        for scene in result["scenes"].values():
+            for law in LAWS:
+                if law in scene:
+                    scene[law].update(summarise(scene, law, scene["reaction_group"], args))
+        out = Path(args.report).parent
+    else:
+        result = benchmark(args)
+        out = Path(args.out)
     (out / "benchmark_peer.json").write_text(json.dumps(result, indent=1))
     if not args.no_plot:
         plot(result, out / "benchmark_peer.png")
