@@ -4,8 +4,9 @@
 Scenes: the two beams at levels 1-2 (examples/two_beams, its gmsh path: two_beams.geo with
 k = level), examples/punch and refinements of its punch.geo (mesh size h = 0.2 / n, as
 studies/benchmark_kplus.py makes them; n = 4 is the example itself), and the Hertz cylinder on
-a block when ``orthofric/benchmarks/hertz`` provides one. Each with isotropic Coulomb friction
-(``--friction``; the peer has no orthotropic law) and frictionless.
+a block (``orthofric.benchmarks.hertz``: its default slice, plane stress). Each with isotropic
+Coulomb friction (``--friction``; the peer has no orthotropic law) and frictionless. The default
+scenes took 30 minutes on the shared 2-core machine, two-beam level 2's peer runs 10 of them.
 
 Each solve runs in a process of its own, with OMP/OpenBLAS threads 1 and one MPI rank:
 
@@ -16,25 +17,29 @@ Each solve runs in a process of its own, with OMP/OpenBLAS threads 1 and one MPI
   shared interface), the same materials, Dirichlet data (strong, lifted) and tractions;
   unbiased Nitsche contact (θ = 1, γ = ``--peer-gamma`` · E_max, quadrature degree 5) with
   ray-tracing search and a search radius of one contact facet diameter (``--peer-radius``),
-  Newton with CG + GAMG (the demo's settings) to ‖r_k‖ ≤ ``--peer-tight`` ‖r_0‖. Every Newton
+  Newton with CG + GAMG (the demo's settings; LU on the Hertz slice, ``PEER_PETSC``) to
+  ‖r_k‖ ≤ ``--peer-tight`` ‖r_0‖. The Dirichlet rows and columns are cleared after the
+  peer's contact assembly, which writes into them where a clamped face meets the contact
+  surface (the two beams; CG + GAMG breaks down otherwise). Every Newton
   iterate is recorded: stopping at a residual tolerance t returns the first iterate with
   ‖r_k‖/‖r_0‖ ≤ t, so one tight run gives the peer's whole tolerance series (time to that
   iterate; the time of the recording itself is not counted).
 
 The peer's own demo searches by closest-point projection; on the punch (the slab's top is
-larger than the punch's bottom) that gives a converged answer far off in the punch reaction (28 %
-in an earlier hand run): ``--closest-point-check`` runs that search once more on the first punch
-scene with Coulomb and reports the difference.
+larger than the punch's bottom) that gives a converged answer far off in the punch reaction (31 %
+here, 28 % in an earlier hand run): ``--closest-point-check`` runs that search once more on the
+first punch scene with Coulomb and reports the difference.
 
 Errors, each against the method's own tight solution: ``err_u`` = max over nodes ‖u - u*‖ /
 max ‖u*‖ (orthofric's measure, issue 9) and the relative error of the reaction of the loaded
-group (the punch's top; the lower beam's clamp). The difference between the two
+group (the punch's top; the lower beam's clamp; the cylinder's top). The difference between the two
 discretisations is that of the tight solutions: the reaction and max ‖u‖. Time: set-up +
 solve inside the worker (orthofric: ``discretise`` after the gmsh read, K⁺ and dual set-up,
 solve; the peer: mesh, spaces, contact search and data, solver set-up, Newton; its form JIT
 compilation is reported apart, ``jit_s``). Memory: the worker's peak RSS.
 
-Writes ``<out>/benchmark_peer.json`` and ``<out>/benchmark_peer.png`` and prints a table. When
+Writes ``<out>/benchmark_peer.json`` and ``<out>/benchmark_peer.png`` and prints a table (and
+the time of each to err_u 1e-3 and 1e-6); ``--report JSON`` redoes both from an earlier run. When
 the peer is not built (``scripts/build_peer.sh``) it says so and runs orthofric alone.
 
     .venv/bin/python studies/benchmark_peer.py --out output/benchmarks/peer
@@ -265,8 +270,8 @@ def peak_rss_gb() -> float:
 
 
 def orthofric_worker(spec: dict) -> dict:
-    """Solve the problem of ``spec`` with orthofric at each of its rtols (one process per
-    rtol is the caller's choice: this solves one). Writes u to spec['u'] (.npy)."""
+    """Solve the problem of ``spec`` with orthofric at spec['rtol'] (one rtol per process, so
+    that the peak RSS is the run's); u goes to spec['u'] (.npy) for the errors."""
     from mpi4py import MPI
 
     from orthofric.model.discretise import discretise
