@@ -167,6 +167,7 @@ def describe(model) -> str:
         what = f"traction {list(t.value)} Pa" if t.value is not None else \
             f"pressure {t.pressure:g} Pa"
         lines.append(f"load {t.group}: {what}")
+    lines += [f"warning: {w}" for w in model.warnings]
     return "\n".join(lines)
 
 

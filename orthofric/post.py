@@ -44,6 +44,9 @@ well inside their ellipse slip by about 1e-2 of the largest slip there); otherwi
 SUMMARY_UNITS = {
     **{f"max_{q}_mm": "mm" for q in ("u1", "u2", "u3", "norm_u")},
     "load_p": "Pa", "max_normal_stress_Pa": "Pa", "normal_contact_force_N": "N",
+    "contact_forces": "N: per contact, the force on its second body (the slave, or the second "
+                      "body of a shared surface): normal_N = Σ λ_ν, normal_force_N = Σ λ_ν ν, "
+                      "tangential_force_N = Σ (λ_t1 t1 + λ_t2 t2) (xyz), tangential_norm_N",
     "solve_time_s": "s", "setup_time_s": "s", "wall_time_s": "s",
     "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
     "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
@@ -253,6 +256,32 @@ def reactions(model: Model, run: CaseRun) -> dict[str, list[float]]:
 
 
 
+def contact_name(model: Model, k: int) -> str:
+    """The name of contact entry k in the summary: its group, or "slave/master" (labels)."""
+    c = model.problem.contacts[k]
+    refs = c.groups
+    return "/".join(model.gmsh.group(r, 2, f"contact {r!r}").label for r in refs)
+
+
+def contact_forces(model: Model, run: CaseRun) -> dict[str, dict]:
+    """Per contact entry, the contact force on its second body (Ω²: the slave, or the second
+    body of a shared surface; B's rows are (u¹ - u²)·(ν, t1, t2), so it is Σ λ_ν ν + λ_t1 t1
+    + λ_t2 t2): ``normal_N`` (Σ λ_ν), ``normal_force_N`` and ``tangential_force_N`` (xyz
+    vectors) and ``tangential_norm_N``. Collective."""
+    dual, cqp = run.dual, run.contact
+    entry = np.searchsorted(np.cumsum(model.contact_sizes), dual.contact_pairs, side="right")
+    ln, lt = cqp.normal(run.lam), cqp.tangential(run.lam)
+    n = len(model.contact_sizes)
+    sums = np.zeros((n, 7))  # Σ λ_ν, Σ λ_ν ν, Σ λ_t (xyz)
+    tangential = lt[:, :1] * dual.contact_t1 + lt[:, 1:] * dual.contact_t2
+    np.add.at(sums, entry, np.c_[ln, ln[:, None] * dual.contact_normal, tangential])
+    sums = comm_sum(dual.comm, sums)
+    return {contact_name(model, k): dict(
+        normal_N=float(sums[k, 0]), normal_force_N=sums[k, 1:4].tolist(),
+        tangential_force_N=sums[k, 4:].tolist(),
+        tangential_norm_N=float(np.linalg.norm(sums[k, 4:]))) for k in range(n)}
+
+
 def run_summary(run: CaseRun, u: np.ndarray | NodalField, setup_time: float | None = None,
                 wall_time: float | None = None, model: Model | None = None,
                 **entries) -> dict:
@@ -260,7 +289,9 @@ def run_summary(run: CaseRun, u: np.ndarray | NodalField, setup_time: float | No
     ``entries`` first (the two-beam benchmark's level, config, load_p, rtol, ...), then, for a
     problem run (``model``), problem, mesh and cell_type, the keys every run has (sizes,
     solver counts, residuals, maxima, ``normal_contact_force_N``), for a problem run
-    ``bodies.<group>`` maxima and ``reactions.<group>`` (N), and the times ``setup_time_s``,
+    ``bodies.<group>`` maxima, ``reactions.<group>`` (N), ``contact_forces.<contact>``
+    (``contact_forces``) and ``warnings`` (the checks' doubts, ``Model.warnings``), and the
+    times ``setup_time_s``,
     ``wall_time_s`` when given (``write_run`` sets the final wall time). ``u`` as in
     ``contact_fields``. Collective."""
     summary = dict(entries)
@@ -275,6 +306,8 @@ def run_summary(run: CaseRun, u: np.ndarray | NodalField, setup_time: float | No
             name: displacement_maxima(field.values[field.owned & (body == b)], run.dual.comm)
             for b, name in enumerate(model.body_names)}
         summary["reactions"] = reactions(model, run)
+        summary["contact_forces"] = contact_forces(model, run)
+        summary["warnings"] = list(model.warnings)
     if setup_time is not None:
         summary["setup_time_s"] = setup_time
     if wall_time is not None:

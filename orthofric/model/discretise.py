@@ -64,6 +64,10 @@ MATCH_TOL = 1e-3
 """Largest tangential offset of a slave node from its master node, relative to the facet size
 (nodes that coincide or face each other along the normal across a gap)."""
 
+OVERLAP_TOL = 1e-6
+"""A contact pair starts overlapped where its gap is below -OVERLAP_TOL times the mean edge of
+the contact faces (coincident nodes have a gap of round-off)."""
+
 
 @dataclass(frozen=True)
 class SurfaceGroup:
@@ -167,13 +171,54 @@ def _slave_master_contact(record: MeshRecord, numbering: Numbering,
         n_bad = int(bad.sum()) or len(match) - len(np.unique(match))
         raise ProblemError(f"{where}: {n_bad} of {len(ns)} slave node(s) of "
                            f"{slave.label!r} have no master node of {master.label!r} facing "
-                           f"them along the normal; the two sides do not match (non-matching "
-                           f"meshes need mortar contact, a later issue)")
+                           f"them along the normal; the two sides do not match: mesh the "
+                           f"facing surfaces with the same nodes (e.g. the same transfinite "
+                           f"divisions on both) (non-matching meshes need mortar contact, a "
+                           f"later issue)")
     return ContactInterface(
         mesh_node=ns, primal1=numbering.primal_node(b_master, nm[match]),
         primal2=numbering.primal_node(b_slave, ns), points=pts[ns], normal=normal_m[match],
         weights=facet_node_weights(pts, slave.facets)[ns], faces=np.searchsorted(ns, slave.facets),
         gap=dn[rows, best] + contact.gap)
+
+
+def overlap_warning(pairs: ContactInterface, where: str) -> str | None:
+    """The warning for a contact whose pairs start overlapped (negative gap, beyond
+    OVERLAP_TOL of the face size): how many, the most negative gap and where; None if none."""
+    if pairs.size == 0 or pairs.gap is None:
+        return None
+    faces = pairs.points[pairs.faces]
+    h = float(np.linalg.norm(faces - np.roll(faces, 1, axis=1), axis=2).mean()) \
+        if len(faces) else 0.0
+    over = pairs.gap < -OVERLAP_TOL * h
+    if not np.any(over):
+        return None
+    worst = int(np.argmin(pairs.gap))
+    x, y, z = pairs.points[worst]
+    return (f"{where}: initial overlap: {int(over.sum())} of {pairs.size} pair(s) start with a "
+            f"negative gap, the most {pairs.gap[worst]:.3g} m at ({x:.6g}, {y:.6g}, {z:.6g}); "
+            f"the contact pushes the bodies apart by that much (if unintended, check the "
+            f"geometry or the contact's gap)")
+
+
+def floating_clusters(n_bodies: int, links: list[tuple[int, int]], held: set[int]
+                      ) -> list[list[int]]:
+    """The sets of bodies joined by contact (``links``: pairs of bodies) none of which is
+    ``held`` by a Dirichlet group: each is free to move as one rigid body (G Gᵀ singular)."""
+    root = list(range(n_bodies))
+
+    def find(b: int) -> int:
+        while root[b] != b:
+            root[b] = root[root[b]]
+            b = root[b]
+        return b
+
+    for a, b in links:
+        root[find(a)] = find(b)
+    clusters: dict[int, list[int]] = {}
+    for b in range(n_bodies):
+        clusters.setdefault(find(b), []).append(b)
+    return [c for c in clusters.values() if not held & set(c)]
 
 
 def _merge(parts: list[ContactInterface]) -> ContactInterface:
@@ -294,6 +339,7 @@ class Model:
     body_names: tuple[str, ...] = ()
     numbering: PartNumbering | None = None  # of ``record``, on rank 0
     mesh_summary: dict | None = None  # counts of the whole mesh (``mesh_summary``), rank 0
+    warnings: tuple[str, ...] = ()  # what the checks found doubtful (initial overlaps)
 
     @property
     def slip(self) -> np.ndarray | None:
@@ -359,12 +405,14 @@ class _Whole:
     case: FrictionLaw
     surfaces: dict[str, SurfaceGroup]
     sizes: tuple[int, ...]
+    warnings: tuple[str, ...] = ()
 
     @property
     def shared(self) -> tuple:
         """What every rank gets (surfaces and totals, no volume arrays)."""
         return (self.groups, self.loads, self.contact, self.contact_rows, self.case, self.surfaces,
-                self.sizes, self.record.n_subdomains, tuple(self.record.body_names))
+                self.sizes, self.record.n_subdomains, tuple(self.record.body_names),
+                self.warnings)
 
 
 class MeshSource:
@@ -454,7 +502,8 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
 
     shared = _on_root(comm, check_whole)
     whole = held.get("whole")
-    groups, loads, contact, contact_rows, case, surfaces, sizes, n_subdomains, body_names = shared
+    (groups, loads, contact, contact_rows, case, surfaces, sizes, n_subdomains, body_names,
+     warnings) = shared
     ranges = block_ranges(n_subdomains, comm.size)
 
     def block(r: int) -> np.ndarray:
@@ -478,7 +527,7 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
              "subdomains", len(problem.bodies), n_subdomains, contact.size, comm.rank,
              len(decomp.subdomains))
     return Model(problem, groups, record, decomp, loads, contact_rows, case, surfaces, sizes,
-                 body_names, numbering, held.get("summary"))
+                 body_names, numbering, held.get("summary"), warnings)
 
 
 def _check(problem: Problem, model: GmshModel, record: MeshRecord,
@@ -487,7 +536,7 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
     surfaces: dict[str, SurfaceGroup] = {}
     surface = _surface_resolver(model, record, surfaces)
     loads, dirichlet = _loads(problem, surface, record, numbering)
-    parts, in_contact, axes = [], set(), []
+    parts, in_contact, axes, links, warnings = [], set(), [], [], []
     for c in problem.contacts:
         where = f"contact {c.group if c.group is not None else f'{c.slave}/{c.master}'!r}"
         if c.group is not None:
@@ -496,7 +545,14 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
             slave = surface(c.slave, f"{where}: slave")
             master = surface(c.master, f"{where}: master")
             pairs = _slave_master_contact(record, numbering, slave, master, c, where)
-        in_contact |= {int(b) for b in numbering.body_of(np.r_[pairs.primal1, pairs.primal2])}
+        sides = [int(b) for b in np.unique(numbering.body_of(np.r_[pairs.primal1,
+                                                                   pairs.primal2]))]
+        in_contact |= set(sides)
+        links += [(a, b) for a, b in zip(sides, sides[1:], strict=False)]
+        overlap = overlap_warning(pairs, where)
+        if overlap is not None:
+            log.warning(overlap)
+            warnings.append(overlap)
         try:
             t1, t2 = tangent_frames(pairs.normal, np.asarray(c.axis))
         except ValueError as exc:
@@ -509,6 +565,13 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
             raise ProblemError(f"body {body.group!r}: neither supported by a dirichlet group "
                                f"nor in contact (singular); expected a [[dirichlet]] on one of "
                                f"its surfaces or a [[contact]] with another body")
+    for cluster in floating_clusters(len(problem.bodies), links, held):
+        names = ", ".join(repr(problem.bodies[b].group) for b in cluster)
+        raise ProblemError(f"bodies {names}: held only by each other through contact, with no "
+                           f"[[dirichlet]] on any of them, so together they are free to move "
+                           f"as one rigid body (singular); expected a [[dirichlet]] on a "
+                           f"surface of one of them")
+    for b, body in enumerate(problem.bodies):
         if b not in held and problem.law == "frictionless":
             raise ProblemError(f"body {body.group!r}: held by frictionless contact only, so "
                                f"it is free to slide and turn in the contact plane (singular); "
@@ -526,4 +589,4 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
     contact_rows = ContactRows(law != "frictionless", t1, t2, friction=friction)
     # the model keeps its groups, not a second copy of the mesh arrays (those are in record)
     return _Whole(record, numbering, model.groups_only(), loads, contact, contact_rows, case,
-                  surfaces, sizes)
+                  surfaces, sizes, tuple(warnings))

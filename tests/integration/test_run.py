@@ -299,6 +299,16 @@ def test_tresca_and_pure_elasticity_balance_the_forces(tmp_path):
     assert np.allclose(np.add(react["slab_bottom"], react["punch_top"]), 0.0,
                        atol=1e-6 * s["normal_contact_force_N"])
     assert react["slab_bottom"][2] == pytest.approx(s["normal_contact_force_N"], rel=1e-5)
+    # the punch is held by its top and the contact: the contact force on it (normal and
+    # tangential resultants) balances its top's reaction; the friction opposes the push
+    (contact,) = s["contact_forces"].values()
+    force = np.add(contact["normal_force_N"], contact["tangential_force_N"])
+    assert np.allclose(force + react["punch_top"], 0.0, atol=1e-6 * s["normal_contact_force_N"])
+    assert contact["normal_N"] == pytest.approx(s["normal_contact_force_N"], rel=1e-12)
+    assert contact["tangential_force_N"][0] < -0.01 * contact["normal_N"]
+    assert contact["tangential_norm_N"] == pytest.approx(
+        np.linalg.norm(contact["tangential_force_N"]))
+    assert list(s["contact_forces"]) == ["punch_bottom/slab_top"] and s["warnings"] == []
     slab = Problem(geo, (Body("slab", 2e11, 0.3, 2),), dirichlet=(Dirichlet("slab_bottom"),),
                    tractions=(Traction("slab_top", pressure=1e6),),
                    solver=SolverSettings(rtol=RTOL))

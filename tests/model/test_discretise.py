@@ -206,3 +206,29 @@ def test_refuses_conflicting_dirichlet_values(geo_dir):
                                                 Dirichlet("lower_z0", (0, 0, 1e-3)))))
     assert message.startswith("dirichlet 'lower_z0': value: differs from that of dirichlet "
                               "'lower_x0'")
+
+
+def test_refuses_bodies_held_only_by_each_other(punch):
+    """Slab and punch with friction but no Dirichlet group on either: G Gᵀ would be singular
+    after set-up; refused up front, naming both bodies and what to add."""
+    message = refused(with_(punch, dirichlet=(), tractions=(Traction("punch_top", pressure=1e6),),
+                            contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                              friction=0.3),)))
+    assert message.startswith("bodies 'slab', 'punch': held only by each other through "
+                              "contact, with no [[dirichlet]] on any of them")
+    assert message.endswith("expected a [[dirichlet]] on a surface of one of them")
+
+
+def test_warns_of_an_initial_overlap(punch, caplog):
+    """A negative gap is accepted, with a warning saying how much and where (the most
+    negative gap and its coordinates); none for touching nodes."""
+    assert discretise(punch, MPI.COMM_SELF).warnings == ()
+    overlapped = with_(punch, contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                                law="frictionless", gap=-2e-5),))
+    with caplog.at_level("WARNING", logger="orthofric.model.discretise"):
+        model = discretise(overlapped, MPI.COMM_SELF)
+    (warning,) = model.warnings
+    assert warning.startswith("contact 'punch_bottom/slab_top': initial overlap: 9 of 9 "
+                              "pair(s) start with a negative gap, the most -2e-05 m at (0.25, "
+                              "0.25, 0.25)")
+    assert warning in caplog.text
