@@ -48,6 +48,9 @@ SUMMARY_UNITS = {
                       "body of a shared surface): normal_N = Σ λ_ν, normal_force_N = Σ λ_ν ν, "
                       "tangential_force_N = Σ (λ_t1 t1 + λ_t2 t2) (xyz), tangential_norm_N",
     "solve_time_s": "s", "setup_time_s": "s", "wall_time_s": "s",
+    "steps": "a load history: per step its time, reactions (N) and contact forces (N) as "
+             "above, counts and F applications of that step; the top-level counts and times "
+             "are summed over the steps, the rest is the last step's",
     "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
     "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
 }
@@ -252,7 +255,10 @@ def reactions(model: Model, run: CaseRun) -> dict[str, list[float]]:
     np.add.at(force, (model.loads.dof_group[i], model.loads.dofs[i] % 3), -lam)
     force = comm_sum(dual.comm, force)
     labels = [model.gmsh.group(d.group, 2, "dirichlet").label for d in model.problem.dirichlet]
-    return {label: force[k].tolist() for k, label in enumerate(labels)}
+    out: dict[str, np.ndarray] = {}  # entries on one group (disjoint components) summed
+    for k, label in enumerate(labels):
+        out[label] = out.get(label, 0.0) + force[k]
+    return {label: f.tolist() for label, f in out.items()}
 
 
 
@@ -280,6 +286,37 @@ def contact_forces(model: Model, run: CaseRun) -> dict[str, dict]:
         normal_N=float(sums[k, 0]), normal_force_N=sums[k, 1:4].tolist(),
         tangential_force_N=sums[k, 4:].tolist(),
         tangential_norm_N=float(np.linalg.norm(sums[k, 4:]))) for k in range(n)}
+
+
+STEP_KEYS = ("converged", "reason", "fixed_point_steps", "hessian_multiplications",
+             "reactions", "normal_contact_force_N", "contact_forces", "n_open", "n_stick",
+             "n_slip", "max_norm_u_mm", "solve_time_s", "setup_time_s")
+"""What summary.json records of each load step of a history (``steps``), beside its time."""
+
+TOTAL_KEYS = ("fixed_point_steps", "outer_iterations", "kprgp_iterations",
+              "hessian_multiplications", "hessian_multiplications_setup", "cg_steps",
+              "expansion_steps", "proportioning_steps", "solve_time_s", "setup_time_s")
+"""Counts and times that the summary of a history sums over its steps."""
+
+
+def history_summary(summaries: list[dict], times: list[float],
+                    requested: tuple[float, ...]) -> dict:
+    """The summary of a load history from the ``run_summary`` of each step solved: that of
+    the last step (its u, contact and reactions), with the counts and times of
+    ``TOTAL_KEYS`` summed over the steps, ``converged`` only if every requested step was
+    solved and converged (``reason`` then says at which time it stopped), ``times`` (the
+    requested ones) and ``steps``: one record per step solved (``STEP_KEYS`` and time)."""
+    summary = dict(summaries[-1])
+    for key in TOTAL_KEYS:
+        summary[key] = sum(s[key] for s in summaries)
+    done = len(summaries) == len(requested) and summaries[-1]["converged"]
+    summary["converged"] = bool(done)
+    if not done:
+        summary["reason"] = f"{summaries[-1]['reason']} at the load step at time {times[-1]:g}"
+    summary["times"] = list(requested)
+    summary["steps"] = [dict(time=t, **{k: s[k] for k in STEP_KEYS})
+                        for t, s in zip(times, summaries, strict=True)]
+    return summary
 
 
 def run_summary(run: CaseRun, u: np.ndarray | NodalField, setup_time: float | None = None,

@@ -12,6 +12,8 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,7 @@ from orthofric.io.display import offscreen_display
 from orthofric.io.fields import (
     CONTACT_FIELDS,
     field_files,
+    vtk_step_file,
     write_contact_xdmf,
     write_displacement_xdmf,
 )
@@ -30,6 +33,7 @@ from orthofric.io.pictures import (
     plot_contact_field,
     plot_contact_status,
     plot_friction_ellipses,
+    plot_history,
     render,
     warp_factor_of_largest,
 )
@@ -41,21 +45,28 @@ from orthofric.post import (
     SLIP_RTOL,
     contact_fields,
     displacement_maxima,
+    history_summary,
     run_summary,
 )
 
 PICTURES = ("deformed.png", "normal_stress.png", "tangential_stress_norm.png",
             "scaled_tangential_stress_norm.png", "relative_tangential_displacement_norm.png",
-            "contact_status.png", "contact_zone.png")
+            "contact_status.png", "contact_zone.png", "reactions.png")
 """The pictures a run writes (removed before a run, so that none is stale)."""
 
 
 def displacement_function(dual: DualProblem, field: NodalField):
-    """u as a dolfinx Function on a mesh distributed as the subdomains (collective): rank r
+    """u as a dolfinx Function (``displacement_functions`` of one field)."""
+    return displacement_functions(dual, [field])[0]
+
+
+def displacement_functions(dual: DualProblem, fields: Sequence[NodalField]) -> list:
+    """Fields u (e.g. the load steps of a history) as dolfinx Functions on one mesh
+    distributed as the subdomains (collective): rank r
     holds the cells of its own subdomains and gives the coordinates of the nodes it owns
     (``Decomposition.node_owner``), numbered rank by rank; the numbers of the nodes it shares
     but does not own are asked of their owners (``Exchange``). dolfinx writes one file in
-    parallel from the ranks' pieces; the values come from ``field`` (the rank's recovered
+    parallel from the ranks' pieces; the values come from each field (the rank's recovered
     u, on ``decomp.nodes``), nothing is gathered."""
     import dolfinx
     import dolfinx.graph
@@ -81,15 +92,18 @@ def displacement_function(dual: DualProblem, field: NodalField):
     msh = create_dolfinx_mesh(decomp.cell_type, decomp.points[owned], cells, comm,
                               partitioner=keep_on_rank if comm.size > 1 else None)
     V = dolfinx.fem.functionspace(msh, ("Lagrange", 1, (3,)))
-    uh = dolfinx.fem.Function(V, name="displacement")
     # P1 on a P1 geometry: the i-th dof of a cell sits on its i-th geometry node
     geometry_nodes = msh.geometry.dofmap.ravel()
     by_number = np.argsort(number)
     inputs = np.asarray(msh.geometry.input_global_indices)[geometry_nodes]
     local = by_number[np.searchsorted(number[by_number], inputs)]
-    uh.x.array.reshape(-1, 3)[V.dofmap.list.ravel()] = field.values[
-        np.searchsorted(field.nodes, decomp.nodes[local])]
-    return uh
+    out = []
+    for field in fields:
+        uh = dolfinx.fem.Function(V, name="displacement")
+        uh.x.array.reshape(-1, 3)[V.dofmap.list.ravel()] = field.values[
+            np.searchsorted(field.nodes, decomp.nodes[local])]
+        out.append(uh)
+    return out
 
 
 def run_subtitle(run: CaseRun) -> str:
@@ -102,8 +116,12 @@ def run_subtitle(run: CaseRun) -> str:
 def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
                   pictures: bool = True,
                   zoom: tuple[float, float, float, float] | None = None,
-                  subtitle: str | None = None, explode: float = 0.0) -> list[Path]:
+                  subtitle: str | None = None, explode: float = 0.0,
+                  history: Sequence[HistoryStep] = ()) -> list[Path]:
     """XDMF and VTK of u and of the contact fields, and PNG pictures (collective).
+
+    With a load ``history`` (its steps; ``run``, ``u``, ``fields`` are the last), the files
+    hold one time step per load step and the pictures show the last.
 
     u.xdmf/u.pvd are written in parallel from each rank's subdomains
     (``displacement_function``), contact.xdmf/contact.pvd from ``fields`` (``contact_fields``:
@@ -121,16 +139,21 @@ def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
 
     comm = run.dual.comm
     root = comm.rank == 0
-    write_displacement_xdmf(out / "u.xdmf", displacement_function(run.dual, u))
+    steps = list(history) or [HistoryStep(0.0, run, u, fields)]
+    functions = displacement_functions(run.dual, [step.u for step in steps])
+    write_displacement_xdmf(out / "u.xdmf", [(step.time, f)
+                                             for step, f in zip(steps, functions, strict=True)])
     written = [out / "u.xdmf", out / "u.pvd"]
     n_pairs = comm.bcast(len(fields["pairs"]) if root else None, root=0)
+    last = vtk_step_file(out / "u.xdmf", len(steps) - 1) if history else out / "u.pvd"
     if n_pairs == 0:  # no contact (a problem file without [[contact]]): u only
         return written
     empty = {k: np.zeros(0) for k in CONTACT_FIELDS}
     write_contact_xdmf(out / "contact.xdmf", comm,
-                              fields["points"] if root else np.zeros((0, 3)),
-                              fields["faces"] if root else np.zeros((0, 0), dtype=np.int64),
-                              {k: fields[k] for k in CONTACT_FIELDS} if root else empty)
+                       fields["points"] if root else np.zeros((0, 3)),
+                       fields["faces"] if root else np.zeros((0, 0), dtype=np.int64),
+                       [(step.time, {k: step.fields[k] for k in CONTACT_FIELDS} if root
+                         else empty) for step in steps])
     written += [out / "contact.xdmf", out / "contact.pvd"]
     if not pictures:
         return written
@@ -138,14 +161,15 @@ def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
     corners = run.dual.solvers.decomp.bounding_box()
     if root:
         written += _pictures(out, run, fields, largest, corners, zoom,
-                             subtitle or run_subtitle(run), explode)
+                             subtitle or run_subtitle(run), explode, last)
     return comm.bcast(written, root=0)
 
 
 def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, corners: np.ndarray,
-              zoom, subtitle: str, explode: float) -> list[Path]:
+              zoom, subtitle: str, explode: float, u_file: Path) -> list[Path]:
     """The PNG pictures of ``write_outputs`` (rank 0, from the files just written);
-    ``largest``: max ‖u‖ (m) over all ranks; ``corners``: the bodies' bounding box."""
+    ``largest``: max ‖u‖ (m) over all ranks; ``corners``: the bodies' bounding box;
+    ``u_file``: the VTK file of u to draw (the last step of a history)."""
 
     def title(what: str) -> str:
         return f"{what}\n{subtitle}"
@@ -155,7 +179,7 @@ def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, corners: np
     lifted = f", upper body lifted {explode:g} m to show $Γ_c$" if explode else ""
     written = []
     with offscreen_display():
-        render(out / "u.pvd", "displacement", out / "deformed.png", warp="displacement",
+        render(u_file, "displacement", out / "deformed.png", warp="displacement",
                     factor=factor, explode=explode, scale=MM, label="‖u‖ (mm)",
                     title=title(f"Deformed bodies: displacement × {factor:g}{lifted}"))
         plot_contact_field(out / "normal_stress.png", pts, faces, fields["normal_stress"],
@@ -178,7 +202,7 @@ def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, corners: np
                                  fields["contact_status"],
                                  title(f"Contact status on $Γ_c$ (slip: $‖F^{{-1}}λ_t‖ ≥ "
                                        f"{1 - SLIP_RTOL:g}\\,λ_ν$)"))
-        written += [out / n for n in PICTURES if n != "contact_zone.png"]
+        written += [out / n for n in PICTURES if n not in ("contact_zone.png", "reactions.png")]
         if run.contact.cone is not None:
             plot_friction_ellipses(out / "contact_zone.png", pts, fields["lam_n"],
                                         fields["lam_t"], fields["t1"], fields["t2"],
@@ -193,12 +217,14 @@ def _pictures(out: Path, run: CaseRun, fields: dict, largest: float, corners: np
 def write_run(out: Path, run: CaseRun, u: NodalField, fields: dict | None, summary: dict,
               pictures: bool, t0: float,
               zoom: tuple[float, float, float, float] | None = None,
-              subtitle: str | None = None, explode: float = 0.0) -> dict:
+              subtitle: str | None = None, explode: float = 0.0,
+              history: Sequence[HistoryStep] = ()) -> dict:
     """Write ``out/summary.json`` and, if converged, XDMF, VTK and pictures (stale ones from
     an earlier run in ``out`` removed first); print what was written or why it did not
     converge. ``u``: ``run.dual.recover_local(run.lam)``; ``fields``: ``contact_fields``;
-    ``t0``: start time of the run (perf_counter); ``subtitle``, ``explode``: as in
-    ``write_outputs``. Returns the summary (collective)."""
+    ``t0``: start time of the run (perf_counter); ``subtitle``, ``explode``, ``history``: as
+    in ``write_outputs`` (with a history also reactions.png, ``summary["steps"]``' reactions
+    against time). Returns the summary (collective)."""
 
     comm = run.dual.comm
     say = (lambda msg: PETSc.Sys.Print(msg, comm=comm))
@@ -211,7 +237,15 @@ def write_run(out: Path, run: CaseRun, u: NodalField, fields: dict | None, summa
     comm.barrier()
     written = []
     if summary["converged"]:
-        written = write_outputs(out, run, u, fields, pictures, zoom, subtitle, explode)
+        written = write_outputs(out, run, u, fields, pictures, zoom, subtitle, explode,
+                                history)
+        if history and pictures and comm.rank == 0:
+            steps = summary["steps"]
+            plot_history(out / "reactions.png", [r["time"] for r in steps],
+                         {g: [r["reactions"][g] for r in steps] for g in steps[0]["reactions"]},
+                         f"Reactions of the Dirichlet groups over the load history\n"
+                         f"{subtitle or run_subtitle(run)}", "reaction (N)")
+            written.append(out / "reactions.png")
     summary["wall_time_s"] = time.perf_counter() - t0
     write_summary(out / "summary.json", summary, comm=comm)
     if summary["converged"]:
@@ -228,26 +262,74 @@ def write_run(out: Path, run: CaseRun, u: NodalField, fields: dict | None, summa
     return summary
 
 
-def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
-                monitor: bool = True) -> tuple[CaseRun, np.ndarray, float]:
-    """Factorise, build the dual and solve (collective). Returns the run, u at the nodes of
-    this rank's subdomains (``DualProblem.recover_local``) and the set-up time (s)."""
-    t0 = time.perf_counter()
+@dataclass
+class HistoryStep:
+    """One load step of a history (``solve_history``): its time, the solved run (None once
+    dropped to free its dual), u, the set-up time (s) and, filled by ``run_model``, the
+    contact fields (rank 0) and the summary record."""
+
+    time: float
+    run: CaseRun | None
+    u: NodalField
+    setup_time: float = 0.0
+    fields: dict | None = None
+    summary: dict | None = None
+
+
+def solve_history(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
+                  monitor: bool = True) -> Iterator[HistoryStep]:
+    """The load steps of the problem (collective), one solve each, yielded as solved; a
+    problem without [steps] is one step (time 0) of the loads as given, exactly as before.
+
+    Step k solves for the loads at t_k (``ModelLoads.at``) on the factorisations of the first
+    step (``SubdomainSolvers(reuse=...)``); friction acts on the slip since step k-1
+    (``DualProblem(slip_origin=...)``: the relative tangential displacement of u_{k-1} at
+    every pair) and the solve starts from λ_{k-1} (``solve_dual(lam0=...)``). The history
+    stops after a step that did not converge."""
     settings = model.problem.solver
-    solvers = SubdomainSolvers(model.decomp, model.loads, comm, kplus=settings.kplus)
-    dual = DualProblem(solvers, model.contact_rows)
-    setup = time.perf_counter() - t0
+    times = model.problem.steps.times if model.problem.steps is not None else (None,)
     slip = model.slip
-    run = solve_dual(dual, model.case, settings.constraints, settings.variant, settings.rtol,
-                     prefix, monitor, None if slip is None else slip[dual.contact_pairs],
-                     stopping=settings.stopping)
-    return run, dual.recover_local(run.lam, run.contact.sticking(run.lam)), setup
+    solvers = lam = origin = None
+    for t in times:
+        t0 = time.perf_counter()
+        loads = model.loads if t is None else model.loads.at(t)
+        solvers = SubdomainSolvers(model.decomp, loads, comm, reuse=solvers,
+                                   kplus=settings.kplus)
+        dual = DualProblem(solvers, model.contact_rows, slip_origin=origin)
+        setup = time.perf_counter() - t0
+        if monitor and t is not None:
+            PETSc.Sys.Print(f"load step at time {t:g}", comm=comm)
+        run = solve_dual(dual, model.case, settings.constraints, settings.variant,
+                         settings.rtol, prefix, monitor,
+                         None if slip is None else slip[dual.contact_pairs],
+                         stopping=settings.stopping, lam0=lam)
+        u = dual.recover_local(run.lam, run.contact.sticking(run.lam))
+        yield HistoryStep(0.0 if t is None else t, run, u, setup)
+        if not run.result.converged:
+            return
+        lam = run.lam
+        if model.contact_rows.frictional:
+            origin = np.stack(dual.contact_jumps(u)[1:], axis=1)
+
+
+def solve_model(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "",
+                monitor: bool = True) -> tuple[CaseRun, NodalField, float]:
+    """Factorise, build the dual and solve (collective). Returns the run, u at the nodes of
+    this rank's subdomains (``DualProblem.recover_local``) and the set-up time (s); with
+    [steps], those of the last load step solved (``solve_history``) and the set-up time of
+    all steps."""
+    setup, last = 0.0, None
+    for last in solve_history(model, comm, prefix, monitor):
+        setup += last.setup_time
+    return last.run, last.u, setup
 
 
 def run_model(model: Model, out: Path | str | None = None, comm: MPI.Comm = MPI.COMM_WORLD,
               pictures: bool | None = None) -> dict:
     """Solve and write summary.json, u.xdmf, contact.xdmf and pictures to ``out`` (default
-    the problem's output.dir). Returns the summary (collective)."""
+    the problem's output.dir); with [steps] one time step per load step in the field files,
+    a ``steps`` record per step in summary.json (``post.history_summary``) and
+    reactions.png. Returns the summary (collective)."""
     t0 = time.perf_counter()
     out = Path(out) if out is not None else model.problem.output.dir
     pictures = model.problem.output.pictures if pictures is None else pictures
@@ -255,7 +337,20 @@ def run_model(model: Model, out: Path | str | None = None, comm: MPI.Comm = MPI.
                     f"bodies, {model.decomp.n_subdomains} subdomains, "
                     f"{model.decomp.contact.size} contact pairs, law {model.problem.law}, "
                     f"{comm.size} rank(s)", comm=comm)
-    run, u, setup = solve_model(model, comm)
-    fields = contact_fields(run, u)
-    summary = run_summary(run, u, setup, model=model)
-    return write_run(out, run, u, fields, summary, pictures, t0)
+    if model.problem.steps is None:
+        run, u, setup = solve_model(model, comm)
+        fields = contact_fields(run, u)
+        summary = run_summary(run, u, setup, model=model)
+        return write_run(out, run, u, fields, summary, pictures, t0)
+    history: list[HistoryStep] = []
+    for step in solve_history(model, comm):
+        step.fields = contact_fields(step.run, step.u)
+        step.summary = run_summary(step.run, step.u, step.setup_time, model=model)
+        if history:
+            history[-1].run = None  # its dual is no longer needed
+        history.append(step)
+    last = history[-1]
+    summary = history_summary([step.summary for step in history],
+                              [step.time for step in history], model.problem.steps.times)
+    return write_run(out, last.run, last.u, last.fields, summary, pictures, t0,
+                     history=history)

@@ -236,6 +236,18 @@ class SurfaceLoads:
             self.loads.append((mesh.cell_subdomain[cell[:, 0]], primal, traction, pressure))
         self._cache: dict[tuple, np.ndarray] = {}
 
+    def scaled(self, factors: Sequence[float]) -> SurfaceLoads:
+        """The same loads, each multiplied by its factor (a step of a load history); the
+        facets are not looked up again."""
+        if len(factors) != len(self.loads):
+            raise ValueError(f"factors: expected {len(self.loads)}, got {len(factors)}")
+        out = object.__new__(SurfaceLoads)
+        out.loads = [(sub, primal, None if t is None else np.asarray(t, dtype=float) * a,
+                      None if p is None else p * a)
+                     for (sub, primal, t, p), a in zip(self.loads, factors, strict=True)]
+        out._cache = {}
+        return out
+
     def subdomain_load(self, decomp, s: int) -> np.ndarray:
         """f_s (local dofs 3 n + c) of subdomain s."""
         nodes = decomp.nodes_of(s)

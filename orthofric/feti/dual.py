@@ -207,11 +207,26 @@ class DualProblem:
     """
 
     @timed("setup_dual")
-    def __init__(self, solvers: SubdomainSolvers, contact_rows: ContactRows) -> None:
+    def __init__(self, solvers: SubdomainSolvers, contact_rows: ContactRows,
+                 slip_origin: np.ndarray | None = None) -> None:
+        """``slip_origin``: (m, 2) relative tangential displacements (T1 u, T2 u) at all contact
+        pairs (``contact_jumps`` of the previous load step's u) from which the friction law
+        measures the slip: the tangential rows get c_t = B_t u_{k-1}, so that friction acts
+        on the slip increment B_t (u - u_{k-1}); the normal rows keep the gap on the total u.
+        None: from u = 0 (one load step)."""
         start = time.perf_counter()
         comm, decomp = solvers.comm, solvers.decomp
         self.solvers, self.contact_rows, self.comm = solvers, contact_rows, comm
         self.tearing = t = tear(decomp, solvers.loads, contact_rows)
+        # c of B u = c / B u ≤ c, with the slip origin
+        self.c = t.rhs.copy() if t.rhs is not None else np.zeros(t.n_local_rows)
+        if slip_origin is not None and t.width == 3:
+            origin = np.asarray(slip_origin, dtype=float)
+            if origin.shape != (decomp.contact.size, 2) or not np.all(np.isfinite(origin)):
+                raise ValueError(f"slip_origin: expected ({decomp.contact.size}, 2) finite "
+                                 f"tangential displacements, got shape {origin.shape}")
+            for j in (1, 2):
+                self.c[t.contact_start + j::3] = origin[t.pairs, j - 1]
         self.counts = dict(t.counts, dual=t.n_rows, primal=decomp.n_primal_dofs,
                            equality=6 * decomp.n_subdomains, subdomains=decomp.n_subdomains)
         self.row_range = (t.row_start, t.row_start + t.n_local_rows)
@@ -238,8 +253,7 @@ class DualProblem:
         self._gamma = self.B.createVecRight()
         self._gamma.getArray()[:] = self._surface_values(solvers.kplus_load)
         self.B.mult(self._gamma, self.d)
-        if t.rhs is not None:  # d = B K⁺ f - c: prescribed values and gaps
-            self.d.getArray()[:] -= t.rhs
+        self.d.getArray()[:] -= self.c  # d = B K⁺ f - c: prescribed values, gaps, slip origin
 
         # Gᵀ = B R (rows as λ), e = Rᵀ f; G Gᵀ sparse, factorised once (coarse.CoarseSpace).
         # R at the columns of other ranks' subdomains is asked of them (kernel_at).

@@ -329,11 +329,12 @@ class ContactQP:
 
     def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
                       max_steps: int | None = None, monitor: bool = True,
-                      adaptive: bool = True) -> FrictionResult:
+                      adaptive: bool = True, warm: bool = False) -> FrictionResult:
         """Coulomb friction by successive approximations (3.2) from g⁰ = 0. Collective.
 
         Args:
-            lam: output (and nothing else: the iteration starts from λ = 0, g = 0).
+            lam: output; with ``warm`` also the start (e.g. the previous load step's λ): the
+                first solve starts from it and g⁰ = its λ_ν; else from λ = 0, g = 0.
             variant: ``"exact"`` or ``"inexact"`` (one SMALSE-M outer iteration per step).
             rtol: relative tolerance of the slip test (the SMALSE-M KKT tolerance is the
                 solver's own ``-qps_rtol``).
@@ -364,10 +365,10 @@ class ContactQP:
 
         def solve(step_rtol: float) -> QPResult:
             # exact: SMALSE-M to step_rtol, warm started from the previous λ and μ
-            last = state["res"]
+            last = state["res"]  # None: the first solve, from lam only if warm
             state["rtol"] = self.solver.rtol = step_rtol
             try:
-                res = self.solver.solve(lam, x0=lam if last is not None else None,
+                res = self.solver.solve(lam, x0=lam if last is not None or warm else None,
                                         mu0=last.mu if last is not None else None)
             finally:
                 self.solver.rtol = final_rtol
@@ -406,15 +407,18 @@ class ContactQP:
             return state["rtol"] <= final_rtol if exact else (
                 res.reason == ConvergedReason.CONVERGED_RTOL)
 
+        s0 = self.normal(lam) if warm else None
         if not exact:
-            lam.set(0.0)
-            self.set_slip(np.zeros(self.m_local))
-            self.solver.initialise(None, None)
+            if not warm:
+                lam.set(0.0)
+            self.set_slip(np.zeros(self.m_local) if s0 is None else np.maximum(s0, 0.0))
+            self.solver.initialise(lam if warm else None, None)
         # exact: the slip test passed on a loose solve: finish that solve (same slip bound)
         fp = coulomb_fixed_point(tresca, self.m_local, rtol, lambda res: self.normal(lam),
                                  max_steps, norm=self._norm, final=final, failure=failure,
                                  observe=observe,
-                                 refine=(lambda res: solve(final_rtol)) if exact else None)
+                                 refine=(lambda res: solve(final_rtol)) if exact else None,
+                                 s0=s0)
         res = fp.solution
         return FrictionResult(
             converged=fp.converged, reason=fp.reason, steps=fp.steps,

@@ -53,9 +53,10 @@ def coulomb_fixed_point(tresca: Callable[[np.ndarray], T], m: int, rtol: float,
                         refine: Callable[[T], T] | None = None,
                         failure: Callable[[int, T], str | None] | None = None,
                         observe: Callable[[int, T, float], None] | None = None,
+                        s0: np.ndarray | None = None,
                         ) -> FixedPointResult[T]:
-    """Successive approximations s⁰ = 0, s^{k+1} = max(λ_ν(s^k), 0) around ``tresca(slip)``
-    (``m`` local slip bounds).
+    """Successive approximations s⁰ = 0 (or ``s0``, e.g. λ_ν of the previous load step),
+    s^{k+1} = max(λ_ν(s^k), 0) around ``tresca(slip)`` (``m`` local slip bounds).
 
     Stops, converged, when ‖λ_ν^k - s^k‖ ≤ rtol ‖λ_ν^k‖ on a solve that ``final`` accepts
     (default: every solve); else after ``max_steps`` solves, when ``failure(step, sol)`` names
@@ -72,7 +73,9 @@ def coulomb_fixed_point(tresca: Callable[[np.ndarray], T], m: int, rtol: float,
             counts and histories.
     """
     t0 = time.perf_counter()
-    s = np.zeros(m)
+    s = np.zeros(m) if s0 is None else np.maximum(np.asarray(s0, dtype=float), 0.0)
+    if s.shape != (m,):
+        raise ValueError(f"s0: expected {m} slip bounds, got shape {s.shape}")
     sol, change, step, again = None, np.inf, 0, False
     reason, converged = MAX_STEPS, False
     for _ in range(max_steps):

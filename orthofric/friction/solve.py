@@ -34,17 +34,26 @@ class CaseRun:
 def solve_dual(dual: DualProblem, case: FrictionLaw, constraints: str = "ellipse",
                variant: str = "exact", rtol: float = 1e-4, prefix: str = "",
                monitor: bool = True, slip: np.ndarray | None = None,
-               stopping: str = "error") -> CaseRun:
+               stopping: str = "error", lam0: PETSc.Vec | None = None) -> CaseRun:
     """Solve the contact QP of a dual: Coulomb by the fixed point (frictionless: one solve),
     or, with nodal slip bounds ``slip`` (local pairs), one Tresca problem (collective).
-    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`."""
+    ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`;
+    ``lam0``: a start (λ of the previous load step, on a dual of the same rows): the first
+    QP solve starts from it and Coulomb's first slip bound is its λ_ν."""
     tol = tolerances(rtol, variant, case.frictionless, stopping)
     cqp = ContactQP(dual, case, constraints, prefix, qp_rtol=tol.qp_rtol,
                     rtol_norm=tol.rtol_norm)
     lam = dual.create_vec()
+    if lam0 is not None:
+        if lam0.getSizes() != lam.getSizes():
+            raise ValueError(f"lam0: expected the layout of the dual's λ {lam.getSizes()}, "
+                             f"got {lam0.getSizes()}")
+        lam.getArray()[:] = lam0.getArray(readonly=True)
     if slip is not None:
-        result = cqp.solve_tresca(lam, slip)
+        result = cqp.solve_tresca(lam, slip, x0=lam if lam0 is not None else None)
+    elif cqp.cone is None:
+        result = cqp.solve_tresca(lam, x0=lam if lam0 is not None else None)
     else:
         result = cqp.solve_coulomb(lam, variant=variant, rtol=tol.fixed_point, monitor=monitor,
-                                   adaptive=tol.adaptive)
+                                   adaptive=tol.adaptive, warm=lam0 is not None)
     return CaseRun(case, cqp.kind, dual, cqp, lam, result, variant)

@@ -188,17 +188,30 @@ def field_files(path: str | os.PathLike) -> list[Path]:
         path.parent.glob(f"{stem.name}_p[0-9]*_[0-9]*.vtu"))
 
 
-def _write_files(path: Path, mesh: dolfinx.mesh.Mesh,
-                 functions: Sequence[dolfinx.fem.Function]) -> None:
-    """XDMF (+ HDF5) and VTK (.pvd) of Functions on one mesh, at time 0 (collective)."""
+Series = Sequence[tuple[float, Sequence[dolfinx.fem.Function]]]
+"""Time steps of a field file: (time, the Functions at that time), all on one mesh."""
+
+
+def _write_files(path: Path, mesh: dolfinx.mesh.Mesh, series: Series) -> None:
+    """XDMF (+ HDF5) and VTK (.pvd) of Functions on one mesh, one time step per entry of
+    ``series`` (collective)."""
     with dolfinx.io.XDMFFile(mesh.comm, str(path), "w") as xdmf:
         xdmf.write_mesh(mesh)
-        for f in functions:
-            xdmf.write_function(f, 0.0)
+        for t, functions in series:
+            for f in functions:
+                xdmf.write_function(f, t)
     with dolfinx.io.VTKFile(mesh.comm, str(path.with_suffix(".pvd")), "w") as vtk:
-        vtk.write_function(list(functions), 0.0)
-    logger.info("wrote %s and %s (%d fields)", path, path.with_suffix(".pvd").name,
-                len(functions))
+        for t, functions in series:
+            vtk.write_function(list(functions), t)
+    logger.info("wrote %s and %s (%d fields, %d time steps)", path,
+                path.with_suffix(".pvd").name, len(series[0][1]) if series else 0, len(series))
+
+
+def vtk_step_file(path: str | os.PathLike, step: int) -> Path:
+    """The VTK file of time step ``step`` (0, 1, ...) of a field file written here
+    (``<stem>NNNNNN.pvtu`` beside ``<stem>.xdmf``), e.g. to draw the last step."""
+    path = Path(path)
+    return path.parent / f"{path.stem}{step:06d}.pvtu"
 
 
 def write_contact_xdmf(
@@ -206,10 +219,11 @@ def write_contact_xdmf(
     comm: MPI.Comm,
     points: npt.ArrayLike,
     cells: npt.ArrayLike,
-    fields: Mapping[str, npt.ArrayLike],
+    fields: Mapping[str, npt.ArrayLike] | Sequence[tuple[float, Mapping[str, npt.ArrayLike]]],
 ) -> None:
     """Write the contact face and its nodal fields to XDMF (+ HDF5) for ParaView and to VTK
-    (``<stem>.pvd``, see the module docstring) for pyvista (collective).
+    (``<stem>.pvd``, see the module docstring) for pyvista (collective); ``fields`` at time
+    0, or a list of (time, fields) (one time step each, a load history).
 
     Data convention: as :func:`contact_face_mesh` and :func:`contact_face_functions`; all data
     on rank 0 and empty arrays on the other ranks is the preferred way. Field names used by the
@@ -229,14 +243,18 @@ def write_contact_xdmf(
         path.parent.mkdir(parents=True, exist_ok=True)
     comm.barrier()
     mesh = contact_face_mesh(comm, points, cells)
-    _write_files(path, mesh, contact_face_functions(mesh, fields))
+    series = [(0.0, fields)] if isinstance(fields, Mapping) else fields
+    _write_files(path, mesh, [(t, contact_face_functions(mesh, f)) for t, f in series])
 
 
 def write_displacement_xdmf(
-    path: str | os.PathLike, u: dolfinx.fem.Function, name: str = "displacement"
+    path: str | os.PathLike,
+    u: dolfinx.fem.Function | Sequence[tuple[float, dolfinx.fem.Function]],
+    name: str = "displacement",
 ) -> None:
     """Write a displacement Function and its mesh to XDMF and VTK (``<stem>.pvd``)
-    (collective over ``u``'s mesh).
+    (collective over ``u``'s mesh); ``u`` at time 0, or a list of (time, u) on one mesh (one
+    time step each, a load history).
 
     Values are written as given: the solver works in SI units, so the file holds metres
     (ParaView's "Warp By Vector" then needs a scale factor to make deformation visible).
@@ -251,23 +269,29 @@ def write_displacement_xdmf(
     path = Path(path)
     if path.suffix != ".xdmf":
         raise ValueError(f"path must end in .xdmf, got {str(path)!r}")
-    mesh = u.function_space.mesh
-    if len(u.ufl_shape) != 1:
-        raise ValueError(f"u must be vector-valued, got value shape {u.ufl_shape}")
+    series = [(0.0, u)] if isinstance(u, dolfinx.fem.Function) else list(u)
+    mesh = series[0][1].function_space.mesh
     comm = mesh.comm
     if comm.rank == 0:
         path.parent.mkdir(parents=True, exist_ok=True)
     comm.barrier()
     degree = mesh.geometry.cmap.degree
-    element = u.function_space.ufl_element()
-    if element.basix_element.discontinuous or element.embedded_superdegree != degree:
-        V = dolfinx.fem.functionspace(mesh, ("Lagrange", degree, u.ufl_shape))
-        out = dolfinx.fem.Function(V, name=name)
-        out.interpolate(u)
-    else:
-        out = dolfinx.fem.Function(u.function_space, name=name)
-        out.x.array[:] = u.x.array
-    _write_files(path, mesh, [out])
+    outs, V = [], None
+    for t, ut in series:
+        if len(ut.ufl_shape) != 1:
+            raise ValueError(f"u must be vector-valued, got value shape {ut.ufl_shape}")
+        if ut.function_space.mesh is not mesh:
+            raise ValueError("u: the time steps must be on one mesh")
+        element = ut.function_space.ufl_element()
+        if element.basix_element.discontinuous or element.embedded_superdegree != degree:
+            V = V or dolfinx.fem.functionspace(mesh, ("Lagrange", degree, ut.ufl_shape))
+            out = dolfinx.fem.Function(V, name=name)
+            out.interpolate(ut)
+        else:
+            out = dolfinx.fem.Function(ut.function_space, name=name)
+            out.x.array[:] = ut.x.array
+        outs.append((t, [out]))
+    _write_files(path, mesh, outs)
 
 
 def read_grid(path: str | os.PathLike) -> pyvista.DataSet:

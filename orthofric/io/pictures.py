@@ -18,7 +18,7 @@ import dataclasses
 import logging
 import math
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -466,6 +466,51 @@ def plot_friction_ellipses(
                                                if stride > 1 else "; every node drawn"))
         info.update(stride=stride, drawn=int(picked.size), scale_m_per_unit=scale)
     return _done(png, info)
+
+
+def plot_history(
+    png: str | os.PathLike,
+    times: npt.ArrayLike,
+    curves: dict[str, npt.ArrayLike],
+    title: str,
+    ylabel: str,
+    components: Sequence[str] = ("x", "y", "z"),
+) -> Path:
+    """Vector quantities against the pseudo-time of a load history (e.g. the reaction of
+    each Dirichlet group): one panel per curve (its own scale), one line per component,
+    markers at the load steps; a component that stays below 1e-6 of the panel's largest
+    value is left out.
+
+    Args:
+        times: (n,) the times of the load steps.
+        curves: label -> (n, len(components)) values at those times.
+    """
+    plt = _pyplot()
+    t = np.asarray(times, dtype=float)
+    data = {k: np.asarray(v, dtype=float).reshape(len(t), -1) for k, v in curves.items()}
+    n = max(len(data), 1)
+    with plt.rc_context(_style()):
+        fig, axes = plt.subplots(n, 1, figsize=(FIGSIZE[0], max(FIGSIZE[1], 2.2 * n)),
+                                 dpi=DPI, layout="constrained", sharex=True, squeeze=False)
+        fig.suptitle(title, fontsize=11)
+        for ax, (label, v) in zip(axes[:, 0], data.items(), strict=False):
+            top = float(np.abs(v).max(initial=0.0))
+            for j, comp in enumerate(components):
+                if np.abs(v[:, j]).max(initial=0.0) > 1e-6 * top:
+                    ax.plot(t, v[:, j], marker="o", ms=3, label=comp)
+            ax.axhline(0.0, color="0.6", lw=0.6)
+            ax.set_title(label, fontsize=10)
+            ax.set_ylabel(ylabel)
+            ax.grid(True, lw=0.4, alpha=0.5)
+            if ax.lines[:-1]:
+                ax.legend(loc="best")
+        axes[-1, 0].set_xlabel("time (load step)")
+        png = Path(png)
+        png.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(png, dpi=DPI)
+        plt.close(fig)
+    logger.info("wrote %s", png)
+    return png
 
 
 def warp_factor(points: npt.ArrayLike, displacement: npt.ArrayLike,

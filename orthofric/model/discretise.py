@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
+import copy
 import logging
 from dataclasses import dataclass
 
@@ -242,7 +243,8 @@ class ModelLoads:
 
     Attributes:
         dofs: sorted primal dofs 3 p + c fixed by the Dirichlet groups; ``values`` their values.
-        dof_group: index into ``problem.dirichlet`` of the group that fixes each dof.
+        dof_group: index into ``problem.dirichlet`` of the entry that fixes each dof.
+        time: the time of the load history these loads are at (``at``); None: as given.
     """
 
     def __init__(self, problem: Problem, record: MeshRecord, numbering: Numbering,
@@ -263,15 +265,34 @@ class ModelLoads:
         self.dofs, first = np.unique(dofs, return_index=True)
         self.values, self.dof_group = values[first], owner[first]
         _, inverse = np.unique(dofs, return_inverse=True)
-        if np.any(np.abs(values - self.values[inverse]) > 0):
-            j = int(np.flatnonzero(np.abs(values - self.values[inverse]) > 0)[0])
-            a = problem.dirichlet[int(self.dof_group[inverse[j]])].group
-            b = problem.dirichlet[int(owner[j])].group
-            raise ProblemError(f"dirichlet {b!r}: value: differs from that of dirichlet {a!r} "
-                               f"at the nodes they share; expected one value per node")
+        for time in problem.steps.times if problem.steps is not None else (None,):
+            factor = np.array([d.factor(time) for d in problem.dirichlet] + [1.0])
+            at = values * factor[owner]
+            differ = np.abs(at - at[first][inverse]) > 0
+            if np.any(differ):
+                j = int(np.flatnonzero(differ)[0])
+                a = problem.dirichlet[int(self.dof_group[inverse[j]])].group
+                b = problem.dirichlet[int(owner[j])].group
+                when = "" if time is None else f" at time {time:g} (value times curve)"
+                raise ProblemError(f"dirichlet {b!r}: value: differs from that of dirichlet "
+                                   f"{a!r} at the nodes they share{when}; expected one value "
+                                   f"per node")
         self.surface_loads = SurfaceLoads(record, numbering, [
             (g.facets, t.value, t.pressure) for t, g in zip(problem.tractions, tractions,
                                                             strict=True)])
+        self.time: float | None = None
+
+    def at(self, time: float) -> ModelLoads:
+        """The load case at a time of the load history: each Dirichlet value and surface
+        load times its curve's factor there (``Dirichlet.factor``, ``Traction.factor``); the
+        dofs, facets and material are shared."""
+        out = copy.copy(self)
+        factor = np.array([d.factor(time) for d in self.problem.dirichlet] + [1.0])
+        out.values = self.values * factor[self.dof_group]
+        out.surface_loads = self.surface_loads.scaled(
+            [t.factor(time) for t in self.problem.tractions])
+        out.time = time
+        return out
 
     def material(self, body: int):
         """The body entry (it has ``lame``)."""

@@ -56,6 +56,32 @@ def _vector(value: Any, where: str, what: str, n: int = 3) -> tuple[float, ...]:
     return tuple(_finite(v, where, what) for v in value)
 
 
+def _curve(value: Any, where: str) -> tuple[tuple[float, float], ...] | None:
+    """A load curve [[t0, a0], [t1, a1], ...]: at least two points, finite, times strictly
+    increasing (None: no curve)."""
+    if value is None:
+        return None
+    what = "a load curve [[t0, a0], [t1, a1], ...] of at least two [time, factor] points"
+    if (not isinstance(value, list | tuple) or len(value) < 2
+            or not all(isinstance(p, list | tuple) and len(p) == 2 for p in value)):
+        raise ProblemError(f"{where}: expected {what}, got {value!r}")
+    points = tuple((_finite(t, where, f"finite times in {what}"),
+                    _finite(a, where, f"finite factors in {what}")) for t, a in value)
+    times = [t for t, _ in points]
+    if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+        raise ProblemError(f"{where}: expected strictly increasing times, got {times}")
+    return points
+
+
+def curve_factor(curve: tuple[tuple[float, float], ...] | None, time: float | None) -> float:
+    """The factor of a load curve at ``time``: piecewise linear between its points, constant
+    beyond its ends; 1 without a curve or without a time (a problem without [steps])."""
+    if curve is None or time is None:
+        return 1.0
+    t, a = np.array(curve).T
+    return float(np.interp(time, t, a))
+
+
 @dataclass(frozen=True)
 class Body:
     """A body: a physical volume with its material and its TFETI subdomains.
@@ -96,11 +122,13 @@ class Body:
 
 @dataclass(frozen=True)
 class Dirichlet:
-    """A prescribed displacement (m) on a physical surface, on some or all components."""
+    """A prescribed displacement (m) on a physical surface, on some or all components;
+    ``curve``: a load curve (``curve_factor``) on ``value`` over the pseudo-time of [steps]."""
 
     group: Group
     value: tuple[float, float, float] = (0.0, 0.0, 0.0)
     components: tuple[str, ...] = COMPONENTS
+    curve: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self) -> None:
         where = f"dirichlet {self.group!r}"
@@ -113,6 +141,11 @@ class Dirichlet:
             raise ProblemError(f"{where}: components: expected distinct names from "
                                f"{list(COMPONENTS)}, got {comps!r}")
         object.__setattr__(self, "components", tuple(comps))
+        object.__setattr__(self, "curve", _curve(self.curve, f"{where}: curve"))
+
+    def factor(self, time: float | None) -> float:
+        """The factor on ``value`` at a time of [steps] (``curve_factor``)."""
+        return curve_factor(self.curve, time)
 
     @property
     def component_indices(self) -> np.ndarray:
@@ -123,11 +156,13 @@ class Dirichlet:
 @dataclass(frozen=True)
 class Traction:
     """A surface load on a physical surface: a traction vector (Pa) or a pressure (Pa) along
-    the inward normal (exactly one of the two)."""
+    the inward normal (exactly one of the two); ``curve``: a load curve (``curve_factor``) on
+    it over the pseudo-time of [steps]."""
 
     group: Group
     value: tuple[float, float, float] | None = None
     pressure: float | None = None
+    curve: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self) -> None:
         where = f"traction {self.group!r}"
@@ -141,6 +176,11 @@ class Traction:
         else:
             object.__setattr__(self, "pressure", _finite(self.pressure, f"{where}: pressure",
                                                          "a finite pressure in Pa"))
+        object.__setattr__(self, "curve", _curve(self.curve, f"{where}: curve"))
+
+    def factor(self, time: float | None) -> float:
+        """The factor on the load at a time of [steps] (``curve_factor``)."""
+        return curve_factor(self.curve, time)
 
 
 @dataclass(frozen=True)
@@ -266,6 +306,25 @@ class OutputSettings:
 
 
 @dataclass(frozen=True)
+class Steps:
+    """A load history: the pseudo-times at which the problem is solved, one load step each
+    (the loads at each time from their curves; friction acts on the slip since the step
+    before)."""
+
+    times: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        t = self.times
+        if not isinstance(t, list | tuple) or not t:
+            raise ProblemError(f"steps: times: expected a list of at least one time, got {t!r}")
+        t = tuple(_finite(x, "steps: times", "finite times") for x in t)
+        if any(b <= a for a, b in zip(t, t[1:], strict=False)):
+            raise ProblemError(f"steps: times: expected strictly increasing times, got "
+                               f"{list(t)}")
+        object.__setattr__(self, "times", t)
+
+
+@dataclass(frozen=True)
 class Problem:
     """A contact problem: the mesh file, bodies, boundary conditions, contacts and settings."""
 
@@ -277,6 +336,7 @@ class Problem:
     solver: SolverSettings = field(default_factory=SolverSettings)
     output: OutputSettings = field(default_factory=OutputSettings)
     name: str = "problem"
+    steps: Steps | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mesh", Path(self.mesh))
@@ -285,17 +345,32 @@ class Problem:
                                f"{str(self.mesh)!r}")
         if not self.bodies:
             raise ProblemError("body: expected at least one [[body]]")
-        for what, items in (("body", self.bodies), ("dirichlet", self.dirichlet),
-                            ("traction", self.tractions)):
+        for what, items in (("body", self.bodies), ("traction", self.tractions)):
             seen = [x.group for x in items]
             for g in seen:
                 if seen.count(g) > 1:
                     raise ProblemError(f"{what} {g!r}: group: given more than once")
+        for i, d in enumerate(self.dirichlet):  # one group: disjoint components only
+            for e in self.dirichlet[:i]:
+                both = [c for c in d.components if c in e.components]
+                if e.group == d.group and both:
+                    raise ProblemError(f"dirichlet {d.group!r}: group: given more than once "
+                                       f"on component(s) {both}; expected disjoint components "
+                                       f"for entries on one group")
         both = {d.group for d in self.dirichlet} & {t.group for t in self.tractions}
         if both:
             g = sorted(both, key=str)[0]
             raise ProblemError(f"dirichlet {g!r}: group: also carries a traction; expected a "
                                f"surface with either a prescribed displacement or a load")
+        if self.steps is not None and not isinstance(self.steps, Steps):
+            raise ProblemError(f"steps: expected a [steps] table, got {self.steps!r}")
+        if self.steps is None:
+            for what, items in (("dirichlet", self.dirichlet), ("traction", self.tractions)):
+                for x in items:
+                    if x.curve is not None:
+                        raise ProblemError(f"{what} {x.group!r}: curve: given without [steps]; "
+                                           f"expected [steps] times = [...] at which to solve "
+                                           f"(or no curve)")
         laws = {c.law for c in self.contacts}
         if len(laws) > 1:
             raise ProblemError(f"contact: law: expected the same on every contact (one "
@@ -312,15 +387,16 @@ class Problem:
 _TABLES = {
     "mesh": ("file",),
     "body": ("group", "E", "nu", "subdomains"),
-    "dirichlet": ("group", "value", "components"),
-    "traction": ("group", "value", "pressure"),
+    "dirichlet": ("group", "value", "components", "curve"),
+    "traction": ("group", "value", "pressure", "curve"),
     "contact": ("group", "slave", "master", "law", "friction", "axis", "slip_bound", "gap"),
     "solver": ("constraints", "variant", "rtol", "stopping", "kplus", "petsc"),
     "output": ("dir", "pictures"),
+    "steps": ("times",),
 }
 _ARRAYS = ("body", "dirichlet", "traction", "contact")
 _REQUIRED = {"mesh": ("file",), "body": ("group", "E", "nu"), "dirichlet": ("group",),
-             "traction": ("group",)}
+             "traction": ("group",), "steps": ("times",)}
 
 
 def _entries(data: dict, table: str) -> list[dict]:
@@ -371,6 +447,7 @@ def problem_from_dict(data: dict, base: Path | str = ".", name: str = "problem")
         solver=SolverSettings(**_entries(data, "solver")[0]),
         output=OutputSettings(**output),
         name=name,
+        steps=Steps(**_entries(data, "steps")[0]) if "steps" in data else None,
     )
 
 
