@@ -139,7 +139,7 @@ def write_outputs(out: Path, run: CaseRun, u: NodalField, fields: dict | None,
 
     comm = run.dual.comm
     root = comm.rank == 0
-    steps = list(history) or [HistoryStep(0.0, run, u, fields)]
+    steps = list(history) or [HistoryStep(0.0, run, u, fields=fields)]
     functions = displacement_functions(run.dual, [step.u for step in steps])
     write_displacement_xdmf(out / "u.xdmf", [(step.time, f)
                                              for step, f in zip(steps, functions, strict=True)])

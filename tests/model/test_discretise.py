@@ -232,3 +232,28 @@ def test_warns_of_an_initial_overlap(punch, caplog):
                               "pair(s) start with a negative gap, the most -2e-05 m at (0.25, "
                               "0.25, 0.25)")
     assert warning in caplog.text
+
+
+def test_refuses_dirichlet_values_that_differ_at_a_step(geo_dir):
+    """Two groups share an edge: the same value there, but on different curves, differ at
+    the steps where the curves do."""
+    from orthofric.model.problem import Steps
+
+    geo = geo_dir / "stacked_curves.geo"
+    stacked_geo(geo, 2)
+    z = (0.0, 0.0, -1e-4)
+    base = stacked(geo, 1)
+    same = with_(base, dirichlet=(
+        Dirichlet("lower_x0", z, curve=((0, 0), (1, 1))),
+        Dirichlet("lower_z0", z, ("z",), curve=((0, 0), (1, 1), (2, 1))), base.dirichlet[2]),
+        steps=Steps((0.5, 1.0)))
+    loads = discretise(same, MPI.COMM_SELF).loads
+    lower = loads.dof_group < 2  # the third entry has no curve: its value at every step
+    assert np.array_equal(loads.at(0.5).values, np.where(lower, 0.5, 1.0) * loads.values)
+    later = with_(same, steps=Steps((0.5, 1.0, 1.5)), dirichlet=(
+        same.dirichlet[0], Dirichlet("lower_z0", z, ("z",), curve=((0, 0), (1, 1), (2, 0))),
+        base.dirichlet[2]))
+    message = refused(later)
+    assert message.startswith("dirichlet 'lower_z0': value: differs from that of dirichlet "
+                              "'lower_x0' at the nodes they share at time 1.5 (value times "
+                              "curve)")

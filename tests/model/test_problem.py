@@ -146,3 +146,69 @@ def test_refuses_bad_values_in_the_python_api():
 
 def test_refuses_a_file_that_is_not_toml(tmp_path):
     assert "not valid TOML" in refused(tmp_path, "[mesh\nfile = 1\n")
+
+
+HISTORY = GOOD.replace('components = ["z"]', '''components = ["z"]
+curve = [[0.0, 0.0], [1.0, 1.0]]
+
+[[dirichlet]]
+group = "punch_top"
+value = [2e-5, 0.0, 0.0]
+components = ["x", "y"]
+curve = [[0, 0], [1, 0], [3, 1]]''').replace("pressure = 1e6",
+                                             "pressure = 1e6\ncurve = [[0, 1], [2, 0]]") + """
+[steps]
+times = [0.5, 1.0, 2.0, 3.0]
+"""
+
+
+def test_reads_a_load_history(tmp_path):
+    """Curves on two entries of one group (disjoint components) and on a traction; the
+    factors piecewise linear between the points and constant beyond them."""
+    problem = read_problem(write(tmp_path, HISTORY))
+    assert problem.steps.times == (0.5, 1.0, 2.0, 3.0)
+    press, shear = problem.dirichlet[1:]
+    assert press.group == shear.group == "punch_top"
+    assert shear.curve == ((0.0, 0.0), (1.0, 0.0), (3.0, 1.0))
+    assert [press.factor(t) for t in (0.5, 1.0, 2.0, 5.0)] == [0.5, 1.0, 1.0, 1.0]
+    assert [shear.factor(t) for t in (0.5, 1.0, 2.0, 3.0)] == [0.0, 0.0, 0.5, 1.0]
+    assert [problem.tractions[0].factor(t) for t in (0.0, 1.0, 3.0)] == [1.0, 0.5, 0.0]
+    assert problem.dirichlet[0].factor(2.0) == 1.0  # no curve: the value at every step
+    assert read_problem(write(tmp_path, GOOD)).steps is None
+
+
+@pytest.mark.parametrize(("curve", "expected"), [
+    ("[[0, 0]]", "expected a load curve [[t0, a0], [t1, a1], ...] of at least two"),
+    ("[[0, 0], [1]]", "expected a load curve [[t0, a0], [t1, a1], ...] of at least two"),
+    ("[[0, 0], [0, 1]]", "expected strictly increasing times, got [0.0, 0.0]"),
+    ("[[1, 0], [0.5, 1]]", "expected strictly increasing times, got [1.0, 0.5]"),
+    ("[[0, 0], [1, nan]]", "expected finite factors in a load curve"),
+    ("[[0, 0], [inf, 1]]", "expected finite times in a load curve"),
+    ("3.0", "expected a load curve"),
+])
+def test_refuses_a_bad_curve_by_name(tmp_path, curve, expected):
+    message = refused(tmp_path, HISTORY.replace("curve = [[0, 0], [1, 0], [3, 1]]",
+                                                f"curve = {curve}"))
+    assert message.startswith("dirichlet 'punch_top': curve: ") and expected in message
+
+
+@pytest.mark.parametrize(("times", "expected"), [
+    ("[1.0, 0.5]", "steps: times: expected strictly increasing times, got [1.0, 0.5]"),
+    ("[1.0, 1.0]", "steps: times: expected strictly increasing times, got [1.0, 1.0]"),
+    ("[]", "steps: times: expected a list of at least one time, got []"),
+    ("[0.5, nan]", "steps: times: expected finite times, got nan"),
+])
+def test_refuses_bad_step_times(tmp_path, times, expected):
+    assert refused(tmp_path, HISTORY.replace("times = [0.5, 1.0, 2.0, 3.0]",
+                                             f"times = {times}")) == expected
+
+
+def test_refuses_a_curve_without_steps_and_overlapping_components(tmp_path):
+    message = refused(tmp_path, HISTORY.replace("[steps]\ntimes = [0.5, 1.0, 2.0, 3.0]\n", ""))
+    assert message.startswith("dirichlet 'punch_top': curve: given without [steps]; expected "
+                              "[steps] times")
+    message = refused(tmp_path, HISTORY.replace('components = ["x", "y"]',
+                                                'components = ["x", "z"]'))
+    assert message == ("dirichlet 'punch_top': group: given more than once on component(s) "
+                       "['z']; expected disjoint components for entries on one group")
+    assert "unknown key 'time'" in refused(tmp_path, HISTORY.replace("times =", "time ="))
