@@ -159,14 +159,20 @@ def describe(model) -> str:
         lines.append(f"contact {name}: {n} pairs, gap {lo:.3g}..{hi:.3g} m, law {c.law}, "
                      f"friction {list(c.friction)}, axis {list(c.axis)}")
         start += n
-    for d in p.dirichlet:
-        n = int(np.sum(model.loads.dof_group == p.dirichlet.index(d)))
+    def curve(entry) -> str:
+        return "" if entry.curve is None else f", curve {[list(c) for c in entry.curve]}"
+
+    for i, d in enumerate(p.dirichlet):
+        n = int(np.sum(model.loads.dof_group == i))
         lines.append(f"dirichlet {d.group}: value {list(d.value)} m on {list(d.components)}, "
-                     f"{n} dofs")
+                     f"{n} dofs{curve(d)}")
     for t in p.tractions:
         what = f"traction {list(t.value)} Pa" if t.value is not None else \
             f"pressure {t.pressure:g} Pa"
-        lines.append(f"load {t.group}: {what}")
+        lines.append(f"load {t.group}: {what}{curve(t)}")
+    if p.steps is not None:
+        lines.append(f"steps: {len(p.steps.times)} load step(s) at times "
+                     f"{list(p.steps.times)}")
     lines += [f"warning: {w}" for w in model.warnings]
     return "\n".join(lines)
 
