@@ -1,0 +1,232 @@
+"""Cattaneo–Mindlin on the Hertz slice (Johnson, Contact Mechanics §7.1-7.2): a cylinder
+pressed onto a block by P, then its top moved along x (displacement control, Q read from the
+top's reaction) through a load history in which friction acts on the slip of each step.
+
+    PYTHONPATH=. .venv/bin/python studies/cattaneo_mindlin.py --out output/cattaneo_mindlin
+
+1. Calibration: press, then the top moved in equal steps to about the shift of gross sliding;
+   Q(shift) of that monotonic loading gives the shifts of Q/(μP) = 0.25, 0.5, 0.75.
+2. The history: press; load to those three shifts; unload to minus the last one; reload to it.
+   At the three loads the stick half-width c is compared with a sqrt(1 - Q/(μP)) (Johnson's a
+   for the measured P) and the shear traction with q(x) of ``closed_form.CattaneoMindlin``;
+   the loop of Q against the top's shift is drawn with the Masing branches predicted from
+   the loading curve (unloading: Q* - 2 Q_load((s* - s)/2); reloading symmetrically).
+
+Plane stress (free y faces): the plane-strain slice (u_y = 0 on every node, all of them
+Dirichlet rows of B) does not converge yet. Writes ``cattaneo_mindlin.json``,
+``stick_zone.png``, ``shear_profile.png`` and ``hysteresis.png``.
+"""
+
+from __future__ import annotations
+
+from mpi4py import MPI
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from orthofric.benchmarks.hertz.cattaneo_mindlin import run_history
+from orthofric.benchmarks.hertz.closed_form import CattaneoMindlin
+from orthofric.benchmarks.hertz.mesh import HertzMesh
+from orthofric.benchmarks.hertz.problem import approach, hertz_problem, johnson
+
+TARGETS = (0.25, 0.5, 0.75)
+"""Q/(μP) of the three loads."""
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--n", type=int, default=20,
+                        help="elements across the design contact width 2a (default 20)")
+    parser.add_argument("--mu", type=float, default=0.3, help="friction coefficient (0.3)")
+    parser.add_argument("--calibration-steps", type=int, default=8,
+                        help="steps of the calibration loading (default 8)")
+    parser.add_argument("--loop-steps", type=int, default=6,
+                        help="steps of the unloading and of the reloading (default 6)")
+    parser.add_argument("--rtol", type=float, default=1e-4, help="solver tolerance")
+    parser.add_argument("--no-pictures", action="store_true", help="skip the PNG pictures")
+    parser.add_argument("--out", default="output/cattaneo_mindlin", help="output folder")
+    args = parser.parse_args(argv)
+    if args.n < 4 or args.calibration_steps < 2 or args.loop_steps < 2:
+        parser.error("--n >= 4, --calibration-steps >= 2, --loop-steps >= 2 expected")
+    if not args.mu > 0:
+        parser.error(f"--mu: expected a positive coefficient, got {args.mu}")
+    return args
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def stick_picture(path: Path, loads: list[dict], h: float) -> None:
+    """c/a against Q/(μP): the closed form and the measured stick half-widths, ± one element."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    r = np.linspace(0, 1, 201)
+    ax.plot(r, np.sqrt(1 - r), "k-", lw=1.5, label="Cattaneo–Mindlin: c/a = √(1 − Q/(μP))")
+    ratio = np.array([d["Q_over_muP"] for d in loads])
+    c = np.array([d["c_over_a"] for d in loads])
+    band = h / loads[0]["a_johnson"]
+    ax.errorbar(ratio, c, yerr=band, fmt="o", ms=5, capsize=4,
+                label=f"slice: stick nodes (bars: one element h/a = {band:.3f})")
+    ax.set_xlabel("Q / (μ P)")
+    ax.set_ylabel("c / a (a: Johnson's for the measured P)")
+    ax.set_title("Stick zone under a tangential load after the normal one (plane stress)")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def shear_picture(path: Path, loads: list[dict], profiles: list, mu: float) -> None:
+    """q/(μ p0) against x/a at each load: the closed form (lines) and the nodal shear
+    (markers, the traction pushing the cylinder back, sign along Q)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for d, prof, colour in zip(loads, profiles, ("C0", "C1", "C2"), strict=False):
+        hertz = d["hertz"]
+        cm = CattaneoMindlin(hertz, mu, d["Q"])
+        s = np.linspace(-1.3, 1.3, 521)
+        ax.plot(s, cm.shear(s * hertz.a) / (mu * hertz.p0), "-", color=colour, lw=1.2,
+                label=f"Q/(μP) = {d['Q_over_muP']:.3f}: closed form")
+        ax.plot(prof.x / hertz.a, -prof.q / (mu * hertz.p0), "o", color=colour, ms=3.5,
+                label="slice (nodal λ_t / ω)")
+    s = np.linspace(-1, 1, 201)
+    ax.plot(s, np.sqrt(1 - s * s), "k:", lw=1, label="μ p(x) (sliding limit)")
+    ax.set_xlim(-1.4, 1.4)
+    ax.set_xlabel("x / a")
+    ax.set_ylabel("q / (μ p0)")
+    ax.set_title("Cattaneo–Mindlin shear traction (plane stress slice)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2, loc="lower center")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def masing(shift_load: np.ndarray, q_load: np.ndarray, s_star: float, q_star: float,
+           s: np.ndarray, direction: int) -> np.ndarray:
+    """Masing's branch from (s*, Q*) of the monotonic loading curve Q_load(s) (odd):
+    Q = Q* - 2 direction Q_load(direction (s* - s)/2)."""
+    curve = np.interp(np.abs((s_star - s) / 2), shift_load, q_load)
+    return q_star - 2 * direction * curve
+
+
+def loop_picture(path: Path, history: list, calibration: list, mu: float, delta: float) -> None:
+    """Q/(μP) against the top's shift/δ over the loop, with the monotonic loading of the
+    calibration and the Masing branches predicted from it."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    cal_s = np.array([0.0] + [s.shift for s in calibration[1:]])
+    cal_q = np.array([0.0] + [s.Q for s in calibration[1:]])
+    P = history[0].P
+    s = np.array([st.shift for st in history[1:]])
+    q = np.array([st.Q for st in history[1:]])
+    ax.plot(cal_s / delta, cal_q / (mu * P), "k--", lw=1, label="monotonic loading (calibration)")
+    k = int(np.argmax(s))
+    bottom = k + int(np.argmin(s[k:]))
+    for a, b, direction, label in ((k, bottom, 1, "Masing: unloading"),
+                                   (bottom, len(s) - 1, -1, "Masing: reloading")):
+        grid = np.linspace(s[a], s[b], 100)
+        ax.plot(grid / delta, masing(cal_s, cal_q, s[a], q[a], grid, direction) / (mu * P),
+                ":", lw=1.5, label=label)
+    ax.plot(s / delta, q / (mu * P), "o-", ms=4, lw=1, label="slice: load history")
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.axvline(0, color="0.6", lw=0.6)
+    ax.set_xlabel("shift of the cylinder's top / δ")
+    ax.set_ylabel("Q / (μ P)")
+    ax.set_title("Unloading and reloading: the hysteresis loop (plane stress slice)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    comm = MPI.COMM_WORLD
+    out = Path(args.out)
+    mesh = HertzMesh(n=args.n)
+    path = out / f"hertz_n{mesh.n}.msh"
+    if comm.rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        mesh.write(path)
+    comm.barrier()
+    delta = approach(mesh, "stress")
+    problem = hertz_problem(path, mesh, "stress", args.mu, delta, rtol=args.rtol, out=out)
+
+    # 1. calibration: monotonic loading to about gross sliding (Q = μP at ~0.45 δ on the
+    # default slice: Q(shift) is nearly linear up to 0.5 μP)
+    top = 0.5 * delta
+    shifts = list(np.linspace(top / args.calibration_steps, top, args.calibration_steps))
+    got = run_history(mesh, problem, delta, shifts, comm, monitor=True)
+    targets = None
+    if comm.rank == 0:
+        calibration, _ = got
+        ratio = np.array([0.0] + [s.Q / (args.mu * s.P) for s in calibration[1:]])
+        s_cal = np.array([0.0] + [s.shift for s in calibration[1:]])
+        past = np.flatnonzero(ratio >= TARGETS[-1])
+        rising = ratio[:past[0] + 1] if len(past) else ratio
+        if not len(past) or np.any(np.diff(rising) <= 0):
+            raise RuntimeError(f"calibration: Q/(mu P) {ratio.round(3).tolist()} does not rise "
+                               f"past {TARGETS[-1]}")
+        targets = [float(np.interp(r, rising, s_cal[:len(rising)])) for r in TARGETS]
+    targets = comm.bcast(targets, root=0)
+
+    # 2. the history: load to the three targets, unload to -s3, reload to s3
+    s3 = targets[-1]
+    down = list(np.linspace(s3, -s3, args.loop_steps + 1)[1:])
+    up = list(np.linspace(-s3, s3, args.loop_steps + 1)[1:])
+    got = run_history(mesh, problem, delta, targets + down + up, comm, monitor=True)
+    if comm.rank != 0:
+        return 0
+    steps, profiles = got
+    loads = []
+    for k in range(1, len(TARGETS) + 1):
+        st = steps[k]
+        hertz = johnson(mesh, st.P, "stress")
+        c_exact = hertz.a * np.sqrt(1 - st.Q / (args.mu * st.P))
+        cm = CattaneoMindlin(hertz, args.mu, st.Q)
+        prof = profiles[k]
+        inside = np.abs(prof.x) <= hertz.a
+        q_error = float(np.abs(-prof.q[inside] - cm.shear(prof.x[inside])).max()
+                        / (args.mu * hertz.p0))
+        loads.append(dict(
+            time=st.time, shift=st.shift, P=st.P, Q=st.Q, Q_over_muP=st.Q / (args.mu * st.P),
+            a=st.a, a_johnson=hertz.a, c=st.c, c_exact=c_exact, c_over_a=st.c / hertz.a,
+            c_error_elements=(st.c - c_exact) / mesh.h, shear_max_error_over_mu_p0=q_error,
+            hertz=hertz))
+        print(f"Q/(mu P) = {loads[-1]['Q_over_muP']:.3f}: c = {st.c * 1e3:.3f} mm, "
+              f"a sqrt(1 - Q/(mu P)) = {c_exact * 1e3:.3f} mm "
+              f"({loads[-1]['c_error_elements']:+.2f} elements of h = {mesh.h * 1e3:.3f} mm); "
+              f"shear within {q_error:.3f} mu p0 of the closed form")
+    record = dict(
+        plane="stress", n=mesh.n, h=mesh.h, t=mesh.t, R=mesh.R, mu=args.mu, delta=delta,
+        rtol=args.rtol, shifts_for_targets=targets,
+        loads=[{k: v for k, v in d.items() if k != "hertz"} for d in loads],
+        calibration=[s.record() for s in calibration], history=[s.record() for s in steps],
+        converged=all(s.converged for s in steps + calibration),
+        hessian_multiplications=sum(s.hessian_multiplications for s in steps + calibration))
+    (out / "cattaneo_mindlin.json").write_text(json.dumps(record, indent=1))
+    if not args.no_pictures:
+        stick_picture(out / "stick_zone.png", loads, mesh.h)
+        shear_picture(out / "shear_profile.png", loads, profiles[1:len(TARGETS) + 1], args.mu)
+        loop_picture(out / "hysteresis.png", steps, calibration, args.mu, delta)
+    print(f"wrote {out / 'cattaneo_mindlin.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
