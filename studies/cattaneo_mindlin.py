@@ -13,8 +13,12 @@ top's reaction) through a load history in which friction acts on the slip of eac
    the loading curve (unloading: Q* - 2 Q_load((s* - s)/2); reloading symmetrically).
 
 Plane stress (free y faces): the plane-strain slice (u_y = 0 on every node, all of them
-Dirichlet rows of B) does not converge yet. Writes ``cattaneo_mindlin.json``,
-``stick_zone.png``, ``shear_profile.png`` and ``hysteresis.png``.
+Dirichlet rows of B) does not converge yet. The inner solver runs with
+``-qps_kprgp_expansion_length opt`` (``SOLVER_OPTIONS``): with the default fixed expansion
+step the Tresca solves of the load Q/(μP) = 0.75 stopped at the 10000-iteration cap (n = 20,
+measured on the loaded machine: 18128 F without converging, against 16758 F converged).
+Writes ``cattaneo_mindlin.json``, ``stick_zone.png``, ``shear_profile.png`` and
+``hysteresis.png``.
 """
 
 from __future__ import annotations
@@ -35,6 +39,9 @@ from orthofric.benchmarks.hertz.problem import approach, hertz_problem, johnson
 
 TARGETS = (0.25, 0.5, 0.75)
 """Q/(μP) of the three loads."""
+
+SOLVER_OPTIONS = {"qps_kprgp_expansion_length": "opt"}
+"""PETSc options of the study's solves (see the module docstring)."""
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -93,7 +100,7 @@ def shear_picture(path: Path, loads: list[dict], profiles: list, mu: float) -> N
     """q/(μ p0) against x/a at each load: the closed form (lines) and the nodal shear
     (markers, the traction pushing the cylinder back, sign along Q)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(9.5, 4.5))
     for d, prof, colour in zip(loads, profiles, ("C0", "C1", "C2"), strict=False):
         hertz = d["hertz"]
         cm = CattaneoMindlin(hertz, mu, d["Q"])
@@ -109,7 +116,7 @@ def shear_picture(path: Path, loads: list[dict], profiles: list, mu: float) -> N
     ax.set_ylabel("q / (μ p0)")
     ax.set_title("Cattaneo–Mindlin shear traction (plane stress slice)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2, loc="lower center")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -156,6 +163,10 @@ def loop_picture(path: Path, history: list, calibration: list, mu: float, delta:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
+    from petsc4py import PETSc
+
+    for key, value in SOLVER_OPTIONS.items():
+        PETSc.Options().setValue(key, value)
     comm = MPI.COMM_WORLD
     out = Path(args.out)
     mesh = HertzMesh(n=args.n)
@@ -201,20 +212,25 @@ def main(argv: list[str] | None = None) -> int:
         cm = CattaneoMindlin(hertz, args.mu, st.Q)
         prof = profiles[k]
         inside = np.abs(prof.x) <= hertz.a
-        q_error = float(np.abs(-prof.q[inside] - cm.shear(prof.x[inside])).max()
-                        / (args.mu * hertz.p0))
+        error = np.abs(-prof.q - cm.shear(prof.x)) / (args.mu * hertz.p0)
+        q_error = float(error[inside].max())
+        away = inside & (np.abs(np.abs(prof.x) - c_exact) > mesh.h)  # not at the stick edge
+        q_error_away = float(error[away].max())
         loads.append(dict(
             time=st.time, shift=st.shift, P=st.P, Q=st.Q, Q_over_muP=st.Q / (args.mu * st.P),
             a=st.a, a_johnson=hertz.a, c=st.c, c_exact=c_exact, c_over_a=st.c / hertz.a,
             c_error_elements=(st.c - c_exact) / mesh.h, shear_max_error_over_mu_p0=q_error,
-            hertz=hertz))
+            shear_max_error_away_from_c_over_mu_p0=q_error_away, converged=st.converged,
+            hessian_multiplications=st.hessian_multiplications, hertz=hertz))
         print(f"Q/(mu P) = {loads[-1]['Q_over_muP']:.3f}: c = {st.c * 1e3:.3f} mm, "
               f"a sqrt(1 - Q/(mu P)) = {c_exact * 1e3:.3f} mm "
               f"({loads[-1]['c_error_elements']:+.2f} elements of h = {mesh.h * 1e3:.3f} mm); "
-              f"shear within {q_error:.3f} mu p0 of the closed form")
+              f"shear within {q_error:.3f} mu p0 of the closed form ({q_error_away:.3f} more "
+              f"than one element from c); {st.hessian_multiplications} F"
+              + ("" if st.converged else ", NOT converged"))
     record = dict(
         plane="stress", n=mesh.n, h=mesh.h, t=mesh.t, R=mesh.R, mu=args.mu, delta=delta,
-        rtol=args.rtol, shifts_for_targets=targets,
+        rtol=args.rtol, solver_options=SOLVER_OPTIONS, shifts_for_targets=targets,
         loads=[{k: v for k, v in d.items() if k != "hertz"} for d in loads],
         calibration=[s.record() for s in calibration], history=[s.record() for s in steps],
         converged=all(s.converged for s in steps + calibration),

@@ -203,7 +203,9 @@ class DualProblem:
     by the solvers and the recovery), ``normal_idx``, ``tangent_idx`` (local
     indices), ``contact_pairs`` (global contact index r of each local pair), ``contact_weights``,
     ``contact_points``, ``contact_t1``, ``contact_t2``, ``contact_normal``; ``counts`` (all
-    ranks) and ``tearing`` (this rank's block [gluing | Dirichlet | contact]) describe λ.
+    ranks) and ``tearing`` (this rank's block [gluing | Dirichlet | contact]) describe λ;
+    ``c`` (local) is the right-hand side of B u = c / B u ≤ c: prescribed values, gaps and,
+    in a load history, the previous step's tangential displacement (``slip_origin``).
     """
 
     @timed("setup_dual")

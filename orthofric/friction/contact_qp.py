@@ -397,7 +397,8 @@ class ContactQP:
 
         def failure(step: int, res: QPResult) -> str | None:
             if res.reason < 0:
-                return f"QP solver failed: {res.reason.name}" + self._first_step_hint(step)
+                return f"QP solver failed: {res.reason.name}" + (
+                    "" if warm else self._first_step_hint(step))
             if exact and not res.converged:
                 return f"QP solver failed: {res.reason.name}"
             return None
