@@ -13,10 +13,11 @@ top's reaction) through a load history in which friction acts on the slip of eac
    the loading curve (unloading: Q* - 2 Q_load((s* - s)/2); reloading symmetrically).
 
 Plane stress (free y faces): the plane-strain slice (u_y = 0 on every node, all of them
-Dirichlet rows of B) does not converge yet. The inner solver runs with
-``-qps_kprgp_expansion_length opt`` (``SOLVER_OPTIONS``): with the default fixed expansion
-step the Tresca solves of the load Q/(μP) = 0.75 stopped at the 10000-iteration cap (n = 20,
-measured on the loaded machine: 18128 F without converging, against 16758 F converged).
+Dirichlet rows of B) does not converge yet. The QP solves may take up to 100000 inner
+iterations (``SOLVER_OPTIONS``): with the default cap of 10000 the Tresca solves near
+Q/(μP) = 0.75 stopped unconverged (n = 20: the step from 0.5 to 0.75 took 18887 F with the
+larger cap; ``-qps_kprgp_expansion_length opt`` converged that step in 16758 F but stalled at
+the cap on the calibration step to 0.69). The cost in F applications is not the subject here.
 Writes ``cattaneo_mindlin.json``, ``stick_zone.png``, ``shear_profile.png`` and
 ``hysteresis.png``.
 """
@@ -40,7 +41,7 @@ from orthofric.benchmarks.hertz.problem import approach, hertz_problem, johnson
 TARGETS = (0.25, 0.5, 0.75)
 """Q/(μP) of the three loads."""
 
-SOLVER_OPTIONS = {"qps_kprgp_expansion_length": "opt"}
+SOLVER_OPTIONS = {"qps_max_it": "100000"}
 """PETSc options of the study's solves (see the module docstring)."""
 
 
@@ -178,9 +179,9 @@ def main(argv: list[str] | None = None) -> int:
     delta = approach(mesh, "stress")
     problem = hertz_problem(path, mesh, "stress", args.mu, delta, rtol=args.rtol, out=out)
 
-    # 1. calibration: monotonic loading to about gross sliding (Q = μP at ~0.45 δ on the
-    # default slice: Q(shift) is nearly linear up to 0.5 μP)
-    top = 0.5 * delta
+    # 1. calibration: monotonic loading past Q = 0.75 μP (at ~0.34 δ on the default slice;
+    # Q(shift) is nearly linear up to 0.5 μP)
+    top = 0.4 * delta
     shifts = list(np.linspace(top / args.calibration_steps, top, args.calibration_steps))
     got = run_history(mesh, problem, delta, shifts, comm, monitor=True)
     targets = None

@@ -12,6 +12,7 @@
   pressing sticks) that of both at once.
 - run_model: one time step per load step in u.xdmf, contact.xdmf and the .pvd files, the
   ``steps`` records of summary.json and reactions.png.
+- On two ranks the history equals the serial one.
 """
 
 from mpi4py import MPI
@@ -25,7 +26,9 @@ import pytest
 
 from orthofric.model.discretise import discretise
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings, Steps
+from orthofric.post import reactions
 from orthofric.run import run_model, solve_history, solve_model
+from tests.marks import parallel_only
 from tests.model_helpers import punch_geo
 
 SELF = MPI.COMM_SELF
@@ -190,3 +193,29 @@ def test_a_traction_curve_scales_the_load(geo, tmp_path):
         assert np.allclose(r["reactions"]["slab_bottom"], [0.0, 0.0, factor * 1e6],
                            atol=1e-5 * 1e6), r
     assert (tmp_path / "u.xdmf").exists() and not (tmp_path / "contact.xdmf").exists()
+
+
+@pytest.mark.mpi
+@parallel_only
+def test_history_on_all_ranks_equals_serial(tmp_path_factory):
+    """Press, shear, shear back on every rank (the slab in 2 subdomains) against one rank:
+    the slip origins gathered across ranks give the same steps."""
+    from dataclasses import replace
+
+    comm = MPI.COMM_WORLD
+    path = tmp_path_factory.mktemp("history_mpi") if comm.rank == 0 else None
+    geo = Path(comm.bcast(str(punch_geo(path / "punch.geo", 2)) if path else None, root=0))
+    shear = ((0.0, 0.0), (1.0, 0.0), (2.0, 0.8), (3.0, -0.8))
+    problem = punch(geo, ((0.0, 0.0), (1.0, 1.0)), shear, (1.0, 2.0, 3.0))
+    problem = replace(problem, bodies=(Body("slab", 2e11, 0.3, 2), Body("punch", 2e11, 0.3)))
+    got = {}
+    for name, c in (("serial", SELF), ("parallel", comm)):
+        model = discretise(problem, c)
+        got[name] = [(reactions(model, s.run)["punch_top"],
+                      np.c_[s.run.dual.contact_jumps(s.u)[1:]].T, s.run.result.converged)
+                     for s in solve_history(model, c, monitor=False)]
+    scale = np.abs(got["serial"][1][0]).max()
+    for (r1, j1, ok1), (r2, j2, ok2) in zip(got["serial"], got["parallel"], strict=True):
+        assert ok1 and ok2
+        assert np.allclose(r1, r2, rtol=0, atol=1e-4 * scale)
+        assert np.allclose(j1, j2, rtol=0, atol=1e-4 * np.linalg.norm(SHEAR))
