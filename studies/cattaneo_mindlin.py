@@ -131,32 +131,58 @@ def masing(shift_load: np.ndarray, q_load: np.ndarray, s_star: float, q_star: fl
     return q_star - 2 * direction * curve
 
 
-def loop_picture(path: Path, history: list, calibration: list, mu: float, delta: float) -> None:
-    """Q/(μP) against the top's shift/δ over the loop, with the monotonic loading of the
-    calibration and the Masing branches predicted from it."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+def loop(history: list, calibration: list, mu: float) -> dict:
+    """The loop of the history (after the press) against Masing's branches from the
+    calibration's loading curve: shifts, Q/(μP) measured and predicted on each branch, the
+    largest difference (in μP) and k0, the initial tangential stiffness (N/m per m)."""
     cal_s = np.array([0.0] + [s.shift for s in calibration[1:]])
     cal_q = np.array([0.0] + [s.Q for s in calibration[1:]])
     P = history[0].P
     s = np.array([st.shift for st in history[1:]])
     q = np.array([st.Q for st in history[1:]])
-    ax.plot(cal_s / delta, cal_q / (mu * P), "k--", lw=1, label="monotonic loading (calibration)")
     k = int(np.argmax(s))
     bottom = k + int(np.argmin(s[k:]))
-    for a, b, direction, label in ((k, bottom, 1, "Masing: unloading"),
-                                   (bottom, len(s) - 1, -1, "Masing: reloading")):
-        grid = np.linspace(s[a], s[b], 100)
-        ax.plot(grid / delta, masing(cal_s, cal_q, s[a], q[a], grid, direction) / (mu * P),
-                ":", lw=1.5, label=label)
-    ax.plot(s / delta, q / (mu * P), "o-", ms=4, lw=1, label="slice: load history")
-    ax.axhline(0, color="0.6", lw=0.6)
-    ax.axvline(0, color="0.6", lw=0.6)
-    ax.set_xlabel("shift of the cylinder's top / δ")
-    ax.set_ylabel("Q / (μ P)")
-    ax.set_title("Unloading and reloading: the hysteresis loop (plane stress slice)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    predicted = np.full(len(s), np.nan)
+    predicted[:k + 1] = np.interp(s[:k + 1], cal_s, cal_q)
+    predicted[k:bottom + 1] = masing(cal_s, cal_q, s[k], q[k], s[k:bottom + 1], 1)
+    predicted[bottom:] = masing(cal_s, cal_q, s[bottom], q[bottom], s[bottom:], -1)
+    return dict(shift=s, Q=q / (mu * P), masing=predicted / (mu * P), k=k, bottom=bottom,
+                cal_shift=cal_s, cal_Q=cal_q / (mu * P), k0=float(cal_q[1] / cal_s[1]),
+                masing_max_error=float(np.nanmax(np.abs(q - predicted)) / (mu * P)),
+                curve=(cal_s, cal_q), P=P)
+
+
+def loop_picture(path: Path, lp: dict, mu: float, delta: float) -> None:
+    """Q/(μP) against the top's shift/δ over the loop (left), and Q - k0 s (right: the loop
+    without its elastic slope, k0 the initial stiffness), with the monotonic loading of the
+    calibration and Masing's branches predicted from it."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    s, q, k, bottom = lp["shift"], lp["Q"], lp["k"], lp["bottom"]
+    elastic = lp["k0"] / (mu * lp["P"])  # Q/(μP) per m of shift
+    cal_s, cal_q = lp["curve"]
+    for ax, minus in ((axes[0], 0.0), (axes[1], elastic)):
+        ax.plot(lp["cal_shift"] / delta, lp["cal_Q"] - minus * lp["cal_shift"], "k--", lw=1,
+                label="monotonic loading (calibration)")
+        for a, b, direction, label in ((k, bottom, 1, "Masing: unloading"),
+                                       (bottom, len(s) - 1, -1, "Masing: reloading")):
+            grid = np.linspace(s[a], s[b], 100)
+            branch = masing(cal_s, cal_q, s[a], q[a] * mu * lp["P"], grid, direction)
+            ax.plot(grid / delta, branch / (mu * lp["P"]) - minus * grid, ":", lw=2,
+                    label=label)
+        ax.plot(s / delta, q - minus * s, "o-", ms=4, lw=1, label="slice: load history")
+        ax.axhline(0, color="0.6", lw=0.6)
+        ax.axvline(0, color="0.6", lw=0.6)
+        ax.set_xlabel("shift of the cylinder's top / δ")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("Q / (μ P)")
+    axes[1].set_ylabel("(Q − k₀ s) / (μ P)")
+    axes[0].set_title("Q against the shift")
+    axes[1].set_title(f"the same less the initial slope k₀ (Masing within "
+                      f"{lp['masing_max_error']:.3f} μP)")
+    axes[1].legend(fontsize=8, loc="best")
+    fig.suptitle("Unloading and reloading after Q = 0.75 μP: the hysteresis loop "
+                 "(plane stress slice)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -229,18 +255,21 @@ def main(argv: list[str] | None = None) -> int:
               f"shear within {q_error:.3f} mu p0 of the closed form ({q_error_away:.3f} more "
               f"than one element from c); {st.hessian_multiplications} F"
               + ("" if st.converged else ", NOT converged"))
+    lp = loop(steps, calibration, args.mu)
+    print(f"loop: Masing's branches within {lp['masing_max_error']:.4f} mu P of the history")
     record = dict(
         plane="stress", n=mesh.n, h=mesh.h, t=mesh.t, R=mesh.R, mu=args.mu, delta=delta,
         rtol=args.rtol, solver_options=SOLVER_OPTIONS, shifts_for_targets=targets,
         loads=[{k: v for k, v in d.items() if k != "hertz"} for d in loads],
         calibration=[s.record() for s in calibration], history=[s.record() for s in steps],
+        masing_max_error_over_muP=lp["masing_max_error"], masing=lp["masing"].tolist(),
         converged=all(s.converged for s in steps + calibration),
         hessian_multiplications=sum(s.hessian_multiplications for s in steps + calibration))
     (out / "cattaneo_mindlin.json").write_text(json.dumps(record, indent=1))
     if not args.no_pictures:
         stick_picture(out / "stick_zone.png", loads, mesh.h)
         shear_picture(out / "shear_profile.png", loads, profiles[1:len(TARGETS) + 1], args.mu)
-        loop_picture(out / "hysteresis.png", steps, calibration, args.mu, delta)
+        loop_picture(out / "hysteresis.png", lp, args.mu, delta)
     print(f"wrote {out / 'cattaneo_mindlin.json'}")
     return 0
 
