@@ -455,7 +455,7 @@ class MeshSource:
         labels = [g.label for g in body_groups]
         if len(set(labels)) != len(labels):
             raise ProblemError(f"body: group: the same physical volume given twice "
-                               f"({labels})")
+                               f"({labels}); expected one [[body]] per physical volume")
         record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
         return model, record, body_numbering(record)
 

@@ -189,7 +189,9 @@ def _read(path: Path) -> dict:
             parts = [p for p in parts if len(p)]
             if any(p.shape[1] != nv_facet for p in parts):
                 raise ProblemError(f"mesh: file: surface group {g.label!r} has facets that are "
-                                   f"not {FACET_TYPE[cell_type]}s of the {cell_type} cells")
+                                   f"not {FACET_TYPE[cell_type]}s of the {cell_type} cells; "
+                                   f"expected the surface meshed like the volume's faces "
+                                   f"(e.g. recombined for hexahedra)")
             group_facets[g.label] = (np.concatenate(parts) if parts
                                      else np.zeros((0, nv_facet), dtype=np.int64))
     finally:
@@ -203,7 +205,9 @@ def _read(path: Path) -> dict:
         f = renumber[f]
         if np.any(f < 0):
             raise ProblemError(f"mesh: file: surface group {name!r} has nodes that belong to "
-                               f"no cell of a physical volume")
+                               f"no cell of a physical volume; expected a surface of a body "
+                               f"(put its volume in a Physical Volume, or leave the surface "
+                               f"out)")
         facets[name] = f
     return dict(cell_type=cell_type, points=points[used], cells=renumber[cells],
                 cell_entity=cell_entity, groups=tuple(groups), group_cells=group_cells,

@@ -349,7 +349,9 @@ class Problem:
             seen = [x.group for x in items]
             for g in seen:
                 if seen.count(g) > 1:
-                    raise ProblemError(f"{what} {g!r}: group: given more than once")
+                    raise ProblemError(f"{what} {g!r}: group: given more than once; expected "
+                                       f"one entry per group" + (" (sum the loads into one)"
+                                                                 if what == "traction" else ""))
         for i, d in enumerate(self.dirichlet):  # one group: disjoint components only
             for e in self.dirichlet[:i]:
                 both = [c for c in d.components if c in e.components]
