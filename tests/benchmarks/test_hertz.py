@@ -68,6 +68,19 @@ def test_cattaneo_mindlin(ratio):
         CattaneoMindlin(hertz, mu, 1.01 * mu * hertz.P)
 
 
+def test_profile_measures_an_exact_hertz_profile():
+    from orthofric.benchmarks.hertz.profile import ContactProfile
+
+    hertz = HertzLine(1.0e6, 0.05, effective_modulus(E, NU, E, NU))
+    x = np.linspace(-1.5, 1.5, 31) * hertz.a * 1.013  # a falls between nodes
+    p = hertz.pressure(x)
+    prof = ContactProfile(x, p, np.zeros_like(x), hertz.P, 0.0)
+    assert prof.half_width() == pytest.approx(hertz.a, rel=1e-12)  # p² is linear in x²
+    assert prof.fit() == pytest.approx((hertz.p0, hertz.a), rel=1e-10)
+    left, right = prof.edges()
+    assert -hertz.a < left < -hertz.a + 0.11 * hertz.a and right == pytest.approx(-left)
+
+
 # ---- the mesh -------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def coarse(tmp_path_factory):
@@ -136,23 +149,25 @@ def test_bad_parameters():
 # ---- the plane-stress slice against Johnson -------------------------------------------------
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """The plane-stress slice, 20 elements across 2a, frictionless and μ = 0.3."""
+    """The plane-stress slice, 10 elements across 2a, frictionless and μ = 0.3."""
     from orthofric.benchmarks.hertz.study import run_hertz
 
     out = tmp_path_factory.mktemp("hertz_runs")
-    return {mu: run_hertz(HertzMesh(n=20), out, "stress", mu) for mu in (0.0, 0.3)}
+    return {mu: run_hertz(HertzMesh(n=10), out, "stress", mu) for mu in (0.0, 0.3)}
 
 
 def test_plane_stress_slice_against_johnson(runs):
-    # measured (n = 20, a/R = 0.047): p0 +0.50 %, a -2.1 % (the last node's lumped pressure
-    # pulls the interpolated edge in; -1.0 % at n = 40)
+    # measured (a/R = 0.05; studies/hertz.py): p0 +0.46 %, a +0.89 % at n = 10; +0.35 %,
+    # +0.50 % at n = 20; +0.27 %, +0.26 % at n = 40; +0.27 %, +0.13 % at n = 80
     for mu, (run, profile, hertz) in runs.items():
         assert run.converged, mu
+        assert run.a_johnson == pytest.approx(HertzMesh().a, rel=0.05)  # problem.approach
         assert run.P == pytest.approx(run.P_reaction, rel=1e-5)  # contact force = reaction
         assert abs(run.p0_error) < 0.01, mu
-        assert abs(run.a_error) < 0.03, mu
+        assert abs(run.a_error) < 0.015, mu
         assert np.all(np.abs(profile.x[profile.in_contact]) < hertz.a + 1.01 * run.h)
         inside = np.abs(profile.x) < 0.8 * hertz.a
+        # measured: within 1.3 % of p0 (n = 10)
         assert profile.p[inside] == pytest.approx(hertz.pressure(profile.x[inside]),
                                                   abs=0.02 * hertz.p0)
 
@@ -160,5 +175,6 @@ def test_plane_stress_slice_against_johnson(runs):
 def test_friction_leaves_the_pressure(runs):
     (_, free, _), (run, coulomb, hertz) = runs[0.0], runs[0.3]
     assert np.array_equal(free.x, coulomb.x)
+    # measured (n = 10): 9e-5 p0 apart, Q/P = -2e-5
     assert np.abs(coulomb.p - free.p).max() < 0.01 * hertz.p0
     assert abs(run.Q) < 1e-3 * run.P  # identical materials: no net shear
