@@ -15,9 +15,10 @@ top's reaction) through a load history in which friction acts on the slip of eac
 Plane stress (free y faces): the plane-strain slice (u_y = 0 on every node, all of them
 Dirichlet rows of B) does not converge yet. The QP solves may take up to 100000 inner
 iterations (``SOLVER_OPTIONS``): with the default cap of 10000 the Tresca solves near
-Q/(μP) = 0.75 stopped unconverged (n = 20: the step from 0.5 to 0.75 took 18887 F with the
-larger cap; ``-qps_kprgp_expansion_length opt`` converged that step in 16758 F but stalled at
-the cap on the calibration step to 0.69). The cost in F applications is not the subject here.
+Q/(μP) = 0.75 stopped unconverged (n = 20 on the hertz mesh of 9bb947d: the step from 0.5 to
+0.75 took 18887 F with the larger cap; ``-qps_kprgp_expansion_length opt`` converged that step
+in 16758 F but stalled at the cap on the calibration step to 0.69; on the patched mesh of
+bc7ae2b single steps take up to 39000 F). The cost in F applications is not the subject here.
 Writes ``cattaneo_mindlin.json``, ``stick_zone.png``, ``shear_profile.png`` and
 ``hysteresis.png``.
 """
