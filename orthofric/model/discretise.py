@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from mpi4py import MPI
 
+import copy
 import logging
 from dataclasses import dataclass
 
@@ -67,6 +68,10 @@ Numbering = BodyNumbering | PartNumbering
 MATCH_TOL = 1e-3
 """Largest tangential offset of a slave node from its master node, relative to the facet size
 (nodes that coincide or face each other along the normal across a gap)."""
+
+OVERLAP_TOL = 1e-6
+"""A contact pair starts overlapped where its gap is below -OVERLAP_TOL times the mean edge of
+the contact faces (coincident nodes have a gap of round-off)."""
 
 
 @dataclass(frozen=True)
@@ -200,6 +205,45 @@ def _mortar_contact(record: MeshRecord, numbering: Numbering, slave: SurfaceGrou
     return pairs
 
 
+def overlap_warning(pairs: ContactInterface, where: str) -> str | None:
+    """The warning for a contact whose pairs start overlapped (negative gap, beyond
+    OVERLAP_TOL of the face size): how many, the most negative gap and where; None if none."""
+    if pairs.size == 0 or pairs.gap is None:
+        return None
+    faces = pairs.points[pairs.faces]
+    h = float(np.linalg.norm(faces - np.roll(faces, 1, axis=1), axis=2).mean()) \
+        if len(faces) else 0.0
+    over = pairs.gap < -OVERLAP_TOL * h
+    if not np.any(over):
+        return None
+    worst = int(np.argmin(pairs.gap))
+    x, y, z = pairs.points[worst]
+    return (f"{where}: initial overlap: {int(over.sum())} of {pairs.size} pair(s) start with a "
+            f"negative gap, the most {pairs.gap[worst]:.3g} m at ({x:.6g}, {y:.6g}, {z:.6g}); "
+            f"the contact pushes the bodies apart by that much (if unintended, check the "
+            f"geometry or the contact's gap)")
+
+
+def floating_clusters(n_bodies: int, links: list[tuple[int, int]], held: set[int]
+                      ) -> list[list[int]]:
+    """The sets of bodies joined by contact (``links``: pairs of bodies) none of which is
+    ``held`` by a Dirichlet group: each is free to move as one rigid body (G Gᵀ singular)."""
+    root = list(range(n_bodies))
+
+    def find(b: int) -> int:
+        while root[b] != b:
+            root[b] = root[root[b]]
+            b = root[b]
+        return b
+
+    for a, b in links:
+        root[find(a)] = find(b)
+    clusters: dict[int, list[int]] = {}
+    for b in range(n_bodies):
+        clusters.setdefault(find(b), []).append(b)
+    return [c for c in clusters.values() if not held & set(c)]
+
+
 def _merge(parts: list[ContactInterface]) -> ContactInterface:
     if not parts:
         z = np.zeros(0, dtype=np.int64)
@@ -232,7 +276,8 @@ class ModelLoads:
 
     Attributes:
         dofs: sorted primal dofs 3 p + c fixed by the Dirichlet groups; ``values`` their values.
-        dof_group: index into ``problem.dirichlet`` of the group that fixes each dof.
+        dof_group: index into ``problem.dirichlet`` of the entry that fixes each dof.
+        time: the time of the load history these loads are at (``at``); None: as given.
     """
 
     def __init__(self, problem: Problem, record: MeshRecord, numbering: Numbering,
@@ -253,15 +298,34 @@ class ModelLoads:
         self.dofs, first = np.unique(dofs, return_index=True)
         self.values, self.dof_group = values[first], owner[first]
         _, inverse = np.unique(dofs, return_inverse=True)
-        if np.any(np.abs(values - self.values[inverse]) > 0):
-            j = int(np.flatnonzero(np.abs(values - self.values[inverse]) > 0)[0])
-            a = problem.dirichlet[int(self.dof_group[inverse[j]])].group
-            b = problem.dirichlet[int(owner[j])].group
-            raise ProblemError(f"dirichlet {b!r}: value: differs from that of dirichlet {a!r} "
-                               f"at the nodes they share; expected one value per node")
+        for time in problem.steps.times if problem.steps is not None else (None,):
+            factor = np.array([d.factor(time) for d in problem.dirichlet] + [1.0])
+            at = values * factor[owner]
+            differ = np.abs(at - at[first][inverse]) > 0
+            if np.any(differ):
+                j = int(np.flatnonzero(differ)[0])
+                a = problem.dirichlet[int(self.dof_group[inverse[j]])].group
+                b = problem.dirichlet[int(owner[j])].group
+                when = "" if time is None else f" at time {time:g} (value times curve)"
+                raise ProblemError(f"dirichlet {b!r}: value: differs from that of dirichlet "
+                                   f"{a!r} at the nodes they share{when}; expected one value "
+                                   f"per node")
         self.surface_loads = SurfaceLoads(record, numbering, [
             (g.facets, t.value, t.pressure) for t, g in zip(problem.tractions, tractions,
                                                             strict=True)])
+        self.time: float | None = None
+
+    def at(self, time: float) -> ModelLoads:
+        """The load case at a time of the load history: each Dirichlet value and surface
+        load times its curve's factor there (``Dirichlet.factor``, ``Traction.factor``); the
+        dofs, facets and material are shared."""
+        out = copy.copy(self)
+        factor = np.array([d.factor(time) for d in self.problem.dirichlet] + [1.0])
+        out.values = self.values * factor[self.dof_group]
+        out.surface_loads = self.surface_loads.scaled(
+            [t.factor(time) for t in self.problem.tractions])
+        out.time = time
+        return out
 
     def material(self, body: int):
         """The body entry (it has ``lame``)."""
@@ -334,6 +398,7 @@ class Model:
     body_names: tuple[str, ...] = ()
     numbering: PartNumbering | None = None  # of ``record``, on rank 0
     mesh_summary: dict | None = None  # counts of the whole mesh (``mesh_summary``), rank 0
+    warnings: tuple[str, ...] = ()  # what the checks found doubtful (initial overlaps)
 
     @property
     def slip(self) -> np.ndarray | None:
@@ -399,12 +464,14 @@ class _Whole:
     case: FrictionLaw
     surfaces: dict[str, SurfaceGroup]
     sizes: tuple[int, ...]
+    warnings: tuple[str, ...] = ()
 
     @property
     def shared(self) -> tuple:
         """What every rank gets (surfaces and totals, no volume arrays)."""
         return (self.groups, self.loads, self.contact, self.contact_rows, self.case, self.surfaces,
-                self.sizes, self.record.n_subdomains, tuple(self.record.body_names))
+                self.sizes, self.record.n_subdomains, tuple(self.record.body_names),
+                self.warnings)
 
 
 class MeshSource:
@@ -426,7 +493,7 @@ class MeshSource:
         labels = [g.label for g in body_groups]
         if len(set(labels)) != len(labels):
             raise ProblemError(f"body: group: the same physical volume given twice "
-                               f"({labels})")
+                               f"({labels}); expected one [[body]] per physical volume")
         record = mesh_record(model, body_groups, [b.subdomains for b in problem.bodies])
         return model, record, body_numbering(record)
 
@@ -494,7 +561,8 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
 
     shared = _on_root(comm, check_whole)
     whole = held.get("whole")
-    groups, loads, contact, contact_rows, case, surfaces, sizes, n_subdomains, body_names = shared
+    (groups, loads, contact, contact_rows, case, surfaces, sizes, n_subdomains, body_names,
+     warnings) = shared
     ranges = block_ranges(n_subdomains, comm.size)
 
     def block(r: int) -> np.ndarray:
@@ -519,7 +587,7 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
              "subdomains", len(problem.bodies), n_subdomains, contact.size, comm.rank,
              len(decomp.subdomains))
     return Model(problem, groups, record, decomp, loads, contact_rows, case, surfaces, sizes,
-                 body_names, numbering, held.get("summary"))
+                 body_names, numbering, held.get("summary"), warnings)
 
 
 def _check(problem: Problem, model: GmshModel, record: MeshRecord,
@@ -528,7 +596,7 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
     surfaces: dict[str, SurfaceGroup] = {}
     surface = _surface_resolver(model, record, surfaces)
     loads, dirichlet = _loads(problem, surface, record, numbering)
-    parts, in_contact, axes = [], set(), []
+    parts, in_contact, axes, links, warnings = [], set(), [], [], []
     for c in problem.contacts:
         where = f"contact {c.group if c.group is not None else f'{c.slave}/{c.master}'!r}"
         if c.group is not None:
@@ -537,7 +605,14 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
             slave = surface(c.slave, f"{where}: slave")
             master = surface(c.master, f"{where}: master")
             pairs = _slave_master_contact(record, numbering, slave, master, c, where)
-        in_contact |= {int(b) for b in numbering.body_of(np.r_[pairs.primal1, pairs.primal2])}
+        sides = [int(b) for b in np.unique(numbering.body_of(np.r_[pairs.primal1,
+                                                                   pairs.primal2]))]
+        in_contact |= set(sides)
+        links += [(a, b) for a, b in zip(sides, sides[1:], strict=False)]
+        overlap = overlap_warning(pairs, where)
+        if overlap is not None:
+            log.warning(overlap)
+            warnings.append(overlap)
         try:
             t1, t2 = tangent_frames(pairs.normal, np.asarray(c.axis))
         except ValueError as exc:
@@ -550,6 +625,13 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
             raise ProblemError(f"body {body.group!r}: neither supported by a dirichlet group "
                                f"nor in contact (singular); expected a [[dirichlet]] on one of "
                                f"its surfaces or a [[contact]] with another body")
+    for cluster in floating_clusters(len(problem.bodies), links, held):
+        names = ", ".join(repr(problem.bodies[b].group) for b in cluster)
+        raise ProblemError(f"bodies {names}: held only by each other through contact, with no "
+                           f"[[dirichlet]] on any of them, so together they are free to move "
+                           f"as one rigid body (singular); expected a [[dirichlet]] on a "
+                           f"surface of one of them")
+    for b, body in enumerate(problem.bodies):
         if b not in held and problem.law == "frictionless":
             raise ProblemError(f"body {body.group!r}: held by frictionless contact only, so "
                                f"it is free to slide and turn in the contact plane (singular); "
@@ -567,4 +649,4 @@ def _check(problem: Problem, model: GmshModel, record: MeshRecord,
     contact_rows = ContactRows(law != "frictionless", t1, t2, friction=friction)
     # the model keeps its groups, not a second copy of the mesh arrays (those are in record)
     return _Whole(record, numbering, model.groups_only(), loads, contact, contact_rows, case,
-                  surfaces, sizes)
+                  surfaces, sizes, tuple(warnings))

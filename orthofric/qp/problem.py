@@ -150,6 +150,10 @@ def estimate_norm(mult, template: PETSc.Vec, max_it: int = 20, rtol: float = 1e-
     v = template.duplicate()
     w = template.duplicate()
     lo, hi = v.getOwnershipRange()
+    if v.getSize() == 0:  # an empty problem (e.g. a dual without rows): A = 0
+        v.destroy()
+        w.destroy()
+        return 0.0, 0
     v.array[:] = 1.0 + 0.5 * np.sin(np.arange(lo, hi) * 1.2345 + 0.1)
     v.scale(1.0 / vec_norm(v))
     # the Lanczos vectors as rows of one buffer: pages of unused rows are never touched

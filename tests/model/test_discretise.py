@@ -231,3 +231,54 @@ def test_refuses_conflicting_dirichlet_values(geo_dir):
                                                 Dirichlet("lower_z0", (0, 0, 1e-3)))))
     assert message.startswith("dirichlet 'lower_z0': value: differs from that of dirichlet "
                               "'lower_x0'")
+
+
+def test_refuses_bodies_held_only_by_each_other(punch):
+    """Slab and punch with friction but no Dirichlet group on either: G Gᵀ would be singular
+    after set-up; refused up front, naming both bodies and what to add."""
+    message = refused(with_(punch, dirichlet=(), tractions=(Traction("punch_top", pressure=1e6),),
+                            contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                              friction=0.3),)))
+    assert message.startswith("bodies 'slab', 'punch': held only by each other through "
+                              "contact, with no [[dirichlet]] on any of them")
+    assert message.endswith("expected a [[dirichlet]] on a surface of one of them")
+
+
+def test_warns_of_an_initial_overlap(punch, caplog):
+    """A negative gap is accepted, with a warning saying how much and where (the most
+    negative gap and its coordinates); none for touching nodes."""
+    assert discretise(punch, MPI.COMM_SELF).warnings == ()
+    overlapped = with_(punch, contacts=(Contact(slave="punch_bottom", master="slab_top",
+                                                law="frictionless", gap=-2e-5),))
+    with caplog.at_level("WARNING", logger="orthofric.model.discretise"):
+        model = discretise(overlapped, MPI.COMM_SELF)
+    (warning,) = model.warnings
+    assert warning.startswith("contact 'punch_bottom/slab_top': initial overlap: 9 of 9 "
+                              "pair(s) start with a negative gap, the most -2e-05 m at (0.25, "
+                              "0.25, 0.25)")
+    assert warning in caplog.text
+
+
+def test_refuses_dirichlet_values_that_differ_at_a_step(geo_dir):
+    """Two groups share an edge: the same value there, but on different curves, differ at
+    the steps where the curves do."""
+    from orthofric.model.problem import Steps
+
+    geo = geo_dir / "stacked_curves.geo"
+    stacked_geo(geo, 2)
+    z = (0.0, 0.0, -1e-4)
+    base = stacked(geo, 1)
+    same = with_(base, dirichlet=(
+        Dirichlet("lower_x0", z, curve=((0, 0), (1, 1))),
+        Dirichlet("lower_z0", z, ("z",), curve=((0, 0), (1, 1), (2, 1))), base.dirichlet[2]),
+        steps=Steps((0.5, 1.0)))
+    loads = discretise(same, MPI.COMM_SELF).loads
+    lower = loads.dof_group < 2  # the third entry has no curve: its value at every step
+    assert np.array_equal(loads.at(0.5).values, np.where(lower, 0.5, 1.0) * loads.values)
+    later = with_(same, steps=Steps((0.5, 1.0, 1.5)), dirichlet=(
+        same.dirichlet[0], Dirichlet("lower_z0", z, ("z",), curve=((0, 0), (1, 1), (2, 0))),
+        base.dirichlet[2]))
+    message = refused(later)
+    assert message.startswith("dirichlet 'lower_z0': value: differs from that of dirichlet "
+                              "'lower_x0' at the nodes they share at time 1.5 (value times "
+                              "curve)")
