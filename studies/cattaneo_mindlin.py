@@ -12,13 +12,11 @@ top's reaction) through a load history in which friction acts on the slip of eac
    the loop of Q against the top's shift is drawn with the Masing branches predicted from
    the loading curve (unloading: Q* - 2 Q_load((s* - s)/2); reloading symmetrically).
 
-Plane stress (free y faces): the plane-strain slice (u_y = 0 on every node, all of them
-Dirichlet rows of B) does not converge yet. The QP solves may take up to 100000 inner
-iterations (``SOLVER_OPTIONS``): with the default cap of 10000 the Tresca solves near
-Q/(μP) = 0.75 stopped unconverged (n = 20 on the hertz mesh of 9bb947d: the step from 0.5 to
-0.75 took 18887 F with the larger cap; ``-qps_kprgp_expansion_length opt`` converged that step
-in 16758 F but stalled at the cap on the calibration step to 0.69; on the patched mesh of
-bc7ae2b single steps take up to 39000 F). The cost in F applications is not the subject here.
+Plane strain by default (u_y = 0 on every node, eliminated from K: ``[solver] dirichlet``),
+``--plane stress`` for the free y faces. The QP solves may take up to 100000 inner iterations
+(``SOLVER_OPTIONS``): on the plane-stress slice, with Dirichlet rows in B, the Tresca solves
+near Q/(μP) = 0.75 stopped unconverged at the default cap of 10000 (n = 20: single steps took
+up to 39000 F). The cost in F applications is not the subject here.
 Writes ``cattaneo_mindlin.json``, ``stick_zone.png``, ``shear_profile.png`` and
 ``hysteresis.png``.
 """
@@ -51,6 +49,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--n", type=int, default=20,
                         help="elements across the design contact width 2a (default 20)")
     parser.add_argument("--mu", type=float, default=0.3, help="friction coefficient (0.3)")
+    parser.add_argument("--plane", choices=("strain", "stress"), default="strain",
+                        help="u_y = 0 on every node (strain, default) or free y faces (stress)")
     parser.add_argument("--calibration-steps", type=int, default=8,
                         help="steps of the calibration loading (default 8)")
     parser.add_argument("--loop-steps", type=int, default=6,
@@ -75,7 +75,7 @@ def _plt():
     return plt
 
 
-def stick_picture(path: Path, loads: list[dict], h: float) -> None:
+def stick_picture(path: Path, loads: list[dict], h: float, plane: str) -> None:
     """c/a against Q/(μP): the closed form and the measured stick half-widths, ± one element."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -88,7 +88,7 @@ def stick_picture(path: Path, loads: list[dict], h: float) -> None:
                 label=f"slice: stick nodes (bars: one element h/a = {band:.3f})")
     ax.set_xlabel("Q / (μ P)")
     ax.set_ylabel("c / a (a: Johnson's for the measured P)")
-    ax.set_title("Stick zone under a tangential load after the normal one (plane stress)")
+    ax.set_title(f"Stick zone under a tangential load after the normal one (plane {plane})")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1.05)
     ax.grid(alpha=0.3)
@@ -98,7 +98,8 @@ def stick_picture(path: Path, loads: list[dict], h: float) -> None:
     plt.close(fig)
 
 
-def shear_picture(path: Path, loads: list[dict], profiles: list, mu: float) -> None:
+def shear_picture(path: Path, loads: list[dict], profiles: list, mu: float, plane: str
+                  ) -> None:
     """q/(μ p0) against x/a at each load: the closed form (lines) and the nodal shear
     (markers, the traction pushing the cylinder back, sign along Q)."""
     plt = _plt()
@@ -116,7 +117,7 @@ def shear_picture(path: Path, loads: list[dict], profiles: list, mu: float) -> N
     ax.set_xlim(-1.4, 1.4)
     ax.set_xlabel("x / a")
     ax.set_ylabel("q / (μ p0)")
-    ax.set_title("Cattaneo–Mindlin shear traction (plane stress slice)")
+    ax.set_title(f"Cattaneo–Mindlin shear traction (plane {plane} slice)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
@@ -153,7 +154,7 @@ def loop(history: list, calibration: list, mu: float) -> dict:
                 curve=(cal_s, cal_q), P=P)
 
 
-def loop_picture(path: Path, lp: dict, mu: float, delta: float) -> None:
+def loop_picture(path: Path, lp: dict, mu: float, delta: float, plane: str) -> None:
     """Q/(μP) against the top's shift/δ over the loop (left), and Q - k0 s (right: the loop
     without its elastic slope, k0 the initial stiffness), with the monotonic loading of the
     calibration and Masing's branches predicted from it."""
@@ -183,7 +184,7 @@ def loop_picture(path: Path, lp: dict, mu: float, delta: float) -> None:
                       f"{lp['masing_max_error']:.3f} μP)")
     axes[1].legend(fontsize=8, loc="best")
     fig.suptitle("Unloading and reloading after Q = 0.75 μP: the hysteresis loop "
-                 "(plane stress slice)")
+                 f"(plane {plane} slice)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -203,8 +204,8 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         mesh.write(path)
     comm.barrier()
-    delta = approach(mesh, "stress")
-    problem = hertz_problem(path, mesh, "stress", args.mu, delta, rtol=args.rtol, out=out)
+    delta = approach(mesh, args.plane)
+    problem = hertz_problem(path, mesh, args.plane, args.mu, delta, rtol=args.rtol, out=out)
 
     # 1. calibration: monotonic loading past Q = 0.75 μP (at ~0.34 δ on the default slice;
     # Q(shift) is nearly linear up to 0.5 μP)
@@ -235,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     loads = []
     for k in range(1, len(TARGETS) + 1):
         st = steps[k]
-        hertz = johnson(mesh, st.P, "stress")
+        hertz = johnson(mesh, st.P, args.plane)
         c_exact = hertz.a * np.sqrt(1 - st.Q / (args.mu * st.P))
         cm = CattaneoMindlin(hertz, args.mu, st.Q)
         prof = profiles[k]
@@ -259,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     lp = loop(steps, calibration, args.mu)
     print(f"loop: Masing's branches within {lp['masing_max_error']:.4f} mu P of the history")
     record = dict(
-        plane="stress", n=mesh.n, h=mesh.h, t=mesh.t, R=mesh.R, mu=args.mu, delta=delta,
+        plane=args.plane, n=mesh.n, h=mesh.h, t=mesh.t, R=mesh.R, mu=args.mu, delta=delta,
         rtol=args.rtol, solver_options=SOLVER_OPTIONS, shifts_for_targets=targets,
         loads=[{k: v for k, v in d.items() if k != "hertz"} for d in loads],
         calibration=[s.record() for s in calibration], history=[s.record() for s in steps],
@@ -268,9 +269,10 @@ def main(argv: list[str] | None = None) -> int:
         hessian_multiplications=sum(s.hessian_multiplications for s in steps + calibration))
     (out / "cattaneo_mindlin.json").write_text(json.dumps(record, indent=1))
     if not args.no_pictures:
-        stick_picture(out / "stick_zone.png", loads, mesh.h)
-        shear_picture(out / "shear_profile.png", loads, profiles[1:len(TARGETS) + 1], args.mu)
-        loop_picture(out / "hysteresis.png", lp, args.mu, delta)
+        stick_picture(out / "stick_zone.png", loads, mesh.h, args.plane)
+        shear_picture(out / "shear_profile.png", loads, profiles[1:len(TARGETS) + 1], args.mu,
+                      args.plane)
+        loop_picture(out / "hysteresis.png", lp, args.mu, delta, args.plane)
     print(f"wrote {out / 'cattaneo_mindlin.json'}")
     return 0
 
