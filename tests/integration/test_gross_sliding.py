@@ -4,12 +4,16 @@ every pair slips, and the friction resultant on the punch lies on the ellipse, i
 direction of maximum dissipation for the measured mean slip (the closed form); isotropic
 friction opposes the slip. Errors measured at rtol 1e-8 (2026-12-21): resultant ellipse norm
 within 2.9e-6 of 1 and direction within 9e-4° (both from the spread of the pair slip
-directions about their mean), per pair 3.6e-7 and 2e-5°.
+directions about their mean), per pair 3.6e-7 and 2e-5°. The study script on a sweep of 60°.
 """
 
 from __future__ import annotations
 
 from mpi4py import MPI
+
+import importlib.util
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +25,7 @@ from orthofric.benchmarks.gross_sliding import (
 )
 from tests.model_helpers import punch_geo
 
+ROOT = Path(__file__).resolve().parents[2]
 F = (0.3, 0.15)
 
 
@@ -63,3 +68,19 @@ def test_isotropic_force_is_antiparallel_to_the_slip(geo):
     assert r.n_stick == 0 and r.n_slip == r.n_pairs
     assert abs(r.ellipse_norm - 1) < 1e-5
     assert abs(angle_between_deg(-r.force, r.slip)) < 1e-3
+
+
+def test_study_writes_the_sweep_and_its_pictures(geo, tmp_path):
+    spec = importlib.util.spec_from_file_location("gross_sliding_study",
+                                                  ROOT / "studies/gross_sliding.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    assert study.main(["--mesh", str(geo), "--step", "60", "--out", str(tmp_path)]) == 0
+    runs = json.loads((tmp_path / "gross_sliding.json").read_text())["runs"]
+    assert [r["theta_deg"] for r in runs] == [0, 60, 120, 180]
+    assert all(r["n_stick"] == 0 and abs(r["ellipse_norm"] - 1) < 1e-5
+               and abs(r["angle_error_deg"]) < 5e-3 for r in runs)
+    assert (tmp_path / "direction.png").stat().st_size > 0
+    assert (tmp_path / "ellipse.png").stat().st_size > 0
+    with pytest.raises(SystemExit):
+        study.main(["--step", "0"])
