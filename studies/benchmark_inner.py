@@ -209,7 +209,7 @@ def table(summ: list[dict]) -> str:
 
 RANDOM_QPS = [dict(n_free=60, m=40, cond=1e3, ecc=e, circle=(e == 1)) for e in (1, 1e2, 1e4, 1e6)]
 RANDOM_QPS += [dict(n_free=60, m=40, cond=1e4, ecc=1e3)]
-_ATTRS = {"qps_kprgp_variant": "variant", "qps_kprgp_split": "split",
+_ATTRS = {"qps_kprgp_variant": "variant", "qps_kprgp_face": "face", "qps_kprgp_split": "split",
           "qps_kprgp_expansion": "expansion",
           "qps_kprgp_expansion_length": "expansion_length",
           "qps_kprgp_proportioning_length": "proportioning_length"}

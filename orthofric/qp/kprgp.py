@@ -51,7 +51,7 @@ import numpy as np
 from orthofric._mpi import global_dot, global_min
 from orthofric.qp.problem import global_norm
 from orthofric.qp.registry import Option, QPType, register
-from orthofric.qp.sets import ProductSet
+from orthofric.qp.sets import Face, ProductSet
 
 logger = logging.getLogger(__name__)
 
@@ -103,6 +103,20 @@ SPLITS = ("kprgp", "mpgp")
 EXPANSIONS = ("std", "projcg")
 
 
+FACES = ("flat", "curved")
+
+
+#: Curved face: the Newton step's CG stops at ||Π(r - H v)|| <= NEWTON_RTOL ||Π r||.
+NEWTON_RTOL = 0.1
+
+
+import os
+PROJECT_FULL = os.environ.get("PF", "1") == "1"
+
+#: Curved face: CG iterations of one Newton step at most.
+NEWTON_MAX_CG = 200
+
+
 EXPANSION_LENGTHS = ("fixed", "opt", "optapprox", "bb")
 
 
@@ -118,18 +132,22 @@ class KPRGPOptions:
         expansion: ``std`` (half step, then a step along the free gradient) or ``projcg``.
         expansion_length: step length of the expansion: fixed, opt, optapprox or bb.
         proportioning_length: step length of proportioning (and sliding) steps: fixed, opt, bb.
+        face: ``flat`` (active blocks fixed on the face) or ``curved`` (sliding ellipses move
+            along their tangents: Newton steps on the face, see :func:`_newton_step`).
     """
 
     split: str = "kprgp"
     expansion: str = "std"
     expansion_length: str = "fixed"
     proportioning_length: str = "fixed"
+    face: str = "flat"
 
     def __post_init__(self) -> None:
         for name, value, allowed in (
             ("split", self.split, SPLITS), ("expansion", self.expansion, EXPANSIONS),
             ("expansion_length", self.expansion_length, EXPANSION_LENGTHS),
             ("proportioning_length", self.proportioning_length, PROPORTIONING_LENGTHS),
+            ("face", self.face, FACES),
         ):  # fmt: skip
             if value not in allowed:
                 raise ValueError(f"{name}: expected one of {allowed}, got {value!r}")
@@ -188,6 +206,66 @@ def _segment_step(
         state.sigma_bb = dd / dad
 
 
+def _newton_step(
+    comm: MPI.Comm, A: PETSc.Mat, sets: ProductSet, face: Face, x: PETSc.Vec, r: PETSc.Vec,
+    p: PETSc.Vec, Ap: PETSc.Vec, d: PETSc.Vec, alpha: float, counters: Counters,
+) -> bool:
+    """One Newton step on the curved face (``face="curved"``): preconditioned CG on
+    Πᵀ(A + D)Π v = Π r (one A application per iteration; preconditioner 1/(1 + α κ) on the
+    tangent coordinates, which takes out the curvature of very eccentric ellipses) to the
+    relative residual NEWTON_RTOL, stopped like KPRGP's CG where a free variable would leave Λ
+    (the step then ends on that boundary); then the projected step P_Λ(x - v) (back onto the
+    sliding ellipses) and the minimiser of q on the segment to it (one more A). Returns False,
+    with x and r unchanged, if that segment is not a descent direction (the caller then takes
+    a gradient step). Collective."""
+    xa, ra = x.array, r.array
+    prec = np.ones_like(xa)
+    prec[face.i1] = prec[face.i2] = 1.0 / (1.0 + alpha * face.kappa)
+    res = face.project(ra)
+    z = face.project(prec * res)
+    v = np.zeros_like(xa)
+    pa = p.array
+    pa[:] = z
+    rz = global_dot(comm, res, z)
+    stop = NEWTON_RTOL**2 * global_dot(comm, res, res)
+    for _ in range(NEWTON_MAX_CG):
+        A.mult(p, Ap)
+        counters.hessian_multiplications += 1
+        hp = face.project(Ap.array) + face.curvature(pa)
+        php = global_dot(comm, pa, hp)
+        if not php > 0.0:
+            break
+        a = rz / php
+        a_f = global_min(comm, sets.feasible_step(xa - v, np.where(face.free, pa, 0.0)))
+        if a >= a_f:
+            v += (a if PROJECT_FULL else a_f) * pa
+            break
+        v += a * pa
+        res -= a * hp
+        if global_dot(comm, res, res) <= stop:
+            break
+        z = face.project(prec * res)
+        rz_new = global_dot(comm, res, z)
+        pa[:] = z + (rz_new / rz) * pa
+        rz = rz_new
+    new = xa - v
+    sets.project(new)
+    da = d.array
+    da[:] = xa - new
+    A.mult(d, Ap)
+    counters.hessian_multiplications += 1
+    rd, dad = global_dot(comm, ra, da), global_dot(comm, da, Ap.array)
+    if not (rd > 0.0 and dad > 0.0):
+        return False
+    t = min(1.0, rd / dad)
+    if t == 1.0:
+        xa[:] = new
+    else:
+        xa -= t * da
+    r.axpy(-t, Ap)
+    return True
+
+
 def _length(kind: str, alpha: float, state: KPRGPState, a_cg: float = np.nan) -> float:
     """Trial length σ of a gradient step: α (fixed, opt), the last BB length, or the CG step
     (optapprox); never below α (the fixed step already decreases q)."""
@@ -236,6 +314,7 @@ def kprgp(
     """
     opt = PAPER if options is None else options
     mpgp = opt.split == "mpgp"
+    curved = opt.face == "curved"
     need_bb = "bb" in (opt.expansion_length, opt.proportioning_length)
     comm = b.getComm().tompi4py()
     x, r = state.x, state.r
@@ -259,7 +338,7 @@ def kprgp(
     def chopped(xa: np.ndarray, ra: np.ndarray, active: np.ndarray) -> np.ndarray:
         # the blocks whose reduced gradient is chopped: all active ones (KPRGP), or those
         # that may leave the boundary (MPGP; the sliding ones count as free)
-        return active & ~sets.sliding_mask(xa, ra, active) if mpgp else active
+        return active & ~sets.sliding_mask(xa, ra, active) if mpgp or curved else active
 
     try:
         for it in range(max_it + 1):
@@ -294,7 +373,11 @@ def kprgp(
             phi_r = max(global_dot(comm, phi, ra), alpha * global_dot(comm, phi, phi))
             rf_r = global_dot(comm, r_free, r_free)
             slide = False
-            if mpgp:
+            n_sliding = 0
+            if curved:
+                face = sets.face(xa, ra, active)
+                n_sliding = comm.allreduce(face.n_sliding, op=MPI.SUM)
+            elif mpgp:
                 # slide when the sliding blocks carry more of φᵀr than the free variables
                 # (both measured with the same floor as φᵀr above)
                 phi_s = np.where(active & ~chop, red, 0.0)
@@ -305,6 +388,19 @@ def kprgp(
                                alpha * global_dot(comm, v, v))
 
                 slide = floored(phi_s) > floored(phi_f)
+            if n_sliding and psi_r <= gamma * phi_r:
+                # ---- Newton step on the curved face, or a gradient step on it if that fails
+                cg_on = False
+                if _newton_step(comm, A, sets, face, x, r, p, Ap, d, alpha, counters):
+                    counters.cg += 1
+                    state.history.append(("newton", norm_red))
+                    continue
+                new = np.where(chop, xa, y)
+                _segment_step(comm, A, x, r, new, d, Ap, False, state)
+                counters.hessian_multiplications += 1
+                counters.proportioning += 1
+                state.history.append(("proportioning", norm_red))
+                continue
             if psi_r <= gamma * phi_r and rf_r > 0.0 and not slide:
                 # ---- conjugate gradient step on the face
                 pa = p.array
@@ -481,6 +577,9 @@ class KPRGPType(BoundConstrained):
                "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
         Option("qps_kprgp_proportioning_length", "proportioning_length", str, "fixed",
                "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
+        Option("qps_kprgp_face", "face", str, "flat",
+               "flat (active blocks fixed) or curved (Newton steps on the free variables and "
+               "the sliding ellipses' tangents)", choices=FACES),
     )
 
     @property
@@ -489,7 +588,7 @@ class KPRGPType(BoundConstrained):
         if self.variant == "paper":
             return PAPER
         return KPRGPOptions(self.split, self.expansion, self.expansion_length,
-                            self.proportioning_length)
+                            self.proportioning_length, self.face)
 
     def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
                  alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
@@ -501,6 +600,6 @@ class KPRGPType(BoundConstrained):
     def view(self) -> str:
         levers = "" if self.variant == "paper" else (
             f" (split {self.split}, expansion {self.expansion}, lengths "
-            f"{self.expansion_length}/{self.proportioning_length})")
+            f"{self.expansion_length}/{self.proportioning_length}, face {self.face})")
         return f"alpha*||A|| {self.alpha_factor:g}, Gamma {self.gamma:g}, KPRGP {self.variant}" \
             + levers

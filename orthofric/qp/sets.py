@@ -88,6 +88,12 @@ class ConvexSet(ABC):
         so MPGP's splitting counts their reduced gradient as free (Dostál and Kozubek 2012).
         Blocks without curvature (bounds) have a zero reduced gradient there: nothing to do."""
 
+    def tangents(self, x: np.ndarray, r: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The sliding blocks' tangent lines and curvatures (see :class:`Face`): index arrays
+        i1, i2, unit tangents t1, t2 and κ = μ tᵀ∇²c t (none for blocks without curvature)."""
+        empty = np.zeros(0)
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), empty, empty, empty
+
 
 class BoundSet(ConvexSet):
     """Lower bounds x[idx] >= lower.
@@ -235,6 +241,22 @@ class EllipseSet(ConvexSet):
         mask[self.idx1] |= sl
         mask[self.idx2] |= sl
 
+    def tangents(self, x: np.ndarray, r: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, ...]:
+        # c(x) = ½(||(x - c)/(g a)||² - 1), n = ∇c = (x - c)/(g a)², ∇²c = diag(1/(g a)²);
+        # the multiplier of r + μ n = 0 (least squares) is μ = -rᵀn / nᵀn > 0 on sliding blocks
+        mask = np.zeros(x.size, dtype=bool)
+        self.sliding(x, r, active, mask)
+        sl = mask[self.idx1]
+        i1, i2 = self.idx1[sl], self.idx2[sl]
+        s1, s2 = (self.g[sl] * self.a1[sl]) ** 2, (self.g[sl] * self.a2[sl]) ** 2
+        n1, n2 = (x[i1] - self.c1[sl]) / s1, (x[i2] - self.c2[sl]) / s2
+        nn = n1 * n1 + n2 * n2
+        mu = -(r[i1] * n1 + r[i2] * n2) / nn
+        norm = np.sqrt(nn)
+        t1, t2 = -n2 / norm, n1 / norm
+        kappa = mu * (t1 * t1 / s1 + t2 * t2 / s2)
+        return i1, i2, t1, t2, kappa
+
     def violation(self, x: np.ndarray) -> float:
         # (||(x - c)/a|| - g)_+ min(a): a lower bound of the distance to the ellipse
         amin = np.minimum(self.a1, self.a2)
@@ -293,6 +315,47 @@ class CircleSet(EllipseSet):
         return new
 
 
+class Face:
+    """The curved face of a feasible x: the free variables and the tangent lines of the sliding
+    blocks (active ellipses that -r pushes outward), with the curvature of the Lagrangian.
+
+    Moving along the face and back onto the ellipses by the projection, q changes to second
+    order as the quadratic with the Hessian Πᵀ(A + D)Π: Π the orthogonal projector onto the
+    face (identity on free variables, t tᵀ on a sliding block, 0 elsewhere) and D = μ ∇²c on
+    the sliding blocks (the Lagrangian's Hessian; in the tangent coordinate the scalar κ). A
+    CG solve with this Hessian is the Newton step of the problem restricted to the face, which
+    is what lets sliding blocks move by more than one gradient step per A application.
+
+    Args:
+        free: mask of the free variables (in no active block).
+        i1, i2, t1, t2, kappa: sliding blocks' indices, unit tangents and curvatures κ >= 0.
+    """
+
+    def __init__(self, free: np.ndarray, i1: np.ndarray, i2: np.ndarray, t1: np.ndarray,
+                 t2: np.ndarray, kappa: np.ndarray) -> None:
+        self.free, self.i1, self.i2, self.t1, self.t2 = free, i1, i2, t1, t2
+        self.kappa = kappa
+
+    @property
+    def n_sliding(self) -> int:
+        """Number of sliding blocks (process-local)."""
+        return int(self.i1.size)
+
+    def project(self, v: np.ndarray) -> np.ndarray:
+        """Π v: v on free variables, its tangential part on sliding blocks, 0 elsewhere."""
+        out = np.where(self.free, v, 0.0)
+        s = v[self.i1] * self.t1 + v[self.i2] * self.t2
+        out[self.i1], out[self.i2] = s * self.t1, s * self.t2
+        return out
+
+    def curvature(self, v: np.ndarray) -> np.ndarray:
+        """D v for v on the face: κ times the tangential part on sliding blocks, 0 elsewhere."""
+        out = np.zeros_like(v)
+        s = self.kappa * (v[self.i1] * self.t1 + v[self.i2] * self.t2)
+        out[self.i1], out[self.i2] = s * self.t1, s * self.t2
+        return out
+
+
 class ProductSet:
     """The product Λ of disjoint blocks on a local array of length n_local; the rest is free.
 
@@ -338,6 +401,13 @@ class ProductSet:
         for b in self.blocks:
             b.sliding(x, r, active, mask)
         return mask
+
+    def face(self, x: np.ndarray, r: np.ndarray, active: np.ndarray) -> Face:
+        """The curved face of x (free variables and sliding blocks' tangents, see Face)."""
+        parts = [b.tangents(x, r, active) for b in self.blocks]
+        cat = [np.concatenate([p[k] for p in parts]) if parts else np.zeros(0)
+               for k in range(5)]
+        return Face(~active, cat[0].astype(np.int64), cat[1].astype(np.int64), *cat[2:])
 
     def violation(self, x: np.ndarray) -> float:
         """Largest violation over the blocks (process-local)."""
