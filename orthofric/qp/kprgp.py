@@ -209,12 +209,16 @@ def _segment_step(
 def _newton_step(
     comm: MPI.Comm, A: PETSc.Mat, sets: ProductSet, face: Face, x: PETSc.Vec, r: PETSc.Vec,
     p: PETSc.Vec, Ap: PETSc.Vec, d: PETSc.Vec, alpha: float, counters: Counters,
+    stop: Callable[[float, PETSc.Vec], ConvergedReason], psi2: float,
 ) -> bool:
     """One Newton step on the curved face (``face="curved"``): preconditioned CG on
     Πᵀ(A + D)Π v = Π r (one A application per iteration; preconditioner 1/(1 + α κ) on the
     tangent coordinates, which takes out the curvature of very eccentric ellipses) to the
-    relative residual NEWTON_RTOL, stopped like KPRGP's CG where a free variable would leave Λ
-    (the step then ends on that boundary); then the projected step P_Λ(x - v) (back onto the
+    relative residual NEWTON_RTOL or as soon as ``stop`` accepts the model's point x - v with
+    the estimate (||Π(r - H v)||² + ψ2)^½ of its ||r^red|| (ψ2 = ||ψ||² at x; the caller
+    tests the true one after the step): inside SMALSE-M the inner tolerance is often met after
+    a few iterations. Where a free variable would leave Λ, the full CG step is taken and
+    projected (it then ends on that boundary, and the block is active); then the projected step P_Λ(x - v) (back onto the
     sliding ellipses) and the minimiser of q on the segment to it (one more A). Returns False,
     with x and r unchanged, if that segment is not a descent direction (the caller then takes
     a gradient step). Collective."""
@@ -227,7 +231,7 @@ def _newton_step(
     pa = p.array
     pa[:] = z
     rz = global_dot(comm, res, z)
-    stop = NEWTON_RTOL**2 * global_dot(comm, res, res)
+    goal = NEWTON_RTOL**2 * global_dot(comm, res, res)
     for _ in range(NEWTON_MAX_CG):
         A.mult(p, Ap)
         counters.hessian_multiplications += 1
@@ -242,7 +246,12 @@ def _newton_step(
             break
         v += a * pa
         res -= a * hp
-        if global_dot(comm, res, res) <= stop:
+        rr = global_dot(comm, res, res)
+        if rr <= goal:
+            break
+        da = d.array
+        da[:] = xa - v
+        if stop(float(np.sqrt(rr + psi2)), d) != ConvergedReason.ITERATING:
             break
         z = face.project(prec * res)
         rz_new = global_dot(comm, res, z)
@@ -372,26 +381,32 @@ def kprgp(
             psi_r = max(global_dot(comm, psi, ra), alpha * global_dot(comm, psi, psi))
             phi_r = max(global_dot(comm, phi, ra), alpha * global_dot(comm, phi, phi))
             rf_r = global_dot(comm, r_free, r_free)
-            slide = False
-            n_sliding = 0
+            slide = newton = False
+
+            def floored(v: np.ndarray) -> float:
+                return max(global_dot(comm, v, ra),  # noqa: B023 (called at once)
+                           alpha * global_dot(comm, v, v))
+
+            if mpgp or curved:
+                phi_s = np.where(active & ~chop, red, 0.0)
+                phi_f = phi - phi_s
             if curved:
+                # Newton on the curved face when the sliding blocks must move: the flat test
+                # (2.3), with them chopped, fails; otherwise KPRGP's CG step on the free ones
                 face = sets.face(xa, ra, active)
-                n_sliding = comm.allreduce(face.n_sliding, op=MPI.SUM)
+                flat_ok = floored(psi + phi_s) <= gamma * floored(phi_f) and rf_r > 0.0
+                newton = (comm.allreduce(face.n_sliding, op=MPI.SUM) > 0
+                          and psi_r <= gamma * phi_r and not flat_ok)
             elif mpgp:
                 # slide when the sliding blocks carry more of φᵀr than the free variables
                 # (both measured with the same floor as φᵀr above)
-                phi_s = np.where(active & ~chop, red, 0.0)
-                phi_f = phi - phi_s
-
-                def floored(v: np.ndarray) -> float:
-                    return max(global_dot(comm, v, ra),  # noqa: B023 (called at once)
-                               alpha * global_dot(comm, v, v))
-
                 slide = floored(phi_s) > floored(phi_f)
-            if n_sliding and psi_r <= gamma * phi_r:
+            if newton:
+                psi2 = global_dot(comm, psi, psi)
                 # ---- Newton step on the curved face, or a gradient step on it if that fails
                 cg_on = False
-                if _newton_step(comm, A, sets, face, x, r, p, Ap, d, alpha, counters):
+                if _newton_step(comm, A, sets, face, x, r, p, Ap, d, alpha, counters, stop,
+                                psi2):
                     counters.cg += 1
                     state.history.append(("newton", norm_red))
                     continue
