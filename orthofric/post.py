@@ -221,6 +221,8 @@ def _solve_entries(run: CaseRun, u: np.ndarray | NodalField) -> dict:
         cg_steps=res.step_types.get("cg", 0),
         expansion_steps=res.step_types.get("expansion", 0),
         proportioning_steps=res.step_types.get("proportioning", 0),
+        newton_steps=res.step_types.get("newton", 0),
+        newton_cg_iterations=res.step_types.get("newton_cg", 0),
         norm_reduced_gradient=last.norm_reduced_gradient if last else None,
         norm_equality=last.norm_equality if last else None,
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,

@@ -82,7 +82,9 @@ class Counters:
         hessian_multiplications: applications of A (the "Hessian multiplications" of
             Table 1).
         cg, expansion, proportioning: steps of each type.
-        iterations: KPRGP iterations (sum of the three step counts).
+        newton: Newton steps on the curved face (``face="curved"``), each of ``newton_cg``
+            CG iterations (one A each) and one A for the projected step.
+        iterations: KPRGP iterations (sum of the four step counts).
         outer: SMALSE-M outer iterations.
     """
 
@@ -90,11 +92,13 @@ class Counters:
     cg: int = 0
     expansion: int = 0
     proportioning: int = 0
+    newton: int = 0
+    newton_cg: int = 0
     outer: int = 0
 
     @property
     def iterations(self) -> int:
-        return self.cg + self.expansion + self.proportioning
+        return self.cg + self.expansion + self.proportioning + self.newton
 
 
 SPLITS = ("kprgp", "mpgp")
@@ -110,8 +114,6 @@ FACES = ("flat", "curved")
 NEWTON_RTOL = 0.1
 
 
-import os
-PROJECT_FULL = os.environ.get("PF", "1") == "1"
 
 #: Curved face: CG iterations of one Newton step at most.
 NEWTON_MAX_CG = 200
@@ -235,6 +237,7 @@ def _newton_step(
     for _ in range(NEWTON_MAX_CG):
         A.mult(p, Ap)
         counters.hessian_multiplications += 1
+        counters.newton_cg += 1
         hp = face.project(Ap.array) + face.curvature(pa)
         php = global_dot(comm, pa, hp)
         if not php > 0.0:
@@ -242,7 +245,7 @@ def _newton_step(
         a = rz / php
         a_f = global_min(comm, sets.feasible_step(xa - v, np.where(face.free, pa, 0.0)))
         if a >= a_f:
-            v += (a if PROJECT_FULL else a_f) * pa
+            v += a * pa
             break
         v += a * pa
         res -= a * hp
@@ -407,7 +410,7 @@ def kprgp(
                 cg_on = False
                 if _newton_step(comm, A, sets, face, x, r, p, Ap, d, alpha, counters, stop,
                                 psi2):
-                    counters.cg += 1
+                    counters.newton += 1
                     state.history.append(("newton", norm_red))
                     continue
                 new = np.where(chop, xa, y)
@@ -592,7 +595,7 @@ class KPRGPType(BoundConstrained):
                "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
         Option("qps_kprgp_proportioning_length", "proportioning_length", str, "fixed",
                "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
-        Option("qps_kprgp_face", "face", str, "flat",
+        Option("qps_kprgp_face", "face", str, "curved",
                "flat (active blocks fixed) or curved (Newton steps on the free variables and "
                "the sliding ellipses' tangents)", choices=FACES),
     )

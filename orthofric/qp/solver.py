@@ -109,7 +109,8 @@ class QPResult:
         hessian_multiplications: applications of A (F for SMALSE-M) in the solve, incl. the
             final gradient check; ``hessian_multiplications_setup`` counts those of the set-up
             (symmetry check, norm estimate, homogenisation).
-        n_cg, n_expansion, n_proportioning: steps of each type.
+        n_cg, n_expansion, n_proportioning, n_newton: steps of each type; n_newton_cg: the
+            CG iterations of the Newton steps (one A each).
         norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M),
             in the original variables also under ``qps_circular`` (the history is in the
             circular ones).
@@ -131,6 +132,8 @@ class QPResult:
     n_cg: int
     n_expansion: int
     n_proportioning: int
+    n_newton: int
+    n_newton_cg: int
     norm_reduced_gradient: float
     norm_equality: float
     norm_b: float
@@ -443,6 +446,8 @@ class QPSolver:
             n_cg=c.cg,
             n_expansion=c.expansion,
             n_proportioning=c.proportioning,
+            n_newton=c.newton,
+            n_newton_cg=c.newton_cg,
             norm_reduced_gradient=float(norm_red),
             norm_equality=norm_eq,
             norm_b=float(self.norm_b),

@@ -33,8 +33,9 @@ def test_against_clarabel(name):
     assert objective(gq, x) <= objective(gq, ref) + 1e-9 * abs(objective(gq, ref))
     # one A per CG and proportioning step, two per expansion (the failed CG trial's A p is
     # used for the half step to the boundary), one for the initial gradient
-    assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
-    assert res.iterations == res.n_cg + res.n_expansion + res.n_proportioning
+    assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion \
+        + res.n_newton + res.n_newton_cg  # a Newton step: its CG iterations and the step
+    assert res.iterations == res.n_cg + res.n_expansion + res.n_proportioning + res.n_newton
 
 
 @pytest.mark.parametrize("method", ["mu", "angle"])
@@ -140,6 +141,8 @@ LEVERS = {
     "projcg": dict(kprgp_expansion="projcg", kprgp_proportioning_length="opt"),
     "mpgp-bb": dict(kprgp_split="mpgp", kprgp_expansion_length="bb",
                     kprgp_proportioning_length="bb"),
+    "flat": dict(kprgp_face="flat"),
+    "curved": dict(kprgp_face="curved"),
 }
 
 
@@ -169,7 +172,8 @@ def test_levers_against_clarabel(lever, case):
     assert res.violation <= 1e-12 * np.abs(x).max()
     assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
     assert objective(gq, x) <= objective(gq, ref) + 1e-9 * abs(objective(gq, ref))
-    assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion
+    assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion \
+        + res.n_newton + res.n_newton_cg
 
 
 def test_lever_options_validated():
@@ -187,7 +191,23 @@ def test_paper_variant_ignores_levers():
     _, paper, _ = _solve(gq, kprgp_variant="paper")
     _, masked, _ = _solve(gq, kprgp_variant="paper", kprgp_split="mpgp",
                           kprgp_proportioning_length="bb", kprgp_expansion="projcg")
-    _, same, _ = _solve(gq, kprgp_variant="tuned", kprgp_proportioning_length="fixed")
+    _, same, _ = _solve(gq, kprgp_variant="tuned", kprgp_proportioning_length="fixed",
+                        kprgp_face="flat")
     _, bb, _ = _solve(gq, kprgp_variant="tuned", kprgp_proportioning_length="bb")
     assert paper.history == masked.history == same.history
     assert bb.history != paper.history
+
+
+def test_curved_face_fewer_A_on_eccentric_ellipses():
+    """The curved face (Newton steps along the sliding ellipses' tangents) needs far fewer A
+    applications than the flat one where eccentric ellipses slide (issue 21's random QP,
+    cond 1e4, eccentricity 1e3; measured 640 against 9,028), to the same solution."""
+    gq = random_qp(seed=1, n_free=60, m=40, cond=1e4, ecc=1e3)
+    ref = clarabel_solve(gq)
+    runs = {face: _solve(gq, kprgp_face=face) for face in ("flat", "curved")}
+    for x, res, _ in runs.values():
+        assert res.reason == ConvergedReason.CONVERGED_RTOL
+        assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
+    flat, curved = runs["flat"][1], runs["curved"][1]
+    assert curved.n_newton > 0 and flat.n_newton == 0
+    assert curved.hessian_multiplications <= 800 < flat.hessian_multiplications

@@ -97,3 +97,38 @@ def test_bad_input():
         BoundSet([0], np.nan)
     with pytest.raises(ValueError, match="idx1, idx2"):
         EllipseSet([0, 2], [1], 1.0, 1.0, 1.0)
+
+
+def test_face_tangent_and_curvature():
+    """The curved face of a sliding ellipse: t is the unit tangent, Π projects onto it (and
+    keeps free variables), and κ is the second derivative of rᵀP_Λ(x + s t) at s = 0 (the
+    Lagrangian's curvature along the projected tangent line); a block that -r pushes inward
+    or a bound is not sliding."""
+    a1, a2, g, c1, c2, th = 2.0, 0.5, 1.5, 0.3, -0.2, 0.7
+    ell = EllipseSet([0, 2], [1, 3], a1, a2, g, c1, c2)
+    ps = ProductSet([ell, BoundSet([4], 0.0)], 6)
+    x = np.array([c1 + g * a1 * np.cos(th), c2 + g * a2 * np.sin(th), 0.0, 0.0, 0.0, 1.0])
+    n = np.array([(x[0] - c1) / (g * a1) ** 2, (x[1] - c2) / (g * a2) ** 2])
+    tan = np.array([-n[1], n[0]]) / np.linalg.norm(n)
+    r = np.array([*(-2.0 * n + 0.3 * tan), 0.5, 0.0, 1.0, 0.7])  # block 2 at its centre
+    face = ps.face(x, r, ps.active_mask(x))
+    assert face.n_sliding == 1
+    np.testing.assert_allclose([face.t1[0], face.t2[0]], tan, rtol=1e-14)
+    v = np.arange(1.0, 7.0)
+    pv = face.project(v)
+    np.testing.assert_allclose(pv[:2], (v[:2] @ tan) * tan, rtol=1e-14)
+    np.testing.assert_array_equal(pv[2:], [3.0, 4.0, 0.0, 6.0])  # free, free, bound, free
+
+    def f(s):
+        y = x.copy()
+        y[:2] += s * tan
+        ps.project(y)
+        return r @ y
+
+    h = 1e-3
+    second = (f(h) + f(-h) - 2 * f(0.0)) / h**2
+    np.testing.assert_allclose(face.kappa[0], second, rtol=1e-5)
+    np.testing.assert_allclose(face.curvature(v)[:2], face.kappa[0] * pv[:2], rtol=1e-14)
+    inward = r.copy()
+    inward[:2] = 2.0 * n
+    assert ps.face(x, inward, ps.active_mask(x)).n_sliding == 0
