@@ -215,15 +215,15 @@ def _newton_step(
 ) -> bool:
     """One Newton step on the curved face (``face="curved"``): preconditioned CG on
     Πᵀ(A + D)Π v = Π r (one A application per iteration; preconditioner 1/(1 + α κ) on the
-    tangent coordinates, which takes out the curvature of very eccentric ellipses) to the
-    relative residual NEWTON_RTOL or as soon as ``stop`` accepts the model's point x - v with
-    the estimate (||Π(r - H v)||² + ψ2)^½ of its ||r^red|| (ψ2 = ||ψ||² at x; the caller
-    tests the true one after the step): inside SMALSE-M the inner tolerance is often met after
-    a few iterations. Where a free variable would leave Λ, the full CG step is taken and
-    projected (it then ends on that boundary, and the block is active); then the projected step P_Λ(x - v) (back onto the
-    sliding ellipses) and the minimiser of q on the segment to it (one more A). Returns False,
-    with x and r unchanged, if that segment is not a descent direction (the caller then takes
-    a gradient step). Collective."""
+    tangent coordinates, which takes out the curvature of very eccentric ellipses), stopped at
+    the relative residual NEWTON_RTOL, or as soon as ``stop`` accepts the model's point x - v
+    with the estimate (||Π(r - H v)||² + ψ2)^½ of its ||r^red|| (ψ2 = ||ψ||² at x; the caller
+    tests the true one after the step; inside SMALSE-M the inner tolerance is often met after
+    a few iterations), or where a free variable would leave Λ (the full CG step is kept: its
+    projection ends on that boundary, and the block becomes active). Then the projected step
+    P_Λ(x - v), back onto the sliding ellipses, and the minimiser of q on the segment to it
+    (one more A). Returns False, with x and r unchanged, if that segment is not a descent
+    direction (the caller then takes a gradient step). Collective."""
     xa, ra = x.array, r.array
     prec = np.ones_like(xa)
     prec[face.i1] = prec[face.i2] = 1.0 / (1.0 + alpha * face.kappa)
