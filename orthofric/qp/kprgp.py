@@ -115,6 +115,10 @@ NEWTON_RTOL = 0.1
 
 
 
+#: Curved face: |rᵀd| <= ROUNDOFF ||r|| ||x|| is round-off in the Newton step's line search.
+ROUNDOFF = 100 * float(np.finfo(float).eps)
+
+
 #: Curved face: CG iterations of one Newton step at most.
 NEWTON_MAX_CG = 200
 
@@ -222,8 +226,9 @@ def _newton_step(
     a few iterations), or where a free variable would leave Λ (the full CG step is kept: its
     projection ends on that boundary, and the block becomes active). Then the projected step
     P_Λ(x - v), back onto the sliding ellipses, and the minimiser of q on the segment to it
-    (one more A). Returns False, with x and r unchanged, if that segment is not a descent
-    direction (the caller then takes a gradient step). Collective."""
+    (one more A; the full step where rᵀd is round-off). Returns False, with x and r
+    unchanged, if that segment is not a descent direction (the caller then takes a gradient
+    step). Collective."""
     xa, ra = x.array, r.array
     prec = np.ones_like(xa)
     prec[face.i1] = prec[face.i2] = 1.0 / (1.0 + alpha * face.kappa)
@@ -267,9 +272,15 @@ def _newton_step(
     A.mult(d, Ap)
     counters.hessian_multiplications += 1
     rd, dad = global_dot(comm, ra, da), global_dot(comm, da, Ap.array)
-    if not (rd > 0.0 and dad > 0.0):
+    # near the solution rᵀd is round-off: the normal part of r on the active blocks (large)
+    # times the projection's error in x (ε ||x||); there the full step is kept
+    floor = ROUNDOFF * global_norm(ra, comm) * global_norm(xa, comm)
+    if abs(rd) <= floor:
+        t = 1.0
+    elif rd > 0.0 and dad > 0.0:
+        t = min(1.0, rd / dad)
+    else:
         return False
-    t = min(1.0, rd / dad)
     if t == 1.0:
         xa[:] = new
     else:
@@ -345,12 +356,16 @@ def kprgp(
         r.axpy(1.0, Ap)
         counters.hessian_multiplications += 1
     cg_on = False
+    # curved: after a failed Newton step (near round-off, a projected Newton step need not
+    # descend), the flat face until the active set changes (an expansion or proportioning)
+    blocked = False
     reason = ConvergedReason.DIVERGED_ITS
 
     def chopped(xa: np.ndarray, ra: np.ndarray, active: np.ndarray) -> np.ndarray:
         # the blocks whose reduced gradient is chopped: all active ones (KPRGP), or those
         # that may leave the boundary (MPGP; the sliding ones count as free)
-        return active & ~sets.sliding_mask(xa, ra, active) if mpgp or curved else active
+        sliding = mpgp or (curved and not blocked)  # noqa: B023 (read at the call)
+        return active & ~sets.sliding_mask(xa, ra, active) if sliding else active
 
     try:
         for it in range(max_it + 1):
@@ -393,7 +408,7 @@ def kprgp(
             if mpgp or curved:
                 phi_s = np.where(active & ~chop, red, 0.0)
                 phi_f = phi - phi_s
-            if curved:
+            if curved and not blocked:
                 # Newton on the curved face when the sliding blocks must move: the flat test
                 # (2.3), with them chopped, fails; otherwise KPRGP's CG step on the free ones
                 face = sets.face(xa, ra, active)
@@ -413,6 +428,7 @@ def kprgp(
                     counters.newton += 1
                     state.history.append(("newton", norm_red))
                     continue
+                blocked = True
                 new = np.where(chop, xa, y)
                 _segment_step(comm, A, x, r, new, d, Ap, False, state)
                 counters.hessian_multiplications += 1
@@ -484,7 +500,7 @@ def kprgp(
             _segment_step(comm, A, x, r, new, d, Ap, search, state)
             counters.hessian_multiplications += 1
             state.history.append((step, norm_red))
-            cg_on = False
+            cg_on = blocked = False
     finally:
         for v in (p, Ap, d):
             v.destroy()
