@@ -31,6 +31,16 @@ DIVERGED_INDEFINITE_MAT.
   can leave the boundary are chopped; a "sliding" step P_Λ(x - σ r) on the free variables and
   those blocks replaces CG when they carry most of φᵀr (counted as a proportioning step: one
   A on the active blocks).
+- the curved face (``face="curved"``, issue 21; the tuned variant's default): with the flat
+  face a sliding ellipse (active, -r pushing outward: the slip zone of friction) is chopped and
+  moves only by proportioning steps of length α, which on eccentric ellipses and soft
+  tangential directions took thousands of A applications. The curved face counts the sliding
+  blocks as free (MPGP's splitting) and, when the flat test (2.3) with them chopped fails,
+  takes a Newton step on the free variables and the sliding ellipses' tangent lines with the
+  Lagrangian's curvature μ∇²c (sets.Face; :func:`_newton_step`: preconditioned CG, then
+  the projection back onto the ellipses and the minimiser on the segment). It costs its CG
+  iterations plus one A (``Counters.newton``, ``newton_cg``). Elsewhere it is KPRGP; without
+  sliding blocks (frictionless) the same iteration.
 
 Collective: x, b are distributed PETSc Vecs, the constraint blocks are rank-local.
 """
@@ -423,10 +433,10 @@ def kprgp(
                 psi2 = global_dot(comm, psi, psi)
                 # ---- Newton step on the curved face, or a gradient step on it if that fails
                 cg_on = False
+                counters.newton += 1  # also a failed one: its A applications are spent
+                state.history.append(("newton", norm_red))
                 if _newton_step(comm, A, sets, face, x, r, p, Ap, d, alpha, counters, stop,
                                 psi2):
-                    counters.newton += 1
-                    state.history.append(("newton", norm_red))
                     continue
                 blocked = True
                 new = np.where(chop, xa, y)
