@@ -31,6 +31,16 @@ DIVERGED_INDEFINITE_MAT.
   can leave the boundary are chopped; a "sliding" step P_Λ(x - σ r) on the free variables and
   those blocks replaces CG when they carry most of φᵀr (counted as a proportioning step: one
   A on the active blocks).
+- the curved face (``face="curved"``, issue 21; the tuned variant's default): with the flat
+  face a sliding ellipse (active, -r pushing outward: the slip zone of friction) is chopped and
+  moves only by proportioning steps of length α, which on eccentric ellipses and soft
+  tangential directions took thousands of A applications. The curved face counts the sliding
+  blocks as free (MPGP's splitting) and, when the flat test (2.3) with them chopped fails,
+  takes a Newton step on the free variables and the sliding ellipses' tangent lines with the
+  Lagrangian's curvature μ∇²c (sets.Face; :func:`_newton_step`: preconditioned CG, then
+  the projection back onto the ellipses and the minimiser on the segment). It costs its CG
+  iterations plus one A (``Counters.newton``, ``newton_cg``). Elsewhere it is KPRGP; without
+  sliding blocks (frictionless) the same iteration.
 
 Collective: x, b are distributed PETSc Vecs, the constraint blocks are rank-local.
 """
@@ -51,7 +61,7 @@ import numpy as np
 from orthofric._mpi import global_dot, global_min
 from orthofric.qp.problem import global_norm
 from orthofric.qp.registry import Option, QPType, register
-from orthofric.qp.sets import ProductSet
+from orthofric.qp.sets import Face, ProductSet
 
 logger = logging.getLogger(__name__)
 
@@ -82,7 +92,9 @@ class Counters:
         hessian_multiplications: applications of A (the "Hessian multiplications" of
             Table 1).
         cg, expansion, proportioning: steps of each type.
-        iterations: KPRGP iterations (sum of the three step counts).
+        newton: Newton steps on the curved face (``face="curved"``), each of ``newton_cg``
+            CG iterations (one A each) and one A for the projected step.
+        iterations: KPRGP iterations (sum of the four step counts).
         outer: SMALSE-M outer iterations.
     """
 
@@ -90,17 +102,35 @@ class Counters:
     cg: int = 0
     expansion: int = 0
     proportioning: int = 0
+    newton: int = 0
+    newton_cg: int = 0
     outer: int = 0
 
     @property
     def iterations(self) -> int:
-        return self.cg + self.expansion + self.proportioning
+        return self.cg + self.expansion + self.proportioning + self.newton
 
 
 SPLITS = ("kprgp", "mpgp")
 
 
 EXPANSIONS = ("std", "projcg")
+
+
+FACES = ("flat", "curved")
+
+
+#: Curved face: the Newton step's CG stops at ||Π(r - H v)|| <= NEWTON_RTOL ||Π r||.
+NEWTON_RTOL = 0.1
+
+
+
+#: Curved face: |rᵀd| <= ROUNDOFF ||r|| ||x|| is round-off in the Newton step's line search.
+ROUNDOFF = 100 * float(np.finfo(float).eps)
+
+
+#: Curved face: CG iterations of one Newton step at most.
+NEWTON_MAX_CG = 200
 
 
 EXPANSION_LENGTHS = ("fixed", "opt", "optapprox", "bb")
@@ -118,18 +148,22 @@ class KPRGPOptions:
         expansion: ``std`` (half step, then a step along the free gradient) or ``projcg``.
         expansion_length: step length of the expansion: fixed, opt, optapprox or bb.
         proportioning_length: step length of proportioning (and sliding) steps: fixed, opt, bb.
+        face: ``flat`` (active blocks fixed on the face) or ``curved`` (sliding ellipses move
+            along their tangents: Newton steps on the face, see :func:`_newton_step`).
     """
 
     split: str = "kprgp"
     expansion: str = "std"
     expansion_length: str = "fixed"
     proportioning_length: str = "fixed"
+    face: str = "flat"
 
     def __post_init__(self) -> None:
         for name, value, allowed in (
             ("split", self.split, SPLITS), ("expansion", self.expansion, EXPANSIONS),
             ("expansion_length", self.expansion_length, EXPANSION_LENGTHS),
             ("proportioning_length", self.proportioning_length, PROPORTIONING_LENGTHS),
+            ("face", self.face, FACES),
         ):  # fmt: skip
             if value not in allowed:
                 raise ValueError(f"{name}: expected one of {allowed}, got {value!r}")
@@ -188,6 +222,83 @@ def _segment_step(
         state.sigma_bb = dd / dad
 
 
+def _newton_step(
+    comm: MPI.Comm, A: PETSc.Mat, sets: ProductSet, face: Face, x: PETSc.Vec, r: PETSc.Vec,
+    p: PETSc.Vec, Ap: PETSc.Vec, d: PETSc.Vec, alpha: float, counters: Counters,
+    stop: Callable[[float, PETSc.Vec], ConvergedReason], psi2: float,
+) -> bool:
+    """One Newton step on the curved face (``face="curved"``): preconditioned CG on
+    Πᵀ(A + D)Π v = Π r (one A application per iteration; preconditioner 1/(1 + α κ) on the
+    tangent coordinates, which takes out the curvature of very eccentric ellipses), stopped at
+    the relative residual NEWTON_RTOL, or as soon as ``stop`` accepts the model's point x - v
+    with the estimate (||Π(r - H v)||² + ψ2)^½ of its ||r^red|| (ψ2 = ||ψ||² at x; the caller
+    tests the true one after the step; inside SMALSE-M the inner tolerance is often met after
+    a few iterations), or where a free variable would leave Λ (the full CG step is kept: its
+    projection ends on that boundary, and the block becomes active). Then the projected step
+    P_Λ(x - v), back onto the sliding ellipses, and the minimiser of q on the segment to it
+    (one more A; the full step where rᵀd is round-off). Returns False, with x and r
+    unchanged, if that segment is not a descent direction (the caller then takes a gradient
+    step). Collective."""
+    xa, ra = x.array, r.array
+    prec = np.ones_like(xa)
+    prec[face.i1] = prec[face.i2] = 1.0 / (1.0 + alpha * face.kappa)
+    res = face.project(ra)
+    z = face.project(prec * res)
+    v = np.zeros_like(xa)
+    pa = p.array
+    pa[:] = z
+    rz = global_dot(comm, res, z)
+    goal = NEWTON_RTOL**2 * global_dot(comm, res, res)
+    for _ in range(NEWTON_MAX_CG):
+        A.mult(p, Ap)
+        counters.hessian_multiplications += 1
+        counters.newton_cg += 1
+        hp = face.project(Ap.array) + face.curvature(pa)
+        php = global_dot(comm, pa, hp)
+        if not php > 0.0:
+            break
+        a = rz / php
+        a_f = global_min(comm, sets.feasible_step(xa - v, np.where(face.free, pa, 0.0)))
+        if a >= a_f:
+            v += a * pa
+            break
+        v += a * pa
+        res -= a * hp
+        rr = global_dot(comm, res, res)
+        if rr <= goal:
+            break
+        da = d.array
+        da[:] = xa - v
+        if stop(float(np.sqrt(rr + psi2)), d) != ConvergedReason.ITERATING:
+            break
+        z = face.project(prec * res)
+        rz_new = global_dot(comm, res, z)
+        pa[:] = z + (rz_new / rz) * pa
+        rz = rz_new
+    new = xa - v
+    sets.project(new)
+    da = d.array
+    da[:] = xa - new
+    A.mult(d, Ap)
+    counters.hessian_multiplications += 1
+    rd, dad = global_dot(comm, ra, da), global_dot(comm, da, Ap.array)
+    # near the solution rᵀd is round-off: the normal part of r on the active blocks (large)
+    # times the projection's error in x (ε ||x||); there the full step is kept
+    floor = ROUNDOFF * global_norm(ra, comm) * global_norm(xa, comm)
+    if abs(rd) <= floor:
+        t = 1.0
+    elif rd > 0.0 and dad > 0.0:
+        t = min(1.0, rd / dad)
+    else:
+        return False
+    if t == 1.0:
+        xa[:] = new
+    else:
+        xa -= t * da
+    r.axpy(-t, Ap)
+    return True
+
+
 def _length(kind: str, alpha: float, state: KPRGPState, a_cg: float = np.nan) -> float:
     """Trial length σ of a gradient step: α (fixed, opt), the last BB length, or the CG step
     (optapprox); never below α (the fixed step already decreases q)."""
@@ -236,6 +347,7 @@ def kprgp(
     """
     opt = PAPER if options is None else options
     mpgp = opt.split == "mpgp"
+    curved = opt.face == "curved"
     need_bb = "bb" in (opt.expansion_length, opt.proportioning_length)
     comm = b.getComm().tompi4py()
     x, r = state.x, state.r
@@ -254,12 +366,16 @@ def kprgp(
         r.axpy(1.0, Ap)
         counters.hessian_multiplications += 1
     cg_on = False
+    # curved: after a failed Newton step (near round-off, a projected Newton step need not
+    # descend), the flat face until the active set changes (an expansion or proportioning)
+    blocked = False
     reason = ConvergedReason.DIVERGED_ITS
 
     def chopped(xa: np.ndarray, ra: np.ndarray, active: np.ndarray) -> np.ndarray:
         # the blocks whose reduced gradient is chopped: all active ones (KPRGP), or those
         # that may leave the boundary (MPGP; the sliding ones count as free)
-        return active & ~sets.sliding_mask(xa, ra, active) if mpgp else active
+        sliding = mpgp or (curved and not blocked)  # noqa: B023 (read at the call)
+        return active & ~sets.sliding_mask(xa, ra, active) if sliding else active
 
     try:
         for it in range(max_it + 1):
@@ -293,18 +409,42 @@ def kprgp(
             psi_r = max(global_dot(comm, psi, ra), alpha * global_dot(comm, psi, psi))
             phi_r = max(global_dot(comm, phi, ra), alpha * global_dot(comm, phi, phi))
             rf_r = global_dot(comm, r_free, r_free)
-            slide = False
-            if mpgp:
-                # slide when the sliding blocks carry more of φᵀr than the free variables
-                # (both measured with the same floor as φᵀr above)
+            slide = newton = False
+
+            def floored(v: np.ndarray) -> float:
+                return max(global_dot(comm, v, ra),  # noqa: B023 (called at once)
+                           alpha * global_dot(comm, v, v))
+
+            if mpgp or curved:
                 phi_s = np.where(active & ~chop, red, 0.0)
                 phi_f = phi - phi_s
-
-                def floored(v: np.ndarray) -> float:
-                    return max(global_dot(comm, v, ra),  # noqa: B023 (called at once)
-                               alpha * global_dot(comm, v, v))
-
+            if curved and not blocked:
+                # Newton on the curved face when the sliding blocks must move: the flat test
+                # (2.3), with them chopped, fails; otherwise KPRGP's CG step on the free ones
+                face = sets.face(xa, ra, active)
+                flat_ok = floored(psi + phi_s) <= gamma * floored(phi_f) and rf_r > 0.0
+                newton = (comm.allreduce(face.n_sliding, op=MPI.SUM) > 0
+                          and psi_r <= gamma * phi_r and not flat_ok)
+            elif mpgp:
+                # slide when the sliding blocks carry more of φᵀr than the free variables
+                # (both measured with the same floor as φᵀr above)
                 slide = floored(phi_s) > floored(phi_f)
+            if newton:
+                psi2 = global_dot(comm, psi, psi)
+                # ---- Newton step on the curved face, or a gradient step on it if that fails
+                cg_on = False
+                counters.newton += 1  # also a failed one: its A applications are spent
+                state.history.append(("newton", norm_red))
+                if _newton_step(comm, A, sets, face, x, r, p, Ap, d, alpha, counters, stop,
+                                psi2):
+                    continue
+                blocked = True
+                new = np.where(chop, xa, y)
+                _segment_step(comm, A, x, r, new, d, Ap, False, state)
+                counters.hessian_multiplications += 1
+                counters.proportioning += 1
+                state.history.append(("proportioning", norm_red))
+                continue
             if psi_r <= gamma * phi_r and rf_r > 0.0 and not slide:
                 # ---- conjugate gradient step on the face
                 pa = p.array
@@ -370,7 +510,7 @@ def kprgp(
             _segment_step(comm, A, x, r, new, d, Ap, search, state)
             counters.hessian_multiplications += 1
             state.history.append((step, norm_red))
-            cg_on = False
+            cg_on = blocked = False
     finally:
         for v in (p, Ap, d):
             v.destroy()
@@ -481,6 +621,9 @@ class KPRGPType(BoundConstrained):
                "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
         Option("qps_kprgp_proportioning_length", "proportioning_length", str, "fixed",
                "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
+        Option("qps_kprgp_face", "face", str, "curved",
+               "flat (active blocks fixed) or curved (Newton steps on the free variables and "
+               "the sliding ellipses' tangents)", choices=FACES),
     )
 
     @property
@@ -489,7 +632,7 @@ class KPRGPType(BoundConstrained):
         if self.variant == "paper":
             return PAPER
         return KPRGPOptions(self.split, self.expansion, self.expansion_length,
-                            self.proportioning_length)
+                            self.proportioning_length, self.face)
 
     def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
                  alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
@@ -501,6 +644,6 @@ class KPRGPType(BoundConstrained):
     def view(self) -> str:
         levers = "" if self.variant == "paper" else (
             f" (split {self.split}, expansion {self.expansion}, lengths "
-            f"{self.expansion_length}/{self.proportioning_length})")
+            f"{self.expansion_length}/{self.proportioning_length}, face {self.face})")
         return f"alpha*||A|| {self.alpha_factor:g}, Gamma {self.gamma:g}, KPRGP {self.variant}" \
             + levers
