@@ -64,13 +64,14 @@ def _displacement(summary: str) -> np.ndarray:
     return np.asarray(read_grid(Path(summary).parent / "u.pvd").point_data["displacement"])
 
 
-def _lattice(level: int, ranks: int, out: Path) -> dict:
-    """The lattice path of the same problem: studies/two_beams.py, Example 4, configuration
-    B (examples/two_beams/problem.toml's), TFETI's Dirichlet rows."""
+def _lattice(level: int, ranks: int, out: Path, law: str) -> dict:
+    """The lattice path of the same problem: studies/two_beams.py, configuration B
+    (examples/two_beams/problem.toml's), Example 4 (case d) or, frictionless, Example 1
+    (case a), TFETI's Dirichlet rows."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMPI_ALLOW_RUN_AS_ROOT="1",
                OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_btl="self,sm")
     cmd = [sys.executable, str(ROOT / "studies" / "two_beams.py"), "--level", str(level),
-           "--case", "d", "--config", "B", "--no-pictures", "--out", str(out)]
+           "--case", "a" if law == "frictionless" else "d", "--config", "B", "--no-pictures", "--out", str(out)]
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks)] + cmd
     t0 = time.perf_counter()
@@ -123,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         if name.startswith("two beams"):
             level = int(name.split("L")[1].split()[0])
             for ranks in args.ranks:
-                rec = _lattice(level, ranks, out / f"lattice_L{level}_{ranks}r")
+                rec = _lattice(level, ranks, out / f"lattice_L{level}_{ranks}r", args.law)
                 rec.update(problem=f"two beams L{level} (lattice)", path="lattice",
                            load=os.getloadavg()[0],
                            max_u_vs_1rank=abs(rec["max_u_mm"] - first["max_u_mm"])
