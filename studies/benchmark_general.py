@@ -71,7 +71,8 @@ def _lattice(level: int, ranks: int, out: Path, law: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMPI_ALLOW_RUN_AS_ROOT="1",
                OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_btl="self,sm")
     cmd = [sys.executable, str(ROOT / "studies" / "two_beams.py"), "--level", str(level),
-           "--case", "a" if law == "frictionless" else "d", "--config", "B", "--no-pictures", "--out", str(out)]
+           "--case", "a" if law == "frictionless" else "d", "--config", "B", "--no-pictures",
+           "--out", str(out)]
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks)] + cmd
     t0 = time.perf_counter()
