@@ -3,15 +3,17 @@ a half-cylinder on a block: the pressure profile p(x) against Johnson's, frictio
 with Coulomb friction, on meshes with n elements across the design contact width 2a.
 
     PYTHONPATH=. .venv/bin/python studies/hertz.py --out output/hertz
-    PYTHONPATH=. .venv/bin/python studies/hertz.py --plane strain --n 10 --friction 0 \
-        --out output/hertz_strain
+    PYTHONPATH=. .venv/bin/python studies/hertz.py --plane stress --n 10 --friction 0 \
+        --out output/hertz_stress
 
 Writes ``hertz.json`` (per run: dofs, F applications, P, a and p0 measured and Johnson's,
 their relative errors), ``pressure_<plane>.png`` (p/p0 against x/a, Johnson's curve and each
 n), ``friction_<plane>.png`` (frictionless and Coulomb pressures and the Coulomb shear on the
-finest mesh where all converged) and the meshes (.msh). Plane stress is the default: the
-plane-strain slice (u_y = 0 on every node, all of them Dirichlet rows of B) needs ten times
-the F applications at n = 10 and does not converge at n = 20 yet.
+finest mesh where all converged) and the meshes (.msh). Plane strain (u_y = 0 on every
+node) is Johnson's case and the default; it converges in a few dozen F applications because
+those dofs are eliminated from K (``[solver] dirichlet = "K"``; as rows of B, the TFETI
+choice, it needed 9,467 F at n = 10 and did not converge at n = 20). ``--plane stress``
+frees the y faces.
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, nargs="+", default=[10, 20, 40],
                         help="elements across the design contact width 2a (default 10 20 40)")
-    parser.add_argument("--plane", default="stress", choices=("stress", "strain"),
-                        help="free y faces (stress, default) or u_y = 0 on them (strain)")
+    parser.add_argument("--plane", default="strain", choices=("stress", "strain"),
+                        help="free y faces (stress) or u_y = 0 on them (strain, default)")
     parser.add_argument("--friction", type=float, nargs="+", default=[0.0, 0.3],
                         help="Coulomb coefficients, 0 frictionless (default 0 0.3)")
     parser.add_argument("--a-over-R", type=float, default=None,

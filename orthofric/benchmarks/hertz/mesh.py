@@ -16,8 +16,8 @@ The contact zone |x| ≤ x_c = ``zone`` a has nodes at x_i = -x_c + i h on the b
 and at (x_i, R - sqrt(R² - x_i²)) on the cylinder's arc, so that every slave node
 (cylinder) faces a master node (block) along the block's normal z, as
 ``model.discretise._slave_master_contact`` pairs them. ``matching=False`` spaces the
-cylinder's nodes by about ``slave_ratio`` h instead: a non-matching pair for mortar contact
-(node-to-node pairing refuses it).
+cylinder's nodes by about ``slave_ratio`` h instead: a non-matching pair, which gets mortar
+rows (``fem.mortar``).
 """
 
 from __future__ import annotations
