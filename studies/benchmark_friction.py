@@ -5,7 +5,7 @@ curved one (``-qps_kprgp_face flat|curved``), F applications and the error reach
     PYTHONPATH=. .venv/bin/python studies/benchmark_friction.py --only hertz20 random60
 
 Problems (serial): the plane-stress Hertz slice (``benchmarks.hertz``, n = 20 and 40, Coulomb
-μ = 0.3), examples/punch and its refinement n = 8 (``benchmark_kplus.punch_problem``, 5,000
+μ = 0.3), examples/punch and its refinement n = 8 (``benchmarks.refined.refined_punch``, 5,000
 dofs per subdomain), each also frictionless (the cost friction is compared with); the two
 beams at level 1, configurations A and B, cases a-d (Table 1); issue 21's random QP with
 eccentric ellipses (``qp.testing.random_qp``: cond 1e4, eccentricity 1e3, 60 and 150 free
@@ -50,16 +50,15 @@ def _with_face(face: str) -> None:
 
 
 def _punch_data(folder: Path, n: int | None) -> tuple[dict, Path]:
-    """The punch's TOML data (examples/punch, or refined to n with benchmark_kplus) and its
+    """The punch's TOML data (examples/punch, or refined to n by benchmarks.refined) and its
     folder."""
     if n is None:
         folder = ROOT / "examples" / "punch"
         path = folder / "problem.toml"
     else:
-        sys.path.insert(0, str(ROOT / "studies"))
-        from benchmark_kplus import punch_problem
+        from orthofric.benchmarks.refined import refined_punch
 
-        path, _ = punch_problem(folder / f"punch_n{n}", n, 5000)
+        path, _ = refined_punch(folder / f"punch_n{n}", n, 5000)
         folder = path.parent
     return tomllib.loads(path.read_text()), folder
 

@@ -3,7 +3,7 @@
 
 Scenes: the two beams at levels 1-2 (examples/two_beams, its gmsh path: two_beams.geo with
 k = level), examples/punch and refinements of its punch.geo (mesh size h = 0.2 / n, as
-studies/benchmark_kplus.py makes them; n = 4 is the example itself), and the Hertz cylinder on
+orthofric.benchmarks.refined makes them; n = 4 is the example itself), and the Hertz cylinder on
 a block (``orthofric.benchmarks.hertz``: its default slice, plane stress). Each with isotropic
 Coulomb friction (``--friction``; the peer has no orthotropic law) and frictionless. The default
 scenes took 30 minutes on the shared 2-core machine, two-beam level 2's peer runs 10 of them.
@@ -91,7 +91,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--closest-point-check", action=argparse.BooleanOptionalAction,
                         default=True)
     parser.add_argument("--dofs-per-subdomain", type=int, default=5000,
-                        help="orthofric subdomains of the refined punch (benchmark_kplus)")
+                        help="orthofric subdomains of the refined punch (benchmarks.refined)")
     parser.add_argument("--no-peer", action="store_true", help="run orthofric alone")
     parser.add_argument("--no-plot", action="store_true")
     parser.add_argument("--report", metavar="JSON",
@@ -137,9 +137,9 @@ def scene_problem(name: str, folder: Path, dofs_per_subdomain: int) -> tuple[Pat
     if m := re.fullmatch(r"punch(\d+)", name):
         if int(m[1]) == 4:
             return EXAMPLES / "punch" / "problem.toml", "punch_top"
-        from benchmark_kplus import punch_problem  # studies/ is this script's sys.path[0]
+        from orthofric.benchmarks.refined import refined_punch
 
-        return punch_problem(folder, int(m[1]), dofs_per_subdomain)[0], "punch_top"
+        return refined_punch(folder, int(m[1]), dofs_per_subdomain)[0], "punch_top"
     if name == "hertz":
         return hertz_problem_file(folder), "cylinder_top"
     raise ValueError(f"--scenes: unknown scene {name!r}; expected beams<level>, punch<n>, hertz")
