@@ -49,7 +49,11 @@ def main(argv: list[str] | None = None) -> int:
     args, petsc_args = parser.parse_known_args(sys.argv[1:] if argv is None else argv)
     import petsc4py
 
-    petsc4py.init([sys.argv[0], *petsc_args])
+    # like for like with the paper: with its stopping test also its KPRGP iteration, the flat
+    # face (the curved face, the default elsewhere, raises the one-loop counts: level 1
+    # Example 4 79 -> 90); a -qps_kprgp_face given on the command line comes later and wins
+    pinned = ["-qps_kprgp_face", "flat"] if args.stopping == "paper" else []
+    petsc4py.init([sys.argv[0], *pinned, *petsc_args])
     print_solver_help(petsc_args)
     from mpi4py import MPI
 
