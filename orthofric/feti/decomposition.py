@@ -388,6 +388,25 @@ class Decomposition:
             sel = np.flatnonzero(group == g)
             rows[sel] = grp.surface_kernel[local[sel]]
 
+    def primal_dofs(self, s: int, local: np.ndarray) -> np.ndarray:
+        """Primal dofs 3 p + c of local dofs 3 i + c of local subdomain s."""
+        local = np.asarray(local, dtype=np.int64)
+        return 3 * self.nodes_of(s)[local // 3] + local % 3
+
+    def eliminated(self, dofs: np.ndarray) -> np.ndarray:
+        """Mask of the sorted Dirichlet dofs ``dofs`` of a load case that are eliminated from
+        K (``fixed``); ValueError unless every eliminated dof is among them (a load case on
+        other supports needs another decomposition)."""
+        dofs = np.asarray(dofs, dtype=np.int64)
+        if self.fixed is None:
+            return np.zeros(len(dofs), dtype=bool)
+        mask = np.isin(dofs, self.fixed)
+        if int(mask.sum()) != len(self.fixed):
+            raise ValueError("loads: its Dirichlet dofs do not hold those the decomposition "
+                             "eliminated from K (decompose(fixed=...)); decompose again for "
+                             "them")
+        return mask
+
     def fixed_columns(self, cols: np.ndarray) -> np.ndarray:
         """Mask of the Γ columns of this rank that are dofs eliminated from K (``fixed``)."""
         cols = np.asarray(cols, dtype=np.int64)

@@ -434,8 +434,7 @@ class DualProblem:
         for s in self.solvers.local:
             op = self.solvers.group_of(s)
             if len(op.fixed):
-                nodes = decomp.nodes_of(s)
-                out_dofs.append(3 * nodes[op.fixed // 3] + op.fixed % 3)
+                out_dofs.append(decomp.primal_dofs(s, op.fixed))
                 out.append(op.lift.T @ sol[s] - self.solvers.fixed_load[s])
         if t.fixed_entries is not None:
             rows, primal, vals = t.fixed_entries

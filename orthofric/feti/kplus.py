@@ -588,18 +588,13 @@ class SubdomainSolvers:
         f_s ← f_s − K_s[:, D] u_D and f_D ← 0 (the load of the eliminated problem)."""
         dofs, values = self.loads.dirichlet(self.decomp)
         self.fixed_load: dict[int, np.ndarray] = {}  # f_s at the fixed dofs, before lifting
-        if self.decomp.fixed is None:
-            return {}
-        if not np.all(sorted_lookup(dofs, self.decomp.fixed)[1]):
-            raise ValueError("loads: its Dirichlet dofs do not hold those the decomposition "
-                             "eliminated from K (decompose(fixed=...)); decompose again")
+        self.decomp.eliminated(dofs)  # refuses a load case on other supports
         out = {}
         for s in self.local:
             op = self.group_of(s)
             if len(op.fixed) == 0:
                 continue
-            nodes = self.decomp.nodes_of(s)
-            pos, _ = sorted_lookup(dofs, 3 * nodes[op.fixed // 3] + op.fixed % 3)
+            pos, _ = sorted_lookup(dofs, self.decomp.primal_dofs(s, op.fixed))
             out[s] = np.asarray(values, dtype=float)[pos]
             self.fixed_load[s] = self.load[s][op.fixed].copy()
             self.load[s] = self.load[s] - op.lift @ out[s]

@@ -171,10 +171,7 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     comm, comp = decomp.comm, np.arange(3)
     dofs, values = loads.dirichlet(decomp)
     fixed = np.zeros(0, dtype=np.int64) if decomp.fixed is None else decomp.fixed
-    in_k = np.isin(dofs, fixed)  # the Dirichlet dofs eliminated from K: no rows
-    if int(in_k.sum()) != len(fixed):
-        raise ValueError("loads: its Dirichlet dofs do not hold those the decomposition "
-                         "eliminated from K (decompose(fixed=...)); decompose again for them")
+    in_k = decomp.eliminated(dofs)  # the Dirichlet dofs eliminated from K: no rows
     eliminated = len(fixed) > 0
     # gluing: the chain over the copies of each node (pairs found by decompose)
     a = (decomp.gluing[:, 0, None] + comp).ravel()
