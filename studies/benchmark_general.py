@@ -20,14 +20,19 @@ import argparse
 import json
 import os
 import re
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from orthofric.benchmarks.refined import ROOT, general_two_beams, refined_punch, run_problem
+from orthofric.benchmarks.refined import (
+    ROOT,
+    general_two_beams,
+    refined_punch,
+    run_problem,
+    run_process,
+)
 from orthofric.io.fields import read_grid
 
 
@@ -68,16 +73,9 @@ def _lattice(level: int, ranks: int, out: Path, law: str) -> dict:
     """The lattice path of the same problem: studies/two_beams.py, configuration B
     (examples/two_beams/problem.toml's), Example 4 (case d) or, frictionless, Example 1
     (case a), TFETI's Dirichlet rows."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT), OMPI_ALLOW_RUN_AS_ROOT="1",
-               OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_btl="self,sm")
-    cmd = [sys.executable, str(ROOT / "studies" / "two_beams.py"), "--level", str(level),
-           "--case", "a" if law == "frictionless" else "d", "--config", "B", "--no-pictures",
-           "--out", str(out)]
-    if ranks > 1:
-        cmd = ["mpirun", "-n", str(ranks)] + cmd
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
+    proc, wall = run_process([str(ROOT / "studies" / "two_beams.py"), "--level", str(level),
+                              "--case", "a" if law == "frictionless" else "d", "--config", "B",
+                              "--no-pictures", "--out", str(out)], ranks)
     if proc.returncode != 0:
         raise RuntimeError(f"two_beams.py level {level}: {proc.stderr[-2000:]}")
     s = json.loads((out / "summary.json").read_text())

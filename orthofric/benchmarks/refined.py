@@ -6,7 +6,8 @@
 - ``general_two_beams``: the two beams at level k as two gmsh volumes, one per body (not the
   lattice's cubes), 10 k Q1 cells per unit length, cut by SCOTCH into 2 k³ subdomains each:
   the benchmark's problem through the path a user's own mesh takes;
-- ``run_problem``: ``orthofric run`` on 1 or more ranks; the figures of its summary.json.
+- ``run_problem``: ``orthofric run`` on 1 or more ranks (``run_process``); the figures of its
+  summary.json.
 """
 
 from __future__ import annotations
@@ -90,21 +91,28 @@ def general_two_beams(folder: Path, level: int) -> Path:
     return folder / "problem.toml"
 
 
-def run_problem(problem: Path, out: Path, ranks: int = 1, timeout: float | None = None
-                ) -> dict:
-    """``orthofric run`` of a problem file in a process of its own (``mpirun -n ranks`` for
-    more than one, OpenMPI's variables for root set), so that the peak memory is the run's;
-    returns the figures of its summary.json with the wall time of the process."""
+def run_process(cmd: list[str], ranks: int = 1, timeout: float | None = None
+                ) -> tuple[subprocess.CompletedProcess, float]:
+    """A Python command of this checkout in a process of its own (``mpirun -n ranks`` for
+    more than one, OpenMPI's variables for root set), so that its peak memory is its own;
+    the finished process and its wall time (s)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), OMPI_ALLOW_RUN_AS_ROOT="1",
                OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", OMPI_MCA_btl="self,sm",
                OMPI_MCA_rmaps_base_oversubscribe="1")
-    cmd = [sys.executable, "-m", "orthofric.cli", "run", str(problem), "--out", str(out),
-           "--no-pictures"]
+    cmd = [sys.executable, *cmd]
     if ranks > 1:
         cmd = ["mpirun", "-n", str(ranks)] + cmd
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
-    wall = time.perf_counter() - t0
+    return proc, time.perf_counter() - t0
+
+
+def run_problem(problem: Path, out: Path, ranks: int = 1, timeout: float | None = None
+                ) -> dict:
+    """``orthofric run`` of a problem file in a process of its own (``run_process``); the
+    figures of its summary.json with the wall time of the process."""
+    proc, wall = run_process(["-m", "orthofric.cli", "run", str(problem), "--out", str(out),
+                              "--no-pictures"], ranks, timeout)
     if proc.returncode not in (0, 2) or not (out / "summary.json").exists():
         raise RuntimeError(f"{problem}: orthofric run failed ({proc.returncode}):\n"
                            f"{proc.stderr[-3000:]}")
