@@ -64,7 +64,7 @@ class Tearing:
 
     The rank's block of λ is [gluing | Dirichlet | contact] (rows ``row_start`` onwards): its
     gluing pairs (``Decomposition.gluing``), the fixed dofs whose node has its first copy
-    here, and the contact pairs whose Ω¹ node has its first copy here, pair-major: local rows
+    here, and the contact pairs kept here (``contact_owners``), pair-major: local rows
     ``contact_start + width * i + (0: ν, 1: t1, 2: t2)`` for local pair i, ``width`` 3 or 1.
     ``counts`` are totals over all ranks (Table 1).
     """
@@ -160,6 +160,22 @@ def _first_columns(decomp: Decomposition, nodes: np.ndarray) -> np.ndarray:
     return out
 
 
+def contact_owners(rank1: np.ndarray, rank2: np.ndarray, size: int) -> np.ndarray:
+    """The rank that keeps each contact pair's rows: the rank of its Ω¹ node's first copy or
+    of its Ω² node's, whichever has fewer pairs so far (greedy in pair order, the same on every
+    rank). A surface between bodies held by different ranks (the two beams on two ranks: the
+    lower on one, the upper on the other) is then split between them, so the projections onto
+    the ellipses and the contact rows' vector work are shared, not all on one rank."""
+    rank1, rank2 = np.asarray(rank1, dtype=np.int64), np.asarray(rank2, dtype=np.int64)
+    owner = rank1.copy()
+    counts = np.bincount(rank1[rank1 == rank2], minlength=size)
+    for i in np.flatnonzero(rank1 != rank2):
+        a, b = rank1[i], rank2[i]
+        owner[i] = a if counts[a] <= counts[b] else b
+        counts[owner[i]] += 1
+    return owner
+
+
 def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     """This rank's rows of B = [gluing; Dirichlet; contact] and of its right-hand side c for a
     load case (``orthofric.model.discretise.ModelLoads``: ``dirichlet(decomp)``) and a contact
@@ -194,7 +210,7 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     cols.append(decomp.first_columns[pos[here]] + dofs[here] % 3)
     vals.append(np.ones(n_dir))
     # contact: pair-major (ν, t1, t2) rows on the first copies, each pair on the rank of the
-    # first copy of its Ω¹ node
+    # first copy of its Ω¹ or its Ω² node (contact_owners)
     contact = decomp.contact
     t1, t2 = contact.axes(contact_rows.t1, contact_rows.t2)
     kept = np.arange(contact.size)
@@ -207,7 +223,8 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
     first = _first_columns(decomp, np.concatenate([contact.primal1[kept],
                                                    contact.primal2[kept], master[entries]]))
     c1, c2, ce = np.split(first, [len(kept), 2 * len(kept)])
-    mine = decomp.rank_of_column(c1) == comm.rank
+    mine = contact_owners(decomp.rank_of_column(c1), decomp.rank_of_column(c2),
+                          comm.size) == comm.rank
     pairs, c2 = kept[mine], c2[mine]
     local = np.full(contact.size, -1, dtype=np.int64)
     local[pairs] = np.arange(len(pairs))

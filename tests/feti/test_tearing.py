@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from orthofric.benchmarks.two_beams.cases import get_configuration
 from orthofric.benchmarks.two_beams.mesh import build_mesh
 from orthofric.benchmarks.two_beams.problem import discretise_two_beams, two_beam_loads
-from orthofric.feti.tearing import ContactRows, tear
+from orthofric.feti.tearing import ContactRows, contact_owners, tear
 
 # Table 1 of the paper (orthofric/data/table1.csv) and its dual split (docs/DESIGN.md §1)
 TABLE1 = {
@@ -77,6 +77,18 @@ def test_b_structure(model1, decomp1):
     assert np.allclose(diag, 2.0 * np.eye(3))
 
 
+def test_contact_owners_balance_pairs_between_their_ranks():
+    """A pair stays on the rank of both its nodes; a pair between two ranks goes to the one
+    with fewer pairs so far, so a surface between ranks is split evenly."""
+    r1 = np.array([0, 0, 0, 0, 0, 0, 2, 1])
+    r2 = np.array([1, 1, 1, 1, 0, 1, 2, 1])
+    owner = contact_owners(r1, r2, 3)
+    assert owner[4] == 0 and owner[6] == 2 and owner[7] == 1  # both nodes on one rank
+    assert all(o in (a, b) for o, a, b in zip(owner, r1, r2, strict=True))
+    assert np.bincount(owner[[0, 1, 2, 3, 5]], minlength=3).tolist() == [3, 2, 0]
+    assert np.array_equal(contact_owners(r1, r1, 3), r1)
+
+
 @pytest.mark.mpi
 @pytest.mark.parametrize("source", ["read on rank 0", "lattice"])
 def test_each_rank_holds_only_its_subdomains(source):
@@ -114,6 +126,8 @@ def test_each_rank_holds_only_its_subdomains(source):
     scene = ContactRows()
     t = tear(decomp, model.loads, scene)
     assert t.counts == {"gluing": 19_290, "dirichlet": 2_646, "contact": 2_583, "pairs": 861}
+    held = comm.allgather(len(t.pairs))  # the contact surface is shared by the ranks
+    assert sum(held) == 861 and max(held) - min(held) <= 1
     rows = comm.gather((t.row_keys(), t.matrix()), root=0)
     if comm.rank == 0:
         whole = discretise_two_beams(build_mesh(2, comm=MPI.COMM_SELF), get_configuration("A"),
