@@ -299,6 +299,59 @@ def _newton_step(
     return True
 
 
+@dataclass(frozen=True)
+class _Measures:
+    """The reductions of one KPRGP iteration at x (each floored as in (2.3)): ||r^red||,
+    ψᵀr, φᵀr, ||r_free||², ||ψ||², and for the split of the sliding blocks (curved face,
+    MPGP) (ψ + φ_s)ᵀr, φ_fᵀr and φ_sᵀr (φ_s the reduced gradient of the sliding blocks,
+    φ_f = φ - φ_s)."""
+
+    norm_red: float
+    psi_r: float
+    phi_r: float
+    rf_r: float
+    psi2: float
+    chopped_and_sliding_r: float = np.nan
+    flat_free_r: float = np.nan
+    sliding_r: float = np.nan
+
+
+def _measures(comm: MPI.Comm, sets: ProductSet, xa: np.ndarray, ra: np.ndarray, alpha: float,
+              active: np.ndarray, chop: np.ndarray, split: bool) -> _Measures:
+    """All the iteration's tests in one reduction. On the unconstrained entries (the gluing
+    and Dirichlet multipliers: all but a few per cent of the TFETI dual) r^red = φ = r_free =
+    r and ψ = 0, so one pass over them gives their part of every sum (``free_dot``); the rest
+    is computed on the constrained entries only, not on full-length arrays. Collective."""
+    c = sets.constrained
+    rc = ra[c]
+    red = (xa[c] - sets.projected_step_constrained(xa, ra, alpha)) / alpha
+    chop_c = chop[c]
+    psi = np.where(chop_c, red, 0.0)
+    phi = red - psi
+    rf = np.where(active[c], 0.0, rc)
+    terms = [sets.free_dot(ra, ra), red @ red, psi @ rc, psi @ psi, phi @ rc, phi @ phi,
+             rf @ rf]
+    if split:
+        phi_s = np.where(active[c] & ~chop_c, red, 0.0)
+        q, f = psi + phi_s, phi - phi_s
+        terms += [q @ rc, q @ q, f @ rc, f @ f, phi_s @ rc, phi_s @ phi_s]
+    t = np.array(terms, dtype=float)
+    comm.Allreduce(MPI.IN_PLACE, t, op=MPI.SUM)
+    free = t[0]
+    ss = free + t[1]
+    if np.isfinite(ss) and ss > 1e-250:
+        norm_red = float(np.sqrt(ss))
+    else:  # over- or underflow of the squares: the safe norm of the whole r^red
+        norm_red = global_norm(sets.reduced_gradient(xa, ra, alpha), comm)
+    out = dict(norm_red=norm_red, psi_r=max(t[2], alpha * t[3]),
+               phi_r=max(free + t[4], alpha * (free + t[5])), rf_r=free + t[6], psi2=t[3])
+    if split:
+        out.update(chopped_and_sliding_r=max(t[7], alpha * t[8]),
+                   flat_free_r=max(free + t[9], alpha * (free + t[10])),
+                   sliding_r=max(t[11], alpha * t[12]))
+    return _Measures(**out)
+
+
 def _length(kind: str, alpha: float, state: KPRGPState, a_cg: float = np.nan) -> float:
     """Trial length σ of a gradient step: α (fixed, opt), the last BB length, or the CG step
     (optapprox); never below α (the fixed step already decreases q)."""
@@ -366,6 +419,7 @@ def kprgp(
         r.axpy(1.0, Ap)
         counters.hessian_multiplications += 1
     cg_on = False
+    pAp = np.nan  # pᵀAp of the last CG step (its p, Ap are kept while cg_on)
     # curved: after a failed Newton step (near round-off, a projected Newton step need not
     # descend), the flat face until the active set changes (an expansion or proportioning)
     blocked = False
@@ -380,19 +434,15 @@ def kprgp(
     try:
         for it in range(max_it + 1):
             xa, ra = x.array, r.array
-            if not (np.all(np.isfinite(xa)) and np.all(np.isfinite(ra))):
-                bad = 1
-            else:
-                bad = 0
+            # NaN or inf anywhere makes a sum non-finite: one pass each, no mask
+            bad = int(not (np.isfinite(np.add.reduce(xa)) and np.isfinite(np.add.reduce(ra))))
             if comm.allreduce(bad, op=MPI.MAX):
                 reason = ConvergedReason.DIVERGED_NANORINF
                 break
             active = sets.active_mask(xa)
             chop = chopped(xa, ra, active)
-            y = sets.projected_step(xa, ra, alpha)
-            red = sets.reduced_gradient(xa, ra, alpha, y)
-            phi, psi = ProductSet.split(red, chop)
-            norm_red = global_norm(red, comm)
+            m = _measures(comm, sets, xa, ra, alpha, active, chop, mpgp or curved)
+            norm_red = m.norm_red
             state.norm_red = norm_red
             if monitor is not None:
                 monitor(it, state.history[-1][0] if state.history else "start", norm_red)
@@ -402,35 +452,24 @@ def kprgp(
             if it == max_it:
                 reason = ConvergedReason.DIVERGED_ITS
                 break
-            r_free = np.where(active, 0.0, ra)
             # (2.3) with ψᵀr, φᵀr floored by their theoretical lower bounds α||ψ||², α||φ||²
             # (projection property); without the floor, round-off on very eccentric active
             # ellipses can make ψᵀr slightly negative and stall KPRGP in empty CG steps.
-            psi_r = max(global_dot(comm, psi, ra), alpha * global_dot(comm, psi, psi))
-            phi_r = max(global_dot(comm, phi, ra), alpha * global_dot(comm, phi, phi))
-            rf_r = global_dot(comm, r_free, r_free)
+            psi_r, phi_r, rf_r = m.psi_r, m.phi_r, m.rf_r
             slide = newton = False
-
-            def floored(v: np.ndarray) -> float:
-                return max(global_dot(comm, v, ra),  # noqa: B023 (called at once)
-                           alpha * global_dot(comm, v, v))
-
-            if mpgp or curved:
-                phi_s = np.where(active & ~chop, red, 0.0)
-                phi_f = phi - phi_s
             if curved and not blocked:
                 # Newton on the curved face when the sliding blocks must move: the flat test
                 # (2.3), with them chopped, fails; otherwise KPRGP's CG step on the free ones
                 face = sets.face(xa, ra, active)
-                flat_ok = floored(psi + phi_s) <= gamma * floored(phi_f) and rf_r > 0.0
+                flat_ok = m.chopped_and_sliding_r <= gamma * m.flat_free_r and rf_r > 0.0
                 newton = (comm.allreduce(face.n_sliding, op=MPI.SUM) > 0
                           and psi_r <= gamma * phi_r and not flat_ok)
             elif mpgp:
                 # slide when the sliding blocks carry more of φᵀr than the free variables
                 # (both measured with the same floor as φᵀr above)
-                slide = floored(phi_s) > floored(phi_f)
+                slide = m.sliding_r > m.flat_free_r
             if newton:
-                psi2 = global_dot(comm, psi, psi)
+                psi2 = m.psi2
                 # ---- Newton step on the curved face, or a gradient step on it if that fails
                 cg_on = False
                 counters.newton += 1  # also a failed one: its A applications are spent
@@ -439,7 +478,7 @@ def kprgp(
                                 psi2):
                     continue
                 blocked = True
-                new = np.where(chop, xa, y)
+                new = np.where(chop, xa, sets.projected_step(xa, ra, alpha))
                 _segment_step(comm, A, x, r, new, d, Ap, False, state)
                 counters.hessian_multiplications += 1
                 counters.proportioning += 1
@@ -447,10 +486,11 @@ def kprgp(
                 continue
             if psi_r <= gamma * phi_r and rf_r > 0.0 and not slide:
                 # ---- conjugate gradient step on the face
+                r_free = ra.copy()
+                r_free[sets.constrained[active[sets.constrained]]] = 0.0
                 pa = p.array
-                if cg_on:
-                    pAp_old = p.dot(Ap)
-                    beta = global_dot(comm, r_free, Ap.array) / pAp_old
+                if cg_on:  # pAp of the last CG step: p and Ap are unchanged since
+                    beta = global_dot(comm, r_free, Ap.array) / pAp
                     pa[:] = r_free - beta * pa
                 else:
                     pa[:] = r_free
@@ -500,7 +540,7 @@ def kprgp(
                 # ---- proportioning step: release/move the chopped blocks (or, MPGP, slide
                 # the free variables and the sliding blocks)
                 sigma = _length(opt.proportioning_length, alpha, state)
-                ys = y if sigma == alpha else sets.projected_step(xa, ra, sigma)
+                ys = sets.projected_step(xa, ra, sigma)
                 if slide and psi_r <= gamma * phi_r:
                     new, step = np.where(chop, xa, ys), "proportioning"
                 else:

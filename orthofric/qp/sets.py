@@ -25,6 +25,9 @@ from orthofric.qp.ellipse import METHODS, project_circle, project_ellipse
 logger = logging.getLogger(__name__)
 
 
+#: Above this many runs of unconstrained entries, ``free_dot`` gathers them by index instead.
+_MAX_RUNS = 64
+
 #: Relative tolerance of the ellipse active test ||(x - c)/(g a)|| >= 1 - ACTIVE_RTOL.
 ACTIVE_RTOL = 1e-12
 
@@ -377,6 +380,16 @@ class ProductSet:
         if np.unique(idx).size != idx.size:
             raise ValueError("blocks: index sets of the constraint blocks must be disjoint")
         self.constrained = np.sort(idx)
+        self._scratch: np.ndarray | None = None
+        # the unconstrained entries as runs [start, stop): the TFETI dual keeps each rank's
+        # contact rows last, so these are one or a few slices (no gather); many runs: indices
+        free = np.ones(self.n_local, dtype=np.int8)
+        free[self.constrained] = 0
+        edges = np.diff(np.concatenate([[0], free, [0]]))
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        self._free_runs = list(zip(starts.tolist(), stops.tolist(), strict=True))
+        self._free_index = (None if len(self._free_runs) <= _MAX_RUNS else
+                            np.setdiff1d(np.arange(self.n_local), self.constrained))
 
     @timed("projection")
     def project(self, x: np.ndarray) -> None:
@@ -412,6 +425,24 @@ class ProductSet:
     def violation(self, x: np.ndarray) -> float:
         """Largest violation over the blocks (process-local)."""
         return max((b.violation(x) for b in self.blocks), default=0.0)
+
+    def free_dot(self, u: np.ndarray, v: np.ndarray) -> float:
+        """Σ u_i v_i over the unconstrained entries (process-local)."""
+        if self._free_index is not None:
+            return float(np.dot(u[self._free_index], v[self._free_index]))
+        return float(sum(np.dot(u[a:b], v[a:b]) for a, b in self._free_runs))
+
+    def projected_step_constrained(self, x: np.ndarray, r: np.ndarray,
+                                   alpha: float) -> np.ndarray:
+        """P_Λ(x - α r) on the constrained entries only (in ``constrained`` order): the work of
+        the blocks, no full-length array (the blocks read and write their own entries of a
+        scratch array only)."""
+        if self._scratch is None:
+            self._scratch = np.zeros(self.n_local)
+        c, buf = self.constrained, self._scratch
+        buf[c] = x[c] - alpha * r[c]
+        self.project(buf)
+        return buf[c]
 
     def projected_step(self, x: np.ndarray, r: np.ndarray, alpha: float) -> np.ndarray:
         """P_Λ(x - α r) (free variables exactly x - α r)."""
