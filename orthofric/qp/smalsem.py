@@ -233,7 +233,15 @@ class SMALSEM:
         tol = self.rtol * self.scale
         it0 = self.counters.iterations
 
+        stale = [False]  # norm_eq not computed at the last tested point
+
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
+            # neither test can pass above both tolerances (min(M ||Ĝx||, η_k) <= η_k): no
+            # G x, no coarse solve (most inner iterations of the first outer iterations)
+            if norm_red > tol and norm_red > self.eta_k:
+                stale[0] = True
+                return ConvergedReason.ITERATING
+            stale[0] = False
             eq.G(x, self._gx)
             self.norm_eq = vec_norm(self._gx)
             ghat = np.sqrt(eq.energy(self._gx, self._y))
@@ -256,6 +264,9 @@ class SMALSEM:
         reason = self.inner(self.H, self.b_mu, self.sets, st, p.alpha, stop, max_inner,
                             self.counters, monitor)
         self.norm_red = st.norm_red
+        if stale[0]:  # stopped by the iteration limit after a test that skipped G x
+            eq.G(st.x, self._gx)
+            self.norm_eq = vec_norm(self._gx)
         self.eta_k = min(self.eta_k, max(p.eta_decay * self.norm_red, tol))
         self.counters.outer += 1
         if self.outer_monitor is not None:
