@@ -52,6 +52,30 @@ def test_reduced_gradient_split():
     assert r @ red >= red @ red - 1e-12
 
 
+@pytest.mark.parametrize("scattered", [False, True])
+def test_free_dot_and_constrained_step(scattered):
+    """The sums KPRGP takes over the unconstrained entries (a few runs, or more than
+    _MAX_RUNS: by index) and the projected step on the constrained entries only equal those
+    of the full arrays."""
+    rng = np.random.default_rng(3)
+    m = 80
+    n = 3 * m + 200
+    where = rng.permutation(n)[:3 * m] if scattered else 100 + np.arange(3 * m)
+    blocks = [BoundSet(where[:m], rng.normal(size=m)),
+              EllipseSet(where[m:2 * m], where[2 * m:], 1.0, rng.uniform(1e-3, 1, m),
+                         rng.uniform(0.5, 2, m), rng.normal(size=m), rng.normal(size=m))]
+    sets = ProductSet(blocks, n)
+    free = np.ones(n, dtype=bool)
+    free[where] = False
+    assert (sets._free_index is not None) == scattered  # many runs: gathered by index
+    u, v = rng.normal(size=n), rng.normal(size=n)
+    assert sets.free_dot(u, v) == pytest.approx(u[free] @ v[free], rel=1e-14)
+    x = rng.normal(size=n) * 5
+    sets.project(x)
+    np.testing.assert_array_equal(sets.projected_step_constrained(x, u, 0.3),
+                                  sets.projected_step(x, u, 0.3)[sets.constrained])
+
+
 def test_feasible_step_is_largest():
     rng = np.random.default_rng(2)
     sets, n = _product(rng, g_zero=0.0)
