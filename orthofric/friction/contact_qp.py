@@ -27,12 +27,14 @@ from __future__ import annotations
 from mpi4py import MPI
 from petsc4py import PETSc
 
+import functools
 import logging
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from orthofric.feti.preconditioner import PRECONDITIONERS, DualPreconditioner
 from orthofric.friction.fixed_point import coulomb_fixed_point
 from orthofric.friction.law import FrictionLaw
 from orthofric.qp.kprgp import ConvergedReason
@@ -218,7 +220,11 @@ class ContactQP:
                                    self.friction[:, 0], self.friction[:, 1], 0.0)
         self._isotropic = isotropic
         blocks += [self.cone] if self.cone is not None else []
-        self.qp = QPProblem(dual.F, dual.d, blocks, coarse=dual.coarse)
+        self.qp = QPProblem(dual.F, dual.d, blocks, coarse=dual.coarse,
+                            preconditioners={k: functools.partial(self._preconditioner, k)
+                                             for k in PRECONDITIONERS})
+        self.preconditioner: DualPreconditioner | None = None
+        """The dual's M⁻¹ the solver asked for (``-qps_pc``), built at its set-up."""
         self.solver = QPSolver(self.qp, prefix)
         self.solver.set_from_options()
         if qp_rtol is not None and not PETSc.Options(prefix).hasName("qps_rtol"):
@@ -228,6 +234,12 @@ class ContactQP:
         if self.kind == "circle" and not isotropic:
             self.solver.circular = True
         self._set_up = False
+
+    def _preconditioner(self, kind: str) -> PETSc.Mat:
+        """The dual's M⁻¹ of ``kind`` (built once; the solver applies it in face)."""
+        if self.preconditioner is None or self.preconditioner.kind != kind:
+            self.preconditioner = DualPreconditioner(self.dual, kind)
+        return self.preconditioner.mat
 
     @property
     def m_local(self) -> int:

@@ -323,6 +323,7 @@ def kprgp(
     counters: Counters,
     monitor: Callable[[int, str, float], None] | None = None,
     options: KPRGPOptions | None = None,
+    precondition: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> ConvergedReason:
     """Run KPRGP from state.x until ``stop`` says so or max_it iterations are done.
 
@@ -341,6 +342,8 @@ def kprgp(
         counters: work counters, updated in place.
         monitor: called as monitor(it, step, norm_red) after each test of the residual.
         options: the levers (None: the paper's algorithm).
+        precondition: z = M⁻¹ r on local arrays, applied in face: the CG steps take their
+            directions from z = R_F M⁻¹ R_F r (qp.preconditioning); None: z = R_F r.
 
     Returns:
         The reason the run stopped.
@@ -448,12 +451,14 @@ def kprgp(
             if psi_r <= gamma * phi_r and rf_r > 0.0 and not slide:
                 # ---- conjugate gradient step on the face
                 pa = p.array
+                z = r_free if precondition is None else np.where(
+                    active, 0.0, precondition(r_free))
                 if cg_on:
                     pAp_old = p.dot(Ap)
-                    beta = global_dot(comm, r_free, Ap.array) / pAp_old
-                    pa[:] = r_free - beta * pa
+                    beta = global_dot(comm, z, Ap.array) / pAp_old
+                    pa[:] = z - beta * pa
                 else:
-                    pa[:] = r_free
+                    pa[:] = z
                 A.mult(p, Ap)
                 counters.hessian_multiplications += 1
                 pAp = p.dot(Ap)
@@ -539,6 +544,9 @@ class BoundConstrained(QPType):
 
     OPTIONS: tuple[Option, ...] = (ALPHA,)
 
+    precondition: Callable[[np.ndarray], np.ndarray] | None = None
+    """M⁻¹ applied in face (``qp.preconditioning``; KPRGP only), set by the owner's set-up."""
+
     def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
                  alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
                  max_it: int, counters: Counters,
@@ -552,6 +560,7 @@ class BoundConstrained(QPType):
         qps.norm_A = qps.norm_estimate(qp)
         qps.alpha = self.alpha_factor / qps.norm_A
         self.state = KPRGPState(qp.create_vec(), qp.create_vec())
+        self.precondition = qps.in_face()
 
     def solve(self, qps: Any, x0: PETSc.Vec | None, mu0: np.ndarray | None,
               restart: bool) -> tuple[ConvergedReason, list]:
@@ -639,7 +648,7 @@ class KPRGPType(BoundConstrained):
                  max_it: int, counters: Counters,
                  monitor: Callable[[int, str, float], None] | None) -> ConvergedReason:
         return kprgp(A, b, sets, state, alpha, self.gamma, stop, max_it, counters, monitor,
-                     options=self.options)
+                     options=self.options, precondition=self.precondition)
 
     def view(self) -> str:
         levers = "" if self.variant == "paper" else (

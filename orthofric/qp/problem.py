@@ -15,7 +15,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import scipy.linalg
@@ -79,6 +79,9 @@ class QPProblem:
         e: right-hand side of G x = e (replicated numpy); zeros if None and Gt is given.
         coarse: the coarse space of G x = e already built (e.g. ``DualProblem.coarse``),
             instead of Gt and e: its factor is shared, not recomputed.
+        preconditioners: the approximate inverses M⁻¹ of A the problem offers, by name, each
+            a callable that builds it (a Mat applied by ``mult``; built only when the solver's
+            ``qps_pc`` names it, applied in face by KPRGP).
 
     Attributes:
         eq: the ``CoarseSpace`` of G x = e, or None.
@@ -93,6 +96,7 @@ class QPProblem:
         Gt: PETSc.Mat | None = None,
         e: np.ndarray | None = None,
         coarse: CoarseSpace | None = None,
+        preconditioners: Mapping[str, Callable[[], PETSc.Mat]] | None = None,
     ) -> None:
         n_loc = b.getLocalSize()
         if A.getLocalSize() != (n_loc, n_loc):
@@ -115,6 +119,7 @@ class QPProblem:
             raise ValueError("Gt: expected rows distributed like b")
         self.Gt = Gt
         self.eq: CoarseSpace | None = coarse
+        self.preconditioners = dict(preconditioners or {})
         if Gt is not None and coarse is None:
             self.eq = CoarseSpace(Gt, e)
 

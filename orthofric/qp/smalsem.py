@@ -386,6 +386,8 @@ class SMALSEMType(QPType):
             outer_monitor=self._outer_monitor(qps) if qps.monitor else None,
             rtol_norm=qps.rtol_norm,
         )
+        # in face: P M⁻¹ P + Q/ρ for the inner Hessian PFP + ρQ (qp.preconditioning)
+        self.inner.precondition = qps.in_face(qp.eq, rho)
         qps.scale = self.smalsem.scale
         if qps.transform is not None and qps.rtol_norm == "projected":
             qps.scale = self._original_projected_scale(qps)

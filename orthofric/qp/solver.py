@@ -30,6 +30,7 @@ import numpy as np
 
 from orthofric.qp.firstorder import FISTAType, SPGType
 from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPType
+from orthofric.qp.preconditioning import Preconditioner
 from orthofric.qp.problem import (
     QPProblem,
     _check_finite_vec,
@@ -76,6 +77,9 @@ OPTIONS: tuple[Option, ...] = (
            ">= 0", lambda v: v >= 0),
     Option("qps_circular", "circular", bool, False,
            "solve in the circular variables of Remark 2.1"),
+    Option("qps_pc", "pc", str, "none",
+           "preconditioner applied in face (KPRGP's CG steps on the free set, projected onto "
+           "ker G): none, or one the problem offers (the TFETI dual: lumped, dirichlet)"),
     Option("qps_monitor", "monitor", bool, False, "print one line per iteration on rank 0"),
     Option("qps_norm_its", "norm_its", int, 20, "most Lanczos steps for ||A||", ">= 1",
            lambda v: v >= 1),
@@ -219,6 +223,14 @@ class QPSolver:
         if self.rtol == 0 and self.atol == 0:
             raise ValueError("qps_rtol, qps_atol: expected at least one positive tolerance")
         impl = self.impl
+        if self.pc != "none" and self.pc not in self.qp.preconditioners:
+            offered = ["none", *self.qp.preconditioners]
+            raise ValueError(f"qps_pc: expected one of {offered} (what this problem offers), "
+                             f"got {self.pc!r}")
+        inner = getattr(impl, "inner_type", impl.name)
+        if self.pc != "none" and inner != "kprgp":
+            raise ValueError(f"qps_pc: preconditioning in face needs the kprgp solver, got "
+                             f"{inner} (qps_pc none for it)")
         if impl.equality and self.qp.eq is None:
             raise ValueError(f"qps_type: {impl.name} needs equality constraints (Gt)")
         if not impl.equality and self.qp.eq is not None:
@@ -239,6 +251,10 @@ class QPSolver:
         self.counters = Counters()
         self.counters_setup.hessian_multiplications += check_symmetric(self.qp.A, self.qp.b)
         self.norm_A = self.norm_pfp = None
+        self.preconditioner = None
+        """The in-face preconditioner's M⁻¹ (a Mat, built from ``qp.preconditioners[pc]``)."""
+        if self.pc != "none":
+            self.preconditioner = self.qp.preconditioners[self.pc]()
         self.impl.set_up(self)
         if self.transform is not None:
             self._check_circular()
@@ -275,6 +291,14 @@ class QPSolver:
                 f"{ROUNDOFF_SAFETY:g} needed): use exact ellipses (qps_circular false) or a "
                 f"looser qps_rtol"
             )
+
+    def in_face(self, eq=None, rho: float = 1.0) -> Preconditioner | None:
+        """The map KPRGP applies in face (``qp.preconditioning``): M⁻¹ in the iterated
+        variables, projected with ``eq`` and ρ (SMALSE-M); None without ``qps_pc``."""
+        if self.preconditioner is None:
+            return None
+        D = self.transform.D if self.transform is not None else None
+        return Preconditioner(self.preconditioner, D, eq, rho)
 
     def norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
         """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by Lanczos to the
@@ -471,6 +495,7 @@ class QPSolver:
         self.print(
             f"QPSolver (prefix '{self.prefix}'): type {self.type} = {self.impl.describe()}, "
             f"rtol {self.rtol:g}, atol {self.atol:g}, max_it {self.max_it}, circular "
-            f"{self.circular}, rtol relative to the {self.rtol_norm} norm, {self.impl.view()}"
+            f"{self.circular}, pc {self.pc}, rtol relative to the {self.rtol_norm} norm, "
+            f"{self.impl.view()}"
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )

@@ -1,0 +1,153 @@
+"""Preconditioners of the TFETI dual F = B K⁺ Bᵀ: M⁻¹ = B_D S B_Dᵀ (Farhat, Mandel, Roux;
+Klawonn and Widlund for the scaling), handed to the QP solver, which applies it in face
+(``-qps_pc``: only in KPRGP's CG steps on the free variables, so that the bounds and
+ellipses stay separable; Dostál, *Optimal Quadratic Programming Algorithms*, §5.10).
+
+- "lumped": S_s = K_s restricted to the dofs t of subdomain s that B acts on (a sparse
+  product);
+- "dirichlet": S_s = K_tt - K_tI K_II⁻¹ K_It, the Schur complement of the rest I (interior
+  and the free surface), the operator whose inverse is K⁺_tt where K_s is non-singular (dense
+  where F keeps the dense S = (K⁺)_ΓΓ of the group, applied by sparse solves with K_II where
+  F solves). Members of a group with the same dofs t share it.
+
+K_s is the stiffness with the Dirichlet dofs eliminated (``kplus.group_stiffness``). The
+scaling is the stiffness scaling of the rows, B_D = diag(B W⁻¹ Bᵀ)⁻¹ B W⁻¹ with W the
+diagonal of K_s at Γ: the two sides of a gluing or contact row weighted by the other side's
+share of the stiffness (1/2 each for identical neighbours, the multiplicity scaling), the
+diagonal of B_D Bᵀ one. The QP layer projects it (P M⁻¹ P on ker G, see ``qp.smalsem``).
+"""
+
+from __future__ import annotations
+
+from petsc4py import PETSc
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from orthofric.feti.kplus import _SparseCholesky, group_stiffness
+
+PRECONDITIONERS = ("lumped", "dirichlet")
+"""The kinds of M⁻¹ a dual offers (the values of ``-qps_pc`` besides "none")."""
+
+
+class _SchurOperator:
+    """S = K_ΓΓ - K_ΓI K_II⁻¹ K_IΓ of one group, applied to the rows of W (m, n_Γ): dense
+    (formed once) or by sparse solves with K_II."""
+
+    def __init__(self, k: sp.csr_matrix, surface: np.ndarray, dense: bool) -> None:
+        n = k.shape[0]
+        interior = np.setdiff1d(np.arange(n), surface)
+        self.k_gg = k[surface][:, surface].tocsr()
+        self.k_ig = k[interior][:, surface].tocsr()
+        self.dense = None
+        if len(interior) == 0:
+            self.factor = None
+            return
+        self.factor = _SparseCholesky(k[interior][:, interior].tocsr())
+        if dense:
+            x = self.factor.solve(self.k_ig.toarray())
+            s = self.k_gg.toarray() - self.k_ig.T @ x
+            self.dense = 0.5 * (s + s.T)
+            self.factor = None
+
+    def apply(self, w: np.ndarray) -> np.ndarray:
+        if self.dense is not None:
+            return w @ self.dense
+        out = (self.k_gg @ w.T).T
+        if self.factor is not None:
+            out -= (self.k_ig.T @ self.factor.solve(self.k_ig @ w.T)).T
+        return out
+
+
+class DualPreconditioner:
+    """M⁻¹ = B_D S B_Dᵀ of a ``DualProblem`` as a PETSc shell Mat (``mat``). Collective.
+
+    Args:
+        dual: the TFETI dual (``feti.dual.DualProblem``).
+        kind: one of :data:`PRECONDITIONERS`.
+
+    Attributes:
+        mat: the shell Mat (rows and columns as λ).
+        setup_time: seconds of the set-up (assembly, factorisations, dense S).
+        count: applications so far.
+    """
+
+    def __init__(self, dual, kind: str) -> None:
+        if kind not in PRECONDITIONERS:
+            raise ValueError(f"kind: expected one of {PRECONDITIONERS}, got {kind!r}")
+        t0 = time.perf_counter()
+        self.kind = kind
+        solvers = dual.solvers
+        decomp = solvers.decomp
+        c0 = dual.col_range[0]
+        ai, aj, av = dual.B.getValuesCSR()  # local rows, global columns
+        squares = PETSc.Mat().createAIJ(size=dual.B.getSizes(), csr=(ai, aj, av * av),
+                                        comm=dual.B.comm)
+        ones, touched = dual.B.createVecLeft(), dual.B.createVecRight()
+        ones.set(1.0)
+        squares.multTranspose(ones, touched)  # Σ_i b_ij²: the Γ columns B acts on
+        acts = touched.getArray(readonly=True) > 0
+        self.blocks = []  # (K_tt sparse or _SchurOperator, Γ columns of the members) per class
+        diag = dual.B.createVecRight()
+        d = diag.getArray()
+        d[:] = 1.0  # columns of no local subdomain (none): unit weight
+        for g, op in solvers.groups.items():
+            if len(op.local_members) == 0:
+                continue
+            k, _ = group_stiffness(decomp, decomp.groups[g], solvers.loads)
+            k = sp.csr_matrix(k)
+            surface = op.surface_dofs
+            starts = np.array([decomp.columns_of(s)[0] for s in op.local_members]) - c0
+            idx = starts[:, None] + np.arange(len(surface))
+            d[idx] = np.asarray(k.diagonal())[surface][None, :]
+            # members with the same columns acted on share one operator
+            classes: dict[bytes, list[int]] = {}
+            for j in range(len(starts)):
+                classes.setdefault(np.packbits(acts[idx[j]]).tobytes(), []).append(j)
+            for members in classes.values():
+                cols = np.flatnonzero(acts[idx[members[0]]])
+                if len(cols) == 0:
+                    continue
+                dofs = surface[cols]
+                if kind == "lumped":
+                    block = k[dofs][:, dofs].tocsr()
+                else:
+                    block = _SchurOperator(k, dofs, dense=op.schur is not None)
+                self.blocks.append((block, idx[members][:, cols]))
+        # B_D = diag(B W⁻¹ Bᵀ)⁻¹ B W⁻¹ (W = diag K at Γ): B with its rows and columns scaled
+        inv_w = diag.copy()
+        inv_w.reciprocal()
+        row = dual.B.createVecLeft()
+        squares.mult(inv_w, row)
+        squares.destroy()
+        ra = row.getArray()
+        ra[ra == 0] = 1.0  # an empty row (none in a TFETI B)
+        row.reciprocal()
+        self.bd = dual.B.copy()
+        self.bd.diagonalScale(L=row, R=inv_w)
+        for v in (diag, inv_w, row, ones, touched):
+            v.destroy()
+        self.w, self.z = self.bd.createVecRight(), self.bd.createVecRight()
+        self.count = 0
+        n = dual.B.getSizes()[0]
+        self.mat = PETSc.Mat().createPython((n, n), self, comm=dual.B.comm)
+        self.mat.setUp()
+        self.setup_time = time.perf_counter() - t0
+
+    def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        """y = B_D S B_Dᵀ x."""
+        self.bd.multTranspose(x, self.w)
+        w = self.w.getArray(readonly=True)
+        z = self.z.getArray()
+        z[:] = 0.0
+        for block, idx in self.blocks:
+            rows = w[idx]
+            z[idx] = (block @ rows.T).T if sp.issparse(block) else block.apply(rows)
+        self.bd.mult(self.z, y)
+        self.count += 1
+
+    def destroy(self) -> None:
+        for obj in (self.mat, self.bd, self.w, self.z):
+            obj.destroy()
