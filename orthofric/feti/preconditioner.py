@@ -11,10 +11,13 @@ ellipses stay separable; Dostál, *Optimal Quadratic Programming Algorithms*, §
   F solves). Members of a group with the same dofs t share it.
 
 K_s is the stiffness with the Dirichlet dofs eliminated (``kplus.group_stiffness``). The
-scaling is the stiffness scaling of the rows, B_D = diag(B W⁻¹ Bᵀ)⁻¹ B W⁻¹ with W the
-diagonal of K_s at Γ: the two sides of a gluing or contact row weighted by the other side's
-share of the stiffness (1/2 each for identical neighbours, the multiplicity scaling), the
-diagonal of B_D Bᵀ one. The QP layer projects it (P M⁻¹ P on ker G, see ``qp.smalsem``).
+scaling is the stiffness scaling B_D = (B W⁻¹ Bᵀ)⁻¹ B W⁻¹ with W the diagonal of K_s at Γ
+(Rixen and Farhat's for non-redundant multipliers), B_D Bᵀ = I: for two identical
+neighbours each side of a row weighted 1/2; a contact row on a node that is also glued is
+spread over the node's copies. Its diagonal alone (diag(B W⁻¹ Bᵀ)⁻¹ B W⁻¹) preconditioned
+the gluing and contact blocks of examples/punch each well (κ 144 → 18, 36 → 4) but the
+whole dual worse than none (κ 168 → 701). The QP layer projects M⁻¹ (P M⁻¹ P on ker G,
+``qp.preconditioning``).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from orthofric.feti.kplus import _SparseCholesky, group_stiffness
+from orthofric.qp.coarse import CoarseSpace
 
 PRECONDITIONERS = ("lumped", "dirichlet")
 """The kinds of M⁻¹ a dual offers (the values of ``-qps_pc`` besides "none")."""
@@ -116,20 +120,20 @@ class DualPreconditioner:
                 else:
                     block = _SchurOperator(k, dofs, dense=op.schur is not None)
                 self.blocks.append((block, idx[members][:, cols]))
-        # B_D = diag(B W⁻¹ Bᵀ)⁻¹ B W⁻¹ (W = diag K at Γ): B with its rows and columns scaled
-        inv_w = diag.copy()
-        inv_w.reciprocal()
-        row = dual.B.createVecLeft()
-        squares.mult(inv_w, row)
+        # B_D = (B W⁻¹ Bᵀ)⁻¹ B W⁻¹ (W = diag K at Γ): B W⁻¹ Bᵀ = Gtᵀ diag(w)² Gt with Gt = Bᵀ
+        # and w = W^-½, factorised once by the coarse-space machinery (sparse: it couples
+        # only the rows on copies of one node, and a mortar row's master nodes)
         squares.destroy()
-        ra = row.getArray()
-        ra[ra == 0] = 1.0  # an empty row (none in a TFETI B)
-        row.reciprocal()
-        self.bd = dual.B.copy()
-        self.bd.diagonalScale(L=row, R=inv_w)
-        for v in (diag, inv_w, row, ones, touched):
+        self.inv_w = diag.copy()
+        self.inv_w.reciprocal()
+        sqrt_w = np.sqrt(self.inv_w.getArray(readonly=True))
+        self._bt = dual.B.transpose(PETSc.Mat())
+        self.gram = CoarseSpace(self._bt, weights=sqrt_w)
+        self.B = dual.B
+        for v in (diag, ones, touched):
             v.destroy()
-        self.w, self.z = self.bd.createVecRight(), self.bd.createVecRight()
+        self.w, self.z = dual.B.createVecRight(), dual.B.createVecRight()
+        self.a, self.b = dual.B.createVecLeft(), dual.B.createVecLeft()
         self.count = 0
         n = dual.B.getSizes()[0]
         self.mat = PETSc.Mat().createPython((n, n), self, comm=dual.B.comm)
@@ -137,17 +141,22 @@ class DualPreconditioner:
         self.setup_time = time.perf_counter() - t0
 
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
-        """y = B_D S B_Dᵀ x."""
-        self.bd.multTranspose(x, self.w)
+        """y = B_D S B_Dᵀ x = A⁻¹ B W⁻¹ S W⁻¹ Bᵀ A⁻¹ x, A = B W⁻¹ Bᵀ."""
+        self.gram.solve(x, self.a)
+        self.B.multTranspose(self.a, self.w)
+        self.w.pointwiseMult(self.w, self.inv_w)
         w = self.w.getArray(readonly=True)
         z = self.z.getArray()
         z[:] = 0.0
         for block, idx in self.blocks:
             rows = w[idx]
             z[idx] = (block @ rows.T).T if sp.issparse(block) else block.apply(rows)
-        self.bd.mult(self.z, y)
+        self.z.pointwiseMult(self.z, self.inv_w)
+        self.B.mult(self.z, self.b)
+        self.gram.solve(self.b, y)
         self.count += 1
 
     def destroy(self) -> None:
-        for obj in (self.mat, self.bd, self.w, self.z):
+        self.gram.destroy()
+        for obj in (self.mat, self._bt, self.inv_w, self.w, self.z, self.a, self.b):
             obj.destroy()
