@@ -53,6 +53,8 @@ SUMMARY_UNITS = {
              "above, counts and F applications of that step; the top-level counts and times "
              "are summed over the steps, the rest is the last step's",
     "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
+    "preconditioner": "-qps_pc (kind: none, lumped, dirichlet), the applications of its M⁻¹ "
+                      "and its set-up time setup_s in s",
     "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
 }
 """The ``units`` entry of the summary: the unit of each dimensional key, and of the field
@@ -235,6 +237,7 @@ def _solve_entries(run: CaseRun, u: np.ndarray | NodalField) -> dict:
         stopping_scale=last.scale if last else None,
         stopping_scale_norm=run.contact.solver.rtol_norm,
         kplus=dual.solvers.kplus_report(),
+        preconditioner=run.contact.preconditioner_report(),
         **displacement_maxima(field.values[field.owned], comm),
         normal_contact_force_N=comm.allreduce(float(np.sum(ln)), op=MPI.SUM),
         max_normal_stress_Pa=comm.allreduce(

@@ -22,6 +22,7 @@ whole dual worse than none (κ 168 → 701). The QP layer projects M⁻¹ (P M�
 
 from __future__ import annotations
 
+from mpi4py import MPI
 from petsc4py import PETSc
 
 import time
@@ -34,6 +35,28 @@ from orthofric.qp.coarse import CoarseSpace
 
 PRECONDITIONERS = ("lumped", "dirichlet")
 """The kinds of M⁻¹ a dual offers (the values of ``-qps_pc`` besides "none")."""
+
+
+REGULARISATION = 1e-8
+"""δ / max diag(B W⁻¹ Bᵀ) of the scaling's B W⁻¹ Bᵀ + δI (redundant rows make it singular;
+the round-off of its solves then stays near ε/δ relative)."""
+
+
+def _stacked_transpose(B: PETSc.Mat, sqrt_delta: float) -> PETSc.Mat:
+    """[Bᵀ; √δ I] as an AIJ Mat: each rank its rows of Bᵀ (its Γ columns) and then √δ times
+    the identity on its rows of λ, the columns in λ's layout."""
+    bt = B.transpose(PETSc.Mat())
+    ai, aj, av = bt.getValuesCSR()
+    (n_gamma, big_gamma), (n_lam, big_lam) = bt.getSizes()
+    bt.destroy()
+    r0 = B.getOwnershipRange()[0]
+    indptr = np.concatenate([ai, ai[-1] + 1 + np.arange(n_lam)]).astype(PETSc.IntType)
+    indices = np.concatenate([aj, r0 + np.arange(n_lam)]).astype(PETSc.IntType)
+    values = np.concatenate([av, np.full(n_lam, sqrt_delta)])
+    mat = PETSc.Mat().createAIJ(size=((n_gamma + n_lam, big_gamma + big_lam), (n_lam, big_lam)),
+                                csr=(indptr, indices, values), comm=B.comm)
+    mat.assemble()
+    return mat
 
 
 class _SchurOperator:
@@ -120,15 +143,25 @@ class DualPreconditioner:
                 else:
                     block = _SchurOperator(k, dofs, dense=op.schur is not None)
                 self.blocks.append((block, idx[members][:, cols]))
-        # B_D = (B W⁻¹ Bᵀ)⁻¹ B W⁻¹ (W = diag K at Γ): B W⁻¹ Bᵀ = Gtᵀ diag(w)² Gt with Gt = Bᵀ
-        # and w = W^-½, factorised once by the coarse-space machinery (sparse: it couples
-        # only the rows on copies of one node, and a mortar row's master nodes)
-        squares.destroy()
+        # B_D = (B W⁻¹ Bᵀ)⁻¹ B W⁻¹ (W = diag K at Γ): B W⁻¹ Bᵀ + δI = Gtᵀ diag(w)² Gt with
+        # Gt = [Bᵀ; √δ I] and w = [W^-½; 1], factorised once by the coarse-space machinery
+        # (sparse: it couples only the rows on copies of one node, and a mortar row's master
+        # nodes). δ = REGULARISATION x its largest diagonal: rows redundant with others (the
+        # two beams' clamped contact pairs) make B W⁻¹ Bᵀ singular, along vectors v with
+        # Bᵀv = 0, which M⁻¹ then maps to zero, as F does.
         self.inv_w = diag.copy()
         self.inv_w.reciprocal()
-        sqrt_w = np.sqrt(self.inv_w.getArray(readonly=True))
-        self._bt = dual.B.transpose(PETSc.Mat())
-        self.gram = CoarseSpace(self._bt, weights=sqrt_w)
+        row = dual.B.createVecLeft()
+        squares.mult(self.inv_w, row)
+        squares.destroy()
+        comm = dual.B.getComm().tompi4py()
+        delta = REGULARISATION * comm.allreduce(float(np.max(row.getArray(readonly=True),
+                                                             initial=0.0)), op=MPI.MAX)
+        row.destroy()
+        self._gt = _stacked_transpose(dual.B, np.sqrt(delta))
+        weights = np.concatenate([np.sqrt(self.inv_w.getArray(readonly=True)),
+                                  np.ones(dual.B.getLocalSize()[0])])
+        self.gram = CoarseSpace(self._gt, weights=weights)
         self.B = dual.B
         for v in (diag, ones, touched):
             v.destroy()
@@ -158,5 +191,5 @@ class DualPreconditioner:
 
     def destroy(self) -> None:
         self.gram.destroy()
-        for obj in (self.mat, self._bt, self.inv_w, self.w, self.z, self.a, self.b):
+        for obj in (self.mat, self._gt, self.inv_w, self.w, self.z, self.a, self.b):
             obj.destroy()

@@ -241,6 +241,14 @@ class ContactQP:
             self.preconditioner = DualPreconditioner(self.dual, kind)
         return self.preconditioner.mat
 
+    def preconditioner_report(self) -> dict:
+        """``-qps_pc`` and, if any, the applications of its M⁻¹ and its set-up time (for
+        summary.json)."""
+        pc = self.preconditioner
+        if self.solver.pc == "none" or pc is None:
+            return dict(kind="none")
+        return dict(kind=pc.kind, applications=pc.count, setup_s=round(pc.setup_time, 3))
+
     @property
     def m_local(self) -> int:
         """Contact pairs owned by this rank."""
