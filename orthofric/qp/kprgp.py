@@ -343,7 +343,10 @@ def kprgp(
         monitor: called as monitor(it, step, norm_red) after each test of the residual.
         options: the levers (None: the paper's algorithm).
         precondition: z = M⁻¹ r on local arrays, applied in face: the CG steps take their
-            directions from z = R_F M⁻¹ R_F r (qp.preconditioning); None: z = R_F r.
+            directions from z = R_F M⁻¹ R_F r (qp.preconditioning); None: z = R_F r. The
+            Newton steps of the curved face keep their own diagonal d = 1/(1 + α κ): with M⁻¹
+            there as Π d^½ M⁻¹ d^½ Π the two beams' case d took 214 F against 135 (the punch
+            50 against 68), as R_F M⁻¹ R_F + α d on the sliding tangents 138 and 77.
 
     Returns:
         The reason the run stopped.
