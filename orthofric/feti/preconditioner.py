@@ -189,7 +189,9 @@ class DualPreconditioner:
         self.gram.solve(self.b, y)
         self.count += 1
 
-    def destroy(self) -> None:
+    def free(self) -> None:
+        """Destroy the PETSc objects (collective; not ``destroy``, which PETSc calls on the
+        context of the shell Mat)."""
         self.gram.destroy()
         for obj in (self.mat, self._gt, self.inv_w, self.w, self.z, self.a, self.b):
             obj.destroy()
