@@ -7,13 +7,15 @@ one run.
     PYTHONPATH=. .venv/bin/python studies/benchmark_preconditioner.py --only hertz_strain punch
 
 Problems (serial): the Hertz slice (``benchmarks.hertz``) in plane strain (1 + 1 subdomains,
-n = 10, 20, 40, 80) and in plane stress cut into 4 + 4 subdomains (n = 10, 20), each
+n = 10, 20, 40, 80) and in plane stress cut into 2 + 4 subdomains (n = 10, 20, 40), each
 frictionless and with Coulomb μ = 0.3; examples/punch (Coulomb and frictionless) and its
 refinement n = 8 (``benchmarks.refined.refined_punch``, Coulomb); the two beams at levels 1
 (cases a-d) and 2 (cases a, d), configuration A.
 
-Each is solved at the default rtol 1e-4 with each preconditioner and once without at
-rtol 1e-8, the reference: err_u = max over nodes ‖u - u*‖ / max ‖u*‖. Writes
+Each is solved at the default rtol 1e-4 with each preconditioner and once at rtol 1e-8 with
+the Dirichlet one, the reference (the plane-stress slices take thousands of F without; the
+stopping test is the same unpreconditioned KKT test): err_u = max over nodes ‖u - u*‖ /
+max ‖u*‖. Writes
 ``<out>/preconditioner.json`` (every run: F applications, step types, M⁻¹ applications and
 set-up time, converged, err_u, wall time), ``<out>/preconditioner.md`` (the table) and
 ``<out>/hertz_f.png`` (F against primal dofs on the Hertz refinements). Wall times depend on
@@ -33,8 +35,9 @@ from benchmark_friction import _err_u, _frictionless, _punch_data
 
 PCS = ("none", "lumped", "dirichlet")
 RTOL, RTOL_REF = 1e-4, 1e-8
+REF_PC = "dirichlet"
 HERTZ = {"hertz_strain": ("strain", (1, 1), (10, 20, 40, 80)),
-         "hertz_stress": ("stress", (4, 4), (10, 20))}
+         "hertz_stress": ("stress", (2, 4), (10, 20, 40))}
 """name -> (plane, subdomains of cylinder and block, n)."""
 GROUPS = (*HERTZ, "punch", "punch8", "two_beams1", "two_beams2")
 
@@ -104,7 +107,7 @@ def _solve_file(data: dict, base: Path, name: str, out: Path, pc: str, rtol: flo
 
 def _compare(name: str, group: str, solve) -> list[dict]:
     """The reference and each preconditioner's run of one problem: ``solve(pc, rtol)``."""
-    ref_row, ref = solve("none", RTOL_REF)
+    ref_row, ref = solve(REF_PC, RTOL_REF)
     _say(f"{name}: reference {ref_row['f_mults']} F, converged {ref_row['converged']}")
     rows = []
     for pc in PCS:

@@ -81,7 +81,7 @@ def _with_pc(pc: str):
 def test_two_beams_same_solution(scene1):
     """Level 1 case a: with the lumped and Dirichlet M⁻¹ the solve reaches the same u as a
     tight unpreconditioned one (the error test, rtol 1e-4, within 3 rtol), and Dirichlet in
-    fewer F applications (measured 49 → 34)."""
+    fewer F applications (measured 49 → 34); the run reports the M⁻¹ it applied."""
     runs = {}
     for pc, rtol in (("none", 1e-8), ("none", 1e-4), ("lumped", 1e-4), ("dirichlet", 1e-4)):
         opts = _with_pc(pc)
@@ -90,6 +90,8 @@ def test_two_beams_same_solution(scene1):
         finally:
             opts.delValue("qps_pc")
         runs[pc, rtol] = (run.result, run.dual.recover(run.lam))
+        report = run.contact.preconditioner_report()  # summary.json's "preconditioner"
+        assert report["kind"] == pc and (pc == "none" or report["applications"] > 0)
     ref = runs["none", 1e-8][1]
     scale = np.linalg.norm(ref, axis=1).max()
     for (pc, _rtol), (res, u) in runs.items():
