@@ -1,8 +1,9 @@
 """Preconditioning in face (Dostál, *Optimal Quadratic Programming Algorithms*, §5.10): an
 approximate inverse M⁻¹ of the Hessian applied only in KPRGP's CG steps on the free
 variables, z = R_F M⁻¹ R_F r (R_F zero on the active blocks). The gradient-projection,
-expansion and proportioning steps, and the stopping test, stay unpreconditioned, so the
-bounds and ellipses stay separable and a converged solve means the same with and without.
+expansion and proportioning steps, the curved face's Newton steps (their own diagonal
+preconditioner) and the stopping test stay unpreconditioned, so the bounds and ellipses stay
+separable and a converged solve means the same with and without.
 
 :class:`Preconditioner` turns the problem's M⁻¹ (a Mat, ``QPProblem.preconditioners``) into
 the array map KPRGP calls: as given, under the circular variables y = D⁻¹x (D⁻¹ M⁻¹ D⁻¹),

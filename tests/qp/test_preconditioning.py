@@ -38,17 +38,18 @@ def _jacobi(qp) -> PETSc.Mat:
     return m
 
 
-def _solve(gq, pc: str, rtol: float = 1e-9):
+def _solve(gq, pc: str, rtol: float = 1e-9, circular: bool = False):
     qp = to_petsc(gq)
     qp.preconditioners = {"jacobi": lambda: _jacobi(qp)}
     opts = PETSc.Options(PREFIX)
     opts["qps_pc"] = pc
     opts["qps_max_it"] = 100000
+    opts["qps_circular"] = circular
     try:
         solver = QPSolver(qp, PREFIX)
         solver.set_from_options()
     finally:
-        for k in ("qps_pc", "qps_max_it"):
+        for k in ("qps_pc", "qps_max_it", "qps_circular"):
             opts.delValue(k)
     solver.rtol = rtol
     x = qp.create_vec()
@@ -57,15 +58,17 @@ def _solve(gq, pc: str, rtol: float = 1e-9):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("n_eq", [0, 3], ids=["kprgp", "smalsem"])
-def test_same_solution_fewer_iterations(n_eq):
+@pytest.mark.parametrize("n_eq,circular", [(0, False), (3, False), (3, True)],
+                         ids=["kprgp", "smalsem", "smalsem-circular"])
+def test_same_solution_fewer_iterations(n_eq, circular):
     """With and without M⁻¹ the solve converges to Clarabel's solution; in face with Jacobi
     it takes under a third of the A applications (measured 312 → 39 for KPRGP alone, 701 →
-    150 for SMALSE-M, where M⁻¹ is projected: P M⁻¹ P + Q/ρ)."""
+    150 for SMALSE-M, where M⁻¹ is projected: P M⁻¹ P + Q/ρ, 743 → 148 in the circular
+    variables, where it is D⁻¹ M⁻¹ D⁻¹)."""
     gq = _scaled_qp(n_eq)
     ref = clarabel_solve(gq)
-    x0, r0 = _solve(gq, "none")
-    x1, r1 = _solve(gq, "jacobi")
+    x0, r0 = _solve(gq, "none", circular=circular)
+    x1, r1 = _solve(gq, "jacobi", circular=circular)
     assert r0.converged and r1.converged
     scale = np.linalg.norm(ref)
     assert np.linalg.norm(x0 - ref) <= 1e-5 * scale
