@@ -376,6 +376,7 @@ def kprgp(
     counters: Counters,
     monitor: Callable[[int, str, float], None] | None = None,
     options: KPRGPOptions | None = None,
+    precondition: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> ConvergedReason:
     """Run KPRGP from state.x until ``stop`` says so or max_it iterations are done.
 
@@ -394,6 +395,11 @@ def kprgp(
         counters: work counters, updated in place.
         monitor: called as monitor(it, step, norm_red) after each test of the residual.
         options: the levers (None: the paper's algorithm).
+        precondition: z = M⁻¹ r on local arrays, applied in face: the CG steps take their
+            directions from z = R_F M⁻¹ R_F r (qp.preconditioning); None: z = R_F r. The
+            Newton steps of the curved face keep their own diagonal d = 1/(1 + α κ): with M⁻¹
+            there as Π d^½ M⁻¹ d^½ Π the two beams' case d took 214 F against 135 (the punch
+            50 against 68), as R_F M⁻¹ R_F + α d on the sliding tangents 138 and 77.
 
     Returns:
         The reason the run stopped.
@@ -489,11 +495,13 @@ def kprgp(
                 r_free = ra.copy()
                 r_free[sets.constrained[active[sets.constrained]]] = 0.0
                 pa = p.array
+                z = r_free if precondition is None else np.where(
+                    active, 0.0, precondition(r_free))
                 if cg_on:  # pAp of the last CG step: p and Ap are unchanged since
-                    beta = global_dot(comm, r_free, Ap.array) / pAp
-                    pa[:] = r_free - beta * pa
+                    beta = global_dot(comm, z, Ap.array) / pAp
+                    pa[:] = z - beta * pa
                 else:
-                    pa[:] = r_free
+                    pa[:] = z
                 A.mult(p, Ap)
                 counters.hessian_multiplications += 1
                 pAp = p.dot(Ap)
@@ -579,6 +587,9 @@ class BoundConstrained(QPType):
 
     OPTIONS: tuple[Option, ...] = (ALPHA,)
 
+    precondition: Callable[[np.ndarray], np.ndarray] | None = None
+    """M⁻¹ applied in face (``qp.preconditioning``; KPRGP only), set by the owner's set-up."""
+
     def minimise(self, A: PETSc.Mat, b: PETSc.Vec, sets: ProductSet, state: KPRGPState,
                  alpha: float, stop: Callable[[float, PETSc.Vec], ConvergedReason],
                  max_it: int, counters: Counters,
@@ -592,6 +603,7 @@ class BoundConstrained(QPType):
         qps.norm_A = qps.norm_estimate(qp)
         qps.alpha = self.alpha_factor / qps.norm_A
         self.state = KPRGPState(qp.create_vec(), qp.create_vec())
+        self.precondition = qps.in_face()
 
     def solve(self, qps: Any, x0: PETSc.Vec | None, mu0: np.ndarray | None,
               restart: bool) -> tuple[ConvergedReason, list]:
@@ -679,7 +691,7 @@ class KPRGPType(BoundConstrained):
                  max_it: int, counters: Counters,
                  monitor: Callable[[int, str, float], None] | None) -> ConvergedReason:
         return kprgp(A, b, sets, state, alpha, self.gamma, stop, max_it, counters, monitor,
-                     options=self.options)
+                     options=self.options, precondition=self.precondition)
 
     def view(self) -> str:
         levers = "" if self.variant == "paper" else (
