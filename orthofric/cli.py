@@ -213,18 +213,21 @@ def kplus_line(model) -> str:
 
     decomp, option = model.decomp, model.problem.solver.kplus
     costs = kplus_plan(decomp, model.loads, option)
-    items = [(c.method, len(g.members), c.bytes_dense if c.method == "dense" else c.bytes_sparse)
+    items = [(c.method, len(g.members), c.nbytes)
              for c, g in zip(costs, decomp.groups, strict=True)]
     tot = kplus_totals(items, decomp.comm)
-    per_f = decomp.comm.allreduce(sum(c.time_dense if c.method == "dense" else c.time_sparse
-                                      for c in costs), op=MPI.MAX)
-    dense, sparse = tot["dense"], tot["sparse"]
-    need, have = memory_estimate(decomp, option), available_memory(decomp.comm)
+    per_f = decomp.comm.allreduce(sum(c.time for c in costs), op=MPI.MAX)
+    schur_setup = decomp.comm.allreduce(sum(c.setup_schur for c in costs
+                                            if c.method == "schur"), op=MPI.MAX)
+    dense, sparse, schur = tot["dense"], tot["sparse"], tot["schur"]
+    need, have = memory_estimate(decomp, option, model.loads), available_memory(decomp.comm)
     fits = ("" if have is None else f" of {have / 2**30:.3g} GB available"
             + ("" if need <= have else ": it will NOT fit, see orthofric run's refusal"))
     return (f"K+ (kplus {option}): dense S for {dense['subdomains']} subdomain(s) in "
             f"{dense['groups']} group(s), {dense['memory_gb']:.3g} GB; sparse solves for "
-            f"{sparse['subdomains']} subdomain(s), {sparse['memory_gb']:.3g} GB; "
+            f"{sparse['subdomains']} subdomain(s), {sparse['memory_gb']:.3g} GB; S on the "
+            f"coupled dofs (schur) for {schur['subdomains']} subdomain(s), "
+            f"{schur['memory_gb']:.3g} GB (~{schur_setup:.3g} s to form); "
             f"~{1e3 * per_f:.3g} ms per F application per rank (cost model); peak memory "
             f"~{need / 2**30:.3g} GB per rank (estimate){fits}")
 

@@ -287,7 +287,8 @@ def solve_history(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "
     every pair) and the solve starts from λ_{k-1} (``solve_dual(lam0=...)``). The history
     stops after a step that did not converge."""
     settings = model.problem.solver
-    check_memory(model.decomp, settings.kplus)  # refuse before the set-up if it cannot fit
+    # refuse before the set-up if it cannot fit
+    check_memory(model.decomp, settings.kplus, model.loads)
     times = model.problem.steps.times if model.problem.steps is not None else (None,)
     slip = model.slip
     solvers = lam = origin = None

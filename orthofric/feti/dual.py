@@ -10,8 +10,9 @@ Set-up is split in two so that the expensive part is done once per study:
   d, Gᵀ, e and the λ layout (see docs/INTERFACES.md).
 
 F is applied as ``B (K⁺_ΓΓ (Bᵀ λ))``: Bᵀ λ and B z are PETSc AIJ products (the scatters
-between ranks), K⁺_ΓΓ is applied per group as one dense product S over all local members, or
-by their sparse solves on Γ (``GeneralisedInverse.solve_surface``).
+between ranks), K⁺_ΓΓ is applied per group as one dense product S over all local members (for
+"schur" S on the part of Γ that B touches only), or by their sparse solves on Γ
+(``GeneralisedInverse.solve_surface``).
 """
 
 from __future__ import annotations
@@ -246,6 +247,8 @@ class DualProblem:
             n_gamma = len(op.surface_dofs)
             starts = np.array([decomp.columns_of(s)[0] for s in op.local_members], dtype=np.int64)
             idx = (starts - col_range[0])[:, None] + np.arange(n_gamma)
+            if op.coupled is not None:  # "schur": S on the part of Γ that B touches
+                idx = idx[:, op.coupled]
             blocks.append((op.kplus if op.schur is None else op.schur, idx))
         self._shell = _FShell(self.B, blocks)
         self.F = PETSc.Mat().createPython(

@@ -36,6 +36,7 @@ import scipy.sparse.linalg
 from orthofric.fem.elasticity import assemble_stiffness
 from orthofric.fem.mesh import sorted_lookup
 from orthofric.feti.decomposition import Decomposition
+from orthofric.feti.tearing import coupled_columns
 from orthofric.profiling import timed
 
 log = logging.getLogger(__name__)
@@ -47,9 +48,10 @@ for the 3,993-dof cube that is ~1 s where a sparse multi-right-hand-side solve t
 seconds. Larger ones use a sparse Cholesky of the interior block (MUMPS via PETSc) and a dense
 Schur complement on the surface. Groups applied by sparse solves never form S."""
 
-KPLUS_METHODS = ("auto", "dense", "sparse")
-"""The ``kplus`` option: "dense" S for every group, "sparse" solves for every group, or "auto"
-(``kplus_cost`` per group)."""
+KPLUS_METHODS = ("auto", "dense", "sparse", "schur")
+"""The ``kplus`` option: "dense" S for every group, "sparse" solves for every group, "schur"
+(the sparse factor and S on the Γ dofs B touches, formed by MUMPS's Schur complement) for
+every group, or "auto" (``kplus_cost`` per group)."""
 
 # ---- the cost model ------------------------------------------------------------------------
 # Rates measured on this 2-core machine (shared with other engineers; load average 1.6-2.2 while
@@ -79,6 +81,19 @@ has it (SuiteSparse), else MUMPS. Measured as the rates above: CHOLMOD factorise
 0.082 s against MUMPS's 0.087 s and the punch subdomain in 0.109 s against 0.145 s, with
 25 % fewer entries (1.11e6 against 1.47e6 on the cube), and solved one right-hand side in
 1.44 ms against 3.16 ms (the cube), 3.24 ms against 4.79 ms (the punch subdomain)."""
+SCHUR_FACTOR_TIME = 4.0e-8
+"""Seconds per factor entry of MUMPS's factorisation with a Schur block (``schur_inverse``):
+0.097-0.159 s for the 5.5k-dof punch subdomains (2.2-2.6e6 MUMPS entries, 1.1-1.3e6 CHOLMOD
+ones, whose count the model is given; measured 21 Dec 2026, 1 rank, load 0.5)."""
+SCHUR_DENSE_RATE = 1.0e10
+"""Flop/s of inverting the Schur complement (dpotrf + dpotri, n³ flops): 0.02-0.12 s for
+n = 670-1,280 there."""
+F_APPLICATIONS = 200
+"""F applications a solve is assumed to take when the set-up of "schur" is weighed against
+its gain per application (measured 118-465 on the examples and the refined punch)."""
+SCHUR_MAX_RATIO = 1.5
+""""auto" keeps the S of "schur" only if it takes at most this many times its factor's bytes
+(the factor is kept beside it)."""
 DENSE_MAX_BYTES = 2**30
 """"auto" never keeps an S larger than this (1 GiB: n_Γ ≈ 11,600), whatever the time."""
 
@@ -104,11 +119,14 @@ def _rate(table: dict[int, float], m: int) -> float:
 
 @dataclass(frozen=True)
 class KplusCost:
-    """What one group's K⁺ costs each way (``kplus_cost``): seconds per F application and bytes
-    kept, and the method chosen ("dense" or "sparse").
+    """What one group's K⁺ costs each way (``kplus_cost``): seconds per F application, bytes
+    kept and, for "schur", the seconds of forming S; the method chosen ("dense", "sparse" or
+    "schur").
 
     ``members`` is the group's count over all ranks, so that the choice, and with it the
-    rounding and the iterations, does not depend on the number of ranks."""
+    rounding and the iterations, does not depend on the number of ranks. ``n_coupled``: the
+    Γ dofs a row of B can touch (``tearing.coupled_columns``; n_Γ for a group of several
+    members), the size of the S of "schur"."""
 
     n_dofs: int
     n_gamma: int
@@ -119,39 +137,86 @@ class KplusCost:
     bytes_dense: int
     bytes_sparse: int
     method: str
+    n_coupled: int = 0
+    time_schur: float = 0.0
+    bytes_schur: int = 0
+    setup_schur: float = 0.0
+
+    @property
+    def time(self) -> float:
+        """Seconds per F application of the method chosen."""
+        return {"dense": self.time_dense, "sparse": self.time_sparse,
+                "schur": self.time_schur}[self.method]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes kept by the method chosen."""
+        return {"dense": self.bytes_dense, "sparse": self.bytes_sparse,
+                "schur": self.bytes_schur}[self.method]
 
 
 def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
-               method: str = "auto") -> KplusCost:
-    """The cost model of one group: "dense" where
+               method: str = "auto", n_coupled: int | None = None) -> KplusCost:
+    """The cost model of one group. For a group of several members (identical subdomains)
+    "dense" where
 
     - time: one GEMM of the members against S is faster per F application than their solves
       with the sparse factor (``GEMM_RATE``, ``SOLVE_TIME``), and
     - memory: S, shared by the group's members, takes at most one factor per member
       (8 n_Γ² ≤ members * 8 entries) and at most ``DENSE_MAX_BYTES``;
 
-    "sparse" otherwise. ``method`` "dense" or "sparse" overrides the choice (the costs are
-    reported all the same). A lone subdomain thus keeps S only if n_Γ² is below its factor's
-    entries, which no 3D subdomain measured comes near (the punch's: 6.0e6 against 1.5e6):
-    its GEMV is faster than the two triangular solves (1.3-1.4x per F application here, both
-    streaming their matrix once), but S takes 4x the factor's memory and a dense
-    factorisation to form (12x the set-up at h = 0.2/10). Set-up is left out of the time on
-    purpose: forming S costs a dense factorisation (or n_Γ solves) that the sparse path never
-    pays, so where the rule keeps S it is for the F applications (the identical cubes of the
-    two beams: 4 at level 1, 32 at level 2)."""
+    "sparse" otherwise. A lone subdomain (a gmsh mesh cut by SCOTCH) never keeps the S of its
+    whole Γ (n_Γ² is 4x its factor's entries on the punch's), but "schur" where
+
+    - time: the GEMV with S on its ``n_coupled`` dofs, plus forming S (``schur_setup``)
+      spread over ``F_APPLICATIONS`` applications, is faster than the two triangular solves
+      with the whole factor (on the punch's subdomains B touches 30-55 % of Γ: S of
+      0.3-1.2x the factor's entries, 5-15x faster to apply), and
+    - memory: S takes at most ``SCHUR_MAX_RATIO`` factors (the factor is kept for K⁺f and
+      the recovery) and at most ``DENSE_MAX_BYTES``;
+
+    "sparse" otherwise. ``method`` "dense", "sparse" or "schur" overrides the choice (the costs
+    are reported all the same)."""
     if method not in KPLUS_METHODS:
         raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {method!r}")
     m = max(int(members), 1)
+    n_b = n_gamma if n_coupled is None or m > 1 else int(n_coupled)
     t_dense = 2.0 * m * n_gamma**2 / _rate(GEMM_RATE, m)
     t_sparse = m * factor_entries * _rate(SOLVE_TIME, m)
+    t_schur = 2.0 * m * n_b**2 / _rate(GEMM_RATE, m)
+    setup = schur_setup(factor_entries, n_b)
     s_bytes = 8 * n_gamma**2
     factor_bytes = 8 * int(factor_entries)
     dense_factor = 8 * n_dofs**2 if n_dofs <= DENSE_MAX_DOFS else factor_bytes
     if method == "auto":
-        fits = s_bytes <= min(m * factor_bytes, DENSE_MAX_BYTES)
-        method = "dense" if t_dense < t_sparse and fits else "sparse"
+        if m > 1:
+            fits = s_bytes <= min(m * factor_bytes, DENSE_MAX_BYTES)
+            method = "dense" if t_dense < t_sparse and fits else "sparse"
+        else:
+            fits = 8 * n_b**2 <= min(SCHUR_MAX_RATIO * factor_bytes, DENSE_MAX_BYTES)
+            pays = t_schur + setup / F_APPLICATIONS < t_sparse
+            method = "schur" if fits and pays else "sparse"
     return KplusCost(int(n_dofs), int(n_gamma), m, int(factor_entries), t_dense, t_sparse,
-                     s_bytes + dense_factor, factor_bytes, method)
+                     s_bytes + dense_factor, factor_bytes, method, int(n_b), t_schur,
+                     8 * n_b**2 + factor_bytes, setup)
+
+
+def schur_setup(factor_entries: int, n_coupled: int) -> float:
+    """Seconds to form the S of "schur" (``schur_inverse``): MUMPS's partial factorisation
+    (``SCHUR_FACTOR_TIME`` per entry of the whole factor) and the dense inverse of the Schur
+    complement (n³ flops at ``SCHUR_DENSE_RATE``)."""
+    return factor_entries * SCHUR_FACTOR_TIME + float(n_coupled) ** 3 / SCHUR_DENSE_RATE
+
+
+def regularised(stiffness: sp.spmatrix, kernel: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """A = K + ρ E Eᵀ and the fixing dofs of E (``GeneralisedInverse``): the k dofs that
+    pivoted QR of Rᵀ picks, ρ the mean diagonal of K."""
+    _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
+    fixing = np.sort(piv[: kernel.shape[1]])
+    n = stiffness.shape[0]
+    reg = sp.csr_matrix((np.full(len(fixing), float(stiffness.diagonal().mean())),
+                         (fixing, fixing)), shape=(n, n))
+    return (sp.csr_matrix(stiffness) + reg).tocsr(), fixing
 
 
 class GeneralisedInverse:
@@ -193,14 +258,9 @@ class GeneralisedInverse:
                              f"kernel of K, got shape {kernel.shape}")
         if method not in self.METHODS:
             raise ValueError(f"method: expected one of {list(self.METHODS)}, got {method!r}")
-        _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
-        self.fixing_dofs = np.sort(piv[: kernel.shape[1]])
-        rho = float(stiffness.diagonal().mean())
+        a, self.fixing_dofs = regularised(stiffness, kernel)
         n = stiffness.shape[0]
         self.n = n
-        reg = sp.csr_matrix((np.full(len(self.fixing_dofs), rho),
-                             (self.fixing_dofs, self.fixing_dofs)), shape=(n, n))
-        a = sp.csr_matrix(stiffness) + reg
         self.surface = (np.zeros(0, dtype=np.int64) if surface is None
                         else np.asarray(surface, dtype=np.int64))
         is_surface = np.zeros(n, dtype=bool)
@@ -312,6 +372,70 @@ def group_stiffness(decomp: Decomposition, grp, loads) -> tuple[sp.csr_matrix,
     return (mask @ k @ mask + sp.diags(diag)).tocsr(), lift
 
 
+def _petsc_library() -> ctypes.CDLL:
+    """The PETSc shared library petsc4py loaded, for the calls petsc4py does not wrap
+    (``schur_inverse``)."""
+    with open("/proc/self/maps") as fh:
+        paths = sorted({ln.split()[-1] for ln in fh if "libpetsc" in ln.split()[-1]})
+    if not paths:
+        raise RuntimeError("schur_inverse: the PETSc library is not loaded (import petsc4py)")
+    return ctypes.CDLL(paths[0])
+
+
+def schur_inverse(a: sp.csr_matrix, dofs: np.ndarray) -> np.ndarray:
+    """The dense block (A⁻¹)[dofs, dofs] of an SPD A: MUMPS's Schur complement
+    C = A_dd − A_dI A_II⁻¹ A_Id (ICNTL(19), one partial factorisation whose last front is C)
+    inverted by LAPACK (``dpotrf``, ``dpotri``), since (A⁻¹)_dd = C⁻¹. Measured on 5.5k-dof
+    punch subdomains with 670-1,280 such dofs: 0.12-0.28 s, against 0.4-1.3 s for the
+    multi-right-hand-side solves of ``surface_block`` (the two agree to 1e-15). petsc4py 3.22
+    does not wrap MatFactorSetSchurIS / MatFactorCreateSchurComplement: called by ctypes."""
+    from petsc4py import PETSc
+
+    dofs = np.asarray(dofs, dtype=np.int64)
+    m = len(dofs)
+    if m == 0:
+        return np.zeros((0, 0))
+    if len(np.unique(dofs)) != m or dofs.min() < 0 or dofs.max() >= a.shape[0]:
+        raise ValueError(f"dofs: expected distinct dofs of the {a.shape[0]} of A")
+    lib = _petsc_library()
+    mat = PETSc.Mat().createAIJ(size=a.shape, csr=(
+        a.indptr.astype(PETSc.IntType), a.indices.astype(PETSc.IntType), a.data),
+        comm=PETSc.COMM_SELF)
+    mat.setOption(PETSc.Mat.Option.SPD, True)
+    pc = PETSc.PC().create(PETSc.COMM_SELF)
+    iset = PETSc.IS().createGeneral(dofs.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+    schur = ctypes.c_void_p()
+    try:
+        pc.setOperators(mat)
+        pc.setType("cholesky")
+        pc.setFactorSolverType("mumps")
+        pc.setFactorSetUpSolverType()  # the factor object exists now: give it the Schur dofs
+        factor = pc.getFactorMatrix()
+        if lib.MatFactorSetSchurIS(ctypes.c_void_p(factor.handle),
+                                   ctypes.c_void_p(iset.handle)) != 0:
+            raise RuntimeError("MatFactorSetSchurIS failed")
+        pc.setUp()
+        if lib.MatFactorCreateSchurComplement(ctypes.c_void_p(factor.handle),
+                                              ctypes.byref(schur), None) != 0:
+            raise RuntimeError("MatFactorCreateSchurComplement failed")
+        data = ctypes.POINTER(ctypes.c_double)()
+        if lib.MatDenseGetArray(schur, ctypes.byref(data)) != 0:
+            raise RuntimeError("MatDenseGetArray failed")
+        c = np.ctypeslib.as_array(data, shape=(m, m)).T.copy()  # column-major: C itself
+        lib.MatDenseRestoreArray(schur, ctypes.byref(data))
+    finally:
+        if schur:
+            lib.MatDestroy(ctypes.byref(schur))
+        for obj in (pc, iset, mat):
+            obj.destroy()
+    chol, info = scipy.linalg.lapack.dpotrf(c, lower=1, overwrite_a=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"Schur complement not positive definite (dpotrf {info})")
+    s, info = scipy.linalg.lapack.dpotri(chol, lower=1, overwrite_c=1)
+    s = np.tril(s)
+    return s + np.tril(s, -1).T
+
+
 def _sparse_solver() -> str:
     """CHOLMOD where PETSc has SuiteSparse, else MUMPS (see ``SPARSE_SOLVER``)."""
     from petsc4py import PETSc
@@ -387,11 +511,15 @@ class _GroupOperators:
     lift: sp.csr_matrix | None  # K_s[:, fixed]: the load of the prescribed values
     fixed: np.ndarray  # local dofs eliminated from K_s (Dirichlet "K"), sorted
     local_members: np.ndarray  # member subdomains owned by this rank
+    coupled: np.ndarray | None = None  # "schur": the positions in Γ of S's rows and columns
 
     @property
     def method(self) -> str:
-        """How F applies K⁺ here: "dense" (S) or "sparse" (solves)."""
-        return "sparse" if self.schur is None else "dense"
+        """How F applies K⁺ here: "dense" (S on Γ), "schur" (S on the ``coupled`` part of Γ)
+        or "sparse" (solves)."""
+        if self.schur is None:
+            return "sparse"
+        return "dense" if self.coupled is None else "schur"
 
     @property
     def nbytes(self) -> int:
@@ -413,6 +541,24 @@ def global_members(decomp: Decomposition) -> list[int]:
     return [total[grp.key] for grp in decomp.groups]
 
 
+def coupled_positions(decomp: Decomposition, loads, members: list[int] | None = None
+                      ) -> list[np.ndarray | None]:
+    """Per local group, the positions in its Γ that a row of B can touch
+    (``tearing.coupled_columns``) where the group is one subdomain over all ranks, None (all
+    of Γ) for a group of several members (collective; ``members``: ``global_members``)."""
+    members = global_members(decomp) if members is None else members
+    mask = coupled_columns(decomp, loads)
+    lo = decomp.column_range[0]
+    out: list[np.ndarray | None] = []
+    for grp, m in zip(decomp.groups, members, strict=True):
+        if m != 1:
+            out.append(None)
+            continue
+        a, b = decomp.columns_of(int(grp.members[0]))
+        out.append(np.flatnonzero(mask[a - lo:b - lo]))
+    return out
+
+
 def _check_kplus(kplus: str) -> str:
     if kplus not in KPLUS_METHODS:
         raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {kplus!r}")
@@ -426,27 +572,35 @@ def kplus_plan(decomp: Decomposition, loads, kplus: str = "auto") -> list[KplusC
     a fraction of the set-up where S is formed)."""
     _check_kplus(kplus)
     costs = []
+    members = global_members(decomp)
+    coupled = coupled_positions(decomp, loads, members)
     with BLAS_THREADS():
-        for grp, m in zip(decomp.groups, global_members(decomp), strict=True):
+        for grp, m, pos in zip(decomp.groups, members, coupled, strict=True):
             k, _ = group_stiffness(decomp, grp, loads)
             sparse = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
             costs.append(kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
-                                    sparse.factor_bytes // 8, kplus))
+                                    sparse.factor_bytes // 8, kplus,
+                                    None if pos is None else len(pos)))
             del sparse
     return costs
 
 
-def memory_estimate(decomp: Decomposition, kplus: str = "auto") -> float:
+def memory_estimate(decomp: Decomposition, kplus: str = "auto", loads=None) -> float:
     """Estimated peak bytes of the busiest rank (collective), before any factorisation:
     ``BASE_BYTES``, the cost model's choice per group with the factor's entries from ``FILL``
-    (S and its dense factorisation where "dense", the sparse factor elsewhere) and
-    ``BYTES_PER_DOF`` per primal dof of the rank."""
+    (S and its dense factorisation where "dense", S and the factor where "schur", the sparse
+    factor elsewhere) and ``BYTES_PER_DOF`` per primal dof of the rank. Without the load
+    case ``loads`` the S of "schur" is taken on all of Γ (an upper bound)."""
     _check_kplus(kplus)
     total = 0
-    for grp, m in zip(decomp.groups, global_members(decomp), strict=True):
+    members = global_members(decomp)
+    coupled = ([None] * len(members) if loads is None
+               else coupled_positions(decomp, loads, members))
+    for grp, m, pos in zip(decomp.groups, members, coupled, strict=True):
         cost = kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
-                          int(FILL * grp.n_dofs ** (4 / 3)), kplus)
-        total += cost.bytes_dense if cost.method == "dense" else cost.bytes_sparse
+                          int(FILL * grp.n_dofs ** (4 / 3)), kplus,
+                          None if pos is None else len(pos))
+        total += cost.nbytes
     dofs = sum(3 * len(nodes) for nodes in decomp.local_nodes)
     return float(decomp.comm.allreduce(BASE_BYTES + total + BYTES_PER_DOF * dofs,
                                        op=MPI.MAX))
@@ -468,10 +622,11 @@ def available_memory(comm: MPI.Comm) -> float | None:
     return None if free < 0 else free / ranks
 
 
-def check_memory(decomp: Decomposition, kplus: str = "auto") -> tuple[float, float | None]:
-    """(estimate, available) per rank in bytes; MemoryError, with what to change, where the
-    run would not fit (collective)."""
-    need, have = memory_estimate(decomp, kplus), available_memory(decomp.comm)
+def check_memory(decomp: Decomposition, kplus: str = "auto", loads=None
+                 ) -> tuple[float, float | None]:
+    """(estimate, available) per rank in bytes (``memory_estimate``); MemoryError, with what
+    to change, where the run would not fit (collective)."""
+    need, have = memory_estimate(decomp, kplus, loads), available_memory(decomp.comm)
     if have is not None and need > have:
         raise MemoryError(
             f"the run needs about {need / 2**30:.1f} GB per rank ({decomp.n_subdomains} "
@@ -482,11 +637,11 @@ def check_memory(decomp: Decomposition, kplus: str = "auto") -> tuple[float, flo
 
 
 def kplus_totals(items: list[tuple[str, int, int]], comm: MPI.Comm) -> dict:
-    """{"dense": {...}, "sparse": {...}} of (method, local members, bytes) per group, summed over
-    ranks: subdomains, groups (counted on each rank that holds members) and memory in GB
-    (collective)."""
+    """{"dense": {...}, "sparse": {...}, "schur": {...}} of (method, local members, bytes) per
+    group, summed over ranks: subdomains, groups (counted on each rank that holds members)
+    and memory in GB (collective)."""
     out = {}
-    for method in ("dense", "sparse"):
+    for method in ("dense", "sparse", "schur"):
         mine = [(m, b) for how, m, b in items if how == method]
         n_sub, n_grp, nbytes = comm.allreduce(
             np.array([sum(m for m, _ in mine), len(mine), sum(b for _, b in mine)], dtype=float))
@@ -536,11 +691,14 @@ class SubdomainSolvers:
         self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
         members = global_members(decomp) if reuse is None else [0] * len(decomp.groups)
+        coupled = (coupled_positions(decomp, loads, members)
+                   if reuse is None and kplus in ("auto", "schur") else [None] * len(members))
         with BLAS_THREADS():  # see _BlasThreads: one thread outside the dense kernels
             for g, grp in enumerate(decomp.groups):
                 if g not in self._factorised:
-                    self._factorised[g] = self._factorise(g, members[g])
-                self.groups[g] = _GroupOperators(*self._factorised[g], grp.members)
+                    self._factorised[g] = self._factorise(g, members[g], coupled[g])
+                *ops, positions = self._factorised[g]
+                self.groups[g] = _GroupOperators(*ops, grp.members, positions)
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
         t0 = time.perf_counter()
         self.load = {int(s): self.loads.subdomain_load(decomp, int(s)) for s in self.local}
@@ -556,32 +714,41 @@ class SubdomainSolvers:
                  len(self.local), len(self.groups), time.perf_counter() - start)
 
     @timed("setup_kplus")
-    def _factorise(self, g: int, members: int) -> tuple:
-        """K⁺, R, the surface dofs, S = (K⁺)_{ΓΓ} (None where F solves instead), the cost
-        model's figures, K_s[:, fixed] and the fixed dofs of group g (``members``: over all
-        ranks; the expensive part).
+    def _factorise(self, g: int, members: int, coupled: np.ndarray | None) -> tuple:
+        """K⁺, R, the surface dofs, S (None where F solves instead), the cost model's
+        figures, K_s[:, fixed], the fixed dofs of group g and the positions in Γ of S's rows
+        ("schur"; else None) (``members``: over all ranks; ``coupled``: the positions in Γ
+        that B touches, or None for all; the expensive part).
 
         "auto" factorises sparse first (the cost model needs the factor's entries) and keeps
-        that factor where sparse solves win; where S wins, K + ρEEᵀ is factorised as before
-        (``GeneralisedInverse`` "auto": dense, or the Schur complement beyond
-        ``DENSE_MAX_DOFS``), one factorisation with the surface dofs last giving S from its
-        trailing block and serving K⁺f (d) and primal recovery: one consistent K⁺ either way.
+        that factor where sparse solves win; where "schur" wins it also forms S on the
+        ``coupled`` dofs (``schur_inverse``: the same A, so K⁺ stays consistent with the
+        factor that serves K⁺f and the recovery); where "dense" wins, K + ρEEᵀ is factorised
+        as before (``GeneralisedInverse`` "auto": dense, or the Schur complement beyond
+        ``DENSE_MAX_DOFS``), one factorisation with the surface dofs last giving S = (K⁺)_ΓΓ
+        from its trailing block and serving K⁺f (d) and primal recovery.
         """
         grp = self.decomp.groups[g]
         k, lift = group_stiffness(self.decomp, grp, self.loads)
         n_gamma = len(grp.surface_dofs)
+        positions = np.arange(n_gamma) if coupled is None else coupled
         kplus = None
         if self.kplus != "dense":
             kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
-            cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8, self.kplus)
+            cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8, self.kplus,
+                              len(positions))
         else:
             cost = kplus_cost(grp.n_dofs, n_gamma, members, 0, "dense")
         if cost.method == "dense":
             del kplus
             kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
             return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(), cost, lift, \
-                grp.fixed
-        return kplus, grp.kernel, grp.surface_dofs, None, cost, lift, grp.fixed
+                grp.fixed, None
+        if cost.method == "schur":
+            a, _ = regularised(k, grp.kernel)
+            schur = schur_inverse(a, grp.surface_dofs[positions])
+            return kplus, grp.kernel, grp.surface_dofs, schur, cost, lift, grp.fixed, positions
+        return kplus, grp.kernel, grp.surface_dofs, None, cost, lift, grp.fixed, None
 
     def _lift_fixed(self) -> dict[int, np.ndarray]:
         """Dirichlet "K": the prescribed values u_D of each local subdomain's fixed dofs, with

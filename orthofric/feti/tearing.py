@@ -257,3 +257,27 @@ def tear(decomp: Decomposition, loads, contact_rows: ContactRows) -> Tearing:
                    n_dir, pairs, width, t1[pairs], t2[pairs], decomp.n_columns,
                    int(row_start or 0), int(totals[:3].sum()), np.flatnonzero(here), counts,
                    rhs, fixed_entries)
+
+
+def coupled_columns(decomp: Decomposition, loads) -> np.ndarray:
+    """Mask of this rank's Γ columns (``decomp.column_range``) that a row of B can touch for
+    this load case, whatever the contact rows (collective): the columns of the gluing,
+    Dirichlet and contact rows with all three directions (frictionless rows touch the same
+    columns). The rest of Γ (free surface, dofs eliminated from K) is never read or written by
+    B, so K⁺ need only be applied on these columns (``kplus`` "schur": a smaller S)."""
+    from petsc4py import PETSc
+
+    normal = decomp.contact.normal  # any tangent frame: the columns do not depend on it
+    axis = np.eye(3)[np.argmin(np.abs(normal), axis=1)]
+    t1 = axis - np.sum(normal * axis, axis=1)[:, None] * normal
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    t = tear(decomp, loads, ContactRows(True, t1, np.cross(normal, t1)))
+    lo, hi = decomp.column_range
+    marks = PETSc.Vec().createMPI((hi - lo, decomp.n_columns), comm=decomp.comm)
+    marks.set(0.0)
+    cols = np.unique(t.cols).astype(PETSc.IntType)
+    marks.setValues(cols, np.ones(len(cols)), addv=PETSc.InsertMode.ADD_VALUES)
+    marks.assemble()
+    out = marks.getArray(readonly=True) > 0
+    marks.destroy()
+    return out

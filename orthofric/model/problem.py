@@ -31,7 +31,7 @@ stiffness of the subdomains they touch (their kernel shrinks, and with it the co
 the dual keeps only gluing and contact rows), or "B", rows of B as in TFETI (the paper: every
 subdomain floats; a volume of fixed dofs, as in a plane-strain slice, then makes the dual as
 ill-conditioned as K: studies/benchmark_dirichlet.py)."""
-KPLUS = ("auto", "dense", "sparse")
+KPLUS = ("auto", "dense", "sparse", "schur")
 """How F applies K⁺ per group of subdomains (solver.kplus: orthofric.feti.kplus.KPLUS_METHODS,
 kept here for the same reason)."""
 
@@ -264,7 +264,8 @@ class Contact:
 class SolverSettings:
     """The options of studies/two_beams.py: constraints, Coulomb variant, tolerance and what
     it means (``stopping``: "error", rtol is the target relative error in u; "paper"), how F
-    applies K⁺ (``kplus``: "auto", the cost model per group; "dense" S; "sparse" solves), where
+    applies K⁺ (``kplus``: "auto", the cost model per group; "dense" S; "sparse" solves;
+    "schur" the sparse factor and S on the Γ dofs B touches), where
     the Dirichlet conditions go (``dirichlet``: "K" eliminated from the subdomains' stiffness,
     "B" rows of B as in TFETI; see ``DIRICHLET``), and PETSc options
     (e.g. ["-qps_monitor"])."""
