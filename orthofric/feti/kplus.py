@@ -91,6 +91,11 @@ n = 670-1,280 there."""
 F_APPLICATIONS = 200
 """F applications a solve is assumed to take when the set-up of "schur" is weighed against
 its gain per application (measured 118-465 on the examples and the refined punch)."""
+SCHUR_MIN_ENTRIES = 200_000
+""""auto" keeps the sparse solves of a subdomain whose factor has fewer entries (1.6 MB):
+they run from cache, several times faster than ``SOLVE_TIME`` says, so S would gain a few µs
+per F (examples/half_cylinder, six subdomains of 321-426 dofs: 0.15 ms per F by solves,
+0.05 ms with S, against the model's 1 ms), not worth its memory."""
 SCHUR_MAX_RATIO = 1.5
 """"auto" keeps the S of "schur" only if it takes at most this many times its factor's bytes
 (the factor is kept beside it)."""
@@ -173,7 +178,8 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
       with the whole factor (on the punch's subdomains B touches 30-55 % of Γ: S of
       0.3-1.2x the factor's entries, 5-15x faster to apply), and
     - memory: S takes at most ``SCHUR_MAX_RATIO`` factors (the factor is kept for K⁺f and
-      the recovery) and at most ``DENSE_MAX_BYTES``;
+      the recovery) and at most ``DENSE_MAX_BYTES``, and the factor has at least
+      ``SCHUR_MIN_ENTRIES``;
 
     "sparse" otherwise. ``method`` "dense", "sparse" or "schur" overrides the choice (the costs
     are reported all the same)."""
@@ -194,11 +200,29 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
             method = "dense" if t_dense < t_sparse and fits else "sparse"
         else:
             fits = 8 * n_b**2 <= min(SCHUR_MAX_RATIO * factor_bytes, DENSE_MAX_BYTES)
-            pays = t_schur + setup / F_APPLICATIONS < t_sparse
+            pays = (t_schur + setup / F_APPLICATIONS < t_sparse
+                    and factor_entries >= SCHUR_MIN_ENTRIES)
             method = "schur" if fits and pays else "sparse"
     return KplusCost(int(n_dofs), int(n_gamma), m, int(factor_entries), t_dense, t_sparse,
                      s_bytes + dense_factor, factor_bytes, method, int(n_b), t_schur,
                      8 * n_b**2 + factor_bytes, setup)
+
+
+def estimated_entries(n_dofs: int) -> int:
+    """Entries of the sparse Cholesky factor of a 3D subdomain of n dofs (``FILL``)."""
+    return int(FILL * n_dofs ** (4 / 3))
+
+
+def _lone_choice(n_dofs: int, n_gamma: int, members: int, n_coupled: int, kplus: str
+                 ) -> KplusCost | None:
+    """The cost model's figures where the method is known before factorising: a lone
+    subdomain under "auto" (the factor's entries estimated, ``estimated_entries``), every
+    group under "schur"; None where the factor's entries decide ("sparse", or "auto" for a
+    group of several members)."""
+    if kplus == "schur" or (kplus == "auto" and members == 1):
+        return kplus_cost(n_dofs, n_gamma, members, estimated_entries(n_dofs), kplus,
+                          n_coupled)
+    return None
 
 
 def schur_setup(factor_entries: int, n_coupled: int) -> float:
@@ -238,6 +262,10 @@ class GeneralisedInverse:
       elimination with the same two factors;
     - "sparse": a sparse Cholesky of the whole A (``SPARSE_SOLVER``), no S: F applies K⁺ on Γ
       by ``solve_surface``, and ``surface_block`` forms S by solves only when asked;
+    - "partial": MUMPS's factorisation of the whole A with the ``surface`` dofs as its Schur
+      block (``_SparseCholesky`` with ``schur``): S is the inverted Schur complement, and the
+      same factor solves with the whole A (``kplus`` "schur", where ``surface`` is the part of
+      Γ that B touches);
     - "auto": "dense" up to ``DENSE_MAX_DOFS`` dofs, else "schur" (S is formed).
 
     Args:
@@ -246,10 +274,10 @@ class GeneralisedInverse:
             Dirichlet dofs were eliminated from K so that it no longer floats (K is SPD).
         surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``),
             or on which ``solve_surface`` acts; S rows are in this order.
-        method: "dense", "schur", "sparse" or "auto".
+        method: "dense", "schur", "sparse", "partial" or "auto".
     """
 
-    METHODS = ("auto", "dense", "schur", "sparse")
+    METHODS = ("auto", "dense", "schur", "sparse", "partial")
 
     def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray,
                  surface: np.ndarray | None = None, method: str = "auto") -> None:
@@ -276,6 +304,11 @@ class GeneralisedInverse:
         if self.method == "sparse":
             self._factor = _SparseCholesky(a.tocsr(), SPARSE_SOLVER or _sparse_solver())
             self.factor_bytes = 8 * self._factor.entries
+            return
+        if self.method == "partial":
+            self._factor = _SparseCholesky(a, "mumps", schur=self.surface)
+            self.factor_bytes = 8 * self._factor.entries
+            self._schur_inv = self._factor.schur_inverse
             return
         if self.method == "dense":
             # symmetric, so the transpose is the same matrix: its F-ordered view is
@@ -309,7 +342,7 @@ class GeneralisedInverse:
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """K⁺ rhs for a vector (n,) or a block of columns (n, k)."""
         b = np.asarray(rhs, dtype=float)
-        if self.method == "sparse":
+        if self.method in ("sparse", "partial"):
             return self._factor.solve(b)
         bp = b[self._perm]
         if self.method == "dense":
@@ -382,60 +415,6 @@ def _petsc_library() -> ctypes.CDLL:
     return ctypes.CDLL(paths[0])
 
 
-def schur_inverse(a: sp.csr_matrix, dofs: np.ndarray) -> np.ndarray:
-    """The dense block (A⁻¹)[dofs, dofs] of an SPD A: MUMPS's Schur complement
-    C = A_dd − A_dI A_II⁻¹ A_Id (ICNTL(19), one partial factorisation whose last front is C)
-    inverted by LAPACK (``dpotrf``, ``dpotri``), since (A⁻¹)_dd = C⁻¹. Measured on 5.5k-dof
-    punch subdomains with 670-1,280 such dofs: 0.12-0.28 s, against 0.4-1.3 s for the
-    multi-right-hand-side solves of ``surface_block`` (the two agree to 1e-15). petsc4py 3.22
-    does not wrap MatFactorSetSchurIS / MatFactorCreateSchurComplement: called by ctypes."""
-    from petsc4py import PETSc
-
-    dofs = np.asarray(dofs, dtype=np.int64)
-    m = len(dofs)
-    if m == 0:
-        return np.zeros((0, 0))
-    if len(np.unique(dofs)) != m or dofs.min() < 0 or dofs.max() >= a.shape[0]:
-        raise ValueError(f"dofs: expected distinct dofs of the {a.shape[0]} of A")
-    lib = _petsc_library()
-    mat = PETSc.Mat().createAIJ(size=a.shape, csr=(
-        a.indptr.astype(PETSc.IntType), a.indices.astype(PETSc.IntType), a.data),
-        comm=PETSc.COMM_SELF)
-    mat.setOption(PETSc.Mat.Option.SPD, True)
-    pc = PETSc.PC().create(PETSc.COMM_SELF)
-    iset = PETSc.IS().createGeneral(dofs.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
-    schur = ctypes.c_void_p()
-    try:
-        pc.setOperators(mat)
-        pc.setType("cholesky")
-        pc.setFactorSolverType("mumps")
-        pc.setFactorSetUpSolverType()  # the factor object exists now: give it the Schur dofs
-        factor = pc.getFactorMatrix()
-        if lib.MatFactorSetSchurIS(ctypes.c_void_p(factor.handle),
-                                   ctypes.c_void_p(iset.handle)) != 0:
-            raise RuntimeError("MatFactorSetSchurIS failed")
-        pc.setUp()
-        if lib.MatFactorCreateSchurComplement(ctypes.c_void_p(factor.handle),
-                                              ctypes.byref(schur), None) != 0:
-            raise RuntimeError("MatFactorCreateSchurComplement failed")
-        data = ctypes.POINTER(ctypes.c_double)()
-        if lib.MatDenseGetArray(schur, ctypes.byref(data)) != 0:
-            raise RuntimeError("MatDenseGetArray failed")
-        c = np.ctypeslib.as_array(data, shape=(m, m)).T.copy()  # column-major: C itself
-        lib.MatDenseRestoreArray(schur, ctypes.byref(data))
-    finally:
-        if schur:
-            lib.MatDestroy(ctypes.byref(schur))
-        for obj in (pc, iset, mat):
-            obj.destroy()
-    chol, info = scipy.linalg.lapack.dpotrf(c, lower=1, overwrite_a=1)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"Schur complement not positive definite (dpotrf {info})")
-    s, info = scipy.linalg.lapack.dpotri(chol, lower=1, overwrite_c=1)
-    s = np.tril(s)
-    return s + np.tril(s, -1).T
-
-
 def _sparse_solver() -> str:
     """CHOLMOD where PETSc has SuiteSparse, else MUMPS (see ``SPARSE_SOLVER``)."""
     from petsc4py import PETSc
@@ -445,13 +424,25 @@ def _sparse_solver() -> str:
 
 class _SparseCholesky:
     """A sparse SPD factorisation (PETSc Cholesky, serial: MUMPS by default, or ``solver``)
-    with multi-column solves; ``entries``: the entries of its factor."""
+    with multi-column solves; ``entries``: the entries of its factor.
 
-    def __init__(self, a: sp.csr_matrix, solver: str = "mumps") -> None:
+    ``schur``: dofs d that MUMPS keeps as the Schur block of its partial factorisation
+    (ICNTL(19)): its last front is C = A_dd − A_dI A_II⁻¹ A_Id, inverted in place (LAPACK
+    ``dpotrf``, ``dpotri``) into ``schur_inverse`` = C⁻¹ = (A⁻¹)_dd, which MUMPS's solves with
+    the whole A then use (PETSc's condensation and expansion): one factorisation gives the
+    dense block and the solves. petsc4py 3.22 does not wrap MatFactorSetSchurIS and
+    MatFactorGetSchurComplement: they are called by ctypes (``_petsc_library``)."""
+
+    def __init__(self, a: sp.csr_matrix, solver: str = "mumps",
+                 schur: np.ndarray | None = None) -> None:
         from petsc4py import PETSc
 
         self._PETSc = PETSc
         self.n = a.shape[0]
+        self.schur_inverse: np.ndarray | None = None
+        schur = None if schur is None else np.asarray(schur, dtype=np.int64)
+        if schur is not None and solver != "mumps":
+            raise ValueError(f"solver: a Schur block needs 'mumps', got {solver!r}")
         self._mat = PETSc.Mat().createAIJ(size=a.shape, csr=(
             a.indptr.astype(PETSc.IntType), a.indices.astype(PETSc.IntType), a.data),
             comm=PETSc.COMM_SELF)
@@ -460,11 +451,51 @@ class _SparseCholesky:
         self._pc.setOperators(self._mat)
         self._pc.setType("cholesky")
         self._pc.setFactorSolverType(solver)
-        self._pc.setUp()
+        if schur is not None and len(schur):
+            self._pc.setFactorSetUpSolverType()  # the factor exists: give it the Schur dofs
+            self._schur_setup(self._pc.getFactorMatrix(), schur)
+        else:
+            self._pc.setUp()
         self._factor = self._pc.getFactorMatrix()
+        if schur is not None and len(schur) == 0:
+            self.schur_inverse = np.zeros((0, 0))
         self.solver = solver
         self.entries = (int(self._factor.getMumpsInfog(29)) if solver == "mumps"
                         else int(self._factor.getInfo()["nz_used"]))
+
+    def _schur_setup(self, factor, dofs: np.ndarray) -> None:
+        """Factorise with ``dofs`` as the Schur block and invert C in place (see the class)."""
+        PETSc = self._PETSc
+        m = len(dofs)
+        if len(np.unique(dofs)) != m or dofs.min() < 0 or dofs.max() >= self.n:
+            raise ValueError(f"schur: expected distinct dofs of the {self.n} of A")
+        lib, handle = _petsc_library(), ctypes.c_void_p(factor.handle)
+        iset = PETSc.IS().createGeneral(dofs.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+        try:
+            if lib.MatFactorSetSchurIS(handle, ctypes.c_void_p(iset.handle)) != 0:
+                raise RuntimeError("MatFactorSetSchurIS failed")
+            self._pc.setUp()
+        finally:
+            iset.destroy()
+        block, data = ctypes.c_void_p(), ctypes.POINTER(ctypes.c_double)()
+        if (lib.MatFactorGetSchurComplement(handle, ctypes.byref(block), None) != 0
+                or lib.MatDenseGetArray(block, ctypes.byref(data)) != 0):
+            raise RuntimeError("MatFactorGetSchurComplement failed")
+        # PETSc's dense storage is column-major: the C-ordered view is Cᵀ = C, its
+        # transpose the Fortran-ordered C that LAPACK factorises in place (one triangle valid)
+        view = np.ctypeslib.as_array(data, shape=(m, m))
+        chol, info = scipy.linalg.lapack.dpotrf(view.T, lower=1, overwrite_a=1)
+        if info == 0:
+            chol, info = scipy.linalg.lapack.dpotri(chol, lower=1, overwrite_c=1)
+        if info != 0 or not np.shares_memory(chol, view):
+            raise np.linalg.LinAlgError(f"Schur complement: dpotrf/dpotri failed ({info})")
+        lower = np.tril_indices(m, -1)  # the view's upper half holds C⁻¹ (dpotri's lower half
+        view[lower] = view.T[lower]  # of the Fortran-ordered C): made full symmetric
+        lib.MatDenseRestoreArray(block, ctypes.byref(data))
+        inverted = 2  # MAT_FACTOR_SCHUR_INVERTED: MUMPS's solves multiply by it
+        if lib.MatFactorRestoreSchurComplement(handle, ctypes.byref(block), inverted) != 0:
+            raise RuntimeError("MatFactorRestoreSchurComplement failed")
+        self.schur_inverse = view  # held by the factor, alive as long as this object
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """A⁻¹ rhs for a vector or a block of columns."""
@@ -567,21 +598,26 @@ def _check_kplus(kplus: str) -> str:
 
 def kplus_plan(decomp: Decomposition, loads, kplus: str = "auto") -> list[KplusCost]:
     """The cost model's figures and choice for each local group, as ``SubdomainSolvers`` would
-    make them (collective), without forming S: what ``orthofric check`` reports. Each group's
-    stiffness is assembled and factorised sparse (the factor's entries are the model's input;
-    a fraction of the set-up where S is formed)."""
+    make them (collective), without forming S: what ``orthofric check`` reports. Each group
+    that ``SubdomainSolvers`` would factorise sparse is (the factor's entries are the model's
+    input; a fraction of the set-up where S is formed); a lone subdomain given "schur" is
+    not (its entries are estimated, as there)."""
     _check_kplus(kplus)
     costs = []
     members = global_members(decomp)
     coupled = coupled_positions(decomp, loads, members)
     with BLAS_THREADS():
         for grp, m, pos in zip(decomp.groups, members, coupled, strict=True):
-            k, _ = group_stiffness(decomp, grp, loads)
-            sparse = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
-            costs.append(kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
-                                    sparse.factor_bytes // 8, kplus,
-                                    None if pos is None else len(pos)))
-            del sparse
+            n_gamma = len(grp.surface_dofs)
+            n_coupled = n_gamma if pos is None else len(pos)
+            cost = _lone_choice(grp.n_dofs, n_gamma, m, n_coupled, kplus)
+            if cost is None or cost.method == "sparse":
+                k, _ = group_stiffness(decomp, grp, loads)
+                sparse = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
+                cost = kplus_cost(grp.n_dofs, n_gamma, m, sparse.factor_bytes // 8,
+                                  kplus if cost is None else "sparse", n_coupled)
+                del sparse
+            costs.append(cost)
     return costs
 
 
@@ -598,7 +634,7 @@ def memory_estimate(decomp: Decomposition, kplus: str = "auto", loads=None) -> f
                else coupled_positions(decomp, loads, members))
     for grp, m, pos in zip(decomp.groups, members, coupled, strict=True):
         cost = kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
-                          int(FILL * grp.n_dofs ** (4 / 3)), kplus,
+                          estimated_entries(grp.n_dofs), kplus,
                           None if pos is None else len(pos))
         total += cost.nbytes
     dofs = sum(3 * len(nodes) for nodes in decomp.local_nodes)
@@ -720,35 +756,37 @@ class SubdomainSolvers:
         ("schur"; else None) (``members``: over all ranks; ``coupled``: the positions in Γ
         that B touches, or None for all; the expensive part).
 
-        "auto" factorises sparse first (the cost model needs the factor's entries) and keeps
-        that factor where sparse solves win; where "schur" wins it also forms S on the
-        ``coupled`` dofs (``schur_inverse``: the same A, so K⁺ stays consistent with the
-        factor that serves K⁺f and the recovery); where "dense" wins, K + ρEEᵀ is factorised
-        as before (``GeneralisedInverse`` "auto": dense, or the Schur complement beyond
-        ``DENSE_MAX_DOFS``), one factorisation with the surface dofs last giving S = (K⁺)_ΓΓ
-        from its trailing block and serving K⁺f (d) and primal recovery.
+        One factorisation per group serves S or the solves of F, K⁺f (d) and the recovery:
+        one consistent K⁺. A lone subdomain under "auto" is decided before factorising
+        (``_lone_choice``: the factor's entries estimated), then factorised once: "schur" by
+        MUMPS with the ``coupled`` dofs as Schur block (``GeneralisedInverse`` "partial"),
+        "sparse" by CHOLMOD. A group of several members is factorised sparse first (the
+        cost model needs the factor's entries), that factor kept where sparse solves win;
+        where "dense" wins, K + ρEEᵀ is factorised as before (``GeneralisedInverse`` "auto":
+        dense, or the Schur complement beyond ``DENSE_MAX_DOFS``) with the surface dofs last,
+        S = (K⁺)_ΓΓ from its trailing block.
         """
         grp = self.decomp.groups[g]
         k, lift = group_stiffness(self.decomp, grp, self.loads)
         n_gamma = len(grp.surface_dofs)
         positions = np.arange(n_gamma) if coupled is None else coupled
-        kplus = None
-        if self.kplus != "dense":
-            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
-            cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8, self.kplus,
-                              len(positions))
-        else:
+        ops = (grp.kernel, grp.surface_dofs)
+        if self.kplus == "dense":
             cost = kplus_cost(grp.n_dofs, n_gamma, members, 0, "dense")
-        if cost.method == "dense":
+        else:
+            cost = _lone_choice(grp.n_dofs, n_gamma, members, len(positions), self.kplus)
+        if cost is not None and cost.method == "schur":
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs[positions], "partial")
+            return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, positions)
+        if cost is None or cost.method == "sparse":
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
+            cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8,
+                              self.kplus if cost is None else "sparse", len(positions))
+            if cost.method == "sparse":
+                return (kplus, *ops, None, cost, lift, grp.fixed, None)
             del kplus
-            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
-            return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(), cost, lift, \
-                grp.fixed, None
-        if cost.method == "schur":
-            a, _ = regularised(k, grp.kernel)
-            schur = schur_inverse(a, grp.surface_dofs[positions])
-            return kplus, grp.kernel, grp.surface_dofs, schur, cost, lift, grp.fixed, positions
-        return kplus, grp.kernel, grp.surface_dofs, None, cost, lift, grp.fixed, None
+        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)  # "dense"
+        return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, None)
 
     def _lift_fixed(self) -> dict[int, np.ndarray]:
         """Dirichlet "K": the prescribed values u_D of each local subdomain's fixed dofs, with
