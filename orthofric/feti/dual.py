@@ -10,9 +10,9 @@ Set-up is split in two so that the expensive part is done once per study:
   d, Gᵀ, e and the λ layout (see docs/INTERFACES.md).
 
 F is applied as ``B (K⁺_ΓΓ (Bᵀ λ))``: Bᵀ λ and B z are PETSc AIJ products (the scatters
-between ranks), K⁺_ΓΓ is applied per group as one dense product S over all local members (for
-"schur" S on the part of Γ that B touches only), or by their sparse solves on Γ
-(``GeneralisedInverse.solve_surface``).
+between ranks), K⁺_ΓΓ is applied per group as one dense product S over all local members, or
+by ``GeneralisedInverse.solve_surface``: sparse solves on Γ, or for "schur" S on the part of Γ
+that B touches.
 """
 
 from __future__ import annotations
@@ -247,9 +247,9 @@ class DualProblem:
             n_gamma = len(op.surface_dofs)
             starts = np.array([decomp.columns_of(s)[0] for s in op.local_members], dtype=np.int64)
             idx = (starts - col_range[0])[:, None] + np.arange(n_gamma)
-            if op.coupled is not None:  # "schur": S on the part of Γ that B touches
-                idx = idx[:, op.coupled]
-            blocks.append((op.kplus if op.schur is None else op.schur, idx))
+            if op.coupled is not None:  # "schur": S on the part of Γ that B touches, applied
+                idx = idx[:, op.coupled]  # by op.kplus.solve_surface (DSYMV)
+            blocks.append((op.schur if op.method == "dense" else op.kplus, idx))
         self._shell = _FShell(self.B, blocks)
         self.F = PETSc.Mat().createPython(
             ((self.row_range[1] - self.row_range[0], t.n_rows),) * 2, self._shell, comm=comm)
