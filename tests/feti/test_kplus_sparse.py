@@ -116,7 +116,9 @@ def test_cost_model_choices(scene1, punch):
     assert kplus_cost(cube.n_dofs, len(cube.surface_dofs), 32, plan[0].factor_entries
                       ).method == "dense"
     solvers = SubdomainSolvers(punch.decomp, punch.loads, COMM)
-    assert all(op.method == "sparse" for op in solvers.groups.values())
+    # lone subdomains never keep the S of their whole Γ: sparse solves, or since "schur"
+    # (test_kplus_schur.py) S on the Γ dofs B touches where that pays
+    assert all(op.method in ("sparse", "schur") for op in solvers.groups.values())
     # a single large subdomain: S of 8 n_Γ² bytes is never worth its GEMV
     assert kplus_cost(40000, 12000, 1, 4 * 10**7).method == "sparse"
     assert kplus_cost(40000, 12000, 1, 4 * 10**7, "dense").method == "dense"
