@@ -10,6 +10,10 @@ other run gives the relative difference of its max|u| to the one-rank run.
 
     .venv/bin/python studies/benchmark_general.py --out output/benchmarks/general
     .venv/bin/python studies/benchmark_general.py --punch-n 12 --levels 2 --ranks 1
+    .venv/bin/python studies/benchmark_general.py --kplus sparse auto --ranks 1
+
+``--kplus``: each general run once per solver.kplus, one after the other in the same run
+(the machine's load then weighs on both alike).
 
 writes ``general.json`` and ``general.md`` (the table) in the output folder.
 """
@@ -19,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -32,6 +35,7 @@ from orthofric.benchmarks.refined import (
     refined_punch,
     run_problem,
     run_process,
+    with_solver,
 )
 from orthofric.io.fields import read_grid
 
@@ -47,22 +51,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="the problem files' law (Coulomb) or frictionless")
     parser.add_argument("--tight-rtol", type=float, default=1e-8)
     parser.add_argument("--tight-max-dofs", type=int, default=250_000)
+    parser.add_argument("--kplus", nargs="+", default=["auto"],
+                        choices=["auto", "dense", "sparse", "schur"],
+                        help="solver.kplus of each general run, one after the other in the "
+                        "same run (e.g. sparse auto: before and after the S of \"schur\")")
+    parser.add_argument("--no-lattice", action="store_true",
+                        help="leave out the lattice rows of the two beams")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per run, s")
     parser.add_argument("--out", default="output/benchmarks/general")
     return parser.parse_args(argv)
-
-
-def _with_solver(problem: Path, name: str, law: str, rtol: float | None = None) -> Path:
-    """A copy of a problem file beside it, frictionless if asked and at another rtol."""
-    text = problem.read_text()
-    if law == "frictionless":
-        text = re.sub(r'law = "\w+"', 'law = "frictionless"', text)
-        text = re.sub(r"^friction = .*$", "", text, flags=re.M)
-    if rtol is not None:
-        text = re.sub(r"^rtol = .*$", f"rtol = {rtol:g}", text, flags=re.M)
-    path = problem.with_name(f"{name}.toml")
-    path.write_text(text)
-    return path
 
 
 def _displacement(summary: str) -> np.ndarray:
@@ -87,6 +84,11 @@ def _lattice(level: int, ranks: int, out: Path, law: str) -> dict:
                 converged=s["converged"], reason=s["reason"])
 
 
+def _ms_per_f(rec: dict) -> float:
+    """Solve time per F application (ms): F and the iteration's own work together."""
+    return 1e3 * rec["solve_s"] / max(rec["f_applications"], 1)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     out = Path(args.out)
@@ -97,30 +99,36 @@ def main(argv: list[str] | None = None) -> int:
                  for k in args.levels]
     rows = []
     for name, problem in problems:
-        default = _with_solver(problem, "default", args.law)
         first = None
         tight = None
-        for ranks in args.ranks:
-            tag = f"{default.parent.name}_{ranks}r"
-            rec = run_problem(default, out / tag, ranks, args.timeout)
-            rec.update(problem=name, path="general", load=os.getloadavg()[0])
-            if first is None:
-                first = rec
-                if rec["primal_dofs"] <= args.tight_max_dofs:
-                    tight = run_problem(_with_solver(problem, "tight", args.law,
-                                                     args.tight_rtol),
-                                        out / f"{default.parent.name}_tight", 1, args.timeout)
+        for kplus in args.kplus:
+            default = with_solver(problem, f"default_{kplus}", args.law, kplus=kplus)
+            for ranks in args.ranks:
+                tag = f"{problem.parent.name}_{kplus}_{ranks}r"
+                rec = run_problem(default, out / tag, ranks, args.timeout)
+                rec.update(problem=name, path=f"general, kplus {kplus}",
+                           load=os.getloadavg()[0])
+                if first is None:
+                    first = rec
+                if ranks == 1 and rec["primal_dofs"] <= args.tight_max_dofs:
+                    if tight is None:
+                        tight = run_problem(with_solver(problem, "tight", args.law,
+                                                        args.tight_rtol),
+                                            out / f"{problem.parent.name}_tight", 1,
+                                            args.timeout)
                     u, ref = _displacement(rec["summary"]), _displacement(tight["summary"])
-                    rec["error_vs_tight"] = float(np.linalg.norm(u - ref) / np.linalg.norm(ref))
+                    rec["error_vs_tight"] = float(np.linalg.norm(u - ref)
+                                                  / np.linalg.norm(ref))
                     rec["tight_f_applications"] = tight["f_applications"]
-            rec["max_u_vs_1rank"] = abs(rec["max_u_mm"] - first["max_u_mm"]) / first["max_u_mm"]
-            rows.append(rec)
-            print(f"{name}, {ranks} rank(s): {rec['primal_dofs']:,} dofs, "
-                  f"{rec['subdomains']} subdomains, set-up {rec['setup_s']:.1f} s, solve "
-                  f"{rec['solve_s']:.1f} s, {rec['f_applications']} F, peak "
-                  f"{rec['peak_gb']:.2f} GB/rank, error {rec.get('error_vs_tight', '-')}",
-                  flush=True)
-        if name.startswith("two beams"):
+                rec["max_u_vs_1rank"] = (abs(rec["max_u_mm"] - first["max_u_mm"])
+                                         / first["max_u_mm"])
+                rows.append(rec)
+                print(f"{name}, kplus {kplus}, {ranks} rank(s): {rec['primal_dofs']:,} dofs, "
+                      f"{rec['subdomains']} subdomains, set-up {rec['setup_s']:.1f} s, solve "
+                      f"{rec['solve_s']:.1f} s, {rec['f_applications']} F, "
+                      f"{_ms_per_f(rec):.1f} ms per F, peak {rec['peak_gb']:.2f} GB/rank, "
+                      f"error {rec.get('error_vs_tight', '-')}", flush=True)
+        if name.startswith("two beams") and not args.no_lattice:
             level = int(name.split("L")[1].split()[0])
             for ranks in args.ranks:
                 rec = _lattice(level, ranks, out / f"lattice_L{level}_{ranks}r", args.law)
@@ -130,24 +138,25 @@ def main(argv: list[str] | None = None) -> int:
                            / first["max_u_mm"])
                 rows.append(rec)
                 print(f"  lattice, {ranks} rank(s): solve {rec['solve_s']:.1f} s, "
-                      f"{rec['f_applications']} F, peak {rec['peak_gb']:.2f} GB/rank",
-                      flush=True)
+                      f"{rec['f_applications']} F, {_ms_per_f(rec):.1f} ms per F, peak "
+                      f"{rec['peak_gb']:.2f} GB/rank", flush=True)
     meta = dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), machine=os.uname()[1],
                 cores=os.cpu_count(), law=args.law, tight_rtol=args.tight_rtol,
                 command=" ".join(["studies/benchmark_general.py"]
                                  + (sys.argv[1:] if argv is None else argv)))
     (out / "general.json").write_text(json.dumps(dict(meta=meta, runs=rows), indent=1))
-    lines = ["| problem | ranks | primal dofs | subdomains | dual dofs | set-up s | solve s | "
-             "wall s | F mults | peak GB/rank | error vs tight | max\\|u\\| vs 1 rank | load |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| problem | path | ranks | primal dofs | subdomains | dual dofs | set-up s | "
+             "solve s | wall s | F mults | ms per F | peak GB/rank | error vs tight | "
+             "max\\|u\\| vs first | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         err = f"{r['error_vs_tight']:.1e}" if "error_vs_tight" in r else "-"
         setup = f"{r['setup_s']:.1f}" if r.get("setup_s") is not None else "-"
         f = str(r["f_applications"]) + ("" if r["converged"] else " (not conv.)")
-        lines.append(f"| {r['problem']} | {r['ranks']} | {r['primal_dofs']:,} | "
+        lines.append(f"| {r['problem']} | {r['path']} | {r['ranks']} | {r['primal_dofs']:,} | "
                      f"{r['subdomains']} | {r['dual_dofs']:,} | {setup} | {r['solve_s']:.1f} | "
-                     f"{r['wall_s']:.1f} | {f} | {r['peak_gb']:.2f} | {err} | "
-                     f"{r['max_u_vs_1rank']:.1e} | {r['load']:.1f} |")
+                     f"{r['wall_s']:.1f} | {f} | {_ms_per_f(r):.1f} | {r['peak_gb']:.2f} | "
+                     f"{err} | {r['max_u_vs_1rank']:.1e} | {r['load']:.1f} |")
     (out / "general.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -23,13 +23,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from orthofric.benchmarks.refined import refined_punch, run_problem
+from orthofric.benchmarks.refined import refined_punch, run_problem, with_solver
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -42,15 +41,6 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--rates", action="store_true", help="measure the cost model's rates")
     parser.add_argument("--out", default="output/benchmarks/kplus")
     return parser.parse_args(argv)
-
-
-def with_kplus(problem: Path, method: str) -> Path:
-    """A copy of the problem file beside it with solver.kplus = method."""
-    text = problem.read_text()
-    text = re.sub(r"^\[solver\]\n", f'[solver]\nkplus = "{method}"\n', text, flags=re.M)
-    path = problem.with_name(f"problem_{method}.toml")
-    path.write_text(text)
-    return path
 
 
 def load_average() -> float:
@@ -66,7 +56,8 @@ def benchmark(args: argparse.Namespace) -> dict:
             problem, parts = refined_punch(Path(tmp) / f"n{n}", n, args.dofs_per_subdomain)
             for method in args.methods:
                 load = load_average()
-                rec = run_problem(with_kplus(problem, method), out / f"n{n}_{method}")
+                rec = run_problem(with_solver(problem, f"problem_{method}", kplus=method),
+                                  out / f"n{n}_{method}")
                 rec.update(n=n, h=0.2 / n, method=method, parts=parts, load_before=load,
                            load_after=load_average())
                 records.append(rec)

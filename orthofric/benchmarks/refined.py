@@ -6,6 +6,7 @@
 - ``general_two_beams``: the two beams at level k as two gmsh volumes, one per body (not the
   lattice's cubes), 10 k Q1 cells per unit length, cut by SCOTCH into 2 k³ subdomains each:
   the benchmark's problem through the path a user's own mesh takes;
+- ``with_solver``: a copy of a problem file with another law, rtol or ``solver.kplus``;
 - ``run_problem``: ``orthofric run`` on 1 or more ranks (``run_process``); the figures of its
   summary.json.
 """
@@ -89,6 +90,28 @@ def general_two_beams(folder: Path, level: int) -> Path:
         raise ValueError("examples/two_beams/problem.toml: expected two subdomains = \"mesh\"")
     (folder / "problem.toml").write_text(text)
     return folder / "problem.toml"
+
+
+def with_solver(problem: Path, name: str, law: str = "problem", rtol: float | None = None,
+                kplus: str | None = None) -> Path:
+    """A copy ``name``.toml of a problem file beside it: frictionless if ``law`` says so
+    (else the file's law), at another ``rtol``, with ``solver.kplus`` = ``kplus``."""
+    if law not in ("problem", "frictionless"):
+        raise ValueError(f"law: expected 'problem' or 'frictionless', got {law!r}")
+    text = problem.read_text()
+    if law == "frictionless":
+        text = re.sub(r'law = "\w+"', 'law = "frictionless"', text)
+        text = re.sub(r"^friction = .*$", "", text, flags=re.M)
+    if rtol is not None:
+        text = re.sub(r"^rtol = .*$", f"rtol = {rtol:g}", text, flags=re.M)
+    if kplus is not None:
+        text, count = re.subn(r"^\[solver\]\n", f'[solver]\nkplus = "{kplus}"\n', text,
+                              flags=re.M)
+        if count != 1:
+            raise ValueError(f"{problem}: expected one [solver] table to set kplus in")
+    path = problem.with_name(f"{name}.toml")
+    path.write_text(text)
+    return path
 
 
 def run_process(cmd: list[str], ranks: int = 1, timeout: float | None = None
