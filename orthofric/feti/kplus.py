@@ -81,6 +81,10 @@ has it (SuiteSparse), else MUMPS. Measured as the rates above: CHOLMOD factorise
 0.082 s against MUMPS's 0.087 s and the punch subdomain in 0.109 s against 0.145 s, with
 25 % fewer entries (1.11e6 against 1.47e6 on the cube), and solved one right-hand side in
 1.44 ms against 3.16 ms (the cube), 3.24 ms against 4.79 ms (the punch subdomain)."""
+SYMV_RATE = 6.0e9
+"""Flop/s (2 n² per product) of the DSYMV that applies the S of "schur" to one row: twelve
+symmetric S of n = 1100 out of cache, one after the other, 4.8 ms against 8.0 ms by DGEMV
+(3.6e9, ``GEMM_RATE[1]``); it reads one triangle. Measured 21 Dec 2026, load 3-4."""
 SCHUR_FACTOR_TIME = 4.0e-8
 """Seconds per factor entry of MUMPS's factorisation with a Schur block (``schur_inverse``):
 0.097-0.159 s for the 5.5k-dof punch subdomains (2.2-2.6e6 MUMPS entries, 1.1-1.3e6 CHOLMOD
@@ -173,7 +177,8 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
     "sparse" otherwise. A lone subdomain (a gmsh mesh cut by SCOTCH) never keeps the S of its
     whole Γ (n_Γ² is 4x its factor's entries on the punch's), but "schur" where
 
-    - time: the GEMV with S on its ``n_coupled`` dofs, plus forming S (``schur_setup``)
+    - time: the DSYMV with S on its ``n_coupled`` dofs (``SYMV_RATE``), plus forming S
+      (``schur_setup``)
       spread over ``F_APPLICATIONS`` applications, is faster than the two triangular solves
       with the whole factor (on the punch's subdomains B touches 30-55 % of Γ: S of
       0.3-1.2x the factor's entries, 5-15x faster to apply), and
@@ -189,7 +194,7 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
     n_b = n_gamma if n_coupled is None or m > 1 else int(n_coupled)
     t_dense = 2.0 * m * n_gamma**2 / _rate(GEMM_RATE, m)
     t_sparse = m * factor_entries * _rate(SOLVE_TIME, m)
-    t_schur = 2.0 * m * n_b**2 / _rate(GEMM_RATE, m)
+    t_schur = 2.0 * m * n_b**2 / (SYMV_RATE if m == 1 else _rate(GEMM_RATE, m))
     setup = schur_setup(factor_entries, n_b)
     s_bytes = 8 * n_gamma**2
     factor_bytes = 8 * int(factor_entries)
@@ -262,10 +267,10 @@ class GeneralisedInverse:
       elimination with the same two factors;
     - "sparse": a sparse Cholesky of the whole A (``SPARSE_SOLVER``), no S: F applies K⁺ on Γ
       by ``solve_surface``, and ``surface_block`` forms S by solves only when asked;
-    - "partial": MUMPS's factorisation of the whole A with the ``surface`` dofs as its Schur
-      block (``_SparseCholesky`` with ``schur``): S is the inverted Schur complement, and the
-      same factor solves with the whole A (``kplus`` "schur", where ``surface`` is the part of
-      Γ that B touches);
+    - "partial": S from MUMPS's factorisation of A with the ``surface`` dofs as its Schur
+      block (``_SparseCholesky`` with ``schur``: S is the inverted Schur complement), then
+      MUMPS freed and the solves by a sparse Cholesky as "sparse" (``kplus`` "schur", where
+      ``surface`` is the part of Γ that B touches);
     - "auto": "dense" up to ``DENSE_MAX_DOFS`` dofs, else "schur" (S is formed).
 
     Args:
@@ -305,10 +310,14 @@ class GeneralisedInverse:
             self._factor = _SparseCholesky(a.tocsr(), SPARSE_SOLVER or _sparse_solver())
             self.factor_bytes = 8 * self._factor.entries
             return
-        if self.method == "partial":
-            self._factor = _SparseCholesky(a, "mumps", schur=self.surface)
+        if self.method == "partial":  # S from MUMPS, copied out; MUMPS freed before the
+            # factor that solves (CHOLMOD): MUMPS kept took 40-85 MB per 5.5k-dof punch
+            # subdomain against 12-26 MB for CHOLMOD's, and S is 4-14 MB
+            schur = _SparseCholesky(a, "mumps", schur=self.surface)
+            self._schur_inv = np.array(schur.schur_inverse)
+            del schur
+            self._factor = _SparseCholesky(a, SPARSE_SOLVER or _sparse_solver())
             self.factor_bytes = 8 * self._factor.entries
-            self._schur_inv = self._factor.schur_inverse
             return
         if self.method == "dense":
             # symmetric, so the transpose is the same matrix: its F-ordered view is
@@ -435,9 +444,11 @@ class _SparseCholesky:
     ``schur``: dofs d that MUMPS keeps as the Schur block of its partial factorisation
     (ICNTL(19)): its last front is C = A_dd − A_dI A_II⁻¹ A_Id, inverted in place (LAPACK
     ``dpotrf``, ``dpotri``) into ``schur_inverse`` = C⁻¹ = (A⁻¹)_dd, which MUMPS's solves with
-    the whole A then use (PETSc's condensation and expansion): one factorisation gives the
-    dense block and the solves. petsc4py 3.22 does not wrap MatFactorSetSchurIS and
-    MatFactorGetSchurComplement: they are called by ctypes (``_petsc_library``)."""
+    the whole A then use (PETSc's condensation and expansion), so that one factorisation could
+    give the dense block and the solves (``GeneralisedInverse`` "partial" copies S out and
+    solves with a leaner CHOLMOD factor instead). petsc4py 3.22 does not wrap
+    MatFactorSetSchurIS and MatFactorGetSchurComplement: they are called by ctypes
+    (``_petsc_library``)."""
 
     def __init__(self, a: sp.csr_matrix, solver: str = "mumps",
                  schur: np.ndarray | None = None) -> None:
@@ -764,10 +775,11 @@ class SubdomainSolvers:
 
         One factorisation per group serves S or the solves of F, K⁺f (d) and the recovery:
         one consistent K⁺. A lone subdomain under "auto" is decided before factorising
-        (``_lone_choice``: the factor's entries estimated), then factorised once: "schur" by
-        MUMPS with the ``coupled`` dofs as Schur block (``GeneralisedInverse`` "partial"),
-        "sparse" by CHOLMOD. A group of several members is factorised sparse first (the
-        cost model needs the factor's entries), that factor kept where sparse solves win;
+        (``_lone_choice``: the factor's entries estimated), then factorised: "schur" by
+        MUMPS with the ``coupled`` dofs as Schur block for S, then by CHOLMOD for the solves
+        (``GeneralisedInverse`` "partial"), "sparse" by CHOLMOD alone. A group of several
+        members is factorised sparse first (the cost model needs the factor's entries), that
+        factor kept where sparse solves win;
         where "dense" wins, K + ρEEᵀ is factorised as before (``GeneralisedInverse`` "auto":
         dense, or the Schur complement beyond ``DENSE_MAX_DOFS``) with the surface dofs last,
         S = (K⁺)_ΓΓ from its trailing block.
