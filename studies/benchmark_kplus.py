@@ -36,7 +36,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--n", type=int, nargs="+", default=[6, 10, 12],
                         help="refinements: mesh size h = 0.2 / n")
     parser.add_argument("--methods", nargs="+", default=["dense", "auto"],
-                        choices=["auto", "dense", "sparse"])
+                        choices=["auto", "dense", "sparse", "schur"])
     parser.add_argument("--dofs-per-subdomain", type=int, default=5000)
     parser.add_argument("--rates", action="store_true", help="measure the cost model's rates")
     parser.add_argument("--out", default="output/benchmarks/kplus")
@@ -72,7 +72,7 @@ def benchmark(args: argparse.Namespace) -> dict:
 def table(result: dict) -> str:
     """The markdown table of ``benchmark``'s runs, with max|u|'s difference to the first
     method of the same n."""
-    lines = ["| n | primal dofs | subdomains | kplus | dense/sparse subdomains | set-up s | "
+    lines = ["| n | primal dofs | subdomains | kplus | dense/sparse/schur subdomains | set-up s | "
              "solve s | F mults | peak GB | max\\|u\\| mm | rel. diff | load |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     first: dict[int, float] = {}
@@ -81,7 +81,8 @@ def table(result: dict) -> str:
         k = r["kplus"]
         lines.append(
             f"| {r['n']} | {r['primal_dofs']:,} | {r['subdomains']} | {r['method']} | "
-            f"{k['dense']['subdomains']}/{k['sparse']['subdomains']} | {r['setup_s']:.1f} | "
+            f"{k['dense']['subdomains']}/{k['sparse']['subdomains']}/"
+            f"{k.get('schur', {}).get('subdomains', 0)} | {r['setup_s']:.1f} | "
             f"{r['solve_s']:.1f} | {r['f_applications']} | {r['peak_gb']:.2f} | "
             f"{r['max_u_mm']:.6f} | {abs(r['max_u_mm'] - ref) / ref:.1e} | "
             f"{r['load_before']:.1f}-{r['load_after']:.1f} |")
@@ -101,20 +102,18 @@ def rates() -> dict:
     """The GEMM rate and the sparse solve time per factor entry of the cost model, on the
     two beams' level-1 cube."""
     import numpy as np
-    import scipy.sparse as sp
+    import scipy.linalg.blas
 
     from orthofric.benchmarks.two_beams.study import build_scene
     from orthofric.fem.elasticity import assemble_stiffness
-    from orthofric.feti.kplus import BLAS_THREADS, GeneralisedInverse, _SparseCholesky
+    from orthofric.feti.kplus import BLAS_THREADS, _SparseCholesky, regularised
 
     scene = build_scene(1, "A")
     decomp = scene.solvers.decomp
     grp = decomp.groups[0]
     k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells,
                            scene.model.loads.material(grp.body))
-    fix = GeneralisedInverse(k, grp.kernel).fixing_dofs
-    a = (sp.csr_matrix(k) + sp.csr_matrix((np.full(len(fix), k.diagonal().mean()),
-                                           (fix, fix)), shape=k.shape)).tocsr()
+    a, _ = regularised(k, grp.kernel)
     n, dofs = a.shape[0], grp.surface_dofs
     rng = np.random.default_rng(0)
     out = dict(n_dofs=n, n_gamma=len(dofs), load_before=load_average(), solve={}, gemm={})
@@ -134,6 +133,17 @@ def rates() -> dict:
             w, z = rng.standard_normal((m, len(dofs))), np.empty((m, len(dofs)))
             t = _best(lambda: np.matmul(w, s, out=z))  # noqa: B023
             out["gemm"][m] = 2.0 * m * len(dofs) ** 2 / t
+        # "schur": the DSYMV of S (one row), and forming S on half of Γ by MUMPS's Schur
+        # complement (partial factorisation, then the dense inverse)
+        sym = np.asfortranarray(s + s.T)
+        x = rng.standard_normal(len(dofs))
+        out["symv"] = 2.0 * len(dofs) ** 2 / _best(
+            lambda: scipy.linalg.blas.dsymv(1.0, sym, x, lower=1))
+        half = np.sort(rng.choice(dofs, len(dofs) // 2, replace=False))
+        t0 = time.perf_counter()
+        schur = _SparseCholesky(a, "mumps", schur=half)
+        out["schur_setup"] = dict(n_coupled=len(half), seconds=time.perf_counter() - t0,
+                                  mumps_entries=schur.entries)
     out["load_after"] = load_average()
     return out
 
@@ -146,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
         result = rates()
         (out / "kplus_rates.json").write_text(json.dumps(result, indent=2))
         print("GEMM flop/s by m: " + ", ".join(f"{m}: {r:.3g}" for m, r in result["gemm"].items()))
+        print(f"DSYMV flop/s: {result['symv']:.3g}; S on {result['schur_setup']['n_coupled']} "
+              f"dofs formed in {result['schur_setup']['seconds']:.3f} s")
         for solver, rec in result["solve"].items():
             print(f"{solver}: factorised in {rec['factorise_s']:.3f} s, {rec['entries']} entries; "
                   "s per entry and column by m: "
