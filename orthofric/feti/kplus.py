@@ -178,10 +178,10 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
     whole Γ (n_Γ² is 4x its factor's entries on the punch's), but "schur" where
 
     - time: the DSYMV with S on its ``n_coupled`` dofs (``SYMV_RATE``), plus forming S
-      (``schur_setup``)
-      spread over ``F_APPLICATIONS`` applications, is faster than the two triangular solves
-      with the whole factor (on the punch's subdomains B touches 30-55 % of Γ: S of
-      0.3-1.2x the factor's entries, 5-15x faster to apply), and
+      (``schur_setup``) spread over ``F_APPLICATIONS`` applications, is faster than the two
+      triangular solves with the whole factor (B touches 43 % of Γ on the refined punch's
+      subdomains at n = 8, 80 % at n = 12: S of 0.3-1.4x the factor's entries; F 5.5x
+      faster at n = 8, 3x at n = 12, BENCHMARKS.md), and
     - memory: S takes at most ``SCHUR_MAX_RATIO`` factors (the factor is kept for K⁺f and
       the recovery) and at most ``DENSE_MAX_BYTES``, and the factor has at least
       ``SCHUR_MIN_ENTRIES``;
@@ -420,6 +420,7 @@ def group_stiffness(decomp: Decomposition, grp, loads) -> tuple[sp.csr_matrix,
     return (mask @ k @ mask + sp.diags(diag)).tocsr(), lift
 
 
+@functools.cache
 def _petsc_library() -> ctypes.CDLL:
     """The PETSc shared library petsc4py loaded, for the calls petsc4py does not wrap
     (``schur_inverse``)."""
