@@ -36,6 +36,7 @@ import scipy.sparse.linalg
 from orthofric.fem.elasticity import assemble_stiffness
 from orthofric.fem.mesh import sorted_lookup
 from orthofric.feti.decomposition import Decomposition
+from orthofric.feti.tearing import coupled_columns
 from orthofric.profiling import timed
 
 log = logging.getLogger(__name__)
@@ -47,9 +48,10 @@ for the 3,993-dof cube that is ~1 s where a sparse multi-right-hand-side solve t
 seconds. Larger ones use a sparse Cholesky of the interior block (MUMPS via PETSc) and a dense
 Schur complement on the surface. Groups applied by sparse solves never form S."""
 
-KPLUS_METHODS = ("auto", "dense", "sparse")
-"""The ``kplus`` option: "dense" S for every group, "sparse" solves for every group, or "auto"
-(``kplus_cost`` per group)."""
+KPLUS_METHODS = ("auto", "dense", "sparse", "schur")
+"""The ``kplus`` option: "dense" S for every group, "sparse" solves for every group, "schur"
+(the sparse factor and S on the Γ dofs B touches, formed by MUMPS's Schur complement) for
+every group, or "auto" (``kplus_cost`` per group)."""
 
 # ---- the cost model ------------------------------------------------------------------------
 # Rates measured on this 2-core machine (shared with other engineers; load average 1.6-2.2 while
@@ -79,6 +81,28 @@ has it (SuiteSparse), else MUMPS. Measured as the rates above: CHOLMOD factorise
 0.082 s against MUMPS's 0.087 s and the punch subdomain in 0.109 s against 0.145 s, with
 25 % fewer entries (1.11e6 against 1.47e6 on the cube), and solved one right-hand side in
 1.44 ms against 3.16 ms (the cube), 3.24 ms against 4.79 ms (the punch subdomain)."""
+SYMV_RATE = 6.0e9
+"""Flop/s (2 n² per product) of the DSYMV that applies the S of "schur" to one row: twelve
+symmetric S of n = 1100 out of cache, one after the other, 4.8 ms against 8.0 ms by DGEMV
+(3.6e9, ``GEMM_RATE[1]``); it reads one triangle. Measured 21 Dec 2026, load 3-4."""
+SCHUR_FACTOR_TIME = 4.0e-8
+"""Seconds per factor entry of MUMPS's factorisation with a Schur block (``schur_inverse``):
+0.097-0.159 s for the 5.5k-dof punch subdomains (2.2-2.6e6 MUMPS entries, 1.1-1.3e6 CHOLMOD
+ones, whose count the model is given; measured 21 Dec 2026, 1 rank, load 0.5)."""
+SCHUR_DENSE_RATE = 1.0e10
+"""Flop/s of inverting the Schur complement (dpotrf + dpotri, n³ flops): 0.02-0.12 s for
+n = 670-1,280 there."""
+F_APPLICATIONS = 200
+"""F applications a solve is assumed to take when the set-up of "schur" is weighed against
+its gain per application (measured 118-465 on the examples and the refined punch)."""
+SCHUR_MIN_ENTRIES = 200_000
+""""auto" keeps the sparse solves of a subdomain whose factor has fewer entries (1.6 MB):
+they run from cache, several times faster than ``SOLVE_TIME`` says, so S would gain a few µs
+per F (examples/half_cylinder, six subdomains of 321-426 dofs: 0.15 ms per F by solves,
+0.05 ms with S, against the model's 1 ms), not worth its memory."""
+SCHUR_MAX_RATIO = 1.5
+""""auto" keeps the S of "schur" only if it takes at most this many times its factor's bytes
+(the factor is kept beside it)."""
 DENSE_MAX_BYTES = 2**30
 """"auto" never keeps an S larger than this (1 GiB: n_Γ ≈ 11,600), whatever the time."""
 
@@ -104,11 +128,14 @@ def _rate(table: dict[int, float], m: int) -> float:
 
 @dataclass(frozen=True)
 class KplusCost:
-    """What one group's K⁺ costs each way (``kplus_cost``): seconds per F application and bytes
-    kept, and the method chosen ("dense" or "sparse").
+    """What one group's K⁺ costs each way (``kplus_cost``): seconds per F application, bytes
+    kept and, for "schur", the seconds of forming S; the method chosen ("dense", "sparse" or
+    "schur").
 
     ``members`` is the group's count over all ranks, so that the choice, and with it the
-    rounding and the iterations, does not depend on the number of ranks."""
+    rounding and the iterations, does not depend on the number of ranks. ``n_coupled``: the
+    Γ dofs a row of B can touch (``tearing.coupled_columns``; n_Γ for a group of several
+    members), the size of the S of "schur"."""
 
     n_dofs: int
     n_gamma: int
@@ -119,39 +146,106 @@ class KplusCost:
     bytes_dense: int
     bytes_sparse: int
     method: str
+    n_coupled: int = 0
+    time_schur: float = 0.0
+    bytes_schur: int = 0
+    setup_schur: float = 0.0
+
+    @property
+    def time(self) -> float:
+        """Seconds per F application of the method chosen."""
+        return {"dense": self.time_dense, "sparse": self.time_sparse,
+                "schur": self.time_schur}[self.method]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes kept by the method chosen."""
+        return {"dense": self.bytes_dense, "sparse": self.bytes_sparse,
+                "schur": self.bytes_schur}[self.method]
 
 
 def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
-               method: str = "auto") -> KplusCost:
-    """The cost model of one group: "dense" where
+               method: str = "auto", n_coupled: int | None = None) -> KplusCost:
+    """The cost model of one group. For a group of several members (identical subdomains)
+    "dense" where
 
     - time: one GEMM of the members against S is faster per F application than their solves
       with the sparse factor (``GEMM_RATE``, ``SOLVE_TIME``), and
     - memory: S, shared by the group's members, takes at most one factor per member
       (8 n_Γ² ≤ members * 8 entries) and at most ``DENSE_MAX_BYTES``;
 
-    "sparse" otherwise. ``method`` "dense" or "sparse" overrides the choice (the costs are
-    reported all the same). A lone subdomain thus keeps S only if n_Γ² is below its factor's
-    entries, which no 3D subdomain measured comes near (the punch's: 6.0e6 against 1.5e6):
-    its GEMV is faster than the two triangular solves (1.3-1.4x per F application here, both
-    streaming their matrix once), but S takes 4x the factor's memory and a dense
-    factorisation to form (12x the set-up at h = 0.2/10). Set-up is left out of the time on
-    purpose: forming S costs a dense factorisation (or n_Γ solves) that the sparse path never
-    pays, so where the rule keeps S it is for the F applications (the identical cubes of the
-    two beams: 4 at level 1, 32 at level 2)."""
+    "sparse" otherwise. A lone subdomain (a gmsh mesh cut by SCOTCH) never keeps the S of its
+    whole Γ (n_Γ² is 4x its factor's entries on the punch's), but "schur" where
+
+    - time: the DSYMV with S on its ``n_coupled`` dofs (``SYMV_RATE``), plus forming S
+      (``schur_setup``) spread over ``F_APPLICATIONS`` applications, is faster than the two
+      triangular solves with the whole factor (B touches 43 % of Γ on the refined punch's
+      subdomains at n = 8, 80 % at n = 12: S of 0.3-1.4x the factor's entries; F 5.5x
+      faster at n = 8, 3x at n = 12, BENCHMARKS.md), and
+    - memory: S takes at most ``SCHUR_MAX_RATIO`` factors (the factor is kept for K⁺f and
+      the recovery) and at most ``DENSE_MAX_BYTES``, and the factor has at least
+      ``SCHUR_MIN_ENTRIES``;
+
+    "sparse" otherwise. ``method`` "dense", "sparse" or "schur" overrides the choice (the costs
+    are reported all the same)."""
     if method not in KPLUS_METHODS:
         raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {method!r}")
     m = max(int(members), 1)
+    n_b = n_gamma if n_coupled is None or m > 1 else int(n_coupled)
     t_dense = 2.0 * m * n_gamma**2 / _rate(GEMM_RATE, m)
     t_sparse = m * factor_entries * _rate(SOLVE_TIME, m)
+    t_schur = 2.0 * m * n_b**2 / (SYMV_RATE if m == 1 else _rate(GEMM_RATE, m))
+    setup = schur_setup(factor_entries, n_b)
     s_bytes = 8 * n_gamma**2
     factor_bytes = 8 * int(factor_entries)
     dense_factor = 8 * n_dofs**2 if n_dofs <= DENSE_MAX_DOFS else factor_bytes
     if method == "auto":
-        fits = s_bytes <= min(m * factor_bytes, DENSE_MAX_BYTES)
-        method = "dense" if t_dense < t_sparse and fits else "sparse"
+        if m > 1:
+            fits = s_bytes <= min(m * factor_bytes, DENSE_MAX_BYTES)
+            method = "dense" if t_dense < t_sparse and fits else "sparse"
+        else:
+            fits = 8 * n_b**2 <= min(SCHUR_MAX_RATIO * factor_bytes, DENSE_MAX_BYTES)
+            pays = (t_schur + setup / F_APPLICATIONS < t_sparse
+                    and factor_entries >= SCHUR_MIN_ENTRIES)
+            method = "schur" if fits and pays else "sparse"
     return KplusCost(int(n_dofs), int(n_gamma), m, int(factor_entries), t_dense, t_sparse,
-                     s_bytes + dense_factor, factor_bytes, method)
+                     s_bytes + dense_factor, factor_bytes, method, int(n_b), t_schur,
+                     8 * n_b**2 + factor_bytes, setup)
+
+
+def estimated_entries(n_dofs: int) -> int:
+    """Entries of the sparse Cholesky factor of a 3D subdomain of n dofs (``FILL``)."""
+    return int(FILL * n_dofs ** (4 / 3))
+
+
+def _lone_choice(n_dofs: int, n_gamma: int, members: int, n_coupled: int, kplus: str
+                 ) -> KplusCost | None:
+    """The cost model's figures where the method is known before factorising: a lone
+    subdomain under "auto" (the factor's entries estimated, ``estimated_entries``), every
+    group under "schur"; None where the factor's entries decide ("sparse", or "auto" for a
+    group of several members)."""
+    if kplus == "schur" or (kplus == "auto" and members == 1):
+        return kplus_cost(n_dofs, n_gamma, members, estimated_entries(n_dofs), kplus,
+                          n_coupled)
+    return None
+
+
+def schur_setup(factor_entries: int, n_coupled: int) -> float:
+    """Seconds to form the S of "schur" (``schur_inverse``): MUMPS's partial factorisation
+    (``SCHUR_FACTOR_TIME`` per entry of the whole factor) and the dense inverse of the Schur
+    complement (n³ flops at ``SCHUR_DENSE_RATE``)."""
+    return factor_entries * SCHUR_FACTOR_TIME + float(n_coupled) ** 3 / SCHUR_DENSE_RATE
+
+
+def regularised(stiffness: sp.spmatrix, kernel: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """A = K + ρ E Eᵀ and the fixing dofs of E (``GeneralisedInverse``): the k dofs that
+    pivoted QR of Rᵀ picks, ρ the mean diagonal of K."""
+    _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
+    fixing = np.sort(piv[: kernel.shape[1]])
+    n = stiffness.shape[0]
+    reg = sp.csr_matrix((np.full(len(fixing), float(stiffness.diagonal().mean())),
+                         (fixing, fixing)), shape=(n, n))
+    return (sp.csr_matrix(stiffness) + reg).tocsr(), fixing
 
 
 class GeneralisedInverse:
@@ -173,6 +267,10 @@ class GeneralisedInverse:
       elimination with the same two factors;
     - "sparse": a sparse Cholesky of the whole A (``SPARSE_SOLVER``), no S: F applies K⁺ on Γ
       by ``solve_surface``, and ``surface_block`` forms S by solves only when asked;
+    - "partial": S from MUMPS's factorisation of A with the ``surface`` dofs as its Schur
+      block (``_SparseCholesky`` with ``schur``: S is the inverted Schur complement), then
+      MUMPS freed and the solves by a sparse Cholesky as "sparse" (``kplus`` "schur", where
+      ``surface`` is the part of Γ that B touches);
     - "auto": "dense" up to ``DENSE_MAX_DOFS`` dofs, else "schur" (S is formed).
 
     Args:
@@ -181,10 +279,10 @@ class GeneralisedInverse:
             Dirichlet dofs were eliminated from K so that it no longer floats (K is SPD).
         surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``),
             or on which ``solve_surface`` acts; S rows are in this order.
-        method: "dense", "schur", "sparse" or "auto".
+        method: "dense", "schur", "sparse", "partial" or "auto".
     """
 
-    METHODS = ("auto", "dense", "schur", "sparse")
+    METHODS = ("auto", "dense", "schur", "sparse", "partial")
 
     def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray,
                  surface: np.ndarray | None = None, method: str = "auto") -> None:
@@ -193,14 +291,9 @@ class GeneralisedInverse:
                              f"kernel of K, got shape {kernel.shape}")
         if method not in self.METHODS:
             raise ValueError(f"method: expected one of {list(self.METHODS)}, got {method!r}")
-        _, piv = scipy.linalg.qr(kernel.T, mode="r", pivoting=True)
-        self.fixing_dofs = np.sort(piv[: kernel.shape[1]])
-        rho = float(stiffness.diagonal().mean())
+        a, self.fixing_dofs = regularised(stiffness, kernel)
         n = stiffness.shape[0]
         self.n = n
-        reg = sp.csr_matrix((np.full(len(self.fixing_dofs), rho),
-                             (self.fixing_dofs, self.fixing_dofs)), shape=(n, n))
-        a = sp.csr_matrix(stiffness) + reg
         self.surface = (np.zeros(0, dtype=np.int64) if surface is None
                         else np.asarray(surface, dtype=np.int64))
         is_surface = np.zeros(n, dtype=bool)
@@ -215,6 +308,15 @@ class GeneralisedInverse:
         m = len(self.surface)
         if self.method == "sparse":
             self._factor = _SparseCholesky(a.tocsr(), SPARSE_SOLVER or _sparse_solver())
+            self.factor_bytes = 8 * self._factor.entries
+            return
+        if self.method == "partial":  # S from MUMPS, copied out; MUMPS freed before the
+            # factor that solves (CHOLMOD): MUMPS kept took 40-85 MB per 5.5k-dof punch
+            # subdomain against 12-26 MB for CHOLMOD's, and S is 4-14 MB
+            schur = _SparseCholesky(a, "mumps", schur=self.surface)
+            self._schur_inv = np.array(schur.schur_inverse)
+            del schur
+            self._factor = _SparseCholesky(a, SPARSE_SOLVER or _sparse_solver())
             self.factor_bytes = 8 * self._factor.entries
             return
         if self.method == "dense":
@@ -249,7 +351,7 @@ class GeneralisedInverse:
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """K⁺ rhs for a vector (n,) or a block of columns (n, k)."""
         b = np.asarray(rhs, dtype=float)
-        if self.method == "sparse":
+        if self.method in ("sparse", "partial"):
             return self._factor.solve(b)
         bp = b[self._perm]
         if self.method == "dense":
@@ -271,6 +373,12 @@ class GeneralisedInverse:
         """(K⁺)_ΓΓ applied to the rows of w (m, n_Γ), as F needs it: each row scattered into an
         n-vector on Γ, solved, gathered on Γ. Returns (m, n_Γ); the S-free path of F."""
         w = np.asarray(w, dtype=float)
+        if self.method == "partial":  # S itself: one DSYMV per row reads half of it (1.7x
+            # faster than the GEMV of the whole, measured on twelve S of n = 1100 out of cache)
+            s = self._schur_inv.T  # Fortran-ordered, symmetric
+            if w.shape[0] == 1:
+                return scipy.linalg.blas.dsymv(1.0, s, w[0], lower=1)[None]
+            return w @ self._schur_inv
         rhs = np.zeros((self.n, w.shape[0]), order="F")
         rhs[self.surface] = w.T
         return self.solve(rhs)[self.surface].T
@@ -312,6 +420,17 @@ def group_stiffness(decomp: Decomposition, grp, loads) -> tuple[sp.csr_matrix,
     return (mask @ k @ mask + sp.diags(diag)).tocsr(), lift
 
 
+@functools.cache
+def _petsc_library() -> ctypes.CDLL:
+    """The PETSc shared library petsc4py loaded, for the calls petsc4py does not wrap
+    (``schur_inverse``)."""
+    with open("/proc/self/maps") as fh:
+        paths = sorted({ln.split()[-1] for ln in fh if "libpetsc" in ln.split()[-1]})
+    if not paths:
+        raise RuntimeError("schur_inverse: the PETSc library is not loaded (import petsc4py)")
+    return ctypes.CDLL(paths[0])
+
+
 def _sparse_solver() -> str:
     """CHOLMOD where PETSc has SuiteSparse, else MUMPS (see ``SPARSE_SOLVER``)."""
     from petsc4py import PETSc
@@ -321,13 +440,27 @@ def _sparse_solver() -> str:
 
 class _SparseCholesky:
     """A sparse SPD factorisation (PETSc Cholesky, serial: MUMPS by default, or ``solver``)
-    with multi-column solves; ``entries``: the entries of its factor."""
+    with multi-column solves; ``entries``: the entries of its factor.
 
-    def __init__(self, a: sp.csr_matrix, solver: str = "mumps") -> None:
+    ``schur``: dofs d that MUMPS keeps as the Schur block of its partial factorisation
+    (ICNTL(19)): its last front is C = A_dd − A_dI A_II⁻¹ A_Id, inverted in place (LAPACK
+    ``dpotrf``, ``dpotri``) into ``schur_inverse`` = C⁻¹ = (A⁻¹)_dd, which MUMPS's solves with
+    the whole A then use (PETSc's condensation and expansion), so that one factorisation could
+    give the dense block and the solves (``GeneralisedInverse`` "partial" copies S out and
+    solves with a leaner CHOLMOD factor instead). petsc4py 3.22 does not wrap
+    MatFactorSetSchurIS and MatFactorGetSchurComplement: they are called by ctypes
+    (``_petsc_library``)."""
+
+    def __init__(self, a: sp.csr_matrix, solver: str = "mumps",
+                 schur: np.ndarray | None = None) -> None:
         from petsc4py import PETSc
 
         self._PETSc = PETSc
         self.n = a.shape[0]
+        self.schur_inverse: np.ndarray | None = None
+        schur = None if schur is None else np.asarray(schur, dtype=np.int64)
+        if schur is not None and solver != "mumps":
+            raise ValueError(f"solver: a Schur block needs 'mumps', got {solver!r}")
         self._mat = PETSc.Mat().createAIJ(size=a.shape, csr=(
             a.indptr.astype(PETSc.IntType), a.indices.astype(PETSc.IntType), a.data),
             comm=PETSc.COMM_SELF)
@@ -336,11 +469,51 @@ class _SparseCholesky:
         self._pc.setOperators(self._mat)
         self._pc.setType("cholesky")
         self._pc.setFactorSolverType(solver)
-        self._pc.setUp()
+        if schur is not None and len(schur):
+            self._pc.setFactorSetUpSolverType()  # the factor exists: give it the Schur dofs
+            self._schur_setup(self._pc.getFactorMatrix(), schur)
+        else:
+            self._pc.setUp()
         self._factor = self._pc.getFactorMatrix()
+        if schur is not None and len(schur) == 0:
+            self.schur_inverse = np.zeros((0, 0))
         self.solver = solver
         self.entries = (int(self._factor.getMumpsInfog(29)) if solver == "mumps"
                         else int(self._factor.getInfo()["nz_used"]))
+
+    def _schur_setup(self, factor, dofs: np.ndarray) -> None:
+        """Factorise with ``dofs`` as the Schur block and invert C in place (see the class)."""
+        PETSc = self._PETSc
+        m = len(dofs)
+        if len(np.unique(dofs)) != m or dofs.min() < 0 or dofs.max() >= self.n:
+            raise ValueError(f"schur: expected distinct dofs of the {self.n} of A")
+        lib, handle = _petsc_library(), ctypes.c_void_p(factor.handle)
+        iset = PETSc.IS().createGeneral(dofs.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+        try:
+            if lib.MatFactorSetSchurIS(handle, ctypes.c_void_p(iset.handle)) != 0:
+                raise RuntimeError("MatFactorSetSchurIS failed")
+            self._pc.setUp()
+        finally:
+            iset.destroy()
+        block, data = ctypes.c_void_p(), ctypes.POINTER(ctypes.c_double)()
+        if (lib.MatFactorGetSchurComplement(handle, ctypes.byref(block), None) != 0
+                or lib.MatDenseGetArray(block, ctypes.byref(data)) != 0):
+            raise RuntimeError("MatFactorGetSchurComplement failed")
+        # PETSc's dense storage is column-major: the C-ordered view is Cᵀ = C, its
+        # transpose the Fortran-ordered C that LAPACK factorises in place (one triangle valid)
+        view = np.ctypeslib.as_array(data, shape=(m, m))
+        chol, info = scipy.linalg.lapack.dpotrf(view.T, lower=1, overwrite_a=1)
+        if info == 0:
+            chol, info = scipy.linalg.lapack.dpotri(chol, lower=1, overwrite_c=1)
+        if info != 0 or not np.shares_memory(chol, view):
+            raise np.linalg.LinAlgError(f"Schur complement: dpotrf/dpotri failed ({info})")
+        lower = np.tril_indices(m, -1)  # the view's upper half holds C⁻¹ (dpotri's lower half
+        view[lower] = view.T[lower]  # of the Fortran-ordered C): made full symmetric
+        lib.MatDenseRestoreArray(block, ctypes.byref(data))
+        inverted = 2  # MAT_FACTOR_SCHUR_INVERTED: MUMPS's solves multiply by it
+        if lib.MatFactorRestoreSchurComplement(handle, ctypes.byref(block), inverted) != 0:
+            raise RuntimeError("MatFactorRestoreSchurComplement failed")
+        self.schur_inverse = view  # held by the factor, alive as long as this object
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """A⁻¹ rhs for a vector or a block of columns."""
@@ -387,11 +560,15 @@ class _GroupOperators:
     lift: sp.csr_matrix | None  # K_s[:, fixed]: the load of the prescribed values
     fixed: np.ndarray  # local dofs eliminated from K_s (Dirichlet "K"), sorted
     local_members: np.ndarray  # member subdomains owned by this rank
+    coupled: np.ndarray | None = None  # "schur": the positions in Γ of S's rows and columns
 
     @property
     def method(self) -> str:
-        """How F applies K⁺ here: "dense" (S) or "sparse" (solves)."""
-        return "sparse" if self.schur is None else "dense"
+        """How F applies K⁺ here: "dense" (S on Γ), "schur" (S on the ``coupled`` part of Γ)
+        or "sparse" (solves)."""
+        if self.schur is None:
+            return "sparse"
+        return "dense" if self.coupled is None else "schur"
 
     @property
     def nbytes(self) -> int:
@@ -413,6 +590,24 @@ def global_members(decomp: Decomposition) -> list[int]:
     return [total[grp.key] for grp in decomp.groups]
 
 
+def coupled_positions(decomp: Decomposition, loads, members: list[int] | None = None
+                      ) -> list[np.ndarray | None]:
+    """Per local group, the positions in its Γ that a row of B can touch
+    (``tearing.coupled_columns``) where the group is one subdomain over all ranks, None (all
+    of Γ) for a group of several members (collective; ``members``: ``global_members``)."""
+    members = global_members(decomp) if members is None else members
+    mask = coupled_columns(decomp, loads)
+    lo = decomp.column_range[0]
+    out: list[np.ndarray | None] = []
+    for grp, m in zip(decomp.groups, members, strict=True):
+        if m != 1:
+            out.append(None)
+            continue
+        a, b = decomp.columns_of(int(grp.members[0]))
+        out.append(np.flatnonzero(mask[a - lo:b - lo]))
+    return out
+
+
 def _check_kplus(kplus: str) -> str:
     if kplus not in KPLUS_METHODS:
         raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {kplus!r}")
@@ -421,32 +616,45 @@ def _check_kplus(kplus: str) -> str:
 
 def kplus_plan(decomp: Decomposition, loads, kplus: str = "auto") -> list[KplusCost]:
     """The cost model's figures and choice for each local group, as ``SubdomainSolvers`` would
-    make them (collective), without forming S: what ``orthofric check`` reports. Each group's
-    stiffness is assembled and factorised sparse (the factor's entries are the model's input;
-    a fraction of the set-up where S is formed)."""
+    make them (collective), without forming S: what ``orthofric check`` reports. Each group
+    that ``SubdomainSolvers`` would factorise sparse is (the factor's entries are the model's
+    input; a fraction of the set-up where S is formed); a lone subdomain given "schur" is
+    not (its entries are estimated, as there)."""
     _check_kplus(kplus)
     costs = []
+    members = global_members(decomp)
+    coupled = coupled_positions(decomp, loads, members)
     with BLAS_THREADS():
-        for grp, m in zip(decomp.groups, global_members(decomp), strict=True):
-            k, _ = group_stiffness(decomp, grp, loads)
-            sparse = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
-            costs.append(kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
-                                    sparse.factor_bytes // 8, kplus))
-            del sparse
+        for grp, m, pos in zip(decomp.groups, members, coupled, strict=True):
+            n_gamma = len(grp.surface_dofs)
+            n_coupled = n_gamma if pos is None else len(pos)
+            cost = _lone_choice(grp.n_dofs, n_gamma, m, n_coupled, kplus)
+            if cost is None or cost.method == "sparse":
+                k, _ = group_stiffness(decomp, grp, loads)
+                sparse = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
+                cost = kplus_cost(grp.n_dofs, n_gamma, m, sparse.factor_bytes // 8,
+                                  kplus if cost is None else "sparse", n_coupled)
+                del sparse
+            costs.append(cost)
     return costs
 
 
-def memory_estimate(decomp: Decomposition, kplus: str = "auto") -> float:
+def memory_estimate(decomp: Decomposition, kplus: str = "auto", loads=None) -> float:
     """Estimated peak bytes of the busiest rank (collective), before any factorisation:
     ``BASE_BYTES``, the cost model's choice per group with the factor's entries from ``FILL``
-    (S and its dense factorisation where "dense", the sparse factor elsewhere) and
-    ``BYTES_PER_DOF`` per primal dof of the rank."""
+    (S and its dense factorisation where "dense", S and the factor where "schur", the sparse
+    factor elsewhere) and ``BYTES_PER_DOF`` per primal dof of the rank. Without the load
+    case ``loads`` the S of "schur" is taken on all of Γ (an upper bound)."""
     _check_kplus(kplus)
     total = 0
-    for grp, m in zip(decomp.groups, global_members(decomp), strict=True):
+    members = global_members(decomp)
+    coupled = ([None] * len(members) if loads is None
+               else coupled_positions(decomp, loads, members))
+    for grp, m, pos in zip(decomp.groups, members, coupled, strict=True):
         cost = kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
-                          int(FILL * grp.n_dofs ** (4 / 3)), kplus)
-        total += cost.bytes_dense if cost.method == "dense" else cost.bytes_sparse
+                          estimated_entries(grp.n_dofs), kplus,
+                          None if pos is None else len(pos))
+        total += cost.nbytes
     dofs = sum(3 * len(nodes) for nodes in decomp.local_nodes)
     return float(decomp.comm.allreduce(BASE_BYTES + total + BYTES_PER_DOF * dofs,
                                        op=MPI.MAX))
@@ -468,10 +676,11 @@ def available_memory(comm: MPI.Comm) -> float | None:
     return None if free < 0 else free / ranks
 
 
-def check_memory(decomp: Decomposition, kplus: str = "auto") -> tuple[float, float | None]:
-    """(estimate, available) per rank in bytes; MemoryError, with what to change, where the
-    run would not fit (collective)."""
-    need, have = memory_estimate(decomp, kplus), available_memory(decomp.comm)
+def check_memory(decomp: Decomposition, kplus: str = "auto", loads=None
+                 ) -> tuple[float, float | None]:
+    """(estimate, available) per rank in bytes (``memory_estimate``); MemoryError, with what
+    to change, where the run would not fit (collective)."""
+    need, have = memory_estimate(decomp, kplus, loads), available_memory(decomp.comm)
     if have is not None and need > have:
         raise MemoryError(
             f"the run needs about {need / 2**30:.1f} GB per rank ({decomp.n_subdomains} "
@@ -482,11 +691,11 @@ def check_memory(decomp: Decomposition, kplus: str = "auto") -> tuple[float, flo
 
 
 def kplus_totals(items: list[tuple[str, int, int]], comm: MPI.Comm) -> dict:
-    """{"dense": {...}, "sparse": {...}} of (method, local members, bytes) per group, summed over
-    ranks: subdomains, groups (counted on each rank that holds members) and memory in GB
-    (collective)."""
+    """{"dense": {...}, "sparse": {...}, "schur": {...}} of (method, local members, bytes) per
+    group, summed over ranks: subdomains, groups (counted on each rank that holds members)
+    and memory in GB (collective)."""
     out = {}
-    for method in ("dense", "sparse"):
+    for method in ("dense", "sparse", "schur"):
         mine = [(m, b) for how, m, b in items if how == method]
         n_sub, n_grp, nbytes = comm.allreduce(
             np.array([sum(m for m, _ in mine), len(mine), sum(b for _, b in mine)], dtype=float))
@@ -536,11 +745,14 @@ class SubdomainSolvers:
         self._factorised = {} if reuse is None else dict(reuse._factorised)
         self.groups: dict[int, _GroupOperators] = {}
         members = global_members(decomp) if reuse is None else [0] * len(decomp.groups)
+        coupled = (coupled_positions(decomp, loads, members)
+                   if reuse is None and kplus in ("auto", "schur") else [None] * len(members))
         with BLAS_THREADS():  # see _BlasThreads: one thread outside the dense kernels
             for g, grp in enumerate(decomp.groups):
                 if g not in self._factorised:
-                    self._factorised[g] = self._factorise(g, members[g])
-                self.groups[g] = _GroupOperators(*self._factorised[g], grp.members)
+                    self._factorised[g] = self._factorise(g, members[g], coupled[g])
+                *ops, positions = self._factorised[g]
+                self.groups[g] = _GroupOperators(*ops, grp.members, positions)
         self.timings: dict[str, float] = {"factorise": time.perf_counter() - start}
         t0 = time.perf_counter()
         self.load = {int(s): self.loads.subdomain_load(decomp, int(s)) for s in self.local}
@@ -556,32 +768,44 @@ class SubdomainSolvers:
                  len(self.local), len(self.groups), time.perf_counter() - start)
 
     @timed("setup_kplus")
-    def _factorise(self, g: int, members: int) -> tuple:
-        """K⁺, R, the surface dofs, S = (K⁺)_{ΓΓ} (None where F solves instead), the cost
-        model's figures, K_s[:, fixed] and the fixed dofs of group g (``members``: over all
-        ranks; the expensive part).
+    def _factorise(self, g: int, members: int, coupled: np.ndarray | None) -> tuple:
+        """K⁺, R, the surface dofs, S (None where F solves instead), the cost model's
+        figures, K_s[:, fixed], the fixed dofs of group g and the positions in Γ of S's rows
+        ("schur"; else None) (``members``: over all ranks; ``coupled``: the positions in Γ
+        that B touches, or None for all; the expensive part).
 
-        "auto" factorises sparse first (the cost model needs the factor's entries) and keeps
-        that factor where sparse solves win; where S wins, K + ρEEᵀ is factorised as before
-        (``GeneralisedInverse`` "auto": dense, or the Schur complement beyond
-        ``DENSE_MAX_DOFS``), one factorisation with the surface dofs last giving S from its
-        trailing block and serving K⁺f (d) and primal recovery: one consistent K⁺ either way.
+        One factorisation per group serves S or the solves of F, K⁺f (d) and the recovery:
+        one consistent K⁺. A lone subdomain under "auto" is decided before factorising
+        (``_lone_choice``: the factor's entries estimated), then factorised: "schur" by
+        MUMPS with the ``coupled`` dofs as Schur block for S, then by CHOLMOD for the solves
+        (``GeneralisedInverse`` "partial"), "sparse" by CHOLMOD alone. A group of several
+        members is factorised sparse first (the cost model needs the factor's entries), that
+        factor kept where sparse solves win;
+        where "dense" wins, K + ρEEᵀ is factorised as before (``GeneralisedInverse`` "auto":
+        dense, or the Schur complement beyond ``DENSE_MAX_DOFS``) with the surface dofs last,
+        S = (K⁺)_ΓΓ from its trailing block.
         """
         grp = self.decomp.groups[g]
         k, lift = group_stiffness(self.decomp, grp, self.loads)
         n_gamma = len(grp.surface_dofs)
-        kplus = None
-        if self.kplus != "dense":
-            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
-            cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8, self.kplus)
-        else:
+        positions = np.arange(n_gamma) if coupled is None else coupled
+        ops = (grp.kernel, grp.surface_dofs)
+        if self.kplus == "dense":
             cost = kplus_cost(grp.n_dofs, n_gamma, members, 0, "dense")
-        if cost.method == "dense":
+        else:
+            cost = _lone_choice(grp.n_dofs, n_gamma, members, len(positions), self.kplus)
+        if cost is not None and cost.method == "schur":
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs[positions], "partial")
+            return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, positions)
+        if cost is None or cost.method == "sparse":
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
+            cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8,
+                              self.kplus if cost is None else "sparse", len(positions))
+            if cost.method == "sparse":
+                return (kplus, *ops, None, cost, lift, grp.fixed, None)
             del kplus
-            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)
-            return kplus, grp.kernel, grp.surface_dofs, kplus.surface_block(), cost, lift, \
-                grp.fixed
-        return kplus, grp.kernel, grp.surface_dofs, None, cost, lift, grp.fixed
+        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)  # "dense"
+        return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, None)
 
     def _lift_fixed(self) -> dict[int, np.ndarray]:
         """Dirichlet "K": the prescribed values u_D of each local subdomain's fixed dofs, with
