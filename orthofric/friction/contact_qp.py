@@ -245,6 +245,26 @@ class ContactQP:
                              else s)
         self.solver.set_radius_changed()
 
+    def carry_sliding(self, lam: PETSc.Vec, s_old: np.ndarray, s_new: np.ndarray) -> None:
+        """Warm start for new slip bounds: the pairs that slide on the old friction ellipse
+        (‖F⁻¹λ_t‖ ≥ (1 - STICK_MARGIN) s_old, s_old > 0) are scaled onto the new one,
+        λ_t ← λ_t s_new / s_old; pairs inside keep their λ_t. Without it the projection onto
+        the new sets leaves every sliding pair whose bound grew strictly inside, and KPRGP puts
+        them back on the boundary one expansion (two F applications) each. Rank-local."""
+        if self.cone is None:
+            return
+        for name, v in (("s_old", s_old), ("s_new", s_new)):
+            if np.shape(v) != (self.m_local,):
+                raise ValueError(f"{name}: expected {self.m_local} slip bounds, got shape "
+                                 f"{np.shape(v)}")
+        lt, f = self.tangential(lam), self.friction
+        on = (s_old > 0) & (np.hypot(lt[:, 0] / f[:, 0], lt[:, 1] / f[:, 1])
+                            >= (1 - STICK_MARGIN) * s_old)
+        scale = np.where(on, s_new / np.where(on, s_old, 1.0), 1.0)
+        arr = lam.getArray()
+        arr[self.dual.tangent_idx[:, 0]] *= scale
+        arr[self.dual.tangent_idx[:, 1]] *= scale
+
     def normal(self, lam: PETSc.Vec) -> np.ndarray:
         """λ_ν of the local pairs."""
         return lam.getArray(readonly=True)[self.dual.normal_idx].copy()
@@ -330,7 +350,8 @@ class ContactQP:
 
     def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
                       max_steps: int | None = None, monitor: bool = True,
-                      adaptive: bool = True, warm: bool = False) -> FrictionResult:
+                      adaptive: bool = True, warm: bool = False,
+                      carry: bool = True) -> FrictionResult:
         """Coulomb friction by successive approximations (3.2) from g⁰ = 0. Collective.
 
         Args:
@@ -348,6 +369,8 @@ class ContactQP:
                 fixed point, are not solved to the final tolerance. When the slip test passes
                 on a loose solve, that solve is continued to qps_rtol with the same slip bound
                 (the same step), so the final test is the same as without it.
+            carry: (exact variant) start each step from the previous λ with its sliding pairs
+                moved onto the new friction ellipses (:meth:`carry_sliding`).
         """
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
@@ -362,7 +385,8 @@ class ContactQP:
         exact = variant == "exact"
         counts = _Counts()
         final_rtol = self.solver.rtol
-        state = {"rtol": max(final_rtol, ADAPTIVE_MAX_RTOL), "change": np.inf, "res": None}
+        state = {"rtol": max(final_rtol, ADAPTIVE_MAX_RTOL), "change": np.inf, "res": None,
+                 "s": None}
 
         def solve(step_rtol: float) -> QPResult:
             # exact: SMALSE-M to step_rtol, warm started from the previous λ and μ
@@ -376,6 +400,9 @@ class ContactQP:
             return res
 
         def tresca(s: np.ndarray) -> QPResult:
+            if carry and exact and state["s"] is not None:
+                self.carry_sliding(lam, state["s"], s)
+            state["s"] = s.copy()
             self.set_slip(s)
             if not exact:
                 return self.solver.step(lam)
