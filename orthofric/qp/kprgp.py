@@ -21,11 +21,14 @@ DIVERGED_INDEFINITE_MAT.
 - step lengths of the expansion and proportioning steps: ``fixed`` α (the paper), ``opt``
   (the projected step of length α followed by the exact minimiser of q on the segment from x to
   it, t = min(1, dᵀr / dᵀAd): free, because A d is needed for the gradient update anyway),
-  ``bb`` (trial length Barzilai-Borwein σ = sᵀs / sᵀAs of the last step, then the same exact
-  minimiser on the segment, which makes it monotone), ``optapprox`` (expansion only: trial
-  length the exact CG step along the direction that hit the boundary);
-- the expansion ``projcg`` (Kružík et al. 2020): project the full CG step, x ← P_Λ(x - α_cg p),
-  then the minimiser on the segment, instead of the half step and the gradient step;
+  and for proportioning also ``bb`` (trial length Barzilai-Borwein σ = sᵀs / sᵀAs of the last
+  step, then the same exact minimiser on the segment, which makes it monotone);
+- the expansion ``projected`` (issue 21; the tuned variant's default): when the CG step is
+  blocked, follow the CG direction past the first ellipse it hits, up to the CG length or the
+  first bound, and project back onto the crossed ellipses (:func:`_projected_expansion`),
+  kept when it decreases q at least as much as the half step; else the half step and the
+  gradient step (``std``). With friction many pairs reach their ellipse along one CG
+  direction (the slip zone growing), and ``std`` adds them one expansion (two A) each;
 - MPGP's splitting (Dostál and Kozubek 2012): the reduced gradient of an active ellipse that
   -r pushes outward counts as free (it can only slide along the boundary), only blocks that
   can leave the boundary are chopped; a "sliding" step P_Λ(x - σ r) on the free variables and
@@ -61,7 +64,7 @@ import numpy as np
 from orthofric._mpi import global_dot, global_min
 from orthofric.qp.problem import global_norm
 from orthofric.qp.registry import Option, QPType, register
-from orthofric.qp.sets import Face, ProductSet
+from orthofric.qp.sets import EllipseSet, Face, ProductSet
 
 logger = logging.getLogger(__name__)
 
@@ -114,7 +117,7 @@ class Counters:
 SPLITS = ("kprgp", "mpgp")
 
 
-EXPANSIONS = ("std", "projcg")
+EXPANSIONS = ("std", "projected")
 
 
 FACES = ("flat", "curved")
@@ -133,7 +136,7 @@ ROUNDOFF = 100 * float(np.finfo(float).eps)
 NEWTON_MAX_CG = 200
 
 
-EXPANSION_LENGTHS = ("fixed", "opt", "optapprox", "bb")
+EXPANSION_LENGTHS = ("fixed", "opt")
 
 
 PROPORTIONING_LENGTHS = ("fixed", "opt", "bb")
@@ -145,8 +148,10 @@ class KPRGPOptions:
 
     Attributes:
         split: ``kprgp`` (active blocks chopped) or ``mpgp`` (sliding blocks free).
-        expansion: ``std`` (half step, then a step along the free gradient) or ``projcg``.
-        expansion_length: step length of the expansion: fixed, opt, optapprox or bb.
+        expansion: ``std`` (half step, then a step along the free gradient) or ``projected``
+            (the projected CG step when it beats the half step, see
+            :func:`_projected_expansion`).
+        expansion_length: step length of the expansion's gradient step: fixed or opt.
         proportioning_length: step length of proportioning (and sliding) steps: fixed, opt, bb.
         face: ``flat`` (active blocks fixed on the face) or ``curved`` (sliding ellipses move
             along their tangents: Newton steps on the face, see :func:`_newton_step`).
@@ -299,16 +304,46 @@ def _newton_step(
     return True
 
 
-def _length(kind: str, alpha: float, state: KPRGPState, a_cg: float = np.nan) -> float:
-    """Trial length σ of a gradient step: α (fixed, opt), the last BB length, or the CG step
-    (optapprox); never below α (the fixed step already decreases q)."""
-    if kind == "bb":
-        sigma = state.sigma_bb
-    elif kind == "optapprox":
-        sigma = a_cg
-    else:
+def _length(kind: str, alpha: float, state: KPRGPState) -> float:
+    """Trial length σ of a gradient step: α (fixed, opt) or the last BB length (bb); never
+    below α (the fixed step already decreases q)."""
+    if kind != "bb":
         return alpha
+    sigma = state.sigma_bb
     return max(alpha, sigma) if np.isfinite(sigma) else alpha
+
+
+def _projected_expansion(
+    comm: MPI.Comm, A: PETSc.Mat, sets: ProductSet, x: PETSc.Vec, r: PETSc.Vec, p: PETSc.Vec,
+    Ap: PETSc.Vec, d: PETSc.Vec, w: PETSc.Vec, a_cg: float, a_f: float, counters: Counters,
+) -> bool:
+    """The expansion ``projected``: from x, where the CG step x - a_cg p is blocked at a_f,
+    the point P_Λ(x - τ p) with τ = min(a_cg, the first bound's step along p): the ellipses
+    crossed on the way are projected back (the pairs that reach their friction ellipse along
+    this direction become active together), no bound is crossed. Kept, with r updated (one A
+    application, into ``w``, counted), when q decreases at least as much as at the half step
+    x - a_f p (q along p is known: no A); else x, r are unchanged and False is returned (the A
+    application is spent, or none if τ <= a_f). Collective."""
+    xa, pa = x.array, p.array
+    a_b = global_min(comm, min((b.feasible_step(xa, pa) for b in sets.blocks
+                                if not isinstance(b, EllipseSet)), default=np.inf))
+    tau = min(a_cg, a_b)
+    if not tau > a_f:
+        return False
+    ra = r.array
+    dq_half = a_f * (0.5 * a_f * global_dot(comm, pa, Ap.array) - global_dot(comm, ra, pa))
+    new = xa - tau * pa
+    sets.project(new)
+    da = d.array
+    da[:] = xa - new
+    A.mult(d, w)
+    counters.hessian_multiplications += 1
+    dq = 0.5 * global_dot(comm, da, w.array) - global_dot(comm, ra, da)
+    if not dq <= dq_half:
+        return False
+    xa[:] = new
+    r.axpy(-1.0, w)
+    return True
 
 
 def kprgp(
@@ -348,10 +383,10 @@ def kprgp(
     opt = PAPER if options is None else options
     mpgp = opt.split == "mpgp"
     curved = opt.face == "curved"
-    need_bb = "bb" in (opt.expansion_length, opt.proportioning_length)
+    need_bb = opt.proportioning_length == "bb"
     comm = b.getComm().tompi4py()
     x, r = state.x, state.r
-    p, Ap, d = x.duplicate(), x.duplicate(), x.duplicate()
+    p, Ap, d, w = x.duplicate(), x.duplicate(), x.duplicate(), x.duplicate()
     xa = x.array
     old = xa.copy()
     sets.project(xa)
@@ -477,25 +512,24 @@ def kprgp(
                 if not np.isfinite(a_f):
                     reason = ConvergedReason.DIVERGED_INDEFINITE_MAT
                     break
-                if opt.expansion == "projcg":
-                    # ---- expansion by the projected full CG step
-                    new = xa - a_cg * pa
-                    sets.project(new)
-                else:
-                    # half step to the boundary, then expansion
-                    x.axpy(-a_f, p)
-                    r.axpy(-a_f, Ap)
-                    xa, ra = x.array, r.array
-                    sets.project(xa)
-                    active = sets.active_mask(xa)
-                    chop = chopped(xa, ra, active)
-                    if need_bb and pAp > 0:
-                        state.sigma_bb = p.dot(p) / pAp
-                    sigma = _length(opt.expansion_length, alpha, state, a_cg)
-                    new = np.where(chop, xa, sets.projected_step(xa, ra, sigma))
-                step = "expansion"
-                search = opt.expansion == "projcg" or opt.expansion_length != "fixed"
                 counters.expansion += 1
+                if opt.expansion == "projected" and _projected_expansion(
+                        comm, A, sets, x, r, p, Ap, d, w, a_cg, a_f, counters):
+                    state.history.append(("expansion", norm_red))
+                    cg_on = blocked = False
+                    continue
+                # half step to the boundary, then expansion
+                x.axpy(-a_f, p)
+                r.axpy(-a_f, Ap)
+                xa, ra = x.array, r.array
+                sets.project(xa)
+                active = sets.active_mask(xa)
+                chop = chopped(xa, ra, active)
+                if need_bb and pAp > 0:
+                    state.sigma_bb = p.dot(p) / pAp
+                new = np.where(chop, xa, sets.projected_step(xa, ra, alpha))
+                step = "expansion"
+                search = opt.expansion_length != "fixed"
             else:
                 # ---- proportioning step: release/move the chopped blocks (or, MPGP, slide
                 # the free variables and the sliding blocks)
@@ -512,7 +546,7 @@ def kprgp(
             state.history.append((step, norm_red))
             cg_on = blocked = False
     finally:
-        for v in (p, Ap, d):
+        for v in (p, Ap, d, w):
             v.destroy()
     return reason
 
@@ -613,12 +647,13 @@ class KPRGPType(BoundConstrained):
         Option("qps_kprgp_split", "split", str, "kprgp",
                "gradient splitting: kprgp (active blocks chopped) or mpgp (sliding ellipses "
                "free)", choices=SPLITS),
-        Option("qps_kprgp_expansion", "expansion", str, "std",
-               "expansion: std (half step + free gradient step) or projcg (projected CG step)",
+        Option("qps_kprgp_expansion", "expansion", str, "projected",
+               "expansion: std (half step + free gradient step) or projected (the CG step "
+               "projected onto the ellipses it crosses, when it beats the half step)",
                choices=EXPANSIONS),
         Option("qps_kprgp_expansion_length", "expansion_length", str, "fixed",
-               "expansion step length: fixed alpha, opt (exact on the projected segment), "
-               "optapprox (CG length), bb (Barzilai-Borwein)", choices=EXPANSION_LENGTHS),
+               "length of the expansion's gradient step: fixed alpha or opt (exact on the "
+               "projected segment)", choices=EXPANSION_LENGTHS),
         Option("qps_kprgp_proportioning_length", "proportioning_length", str, "fixed",
                "proportioning step length: fixed, opt or bb", choices=PROPORTIONING_LENGTHS),
         Option("qps_kprgp_face", "face", str, "curved",
