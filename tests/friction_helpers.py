@@ -67,13 +67,14 @@ def collect(scene: Scene, run: CaseRun) -> Solved:
 
 def solve_case(scene: Scene, case: FrictionLaw, constraints: str = "ellipse",
                variant: str = "exact", rtol: float = 1e-4, qp_rtol: float | None = None,
-               monitor: bool = False, adaptive: bool = True) -> Solved:
+               monitor: bool = False, adaptive: bool = True, carry: bool = True) -> Solved:
     """Coulomb friction (or frictionless) on a scene with explicit tolerances (collective).
 
     ``rtol`` is the fixed-point tolerance, ``qp_rtol`` SMALSE-M's KKT tolerance relative to
     ||P b̃|| (default as in ``study.run_case``: ``friction.tolerances(rtol)``); ``adaptive``
     False solves every Tresca problem of the exact variant to ``qp_rtol`` (the plain
-    successive approximations, for tests of the fixed point itself).
+    successive approximations, for tests of the fixed point itself); ``carry`` as in
+    ``ContactQP.solve_coulomb``.
     """
     dual = DualProblem(scene.solvers, scene.rows_of(case))
     if qp_rtol is None:
@@ -81,7 +82,7 @@ def solve_case(scene: Scene, case: FrictionLaw, constraints: str = "ellipse",
     cqp = ContactQP(dual, case, constraints, qp_rtol=qp_rtol)
     lam = dual.create_vec()
     result = cqp.solve_coulomb(lam, variant=variant, rtol=rtol, monitor=monitor,
-                               adaptive=adaptive)
+                               adaptive=adaptive, carry=carry)
     out = collect(scene, CaseRun(case, cqp.kind, dual, cqp, lam, result, variant))
     lam.destroy()
     dual.destroy()

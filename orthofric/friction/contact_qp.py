@@ -49,7 +49,7 @@ CONSTRAINTS = ("ellipse", "circle")
 VARIANTS = ("exact", "inexact")
 
 
-STEP_TYPES = ("cg", "expansion", "proportioning", "newton", "newton_cg")
+STEP_TYPES = ("cg", "expansion", "proportioning", "newton", "newton_cg", "expansion_rejected")
 """KPRGP step types counted in :attr:`FrictionResult.step_types`."""
 
 
@@ -77,8 +77,9 @@ class FrictionResult:
         slip_change: last relative change ‖λ_ν - s‖ / ‖λ_ν‖ of the fixed point.
         last: the last QP result (KKT residuals).
         step_types: KPRGP steps of each type over all steps (STEP_TYPES: ``"cg"``,
-            ``"expansion"``, ``"proportioning"``, ``"newton"`` and the Newton steps' CG
-            iterations ``"newton_cg"``) -> count.
+            ``"expansion"``, ``"proportioning"``, ``"newton"``, the Newton steps' CG
+            iterations ``"newton_cg"`` and the projected expansions not kept
+            ``"expansion_rejected"``, one F each) -> count.
         history: per QP solve (step, outer its, Hessian mults, ‖r_red‖, ‖Gλ-e‖, slip change);
             a step has two entries where its loose solve was continued to the final tolerance.
         wall_time: seconds.

@@ -97,6 +97,8 @@ class Counters:
         cg, expansion, proportioning: steps of each type.
         newton: Newton steps on the curved face (``face="curved"``), each of ``newton_cg``
             CG iterations (one A each) and one A for the projected step.
+        expansion_rejected: expansions ``projected`` whose projected CG step was not kept
+            (one A each, spent before the ``std`` expansion that follows).
         iterations: KPRGP iterations (sum of the four step counts).
         outer: SMALSE-M outer iterations.
     """
@@ -107,6 +109,7 @@ class Counters:
     proportioning: int = 0
     newton: int = 0
     newton_cg: int = 0
+    expansion_rejected: int = 0
     outer: int = 0
 
     @property
@@ -340,6 +343,7 @@ def _projected_expansion(
     counters.hessian_multiplications += 1
     dq = 0.5 * global_dot(comm, da, w.array) - global_dot(comm, ra, da)
     if not dq <= dq_half:
+        counters.expansion_rejected += 1
         return False
     xa[:] = new
     r.axpy(-1.0, w)

@@ -110,7 +110,8 @@ class QPResult:
             final gradient check; ``hessian_multiplications_setup`` counts those of the set-up
             (symmetry check, norm estimate, homogenisation).
         n_cg, n_expansion, n_proportioning, n_newton: steps of each type; n_newton_cg: the
-            CG iterations of the Newton steps (one A each).
+            CG iterations of the Newton steps (one A each); n_expansion_rejected: projected
+            expansions not kept (one A each, see ``kprgp._projected_expansion``).
         norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M),
             in the original variables also under ``qps_circular`` (the history is in the
             circular ones).
@@ -134,6 +135,7 @@ class QPResult:
     n_proportioning: int
     n_newton: int
     n_newton_cg: int
+    n_expansion_rejected: int
     norm_reduced_gradient: float
     norm_equality: float
     norm_b: float
@@ -448,6 +450,7 @@ class QPSolver:
             n_proportioning=c.proportioning,
             n_newton=c.newton,
             n_newton_cg=c.newton_cg,
+            n_expansion_rejected=c.expansion_rejected,
             norm_reduced_gradient=float(norm_red),
             norm_equality=norm_eq,
             norm_b=float(self.norm_b),

@@ -27,6 +27,8 @@ import pytest
 
 from orthofric.benchmarks.two_beams.cases import get_configuration, get_friction_case
 from orthofric.benchmarks.two_beams.study import Scene
+from orthofric.feti.dual import DualProblem
+from orthofric.friction.contact_qp import STICK_MARGIN, ContactQP
 from tests.friction_helpers import (
     Solved,
     assert_coulomb_conditions,
@@ -188,3 +190,47 @@ def test_orthotropic_ellipse_equals_circle(orthotropic_d):
     # both solved to fixed-point rtol 1e-6 (KKT 1e-7 relative to ‖d‖): u to ~2e-4
     assert d <= 1e-3
     assert dl <= 3e-3
+
+
+# --------------------------------------------------------------------------- warm starts
+@pytest.mark.parametrize("carry", [True, False])
+def test_default_tolerance_with_and_without_carry(scene_b, clarabel_b, carry):
+    """At the default rtol 1e-4 the exact fixed point reaches Clarabel's u within the
+    calibrated band (err_u <= 6.5 rtol, contact_qp.QP_RTOL_PER_ERROR) whether the sliding
+    pairs are carried onto the new ellipses between steps or not."""
+    run = solve_case(scene_b, get_friction_case("b"), rtol=1e-4, carry=carry)
+    err = rel_max(run.u, clarabel_b.u)
+    _say(f"case b, config B, rtol 1e-4, carry {carry}: {run.result.steps} steps, "
+         f"{run.result.hessian_multiplications} F-mults, err_u {err:.2e}")
+    assert run.result.converged and err <= 6.5e-4
+
+
+def test_carry_sliding_scales_the_sliding_pairs(scene_b):
+    """ContactQP.carry_sliding: a pair on its old ellipse (radius s_old) lands on the new one,
+    ‖F⁻¹λ_t‖ = s_new, with its direction kept; pairs inside and pairs of s_old = 0 keep λ_t;
+    λ_ν is untouched."""
+    case = get_friction_case("b")
+    dual = DualProblem(scene_b.solvers, scene_b.rows_of(case))
+    cqp = ContactQP(dual, case, qp_rtol=1e-8)
+    lam = dual.create_vec()
+    cqp.solve_coulomb(lam, rtol=1e-6, monitor=False)
+    s_old = cqp.normal(lam)
+    cqp.solve_tresca(lam, s_old, x0=lam)  # λ_t exactly in the ellipses of radius s_old
+    f = cqp.friction
+    before_t, before_n = cqp.tangential(lam), cqp.normal(lam)
+    rel = np.hypot(before_t[:, 0] / f[:, 0], before_t[:, 1] / f[:, 1])
+    on = (s_old > 0) & (rel >= (1 - STICK_MARGIN) * s_old)
+    inside = ~on
+    s_new = np.where(np.arange(s_old.size) % 2 == 0, 1.5, 0.5) * s_old
+    cqp.carry_sliding(lam, s_old, s_new)
+    after_t = cqp.tangential(lam)
+    assert COMM.allreduce(int(np.count_nonzero(on)), op=MPI.SUM) > 0
+    assert COMM.allreduce(int(np.count_nonzero(inside & (s_old > 0))), op=MPI.SUM) > 0
+    scale = np.divide(s_new, s_old, out=np.ones_like(s_old), where=s_old > 0)
+    np.testing.assert_allclose(after_t[on], before_t[on] * scale[on, None], rtol=1e-14)
+    np.testing.assert_array_equal(after_t[inside], before_t[inside])
+    np.testing.assert_array_equal(cqp.normal(lam), before_n)
+    with pytest.raises(ValueError, match="s_new"):
+        cqp.carry_sliding(lam, s_old, s_new[:-1])
+    lam.destroy()
+    dual.destroy()

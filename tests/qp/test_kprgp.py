@@ -136,11 +136,11 @@ def test_distributed_equals_serial():
 LEVERS = {
     "paper": dict(kprgp_variant="paper"),
     "prop-opt": dict(kprgp_proportioning_length="opt"),
-    "bb-both": dict(kprgp_expansion_length="bb", kprgp_proportioning_length="bb"),
-    "exp-optapprox": dict(kprgp_expansion_length="optapprox"),
-    "projcg": dict(kprgp_expansion="projcg", kprgp_proportioning_length="opt"),
-    "mpgp-bb": dict(kprgp_split="mpgp", kprgp_expansion_length="bb",
-                    kprgp_proportioning_length="bb"),
+    "prop-bb": dict(kprgp_proportioning_length="bb"),
+    "exp-opt": dict(kprgp_expansion_length="opt"),
+    "exp-std": dict(kprgp_expansion="std"),
+    "exp-projected-flat": dict(kprgp_expansion="projected", kprgp_face="flat"),
+    "mpgp-bb": dict(kprgp_split="mpgp", kprgp_proportioning_length="bb"),
     "flat": dict(kprgp_face="flat"),
     "curved": dict(kprgp_face="curved"),
 }
@@ -173,7 +173,7 @@ def test_levers_against_clarabel(lever, case):
     assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
     assert objective(gq, x) <= objective(gq, ref) + 1e-9 * abs(objective(gq, ref))
     assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion \
-        + res.n_newton + res.n_newton_cg
+        + res.n_newton + res.n_newton_cg + res.n_expansion_rejected
 
 
 def test_lever_options_validated():
@@ -190,9 +190,9 @@ def test_paper_variant_ignores_levers():
     gq, _ = _reference("harsh-ecc1e3")
     _, paper, _ = _solve(gq, kprgp_variant="paper")
     _, masked, _ = _solve(gq, kprgp_variant="paper", kprgp_split="mpgp",
-                          kprgp_proportioning_length="bb", kprgp_expansion="projcg")
+                          kprgp_proportioning_length="bb", kprgp_expansion="projected")
     _, same, _ = _solve(gq, kprgp_variant="tuned", kprgp_proportioning_length="fixed",
-                        kprgp_face="flat")
+                        kprgp_face="flat", kprgp_expansion="std")
     _, bb, _ = _solve(gq, kprgp_variant="tuned", kprgp_proportioning_length="bb")
     assert paper.history == masked.history == same.history
     assert bb.history != paper.history
