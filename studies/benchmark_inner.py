@@ -35,43 +35,30 @@ import numpy as np
 
 OLD_DEFAULT = {"qps_kprgp_split": "kprgp", "qps_kprgp_expansion": "std",
                "qps_kprgp_expansion_length": "fixed", "qps_kprgp_proportioning_length": "fixed",
+               "qps_kprgp_face": "flat",
                "qps_smalsem_eta_decay": "0.1", "qps_smalsem_rho": "1.1"}
 """The solver settings of main before issue 9, as values of the tuned variant's options (the same
-iteration as the paper's KPRGP); every lever below is these plus its own changes."""
+iteration as the paper's KPRGP); every lever below is these plus its own changes. The levers
+that never paid (expansion lengths optapprox and bb, the expansion projcg) were removed in
+issue 21; docs/history has their measurements."""
 _LEVER_CHANGES: dict[str, dict[str, str]] = {
     "old-default": {},
     "prop-opt": {"qps_kprgp_proportioning_length": "opt"},
     "prop-bb": {"qps_kprgp_proportioning_length": "bb"},
     "exp-opt": {"qps_kprgp_expansion_length": "opt"},
-    "exp-optapprox": {"qps_kprgp_expansion_length": "optapprox"},
-    "exp-bb": {"qps_kprgp_expansion_length": "bb"},
-    "projcg": {"qps_kprgp_expansion": "projcg", "qps_kprgp_proportioning_length": "opt"},
+    "exp-projected": {"qps_kprgp_expansion": "projected"},
+    "curved": {"qps_kprgp_face": "curved"},
     "mpgp": {"qps_kprgp_split": "mpgp"},
-    "bb-both": {"qps_kprgp_expansion_length": "bb", "qps_kprgp_proportioning_length": "bb"},
-    "mpgp-bb": {"qps_kprgp_split": "mpgp", "qps_kprgp_expansion_length": "bb",
-                "qps_kprgp_proportioning_length": "bb"},
+    "mpgp-prop-bb": {"qps_kprgp_split": "mpgp", "qps_kprgp_proportioning_length": "bb"},
     "rho5": {"qps_smalsem_rho": "5"},
     "rho20": {"qps_smalsem_rho": "20"},
     "M1": {"qps_smalsem_M": "1"},
     "gamma3-rho5": {"qps_kprgp_gamma": "3", "qps_smalsem_rho": "5"},
-    "bb-both-rho5": {"qps_kprgp_expansion_length": "bb", "qps_kprgp_proportioning_length": "bb",
-                     "qps_smalsem_rho": "5"},
-    "bb-both-rho20": {"qps_kprgp_expansion_length": "bb",
-                      "qps_kprgp_proportioning_length": "bb", "qps_smalsem_rho": "20"},
     "eta1": {"qps_smalsem_eta_decay": "1"},
     "eta1-rho5": {"qps_smalsem_eta_decay": "1", "qps_smalsem_rho": "5"},
     "eta1-prop-bb": {"qps_smalsem_eta_decay": "1", "qps_kprgp_proportioning_length": "bb"},
-    "eta1-exp-bb": {"qps_smalsem_eta_decay": "1", "qps_kprgp_expansion_length": "bb"},
-    "eta1-bb-both": {"qps_smalsem_eta_decay": "1", "qps_kprgp_expansion_length": "bb",
-                     "qps_kprgp_proportioning_length": "bb"},
     "eta1-opt-both": {"qps_smalsem_eta_decay": "1", "qps_kprgp_expansion_length": "opt",
                       "qps_kprgp_proportioning_length": "opt"},
-    "eta1-mpgp-bb": {"qps_smalsem_eta_decay": "1", "qps_kprgp_split": "mpgp",
-                     "qps_kprgp_expansion_length": "bb", "qps_kprgp_proportioning_length": "bb"},
-    "eta1-projcg": {"qps_smalsem_eta_decay": "1", "qps_kprgp_expansion": "projcg",
-                    "qps_kprgp_proportioning_length": "opt"},
-    "eta1-bb-rho3": {"qps_smalsem_eta_decay": "1", "qps_kprgp_expansion_length": "bb",
-                     "qps_kprgp_proportioning_length": "bb", "qps_smalsem_rho": "3"},
 }
 LEVERS: dict[str, dict[str, str]] = {
     # the paper's KPRGP (-qps_kprgp_variant paper) with main's old SMALSE-M settings

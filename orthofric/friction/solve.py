@@ -34,12 +34,14 @@ class CaseRun:
 def solve_dual(dual: DualProblem, case: FrictionLaw, constraints: str = "ellipse",
                variant: str = "exact", rtol: float = 1e-4, prefix: str = "",
                monitor: bool = True, slip: np.ndarray | None = None,
-               stopping: str = "error", lam0: PETSc.Vec | None = None) -> CaseRun:
+               stopping: str = "error", lam0: PETSc.Vec | None = None,
+               carry: bool = True) -> CaseRun:
     """Solve the contact QP of a dual: Coulomb by the fixed point (frictionless: one solve),
     or, with nodal slip bounds ``slip`` (local pairs), one Tresca problem (collective).
     ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`;
     ``lam0``: a start (λ of the previous load step, on a dual of the same rows): the first
-    QP solve starts from it and Coulomb's first slip bound is its λ_ν."""
+    QP solve starts from it and Coulomb's first slip bound is its λ_ν; ``carry``: Coulomb's
+    sliding pairs carried onto the new ellipses between steps (``ContactQP.solve_coulomb``)."""
     tol = tolerances(rtol, variant, case.frictionless, stopping)
     cqp = ContactQP(dual, case, constraints, prefix, qp_rtol=tol.qp_rtol,
                     rtol_norm=tol.rtol_norm)
@@ -55,5 +57,5 @@ def solve_dual(dual: DualProblem, case: FrictionLaw, constraints: str = "ellipse
         result = cqp.solve_tresca(lam, x0=lam if lam0 is not None else None)
     else:
         result = cqp.solve_coulomb(lam, variant=variant, rtol=tol.fixed_point, monitor=monitor,
-                                   adaptive=tol.adaptive, warm=lam0 is not None)
+                                   adaptive=tol.adaptive, warm=lam0 is not None, carry=carry)
     return CaseRun(case, cqp.kind, dual, cqp, lam, result, variant)

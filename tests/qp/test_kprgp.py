@@ -34,7 +34,9 @@ def test_against_clarabel(name):
     # one A per CG and proportioning step, two per expansion (the failed CG trial's A p is
     # used for the half step to the boundary), one for the initial gradient
     assert res.hessian_multiplications == 1 + res.n_cg + res.n_proportioning + 2 * res.n_expansion \
-        + res.n_newton + res.n_newton_cg  # a Newton step: its CG iterations and the step
+        + res.n_newton + res.n_newton_cg \
+        + res.n_expansion_rejected  # a Newton step: its CG iterations and the step; a
+    # projected expansion not kept: its A, then the std expansion
     assert res.iterations == res.n_cg + res.n_expansion + res.n_proportioning + res.n_newton
 
 
@@ -201,7 +203,8 @@ def test_paper_variant_ignores_levers():
 def test_curved_face_fewer_A_on_eccentric_ellipses():
     """The curved face (Newton steps along the sliding ellipses' tangents) needs far fewer A
     applications than the flat one where eccentric ellipses slide (issue 21's random QP,
-    cond 1e4, eccentricity 1e3; measured 640 against 9,028), to the same solution."""
+    cond 1e4, eccentricity 1e3; measured 644 against 8,806 with the projected expansion, 640
+    against 9,028 with the std one), to the same solution."""
     gq = random_qp(seed=1, n_free=60, m=40, cond=1e4, ecc=1e3)
     ref = clarabel_solve(gq)
     runs = {face: _solve(gq, kprgp_face=face) for face in ("flat", "curved")}
@@ -211,3 +214,20 @@ def test_curved_face_fewer_A_on_eccentric_ellipses():
     flat, curved = runs["flat"][1], runs["curved"][1]
     assert curved.n_newton > 0 and flat.n_newton == 0
     assert curved.hessian_multiplications <= 800 < flat.hessian_multiplications
+
+
+def test_projected_expansion_fewer_A_where_many_ellipses_activate():
+    """The projected expansion (the tuned default) activates the ellipses crossed along the
+    blocked CG direction together: on issue 21's random QP with 150 free variables (cond 1e4,
+    eccentricity 1e3) it needs fewer expansions and A applications than the std expansion
+    (measured 803 against 917), mostly kept, to the same solution."""
+    gq = random_qp(seed=1, n_free=150, m=40, cond=1e4, ecc=1e3)
+    ref = clarabel_solve(gq)
+    runs = {e: _solve(gq, kprgp_expansion=e, max_it=100000) for e in ("std", "projected")}
+    for x, res, _ in runs.values():
+        assert res.reason == ConvergedReason.CONVERGED_RTOL
+        assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
+    std, proj = runs["std"][1], runs["projected"][1]
+    assert std.n_expansion_rejected == 0 < proj.n_expansion - proj.n_expansion_rejected
+    assert proj.n_expansion < std.n_expansion
+    assert proj.hessian_multiplications < 0.9 * std.hessian_multiplications
