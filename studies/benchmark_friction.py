@@ -1,20 +1,24 @@
-"""Friction's inner solver before and after (issue 21 item 1): KPRGP's flat face against the
-curved one (``-qps_kprgp_face flat|curved``), F applications and the error reached, in one run.
+"""Friction's inner solver before and after issue 21 item 1, in one run: F applications and the
+error reached with main's settings before (KPRGP's curved face, the std expansion, each Coulomb
+step started from the previous λ as projected onto the new sets) and after (the projected
+expansion, ``-qps_kprgp_expansion projected``, and the sliding pairs carried onto the new
+friction ellipses between Coulomb steps, ``ContactQP.carry_sliding``), with the frictionless
+solve that friction is compared with.
 
     PYTHONPATH=. .venv/bin/python studies/benchmark_friction.py --out output/benchmarks/friction
-    PYTHONPATH=. .venv/bin/python studies/benchmark_friction.py --only hertz20 random60
+    PYTHONPATH=. .venv/bin/python studies/benchmark_friction.py --only punch random150
 
 Problems (serial): the plane-stress Hertz slice (``benchmarks.hertz``, n = 20 and 40, Coulomb
-μ = 0.3), examples/punch and its refinement n = 8 (``benchmarks.refined.refined_punch``, 5,000
-dofs per subdomain), each also frictionless (the cost friction is compared with); the two
-beams at level 1, configurations A and B, cases a-d (Table 1); issue 21's random QP with
-eccentric ellipses (``qp.testing.random_qp``: cond 1e4, eccentricity 1e3, 60 and 150 free
-variables, 2 x 40 contact triples; KPRGP alone to rtol 1e-8).
+μ = 0.3), examples/punch, examples/half_cylinder and the punch refined to n = 8
+(``benchmarks.refined.refined_punch``, 5,000 dofs per subdomain), each also frictionless;
+the two beams at level 1, configurations A and B, cases a-d (Table 1); issue 21's random QP
+with eccentric ellipses (``qp.testing.random_qp``: cond 1e4, eccentricity 1e3, 60 and 150 free
+variables, 2 x 40 contact triples; KPRGP alone to rtol 1e-8; before/after is the expansion).
 
-Each FE problem is solved at the default rtol 1e-4 with each face, and once at rtol 1e-9 with
-the curved face (the flat one does not converge on the Hertz slice at n = 40) as the
-reference: err_u = max over nodes ‖u - u*‖ / max ‖u*‖. The random QPs' reference is
-Clarabel's (relative 2-norm error of x). References are cached in ``<out>/ref_<name>.npy``.
+Each FE problem is solved at the default rtol 1e-4 with each setting, and once at rtol 1e-9
+with the settings after as the reference: err_u = max over nodes ‖u - u*‖ / max ‖u*‖. The
+random QPs' reference is Clarabel's (relative 2-norm error of x). References are cached in
+``<out>/ref_<name>.npy``. The dual of each problem is built once for all its solves.
 
 Writes ``<out>/friction.json`` (every run: F applications, step types, converged, error, wall
 time) and ``<out>/friction.md`` (the table). Wall times depend on the load of the machine.
@@ -32,7 +36,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-FACES = ("flat", "curved")
+SETTINGS = {"before": dict(expansion="std", carry=False),
+            "after": dict(expansion="projected", carry=True)}
+"""The compared settings: -qps_kprgp_expansion and solve_dual's carry."""
 RTOL, RTOL_REF = 1e-4, 1e-9
 RANDOM = {"random60": dict(n_free=60, m=40, cond=1e4, ecc=1e3),
           "random150": dict(n_free=150, m=40, cond=1e4, ecc=1e3)}
@@ -43,17 +49,19 @@ def _say(msg: str) -> None:
     print(msg, flush=True)
 
 
-def _with_face(face: str) -> None:
+def _with(setting: str) -> bool:
+    """Set the KPRGP expansion of ``setting``; returns its carry."""
     from petsc4py import PETSc
 
-    PETSc.Options()["qps_kprgp_face"] = face
+    PETSc.Options()["qps_kprgp_expansion"] = SETTINGS[setting]["expansion"]
+    return SETTINGS[setting]["carry"]
 
 
-def _punch_data(folder: Path, n: int | None) -> tuple[dict, Path]:
-    """The punch's TOML data (examples/punch, or refined to n by benchmarks.refined) and its
-    folder."""
+def _punch_data(folder: Path, n: int | None, example: str = "punch") -> tuple[dict, Path]:
+    """The TOML data of an example (examples/<example>), or the punch refined to n by
+    benchmarks.refined, and its folder."""
     if n is None:
-        folder = ROOT / "examples" / "punch"
+        folder = ROOT / "examples" / example
         path = folder / "problem.toml"
     else:
         from orthofric.benchmarks.refined import refined_punch
@@ -74,18 +82,15 @@ def _frictionless(data: dict) -> dict:
 
 
 def fe_problems(out: Path, only: set[str] | None) -> dict:
-    """name -> (Problem builder for a given rtol, frictionless Problem builder)."""
+    """name -> {"coulomb": Problem, "frictionless": Problem}."""
     from orthofric.benchmarks.hertz.mesh import HertzMesh
     from orthofric.benchmarks.hertz.problem import hertz_problem_data
     from orthofric.model.problem import problem_from_dict
 
-    def dict_problem(data: dict, base: Path, name: str):
-        def make(rtol: float):
-            d = json.loads(json.dumps(data))
-            d.setdefault("solver", {})["rtol"] = rtol
-            d.setdefault("output", {})["dir"] = str(out / name)
-            return problem_from_dict(d, base, name)
-        return make
+    def problem(data: dict, base: Path, name: str):
+        d = json.loads(json.dumps(data))
+        d.setdefault("output", {})["dir"] = str(out / name)
+        return problem_from_dict(d, base, name)
 
     problems = {}
     for n in (20, 40):
@@ -98,32 +103,50 @@ def fe_problems(out: Path, only: set[str] | None) -> dict:
             mesh.write(path)
         data = {mu: hertz_problem_data(path, mesh, "stress", mu, out=out / name)
                 for mu in (0.3, 0.0)}
-        problems[name] = (dict_problem(data[0.3], out, name),
-                          dict_problem(data[0.0], out, name + "_frictionless"))
-    for name, n in (("punch", None), ("punch8", 8)):
+        problems[name] = {"coulomb": problem(data[0.3], out, name),
+                          "frictionless": problem(data[0.0], out, name + "_frictionless")}
+    for name, n, example in (("punch", None, "punch"), ("half_cylinder", None, "half_cylinder"),
+                             ("punch8", 8, "punch")):
         if only and name not in only:
             continue
-        data, base = _punch_data(out, n)
-        problems[name] = (dict_problem(data, base, name),
-                          dict_problem(_frictionless(data), base, name + "_frictionless"))
+        data, base = _punch_data(out, n, example)
+        problems[name] = {"coulomb": problem(data, base, name),
+                          "frictionless": problem(_frictionless(data), base,
+                                                  name + "_frictionless")}
     return problems
 
 
-def _solve_fe(problem, face: str) -> tuple[dict, np.ndarray]:
-    from orthofric.model.discretise import discretise
-    from orthofric.run import solve_model
+class _FESolver:
+    """One problem discretised and its dual built once, solved with any setting and rtol."""
 
-    _with_face(face)
-    model = discretise(problem)
-    t0 = time.perf_counter()
-    run, u, setup = solve_model(model, monitor=False)
-    res = run.result
-    row = dict(face=face, converged=bool(res.converged),
-               f_mults=int(res.hessian_multiplications), steps=int(res.steps),
-               outer=int(res.outer_iterations), step_types=dict(res.step_types),
-               wall_s=round(time.perf_counter() - t0 - setup, 2), dofs=run.dual.counts["primal"],
-               dual_dofs=run.dual.counts["dual"])
-    return row, np.asarray(u.values[u.owned])
+    def __init__(self, problem) -> None:
+        from orthofric.feti.dual import DualProblem
+        from orthofric.feti.kplus import SubdomainSolvers
+        from orthofric.model.discretise import discretise
+
+        self.model = discretise(problem)
+        self.settings = problem.solver
+        solvers = SubdomainSolvers(self.model.decomp, self.model.loads,
+                                   kplus=self.settings.kplus)
+        self.dual = DualProblem(solvers, self.model.contact_rows)
+
+    def solve(self, setting: str, rtol: float) -> tuple[dict, np.ndarray]:
+        from orthofric.friction.solve import solve_dual
+
+        carry = _with(setting)
+        t0 = time.perf_counter()
+        run = solve_dual(self.dual, self.model.case, self.settings.constraints,
+                         self.settings.variant, rtol, monitor=False,
+                         stopping=self.settings.stopping, carry=carry)
+        wall = time.perf_counter() - t0
+        u = self.dual.recover_local(run.lam, run.contact.sticking(run.lam))
+        res = run.result
+        row = dict(setting=setting, converged=bool(res.converged),
+                   f_mults=int(res.hessian_multiplications), steps=int(res.steps),
+                   outer=int(res.outer_iterations), step_types=dict(res.step_types),
+                   wall_s=round(wall, 2), dofs=self.dual.counts["primal"],
+                   dual_dofs=self.dual.counts["dual"])
+        return row, np.asarray(u.values[u.owned])
 
 
 def _err_u(u: np.ndarray, ref: np.ndarray) -> float:
@@ -132,65 +155,75 @@ def _err_u(u: np.ndarray, ref: np.ndarray) -> float:
 
 def fe_study(out: Path, only: set[str] | None) -> list[dict]:
     rows = []
-    for name, (coulomb, frictionless) in fe_problems(out, only).items():
-        ref_path = out / f"ref_{name}.npy"
-        if ref_path.exists():
-            ref = np.load(ref_path)
-        else:
-            row, ref = _solve_fe(coulomb(RTOL_REF), "curved")
-            _say(f"{name}: reference (curved, rtol {RTOL_REF:g}): {row['f_mults']} F, "
-                 f"converged {row['converged']}")
-            np.save(ref_path, ref)
-        for law, make in (("frictionless", frictionless), ("coulomb", coulomb)):
-            for face in FACES:
-                row, u = _solve_fe(make(RTOL), face)
+    for name, laws in fe_problems(out, only).items():
+        for law, problem in laws.items():
+            solver = _FESolver(problem)
+            ref = None
+            if law == "coulomb":
+                ref_path = out / f"ref_{name}.npy"
+                if ref_path.exists():
+                    ref = np.load(ref_path)
+                else:
+                    row, ref = solver.solve("after", RTOL_REF)
+                    _say(f"{name}: reference (after, rtol {RTOL_REF:g}): {row['f_mults']} F, "
+                         f"converged {row['converged']}")
+                    np.save(ref_path, ref)
+            for setting in SETTINGS:
+                row, u = solver.solve(setting, RTOL)
                 row.update(problem=name, law=law, rtol=RTOL,
-                           err_u=_err_u(u, ref) if law == "coulomb" else None)
+                           err_u=_err_u(u, ref) if ref is not None else None)
                 rows.append(row)
-                _say(f"{name:8s} {law:12s} {face:6s}: {row['f_mults']:6d} F, converged "
+                _say(f"{name:13s} {law:12s} {setting:6s}: {row['f_mults']:6d} F, converged "
                      f"{row['converged']}, err_u {row['err_u']}, {row['wall_s']} s, "
                      f"{row['step_types']}")
     return rows
 
 
 def two_beam_study(out: Path) -> list[dict]:
-    """Level 1, configurations A and B, cases a-d, each face; error against rtol 1e-9."""
-    from orthofric.benchmarks.two_beams.study import build_scene, run_case
+    """Level 1, configurations A and B, cases a-d, each setting; error against rtol 1e-9."""
+    from orthofric.benchmarks.two_beams.cases import get_friction_case
+    from orthofric.benchmarks.two_beams.study import build_scene
+    from orthofric.feti.dual import DualProblem
+    from orthofric.friction.solve import solve_dual
 
     rows = []
     for config in ("A", "B"):
         scene = build_scene(1, config)
         for case in "abcd":
+            law = get_friction_case(case)
+            dual = DualProblem(scene.solvers, scene.rows_of(law))
             ref_path = out / f"ref_two_beams_{config}{case}.npy"
             runs = {}
-            for face, rtol in (("curved", RTOL_REF), *((f, RTOL) for f in FACES)):
-                if face == "curved" and rtol == RTOL_REF and ref_path.exists():
+            for setting, rtol in (("after", RTOL_REF), *((s, RTOL) for s in SETTINGS)):
+                if rtol == RTOL_REF and ref_path.exists():
                     continue
-                _with_face(face)
+                carry = _with(setting)
                 t0 = time.perf_counter()
-                run = run_case(scene, case, "ellipse", "exact", rtol)
+                run = solve_dual(dual, law, "ellipse", "exact", rtol, monitor=False,
+                                 carry=carry)
                 wall = time.perf_counter() - t0
-                u = run.dual.recover_local(run.lam, run.contact.sticking(run.lam))
-                runs[face, rtol] = (run, wall, np.asarray(u.values[u.owned]))
+                u = dual.recover_local(run.lam, run.contact.sticking(run.lam))
+                runs[setting, rtol] = (run, wall, np.asarray(u.values[u.owned]))
                 if rtol == RTOL_REF:
-                    np.save(ref_path, runs[face, rtol][2])
+                    np.save(ref_path, runs[setting, rtol][2])
             ref = np.load(ref_path)
-            for face in FACES:
-                run, wall, u = runs[face, RTOL]
+            for setting in SETTINGS:
+                run, wall, u = runs[setting, RTOL]
                 res = run.result
-                rows.append(dict(problem=f"two_beams_{config}", law=case, face=face, rtol=RTOL,
-                                 converged=bool(res.converged),
+                rows.append(dict(problem=f"two_beams_{config}", law=case, setting=setting,
+                                 rtol=RTOL, converged=bool(res.converged),
                                  f_mults=int(res.hessian_multiplications),
                                  steps=int(res.steps), outer=int(res.outer_iterations),
                                  step_types=dict(res.step_types), wall_s=round(wall, 2),
                                  err_u=_err_u(u, ref)))
-                _say(f"two beams {config}{case} {face:6s}: {res.hessian_multiplications:5d} F, "
-                     f"err_u {rows[-1]['err_u']:.2e}")
+                _say(f"two beams {config}{case} {setting:6s}: "
+                     f"{res.hessian_multiplications:5d} F, err_u {rows[-1]['err_u']:.2e}")
+            dual.destroy()
     return rows
 
 
 def random_study() -> list[dict]:
-    """KPRGP alone to rtol 1e-8 on issue 21's eccentric random QPs, each face."""
+    """KPRGP alone to rtol 1e-8 on issue 21's eccentric random QPs, each expansion."""
     from orthofric.qp.testing import clarabel_solve, random_qp
     from orthofric.qp.testing import solve as qp_solve
 
@@ -198,25 +231,29 @@ def random_study() -> list[dict]:
     for name, spec in RANDOM.items():
         gq = random_qp(seed=1, **spec)
         ref = clarabel_solve(gq)
-        for face in FACES:
+        for setting, opts in SETTINGS.items():
             t0 = time.perf_counter()
-            x, res, _ = qp_solve(gq, rtol=1e-8, kprgp_face=face, max_it=100000)
-            rows.append(dict(problem=name, law="qp", face=face, rtol=1e-8,
+            x, res, _ = qp_solve(gq, rtol=1e-8, kprgp_expansion=opts["expansion"],
+                                 max_it=100000)
+            rows.append(dict(problem=name, law="qp", setting=setting, rtol=1e-8,
                              converged=bool(res.converged),
                              f_mults=int(res.hessian_multiplications),
                              step_types=dict(cg=res.n_cg, expansion=res.n_expansion,
                                              proportioning=res.n_proportioning,
-                                             newton=res.n_newton, newton_cg=res.n_newton_cg),
+                                             newton=res.n_newton, newton_cg=res.n_newton_cg,
+                                             expansion_rejected=res.n_expansion_rejected),
                              wall_s=round(time.perf_counter() - t0, 2),
                              err_x=float(np.linalg.norm(x - ref) / np.linalg.norm(ref)), **spec))
-            _say(f"{name} {face:6s}: {res.hessian_multiplications} A, err_x "
+            _say(f"{name} {setting:6s}: {res.hessian_multiplications} A, err_x "
                  f"{rows[-1]['err_x']:.1e}")
     return rows
 
 
 def table(rows: list[dict]) -> str:
-    """Markdown: per problem and law, F applications flat -> curved and the errors."""
-    lines = ["| problem | law | F flat | F curved | err flat | err curved | frictionless F |",
+    """Markdown: per problem and law, F applications before -> after, the errors and the
+    frictionless F applications (before / after)."""
+    lines = ["| problem | law | F before | F after | err before | err after | "
+             "frictionless F (before / after) |",
              "|---|---|---|---|---|---|---|"]
     keys = []
     for r in rows:
@@ -232,11 +269,11 @@ def table(rows: list[dict]) -> str:
         return "" if err is None else f"{err:.1e}"
 
     for prob, law in keys:
-        by = {r["face"]: r for r in rows if (r["problem"], r["law"]) == (prob, law)}
+        by = {r["setting"]: r for r in rows if (r["problem"], r["law"]) == (prob, law)}
         free = [r for r in rows if (r["problem"], r["law"]) == (prob, "frictionless")]
-        lines.append(f"| {prob} | {law} | {cell(by.get('flat'), 'f_mults')} | "
-                     f"{cell(by.get('curved'), 'f_mults')} | {cell(by.get('flat'), 'err')} | "
-                     f"{cell(by.get('curved'), 'err')} | "
+        lines.append(f"| {prob} | {law} | {cell(by.get('before'), 'f_mults')} | "
+                     f"{cell(by.get('after'), 'f_mults')} | {cell(by.get('before'), 'err')} | "
+                     f"{cell(by.get('after'), 'err')} | "
                      + " / ".join(f"{r['f_mults']}" for r in free) + " |")
     return "\n".join(lines) + "\n"
 
@@ -244,7 +281,8 @@ def table(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("output/benchmarks/friction"))
-    names = ("hertz20", "hertz40", "punch", "punch8", "two_beams", *RANDOM)
+    fe = ("hertz20", "hertz40", "punch", "half_cylinder", "punch8")
+    names = (*fe, "two_beams", *RANDOM)
     ap.add_argument("--only", nargs="+", choices=names, help="a subset of the problems")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -252,13 +290,13 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     if only is None or only & set(RANDOM):
         rows += [r for r in random_study() if only is None or r["problem"] in only]
-    if only is None or only & {"hertz20", "hertz40", "punch", "punch8"}:
+    if only is None or only & set(fe):
         rows += fe_study(args.out, only)
     if only is None or "two_beams" in only:
         rows += two_beam_study(args.out)
     meta = dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                 note="serial; wall times on a shared (loaded) machine", rtol=RTOL,
-                reference_rtol=RTOL_REF)
+                reference_rtol=RTOL_REF, settings=SETTINGS)
     (args.out / "friction.json").write_text(json.dumps(dict(meta=meta, runs=rows), indent=1))
     md = table(rows)
     (args.out / "friction.md").write_text(md)
