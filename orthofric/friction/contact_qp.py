@@ -369,7 +369,8 @@ class ContactQP:
                 step k-1: early Tresca problems, whose slip bounds are still far from the
                 fixed point, are not solved to the final tolerance. When the slip test passes
                 on a loose solve, that solve is continued to qps_rtol with the same slip bound
-                (the same step), so the final test is the same as without it.
+                (the same step) unless its own residuals already meet qps_rtol, so the final
+                test is the same as without it.
             carry: (exact variant) start each step from the previous λ with its sliding pairs
                 moved onto the new friction ellipses (:meth:`carry_sliding`).
         """
@@ -432,9 +433,16 @@ class ContactQP:
                 return f"QP solver failed: {res.reason.name}"
             return None
 
+        def met(res: QPResult) -> bool:
+            # the final KKT test (SMALSE-M's, at qps_rtol) on a loose solve's own residuals
+            tol = max(final_rtol * res.scale, self.solver.atol)
+            return (res.norm_reduced_gradient <= tol
+                    and (self.solver.norm_pfp or 0.0) * res.norm_equality <= tol)
+
         def final(res: QPResult) -> bool:
-            # exact: solved to the final tolerance; inexact: SMALSE-M's KKT test passed
-            return state["rtol"] <= final_rtol if exact else (
+            # exact: solved to the final tolerance (asked for, or met by a loose solve);
+            # inexact: SMALSE-M's KKT test passed
+            return (state["rtol"] <= final_rtol or met(res)) if exact else (
                 res.reason == ConvergedReason.CONVERGED_RTOL)
 
         s0 = self.normal(lam) if warm else None

@@ -28,7 +28,7 @@ import pytest
 from orthofric.benchmarks.two_beams.cases import get_configuration, get_friction_case
 from orthofric.benchmarks.two_beams.study import Scene
 from orthofric.feti.dual import DualProblem
-from orthofric.friction.contact_qp import STICK_MARGIN, ContactQP
+from orthofric.friction.contact_qp import QP_RTOL_PER_ERROR, STICK_MARGIN, ContactQP
 from tests.friction_helpers import (
     Solved,
     assert_coulomb_conditions,
@@ -197,12 +197,16 @@ def test_orthotropic_ellipse_equals_circle(orthotropic_d):
 def test_default_tolerance_with_and_without_carry(scene_b, clarabel_b, carry):
     """At the default rtol 1e-4 the exact fixed point reaches Clarabel's u within the
     calibrated band (err_u <= 6.5 rtol, contact_qp.QP_RTOL_PER_ERROR) whether the sliding
-    pairs are carried onto the new ellipses between steps or not."""
+    pairs are carried onto the new ellipses between steps or not, and its last solve meets
+    the final KKT tolerance."""
     run = solve_case(scene_b, get_friction_case("b"), rtol=1e-4, carry=carry)
     err = rel_max(run.u, clarabel_b.u)
     _say(f"case b, config B, rtol 1e-4, carry {carry}: {run.result.steps} steps, "
          f"{run.result.hessian_multiplications} F-mults, err_u {err:.2e}")
     assert run.result.converged and err <= 6.5e-4
+    # the last solve meets the final KKT tolerance (asked for, or met by a loose solve)
+    last = run.result.last
+    assert last.norm_reduced_gradient <= QP_RTOL_PER_ERROR * 1e-4 * last.scale
 
 
 def test_carry_sliding_scales_the_sliding_pairs(scene_b):
