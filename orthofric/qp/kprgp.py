@@ -11,7 +11,8 @@ min ½xᵀA x - bᵀx over x ∈ Λ (separable bounds, circles, ellipses). Each 
   ψᵀr <= Γ φᵀr fails.
 
 Every step costs exactly one application of A (an expansion two: the failed CG trial and the
-step); the gradient r = A x - b is kept by recurrence. A may be only positive semidefinite: a
+step; three when a projected expansion is tried and not kept); the gradient r = A x - b is
+kept by recurrence. A may be only positive semidefinite: a
 CG direction of zero curvature is followed to the boundary of Λ (and the problem is reported
 unbounded if there is none); one of negative curvature stops the run with
 DIVERGED_INDEFINITE_MAT.
