@@ -79,6 +79,19 @@ def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
     return mat
 
 
+PRECISIONS = ("double", "mixed", "single")
+"""How F applies the dense S (``DualProblem.set_precision``): float64; float32 for SMALSE-M's
+search directions with the gradient and the stopping test in float64 (``mixed``); float32
+throughout (``single``, the experiment whose KKT test meets a float32 floor)."""
+
+
+class _Single:
+    """Python context of F_single: the shell's F with the float32 S."""
+
+    def __init__(self, shell: _FShell) -> None:
+        self.mult = shell.mult_single
+
+
 class _FShell:
     """Python context of the shell matrix F: λ -> B K⁺_ΓΓ Bᵀ λ.
 
@@ -105,25 +118,48 @@ class _FShell:
             self.blocks.append((schur, start, n_members, n_gamma, None if contiguous else idx))
             covered[idx.ravel()] = True
         self.uncovered = np.flatnonzero(~covered)
+        self.precision = "double"
         self.single: list[np.ndarray | None] | None = None  # float32 S (set_precision)
         self.count = 0
+        self.count_single = 0  # of ``count``: the applications with float32 S
         self.time = {"Bt": 0.0, "dense": 0.0, "sparse": 0.0, "B": 0.0}
+        self.dense_single = 0.0  # of time["dense"]: the float32 applications'
         self.flops = sum(2.0 * m * n * n if isinstance(op, np.ndarray)
                          else 4.0 * m * op.factor_bytes / 8 for op, _, m, n, _ in self.blocks)
         self._threads = BLAS_THREADS.dense
 
     def set_precision(self, precision: str) -> None:
-        """"double" (the default) or "single": S stored in float32 and applied by SGEMM
-        (float32 products and sums; numpy has no float32-storage, float64-accumulation
-        GEMM), an experiment of the work-precision study (BENCHMARKS.md), not the default."""
-        if precision not in ("double", "single"):
-            raise ValueError(f"precision: expected 'double' or 'single', got {precision!r}")
+        """How F applies the dense S (``PRECISIONS``): "double" (the default); "single", S
+        stored in float32 and applied by SGEMM (float32 products and sums; numpy has no
+        float32-storage, float64-accumulation GEMM), the experiment of BENCHMARKS.md whose
+        KKT test meets a float32 floor; "mixed", F itself stays double and ``mult_single``
+        applies the float32 copy (F_single of ``DualProblem.set_precision``: SMALSE-M's
+        search directions, the gradient at the iterate by F). Vectors, Bᵀ, B and the groups
+        without S stay float64."""
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
+        self.precision = precision
         self.single = None if precision == "double" else [  # groups without S stay double
             schur.astype(np.float32) if isinstance(schur, np.ndarray) else None
             for schur, *_ in self.blocks]
 
-    @timed("F")
+    @property
+    def single_bytes(self) -> int:
+        """Bytes of the float32 copies of S (0 in double precision)."""
+        return sum(s.nbytes for s in self.single or () if s is not None)
+
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        self.apply(x, y, self.precision == "single")
+
+    def mult_single(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        """F with the float32 S (``set_precision`` "single" or "mixed")."""
+        if self.single is None:
+            raise ValueError("precision: F_single needs set_precision('mixed') first")
+        self.apply(x, y, True)
+
+    @timed("F")
+    def apply(self, x: PETSc.Vec, y: PETSc.Vec, single: bool) -> None:
+        """y = F x, the dense S in float32 if ``single``."""
         t0 = time.perf_counter()
         self.b.multTranspose(x, self.w)
         t1 = time.perf_counter()
@@ -139,7 +175,7 @@ class _FShell:
                     rows = idx if idx is not None else slice(start, start + m * n)
                     z[rows] = schur.solve_surface(w[rows].reshape(m, n)).reshape(z[rows].shape)
                     t_sparse += time.perf_counter() - ts
-                elif self.single is not None:
+                elif single:
                     rows = idx if idx is not None else slice(start, start + m * n)
                     block = w[rows].reshape(m, n).astype(np.float32) @ self.single[k]
                     z[rows] = block.reshape(z[rows].shape)
@@ -158,6 +194,9 @@ class _FShell:
         self.time["sparse"] += t_sparse
         self.time["B"] += t3 - t2
         self.count += 1
+        if single:
+            self.count_single += 1
+            self.dense_single += t2 - t1 - t_sparse
 
     def multTranspose(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:  # noqa: N802
         self.mult(mat, x, y)  # F is symmetric
@@ -252,6 +291,7 @@ class DualProblem:
             ((self.row_range[1] - self.row_range[0], t.n_rows),) * 2, self._shell, comm=comm)
         self.F.setUp()
         self.F.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        self.F_single: PETSc.Mat | None = None  # F with float32 S (set_precision "mixed")
 
         # d = B K⁺ f
         self.d = self.B.createVecLeft()
@@ -294,8 +334,34 @@ class DualProblem:
 
     @property
     def hessian_multiplications(self) -> int:
-        """Applications of F so far (the unit of Table 1)."""
+        """Applications of F so far (the unit of Table 1), F_single's included."""
         return self._shell.count
+
+    @property
+    def precision(self) -> str:
+        """How F applies the dense S (``PRECISIONS``, ``set_precision``)."""
+        return self._shell.precision
+
+    def set_precision(self, precision: str) -> None:
+        """"double" (the default), "mixed" (F stays float64; ``F_single`` applies the dense S
+        in float32, for the QP's search directions: ``QPProblem(A_fast=...)``) or "single"
+        (F itself with float32 S; the experiment of BENCHMARKS.md). Collective."""
+        self._shell.set_precision(precision)
+        if self.F_single is not None:
+            self.F_single.destroy()
+            self.F_single = None
+        if precision == "mixed":
+            self.F_single = PETSc.Mat().createPython(self.F.getSizes(), _Single(self._shell),
+                                                     comm=self.comm)
+            self.F_single.setUp()
+
+    def precision_report(self) -> dict:
+        """The precision of F for summary.json: the option, applications of F with float32
+        S and with float64 S, and the bytes of the float32 copies of S (all ranks)."""
+        sh = self._shell
+        single = self.comm.allreduce(sh.single_bytes)
+        return dict(option=sh.precision, f_single=sh.count_single,
+                    f_double=sh.count - sh.count_single, single_s_bytes=single)
 
     @property
     def n_equality_rows(self) -> int:
@@ -466,5 +532,7 @@ class DualProblem:
     def destroy(self) -> None:
         """Free the PETSc objects (collective)."""
         self.coarse.destroy()
-        for obj in (self.F, self.B, self.Gt, self.d, self._gamma, self._shell.w, self._shell.z):
-            obj.destroy()
+        for obj in (self.F, self.F_single, self.B, self.Gt, self.d, self._gamma,
+                    self._shell.w, self._shell.z):
+            if obj is not None:
+                obj.destroy()

@@ -82,6 +82,8 @@ class FrictionResult:
         history: per QP solve (step, outer its, Hessian mults, ‖r_red‖, ‖Gλ-e‖, slip change);
             a step has two entries where its loose solve was continued to the final tolerance.
         wall_time: seconds.
+        replacements: mixed precision: gradients recomputed with the float64 F over all
+            steps (``QPResult.n_replacements``; 0 in double precision).
     """
 
     converged: bool
@@ -96,6 +98,7 @@ class FrictionResult:
     history: tuple = field(default=())
     wall_time: float = 0.0
     step_types: dict = field(default_factory=dict)
+    replacements: int = 0
 
 
 
@@ -104,7 +107,7 @@ class _Counts:
     (:attr:`FrictionResult.history`)."""
 
     def __init__(self) -> None:
-        self.outer = self.iterations = self.hessian = 0
+        self.outer = self.iterations = self.hessian = self.replacements = 0
         self.types = dict.fromkeys(STEP_TYPES, 0)
         self.history: list[tuple] = []
 
@@ -113,6 +116,7 @@ class _Counts:
         self.outer += res.outer_iterations
         self.iterations += res.iterations
         self.hessian += res.hessian_multiplications
+        self.replacements += res.n_replacements
         for k in STEP_TYPES:
             self.types[k] += getattr(res, f"n_{k}")
         self.history.append((step, res.outer_iterations, res.hessian_multiplications,
@@ -218,7 +222,8 @@ class ContactQP:
                                    self.friction[:, 0], self.friction[:, 1], 0.0)
         self._isotropic = isotropic
         blocks += [self.cone] if self.cone is not None else []
-        self.qp = QPProblem(dual.F, dual.d, blocks, coarse=dual.coarse)
+        self.qp = QPProblem(dual.F, dual.d, blocks, coarse=dual.coarse,
+                            A_fast=getattr(dual, "F_single", None))  # precision "mixed"
         self.solver = QPSolver(self.qp, prefix)
         self.solver.set_from_options()
         if qp_rtol is not None and not PETSc.Options(prefix).hasName("qps_rtol"):
@@ -325,7 +330,7 @@ class ContactQP:
             hessian_multiplications_setup=res.hessian_multiplications_setup, slip_change=0.0,
             last=res,
             history=tuple(counts.history), wall_time=time.perf_counter() - t0,
-            step_types=counts.types,
+            step_types=counts.types, replacements=counts.replacements,
         )
 
     def solve_coulomb(self, lam: PETSc.Vec, variant: str = "exact", rtol: float = 1e-4,
@@ -429,4 +434,5 @@ class ContactQP:
             hessian_multiplications_setup=res.hessian_multiplications_setup if res else 0,
             slip_change=fp.slip_change, last=res, history=tuple(counts.history),
             wall_time=time.perf_counter() - t0, step_types=counts.types,
+            replacements=counts.replacements,
         )

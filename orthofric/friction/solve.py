@@ -34,13 +34,17 @@ class CaseRun:
 def solve_dual(dual: DualProblem, case: FrictionLaw, constraints: str = "ellipse",
                variant: str = "exact", rtol: float = 1e-4, prefix: str = "",
                monitor: bool = True, slip: np.ndarray | None = None,
-               stopping: str = "error", lam0: PETSc.Vec | None = None) -> CaseRun:
+               stopping: str = "error", lam0: PETSc.Vec | None = None,
+               precision: str | None = None) -> CaseRun:
     """Solve the contact QP of a dual: Coulomb by the fixed point (frictionless: one solve),
     or, with nodal slip bounds ``slip`` (local pairs), one Tresca problem (collective).
     ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`;
     ``lam0``: a start (λ of the previous load step, on a dual of the same rows): the first
-    QP solve starts from it and Coulomb's first slip bound is its λ_ν."""
+    QP solve starts from it and Coulomb's first slip bound is its λ_ν; ``precision``: how F
+    applies its dense S (``DualProblem.set_precision``; None: as the dual has it)."""
     tol = tolerances(rtol, variant, case.frictionless, stopping)
+    if precision is not None:
+        dual.set_precision(precision)
     cqp = ContactQP(dual, case, constraints, prefix, qp_rtol=tol.qp_rtol,
                     rtol_norm=tol.rtol_norm)
     lam = dual.create_vec()

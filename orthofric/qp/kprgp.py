@@ -96,6 +96,8 @@ class Counters:
             CG iterations (one A each) and one A for the projected step.
         iterations: KPRGP iterations (sum of the four step counts).
         outer: SMALSE-M outer iterations.
+        replacements: mixed precision (``QPProblem.A_fast``): gradients recomputed with A at
+            the iterate (one A application each, in ``hessian_multiplications``).
     """
 
     hessian_multiplications: int = 0
@@ -105,6 +107,7 @@ class Counters:
     newton: int = 0
     newton_cg: int = 0
     outer: int = 0
+    replacements: int = 0
 
     @property
     def iterations(self) -> int:

@@ -79,6 +79,10 @@ class QPProblem:
         e: right-hand side of G x = e (replicated numpy); zeros if None and Gt is given.
         coarse: the coarse space of G x = e already built (e.g. ``DualProblem.coarse``),
             instead of Gt and e: its factor is shared, not recomputed.
+        A_fast: a cheaper, less accurate application of the same A (``DualProblem.F_single``:
+            F with float32 S), or None. SMALSE-M then takes its search directions with it and
+            recomputes the gradient at the iterate with A before each stopping test it passes
+            (mixed precision, ``smalsem``); the set-up (norm, homogenisation) uses A.
 
     Attributes:
         eq: the ``CoarseSpace`` of G x = e, or None.
@@ -93,14 +97,15 @@ class QPProblem:
         Gt: PETSc.Mat | None = None,
         e: np.ndarray | None = None,
         coarse: CoarseSpace | None = None,
+        A_fast: PETSc.Mat | None = None,
     ) -> None:
         n_loc = b.getLocalSize()
-        if A.getLocalSize() != (n_loc, n_loc):
-            raise ValueError(
-                f"A: expected local size ({n_loc}, {n_loc}) matching b, got {A.getLocalSize()}"
-            )
+        for name, mat in (("A", A), ("A_fast", A_fast)):
+            if mat is not None and mat.getLocalSize() != (n_loc, n_loc):
+                raise ValueError(f"{name}: expected local size ({n_loc}, {n_loc}) matching b, "
+                                 f"got {mat.getLocalSize()}")
         _check_finite_vec(b, "b")
-        self.A, self.b = A, b
+        self.A, self.b, self.A_fast = A, b, A_fast
         self.comm = b.getComm().tompi4py()
         self.sets = blocks if isinstance(blocks, ProductSet) else ProductSet(blocks, n_loc)
         if self.sets.n_local != n_loc:

@@ -20,6 +20,15 @@ d = B K⁺ f) or s = ||d|| (``rtol_norm="b"``, the paper's test, for Table 1 lik
 
 Collective. The change of μ only shifts the gradient by ρ Q x̃, so no extra F application.
 
+Mixed precision (``QPProblem.A_fast``, e.g. F with float32 S): the inner solver's search
+directions use A_fast, so the gradient it keeps by recurrence drifts from the true one by
+the accumulated float32 errors; SMALSE-M replaces it by the gradient computed with A at the
+iterate (residual replacement, one A application) at the start of an inner solve, whenever
+||r^red|| fell by the factor ``refresh`` since the last replacement, and whenever the KKT test
+would pass, which is then decided on the replaced gradient: converged means what it means
+in double precision. The errors of the directions are relative to the step (a difference of
+iterates), not to x, so there is no float32 floor under the residual.
+
 :class:`SMALSEMType` is the solver type ``smalsem``: its options (ρ, M, η, β scaled by ||PFP||)
 and its inner solver, chosen by ``-qps_smalsem_inner_qps_type`` (default kprgp) and configured
 by that type's own options under the same prefix (``-qps_kprgp_gamma``, ...).
@@ -38,7 +47,7 @@ import numpy as np
 
 from orthofric.qp.coarse import CoarseSpace
 from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPState, Minimiser
-from orthofric.qp.problem import QPProblem, vec_norm
+from orthofric.qp.problem import QPProblem, global_norm, vec_norm
 from orthofric.qp.registry import TYPES, Option, QPType, register
 
 logger = logging.getLogger(__name__)
@@ -82,6 +91,9 @@ class SMALSEMParameters:
         norm_A: ||PFP||, the scale that makes the equality test unit-consistent: F maps
             forces to displacements, so ||Gx - e|| (a force) is compared with rtol s / ||F||
             (equivalently, ||F|| ||Gx - e|| with rtol s), as if F were scaled to norm 1.
+        refresh: mixed precision (``QPProblem.A_fast``): the recurrence's gradient is
+            replaced by A's at the iterate when ||r^red|| fell below refresh times its value
+            at the last replacement (and before every passed KKT test), a value in (0, 1).
     """
 
     rho: float
@@ -91,6 +103,7 @@ class SMALSEMParameters:
     alpha: float
     norm_A: float = 1.0
     eta_decay: float = 1.0
+    refresh: float = 0.01
 
 
 def projected_load(qp: QPProblem, x_im: PETSc.Vec, counters: Counters) -> tuple[PETSc.Vec,
@@ -165,16 +178,16 @@ class SMALSEM:
         self.b_tilde, self.Pb = projected_load(qp, self.x_im, counters)
         norm_pb = vec_norm(self.Pb)
         self.scale = norm_pb if rtol_norm == "projected" and norm_pb > 0 else self.norm_b
-        self.H = PETSc.Mat().createPython(
-            (qp.A.getSizes()[0], qp.A.getSizes()[1]),
-            _AugmentedHessian(qp.A, eq, params.rho),
-            comm=qp.A.comm,
-        )
-        self.H.setUp()
+        self.H = self._augmented(qp.A if qp.A_fast is None else qp.A_fast)
+        self.H_exact = None if qp.A_fast is None else self._augmented(qp.A)
+        """Mixed precision: PFP + ρQ with A, for the gradient replacements (else None)."""
+        self._refresh_at = -np.inf
+        self.drift = np.nan  # ||r_recurrence - r|| at the last replacement
         self.b_mu = qp.create_vec()
         self.mu = eq.create_vec()  # ν = L⁻ᵀμ, see the module docstring
         self._gx, self._y = eq.create_vec(), eq.create_vec()
         self._shift = qp.create_vec()
+        self._exact_r = qp.create_vec() if qp.A_fast is not None else None
         self.M = params.M
         self.eta_k = params.eta * self.scale
         self.state = KPRGPState(qp.create_vec(), qp.create_vec())
@@ -182,6 +195,36 @@ class SMALSEM:
         self.norm_red = np.inf
         self.norm_eq = np.inf
         self._set_b_mu()
+
+    def _augmented(self, A: PETSc.Mat) -> PETSc.Mat:
+        """The shell PFP + ρQ on the operator A (A or A_fast)."""
+        H = PETSc.Mat().createPython(A.getSizes(), _AugmentedHessian(A, self.eq, self.params.rho),
+                                     comm=A.comm)
+        H.setUp()
+        return H
+
+    def _replace_gradient(self) -> float:
+        """Mixed precision: r = (PFP + ρQ) x̃ - b_μ with A at the iterate, written over the
+        recurrence's r in place (the inner solver reads it from there), one A application.
+        Returns the new ||r^red||; the next replacement is due below ``refresh`` times it."""
+        st = self.state
+        r = self._exact_r
+        self.H_exact.mult(st.x, r)
+        r.axpy(-1.0, self.b_mu)
+        self.counters.hessian_multiplications += 1
+        self.counters.replacements += 1
+        if st.r_valid:  # how far the recurrence had drifted (for the log and the studies)
+            self._shift.waxpy(-1.0, st.r, r)
+            self.drift = vec_norm(self._shift)
+        r.copy(st.r)
+        st.r_valid = True
+        red = self.sets.reduced_gradient(st.x.getArray(readonly=True),
+                                         st.r.getArray(readonly=True), self.params.alpha)
+        st.norm_red = global_norm(red, self.qp.comm)
+        self._refresh_at = self.params.refresh * st.norm_red
+        logger.debug("gradient replaced: ||r^red|| %.3e, drift ||r_rec - r|| %.3e",
+                     st.norm_red, self.drift)
+        return st.norm_red
 
     def _set_b_mu(self) -> None:
         """b_μ = P b̃ - Gᵀν."""
@@ -234,6 +277,15 @@ class SMALSEM:
         it0 = self.counters.iterations
 
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
+            reason = test(norm_red, x)
+            # mixed precision: at the iterate (not a Newton step's model point), the KKT test
+            # is decided on the gradient by A, which is also renewed as ||r^red|| falls
+            if self.H_exact is not None and x is st.x and (
+                    reason == ConvergedReason.CONVERGED_RTOL or norm_red <= self._refresh_at):
+                reason = test(self._replace_gradient(), x)
+            return reason
+
+        def test(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
             eq.G(x, self._gx)
             self.norm_eq = vec_norm(self._gx)
             ghat = np.sqrt(eq.energy(self._gx, self._y))
@@ -253,6 +305,9 @@ class SMALSEM:
                 eq.G(st.x, self._gx)
                 self.inner_monitor(it, step, norm_red, vec_norm(self._gx))
 
+        if self.H_exact is not None and not st.r_valid:
+            self.sets.project(st.x.getArray())  # as the inner solver would first
+            self._replace_gradient()  # the start's gradient by A, not A_fast
         reason = self.inner(self.H, self.b_mu, self.sets, st, p.alpha, stop, max_inner,
                             self.counters, monitor)
         self.norm_red = st.norm_red
@@ -311,6 +366,10 @@ class SMALSEMType(QPType):
                "eta_{k+1} = decay ||r^red_k|| (adaptive inner precision; 1 off: Dostál's plain "
                "SMALSE-M, measured 2.5-4x fewer F applications on the contact dual)",
                "a value in (0, 1]", lambda v: 0 < v <= 1),
+        Option("qps_smalsem_refresh", "refresh", float, 0.01,
+               "mixed precision (a problem with A_fast): the gradient is recomputed with A "
+               "when ||r^red|| fell by this factor, and before a KKT test passes",
+               "a value in (0, 1)", lambda v: 0 < v < 1),
         Option("qps_smalsem_inner_qps_type", "inner_type", str, "kprgp",
                "the inner solver over Lambda (its options keep their names, -qps_kprgp_...)",
                choices=INNER_TYPES),
@@ -375,6 +434,7 @@ class SMALSEMType(QPType):
             alpha=qps.alpha,
             norm_A=norm_pfp,
             eta_decay=self.eta_decay,
+            refresh=self.refresh,
         )
         self.smalsem = SMALSEM(
             qp,

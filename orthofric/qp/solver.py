@@ -111,6 +111,8 @@ class QPResult:
             (symmetry check, norm estimate, homogenisation).
         n_cg, n_expansion, n_proportioning, n_newton: steps of each type; n_newton_cg: the
             CG iterations of the Newton steps (one A each).
+        n_replacements: mixed precision (``QPProblem.A_fast``): gradients recomputed with A
+            (one A each, in ``hessian_multiplications``; the other applications are A_fast's).
         norm_reduced_gradient: final ||r^red(x)|| (of the augmented Lagrangian for SMALSE-M),
             in the original variables also under ``qps_circular`` (the history is in the
             circular ones).
@@ -142,6 +144,7 @@ class QPResult:
     wall_time: float
     history: tuple
     mu: np.ndarray | None
+    n_replacements: int = 0
 
     @property
     def converged(self) -> bool:
@@ -456,6 +459,7 @@ class QPSolver:
             wall_time=wall,
             history=tuple(history),
             mu=mu,
+            n_replacements=c.replacements,
         )
         if self.monitor:
             self.print(
