@@ -234,7 +234,8 @@ def _solve_entries(run: CaseRun, u: np.ndarray | NodalField) -> dict:
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
         stopping_scale=last.scale if last else None,
         stopping_scale_norm=run.contact.solver.rtol_norm,
-        kplus=dual.solvers.kplus_report(),
+        kplus=dual.solvers.kplus_report(), precision=dual.precision_report(),
+        gradient_replacements=res.replacements,
         **displacement_maxima(field.values[field.owned], comm),
         normal_contact_force_N=comm.allreduce(float(np.sum(ln)), op=MPI.SUM),
         max_normal_stress_Pa=comm.allreduce(

@@ -303,7 +303,7 @@ def solve_history(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "
         run = solve_dual(dual, model.case, settings.constraints, settings.variant,
                          settings.rtol, prefix, monitor,
                          None if slip is None else slip[dual.contact_pairs],
-                         stopping=settings.stopping, lam0=lam)
+                         stopping=settings.stopping, lam0=lam, precision=settings.precision)
         u = dual.recover_local(run.lam, run.contact.sticking(run.lam))
         yield HistoryStep(0.0 if t is None else t, run, u, setup)
         if not run.result.converged:

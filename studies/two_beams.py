@@ -68,6 +68,10 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                         help="what --rtol means: error (default; KKT tests relative to "
                              "||P b~||, the load that determines u) or paper (relative to "
                              "||d||, as in Table 1; up to 3%% error at 1e-4)")
+    parser.add_argument("--precision", default="double", choices=("double", "mixed"),
+                        help="how F applies its dense blocks S: double (float64) or mixed "
+                             "(float32 S for the search directions, the gradient and the "
+                             "stopping test by the float64 F; -qps_smalsem_refresh)")
     parser.add_argument("--drop-clamped-pairs", action="store_true",
                         help="drop contact pairs whose two nodes are both clamped (Table 1 "
                              "keeps them)")
@@ -115,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             pictures=not args.no_pictures,
             out=args.out,
             zoom=None if args.zoom is None else tuple(args.zoom),
+            precision=args.precision,
         )
     except ValueError as exc:  # refused input found later, e.g. a -qps_* option out of range
         if args.debug:

@@ -34,6 +34,11 @@ ill-conditioned as K: studies/benchmark_dirichlet.py)."""
 KPLUS = ("auto", "dense", "sparse")
 """How F applies K⁺ per group of subdomains (solver.kplus: orthofric.feti.kplus.KPLUS_METHODS,
 kept here for the same reason)."""
+PRECISIONS = ("double", "mixed")
+"""How F applies its dense blocks S (solver.precision: orthofric.feti.dual.PRECISIONS but the
+experiment "single", kept here for the same reason): "double" float64; "mixed" float32 S for
+SMALSE-M's search directions, the gradient at the iterate and the stopping test by the float64
+F (the tolerance means what it means in double precision)."""
 
 
 class ProblemError(ValueError):
@@ -266,7 +271,8 @@ class SolverSettings:
     it means (``stopping``: "error", rtol is the target relative error in u; "paper"), how F
     applies K⁺ (``kplus``: "auto", the cost model per group; "dense" S; "sparse" solves), where
     the Dirichlet conditions go (``dirichlet``: "K" eliminated from the subdomains' stiffness,
-    "B" rows of B as in TFETI; see ``DIRICHLET``), and PETSc options
+    "B" rows of B as in TFETI; see ``DIRICHLET``), in which precision F applies its dense
+    blocks (``precision``: "double" or "mixed"; see ``PRECISIONS``) and PETSc options
     (e.g. ["-qps_monitor"])."""
 
     constraints: str = "ellipse"
@@ -276,6 +282,7 @@ class SolverSettings:
     kplus: str = "auto"
     dirichlet: str = "K"
     petsc: tuple[str, ...] = ()
+    precision: str = "double"
 
     def __post_init__(self) -> None:
         if self.constraints not in CONSTRAINTS:
@@ -295,6 +302,9 @@ class SolverSettings:
         if self.kplus not in KPLUS:
             raise ProblemError(f"solver: kplus: expected one of {list(KPLUS)}, "
                                f"got {self.kplus!r}")
+        if self.precision not in PRECISIONS:
+            raise ProblemError(f"solver: precision: expected one of {list(PRECISIONS)}, "
+                               f"got {self.precision!r}")
         if not isinstance(self.petsc, list | tuple) or not all(
                 isinstance(p, str) for p in self.petsc):
             raise ProblemError(f"solver: petsc: expected a list of strings, got {self.petsc!r}")
@@ -404,7 +414,8 @@ _TABLES = {
     "dirichlet": ("group", "value", "components", "curve"),
     "traction": ("group", "value", "pressure", "curve"),
     "contact": ("group", "slave", "master", "law", "friction", "axis", "slip_bound", "gap"),
-    "solver": ("constraints", "variant", "rtol", "stopping", "kplus", "dirichlet", "petsc"),
+    "solver": ("constraints", "variant", "rtol", "stopping", "kplus", "dirichlet", "petsc",
+               "precision"),
     "output": ("dir", "pictures"),
     "steps": ("times",),
 }

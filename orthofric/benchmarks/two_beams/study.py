@@ -127,19 +127,21 @@ def build_scene(level: int, config: str | Configuration = "A", load_p: float | N
 
 def run_case(scene: Scene, case: str | FrictionLaw, constraints: str = "ellipse",
              variant: str = "exact", rtol: float = 1e-4, drop_clamped_pairs: bool = False,
-             prefix: str = "", monitor: bool = True, stopping: str = "error") -> CaseRun:
+             prefix: str = "", monitor: bool = True, stopping: str = "error",
+             precision: str = "double") -> CaseRun:
     """Build the dual of one friction case on a scene and solve it (collective).
 
     ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`: by default
-    rtol is
-    the target relative error in u."""
+    rtol is the target relative error in u; ``precision`` of F as in
+    ``DualProblem.set_precision``."""
     fc = case if isinstance(case, FrictionLaw) else get_friction_case(case)
     if constraints not in CONSTRAINTS:
         raise ValueError(f"constraints must be one of {CONSTRAINTS}, got {constraints!r}")
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     dual = DualProblem(scene.solvers, scene.rows_of(fc, drop_clamped_pairs))
-    return solve_dual(dual, fc, constraints, variant, rtol, prefix, monitor, stopping=stopping)
+    return solve_dual(dual, fc, constraints, variant, rtol, prefix, monitor, stopping=stopping,
+                      precision=precision)
 
 
 EXAMPLE = {"a": 1, "b": 2, "c": 3, "d": 4}
@@ -165,12 +167,14 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
                   rtol: float = 1e-4, drop_clamped_pairs: bool = False, pictures: bool = True,
                   out: str | Path = "output/two_beams", comm: MPI.Comm = MPI.COMM_WORLD,
                   scene: Scene | None = None, stopping: str = "error",
-                  zoom: tuple[float, float, float, float] | None = None) -> dict:
+                  zoom: tuple[float, float, float, float] | None = None,
+                  precision: str = "double") -> dict:
     """One run of the two-beam study; writes ``out/summary.json`` and, if converged, XDMF and
     pictures (stale ones from an earlier run in ``out`` are removed first). Returns the
     summary (collective).
 
     ``zoom``: window (xmin, xmax, ymin, ymax) in m of the friction-ellipse picture.
+    ``precision``: how F applies its dense S (``DualProblem.set_precision``).
     ``scene``: a scene built before (``build_scene``) to run on instead of building one; its
     level, configuration, load and communicator are used and ``level``, ``config``, ``load_p``
     and ``comm`` must then be left at their defaults or agree with it.
@@ -192,7 +196,7 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
     say(f"  scene built in {scene.setup_time:.2f} s "
         f"({scene.decomp.n_subdomains} subdomains, {scene.decomp.n_primal_dofs} primal dofs)")
     run = run_case(scene, case, constraints, variant, rtol, drop_clamped_pairs,
-                   stopping=stopping)
+                   stopping=stopping, precision=precision)
     u = run.dual.recover_local(run.lam, run.contact.sticking(run.lam))
     fields = contact_fields(run, u)
     summary = run_summary(run, u, scene.setup_time, **scene.summary_entries, rtol=rtol,

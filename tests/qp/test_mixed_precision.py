@@ -1,0 +1,65 @@
+"""Mixed precision in SMALSE-M (``QPProblem.A_fast``): search directions by a float32 A, the
+gradient replaced by the float64 A's before a passed KKT test; against float64 and Clarabel."""
+
+from petsc4py import PETSc
+
+import numpy as np
+import pytest
+
+from orthofric.qp.kprgp import ConvergedReason
+from orthofric.qp.problem import QPProblem
+from orthofric.qp.solver import QPSolver
+from orthofric.qp.testing import clarabel_solve, gather, random_qp, to_petsc
+
+
+class _Float32:
+    """A applied in float32 (products and sums): the rounding of F with float32 S."""
+
+    def __init__(self, a: np.ndarray, lo: int, hi: int) -> None:
+        self.rows = np.ascontiguousarray(a[lo:hi], dtype=np.float32)
+
+    def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        y.array[:] = self.rows @ gather(x).astype(np.float32)
+
+
+def _problem(gq, fast: str | None) -> QPProblem:
+    """The QP with A in float64 (fast None), A_fast in float32 ("mixed"), or A itself in
+    float32 ("single")."""
+    qp = to_petsc(gq)
+    lo, hi = qp.b.getOwnershipRange()
+    if fast is None:
+        return qp
+    a32 = PETSc.Mat().createPython(qp.A.getSizes(), _Float32(gq.A, lo, hi), comm=qp.comm)
+    a32.setUp()
+    if fast == "single":
+        return QPProblem(a32, qp.b, qp.sets, coarse=qp.eq)
+    return QPProblem(qp.A, qp.b, qp.sets, coarse=qp.eq, A_fast=a32)
+
+
+def _solve(qp: QPProblem, rtol: float, max_it: int = 3000):
+    solver = QPSolver(qp)
+    solver.rtol, solver.max_it = rtol, max_it
+    x = qp.create_vec()
+    res = solver.solve(x)
+    return gather(x), res
+
+
+@pytest.mark.mpi
+def test_mixed_precision_reaches_the_double_accuracy():
+    # cond 1e4: a float32 A's gradient recurrence drifts from the true gradient, so A itself
+    # in float32 "converges" 100x off (err 2.9e-6 against 2.8e-8); mixed precision decides
+    # the test on the float64 gradient and meets the float64 error
+    gq = random_qp(seed=31, n_free=60, m=40, cond=1e4, ecc=10.0, n_eq=6)
+    ref = clarabel_solve(gq)
+    x64, r64 = _solve(_problem(gq, None), 1e-9)
+    xmx, rmx = _solve(_problem(gq, "mixed"), 1e-9)
+    x32, _ = _solve(_problem(gq, "single"), 1e-9)
+    assert r64.reason == rmx.reason == ConvergedReason.CONVERGED_RTOL
+    assert r64.n_replacements == 0 < rmx.n_replacements < rmx.hessian_multiplications // 10
+    assert rmx.norm_reduced_gradient <= 1e-9 * rmx.scale  # the float64 gradient's
+    err = {k: np.linalg.norm(x - ref) / np.linalg.norm(ref)
+           for k, x in (("double", x64), ("mixed", xmx), ("single", x32))}
+    assert err["double"] <= 1e-7
+    assert err["mixed"] <= 1.1 * err["double"]
+    assert err["single"] >= 10 * err["double"]  # the drift this guards against
+    assert rmx.hessian_multiplications <= 1.5 * r64.hessian_multiplications
