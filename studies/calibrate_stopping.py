@@ -14,7 +14,9 @@ same discrete problem (the exact variant at ``--ref-rtol``, error stopping), cac
   scale, so the small u2 is the hardest),
 
 beside the F applications (Table 1's unit) and the wall time of the solve. The claim to check:
-with ``error`` stopping, err_u <= 10 rtol everywhere. Serial (one rank).
+with ``error`` stopping, err_u <= 10 rtol everywhere. ``--precisions double mixed`` runs each
+solve also with F in mixed precision (``DualProblem.set_precision``; the reference stays
+float64), the accuracy contract a default precision must keep. Serial (one rank).
 
 Outputs in ``--out``: calibration.json, calibration.csv, calibration.png (err_u / rtol against
 rtol, and err_u against F applications, one line per configuration/case/variant/stopping),
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import json
 import sys
 import time
@@ -57,6 +60,13 @@ def reference(scene, case: str, rtol: float, out: Path) -> np.ndarray:
     return u
 
 
+def series(r: dict) -> tuple:
+    """The run series of a row: level, configuration, case, variant, stopping, precision
+    (rows written before the precision option are double)."""
+    return (r["level"], r["config"], r["case"], r["variant"], r["stopping"],
+            r.get("precision", "double"))
+
+
 def plot(rows: list[dict], path: Path) -> None:
     """err_u / rtol against rtol, and err_u against F applications."""
     import matplotlib
@@ -65,15 +75,13 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(13, 7.5))
-    keys = sorted({(r["level"], r["config"], r["case"], r["variant"], r["stopping"])
-                   for r in rows})
+    keys = sorted({series(r) for r in rows})
     colours = plt.get_cmap("tab20").colors
     for n, key in enumerate(keys):
-        sel = [r for r in rows if (r["level"], r["config"], r["case"], r["variant"],
-                                   r["stopping"]) == key and r["converged"]]
+        sel = [r for r in rows if series(r) == key and r["converged"]]
         if not sel:
             continue
-        label = "k{} {}{} {} {}".format(*key)
+        label = "k{} {}{} {} {}{}".format(*key[:5], "" if key[5] == "double" else " mixed")
         style = "-" if key[4] == "error" else ":"
         rt = np.array([r["rtol"] for r in sel])
         eu = np.array([max(r["err_u"], 1e-16) for r in sel])
@@ -103,14 +111,12 @@ TARGETS = (1e-3, 1e-6, 1e-9)
 def time_to_accuracy(rows: list[dict]) -> str:
     """Markdown table: per run series, the F applications and wall time of the cheapest
     converged run whose err_u reached each of TARGETS ("-" where none did), and its rtol."""
-    keys = sorted({(r["level"], r["config"], r["case"], r["variant"], r["stopping"])
-                   for r in rows})
-    head = "| level | config | case | variant | stopping | " + " | ".join(
+    keys = sorted({series(r) for r in rows})
+    head = "| level | config | case | variant | stopping | precision | " + " | ".join(
         f"err_u ≤ {t:.0e}: F mults / s (rtol)" for t in TARGETS) + " |"
-    lines = [head, "|" + "---|" * (5 + len(TARGETS))]
+    lines = [head, "|" + "---|" * (6 + len(TARGETS))]
     for key in keys:
-        sel = [r for r in rows if (r["level"], r["config"], r["case"], r["variant"],
-                                   r["stopping"]) == key and r["converged"]]
+        sel = [r for r in rows if series(r) == key and r["converged"]]
         cells = []
         for t in TARGETS:
             ok = [r for r in sel if r["err_u"] <= t]
@@ -133,6 +139,8 @@ def main(argv: list[str] | None = None) -> int:
                         choices=("error", "paper"))
     parser.add_argument("--rtols", type=float, nargs="+",
                         default=[1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7])
+    parser.add_argument("--precisions", nargs="+", default=["double"],
+                        choices=("double", "mixed"), help="how F applies its dense S")
     parser.add_argument("--ref-rtol", type=float, default=1e-10)
     parser.add_argument("--out", default="output/benchmarks/calibration")
     parser.add_argument("--markdown", nargs="+", metavar="JSON", default=None,
@@ -160,28 +168,31 @@ def main(argv: list[str] | None = None) -> int:
                 for variant in args.variants:
                     if case == "a" and variant == "inexact":
                         continue  # frictionless: one QP, no fixed point
-                    for stopping in args.stopping:
-                        for rtol in args.rtols:
-                            t0 = time.perf_counter()
-                            run = run_case(scene, case, rtol=rtol, variant=variant,
-                                           monitor=False, stopping=stopping)
-                            wall = time.perf_counter() - t0
-                            res = run.result
-                            err_u, err_ui = displacement_errors(run.dual.recover(run.lam),
-                                                                ref)
-                            row = dict(level=level, config=config, case=case, variant=variant,
-                                       stopping=stopping, rtol=rtol, converged=res.converged,
-                                       reason=res.reason,
-                                       hessian_multiplications=res.hessian_multiplications,
-                                       fixed_point_steps=res.steps,
-                                       outer_iterations=res.outer_iterations, wall_time_s=wall,
-                                       err_u=err_u, err_max_ui=err_ui)
-                            rows.append(row)
-                            print(f"k{level} {config}{case} {variant:7s} {stopping:5s} rtol "
-                                  f"{rtol:.0e}: {res.hessian_multiplications:5d} F mults "
-                                  f"{wall:6.1f} s  err_u {err_u:.2e} ({err_u / rtol:7.1f} rtol)"
-                                  f"  err_max_ui {err_ui:.2e}  {res.reason}", flush=True)
-                            run.dual.destroy()
+                    for stopping, rtol, precision in itertools.product(
+                            args.stopping, args.rtols, args.precisions):
+                        t0 = time.perf_counter()
+                        run = run_case(scene, case, rtol=rtol, variant=variant,
+                                       monitor=False, stopping=stopping,
+                                       precision=precision)
+                        wall = time.perf_counter() - t0
+                        res = run.result
+                        err_u, err_ui = displacement_errors(run.dual.recover(run.lam),
+                                                            ref)
+                        row = dict(level=level, config=config, case=case, variant=variant,
+                                   stopping=stopping, rtol=rtol, precision=precision,
+                                   converged=res.converged,
+                                   reason=res.reason,
+                                   hessian_multiplications=res.hessian_multiplications,
+                                   fixed_point_steps=res.steps,
+                                   outer_iterations=res.outer_iterations, wall_time_s=wall,
+                                   err_u=err_u, err_max_ui=err_ui)
+                        rows.append(row)
+                        print(f"k{level} {config}{case} {variant:7s} {stopping:5s} "
+                              f"{precision:6s} rtol "
+                              f"{rtol:.0e}: {res.hessian_multiplications:5d} F mults "
+                              f"{wall:6.1f} s  err_u {err_u:.2e} ({err_u / rtol:7.1f} rtol)"
+                              f"  err_max_ui {err_ui:.2e}  {res.reason}", flush=True)
+                        run.dual.destroy()
                 (out / "calibration.json").write_text(json.dumps(rows, indent=1))
     with open(out / "calibration.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))

@@ -187,7 +187,9 @@ class SMALSEM:
         self.mu = eq.create_vec()  # ν = L⁻ᵀμ, see the module docstring
         self._gx, self._y = eq.create_vec(), eq.create_vec()
         self._shift = qp.create_vec()
-        self._exact_r = qp.create_vec() if qp.A_fast is not None else None
+        # mixed precision: the last replacement's x̃, b_μ and gradient (``_restore_gradient``)
+        self._exact = None if qp.A_fast is None else tuple(qp.create_vec() for _ in range(3))
+        self._exact_valid = False
         self.M = params.M
         self.eta_k = params.eta * self.scale
         self.state = KPRGPState(qp.create_vec(), qp.create_vec())
@@ -208,15 +210,19 @@ class SMALSEM:
         recurrence's r in place (the inner solver reads it from there), one A application.
         Returns the new ||r^red||; the next replacement is due below ``refresh`` times it."""
         st = self.state
-        r = self._exact_r
+        x, b_mu, r = self._exact
         self.H_exact.mult(st.x, r)
         r.axpy(-1.0, self.b_mu)
         self.counters.hessian_multiplications += 1
         self.counters.replacements += 1
+        self.drift = np.nan
         if st.r_valid:  # how far the recurrence had drifted (for the log and the studies)
             self._shift.waxpy(-1.0, st.r, r)
             self.drift = vec_norm(self._shift)
         r.copy(st.r)
+        st.x.copy(x)
+        self.b_mu.copy(b_mu)
+        self._exact_valid = True
         st.r_valid = True
         red = self.sets.reduced_gradient(st.x.getArray(readonly=True),
                                          st.r.getArray(readonly=True), self.params.alpha)
@@ -225,6 +231,23 @@ class SMALSEM:
         logger.debug("gradient replaced: ||r^red|| %.3e, drift ||r_rec - r|| %.3e",
                      st.norm_red, self.drift)
         return st.norm_red
+
+    def _restore_gradient(self) -> bool:
+        """Mixed precision, at the start of a solve: if x̃ and b_μ are those of the last
+        replacement (a warm start from the last solution, as the exact Coulomb steps make,
+        to round-off), its gradient instead of a new A application. Collective."""
+        if not self._exact_valid:
+            return False
+        x, b_mu, r = self._exact
+        eps = 10 * np.finfo(float).eps
+        self._shift.waxpy(-1.0, x, self.state.x)
+        same = vec_norm(self._shift) <= eps * (vec_norm(x) + vec_norm(self.x_im))
+        self._shift.waxpy(-1.0, b_mu, self.b_mu)
+        if not (same and vec_norm(self._shift) <= eps * vec_norm(b_mu)):
+            return False
+        r.copy(self.state.r)
+        self.state.r_valid = True
+        return True
 
     def _set_b_mu(self) -> None:
         """b_μ = P b̃ - Gᵀν."""
@@ -305,7 +328,7 @@ class SMALSEM:
                 eq.G(st.x, self._gx)
                 self.inner_monitor(it, step, norm_red, vec_norm(self._gx))
 
-        if self.H_exact is not None and not st.r_valid:
+        if self.H_exact is not None and not st.r_valid and not self._restore_gradient():
             self.sets.project(st.x.getArray())  # as the inner solver would first
             self._replace_gradient()  # the start's gradient by A, not A_fast
         reason = self.inner(self.H, self.b_mu, self.sets, st, p.alpha, stop, max_inner,

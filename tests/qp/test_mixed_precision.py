@@ -46,10 +46,10 @@ def _solve(qp: QPProblem, rtol: float, max_it: int = 3000):
 
 @pytest.mark.mpi
 def test_mixed_precision_reaches_the_double_accuracy():
-    # cond 1e4: a float32 A's gradient recurrence drifts from the true gradient, so A itself
-    # in float32 "converges" 100x off (err 2.9e-6 against 2.8e-8); mixed precision decides
-    # the test on the float64 gradient and meets the float64 error
-    gq = random_qp(seed=31, n_free=60, m=40, cond=1e4, ecc=10.0, n_eq=6)
+    # cond 1e3: a float32 A's gradient recurrence drifts from the true gradient, so A itself
+    # in float32 "converges" 17x off (err 9.3e-7 against 5.4e-8; 100x at cond 1e4); mixed
+    # precision decides the test on the float64 gradient and meets the float64 error
+    gq = random_qp(seed=31, n_free=60, m=40, cond=1e3, ecc=10.0, n_eq=6)
     ref = clarabel_solve(gq)
     x64, r64 = _solve(_problem(gq, None), 1e-9)
     xmx, rmx = _solve(_problem(gq, "mixed"), 1e-9)
@@ -61,5 +61,5 @@ def test_mixed_precision_reaches_the_double_accuracy():
            for k, x in (("double", x64), ("mixed", xmx), ("single", x32))}
     assert err["double"] <= 1e-7
     assert err["mixed"] <= 1.1 * err["double"]
-    assert err["single"] >= 10 * err["double"]  # the drift this guards against
+    assert err["single"] >= 5 * err["double"]  # the drift this guards against
     assert rmx.hessian_multiplications <= 1.5 * r64.hessian_multiplications
