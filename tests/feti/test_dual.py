@@ -142,3 +142,35 @@ def test_same_numbers_on_any_number_of_ranks(scene1):
         assert err <= 1e-10, name
     dual.destroy()
     serial.destroy()
+
+
+@pytest.mark.mpi
+def test_f_single_is_f_to_float32_rounding(solvers_a1):
+    """set_precision("mixed"): F stays float64 and F_single applies float32 S, within a few
+    float32 roundings of F (and not equal to it); "single" makes F itself the float32 one;
+    the counts split by precision; a bad precision is refused."""
+    dual = DualProblem(solvers_a1, ContactRows())
+    x, fx = _probe(dual)
+    with pytest.raises(ValueError, match="precision: expected one of"):
+        dual.set_precision("half")
+    assert dual.F_single is None and dual.precision_report()["single_s_bytes"] == 0
+    dual.set_precision("mixed")
+    y, z = dual.create_vec(), dual.create_vec()
+    dual.F.mult(x, y)
+    assert np.array_equal(y.getArray(), fx.getArray())  # F itself is unchanged
+    dual.F_single.mult(x, z)
+    z.axpy(-1.0, fx)
+    rel = z.norm() / fx.norm()
+    assert 1e-9 < rel < 1e-5  # float32 rounding: ε32 = 6e-8 times a modest growth
+    report = dual.precision_report()
+    s_bytes = sum(op.schur.nbytes for op in solvers_a1.groups.values() if op.schur is not None)
+    assert report["single_s_bytes"] == COMM.allreduce(s_bytes) // 2
+    assert report["f_single"] == 1 and report["f_double"] == dual.hessian_multiplications - 1
+    dual.set_precision("single")
+    assert dual.F_single is None
+    dual.F.mult(x, y)
+    y.axpy(-1.0, fx)
+    assert y.norm() / fx.norm() == pytest.approx(rel, rel=1e-6)
+    for v in (x, fx, y, z):
+        v.destroy()
+    dual.destroy()

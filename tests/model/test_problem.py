@@ -144,6 +144,14 @@ def test_refuses_bad_values_in_the_python_api():
         Contact(group="c", law="stick")
 
 
+def test_reads_and_checks_the_precision_of_f(tmp_path):
+    assert read_problem(write(tmp_path, GOOD)).solver.precision == "double"
+    mixed = GOOD.replace("rtol = 1e-5\n", "rtol = 1e-5\nprecision = \"mixed\"\n")
+    assert read_problem(write(tmp_path, mixed)).solver.precision == "mixed"
+    message = refused(tmp_path, mixed.replace('"mixed"', '"single"'))
+    assert message == "solver: precision: expected one of ['double', 'mixed'], got 'single'"
+
+
 def test_refuses_a_file_that_is_not_toml(tmp_path):
     assert "not valid TOML" in refused(tmp_path, "[mesh\nfile = 1\n")
 
