@@ -53,6 +53,9 @@ SUMMARY_UNITS = {
              "above, counts and F applications of that step; the top-level counts and times "
              "are summed over the steps, the rest is the last step's",
     "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
+    "precision": "how F applied its dense S (option double or mixed), its applications with "
+                 "float32 S and with float64 S (set-up included), single_s_bytes: bytes of "
+                 "the float32 copies of S over all ranks",
     "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
 }
 """The ``units`` entry of the summary: the unit of each dimensional key, and of the field

@@ -345,12 +345,14 @@ class DualProblem:
     def set_precision(self, precision: str) -> None:
         """"double" (the default), "mixed" (F stays float64; ``F_single`` applies the dense S
         in float32, for the QP's search directions: ``QPProblem(A_fast=...)``) or "single"
-        (F itself with float32 S; the experiment of BENCHMARKS.md). Collective."""
+        (F itself with float32 S; the experiment of BENCHMARKS.md). Where no group has a dense
+        S (``kplus`` sparse), F_single would be F: "mixed" then leaves it None (double).
+        Collective."""
         self._shell.set_precision(precision)
         if self.F_single is not None:
             self.F_single.destroy()
             self.F_single = None
-        if precision == "mixed":
+        if precision == "mixed" and self.comm.allreduce(self._shell.single_bytes, op=MPI.MAX):
             self.F_single = PETSc.Mat().createPython(self.F.getSizes(), _Single(self._shell),
                                                      comm=self.comm)
             self.F_single.setUp()

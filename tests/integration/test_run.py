@@ -254,6 +254,8 @@ def test_check_and_run_write_what_the_study_writes(tmp_path, capsys):
     assert set(summary["bodies"]) == {"slab", "punch"}
     kplus = summary["kplus"]  # how F applied K⁺: subdomains and memory per method
     assert kplus["option"] == "auto"
+    assert summary["precision"]["option"] == "double" and summary["precision"]["f_single"] == 0
+    assert summary["gradient_replacements"] == 0
     assert kplus["dense"]["subdomains"] + kplus["sparse"]["subdomains"] == summary["subdomains"]
     assert summary["bodies"]["punch"]["max_u3_mm"] == pytest.approx(0.11, rel=1e-3)
     # the two supports hold the punch and the slab against each other; the slab's bottom
