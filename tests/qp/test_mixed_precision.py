@@ -63,3 +63,28 @@ def test_mixed_precision_reaches_the_double_accuracy():
     assert err["mixed"] <= 1.1 * err["double"]
     assert err["single"] >= 5 * err["double"]  # the drift this guards against
     assert rmx.hessian_multiplications <= 1.5 * r64.hessian_multiplications
+
+
+def test_refresh_option_sets_how_often_the_gradient_is_replaced():
+    """-qps_smalsem_refresh: a larger factor replaces the gradient more often (same accuracy);
+    a value outside (0, 1) is refused naming the option."""
+    gq = random_qp(seed=32, n_free=40, m=20, cond=1e2, ecc=10.0, n_eq=4)
+    counts = {}
+    opts = PETSc.Options("mixed_")
+    for refresh in (0.01, 0.5):
+        opts["qps_smalsem_refresh"] = refresh
+        solver = QPSolver(_problem(gq, "mixed"), "mixed_")
+        try:
+            solver.set_from_options()
+        finally:
+            opts.delValue("qps_smalsem_refresh")
+        solver.rtol = 1e-8
+        x = solver.qp.create_vec()
+        res = solver.solve(x)
+        assert res.reason == ConvergedReason.CONVERGED_RTOL
+        counts[refresh] = res.n_replacements
+    assert counts[0.5] > counts[0.01] >= 1
+    solver = QPSolver(_problem(gq, "mixed"), "mixed_")
+    solver.impl.refresh = 1.0
+    with pytest.raises(ValueError, match="qps_smalsem_refresh: expected a value in"):
+        solver.set_up()
