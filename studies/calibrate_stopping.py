@@ -82,7 +82,8 @@ def plot(rows: list[dict], path: Path) -> None:
         if not sel:
             continue
         label = "k{} {}{} {} {}{}".format(*key[:5], "" if key[5] == "double" else " mixed")
-        style = "-" if key[4] == "error" else ":"
+        style = {("error", "double"): "-", ("paper", "double"): ":", ("error", "mixed"): "--",
+                 ("paper", "mixed"): "-."}[key[4], key[5]]
         rt = np.array([r["rtol"] for r in sel])
         eu = np.array([max(r["err_u"], 1e-16) for r in sel])
         marker = "o" if key[3] == "exact" else "s"
@@ -99,7 +100,8 @@ def plot(rows: list[dict], path: Path) -> None:
     handles, labels = ax1.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=6, fontsize=7,
                title="level, configuration + case, variant, stopping (solid: error, dotted: "
-                     "paper)", title_fontsize=8)
+                     "paper; dashed, dash-dotted: the same in mixed precision)",
+               title_fontsize=8)
     fig.tight_layout(rect=(0, 0.22, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
