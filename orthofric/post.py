@@ -303,7 +303,8 @@ STEP_KEYS = ("converged", "reason", "fixed_point_steps", "hessian_multiplication
 
 TOTAL_KEYS = ("fixed_point_steps", "outer_iterations", "kprgp_iterations",
               "hessian_multiplications", "hessian_multiplications_setup", "cg_steps",
-              "expansion_steps", "proportioning_steps", "solve_time_s", "setup_time_s")
+              "expansion_steps", "proportioning_steps", "solve_time_s", "setup_time_s",
+              "gradient_replacements")
 """Counts and times that the summary of a history sums over its steps."""
 
 
