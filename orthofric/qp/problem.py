@@ -82,7 +82,8 @@ class QPProblem:
         A_fast: a cheaper, less accurate application of the same A (``DualProblem.F_single``:
             F with float32 S), or None. SMALSE-M then takes its search directions with it and
             recomputes the gradient at the iterate with A before each stopping test it passes
-            (mixed precision, ``smalsem``); the set-up (norm, homogenisation) uses A.
+            (mixed precision, ``smalsem``); the set-up (norm, homogenisation) uses A. Under
+            ``qps_circular`` the transformed problem has no A_fast (solved with A alone).
 
     Attributes:
         eq: the ``CoarseSpace`` of G x = e, or None.
