@@ -55,6 +55,9 @@ SUMMARY_UNITS = {
     "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
     "preconditioner": "-qps_pc (kind: none, lumped, dirichlet), the applications of its M⁻¹ "
                       "and its set-up time setup_s in s",
+    "precision": "how F applied its dense S (option double or mixed), its applications with "
+                 "float32 S and with float64 S (set-up included), single_s_bytes: bytes of "
+                 "the float32 copies of S over all ranks",
     "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
 }
 """The ``units`` entry of the summary: the unit of each dimensional key, and of the field
@@ -236,7 +239,8 @@ def _solve_entries(run: CaseRun, u: np.ndarray | NodalField) -> dict:
         norm_d=last.norm_b if last else None, slip_change=res.slip_change,
         stopping_scale=last.scale if last else None,
         stopping_scale_norm=run.contact.solver.rtol_norm,
-        kplus=dual.solvers.kplus_report(),
+        kplus=dual.solvers.kplus_report(), precision=dual.precision_report(),
+        gradient_replacements=res.replacements,
         preconditioner=run.contact.preconditioner_report(),
         **displacement_maxima(field.values[field.owned], comm),
         normal_contact_force_N=comm.allreduce(float(np.sum(ln)), op=MPI.SUM),
@@ -302,7 +306,8 @@ STEP_KEYS = ("converged", "reason", "fixed_point_steps", "hessian_multiplication
 
 TOTAL_KEYS = ("fixed_point_steps", "outer_iterations", "kprgp_iterations",
               "hessian_multiplications", "hessian_multiplications_setup", "cg_steps",
-              "expansion_steps", "proportioning_steps", "solve_time_s", "setup_time_s")
+              "expansion_steps", "proportioning_steps", "solve_time_s", "setup_time_s",
+              "gradient_replacements")
 """Counts and times that the summary of a history sums over its steps."""
 
 

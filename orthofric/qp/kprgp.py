@@ -102,6 +102,8 @@ class Counters:
             (one A each, spent before the ``std`` expansion that follows).
         iterations: KPRGP iterations (sum of the four step counts).
         outer: SMALSE-M outer iterations.
+        replacements: mixed precision (``QPProblem.A_fast``): gradients recomputed with A at
+            the iterate (one A application each, in ``hessian_multiplications``).
     """
 
     hessian_multiplications: int = 0
@@ -112,6 +114,7 @@ class Counters:
     newton_cg: int = 0
     expansion_rejected: int = 0
     outer: int = 0
+    replacements: int = 0
 
     @property
     def iterations(self) -> int:

@@ -82,6 +82,11 @@ class QPProblem:
         preconditioners: the approximate inverses M⁻¹ of A the problem offers, by name, each
             a callable that builds it (a Mat applied by ``mult``; built only when the solver's
             ``qps_pc`` names it, applied in face by KPRGP).
+        A_fast: a cheaper, less accurate application of the same A (``DualProblem.F_single``:
+            F with float32 S), or None. SMALSE-M then takes its search directions with it and
+            recomputes the gradient at the iterate with A before each stopping test it passes
+            (mixed precision, ``smalsem``); the set-up (norm, homogenisation) uses A. Under
+            ``qps_circular`` the transformed problem has no A_fast (solved with A alone).
 
     Attributes:
         eq: the ``CoarseSpace`` of G x = e, or None.
@@ -97,14 +102,15 @@ class QPProblem:
         e: np.ndarray | None = None,
         coarse: CoarseSpace | None = None,
         preconditioners: Mapping[str, Callable[[], PETSc.Mat]] | None = None,
+        A_fast: PETSc.Mat | None = None,
     ) -> None:
         n_loc = b.getLocalSize()
-        if A.getLocalSize() != (n_loc, n_loc):
-            raise ValueError(
-                f"A: expected local size ({n_loc}, {n_loc}) matching b, got {A.getLocalSize()}"
-            )
+        for name, mat in (("A", A), ("A_fast", A_fast)):
+            if mat is not None and mat.getLocalSize() != (n_loc, n_loc):
+                raise ValueError(f"{name}: expected local size ({n_loc}, {n_loc}) matching b, "
+                                 f"got {mat.getLocalSize()}")
         _check_finite_vec(b, "b")
-        self.A, self.b = A, b
+        self.A, self.b, self.A_fast = A, b, A_fast
         self.comm = b.getComm().tompi4py()
         self.sets = blocks if isinstance(blocks, ProductSet) else ProductSet(blocks, n_loc)
         if self.sets.n_local != n_loc:
