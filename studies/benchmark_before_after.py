@@ -48,12 +48,15 @@ def _checkout(rev: str, where: Path) -> Path:
 
 
 def _run(src: Path, level: int, ranks: int, rtol: float, out: Path, timeout: float,
-         max_memory_gb: float) -> dict | None:
-    """One run of ``src``'s scaling benchmark; its record, or None if it failed."""
+         max_memory_gb: float, precision: str | None = None) -> dict | None:
+    """One run of ``src``'s scaling benchmark (``precision``: this checkout's option, None
+    for a checkout that has none); its record, or None if it failed."""
     env = dict(os.environ, PYTHONPATH=str(src))
     cmd = [sys.executable, str(src / "studies" / "benchmark_scaling.py"), "--levels",
            str(level), "--ranks", str(ranks), "--rtol", str(rtol), "--out", str(out),
            "--timeout", str(timeout), "--max-memory-gb", str(max_memory_gb)]
+    if precision is not None:
+        cmd += ["--precision", precision]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
     tail = [ln for ln in proc.stdout.splitlines() if ln.strip().startswith("total")]
     print("    " + (tail[-1].strip() if tail else f"FAILED: {proc.stderr[-400:]}"), flush=True)
@@ -61,7 +64,8 @@ def _run(src: Path, level: int, ranks: int, rtol: float, out: Path, timeout: flo
     if not path.exists():
         return None
     recs = [r for r in json.loads(path.read_text())["records"]
-            if r["level"] == level and r["ranks"] == ranks and abs(r["rtol"] - rtol) < 1e-15]
+            if r["level"] == level and r["ranks"] == ranks and abs(r["rtol"] - rtol) < 1e-15
+            and r.get("precision", "double") == (precision or "double")]
     return recs[0] if recs else None
 
 
@@ -87,7 +91,7 @@ def _table(rows: list[dict], tight: dict[int, dict], meta: dict) -> str:
                  f"{one['wall_solve_s'] / rec['wall_solve_s']:.2f}"
                  if one and r["ranks"] > 1 else "")
         ratio = (f"{rec['wall_solve_s'] / before['wall_solve_s']:.2f}"
-                 if before and r["side"] == "after" else "")
+                 if before and r["side"] != "before" else "")
         peak = ", ".join(f"{g:.2f}" for g in rec["peak_memory_per_rank_gb"])
         lines.append(
             f"| {r['level']} | {r['ranks']} | {r['side']} ({rec.get('commit', '')}) | "
@@ -107,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--levels", type=int, nargs="+", default=[4, 8])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--rtol", type=float, default=1e-4)
+    p.add_argument("--precisions", nargs="+", default=["double"],
+                   choices=("double", "mixed"), help="this checkout's runs: one per precision "
+                   "of F (the older commit runs its own default)")
     p.add_argument("--tight-levels", type=int, nargs="*", default=[4])
     p.add_argument("--tight-rtol", type=float, default=1e-8)
     p.add_argument("--timeout", type=float, default=1500.0, help="per run, seconds")
@@ -141,11 +148,14 @@ def main(argv: list[str] | None = None) -> int:
             if rec is not None and rec["converged"]:
                 tight[level] = rec
         for ranks in args.ranks:
-            for side, src in (("before", before), ("after", after)):
+            sides = [("before", before, None)] + [
+                ("after" if prec == "double" else f"after {prec}", after, prec)
+                for prec in args.precisions]
+            for side, src, prec in sides:
                 print(f"[{time.strftime('%H:%M:%S')}] level {level}, {ranks} rank(s), {side} "
                       f"(load {os.getloadavg()[0]:.2f})", flush=True)
-                rec = _run(src, level, ranks, args.rtol, out / side, args.timeout,
-                           args.max_memory_gb)
+                rec = _run(src, level, ranks, args.rtol, out / side.replace(" ", "_"),
+                           args.timeout, args.max_memory_gb, prec)
                 if rec is None or not rec["converged"]:
                     ok = False
                     continue

@@ -151,7 +151,7 @@ def worker(args: argparse.Namespace) -> int:
     # the steps of run_two_beams, clocked one by one
     t_run = time.perf_counter()
     run = timed("case", run_case, scene, args.case, args.constraints, args.variant,
-                args.rtol)
+                args.rtol, precision=args.precision)
     ev = _events()  # the case's: the output's F applications (recovery) come after
     t0 = time.perf_counter()
     u = run.dual.recover_local(run.lam)
@@ -202,7 +202,7 @@ def worker(args: argparse.Namespace) -> int:
     viewer.destroy()
     record = dict(
         level=args.level, case=args.case, constraints=args.constraints, variant=args.variant,
-        config=args.config, rtol=args.rtol, ranks=comm.size,
+        config=args.config, rtol=args.rtol, ranks=comm.size, precision=args.precision,
         converged=summary["converged"], reason=summary["reason"],
         primal_dofs=summary["primal_dofs"], dual_dofs=summary["dual_dofs"],
         subdomains=summary["subdomains"], groups=len(model.decomp.groups),
@@ -410,10 +410,12 @@ def driver(args: argparse.Namespace) -> int:
         for case in args.cases:
             constraints = "circle" if case == "b" else args.constraints
             for n in args.ranks:
-                tag = f"k{level}_{case}_{constraints}_{args.variant}_np{n}"
+                tag = f"k{level}_{case}_{constraints}_{args.variant}_np{n}" + (
+                    "" if args.precision == "double" else f"_{args.precision}")
                 cmd = [_repo_python(), script, "--worker", "--level", str(level), "--case", case,
                        "--constraints", constraints, "--variant", args.variant, "--rtol",
-                       str(args.rtol), "--config", args.config, "--out", str(out), "--tag", tag]
+                       str(args.rtol), "--config", args.config, "--out", str(out), "--tag", tag,
+                       "--precision", args.precision]
                 if n > 1:
                     cmd = ["mpirun", "-n", str(n), *cmd]
                 print(f"[{time.strftime('%H:%M:%S')}] {' '.join(cmd[-16:])}  "
@@ -455,8 +457,9 @@ def _write_tables(out: Path, records: list[dict]) -> None:
     records = sorted(records, key=lambda r: (r["case"], r["level"], r["ranks"]))
     for rec in records:  # speed-up of n ranks over one
         base = next((r for r in records if r["ranks"] == 1 and
-                     (r["level"], r["case"], r["constraints"]) ==
-                     (rec["level"], rec["case"], rec["constraints"])), None)
+                     (r["level"], r["case"], r["constraints"], r.get("precision")) ==
+                     (rec["level"], rec["case"], rec["constraints"], rec.get("precision"))),
+                    None)
         for key in ("wall_total_s", "wall_setup_s", "wall_solve_s"):
             rec[f"speedup_{key[5:-2]}"] = (base[key] / rec[key]) if base and rec[key] else None
     result = dict(machine=_machine(), argv=sys.argv, records=records)
@@ -585,6 +588,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variant", default="exact", choices=("exact", "inexact"))
     p.add_argument("--rtol", type=float, default=1e-4)
     p.add_argument("--config", default="A")
+    p.add_argument("--precision", default="double", choices=("double", "mixed", "single"),
+                   help="how F applies its dense S (DualProblem.set_precision)")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")
     p.add_argument("--max-memory-gb", type=float, default=MAX_MEMORY_GB,
