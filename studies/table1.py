@@ -50,9 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     import petsc4py
 
     # like for like with the paper: with its stopping test also its KPRGP iteration, the flat
-    # face (the curved face, the default elsewhere, raises the one-loop counts: level 1
-    # Example 4 79 -> 90); a -qps_kprgp_face given on the command line comes later and wins
-    pinned = ["-qps_kprgp_face", "flat"] if args.stopping == "paper" else []
+    # face and the std expansion (the curved face, the default elsewhere, raises the one-loop
+    # counts: level 1 Example 4 79 -> 90); options given on the command line come later and win
+    pinned = (["-qps_kprgp_face", "flat", "-qps_kprgp_expansion", "std"]
+              if args.stopping == "paper" else [])
     petsc4py.init([sys.argv[0], *pinned, *petsc_args])
     print_solver_help(petsc_args)
     from mpi4py import MPI
