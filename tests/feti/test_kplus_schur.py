@@ -6,8 +6,6 @@ LAPACK inverse of K + ρEEᵀ; the same solve; the cost model's choice, reported
 
 from mpi4py import MPI
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -23,17 +21,7 @@ from orthofric.feti.kplus import (
 )
 from orthofric.feti.tearing import ContactRows, coupled_columns, tear
 
-ROOT = Path(__file__).resolve().parents[2]
 COMM = MPI.COMM_WORLD
-
-
-@pytest.fixture(scope="module")
-def punch():
-    """examples/punch on COMM_WORLD: 6 subdomains, no two alike but the punch's pair."""
-    from orthofric.model.discretise import discretise
-    from orthofric.model.problem import read_problem
-
-    return discretise(read_problem(ROOT / "examples/punch/problem.toml"), COMM)
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,6 @@ refused by name."""
 
 from mpi4py import MPI
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -21,17 +19,7 @@ from orthofric.feti.kplus import (
     kplus_plan,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
 COMM = MPI.COMM_WORLD
-
-
-@pytest.fixture(scope="module")
-def punch():
-    """examples/punch on COMM_WORLD: 6 subdomains, no two alike but the punch's pair."""
-    from orthofric.model.discretise import discretise
-    from orthofric.model.problem import read_problem
-
-    return discretise(read_problem(ROOT / "examples/punch/problem.toml"), COMM)
 
 
 def _apply(dual: DualProblem, x: np.ndarray) -> np.ndarray:
