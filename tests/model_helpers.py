@@ -15,6 +15,8 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
+from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings
+
 STACKED = """
 SetFactory("OpenCASCADE");
 Box(1) = {{0, 0, 0, 1, 1, 0.5}};
@@ -101,6 +103,20 @@ def two_punches_geo(path: Path) -> Path:
     a_bottom, a_top, b_bottom, b_top."""
     path.write_text(textwrap.dedent(TWO_PUNCHES))
     return path
+
+
+def two_punches_problem(geo: Path, rtol: float) -> Problem:
+    """The problem of ``two_punches_geo``: the slab clamped, both punches pushed down and
+    sideways from their tops, orthotropic friction (0.5, 0.1) under punch a (axis (1, 1, 0)),
+    isotropic 0.3 under punch b."""
+    return Problem(
+        geo, (Body("slab", 7e10, 0.33), Body("a", 2.1e11, 0.3), Body("b", 2.1e11, 0.3)),
+        dirichlet=(Dirichlet("slab_bottom"), Dirichlet("a_top", (3e-5, 0.0, -1e-4)),
+                   Dirichlet("b_top", (2e-5, 2e-5, -1e-4))),
+        contacts=(Contact(slave="a_bottom", master="slab_top", friction=(0.5, 0.1),
+                          axis=(1.0, 1.0, 0.0)),
+                  Contact(slave="b_bottom", master="slab_top", friction=0.3)),
+        solver=SolverSettings(rtol=rtol))
 
 
 def punch_geo(path: Path, n_half: int = 2, gap: float = 0.0) -> Path:

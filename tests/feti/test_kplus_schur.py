@@ -20,6 +20,7 @@ from orthofric.feti.kplus import (
     kplus_plan,
 )
 from orthofric.feti.tearing import ContactRows, coupled_columns, tear
+from tests.feti_helpers import apply_f
 
 COMM = MPI.COMM_WORLD
 
@@ -31,16 +32,6 @@ def duals(punch):
     yield out
     for dual in out.values():
         dual.destroy()
-
-
-def _apply(dual: DualProblem, x: np.ndarray) -> np.ndarray:
-    xv, yv = dual.create_vec(), dual.create_vec()
-    xv.getArray()[:] = x
-    dual.F.mult(xv, yv)
-    out = yv.getArray(readonly=True).copy()
-    xv.destroy()
-    yv.destroy()
-    return out
 
 
 def _max(x: np.ndarray) -> float:
@@ -71,7 +62,7 @@ def test_schur_apply_equals_sparse(duals):
     n_local = duals["sparse"].create_vec().getLocalSize()
     x = np.random.default_rng(COMM.rank + 7).standard_normal((3, n_local))
     for xi in x:
-        fs, fc = _apply(duals["sparse"], xi), _apply(duals["schur"], xi)
+        fs, fc = apply_f(duals["sparse"], xi), apply_f(duals["schur"], xi)
         assert _max(fs - fc) <= 1e-12 * _max(fs)
     ds, dc = (duals[h].d.getArray(readonly=True) for h in ("sparse", "schur"))
     assert _max(ds - dc) <= 1e-12 * _max(ds)

@@ -18,19 +18,9 @@ from orthofric.feti.kplus import (
     kplus_cost,
     kplus_plan,
 )
+from tests.feti_helpers import apply_f
 
 COMM = MPI.COMM_WORLD
-
-
-def _apply(dual: DualProblem, x: np.ndarray) -> np.ndarray:
-    """F x on this rank's rows (x: this rank's block of λ)."""
-    xv, yv = dual.create_vec(), dual.create_vec()
-    xv.getArray()[:] = x
-    dual.F.mult(xv, yv)
-    out = yv.getArray(readonly=True).copy()
-    xv.destroy()
-    yv.destroy()
-    return out
 
 
 @pytest.mark.mpi
@@ -44,7 +34,7 @@ def test_sparse_apply_equals_dense(punch):
     n_local = duals["dense"].create_vec().getLocalSize()
     x = np.random.default_rng(COMM.rank).standard_normal((3, n_local))
     for xi in x:
-        fd, fs = _apply(duals["dense"], xi), _apply(duals["sparse"], xi)
+        fd, fs = apply_f(duals["dense"], xi), apply_f(duals["sparse"], xi)
         scale = COMM.allreduce(float(np.abs(fd).max(initial=0.0)), op=MPI.MAX)
         err = COMM.allreduce(float(np.abs(fd - fs).max(initial=0.0)), op=MPI.MAX)
         assert err <= 1e-10 * scale

@@ -33,7 +33,7 @@ from orthofric.model.discretise import discretise
 from orthofric.model.mesh import read_gmsh
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings, Traction
 from orthofric.run import solve_model
-from tests.model_helpers import punch_geo, two_punches_geo
+from tests.model_helpers import punch_geo, two_punches_geo, two_punches_problem
 
 COMM = MPI.COMM_WORLD
 ROOT = Path(__file__).resolve().parents[2]
@@ -170,14 +170,7 @@ def test_contacts_with_their_own_friction_against_clarabel(geo_dir):
     primal Clarabel reference with the same per-pair coefficients."""
     geo = two_punches_geo(geo_dir / "two_punches.geo") if COMM.rank == 0 else None
     geo = Path(COMM.bcast(str(geo) if geo else None, root=0))
-    problem = Problem(
-        geo, (Body("slab", 7e10, 0.33), Body("a", 2.1e11, 0.3), Body("b", 2.1e11, 0.3)),
-        dirichlet=(Dirichlet("slab_bottom"), Dirichlet("a_top", (3e-5, 0.0, -1e-4)),
-                   Dirichlet("b_top", (2e-5, 2e-5, -1e-4))),
-        contacts=(Contact(slave="a_bottom", master="slab_top", friction=(0.5, 0.1),
-                          axis=(1.0, 1.0, 0.0)),
-                  Contact(slave="b_bottom", master="slab_top", friction=0.3)),
-        solver=SolverSettings(rtol=RTOL))
+    problem = two_punches_problem(geo, RTOL)
     model = discretise(problem, MPI.COMM_SELF)
     sizes = model.contact_sizes
     assert sizes == (20, 20)

@@ -31,7 +31,13 @@ from orthofric.model.discretise import discretise
 from orthofric.model.problem import Body, Contact, Dirichlet, Problem, SolverSettings
 from orthofric.post import contact_fields
 from orthofric.run import solve_model
-from tests.model_helpers import blocks_geo, problem_toml, punch_geo, two_punches_geo
+from tests.model_helpers import (
+    blocks_geo,
+    problem_toml,
+    punch_geo,
+    two_punches_geo,
+    two_punches_problem,
+)
 
 DELTA = 1e-4  # m, the top pressed down
 LOWER, UPPER = Body("lower", 2.0e11, 0.3, 2), Body("upper", 7.0e10, 0.33, 2)
@@ -188,14 +194,7 @@ def test_node_to_node_and_mortar_contacts_in_one_problem(tmp_path):
                                            "{9, 11} = 3;")
                    .replace("Transfinite Curve{6, 8, 10, 12} = 5;",
                             "Transfinite Curve{6, 8} = 5;\nTransfinite Curve{10, 12} = 4;"))
-    problem = Problem(
-        geo, (Body("slab", 7e10, 0.33), Body("a", 2.1e11, 0.3), Body("b", 2.1e11, 0.3)),
-        dirichlet=(Dirichlet("slab_bottom"), Dirichlet("a_top", (3e-5, 0.0, -1e-4)),
-                   Dirichlet("b_top", (2e-5, 2e-5, -1e-4))),
-        contacts=(Contact(slave="a_bottom", master="slab_top", friction=(0.5, 0.1),
-                          axis=(1.0, 1.0, 0.0)),
-                  Contact(slave="b_bottom", master="slab_top", friction=0.3)),
-        solver=SolverSettings(rtol=1e-6))
+    problem = two_punches_problem(geo, 1e-6)
     model = discretise(problem, MPI.COMM_SELF)
     contact, (n_a, n_b) = model.decomp.contact, model.contact_sizes
     assert (n_a, n_b) == (20, 12) and contact.is_mortar
