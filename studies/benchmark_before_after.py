@@ -27,6 +27,8 @@ import sys
 import time
 from pathlib import Path
 
+from benchmark_scaling import _git_commit, _machine
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -127,17 +129,10 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     before = _checkout(args.before, out / f"src-{args.before}")
     after = ROOT
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                            capture_output=True, text=True).stdout.strip()
-    meta = dict(before=args.before, after=commit, rtol=args.rtol,
+    m = _machine()
+    meta = dict(before=args.before, after=_git_commit(), rtol=args.rtol,
                 date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                machine=f"{os.cpu_count()} cores, {os.uname().release}")
-    try:
-        from benchmark_scaling import _machine  # noqa: PLC0415 (this folder's module)
-        m = _machine()
-        meta["machine"] = f"Debian {m['debian']}, {m['cpu']}, {m['cores']} cores, {m['mem']}"
-    except Exception:  # noqa: BLE001 (the description is only a label)
-        pass
+                machine=f"Debian {m['debian']}, {m['cpu']}, {m['cores']} cores, {m['mem']}")
     rows, tight, ok = [], {}, True
     for level in args.levels:
         if level in args.tight_levels:

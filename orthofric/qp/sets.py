@@ -468,11 +468,6 @@ class ProductSet:
         red[c] = (x[c] - y[c]) / alpha
         return red
 
-    @staticmethod
-    def split(red: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Free φ (zero on A) and chopped ψ (zero off A) parts of the reduced gradient."""
-        return np.where(active, 0.0, red), np.where(active, red, 0.0)
-
     def extent(self) -> float:
         """Largest extent of the blocks (process-local; 0 without blocks)."""
         return max((b.extent() for b in self.blocks), default=0.0)

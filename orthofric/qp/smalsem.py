@@ -299,8 +299,6 @@ class SMALSEM:
         tol = self.rtol * self.scale
         it0 = self.counters.iterations
 
-        stale = [False]  # norm_eq not computed at the last tested point
-
         def stop(norm_red: float, x: PETSc.Vec) -> ConvergedReason:
             reason = test(norm_red, x)
             # mixed precision: at the iterate (not a Newton step's model point), the KKT test
@@ -314,9 +312,8 @@ class SMALSEM:
             # neither test can pass above both tolerances (min(M ||Ĝx||, η_k) <= η_k): no
             # G x, no coarse solve (most inner iterations of the first outer iterations)
             if norm_red > tol and norm_red > self.eta_k:
-                stale[0] = True
+                self.norm_eq = None  # not computed at this point
                 return ConvergedReason.ITERATING
-            stale[0] = False
             eq.G(x, self._gx)
             self.norm_eq = vec_norm(self._gx)
             ghat = np.sqrt(eq.energy(self._gx, self._y))
@@ -342,7 +339,7 @@ class SMALSEM:
         reason = self.inner(self.H, self.b_mu, self.sets, st, p.alpha, stop, max_inner,
                             self.counters, monitor)
         self.norm_red = st.norm_red
-        if stale[0]:  # stopped by the iteration limit after a test that skipped G x
+        if self.norm_eq is None:  # stopped by the iteration limit after a test without G x
             eq.G(st.x, self._gx)
             self.norm_eq = vec_norm(self._gx)
         self.eta_k = min(self.eta_k, max(p.eta_decay * self.norm_red, tol))

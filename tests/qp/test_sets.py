@@ -42,7 +42,7 @@ def test_reduced_gradient_split():
     red = sets.reduced_gradient(x, r, alpha)
     np.testing.assert_array_equal(red[150:], r[150:])  # free variables
     act = sets.active_mask(x)
-    phi, psi = ProductSet.split(red, act)
+    phi, psi = np.where(act, 0.0, red), np.where(act, red, 0.0)  # free and chopped parts
     np.testing.assert_array_equal(phi + psi, red)
     assert np.all(phi[act] == 0) and np.all(psi[~act] == 0)
     # the expansion and proportioning points are feasible
