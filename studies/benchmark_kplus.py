@@ -104,9 +104,10 @@ def rates() -> dict:
     import numpy as np
     import scipy.linalg.blas
 
+    from orthofric._blas import BLAS_THREADS
     from orthofric.benchmarks.two_beams.study import build_scene
     from orthofric.fem.elasticity import assemble_stiffness
-    from orthofric.feti.kplus import BLAS_THREADS, _SparseCholesky, regularised
+    from orthofric.feti.kplus import _SparseCholesky, regularised
 
     scene = build_scene(1, "A")
     decomp = scene.solvers.decomp

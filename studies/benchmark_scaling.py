@@ -72,7 +72,7 @@ def _gemm_bound(solvers, repeats: int = 7) -> dict:
     """Time numpy GEMMs of the shapes of one F application (this rank's groups that keep S)."""
     import numpy as np
 
-    from orthofric.feti.kplus import BLAS_THREADS
+    from orthofric._blas import BLAS_THREADS
 
     dense = [op for op in solvers.groups.values() if op.schur is not None]
     shapes = [(len(op.local_members), op.schur.shape[0]) for op in dense]
@@ -545,11 +545,12 @@ def kplus_before_after(commit: str = "4602655") -> int:
 
     import numpy as np
 
+    from orthofric._blas import BLAS_THREADS
     from orthofric.benchmarks.two_beams.cases import get_configuration
     from orthofric.benchmarks.two_beams.mesh import build_mesh
     from orthofric.benchmarks.two_beams.problem import discretise_two_beams
     from orthofric.fem.elasticity import assemble_stiffness
-    from orthofric.feti.kplus import BLAS_THREADS, GeneralisedInverse
+    from orthofric.feti.kplus import GeneralisedInverse
 
     root = Path(__file__).resolve().parents[1]
     src = subprocess.run(["git", "-C", str(root), "show", f"{commit}:orthofric/tearing.py"],

@@ -12,8 +12,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "orthofric"
 
-LAYERS = ("_mpi", "profiling", "io", "qp", "fem", "feti", "friction", "model", "post", "run",
-          "cli", "benchmarks")
+LAYERS = ("_mpi", "_blas", "profiling", "io", "qp", "fem", "feti", "friction", "model", "post",
+          "run", "cli", "benchmarks")
 """orthofric's parts from the bottom up: each may import only the parts before it (and
 itself). The QP layer knows no finite elements; nothing but the benchmarks knows them."""
 

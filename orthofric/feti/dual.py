@@ -27,8 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from orthofric._blas import BLAS_THREADS
 from orthofric.fem.mesh import sorted_lookup
-from orthofric.feti.kplus import BLAS_THREADS, SubdomainSolvers
+from orthofric.feti.kplus import SubdomainSolvers
 from orthofric.feti.tearing import ContactRows, tear
 from orthofric.profiling import timed
 from orthofric.qp.coarse import CoarseSpace

@@ -15,6 +15,10 @@ is an A that the set-up finds non-symmetric or not positive semidefinite.
 Under ``qps_circular`` the iterations run in the circular variables y = D⁻¹x, but the
 stopping test and the reported residual are those of the original problem (x = D y), with
 its own ||b|| and α: converged means the same with and without the transformation.
+
+The set-up and every solve run with one OpenBLAS thread (``BLAS_THREADS.set(1)``; F's dense
+kernels take their own count inside): the thread count changes the rounding of the BLAS
+products and with it the iteration counts (issue 21's random QP: 887 A with one, 803 with two).
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from orthofric._blas import BLAS_THREADS
 from orthofric.qp.firstorder import FISTAType, SPGType
 from orthofric.qp.kprgp import ConvergedReason, Counters, KPRGPType
 from orthofric.qp.preconditioning import Preconditioner
@@ -247,6 +252,7 @@ class QPSolver:
     def set_up(self) -> None:
         """Check the options, estimate ||A||, let the type choose α (and ρ, M, η). Collective."""
         self._validate()
+        BLAS_THREADS.set(1)  # the counts do not depend on the threads anything set before
         self.counters_setup = Counters()
         self.transform = CircularTransform(self.qp) if self.circular else None
         self.work_qp = self.transform.problem if self.transform else self.qp
@@ -405,6 +411,7 @@ class QPSolver:
             self.set_up()
         if x0 is not None:
             _check_finite_vec(x0, "x0")
+        BLAS_THREADS.set(1)
         t0 = time.perf_counter()
         self.counters = Counters()
         reason, history = self.impl.solve(self, x0, mu0, restart)
@@ -428,6 +435,7 @@ class QPSolver:
         if not self._ready:
             self.set_up()
         self._require_equality("step()")
+        BLAS_THREADS.set(1)
         t0 = time.perf_counter()
         self.counters = Counters()
         reason, history = self.impl.step(self)

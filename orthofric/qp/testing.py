@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from orthofric._blas import BLAS_THREADS
 from orthofric.qp.problem import QPProblem
 from orthofric.qp.sets import BoundSet, CircleSet, EllipseSet
 from orthofric.qp.solver import QPSolver
@@ -36,11 +37,15 @@ class GlobalQP:
 
 
 def random_spd(n: int, cond: float, rng: np.random.Generator, rank_def: int = 0) -> np.ndarray:
-    """Dense symmetric matrix with eigenvalues log-spaced in [1, cond] (rank_def zeros)."""
-    q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    """Dense symmetric matrix with eigenvalues log-spaced in [1, cond] (rank_def zeros). Built
+    with one OpenBLAS thread: the rounding of the QR and the product depends on the thread
+    count, and with it the problem (issue 21's random QP: 887 A applications to rtol 1e-8
+    built with one thread, 803 with two; the solve itself runs with one, ``QPSolver``)."""
     eig = np.logspace(0, np.log10(cond), n)
     eig[:rank_def] = 0.0
-    return (q * eig) @ q.T
+    with BLAS_THREADS(1):
+        q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+        return (q * eig) @ q.T
 
 
 def random_qp(

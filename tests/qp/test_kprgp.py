@@ -220,15 +220,13 @@ def test_projected_expansion_fewer_A_where_many_ellipses_activate():
     """The projected expansion (the tuned default) activates the ellipses crossed along the
     blocked CG direction together: on issue 21's random QP with 150 free variables (cond 1e4,
     eccentricity 1e3) it needs fewer expansions and A applications than the std expansion,
-    mostly kept, to the same solution. One OpenBLAS thread, as the solver runs by default
-    (``BLAS_THREADS``): the margin is rounding's (measured 887 against 901 with one thread,
-    803 against 917 with two, the library's default before anything set it)."""
-    from orthofric.feti.kplus import BLAS_THREADS
-
+    mostly kept, to the same solution. The problem is built and solved with one OpenBLAS
+    thread whatever was set before (``random_spd``, ``QPSolver``; the margin was rounding's
+    when the problem was built with the library's default: 887 against 901 with one thread,
+    803 against 917 with two)."""
     gq = random_qp(seed=1, n_free=150, m=40, cond=1e4, ecc=1e3)
     ref = clarabel_solve(gq)
-    with BLAS_THREADS(1):
-        runs = {e: _solve(gq, kprgp_expansion=e, max_it=100000) for e in ("std", "projected")}
+    runs = {e: _solve(gq, kprgp_expansion=e, max_it=100000) for e in ("std", "projected")}
     for x, res, _ in runs.values():
         assert res.reason == ConvergedReason.CONVERGED_RTOL
         assert np.linalg.norm(x - ref) <= 1e-6 * np.linalg.norm(ref)
@@ -236,3 +234,21 @@ def test_projected_expansion_fewer_A_where_many_ellipses_activate():
     assert std.n_expansion_rejected == 0 < proj.n_expansion - proj.n_expansion_rejected
     assert proj.n_expansion < std.n_expansion
     assert proj.hessian_multiplications < std.hessian_multiplications
+
+
+def test_counts_do_not_depend_on_the_blas_threads_set_before():
+    """The random QP is built and solved with one OpenBLAS thread (``random_spd``,
+    ``QPSolver``) whatever the caller set: the same A applications after two threads were
+    set as after one (issue 21's random QP: 803 against 887 when it was built with the
+    threads set before)."""
+    from orthofric._blas import BLAS_THREADS
+
+    counts = []
+    try:
+        for n in (2, 1):
+            BLAS_THREADS.set(n)
+            gq = random_qp(seed=1, n_free=150, m=40, cond=1e4, ecc=1e3)
+            counts.append(_solve(gq, max_it=100000)[1].hessian_multiplications)
+    finally:
+        BLAS_THREADS.set(1)
+    assert counts[0] == counts[1]
