@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orthofric.feti.preconditioner import PRECONDITIONERS, DualPreconditioner
-from orthofric.friction.fixed_point import coulomb_fixed_point
+from orthofric.friction.fixed_point import bound_factor, contraction_factor, coulomb_fixed_point
 from orthofric.friction.law import FrictionLaw
 from orthofric.qp.kprgp import ConvergedReason
 from orthofric.qp.problem import QPProblem
@@ -144,7 +144,8 @@ class Tolerances:
         qp_rtol: SMALSE-M's relative KKT tolerance (``qps_rtol``).
         rtol_norm: what it is relative to (``qps_rtol_norm``: ``projected`` or ``b``).
         fixed_point: tolerance of the slip test ||λ_ν - s|| <= fixed_point ||λ_ν||.
-        adaptive: exact variant: early Tresca solves to a tolerance tied to the slip change.
+        adaptive: exact variant: early Tresca solves to a tolerance tied to the slip change,
+            and the slip test on the fixed point's error bound (``solve_coulomb``).
     """
 
     qp_rtol: float
@@ -177,6 +178,13 @@ def tolerances(rtol: float, variant: str = "exact", frictionless: bool = False,
 STICK_MARGIN = 1e-3
 """Relative distance inside the friction ellipse below which a pair counts as sticking for the
 recovery (pairs on the ellipse to the solver tolerance slip)."""
+
+
+def _predicted_final(changes: list[float], rtol: float) -> bool:
+    """Whether the next fixed-point step is expected to pass the slip test on the error bound
+    (``coulomb_fixed_point``'s ``contraction``): its change ρ · the last, times ρ/(1 - ρ)."""
+    rho = contraction_factor(changes)
+    return rho is not None and rho < 0.5 and rho * changes[-1] * bound_factor(rho) <= rtol
 
 
 class ContactQP:
@@ -395,7 +403,9 @@ class ContactQP:
                 fixed point, are not solved to the final tolerance. When the slip test passes
                 on a loose solve, that solve is continued to qps_rtol with the same slip bound
                 (the same step) unless its own residuals already meet qps_rtol, so the final
-                test is the same as without it.
+                KKT test is the same as without it. The slip test is then on the fixed
+                point's error bound (``coulomb_fixed_point``'s ``contraction``: the change
+                times ρ/(1 - ρ), ρ the measured contraction factor, where ρ < ½).
             carry: (exact variant) start each step from the previous λ with its sliding pairs
                 moved onto the new friction ellipses (:meth:`carry_sliding`).
         """
@@ -413,7 +423,7 @@ class ContactQP:
         counts = _Counts()
         final_rtol = self.solver.rtol
         state = {"rtol": max(final_rtol, ADAPTIVE_MAX_RTOL), "change": np.inf, "res": None,
-                 "s": None}
+                 "s": None, "changes": []}
 
         def solve(step_rtol: float) -> QPResult:
             # exact: SMALSE-M to step_rtol, warm started from the previous λ and μ
@@ -436,9 +446,14 @@ class ContactQP:
             # never looser than the step before (a loose solve's slip change is noisy)
             step_rtol = (min(state["rtol"], max(final_rtol, ADAPTIVE_FACTOR * state["change"]))
                          if adaptive else final_rtol)
+            if adaptive and _predicted_final(state["changes"], rtol):
+                step_rtol = final_rtol  # no loose solve to continue: one solve, no restart
             return solve(step_rtol)
 
         def observe(step: int, res: QPResult, change: float) -> None:
+            if len(state["changes"]) == step:  # a refined solve: the same step
+                state["changes"].pop()
+            state["changes"].append(change)
             state["res"], state["change"] = res, change
             counts.add(step, res, change)
             if monitor:
@@ -481,7 +496,7 @@ class ContactQP:
                                  max_steps, norm=self._norm, final=final, failure=failure,
                                  observe=observe,
                                  refine=(lambda res: solve(final_rtol)) if exact else None,
-                                 s0=s0)
+                                 s0=s0, contraction=exact and adaptive)
         res = fp.solution
         return FrictionResult(
             converged=fp.converged, reason=fp.reason, steps=fp.steps,
