@@ -63,6 +63,14 @@ ADAPTIVE_MAX_RTOL = 1e-2
 """...and never looser than this (the first step, whose slip change is 1 by definition)."""
 
 
+ADAPTIVE_MAX_TIGHTEN = 0.1
+"""...and never tighter than this times the tolerance of step k-1: the slip change of a loose
+solve is only known to about its tolerance, and a change that fell by more than the
+contraction (the two beams' case c at step 4: 4e-4 after 1e-2, then 1e-3) asked for a final
+tolerance at a slip bound still far from the fixed point. Level 1 config A b/c/d
+102/111/134 -> 99/101/122 F, config B c 144 -> 139 (BENCHMARKS.md)."""
+
+
 @dataclass(frozen=True)
 class FrictionResult:
     """Outcome of a Tresca or Coulomb solve on the dual.
@@ -399,13 +407,15 @@ class ContactQP:
             monitor: print one line per fixed-point step on rank 0.
             adaptive: (exact variant) solve step k only to the KKT tolerance
                 max(qps_rtol, ADAPTIVE_FACTOR · slip change of step k-1), never looser than
-                step k-1: early Tresca problems, whose slip bounds are still far from the
-                fixed point, are not solved to the final tolerance. When the slip test passes
-                on a loose solve, that solve is continued to qps_rtol with the same slip bound
-                (the same step) unless its own residuals already meet qps_rtol, so the final
-                KKT test is the same as without it. The slip test is then on the fixed
-                point's error bound (``coulomb_fixed_point``'s ``contraction``: the change
-                times ρ/(1 - ρ), ρ the measured contraction factor, where ρ < ½).
+                step k-1 nor tighter than ADAPTIVE_MAX_TIGHTEN times its tolerance: early
+                Tresca problems, whose slip bounds are still far from the fixed point, are not
+                solved to the final tolerance. The slip test is on the fixed point's error
+                bound (``coulomb_fixed_point``'s ``contraction``: the change times ρ/(1 - ρ),
+                ρ the measured contraction factor, where ρ < ½), and a step predicted to pass
+                it is solved to qps_rtol at once. When the slip test passes on a loose solve,
+                that solve is continued to qps_rtol with the same slip bound (the same step)
+                unless its own residuals already meet qps_rtol, so the final KKT test is the
+                same as without it.
             carry: (exact variant) start each step from the previous λ with its sliding pairs
                 moved onto the new friction ellipses (:meth:`carry_sliding`).
         """
@@ -446,6 +456,8 @@ class ContactQP:
             # never looser than the step before (a loose solve's slip change is noisy)
             step_rtol = (min(state["rtol"], max(final_rtol, ADAPTIVE_FACTOR * state["change"]))
                          if adaptive else final_rtol)
+            if adaptive and state["res"] is not None:  # a loose solve's change is noisy
+                step_rtol = max(step_rtol, ADAPTIVE_MAX_TIGHTEN * state["rtol"])
             if adaptive and _predicted_final(state["changes"], rtol):
                 step_rtol = final_rtol  # no loose solve to continue: one solve, no restart
             return solve(step_rtol)
