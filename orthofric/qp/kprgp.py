@@ -39,8 +39,9 @@ DIVERGED_INDEFINITE_MAT.
   face a sliding ellipse (active, -r pushing outward: the slip zone of friction) is chopped and
   moves only by proportioning steps of length α, which on eccentric ellipses and soft
   tangential directions took thousands of A applications. The curved face counts the sliding
-  blocks as free (MPGP's splitting) and, when the flat test (2.3) with them chopped fails,
-  takes a Newton step on the free variables and the sliding ellipses' tangent lines with the
+  blocks as free (MPGP's splitting) and, when the flat test (2.3) with them chopped fails (or
+  CG on the flat face stagnates, ``STAGNATION_STEPS``), takes a Newton step on the free
+  variables and the sliding ellipses' tangent lines with the
   Lagrangian's curvature μ∇²c (sets.Face; :func:`_newton_step`: preconditioned CG, then
   the projection back onto the ellipses and the minimiser on the segment). It costs its CG
   iterations plus one A (``Counters.newton``, ``newton_cg``). Elsewhere it is KPRGP; without
@@ -141,6 +142,16 @@ ROUNDOFF = 100 * float(np.finfo(float).eps)
 
 #: Curved face: CG iterations of one Newton step at most.
 NEWTON_MAX_CG = 200
+
+
+#: Curved face: a Newton step also where the flat test passes but the last STAGNATION_STEPS
+#: CG steps on the flat face have not reduced ||r^red|| below STAGNATION_FACTOR times its
+#: value at the first of them (the error is in the sliding tangents the flat face holds).
+#: Issue 21's random QP (n 150): 887 -> 783 A; seeds 1-6, n 150 and 60: 9,805 -> 9,284. The
+#: FE problems of benchmark_friction never reach it (their counts unchanged); 8 steps took the
+#: Hertz slice from 59 to 113 F, 15 gave the random QP 841.
+STAGNATION_STEPS = 10
+STAGNATION_FACTOR = 0.5
 
 
 EXPANSION_LENGTHS = ("fixed", "opt")
@@ -472,6 +483,7 @@ def kprgp(
     # curved: after a failed Newton step (near round-off, a projected Newton step need not
     # descend), the flat face until the active set changes (an expansion or proportioning)
     blocked = False
+    run, run_start = 0, np.inf  # CG steps on the flat face since another step, ||r^red|| then
     reason = ConvergedReason.DIVERGED_ITS
 
     def chopped(xa: np.ndarray, ra: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -511,8 +523,9 @@ def kprgp(
                 # (2.3), with them chopped, fails; otherwise KPRGP's CG step on the free ones
                 face = sets.face(xa, ra, active)
                 flat_ok = m.chopped_and_sliding_r <= gamma * m.flat_free_r and rf_r > 0.0
+                stagnated = run >= STAGNATION_STEPS and norm_red > STAGNATION_FACTOR * run_start
                 newton = (comm.allreduce(face.n_sliding, op=MPI.SUM) > 0
-                          and psi_r <= gamma * phi_r and not flat_ok)
+                          and psi_r <= gamma * phi_r and not (flat_ok and not stagnated))
             elif mpgp:
                 # slide when the sliding blocks carry more of φᵀr than the free variables
                 # (both measured with the same floor as φᵀr above)
@@ -522,6 +535,7 @@ def kprgp(
                 # ---- Newton step on the curved face, or a gradient step on it if that fails
                 cg_on = False
                 counters.newton += 1  # also a failed one: its A applications are spent
+                run = 0
                 state.history.append(("newton", norm_red))
                 if _newton_step(comm, A, sets, face, x, r, p, Ap, d, alpha, counters, stop,
                                 psi2):
@@ -560,6 +574,8 @@ def kprgp(
                     x.axpy(-a_cg, p)
                     r.axpy(-a_cg, Ap)
                     counters.cg += 1
+                    run_start = norm_red if run == 0 else run_start
+                    run += 1
                     state.history.append(("cg", norm_red))
                     if need_bb and pAp > 0:
                         state.sigma_bb = p.dot(p) / pAp
@@ -573,6 +589,7 @@ def kprgp(
                         comm, A, sets, x, r, p, Ap, d, w, a_cg, a_f, counters):
                     state.history.append(("expansion", norm_red))
                     cg_on = blocked = False
+                    run = 0
                     continue
                 # half step to the boundary, then expansion
                 x.axpy(-a_f, p)
@@ -601,6 +618,7 @@ def kprgp(
             counters.hessian_multiplications += 1
             state.history.append((step, norm_red))
             cg_on = blocked = False
+            run = 0
     finally:
         for v in (p, Ap, d, w):
             v.destroy()
