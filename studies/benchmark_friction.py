@@ -1,9 +1,14 @@
-"""Friction's inner solver before and after issue 21 item 1, in one run: F applications and the
-error reached with main's settings before (KPRGP's curved face, the std expansion, each Coulomb
-step started from the previous λ as projected onto the new sets) and after (the projected
-expansion, ``-qps_kprgp_expansion projected``, and the sliding pairs carried onto the new
-friction ellipses between Coulomb steps, ``ContactQP.carry_sliding``), with the frictionless
-solve that friction is compared with.
+"""Friction's inner solver before and after, in one run: F applications and the error reached
+with main's settings of da42ca0 (before: the projected expansion and the carried sliding pairs
+of issue 21's first pass) and with those of now (after: also the slip test on the fixed
+point's error bound with a predicted last step solved to the final tolerance at once,
+``contact_qp.CONTRACTION_TEST``; each step's tolerance at most 10x tighter than the step
+before's, ``contact_qp.ADAPTIVE_MAX_TIGHTEN``; a Newton step where CG on the flat face
+stagnates, ``kprgp.STAGNATION_STEPS``), with the frictionless solve friction is compared
+with, and issue 21's targets (``TARGETS``) checked against the after column. "Before" is
+this code with the three levers off (module constants, ``_with``): main da42ca0's counts on
+the FE problems; the random QP is built with one OpenBLAS thread now (``random_spd``), on
+which da42ca0 needs 887 A (803 when it was built with two).
 
     PYTHONPATH=. .venv/bin/python studies/benchmark_friction.py --out output/benchmarks/friction
     PYTHONPATH=. .venv/bin/python studies/benchmark_friction.py --only punch random150
@@ -13,7 +18,7 @@ Problems (serial): the plane-stress Hertz slice (``benchmarks.hertz``, n = 20 an
 (``benchmarks.refined.refined_punch``, 5,000 dofs per subdomain), each also frictionless;
 the two beams at level 1, configurations A and B, cases a-d (Table 1); issue 21's random QP
 with eccentric ellipses (``qp.testing.random_qp``: cond 1e4, eccentricity 1e3, 60 and 150 free
-variables, 2 x 40 contact triples; KPRGP alone to rtol 1e-8; before/after is the expansion).
+variables, 2 x 40 contact triples; KPRGP alone to rtol 1e-8).
 
 Each FE problem is solved at the default rtol 1e-4 with each setting, and once at rtol 1e-9
 with the settings after as the reference: err_u = max over nodes ‖u - u*‖ / max ‖u*‖. The
@@ -36,9 +41,17 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SETTINGS = {"before": dict(expansion="std", carry=False),
-            "after": dict(expansion="projected", carry=True)}
-"""The compared settings: -qps_kprgp_expansion and solve_dual's carry."""
+SETTINGS = {"before": dict(contraction=False, tighten=0.0, stagnation=None),
+            "after": dict(contraction=True, tighten=0.1, stagnation=10)}
+"""The compared settings: ``contact_qp.CONTRACTION_TEST``, ``contact_qp.ADAPTIVE_MAX_TIGHTEN``
+(0: no bound) and ``kprgp.STAGNATION_STEPS`` (None: never); both with the default
+``-qps_kprgp_expansion projected`` and carried sliding pairs."""
+TARGETS = {("punch", "coulomb"): "2x frictionless", ("random150", "qp"): 800,
+           ("two_beams_A", "a"): 49, ("two_beams_A", "b"): 99, ("two_beams_A", "c"): 100,
+           ("two_beams_A", "d"): 134, ("two_beams_B", "a"): 102, ("two_beams_B", "b"): 150,
+           ("two_beams_B", "c"): 158, ("two_beams_B", "d"): 132}
+"""Issue 21's F-count targets: the punch within 2x its frictionless count, the random QP
+(n 150) at most 800 A, the two beams' Table 1 (level 1) no higher than at f510faf."""
 RTOL, RTOL_REF = 1e-4, 1e-9
 RANDOM = {"random60": dict(n_free=60, m=40, cond=1e4, ecc=1e3),
           "random150": dict(n_free=150, m=40, cond=1e4, ecc=1e3)}
@@ -50,11 +63,15 @@ def _say(msg: str) -> None:
 
 
 def _with(setting: str) -> bool:
-    """Set the KPRGP expansion of ``setting``; returns its carry."""
-    from petsc4py import PETSc
+    """Set the levers of ``setting`` (module constants); returns the carry (always on)."""
+    from orthofric.friction import contact_qp
+    from orthofric.qp import kprgp
 
-    PETSc.Options()["qps_kprgp_expansion"] = SETTINGS[setting]["expansion"]
-    return SETTINGS[setting]["carry"]
+    lev = SETTINGS[setting]
+    contact_qp.CONTRACTION_TEST = lev["contraction"]
+    contact_qp.ADAPTIVE_MAX_TIGHTEN = lev["tighten"]
+    kprgp.STAGNATION_STEPS = lev["stagnation"] or 2**62
+    return True
 
 
 def _punch_data(folder: Path, n: int | None, example: str = "punch") -> tuple[dict, Path]:
@@ -223,7 +240,7 @@ def two_beam_study(out: Path) -> list[dict]:
 
 
 def random_study() -> list[dict]:
-    """KPRGP alone to rtol 1e-8 on issue 21's eccentric random QPs, each expansion."""
+    """KPRGP alone to rtol 1e-8 on issue 21's eccentric random QPs, each setting."""
     from orthofric.qp.testing import clarabel_solve, random_qp
     from orthofric.qp.testing import solve as qp_solve
 
@@ -231,10 +248,10 @@ def random_study() -> list[dict]:
     for name, spec in RANDOM.items():
         gq = random_qp(seed=1, **spec)
         ref = clarabel_solve(gq)
-        for setting, opts in SETTINGS.items():
+        for setting in SETTINGS:
+            _with(setting)
             t0 = time.perf_counter()
-            x, res, _ = qp_solve(gq, rtol=1e-8, kprgp_expansion=opts["expansion"],
-                                 max_it=100000)
+            x, res, _ = qp_solve(gq, rtol=1e-8, max_it=100000)
             rows.append(dict(problem=name, law="qp", setting=setting, rtol=1e-8,
                              converged=bool(res.converged),
                              f_mults=int(res.hessian_multiplications),
@@ -249,12 +266,26 @@ def random_study() -> list[dict]:
     return rows
 
 
+def _target(prob: str, law: str, after: dict | None, free: list[dict]) -> str:
+    """Issue 21's target of a row (``TARGETS``) and whether the after column meets it."""
+    goal = TARGETS.get((prob, law))
+    if goal is None or after is None:
+        return ""
+    if goal == "2x frictionless":
+        ref = [r for r in free if r["setting"] == "after"]
+        if not ref:
+            return ""
+        goal = 2 * ref[0]["f_mults"]
+    met = after["converged"] and after["f_mults"] <= goal
+    return f"<= {goal}: {'met' if met else 'missed'}"
+
+
 def table(rows: list[dict]) -> str:
     """Markdown: per problem and law, F applications before -> after, the errors and the
     frictionless F applications (before / after)."""
     lines = ["| problem | law | F before | F after | err before | err after | "
-             "frictionless F (before / after) |",
-             "|---|---|---|---|---|---|---|"]
+             "frictionless F (before / after) | target (after) |",
+             "|---|---|---|---|---|---|---|---|"]
     keys = []
     for r in rows:
         if (r["problem"], r["law"]) not in keys and r["law"] != "frictionless":
@@ -274,7 +305,8 @@ def table(rows: list[dict]) -> str:
         lines.append(f"| {prob} | {law} | {cell(by.get('before'), 'f_mults')} | "
                      f"{cell(by.get('after'), 'f_mults')} | {cell(by.get('before'), 'err')} | "
                      f"{cell(by.get('after'), 'err')} | "
-                     + " / ".join(f"{r['f_mults']}" for r in free) + " |")
+                     + " / ".join(f"{r['f_mults']}" for r in free) + " | "
+                     + _target(prob, law, by.get("after"), free) + " |")
     return "\n".join(lines) + "\n"
 
 

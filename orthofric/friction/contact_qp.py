@@ -63,6 +63,12 @@ ADAPTIVE_MAX_RTOL = 1e-2
 """...and never looser than this (the first step, whose slip change is 1 by definition)."""
 
 
+CONTRACTION_TEST = True
+"""Exact variant, adaptive: the slip test on the fixed point's error bound, and a step
+predicted to pass it solved to the final tolerance at once (``solve_coulomb``; False: the
+plain test on the change). Punch 109 -> 98 F (with ADAPTIVE_MAX_TIGHTEN)."""
+
+
 ADAPTIVE_MAX_TIGHTEN = 0.1
 """...and never tighter than this times the tolerance of step k-1: the slip change of a loose
 solve is only known to about its tolerance, and a change that fell by more than the
@@ -458,7 +464,7 @@ class ContactQP:
                          if adaptive else final_rtol)
             if adaptive and state["res"] is not None:  # a loose solve's change is noisy
                 step_rtol = max(step_rtol, ADAPTIVE_MAX_TIGHTEN * state["rtol"])
-            if adaptive and _predicted_final(state["changes"], rtol):
+            if adaptive and CONTRACTION_TEST and _predicted_final(state["changes"], rtol):
                 step_rtol = final_rtol  # no loose solve to continue: one solve, no restart
             return solve(step_rtol)
 
@@ -508,7 +514,7 @@ class ContactQP:
                                  max_steps, norm=self._norm, final=final, failure=failure,
                                  observe=observe,
                                  refine=(lambda res: solve(final_rtol)) if exact else None,
-                                 s0=s0, contraction=exact and adaptive)
+                                 s0=s0, contraction=exact and adaptive and CONTRACTION_TEST)
         res = fp.solution
         return FrictionResult(
             converged=fp.converged, reason=fp.reason, steps=fp.steps,

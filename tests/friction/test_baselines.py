@@ -6,7 +6,7 @@ from petsc4py import PETSc
 import numpy as np
 import pytest
 
-from orthofric.friction.fixed_point import coulomb_fixed_point
+from orthofric.friction.fixed_point import bound_factor, contraction_factor, coulomb_fixed_point
 from orthofric.friction.reference import solve_condensed_clarabel
 from orthofric.qp.kprgp import ConvergedReason
 from orthofric.qp.solver import QPSolver
@@ -112,3 +112,35 @@ def test_coulomb_fixed_point_contraction():
     np.testing.assert_allclose(out.solution.lam_n, 2.0, rtol=1e-9)
     capped = coulomb_fixed_point(Sol, 3, rtol=1e-10, time_limit=0.0)
     assert capped.capped and not capped.converged and capped.steps == 1
+
+
+def test_coulomb_fixed_point_error_bound():
+    """``contraction``: on the linear contraction λ_ν(s) = ρ s + c (fixed point c / (1 - ρ))
+    the test on the bound ρ/(1 - ρ) · change stops earlier than the test on the change,
+    with the true error still within rtol (the bound holds); where ρ ≥ ½ both tests are the
+    same (the bound is never looser than the change, and then not an error bound)."""
+    c = np.linspace(1.0, 2.0, 4)
+    for rho, fewer in ((0.1, True), (0.6, False)):
+
+        class Sol:
+            def __init__(self, s, rho=rho):
+                self.lam_n = rho * s + c
+
+        star = c / (1 - rho)
+        plain = coulomb_fixed_point(Sol, 4, rtol=1e-6)
+        bound = coulomb_fixed_point(Sol, 4, rtol=1e-6, contraction=True)
+        assert plain.converged and bound.converged
+        assert (bound.steps < plain.steps) == fewer and bound.steps <= plain.steps
+        if fewer:  # the bound is exact for a linear map (up to ‖λ_ν^k‖ against ‖λ_ν^*‖)
+            err = np.linalg.norm(bound.solution.lam_n - star) / np.linalg.norm(star)
+            assert err <= 1.01e-6
+
+
+def test_contraction_factor_and_bound():
+    """ρ is the larger of the last two ratios of changes (none before three changes); the
+    bound per unit change is ρ/(1 - ρ) below ρ = ½ and 1 from there."""
+    assert contraction_factor([1.0, 0.1]) is None
+    assert contraction_factor([1.0, 0.1, 0.02]) == pytest.approx(0.2)
+    assert contraction_factor([5.0, 1.0, 0.1, 0.05]) == pytest.approx(0.5)
+    assert bound_factor(None) == 1.0 and bound_factor(0.6) == 1.0
+    assert bound_factor(0.2) == pytest.approx(0.25)

@@ -238,3 +238,25 @@ def test_carry_sliding_scales_the_sliding_pairs(scene_b):
         cqp.carry_sliding(lam, s_old, s_new[:-1])
     lam.destroy()
     dual.destroy()
+
+
+def test_bounded_tightening_and_error_bound_save_f_applications(scene_a, monkeypatch):
+    """Case (c), configuration A, default rtol 1e-4: with each step's KKT tolerance at most
+    ADAPTIVE_MAX_TIGHTEN times tighter than the step before's and the slip test on the fixed
+    point's error bound (CONTRACTION_TEST) the exact fixed point takes fewer F applications
+    than without them (measured 101 against 111, main da42ca0's count), both within the
+    calibrated band (err_u <= 6.5 rtol) of a tight solve."""
+    from orthofric.friction import contact_qp
+
+    case = get_friction_case("c")
+    tight = solve_case(scene_a, case, rtol=FP_RTOL, qp_rtol=QP_RTOL, adaptive=False)
+    now = solve_case(scene_a, case, rtol=1e-4)
+    monkeypatch.setattr(contact_qp, "ADAPTIVE_MAX_TIGHTEN", 0.0)
+    monkeypatch.setattr(contact_qp, "CONTRACTION_TEST", False)
+    before = solve_case(scene_a, case, rtol=1e-4)
+    for name, run in (("now", now), ("before", before)):
+        err = rel_max(run.u, tight.u)
+        _say(f"case c, config A, rtol 1e-4, {name}: {run.result.steps} steps, "
+             f"{run.result.hessian_multiplications} F-mults, err_u {err:.2e}")
+        assert run.result.converged and err <= 6.5e-4
+    assert now.result.hessian_multiplications < before.result.hessian_multiplications

@@ -252,3 +252,21 @@ def test_counts_do_not_depend_on_the_blas_threads_set_before():
     finally:
         BLAS_THREADS.set(1)
     assert counts[0] == counts[1]
+
+
+def test_newton_where_flat_cg_stagnates(monkeypatch):
+    """Issue 21's random QP (n 150, cond 1e4, eccentricity 1e3) to rtol 1e-8 within 800 A
+    applications: the curved face takes a Newton step where CG on the flat face has not
+    halved ||r^red|| in STAGNATION_STEPS steps (measured 783); without that switch it
+    crawls on the flat face for tens of CG steps between Newton steps (887). Same solution."""
+    from orthofric.qp import kprgp
+
+    gq = random_qp(seed=1, n_free=150, m=40, cond=1e4, ecc=1e3)
+    ref = clarabel_solve(gq)
+    x, res, _ = _solve(gq, max_it=100000)
+    monkeypatch.setattr(kprgp, "STAGNATION_STEPS", 2**62)
+    x_off, off, _ = _solve(gq, max_it=100000)
+    for y, r in ((x, res), (x_off, off)):
+        assert r.reason == ConvergedReason.CONVERGED_RTOL
+        assert np.linalg.norm(y - ref) <= 1e-6 * np.linalg.norm(ref)
+    assert res.hessian_multiplications <= 800 < off.hessian_multiplications
