@@ -66,7 +66,8 @@ ADAPTIVE_MAX_RTOL = 1e-2
 CONTRACTION_TEST = True
 """Exact variant, adaptive: the slip test on the fixed point's error bound, and a step
 predicted to pass it solved to the final tolerance at once (``solve_coulomb``; False: the
-plain test on the change). Punch 109 -> 98 F (with ADAPTIVE_MAX_TIGHTEN)."""
+plain test on the change). Punch 109 -> 98 F, punch n = 8 180 -> 174; Table 1 level 1
+Example 4 circular 113 -> 124 (BENCHMARKS.md)."""
 
 
 ADAPTIVE_MAX_TIGHTEN = 0.1
@@ -74,7 +75,8 @@ ADAPTIVE_MAX_TIGHTEN = 0.1
 solve is only known to about its tolerance, and a change that fell by more than the
 contraction (the two beams' case c at step 4: 4e-4 after 1e-2, then 1e-3) asked for a final
 tolerance at a slip bound still far from the fixed point. Level 1 config A b/c/d
-102/111/134 -> 99/101/122 F, config B c 144 -> 139 (BENCHMARKS.md)."""
+102/111/134 -> 99/101/122 F, config B c 144 -> 139; level 2 Example 2 145 -> 166
+(BENCHMARKS.md)."""
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,9 @@ stopping test and the reported residual are those of the original problem (x = D
 its own ||b|| and α: converged means the same with and without the transformation.
 
 The set-up and every solve run with one OpenBLAS thread (``BLAS_THREADS.set(1)``; F's dense
-kernels take their own count inside): the thread count changes the rounding of the BLAS
-products and with it the iteration counts (issue 21's random QP: 887 A with one, 803 with two).
+kernels take their own count inside), whatever ran before: the thread count changes the
+rounding of BLAS products and with it the iteration counts (issue 21's random QP went from 887
+to 803 A when it was built with two threads, ``qp.testing.random_spd``).
 """
 
 from __future__ import annotations
