@@ -41,11 +41,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-SETTINGS = {"before": dict(contraction=False, tighten=0.0, stagnation=None),
-            "after": dict(contraction=True, tighten=0.1, stagnation=10)}
+SETTINGS = {"before": dict(contraction=False, tighten=0.0, stagnation=2**62), "after": None}
 """The compared settings: ``contact_qp.CONTRACTION_TEST``, ``contact_qp.ADAPTIVE_MAX_TIGHTEN``
-(0: no bound) and ``kprgp.STAGNATION_STEPS`` (None: never); both with the default
-``-qps_kprgp_expansion projected`` and carried sliding pairs."""
+(0: no bound) and ``kprgp.STAGNATION_STEPS`` (2**62: never); after (None) = the package's
+defaults. Both with the default ``-qps_kprgp_expansion projected`` and carried sliding
+pairs."""
 TARGETS = {("punch", "coulomb"): "2x frictionless", ("random150", "qp"): 800,
            ("two_beams_A", "a"): 49, ("two_beams_A", "b"): 99, ("two_beams_A", "c"): 100,
            ("two_beams_A", "d"): 134, ("two_beams_B", "a"): 102, ("two_beams_B", "b"): 150,
@@ -62,15 +62,23 @@ def _say(msg: str) -> None:
     print(msg, flush=True)
 
 
+_DEFAULTS: dict = {}
+
+
 def _with(setting: str) -> bool:
-    """Set the levers of ``setting`` (module constants); returns the carry (always on)."""
+    """Set the levers of ``setting`` (module constants; the defaults are read at the first
+    call); returns the carry (always on)."""
     from orthofric.friction import contact_qp
     from orthofric.qp import kprgp
 
-    lev = SETTINGS[setting]
+    if not _DEFAULTS:
+        _DEFAULTS.update(contraction=contact_qp.CONTRACTION_TEST,
+                         tighten=contact_qp.ADAPTIVE_MAX_TIGHTEN,
+                         stagnation=kprgp.STAGNATION_STEPS)
+    lev = SETTINGS[setting] or _DEFAULTS
     contact_qp.CONTRACTION_TEST = lev["contraction"]
     contact_qp.ADAPTIVE_MAX_TIGHTEN = lev["tighten"]
-    kprgp.STAGNATION_STEPS = lev["stagnation"] or 2**62
+    kprgp.STAGNATION_STEPS = lev["stagnation"]
     return True
 
 
@@ -328,7 +336,8 @@ def main(argv: list[str] | None = None) -> int:
         rows += two_beam_study(args.out)
     meta = dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                 note="serial; wall times on a shared (loaded) machine", rtol=RTOL,
-                reference_rtol=RTOL_REF, settings=SETTINGS)
+                reference_rtol=RTOL_REF,
+                settings={k: v or dict(_DEFAULTS) for k, v in SETTINGS.items()})
     (args.out / "friction.json").write_text(json.dumps(dict(meta=meta, runs=rows), indent=1))
     md = table(rows)
     (args.out / "friction.md").write_text(md)
