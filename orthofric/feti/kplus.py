@@ -559,6 +559,7 @@ class _GroupOperators:
     cost: KplusCost  # the cost model's figures and the method used
     lift: sp.csr_matrix | None  # K_s[:, fixed]: the load of the prescribed values
     fixed: np.ndarray  # local dofs eliminated from K_s (Dirichlet "K"), sorted
+    stiffness_gamma: sp.csr_matrix  # K_s[Γ, Γ] (eliminated): the lumped preconditioner's
     local_members: np.ndarray  # member subdomains owned by this rank
     coupled: np.ndarray | None = None  # "schur": the positions in Γ of S's rows and columns
 
@@ -770,7 +771,7 @@ class SubdomainSolvers:
     @timed("setup_kplus")
     def _factorise(self, g: int, members: int, coupled: np.ndarray | None) -> tuple:
         """K⁺, R, the surface dofs, S (None where F solves instead), the cost model's
-        figures, K_s[:, fixed], the fixed dofs of group g and the positions in Γ of S's rows
+        figures, K_s[:, fixed], the fixed dofs of group g, K_s[Γ, Γ] and the positions in Γ of S's rows
         ("schur"; else None) (``members``: over all ranks; ``coupled``: the positions in Γ
         that B touches, or None for all; the expensive part).
 
@@ -790,22 +791,23 @@ class SubdomainSolvers:
         n_gamma = len(grp.surface_dofs)
         positions = np.arange(n_gamma) if coupled is None else coupled
         ops = (grp.kernel, grp.surface_dofs)
+        kept = (lift, grp.fixed, k[grp.surface_dofs][:, grp.surface_dofs].tocsr())
         if self.kplus == "dense":
             cost = kplus_cost(grp.n_dofs, n_gamma, members, 0, "dense")
         else:
             cost = _lone_choice(grp.n_dofs, n_gamma, members, len(positions), self.kplus)
         if cost is not None and cost.method == "schur":
             kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs[positions], "partial")
-            return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, positions)
+            return (kplus, *ops, kplus.surface_block(), cost, *kept, positions)
         if cost is None or cost.method == "sparse":
             kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
             cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8,
                               self.kplus if cost is None else "sparse", len(positions))
             if cost.method == "sparse":
-                return (kplus, *ops, None, cost, lift, grp.fixed, None)
+                return (kplus, *ops, None, cost, *kept, None)
             del kplus
         kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)  # "dense"
-        return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, None)
+        return (kplus, *ops, kplus.surface_block(), cost, *kept, None)
 
     def _lift_fixed(self) -> dict[int, np.ndarray]:
         """Dirichlet "K": the prescribed values u_D of each local subdomain's fixed dofs, with

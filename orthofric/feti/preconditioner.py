@@ -4,7 +4,7 @@ Klawonn and Widlund for the scaling), handed to the QP solver, which applies it 
 ellipses stay separable; Dostál, *Optimal Quadratic Programming Algorithms*, §5.10).
 
 - "lumped": S_s = K_s restricted to the dofs t of subdomain s that B acts on (a sparse
-  product);
+  product; taken from the K_ΓΓ the subdomain solvers keep, no assembly);
 - "dirichlet": S_s = K_tt - K_tI K_II⁻¹ K_It, the Schur complement of the rest I (interior
   and the free surface), the operator whose inverse is K⁺_tt where K_s is non-singular (dense
   where F keeps the dense S = (K⁺)_ΓΓ of the group, applied by sparse solves with K_II where
@@ -123,12 +123,13 @@ class DualPreconditioner:
         for g, op in solvers.groups.items():
             if len(op.local_members) == 0:
                 continue
-            k, _ = group_stiffness(decomp, decomp.groups[g], solvers.loads)
-            k = sp.csr_matrix(k)
+            k = None  # K_s, only for "dirichlet" (its interior): lumped needs K_ΓΓ alone
+            if kind == "dirichlet":
+                k = sp.csr_matrix(group_stiffness(decomp, decomp.groups[g], solvers.loads)[0])
             surface = op.surface_dofs
             starts = np.array([decomp.columns_of(s)[0] for s in op.local_members]) - c0
             idx = starts[:, None] + np.arange(len(surface))
-            d[idx] = np.asarray(k.diagonal())[surface][None, :]
+            d[idx] = np.asarray(op.stiffness_gamma.diagonal())[None, :]
             # members with the same columns acted on share one operator
             classes: dict[bytes, list[int]] = {}
             for j in range(len(starts)):
@@ -137,11 +138,10 @@ class DualPreconditioner:
                 cols = np.flatnonzero(acts[idx[members[0]]])
                 if len(cols) == 0:
                     continue
-                dofs = surface[cols]
-                if kind == "lumped":
-                    block = k[dofs][:, dofs].tocsr()
+                if kind == "lumped":  # K_tt from the solvers' K_ΓΓ: no assembly
+                    block = op.stiffness_gamma[cols][:, cols].tocsr()
                 else:
-                    block = _SchurOperator(k, dofs, dense=op.schur is not None)
+                    block = _SchurOperator(k, surface[cols], dense=op.schur is not None)
                 self.blocks.append((block, idx[members][:, cols]))
         # B_D = (B W⁻¹ Bᵀ)⁻¹ B W⁻¹ (W = diag K at Γ): B W⁻¹ Bᵀ + δI = Gtᵀ diag(w)² Gt with
         # Gt = [Bᵀ; √δ I] and w = [W^-½; 1], factorised once by the coarse-space machinery
