@@ -53,8 +53,9 @@ SUMMARY_UNITS = {
              "above, counts and F applications of that step; the top-level counts and times "
              "are summed over the steps, the rest is the last step's",
     "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
-    "preconditioner": "-qps_pc (kind: none, lumped, dirichlet), the applications of its M⁻¹ "
-                      "and its set-up time setup_s in s",
+    "preconditioner": "-qps_pc (option: auto, none, lumped, dirichlet; kind: what it "
+                      "resolved to), the applications of its M⁻¹ and its set-up time setup_s "
+                      "in s",
     "precision": "how F applied its dense S (option double or mixed), its applications with "
                  "float32 S and with float64 S (set-up included), single_s_bytes: bytes of "
                  "the float32 copies of S over all ranks",

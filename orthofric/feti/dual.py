@@ -236,6 +236,19 @@ class NodalField:
         return out
 
 
+FLOATING_PC_MAX = 0.25
+"""``DualProblem.suggested_preconditioner`` takes the lumped M⁻¹ where the coarse space holds
+at most this fraction of the rigid modes of a decomposition whose every subdomain floats (6
+per subdomain). Where the Dirichlet conditions are eliminated from K (solver.dirichlet "K")
+and most subdomains touch them, G has few columns and F's spectrum spreads with the number of
+subdomains (examples/punch refined to h = 0.2/6: 99, 165, 310 F for 5, 15, 40 subdomains, none
+floating), which the lumped M⁻¹ undoes (310 → 198; the 200k-dof punch 324 → 169, the
+plane-stress Hertz slice 856 → 152, examples/punch 109 → 69, half_cylinder 168 → 132). Where
+every subdomain floats (TFETI, the two beams' lattice) the projector P does that work: the
+lumped M⁻¹ gained nothing there (level 1, cases a-d: 49/102/111/134 → 56/101/127/135) nor on
+examples/two_beams (half of its subdomains float: 120 → 147). BENCHMARKS.md, 21 Dec 2026."""
+
+
 class DualProblem:
     """The TFETI dual of one set of contact rows: min ½λᵀFλ - λᵀd s.t. Gλ = e and contact sets.
 
@@ -367,6 +380,13 @@ class DualProblem:
         single = self.comm.allreduce(sh.single_bytes)
         return dict(option=sh.precision, f_single=sh.count_single,
                     f_double=sh.count - sh.count_single, single_s_bytes=single)
+
+    @property
+    def suggested_preconditioner(self) -> str:
+        """What ``-qps_pc auto`` applies: "lumped" where few subdomains float
+        (``FLOATING_PC_MAX``), else "none"."""
+        floating = self.counts["equality"] / (6.0 * max(self.counts["subdomains"], 1))
+        return "lumped" if floating <= FLOATING_PC_MAX else "none"
 
     @property
     def n_equality_rows(self) -> int:

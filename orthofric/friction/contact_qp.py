@@ -228,7 +228,8 @@ class ContactQP:
         self.qp = QPProblem(dual.F, dual.d, blocks, coarse=dual.coarse,
                             preconditioners={k: functools.partial(self._preconditioner, k)
                                              for k in PRECONDITIONERS},
-                            A_fast=getattr(dual, "F_single", None))  # precision "mixed"
+                            A_fast=getattr(dual, "F_single", None),  # precision "mixed"
+                            default_preconditioner=dual.suggested_preconditioner)
         self.preconditioner: DualPreconditioner | None = None
         """The dual's M⁻¹ the solver asked for (``-qps_pc``), built at its set-up."""
         self.solver = QPSolver(self.qp, prefix)
@@ -250,10 +251,11 @@ class ContactQP:
     def preconditioner_report(self) -> dict:
         """``-qps_pc`` and, if any, the applications of its M⁻¹ and its set-up time (for
         summary.json)."""
-        pc = self.preconditioner
-        if self.solver.pc == "none" or pc is None:
-            return dict(kind="none")
-        return dict(kind=pc.kind, applications=pc.count, setup_s=round(pc.setup_time, 3))
+        pc, option = self.preconditioner, self.solver.pc
+        if self.solver.pc_kind == "none" or pc is None:
+            return dict(kind="none", option=option)
+        return dict(kind=pc.kind, option=option, applications=pc.count,
+                    setup_s=round(pc.setup_time, 3))
 
     @property
     def m_local(self) -> int:

@@ -82,6 +82,8 @@ class QPProblem:
         preconditioners: the approximate inverses M⁻¹ of A the problem offers, by name, each
             a callable that builds it (a Mat applied by ``mult``; built only when the solver's
             ``qps_pc`` names it, applied in face by KPRGP).
+        default_preconditioner: what ``qps_pc auto`` (the default) takes: "none" or one of
+            ``preconditioners`` (the TFETI dual's ``DualProblem.suggested_preconditioner``).
         A_fast: a cheaper, less accurate application of the same A (``DualProblem.F_single``:
             F with float32 S), or None. SMALSE-M then takes its search directions with it and
             recomputes the gradient at the iterate with A before each stopping test it passes
@@ -103,6 +105,7 @@ class QPProblem:
         coarse: CoarseSpace | None = None,
         preconditioners: Mapping[str, Callable[[], PETSc.Mat]] | None = None,
         A_fast: PETSc.Mat | None = None,
+        default_preconditioner: str = "none",
     ) -> None:
         n_loc = b.getLocalSize()
         for name, mat in (("A", A), ("A_fast", A_fast)):
@@ -126,6 +129,10 @@ class QPProblem:
         self.Gt = Gt
         self.eq: CoarseSpace | None = coarse
         self.preconditioners = dict(preconditioners or {})
+        if default_preconditioner != "none" and default_preconditioner not in self.preconditioners:
+            raise ValueError(f"default_preconditioner: expected 'none' or one of "
+                             f"{list(self.preconditioners)}, got {default_preconditioner!r}")
+        self.default_preconditioner = default_preconditioner
         if Gt is not None and coarse is None:
             self.eq = CoarseSpace(Gt, e)
 

@@ -77,9 +77,10 @@ OPTIONS: tuple[Option, ...] = (
            ">= 0", lambda v: v >= 0),
     Option("qps_circular", "circular", bool, False,
            "solve in the circular variables of Remark 2.1"),
-    Option("qps_pc", "pc", str, "none",
+    Option("qps_pc", "pc", str, "auto",
            "preconditioner applied in face (KPRGP's CG steps on the free set, projected onto "
-           "ker G): none, or one the problem offers (the TFETI dual: lumped, dirichlet)"),
+           "ker G): none, one the problem offers (the TFETI dual: lumped, dirichlet), or auto "
+           "(the problem's suggestion: the dual's lumped where few subdomains float)"),
     Option("qps_monitor", "monitor", bool, False, "print one line per iteration on rank 0"),
     Option("qps_norm_its", "norm_its", int, 20, "most Lanczos steps for ||A||", ">= 1",
            lambda v: v >= 1),
@@ -228,12 +229,12 @@ class QPSolver:
         if self.rtol == 0 and self.atol == 0:
             raise ValueError("qps_rtol, qps_atol: expected at least one positive tolerance")
         impl = self.impl
-        if self.pc != "none" and self.pc not in self.qp.preconditioners:
-            offered = ["none", *self.qp.preconditioners]
+        if self.pc not in ("auto", "none") and self.pc not in self.qp.preconditioners:
+            offered = ["auto", "none", *self.qp.preconditioners]
             raise ValueError(f"qps_pc: expected one of {offered} (what this problem offers), "
                              f"got {self.pc!r}")
         inner = getattr(impl, "inner_type", impl.name)
-        if self.pc != "none" and inner != "kprgp":
+        if self.pc not in ("auto", "none") and inner != "kprgp":
             raise ValueError(f"qps_pc: preconditioning in face needs the kprgp solver, got "
                              f"{inner} (qps_pc none for it)")
         if impl.equality and self.qp.eq is None:
@@ -258,8 +259,8 @@ class QPSolver:
         self.norm_A = self.norm_pfp = None
         self.preconditioner = None
         """The in-face preconditioner's M⁻¹ (a Mat, built from ``qp.preconditioners[pc]``)."""
-        if self.pc != "none":
-            self.preconditioner = self.qp.preconditioners[self.pc]()
+        if self.pc_kind != "none":
+            self.preconditioner = self.qp.preconditioners[self.pc_kind]()
         self.impl.set_up(self)
         if self.transform is not None:
             self._check_circular()
@@ -296,6 +297,16 @@ class QPSolver:
                 f"{ROUNDOFF_SAFETY:g} needed): use exact ellipses (qps_circular false) or a "
                 f"looser qps_rtol"
             )
+
+    @property
+    def pc_kind(self) -> str:
+        """The preconditioner ``qps_pc`` resolves to: "auto" takes the problem's
+        ``default_preconditioner`` where the inner solver is KPRGP (the only one that applies
+        it), "none" elsewhere."""
+        if self.pc != "auto":
+            return self.pc
+        inner = getattr(self.impl, "inner_type", self.impl.name)
+        return self.qp.default_preconditioner if inner == "kprgp" else "none"
 
     def in_face(self, eq=None, rho: float = 1.0) -> Preconditioner | None:
         """The map KPRGP applies in face (``qp.preconditioning``): M⁻¹ in the iterated
@@ -502,7 +513,7 @@ class QPSolver:
         self.print(
             f"QPSolver (prefix '{self.prefix}'): type {self.type} = {self.impl.describe()}, "
             f"rtol {self.rtol:g}, atol {self.atol:g}, max_it {self.max_it}, circular "
-            f"{self.circular}, pc {self.pc}, rtol relative to the {self.rtol_norm} norm, "
+            f"{self.circular}, pc {self.pc_kind}{' (auto)' if self.pc == 'auto' else ''}, rtol relative to the {self.rtol_norm} norm, "
             f"{self.impl.view()}"
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )
