@@ -513,7 +513,8 @@ class QPSolver:
         self.print(
             f"QPSolver (prefix '{self.prefix}'): type {self.type} = {self.impl.describe()}, "
             f"rtol {self.rtol:g}, atol {self.atol:g}, max_it {self.max_it}, circular "
-            f"{self.circular}, pc {self.pc_kind}{' (auto)' if self.pc == 'auto' else ''}, rtol relative to the {self.rtol_norm} norm, "
+            f"{self.circular}, pc {self.pc_kind}{' (auto)' if self.pc == 'auto' else ''}, "
+            f"rtol relative to the {self.rtol_norm} norm, "
             f"{self.impl.view()}"
             + (f", ||A|| ~ {self.norm_A:.4e}" if self.norm_A is not None else "")
         )
