@@ -772,8 +772,8 @@ class SubdomainSolvers:
     def _factorise(self, g: int, members: int, coupled: np.ndarray | None) -> tuple:
         """K⁺, R, the surface dofs, S (None where F solves instead), the cost model's
         figures, K_s[:, fixed], the fixed dofs of group g, K_s[Γ, Γ] and the positions in Γ
-        of S's rows ("schur"; else None) (``members``: over all ranks; ``coupled``: the positions in Γ
-        that B touches, or None for all; the expensive part).
+        of S's rows ("schur"; else None) (``members``: over all ranks; ``coupled``: the
+        positions in Γ that B touches, or None for all; the expensive part).
 
         One factorisation per group serves S or the solves of F, K⁺f (d) and the recovery:
         one consistent K⁺. A lone subdomain under "auto" is decided before factorising
