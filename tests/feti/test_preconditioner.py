@@ -134,3 +134,22 @@ def test_hertz_plane_stress_fewer_f(tmp_path):
     f0 = results["none", 1e-4][0].hessian_multiplications
     f1 = results["dirichlet", 1e-4][0].hessian_multiplications
     assert f1 < f0 / 3, (f1, f0)
+
+
+@pytest.mark.mpi
+def test_auto_takes_lumped_where_few_subdomains_float(scene1, punch):
+    """``-qps_pc auto``'s rule (``DualProblem.suggested_preconditioner``): the lattice's
+    subdomains all float (TFETI, 6 modes each): none; examples/punch's touch the eliminated
+    Dirichlet faces (no mode left in G): lumped, which the QP solver then builds."""
+    from orthofric.feti.kplus import SubdomainSolvers
+    from orthofric.friction.contact_qp import ContactQP
+
+    lattice = DualProblem(scene1.solvers, scene1.rows_of(get_friction_case("a")))
+    assert lattice.counts["equality"] == 6 * lattice.counts["subdomains"]
+    assert lattice.suggested_preconditioner == "none"
+    dual = DualProblem(SubdomainSolvers(punch.decomp, punch.loads, COMM), punch.contact_rows)
+    assert dual.counts["equality"] == 0 and dual.suggested_preconditioner == "lumped"
+    qp = ContactQP(dual, punch.case, prefix="pcauto_")
+    assert qp.solver.pc == "auto" and qp.solver.pc_kind == "lumped"
+    for d in (lattice, dual):
+        d.destroy()

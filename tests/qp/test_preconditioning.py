@@ -84,7 +84,7 @@ def test_refused_names():
     qp = to_petsc(gq, comm=MPI.COMM_WORLD)
     solver = QPSolver(qp, PREFIX)
     solver.pc = "dirichlet"
-    with pytest.raises(ValueError, match="qps_pc: expected one of \\['none'\\]"):
+    with pytest.raises(ValueError, match="qps_pc: expected one of \\['auto', 'none'\\]"):
         solver.set_up()
     qp.preconditioners = {"jacobi": lambda: _jacobi(qp)}
     solver.pc, solver.type = "jacobi", "spg"
