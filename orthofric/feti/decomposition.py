@@ -1,6 +1,7 @@
 """The mesh cut into subdomains, held per rank: each rank has only its own subdomains.
 
-Subdomains are spread over the ranks in contiguous blocks (``block_ranges``). A rank gets its
+Subdomains are spread over the ranks in contiguous blocks (``block_ranges``, or
+``balanced_ranges`` by the estimated cost of each subdomain). A rank gets its
 piece of the mesh (``MeshPiece``: the cells of its subdomains on the body numbering, where a
 node shared by two bodies has one copy per body), orders each subdomain's nodes canonically
 and groups identical subdomains (``decompose``). Its subdomains' surface dofs are the rank's
@@ -51,6 +52,28 @@ _KEY_RESOLUTION = 1e-7
 def block_ranges(n: int, size: int) -> np.ndarray:
     """(size + 1,) starts of ``size`` contiguous nearly equal blocks of range(n)."""
     return np.array([(n * r) // size for r in range(size + 1)], dtype=np.int64)
+
+
+def balanced_ranges(costs: np.ndarray, size: int) -> np.ndarray:
+    """(size + 1,) starts of ``size`` contiguous blocks of the subdomains whose summed
+    ``costs`` are nearly equal: block r ends where the running sum is nearest r/size of the
+    total, each block keeping at least one subdomain where there are enough. Equal costs give
+    ``block_ranges``. Deterministic: the same costs give the same blocks."""
+    costs = np.asarray(costs, dtype=float)
+    n = len(costs)
+    if n == 0 or np.all(costs == costs[0]) or size == 1:
+        return block_ranges(n, size)
+    if np.any(costs < 0) or not np.all(np.isfinite(costs)):
+        raise ValueError("costs: expected finite non-negative subdomain costs")
+    total = np.concatenate([[0.0], np.cumsum(costs)])
+    ranges = [0]
+    for r in range(1, size):
+        k = int(np.argmin(np.abs(total - total[-1] * r / size)))
+        lo = ranges[-1] + (1 if n - ranges[-1] > size - r else 0)  # one subdomain at least
+        hi = n - (size - r) if n >= size else n
+        ranges.append(min(max(k, lo), max(hi, lo)))
+    ranges.append(n)
+    return np.array(ranges, dtype=np.int64)
 
 
 class Exchange:
@@ -213,7 +236,8 @@ class Decomposition:
         comm: the communicator the subdomains are spread over.
         n_subdomains, n_primal_nodes, n_primal_dofs: totals over all ranks (Table 1's
             "primal variables" is ``n_primal_dofs``, the dofs of the torn problem).
-        ranges: (size + 1,) first subdomain of each rank (``block_ranges``).
+        ranges: (size + 1,) first subdomain of each rank (contiguous blocks:
+            ``block_ranges``, or ``balanced_ranges`` by estimated cost).
         subdomains: this rank's subdomains; ``local_nodes`` (primal nodes of each, canonical
             order), ``group_index`` (into ``groups``), ``subdomain_body`` and
             ``surface_offsets`` (n + 1, global Γ columns of each) aligned with them.
@@ -454,11 +478,13 @@ def decompose(piece: MeshPiece, contact: ContactInterface,
         fixed: primal dofs 3 p + c to eliminate from the subdomains' stiffness (Dirichlet
             "K"; the same on every rank); None: none, they become rows of B (TFETI).
     """
-    ranges = block_ranges(piece.n_subdomains, comm.size)
+    counts = comm.allgather(len(piece.subdomains))  # contiguous blocks, in rank order
+    ranges = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     expected = np.arange(ranges[comm.rank], ranges[comm.rank + 1])
-    if not np.array_equal(piece.subdomains, expected):
+    if ranges[-1] != piece.n_subdomains or not np.array_equal(piece.subdomains, expected):
         raise ValueError(f"piece: expected subdomains {expected[:1]}..{expected[-1:]} of "
-                         f"rank {comm.rank}, got {len(piece.subdomains)} others")
+                         f"rank {comm.rank} (contiguous blocks in rank order covering all "
+                         f"{piece.n_subdomains}), got {len(piece.subdomains)} others")
     keys: dict[bytes, int] = {}
     members: list[list[int]] = []
     reps: list[tuple[np.ndarray, np.ndarray, int, bytes]] = []

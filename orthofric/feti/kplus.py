@@ -230,6 +230,22 @@ def _lone_choice(n_dofs: int, n_gamma: int, members: int, n_coupled: int, kplus:
     return None
 
 
+FACTOR_TIME = 7.0e-8
+"""Seconds per factor entry of the sparse Cholesky (CHOLMOD factorised the 5,313-dof punch
+subdomain, 1.54e6 entries, in 0.109 s: ``SPARSE_SOLVER``)."""
+
+
+def subdomain_cost(n_dofs: int, n_coupled: int) -> float:
+    """Estimated seconds a lone subdomain of ``n_dofs`` dofs, ``n_coupled`` of them touched
+    by B, costs its rank: the set-up of the method ``kplus_cost`` picks ("schur": S and the
+    sparse factor; "sparse": the factor) and ``F_APPLICATIONS`` F applications. What the
+    ranks' blocks of subdomains are balanced by (``decomposition.balanced_ranges``)."""
+    entries = estimated_entries(n_dofs)
+    cost = kplus_cost(n_dofs, n_coupled, 1, entries, "auto", n_coupled)
+    setup = entries * FACTOR_TIME + (cost.setup_schur if cost.method == "schur" else 0.0)
+    return setup + F_APPLICATIONS * cost.time
+
+
 def schur_setup(factor_entries: int, n_coupled: int) -> float:
     """Seconds to form the S of "schur" (``schur_inverse``): MUMPS's partial factorisation
     (``SCHUR_FACTOR_TIME`` per entry of the whole factor) and the dense inverse of the Schur

@@ -51,10 +51,12 @@ from orthofric.fem.mortar import mortar_coupling
 from orthofric.feti.decomposition import (
     Decomposition,
     MeshPiece,
+    balanced_ranges,
     block_ranges,
     decompose,
     mesh_piece,
 )
+from orthofric.feti.kplus import subdomain_cost
 from orthofric.feti.tearing import ContactRows
 from orthofric.friction.law import FrictionLaw
 from orthofric.model.mesh import GmshModel, MeshRecord, mesh_record, read_gmsh
@@ -510,6 +512,43 @@ class MeshSource:
         """What rank 0 keeps of the checked mesh once the pieces are sent."""
         return surface_layer(record, numbering)
 
+    def costs(self, whole: _Whole, mode: str) -> np.ndarray | None:
+        """On rank 0: the estimated cost of each subdomain that the ranks' blocks are
+        balanced by (``subdomain_costs``; ``mode``: solver.dirichlet), or None for blocks of
+        equal counts."""
+        return subdomain_costs(whole.record, whole.numbering, whole.contact,
+                               whole.loads.dofs, mode == "K")
+
+
+def subdomain_costs(record: MeshRecord, numbering: BodyNumbering, contact: ContactInterface,
+                    dirichlet: np.ndarray, eliminated: bool) -> np.ndarray:
+    """Estimated seconds of each subdomain on its rank (``kplus.subdomain_cost``) from its
+    dofs and the dofs B touches: those of nodes on another subdomain too or in a contact pair,
+    and the Dirichlet dofs where they are rows of B (not ``eliminated``), less those
+    eliminated from K (``tearing.coupled_columns`` finds them exactly, once decomposed). On
+    SCOTCH's cut of a gmsh mesh B touches 15-45 % of a subdomain's dofs, and a subdomain costs
+    its rank up to 20x another (the 200k-dof punch: 0.3 ms per F by S against 5.5 ms by
+    solves), so blocks of equal counts left one of two ranks 1.5x the other's F."""
+    cells = numbering.cells  # primal nodes
+    n_nodes, n_sub = len(numbering.mesh_node), int(record.n_subdomains)
+    key = np.unique(record.cell_subdomain.repeat(cells.shape[1]).astype(np.int64) * n_nodes
+                    + cells.ravel())
+    sub, node = np.divmod(key, n_nodes)
+    copies = np.bincount(node, minlength=n_nodes)
+    special = np.zeros(n_nodes, dtype=bool)
+    special[np.concatenate([contact.primal1, contact.primal2,
+                            contact.master_nodes if contact.master_nodes is not None
+                            else np.zeros(0, dtype=np.int64)]).astype(np.int64)] = True
+    fixed = np.bincount(np.asarray(dirichlet, dtype=np.int64) // 3, minlength=n_nodes)
+    if not eliminated:
+        special |= fixed > 0
+        fixed[:] = 0
+    coupled = ((copies[node] > 1) | special[node]) * (3 - fixed[node])
+    dofs = 3 * np.bincount(sub, minlength=n_sub)
+    n_coupled = np.bincount(sub, weights=coupled, minlength=n_sub).astype(np.int64)
+    return np.array([subdomain_cost(int(n), int(c)) for n, c in
+                     zip(dofs, n_coupled, strict=True)])
+
 
 def mesh_summary(record: MeshRecord) -> dict:
     """Nodes, cells, and per body cells, nodes and subdomains of a whole mesh record."""
@@ -555,15 +594,17 @@ def discretise(problem: Problem, comm: MPI.Comm = MPI.COMM_WORLD,
     held: dict[str, _Whole] = {}
 
     def check_whole() -> tuple:  # the checks and pairs, on rank 0
-        held["whole"] = _check(problem, *source.checked(problem))
-        held["summary"] = source.summary(held["whole"].record)
-        return held["whole"].shared
+        whole = held["whole"] = _check(problem, *source.checked(problem))
+        held["summary"] = source.summary(whole.record)
+        costs = source.costs(whole, problem.solver.dirichlet) if comm.size > 1 else None
+        return whole.shared, costs
 
-    shared = _on_root(comm, check_whole)
+    shared, costs = _on_root(comm, check_whole)
     whole = held.get("whole")
     (groups, loads, contact, contact_rows, case, surfaces, sizes, n_subdomains, body_names,
      warnings) = shared
-    ranges = block_ranges(n_subdomains, comm.size)
+    ranges = (block_ranges(n_subdomains, comm.size) if costs is None
+              else balanced_ranges(costs, comm.size))
 
     def block(r: int) -> np.ndarray:
         return np.arange(ranges[r], ranges[r + 1])

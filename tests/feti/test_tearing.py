@@ -112,7 +112,10 @@ def test_each_rank_holds_only_its_subdomains(source):
     assert (model.record is None) == (comm.rank > 0)  # the checked mesh: only on rank 0
     if comm.rank == 0:  # and of it only the cells touching a surface, of 32,000
         assert len(model.record.cells) == 7_376
-    block = block_ranges(32, comm.size)
+    block = decomp.ranges  # contiguous blocks: of equal counts for the lattice's alike cubes
+    assert block[0] == 0 and block[-1] == 32 and np.all(np.diff(block) >= 1)
+    if source == "lattice":
+        assert np.array_equal(block, block_ranges(32, comm.size))
     assert np.array_equal(decomp.subdomains, np.arange(block[comm.rank], block[comm.rank + 1]))
     assert len(decomp.local_nodes) == len(decomp.group_index) == len(decomp.subdomains)
     assert all(set(g.members.tolist()) <= set(decomp.subdomains.tolist()) for g in decomp.groups)

@@ -108,6 +108,11 @@ class LatticeSource(MeshSource):
         """The boundary layer itself (already surface-sized)."""
         return record, numbering
 
+    def costs(self, whole, mode: str) -> None:
+        """None: the lattice's cubes are alike, blocks of equal counts balance them (and
+        rank 0 holds only the boundary layer to count on)."""
+        return None
+
 
 def two_beam_problem(config: Configuration, case: FrictionLaw | None = None,
                      solver: SolverSettings | None = None) -> Problem:
