@@ -228,6 +228,22 @@ def _lone_choice(n_dofs: int, n_gamma: int, members: int, n_coupled: int, kplus:
     return None
 
 
+FACTOR_TIME = 7.0e-8
+"""Seconds per factor entry of the sparse Cholesky (CHOLMOD factorised the 5,313-dof punch
+subdomain, 1.54e6 entries, in 0.109 s: ``SPARSE_SOLVER``)."""
+
+
+def subdomain_cost(n_dofs: int, n_coupled: int) -> float:
+    """Estimated seconds a lone subdomain of ``n_dofs`` dofs, ``n_coupled`` of them touched
+    by B, costs its rank: the set-up of the method ``kplus_cost`` picks ("schur": S and the
+    sparse factor; "sparse": the factor) and ``F_APPLICATIONS`` F applications. What the
+    ranks' blocks of subdomains are balanced by (``decomposition.balanced_ranges``)."""
+    entries = estimated_entries(n_dofs)
+    cost = kplus_cost(n_dofs, n_coupled, 1, entries, "auto", n_coupled)
+    setup = entries * FACTOR_TIME + (cost.setup_schur if cost.method == "schur" else 0.0)
+    return setup + F_APPLICATIONS * cost.time
+
+
 def schur_setup(factor_entries: int, n_coupled: int) -> float:
     """Seconds to form the S of "schur" (``schur_inverse``): MUMPS's partial factorisation
     (``SCHUR_FACTOR_TIME`` per entry of the whole factor) and the dense inverse of the Schur
@@ -557,6 +573,7 @@ class _GroupOperators:
     cost: KplusCost  # the cost model's figures and the method used
     lift: sp.csr_matrix | None  # K_s[:, fixed]: the load of the prescribed values
     fixed: np.ndarray  # local dofs eliminated from K_s (Dirichlet "K"), sorted
+    stiffness_gamma: sp.csr_matrix  # K_s[Γ, Γ] (eliminated): the lumped preconditioner's
     local_members: np.ndarray  # member subdomains owned by this rank
     coupled: np.ndarray | None = None  # "schur": the positions in Γ of S's rows and columns
 
@@ -768,9 +785,9 @@ class SubdomainSolvers:
     @timed("setup_kplus")
     def _factorise(self, g: int, members: int, coupled: np.ndarray | None) -> tuple:
         """K⁺, R, the surface dofs, S (None where F solves instead), the cost model's
-        figures, K_s[:, fixed], the fixed dofs of group g and the positions in Γ of S's rows
-        ("schur"; else None) (``members``: over all ranks; ``coupled``: the positions in Γ
-        that B touches, or None for all; the expensive part).
+        figures, K_s[:, fixed], the fixed dofs of group g, K_s[Γ, Γ] and the positions in Γ
+        of S's rows ("schur"; else None) (``members``: over all ranks; ``coupled``: the
+        positions in Γ that B touches, or None for all; the expensive part).
 
         One factorisation per group serves S or the solves of F, K⁺f (d) and the recovery:
         one consistent K⁺. A lone subdomain under "auto" is decided before factorising
@@ -788,22 +805,23 @@ class SubdomainSolvers:
         n_gamma = len(grp.surface_dofs)
         positions = np.arange(n_gamma) if coupled is None else coupled
         ops = (grp.kernel, grp.surface_dofs)
+        kept = (lift, grp.fixed, k[grp.surface_dofs][:, grp.surface_dofs].tocsr())
         if self.kplus == "dense":
             cost = kplus_cost(grp.n_dofs, n_gamma, members, 0, "dense")
         else:
             cost = _lone_choice(grp.n_dofs, n_gamma, members, len(positions), self.kplus)
         if cost is not None and cost.method == "schur":
             kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs[positions], "partial")
-            return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, positions)
+            return (kplus, *ops, kplus.surface_block(), cost, *kept, positions)
         if cost is None or cost.method == "sparse":
             kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, method="sparse")
             cost = kplus_cost(grp.n_dofs, n_gamma, members, kplus.factor_bytes // 8,
                               self.kplus if cost is None else "sparse", len(positions))
             if cost.method == "sparse":
-                return (kplus, *ops, None, cost, lift, grp.fixed, None)
+                return (kplus, *ops, None, cost, *kept, None)
             del kplus
         kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)  # "dense"
-        return (kplus, *ops, kplus.surface_block(), cost, lift, grp.fixed, None)
+        return (kplus, *ops, kplus.surface_block(), cost, *kept, None)
 
     def _lift_fixed(self) -> dict[int, np.ndarray]:
         """Dirichlet "K": the prescribed values u_D of each local subdomain's fixed dofs, with
