@@ -210,9 +210,15 @@ def kplus_line(model) -> str:
         kplus_totals,
         memory_estimate,
     )
+    from orthofric.feti.precision import resolve, s_seconds, single_bytes
 
     decomp, option = model.decomp, model.problem.solver.kplus
     costs = kplus_plan(decomp, model.loads, option)
+    groups = [(c, len(g.members)) for c, g in zip(costs, decomp.groups, strict=True)]
+    s_time, solve_time = s_seconds(groups, decomp.comm)
+    asked = model.problem.solver.precision
+    used = resolve(asked, s_time, solve_time)
+    single = decomp.comm.allreduce(single_bytes(groups, used))
     items = [(c.method, len(g.members), c.nbytes)
              for c, g in zip(costs, decomp.groups, strict=True)]
     tot = kplus_totals(items, decomp.comm)
@@ -220,7 +226,8 @@ def kplus_line(model) -> str:
     schur_setup = decomp.comm.allreduce(sum(c.setup_schur for c in costs
                                             if c.method == "schur"), op=MPI.MAX)
     dense, sparse, schur = tot["dense"], tot["sparse"], tot["schur"]
-    need, have = memory_estimate(decomp, option, model.loads), available_memory(decomp.comm)
+    need = memory_estimate(decomp, option, model.loads, asked)
+    have = available_memory(decomp.comm)
     fits = ("" if have is None else f" of {have / 2**30:.3g} GB available"
             + ("" if need <= have else ": it will NOT fit, see orthofric run's refusal"))
     return (f"K+ (kplus {option}): dense S for {dense['subdomains']} subdomain(s) in "
@@ -228,8 +235,11 @@ def kplus_line(model) -> str:
             f"{sparse['subdomains']} subdomain(s), {sparse['memory_gb']:.3g} GB; S on the "
             f"coupled dofs (schur) for {schur['subdomains']} subdomain(s), "
             f"{schur['memory_gb']:.3g} GB (~{schur_setup:.3g} s to form); "
-            f"~{1e3 * per_f:.3g} ms per F application per rank (cost model); peak memory "
-            f"~{need / 2**30:.3g} GB per rank (estimate){fits}")
+            f"~{1e3 * per_f:.3g} ms per F application per rank (cost model); precision "
+            f"{asked}: {used} (S products ~{1e3 * s_time:.3g} ms, sparse solves "
+            f"~{1e3 * solve_time:.3g} ms per F over all ranks; float32 copies of S "
+            f"{single / 2**30:.3g} GB); peak memory ~{need / 2**30:.3g} GB per rank "
+            f"(estimate){fits}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -288,7 +288,7 @@ def solve_history(model: Model, comm: MPI.Comm = MPI.COMM_WORLD, prefix: str = "
     stops after a step that did not converge."""
     settings = model.problem.solver
     # refuse before the set-up if it cannot fit
-    check_memory(model.decomp, settings.kplus, model.loads)
+    check_memory(model.decomp, settings.kplus, model.loads, settings.precision)
     times = model.problem.steps.times if model.problem.steps is not None else (None,)
     slip = model.slip
     solvers = lam = origin = None

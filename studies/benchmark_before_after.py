@@ -113,9 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--levels", type=int, nargs="+", default=[4, 8])
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--rtol", type=float, default=1e-4)
-    p.add_argument("--precisions", nargs="+", default=["double"],
-                   choices=("double", "mixed"), help="this checkout's runs: one per precision "
-                   "of F (the older commit runs its own default)")
+    p.add_argument("--precisions", nargs="+", default=["auto"],
+                   choices=("auto", "double", "mixed"), help="this checkout's runs: one per "
+                   "precision of F (the older commit runs its own default)")
     p.add_argument("--tight-levels", type=int, nargs="*", default=[4])
     p.add_argument("--tight-rtol", type=float, default=1e-8)
     p.add_argument("--timeout", type=float, default=1500.0, help="per run, seconds")
@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{time.strftime('%H:%M:%S')}] level {level}: tight run "
                   f"(rtol {args.tight_rtol:g})", flush=True)
             rec = _run(after, level, 1, args.tight_rtol, out / "tight", args.timeout,
-                       args.max_memory_gb)
+                       args.max_memory_gb, "double")
             if rec is not None and rec["converged"]:
                 tight[level] = rec
         for ranks in args.ranks:

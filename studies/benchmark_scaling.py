@@ -203,6 +203,7 @@ def worker(args: argparse.Namespace) -> int:
     record = dict(
         level=args.level, case=args.case, constraints=args.constraints, variant=args.variant,
         config=args.config, rtol=args.rtol, ranks=comm.size, precision=args.precision,
+        precision_used=run.dual.precision_report()["option"],
         converged=summary["converged"], reason=summary["reason"],
         primal_dofs=summary["primal_dofs"], dual_dofs=summary["dual_dofs"],
         subdomains=summary["subdomains"], groups=len(model.decomp.groups),
@@ -588,7 +589,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variant", default="exact", choices=("exact", "inexact"))
     p.add_argument("--rtol", type=float, default=1e-4)
     p.add_argument("--config", default="A")
-    p.add_argument("--precision", default="double", choices=("double", "mixed", "single"),
+    p.add_argument("--precision", default="auto",
+                   choices=("auto", "double", "mixed", "single"),
                    help="how F applies its dense S (DualProblem.set_precision)")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--timeout", type=float, default=3600.0, help="per run, seconds")

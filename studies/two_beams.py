@@ -68,8 +68,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                         help="what --rtol means: error (default; KKT tests relative to "
                              "||P b~||, the load that determines u) or paper (relative to "
                              "||d||, as in Table 1; up to 3%% error at 1e-4)")
-    parser.add_argument("--precision", default="double", choices=("double", "mixed"),
-                        help="how F applies its dense blocks S: double (float64) or mixed "
+    parser.add_argument("--precision", default="auto", choices=("auto", "double", "mixed"),
+                        help="how F applies its dense blocks S: auto (mixed where the cost "
+                             "model says S dominates F: level 3 on), double (float64) or mixed "
                              "(float32 S for the search directions, the gradient and the "
                              "stopping test by the float64 F; -qps_smalsem_refresh)")
     parser.add_argument("--drop-clamped-pairs", action="store_true",

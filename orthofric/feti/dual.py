@@ -29,6 +29,7 @@ import scipy.sparse as sp
 
 from orthofric.fem.mesh import sorted_lookup
 from orthofric.feti.kplus import BLAS_THREADS, SubdomainSolvers
+from orthofric.feti.precision import PRECISIONS, resolve, s_seconds
 from orthofric.feti.tearing import ContactRows, tear
 from orthofric.profiling import timed
 from orthofric.qp.coarse import CoarseSpace
@@ -80,12 +81,6 @@ def _kernel_rows(decomp, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray,
     return mat
 
 
-PRECISIONS = ("double", "mixed", "single")
-"""How F applies the dense S (``DualProblem.set_precision``): float64; float32 for SMALSE-M's
-search directions with the gradient and the stopping test in float64 (``mixed``); float32
-throughout (``single``, the experiment whose KKT test meets a float32 floor)."""
-
-
 class _Single:
     """Python context of F_single: the shell's F with the float32 S."""
 
@@ -135,13 +130,17 @@ class _FShell:
         float32-storage, float64-accumulation GEMM), the experiment of BENCHMARKS.md whose
         KKT test meets a float32 floor; "mixed", F itself stays double and ``mult_single``
         applies the float32 copy (F_single of ``DualProblem.set_precision``: SMALSE-M's
-        search directions, the gradient at the iterate by F). Vectors, Bᵀ, B and the groups
-        without S stay float64."""
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
+        search directions, the gradient at the iterate by F); the S of a "schur" group
+        (``GeneralisedInverse.surface_single``) is applied by SSYMV then. Vectors, Bᵀ, B and
+        the groups without S (sparse solves) stay float64. "auto" is resolved by
+        ``DualProblem.set_precision``."""
+        if precision not in PRECISIONS or precision == "auto":
+            raise ValueError(f"precision: expected one of {list(PRECISIONS[1:])}, "
+                             f"got {precision!r}")
         self.precision = precision
         self.single = None if precision == "double" else [  # groups without S stay double
-            schur.astype(np.float32) if isinstance(schur, np.ndarray) else None
+            schur.astype(np.float32) if isinstance(schur, np.ndarray)
+            else schur.surface_single()  # the S of "schur" (SSYMV), None for solves
             for schur, *_ in self.blocks]
 
     @property
@@ -171,10 +170,12 @@ class _FShell:
             for k, (schur, start, m, n, idx) in enumerate(self.blocks):
                 if m == 0:
                     continue
-                if not isinstance(schur, np.ndarray):  # sparse solves on Γ
+                if not isinstance(schur, np.ndarray):  # sparse solves on Γ, or "schur"'s S
                     ts = time.perf_counter()
                     rows = idx if idx is not None else slice(start, start + m * n)
-                    z[rows] = schur.solve_surface(w[rows].reshape(m, n)).reshape(z[rows].shape)
+                    z[rows] = schur.solve_surface(
+                        w[rows].reshape(m, n), self.single[k] if single else None
+                    ).reshape(z[rows].shape)
                     t_sparse += time.perf_counter() - ts
                 elif single:
                     rows = idx if idx is not None else slice(start, start + m * n)
@@ -295,6 +296,11 @@ class DualProblem:
         self.F.setUp()
         self.F.setOption(PETSc.Mat.Option.SYMMETRIC, True)
         self.F_single: PETSc.Mat | None = None  # F with float32 S (set_precision "mixed")
+        # the cost model's seconds of the S products and of the sparse solves per F over all
+        # ranks: the figures of precision "auto" (``precision.auto_precision``)
+        self.s_time, self.solve_time = s_seconds(
+            ((op.cost, len(op.local_members)) for op in solvers.groups.values()), comm)
+        self._asked = "double"
 
         # d = B K⁺ f
         self.d = self.B.createVecLeft()
@@ -346,26 +352,35 @@ class DualProblem:
         return self._shell.precision
 
     def set_precision(self, precision: str) -> None:
-        """"double" (the default), "mixed" (F stays float64; ``F_single`` applies the dense S
-        in float32, for the QP's search directions: ``QPProblem(A_fast=...)``) or "single"
-        (F itself with float32 S; the experiment of BENCHMARKS.md). Where no group has a dense
-        S (``kplus`` sparse), F_single would be F: "mixed" then leaves it None (double).
+        """"double" (the initial one), "mixed" (F stays float64; ``F_single`` applies the S
+        in float32, for the QP's search directions: ``QPProblem(A_fast=...)``), "single"
+        (F itself with float32 S; the experiment of BENCHMARKS.md) or "auto" (mixed where the
+        S products dominate F and take long enough: ``precision.auto_precision`` on
+        ``s_time`` and ``solve_time``, double elsewhere). Where no group has an S
+        (``kplus`` sparse), F_single would be F: "mixed" then leaves it None (double).
         Collective."""
-        self._shell.set_precision(precision)
+        used = resolve(precision, self.s_time, self.solve_time)
+        self._asked = precision
+        self._shell.set_precision(used)
         if self.F_single is not None:
             self.F_single.destroy()
             self.F_single = None
-        if precision == "mixed" and self.comm.allreduce(self._shell.single_bytes, op=MPI.MAX):
+        if used == "mixed" and self.comm.allreduce(self._shell.single_bytes, op=MPI.MAX):
             self.F_single = PETSc.Mat().createPython(self.F.getSizes(), _Single(self._shell),
                                                      comm=self.comm)
             self.F_single.setUp()
 
     def precision_report(self) -> dict:
-        """The precision of F for summary.json: the option, applications of F with float32
-        S and with float64 S, and the bytes of the float32 copies of S (all ranks)."""
+        """The precision of F for summary.json: the precision used (``option``), the option
+        asked (``asked``: "auto" resolves to double or mixed), the cost model's ms of the S
+        products and of the sparse solves per F application (the figures of "auto"),
+        applications of F with float32 S and with float64 S, and the bytes of the float32
+        copies of S (all ranks; under mixed the float64 S is kept beside them)."""
         sh = self._shell
         single = self.comm.allreduce(sh.single_bytes)
-        return dict(option=sh.precision, f_single=sh.count_single,
+        return dict(option=sh.precision, asked=self._asked,
+                    s_ms_per_f=round(1e3 * self.s_time, 3),
+                    solves_ms_per_f=round(1e3 * self.solve_time, 3), f_single=sh.count_single,
                     f_double=sh.count - sh.count_single, single_s_bytes=single)
 
     @property

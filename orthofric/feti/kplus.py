@@ -36,6 +36,7 @@ import scipy.sparse.linalg
 from orthofric.fem.elasticity import assemble_stiffness
 from orthofric.fem.mesh import sorted_lookup
 from orthofric.feti.decomposition import Decomposition
+from orthofric.feti.precision import resolve, s_seconds, single_bytes
 from orthofric.feti.tearing import coupled_columns
 from orthofric.profiling import timed
 
@@ -369,9 +370,23 @@ class GeneralisedInverse:
         out[self._perm] = xp
         return out
 
-    def solve_surface(self, w: np.ndarray) -> np.ndarray:
+    def surface_single(self) -> np.ndarray | None:
+        """A float32 copy of the S that ``solve_surface`` applies ("partial"; Fortran order,
+        symmetric), for F_single under mixed precision; None where F applies solves."""
+        if self.method != "partial":
+            return None
+        return np.asfortranarray(self._schur_inv, dtype=np.float32)
+
+    def solve_surface(self, w: np.ndarray, single: np.ndarray | None = None) -> np.ndarray:
         """(K⁺)_ΓΓ applied to the rows of w (m, n_Γ), as F needs it: each row scattered into an
-        n-vector on Γ, solved, gathered on Γ. Returns (m, n_Γ); the S-free path of F."""
+        n-vector on Γ, solved, gathered on Γ. Returns (m, n_Γ); the S-free path of F.
+        ``single``: ``surface_single``'s float32 S, applied by SSYMV instead (mixed
+        precision: half the bytes read; float32 products and sums)."""
+        if single is not None:
+            w32 = np.asarray(w, dtype=np.float32)
+            if w32.shape[0] == 1:
+                return scipy.linalg.blas.ssymv(1.0, single, w32[0], lower=1)[None]
+            return w32 @ single
         w = np.asarray(w, dtype=float)
         if self.method == "partial":  # S itself: one DSYMV per row reads half of it (1.7x
             # faster than the GEMV of the whole, measured on twelve S of n = 1100 out of cache)
@@ -639,22 +654,25 @@ def kplus_plan(decomp: Decomposition, loads, kplus: str = "auto") -> list[KplusC
     return costs
 
 
-def memory_estimate(decomp: Decomposition, kplus: str = "auto", loads=None) -> float:
+def memory_estimate(decomp: Decomposition, kplus: str = "auto", loads=None,
+                    precision: str = "double") -> float:
     """Estimated peak bytes of the busiest rank (collective), before any factorisation:
     ``BASE_BYTES``, the cost model's choice per group with the factor's entries from ``FILL``
     (S and its dense factorisation where "dense", S and the factor where "schur", the sparse
-    factor elsewhere) and ``BYTES_PER_DOF`` per primal dof of the rank. Without the load
-    case ``loads`` the S of "schur" is taken on all of Γ (an upper bound)."""
+    factor elsewhere), the float32 copies of S of mixed precision (``precision``, "auto"
+    resolved on these costs: ``feti.precision``) and ``BYTES_PER_DOF`` per primal dof of the
+    rank. Without the load case ``loads`` the S of "schur" is taken on all of Γ (an upper
+    bound)."""
     _check_kplus(kplus)
-    total = 0
     members = global_members(decomp)
     coupled = ([None] * len(members) if loads is None
                else coupled_positions(decomp, loads, members))
-    for grp, m, pos in zip(decomp.groups, members, coupled, strict=True):
-        cost = kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
+    groups = [(kplus_cost(grp.n_dofs, len(grp.surface_dofs), m,
                           estimated_entries(grp.n_dofs), kplus,
-                          None if pos is None else len(pos))
-        total += cost.nbytes
+                          None if pos is None else len(pos)), len(grp.members))
+              for grp, m, pos in zip(decomp.groups, members, coupled, strict=True)]
+    total = sum(cost.nbytes for cost, _ in groups)
+    total += single_bytes(groups, resolve(precision, *s_seconds(groups, decomp.comm)))
     dofs = sum(3 * len(nodes) for nodes in decomp.local_nodes)
     return float(decomp.comm.allreduce(BASE_BYTES + total + BYTES_PER_DOF * dofs,
                                        op=MPI.MAX))
@@ -676,11 +694,12 @@ def available_memory(comm: MPI.Comm) -> float | None:
     return None if free < 0 else free / ranks
 
 
-def check_memory(decomp: Decomposition, kplus: str = "auto", loads=None
-                 ) -> tuple[float, float | None]:
+def check_memory(decomp: Decomposition, kplus: str = "auto", loads=None,
+                 precision: str = "double") -> tuple[float, float | None]:
     """(estimate, available) per rank in bytes (``memory_estimate``); MemoryError, with what
     to change, where the run would not fit (collective)."""
-    need, have = memory_estimate(decomp, kplus, loads), available_memory(decomp.comm)
+    need = memory_estimate(decomp, kplus, loads, precision)
+    have = available_memory(decomp.comm)
     if have is not None and need > have:
         raise MemoryError(
             f"the run needs about {need / 2**30:.1f} GB per rank ({decomp.n_subdomains} "

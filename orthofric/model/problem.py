@@ -34,11 +34,13 @@ ill-conditioned as K: studies/benchmark_dirichlet.py)."""
 KPLUS = ("auto", "dense", "sparse", "schur")
 """How F applies K⁺ per group of subdomains (solver.kplus: orthofric.feti.kplus.KPLUS_METHODS,
 kept here for the same reason)."""
-PRECISIONS = ("double", "mixed")
-"""How F applies its dense blocks S (solver.precision: orthofric.feti.dual.PRECISIONS but the
-experiment "single", kept here for the same reason): "double" float64; "mixed" float32 S for
-SMALSE-M's search directions, the gradient at the iterate and the stopping test by the float64
-F (the tolerance means what it means in double precision)."""
+PRECISIONS = ("auto", "double", "mixed")
+"""How F applies its dense blocks S (solver.precision: orthofric.feti.precision.PRECISIONS but
+the experiment "single", kept here for the same reason): "auto" (the default) mixed where the
+cost model says the S products dominate F and take long enough (``precision.auto_precision``:
+the two beams from level 3, the refined punch), double elsewhere; "double" float64; "mixed"
+float32 S for SMALSE-M's search directions, the gradient at the iterate and the stopping test
+by the float64 F (the tolerance means what it means in double precision)."""
 
 
 class ProblemError(ValueError):
@@ -273,7 +275,7 @@ class SolverSettings:
     "schur" the sparse factor and S on the Γ dofs B touches), where
     the Dirichlet conditions go (``dirichlet``: "K" eliminated from the subdomains' stiffness,
     "B" rows of B as in TFETI; see ``DIRICHLET``), in which precision F applies its dense
-    blocks (``precision``: "double" or "mixed"; see ``PRECISIONS``) and PETSc options
+    blocks (``precision``: "auto", "double" or "mixed"; see ``PRECISIONS``) and PETSc options
     (e.g. ["-qps_monitor"])."""
 
     constraints: str = "ellipse"
@@ -283,7 +285,7 @@ class SolverSettings:
     kplus: str = "auto"
     dirichlet: str = "K"
     petsc: tuple[str, ...] = ()
-    precision: str = "double"
+    precision: str = "auto"
 
     def __post_init__(self) -> None:
         if self.constraints not in CONSTRAINTS:

@@ -128,7 +128,7 @@ def build_scene(level: int, config: str | Configuration = "A", load_p: float | N
 def run_case(scene: Scene, case: str | FrictionLaw, constraints: str = "ellipse",
              variant: str = "exact", rtol: float = 1e-4, drop_clamped_pairs: bool = False,
              prefix: str = "", monitor: bool = True, stopping: str = "error",
-             precision: str = "double") -> CaseRun:
+             precision: str = "auto") -> CaseRun:
     """Build the dual of one friction case on a scene and solve it (collective).
 
     ``rtol`` and ``stopping`` as in :func:`orthofric.friction.contact_qp.tolerances`: by default
@@ -168,7 +168,7 @@ def run_two_beams(level: int = 1, case: str = "d", constraints: str = "ellipse",
                   out: str | Path = "output/two_beams", comm: MPI.Comm = MPI.COMM_WORLD,
                   scene: Scene | None = None, stopping: str = "error",
                   zoom: tuple[float, float, float, float] | None = None,
-                  precision: str = "double") -> dict:
+                  precision: str = "auto") -> dict:
     """One run of the two-beam study; writes ``out/summary.json`` and, if converged, XDMF and
     pictures (stale ones from an earlier run in ``out`` are removed first). Returns the
     summary (collective).
