@@ -145,11 +145,11 @@ def test_refuses_bad_values_in_the_python_api():
 
 
 def test_reads_and_checks_the_precision_of_f(tmp_path):
-    assert read_problem(write(tmp_path, GOOD)).solver.precision == "double"
+    assert read_problem(write(tmp_path, GOOD)).solver.precision == "auto"  # the default
     mixed = GOOD.replace("rtol = 1e-5\n", "rtol = 1e-5\nprecision = \"mixed\"\n")
     assert read_problem(write(tmp_path, mixed)).solver.precision == "mixed"
     message = refused(tmp_path, mixed.replace('"mixed"', '"single"'))
-    assert message == "solver: precision: expected one of ['double', 'mixed'], got 'single'"
+    assert message == "solver: precision: expected one of ['auto', 'double', 'mixed'], got 'single'"
 
 
 def test_refuses_a_file_that_is_not_toml(tmp_path):
