@@ -105,7 +105,8 @@ def reference(scene, case: str, out: Path) -> np.ndarray:
         return np.load(fn)
     t0 = time.perf_counter()
     with petsc_options({"qps_kprgp_variant": "paper", "qps_max_it": "1000000"}):
-        run = run_case(scene, case, rtol=1e-11, variant="exact", monitor=False)
+        run = run_case(scene, case, rtol=1e-11, variant="exact", monitor=False,
+                       precision="double")
     if not run.result.converged:
         raise SystemExit(f"reference {case}: not converged ({run.result.reason})")
     u = run.dual.recover(run.lam)

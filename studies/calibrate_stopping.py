@@ -42,14 +42,15 @@ CASES = ("a", "b", "c", "d")
 
 
 def reference(scene, case: str, rtol: float, out: Path) -> np.ndarray:
-    """u of the tight run (cached in ``out``)."""
+    """u of the tight run, float64 (cached in ``out``)."""
     from orthofric.benchmarks.two_beams.study import run_case
 
     path = out / f"ref_k{scene.level}_{scene.config.name}_{case}_{rtol:.0e}.npy"
     if path.exists():
         return np.load(path)
     t0 = time.perf_counter()
-    run = run_case(scene, case, rtol=rtol, variant="exact", monitor=False)
+    run = run_case(scene, case, rtol=rtol, variant="exact", monitor=False,
+                   precision="double")  # float64 F throughout, whatever "auto" would pick
     if not run.result.converged:
         raise RuntimeError(f"reference k{scene.level} {scene.config.name} {case}: "
                            f"{run.result.reason}")
@@ -142,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rtols", type=float, nargs="+",
                         default=[1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7])
     parser.add_argument("--precisions", nargs="+", default=["double"],
-                        choices=("double", "mixed"), help="how F applies its dense S")
+                        choices=("auto", "double", "mixed"),
+                        help="how F applies its dense S (auto: the default's rule)")
     parser.add_argument("--ref-rtol", type=float, default=1e-10)
     parser.add_argument("--out", default="output/benchmarks/calibration")
     parser.add_argument("--markdown", nargs="+", metavar="JSON", default=None,
@@ -182,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                                                             ref)
                         row = dict(level=level, config=config, case=case, variant=variant,
                                    stopping=stopping, rtol=rtol, precision=precision,
+                                   precision_used=run.dual.precision,
                                    converged=res.converged,
                                    reason=res.reason,
                                    hessian_multiplications=res.hessian_multiplications,
