@@ -94,13 +94,18 @@ class _FShell:
     Per group of identical subdomains, the local members' Γ blocks are contiguous rows of
     W = (Bᵀλ) viewed as (n_members, n_Γ), so S is applied as one GEMM Z = W S (S symmetric)
     straight into the Γ array, no gather or scatter; a group without S (an object with
-    ``solve_surface`` in its place) by its sparse solves on the same rows. ``time``
-    accumulates the wall time of each part (Bᵀ, dense, sparse, B) for the benchmarks.
+    ``solve_surface`` in its place) by its sparse solves on the same rows. Bᵀλ is a product
+    with Bᵀ stored (AIJ, ``bt``): the same sums in the same order as B's transposed product
+    (bitwise equal serially), about twice as fast (level 4 serially, loaded: 1.7 against
+    3.3 ms), for B's memory once more. ``time`` accumulates the wall time of each part (Bᵀ,
+    dense, sparse, B) for the benchmarks.
     """
 
     def __init__(self, b: PETSc.Mat, blocks: list[tuple[object, np.ndarray]]) -> None:
         self.b = b
+        self.bt = b.transpose(PETSc.Mat())
         self.w, self.z = b.createVecRight(), b.createVecRight()
+        self._w32 = self._z32 = None  # float32 Γ arrays of the float32 S (set_precision)
         self.blocks = []  # (S (C order, symmetric) or K⁺, start, n_members, n_Γ, idx or None)
         n_local = self.w.getLocalSize()
         covered = np.zeros(n_local, dtype=bool)
@@ -142,6 +147,10 @@ class _FShell:
             schur.astype(np.float32) if isinstance(schur, np.ndarray)
             else schur.surface_single()  # the S of "schur" (SSYMV), None for solves
             for schur, *_ in self.blocks]
+        n_local = self.w.getLocalSize() if self.single is not None else 0
+        self._w32 = self._z32 = None if self.single is None else np.empty(n_local, np.float32)
+        if self.single is not None:  # kept: fresh arrays cost page faults every application
+            self._z32 = np.empty(n_local, np.float32)
 
     @property
     def single_bytes(self) -> int:
@@ -161,7 +170,7 @@ class _FShell:
     def apply(self, x: PETSc.Vec, y: PETSc.Vec, single: bool) -> None:
         """y = F x, the dense S in float32 if ``single``."""
         t0 = time.perf_counter()
-        self.b.multTranspose(x, self.w)
+        self.bt.mult(x, self.w)
         t1 = time.perf_counter()
         w = self.w.getArray(readonly=True)
         z = self.z.getArray()
@@ -177,10 +186,14 @@ class _FShell:
                         w[rows].reshape(m, n), self.single[k] if single else None
                     ).reshape(z[rows].shape)
                     t_sparse += time.perf_counter() - ts
+                elif single and idx is None:  # float32 in the kept arrays, no temporaries
+                    rows = slice(start, start + m * n)
+                    w32, z32 = self._w32[rows].reshape(m, n), self._z32[rows].reshape(m, n)
+                    w32[...] = w[rows].reshape(m, n)
+                    np.matmul(w32, self.single[k], out=z32)
+                    z[rows] = self._z32[rows]
                 elif single:
-                    rows = idx if idx is not None else slice(start, start + m * n)
-                    block = w[rows].reshape(m, n).astype(np.float32) @ self.single[k]
-                    z[rows] = block.reshape(z[rows].shape)
+                    z[idx] = (w[idx].astype(np.float32) @ self.single[k]).reshape(z[idx].shape)
                 elif idx is None:
                     np.matmul(w[start:start + m * n].reshape(m, n), schur,
                               out=z[start:start + m * n].reshape(m, n))
@@ -553,6 +566,6 @@ class DualProblem:
         """Free the PETSc objects (collective)."""
         self.coarse.destroy()
         for obj in (self.F, self.F_single, self.B, self.Gt, self.d, self._gamma,
-                    self._shell.w, self._shell.z):
+                    self._shell.bt, self._shell.w, self._shell.z):
             if obj is not None:
                 obj.destroy()

@@ -85,7 +85,8 @@ class QPProblem:
         A_fast: a cheaper, less accurate application of the same A (``DualProblem.F_single``:
             F with float32 S), or None. SMALSE-M then takes its search directions with it and
             recomputes the gradient at the iterate with A before each stopping test it passes
-            (mixed precision, ``smalsem``); the set-up (norm, homogenisation) uses A. Under
+            (mixed precision, ``smalsem``); the norm estimate ||PAP|| uses A_fast (float32
+            rounding, far below the estimate's tolerance), the homogenisation A. Under
             ``qps_circular`` the transformed problem has no A_fast (solved with A alone).
 
     Attributes:

@@ -307,18 +307,21 @@ class QPSolver:
 
     def norm_estimate(self, qp: QPProblem, rtol: float = 1e-4) -> float:
         """||A|| (KPRGP) or ||PAP|| (SMALSE-M, P onto ker G) of ``qp`` by Lanczos to the
-        relative bound ``rtol``, counted in the set-up counter. Collective."""
+        relative bound ``rtol``, counted in the set-up counter; ||PAP|| by ``A_fast`` where the
+        problem has it (mixed precision). Collective."""
         if not self.impl.equality:
             norm, its = estimate_norm(qp.A.mult, qp.b, self.norm_its, rtol)
             self.counters_setup.hessian_multiplications += its
             return self._hessian_scale(norm, qp, "A")
         eq = qp.eq
-
+        # mixed precision: A_fast, whose float32 rounding (~1e-7 relative) is far below rtol
+        # and the bound's margin (α = 1.9 / estimate): 20 cheaper applications
+        A = qp.A if qp.A_fast is None else qp.A_fast
         w = qp.create_vec()
 
         def pfp(x: PETSc.Vec, y: PETSc.Vec) -> None:
             eq.project(x, w)
-            qp.A.mult(w, y)
+            A.mult(w, y)
             eq.project(y, y)
 
         norm, its = estimate_norm(pfp, qp.b, self.norm_its, rtol)
