@@ -94,16 +94,14 @@ class _FShell:
     Per group of identical subdomains, the local members' Γ blocks are contiguous rows of
     W = (Bᵀλ) viewed as (n_members, n_Γ), so S is applied as one GEMM Z = W S (S symmetric)
     straight into the Γ array, no gather or scatter; a group without S (an object with
-    ``solve_surface`` in its place) by its sparse solves on the same rows. Bᵀλ is a product
-    with Bᵀ stored (AIJ, ``bt``): the same sums in the same order as B's transposed product
-    (bitwise equal serially), about twice as fast (level 4 serially, loaded: 1.7 against
-    3.3 ms), for B's memory once more. ``time`` accumulates the wall time of each part (Bᵀ,
-    dense, sparse, B) for the benchmarks.
+    ``solve_surface`` in its place) by its sparse solves on the same rows. ``time``
+    accumulates the wall time of each part (Bᵀ, dense, sparse, B) for the benchmarks. (Bᵀ
+    stored as AIJ was tried for Bᵀλ: not bitwise B's transposed product, it moved level 1
+    A d from 134 to 141 F applications, for a gain within the machine's noise.)
     """
 
     def __init__(self, b: PETSc.Mat, blocks: list[tuple[object, np.ndarray]]) -> None:
         self.b = b
-        self.bt = b.transpose(PETSc.Mat())
         self.w, self.z = b.createVecRight(), b.createVecRight()
         self._w32 = self._z32 = None  # float32 Γ arrays of the float32 S (set_precision)
         self.blocks = []  # (S (C order, symmetric) or K⁺, start, n_members, n_Γ, idx or None)
@@ -170,7 +168,7 @@ class _FShell:
     def apply(self, x: PETSc.Vec, y: PETSc.Vec, single: bool) -> None:
         """y = F x, the dense S in float32 if ``single``."""
         t0 = time.perf_counter()
-        self.bt.mult(x, self.w)
+        self.b.multTranspose(x, self.w)
         t1 = time.perf_counter()
         w = self.w.getArray(readonly=True)
         z = self.z.getArray()
@@ -566,6 +564,6 @@ class DualProblem:
         """Free the PETSc objects (collective)."""
         self.coarse.destroy()
         for obj in (self.F, self.F_single, self.B, self.Gt, self.d, self._gamma,
-                    self._shell.bt, self._shell.w, self._shell.z):
+                    self._shell.w, self._shell.z):
             if obj is not None:
                 obj.destroy()
