@@ -6,7 +6,7 @@ from petsc4py import PETSc
 import numpy as np
 import pytest
 
-from orthofric.qp.kprgp import ConvergedReason
+from orthofric.qp.kprgp import ConvergedReason, Counters
 from orthofric.qp.problem import QPProblem
 from orthofric.qp.solver import QPSolver
 from orthofric.qp.testing import clarabel_solve, gather, random_qp, to_petsc
@@ -17,8 +17,10 @@ class _Float32:
 
     def __init__(self, a: np.ndarray, lo: int, hi: int) -> None:
         self.rows = np.ascontiguousarray(a[lo:hi], dtype=np.float32)
+        self.calls: list[int] = []  # one entry per application
 
     def mult(self, mat: PETSc.Mat, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        self.calls.append(1)
         y.array[:] = self.rows @ gather(x).astype(np.float32)
 
 
@@ -88,3 +90,26 @@ def test_refresh_option_sets_how_often_the_gradient_is_replaced():
     solver.impl.refresh = 1.0
     with pytest.raises(ValueError, match="qps_smalsem_refresh: expected a value in"):
         solver.set_up()
+
+
+@pytest.mark.mpi
+def test_norm_estimate_by_the_float32_a():
+    """Under mixed precision ||PAP|| is estimated with A_fast (every set-up application a
+    float32 one) and agrees with the float64 estimate to float32 rounding, both within the
+    Lanczos bound of the dense λ_max(PAP)."""
+    gq = random_qp(seed=33, n_free=50, m=30, cond=1e3, ecc=10.0, n_eq=5)
+    g = np.asarray(gq.Gt).T
+    p = np.eye(len(gq.b)) - g.T @ np.linalg.solve(g @ g.T, g)
+    exact = np.linalg.eigvalsh(p @ np.asarray(gq.A) @ p)[-1]
+    estimates = {}
+    for fast in (None, "mixed"):
+        qp = _problem(gq, fast)
+        calls = []
+        if fast is not None:
+            qp.A_fast.getPythonContext().calls = calls
+        solver = QPSolver(qp)
+        solver.counters_setup = Counters()  # as set_up makes it
+        estimates[fast] = solver.norm_estimate(qp)
+        assert len(calls) == (0 if fast is None else solver.counters_setup.hessian_multiplications)
+        assert exact * (1 - 1e-4) <= estimates[fast] <= exact * (1 + 1e-3)
+    assert abs(estimates["mixed"] - estimates[None]) <= 1e-5 * estimates[None]
