@@ -63,9 +63,9 @@ def reference(scene, case: str, rtol: float, out: Path) -> np.ndarray:
 
 def series(r: dict) -> tuple:
     """The run series of a row: level, configuration, case, variant, stopping, precision
-    (rows written before the precision option are double)."""
+    used (rows written before the precision option are double; "auto" is what it chose)."""
     return (r["level"], r["config"], r["case"], r["variant"], r["stopping"],
-            r.get("precision", "double"))
+            r.get("precision_used") or r.get("precision", "double"))
 
 
 def plot(rows: list[dict], path: Path) -> None:
