@@ -55,9 +55,11 @@ SUMMARY_UNITS = {
     "peak_memory_per_rank_gb": "GB (1e9 bytes), one entry per rank",
     "preconditioner": "-qps_pc (kind: none, lumped, dirichlet), the applications of its M⁻¹ "
                       "and its set-up time setup_s in s",
-    "precision": "how F applied its dense S (option double or mixed), its applications with "
-                 "float32 S and with float64 S (set-up included), single_s_bytes: bytes of "
-                 "the float32 copies of S over all ranks",
+    "precision": "how F applied its S (option: double or mixed, the one used; asked: the "
+                 "problem file's, auto resolved by the cost model's s_ms_per_f and "
+                 "solves_ms_per_f, ms per F application over all ranks), its applications "
+                 "with float32 S and with float64 S (set-up included), single_s_bytes: bytes "
+                 "of the float32 copies of S over all ranks (the float64 S is kept too)",
     "fields": "u.* and contact.* files: SI (m, Pa); contact_status 0 open, 1 stick, 2 slip",
 }
 """The ``units`` entry of the summary: the unit of each dimensional key, and of the field
