@@ -32,7 +32,8 @@ test meets a float32 floor)."""
 MIXED_MIN_S_SECONDS = 0.015
 """Modelled seconds of the S products per F application (all ranks) from which "auto" is
 mixed. Two-beam lattice, Example 4 (cost model / measured per F, 21 Dec 2026, loaded):
-level 2 8 ms (double: Table 1's counts), level 3 ~25 ms, level 4 ~55 ms (mixed); the
+level 2 8 ms (double: Table 1's counts), level 3 25 ms (mixed: 0.71-0.78x double's
+solve time in CPU seconds), level 4 54 ms (mixed); the
 refined punch n = 12 (``kplus`` "schur", 34 lone subdomains) ~45 ms (mixed); the examples
 below 2 ms (double)."""
 
