@@ -33,13 +33,13 @@ MIXED_MIN_S_SECONDS = 0.015
 """Modelled seconds of the S products per F application (all ranks) from which "auto" is
 mixed. Two-beam lattice, Example 4 (cost model / measured per F, 21 Dec 2026, loaded):
 level 2 8 ms (double: Table 1's counts), level 3 25 ms (mixed: 0.71-0.78x double's
-solve time in CPU seconds), level 4 54 ms (mixed); the
-refined punch n = 12 (``kplus`` "schur", 34 lone subdomains) ~45 ms (mixed); the examples
-below 2 ms (double)."""
+solve time in CPU seconds), level 4 54 ms (mixed); the examples below 1 ms (double)."""
 
 MIXED_MIN_S_SHARE = 0.5
 """Least share of the S products in F's modelled time for "auto" to be mixed: the sparse
-solves of groups without S stay float64."""
+solves of groups without S stay float64. The refined punch n = 12 (``kplus`` "auto": 21
+"schur" and 13 "sparse" lone subdomains) has 12.5 ms of S against 50.7 ms of solves: double
+(float32 S measured there: F 0.88x, for 150 MB of copies)."""
 
 
 def s_seconds(groups: Iterable[tuple[object, int]], comm: MPI.Comm) -> tuple[float, float]:
