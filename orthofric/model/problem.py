@@ -38,9 +38,9 @@ PRECISIONS = ("auto", "double", "mixed")
 """How F applies its dense blocks S (solver.precision: orthofric.feti.precision.PRECISIONS but
 the experiment "single", kept here for the same reason): "auto" (the default) mixed where the
 cost model says the S products dominate F and take long enough (``precision.auto_precision``:
-the two beams from level 3, the refined punch), double elsewhere; "double" float64; "mixed"
-float32 S for SMALSE-M's search directions, the gradient at the iterate and the stopping test
-by the float64 F (the tolerance means what it means in double precision)."""
+the two beams from level 3), double elsewhere (the examples, the refined punch); "double"
+float64; "mixed" float32 S for SMALSE-M's search directions, the gradient at the iterate and
+the stopping test by the float64 F (the tolerance means what it means in double precision)."""
 
 
 class ProblemError(ValueError):
