@@ -9,7 +9,6 @@ from mpi4py import MPI
 import numpy as np
 import pytest
 
-from orthofric.feti.dual import DualProblem
 from orthofric.feti.kplus import (
     SCHUR_MIN_ENTRIES,
     GeneralisedInverse,
@@ -20,22 +19,17 @@ from orthofric.feti.kplus import (
     kplus_plan,
 )
 from orthofric.feti.tearing import ContactRows, coupled_columns, tear
-from tests.feti_helpers import apply_f
+from tests.feti_helpers import assert_same_dual, punch_duals
 
 COMM = MPI.COMM_WORLD
 
 
 @pytest.fixture(scope="module")
 def duals(punch):
-    out = {how: DualProblem(SubdomainSolvers(punch.decomp, punch.loads, COMM, kplus=how),
-                            punch.contact_rows) for how in ("sparse", "schur")}
+    out = punch_duals(punch, ("sparse", "schur"), COMM)
     yield out
     for dual in out.values():
         dual.destroy()
-
-
-def _max(x: np.ndarray) -> float:
-    return COMM.allreduce(float(np.abs(x).max(initial=0.0)), op=MPI.MAX)
 
 
 @pytest.mark.mpi
@@ -61,16 +55,7 @@ def test_schur_apply_equals_sparse(duals):
     the sparse solves to 1e-12 relative; the report counts every subdomain as "schur"."""
     n_local = duals["sparse"].create_vec().getLocalSize()
     x = np.random.default_rng(COMM.rank + 7).standard_normal((3, n_local))
-    for xi in x:
-        fs, fc = apply_f(duals["sparse"], xi), apply_f(duals["schur"], xi)
-        assert _max(fs - fc) <= 1e-12 * _max(fs)
-    ds, dc = (duals[h].d.getArray(readonly=True) for h in ("sparse", "schur"))
-    assert _max(ds - dc) <= 1e-12 * _max(ds)
-    lam = duals["sparse"].create_vec()
-    lam.getArray()[:] = x[0]
-    us, uc = (duals[h].recover(lam) for h in ("sparse", "schur"))
-    assert np.abs(us - uc).max() <= 1e-11 * np.abs(us).max()
-    lam.destroy()
+    assert_same_dual(duals["sparse"], duals["schur"], x, 1e-12, 1e-11, COMM)
     report = duals["schur"].solvers.kplus_report()
     assert report["schur"]["subdomains"] == duals["schur"].counts["subdomains"]
     assert report["sparse"]["subdomains"] == report["dense"]["subdomains"] == 0

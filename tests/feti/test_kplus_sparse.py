@@ -9,7 +9,6 @@ from mpi4py import MPI
 import numpy as np
 import pytest
 
-from orthofric.feti.dual import DualProblem
 from orthofric.feti.kplus import (
     GeneralisedInverse,
     SubdomainSolvers,
@@ -18,7 +17,7 @@ from orthofric.feti.kplus import (
     kplus_cost,
     kplus_plan,
 )
-from tests.feti_helpers import apply_f
+from tests.feti_helpers import assert_same_dual, punch_duals
 
 COMM = MPI.COMM_WORLD
 
@@ -26,26 +25,13 @@ COMM = MPI.COMM_WORLD
 @pytest.mark.mpi
 def test_sparse_apply_equals_dense(punch):
     """F λ, d and the recovered u by sparse solves equal those by the dense S (rounding)."""
-    duals = {how: DualProblem(SubdomainSolvers(punch.decomp, punch.loads, COMM, kplus=how),
-                              punch.contact_rows) for how in ("dense", "sparse")}
+    duals = punch_duals(punch, ("dense", "sparse"), COMM)
     assert all(op.method == "dense" for op in duals["dense"].solvers.groups.values())
     assert all(op.method == "sparse" and op.schur is None
                for op in duals["sparse"].solvers.groups.values())
     n_local = duals["dense"].create_vec().getLocalSize()
     x = np.random.default_rng(COMM.rank).standard_normal((3, n_local))
-    for xi in x:
-        fd, fs = apply_f(duals["dense"], xi), apply_f(duals["sparse"], xi)
-        scale = COMM.allreduce(float(np.abs(fd).max(initial=0.0)), op=MPI.MAX)
-        err = COMM.allreduce(float(np.abs(fd - fs).max(initial=0.0)), op=MPI.MAX)
-        assert err <= 1e-10 * scale
-    dd, ds = (duals[h].d.getArray(readonly=True) for h in ("dense", "sparse"))
-    scale = COMM.allreduce(float(np.abs(dd).max(initial=0.0)), op=MPI.MAX)
-    assert COMM.allreduce(float(np.abs(dd - ds).max(initial=0.0)), op=MPI.MAX) <= 1e-10 * scale
-    lam = duals["dense"].create_vec()
-    lam.getArray()[:] = x[0]
-    ud, us = (duals[h].recover(lam) for h in ("dense", "sparse"))
-    assert np.abs(ud - us).max() <= 1e-9 * np.abs(ud).max()
-    lam.destroy()
+    assert_same_dual(duals["dense"], duals["sparse"], x, 1e-10, 1e-9, COMM)
     report = duals["sparse"].solvers.kplus_report()
     assert report["option"] == "sparse" and report["dense"]["subdomains"] == 0
     assert report["sparse"]["subdomains"] == punch.decomp.n_subdomains

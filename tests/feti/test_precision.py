@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from orthofric.feti.dual import DualProblem
-from orthofric.feti.kplus import SubdomainSolvers, kplus_cost, memory_estimate
+from orthofric.feti.kplus import kplus_cost, memory_estimate
 from orthofric.feti.precision import (
     MIXED_MIN_S_SECONDS,
     auto_precision,
@@ -21,15 +21,14 @@ from orthofric.feti.precision import (
     single_bytes,
 )
 from orthofric.feti.tearing import ContactRows
-from tests.feti_helpers import apply_f
+from tests.feti_helpers import apply_f, punch_duals
 
 COMM = MPI.COMM_WORLD
 
 
 @pytest.fixture(scope="module")
 def schur_dual(punch):
-    dual = DualProblem(SubdomainSolvers(punch.decomp, punch.loads, COMM, kplus="schur"),
-                       punch.contact_rows)
+    dual = punch_duals(punch, ("schur",), COMM)["schur"]
     yield dual
     dual.destroy()
 
