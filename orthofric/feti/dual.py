@@ -146,10 +146,11 @@ class _FShell:
             schur.astype(np.float32) if isinstance(schur, np.ndarray)
             else schur.surface_single()  # the S of "schur" (SSYMV), None for solves
             for schur, *_ in self.blocks]
-        n_local = self.w.getLocalSize() if self.single is not None else 0
-        self._w32 = self._z32 = None if self.single is None else np.empty(n_local, np.float32)
-        if self.single is not None:  # kept: fresh arrays cost page faults every application
-            self._z32 = np.empty(n_local, np.float32)
+        if self.single is None:
+            self._w32 = self._z32 = None
+        else:  # kept: fresh arrays cost page faults every application
+            n_local = self.w.getLocalSize()
+            self._w32, self._z32 = (np.empty(n_local, np.float32) for _ in range(2))
 
     @property
     def single_bytes(self) -> int:

@@ -239,9 +239,9 @@ def subdomain_cost(n_dofs: int, n_coupled: int) -> float:
     by B, costs its rank: the set-up of the method ``kplus_cost`` picks ("schur": S and the
     sparse factor; "sparse": the factor) and ``F_APPLICATIONS`` F applications. What the
     ranks' blocks of subdomains are balanced by (``decomposition.balanced_ranges``)."""
-    entries = estimated_entries(n_dofs)
-    cost = kplus_cost(n_dofs, n_coupled, 1, entries, "auto", n_coupled)
-    setup = entries * FACTOR_TIME + (cost.setup_schur if cost.method == "schur" else 0.0)
+    cost = _lone_choice(n_dofs, n_coupled, 1, n_coupled, "auto")
+    setup = (cost.factor_entries * FACTOR_TIME
+             + (cost.setup_schur if cost.method == "schur" else 0.0))
     return setup + F_APPLICATIONS * cost.time
 
 
