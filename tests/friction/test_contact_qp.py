@@ -174,8 +174,12 @@ def test_orthotropic_friction_law(orthotropic_d, constraints):
     assert out.summary["cone_constraints"] == 231
     assert_coulomb_conditions(out, u_tol=1e-3, slip_tol=1e-2,
                               label=f"case d, B, {constraints}")
-    # orthotropy: the friction force along t2 never exceeds F2 λ_ν (F2 = 0.1 < F1 = 0.5)
-    assert np.all(np.abs(out.lam_t[:, 1]) <= 0.1 * out.lam_n * (1 + 1e-6) + 1e-9)
+    # orthotropy: the friction force along t2 never exceeds F2 λ_ν (F2 = 0.1 < F1 = 0.5), to
+    # the fixed point's accuracy: the last ellipses' radius s is the previous λ_ν, and the
+    # test passed at ‖λ_ν - s‖ ≤ rtol ‖λ_ν‖ (rtol 1e-6; was 1e-6 of each λ_ν, which the
+    # rounding of another CPU's BLAS exceeded at one node: 7.5e-6 of its F2 λ_ν, 5.4e-8 of max λ_ν)
+    slack = 1e-6 * np.linalg.norm(out.lam_n)
+    assert np.all(np.abs(out.lam_t[:, 1]) <= 0.1 * (out.lam_n + slack))
 
 
 def test_orthotropic_ellipse_equals_circle(orthotropic_d):
