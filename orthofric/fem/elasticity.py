@@ -111,9 +111,18 @@ class _VectorSpace:
         return cls(msh, space, _blocked(node_dofs(msh, space, len(points))))
 
 
+STIFFNESS_QUADRATURE = {"hexahedron": 2}
+"""Quadrature degree of K per cell type where UFL's estimate is not used: on Q1 hexahedra
+degree 2 (2 x 2 x 2 Gauss points, the standard full integration: exact on parallelepipeds)
+instead of the estimate for the trilinear geometry (about 8x the points, the same K to
+rounding on the benchmark's cubes); P1 tetrahedra keep UFL's (one point)."""
+
+
 def _stiffness(vs: _VectorSpace, material) -> sp.csr_matrix:
     u, v = ufl.TrialFunction(vs.space), ufl.TestFunction(vs.space)
-    form = dolfinx.fem.form(ufl.inner(_sigma(u, material), ufl.sym(ufl.grad(v))) * ufl.dx)
+    degree = STIFFNESS_QUADRATURE.get(vs.mesh.topology.cell_name())
+    dx = ufl.dx if degree is None else ufl.dx(metadata={"quadrature_degree": degree})
+    form = dolfinx.fem.form(ufl.inner(_sigma(u, material), ufl.sym(ufl.grad(v))) * dx)
     k = dolfinx.fem.assemble_matrix(form).to_scipy().tocsr()
     return k[vs.dofs][:, vs.dofs].tocsr()
 
