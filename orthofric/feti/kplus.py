@@ -295,12 +295,15 @@ class GeneralisedInverse:
         surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``),
             or on which ``solve_surface`` acts; S rows are in this order.
         method: "dense", "schur", "sparse", "partial" or "auto".
+        factor: a "sparse" K⁺ of the same K whose factor "partial" keeps for its solves
+            instead of factorising again.
     """
 
     METHODS = ("auto", "dense", "schur", "sparse", "partial")
 
     def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray,
-                 surface: np.ndarray | None = None, method: str = "auto") -> None:
+                 surface: np.ndarray | None = None, method: str = "auto",
+                 factor: GeneralisedInverse | None = None) -> None:
         if kernel.ndim != 2 or kernel.shape[0] != stiffness.shape[0]:
             raise ValueError(f"kernel: expected an ({stiffness.shape[0]}, k) basis of the "
                              f"kernel of K, got shape {kernel.shape}")
@@ -331,7 +334,10 @@ class GeneralisedInverse:
             schur = _SparseCholesky(a, "mumps", schur=self.surface)
             self._schur_inv = np.array(schur.schur_inverse)
             del schur
-            self._factor = _SparseCholesky(a, SPARSE_SOLVER or _sparse_solver())
+            if factor is not None and factor.method == "sparse" and factor.n == n:
+                self._factor = factor._factor
+            else:
+                self._factor = _SparseCholesky(a, SPARSE_SOLVER or _sparse_solver())
             self.factor_bytes = 8 * self._factor.entries
             return
         if self.method == "dense":
@@ -838,8 +844,12 @@ class SubdomainSolvers:
                               self.kplus if cost is None else "sparse", len(positions))
             if cost.method == "sparse":
                 return (kplus, *ops, None, cost, *kept, None)
-            del kplus
-        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)  # "dense"
+            # "dense" (S on all of Γ, one GEMM over the members): S by MUMPS's Schur
+            # complement, the sparse factor kept for the solves
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, "partial",
+                                       factor=kplus)
+            return (kplus, *ops, kplus.surface_block(), cost, *kept, None)
+        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)  # "dense", forced
         return (kplus, *ops, kplus.surface_block(), cost, *kept, None)
 
     def _lift_fixed(self) -> dict[int, np.ndarray]:
