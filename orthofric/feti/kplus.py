@@ -7,8 +7,10 @@ How each group pays for K⁺ (``KPLUS_METHODS``, the ``kplus`` option): "dense" 
 applies it by one GEMM over the group's members (the identical cubes of the two beams: S is
 shared by hundreds of members); "sparse" keeps only a sparse Cholesky factor of K + ρEEᵀ and F
 applies K⁺ by solves with right-hand sides supported on Γ (a gmsh mesh cut by SCOTCH: every
-subdomain its own group, where S would cost 8 n_Γ² bytes and its forming a dense n x n
-factorisation); "auto" chooses per group by the cost model ``kplus_cost``.
+subdomain its own group, where S would cost 8 n_Γ² bytes and its forming a partial
+factorisation with a dense Schur block); "auto" chooses per group by the cost model
+``kplus_cost``. Where S is kept it comes from MUMPS's Schur complement, beside a sparse factor
+for K⁺f and the recovery.
 
 ``with BLAS_THREADS():`` gives the dense kernels OpenBLAS threads (one by default, and one
 outside them).
@@ -42,10 +44,10 @@ log = logging.getLogger(__name__)
 
 
 DENSE_MAX_DOFS = 6000
-"""Groups that keep S are factorised densely up to this many dofs (LAPACK Cholesky, BLAS-3):
-for the 3,993-dof cube that is ~1 s where a sparse multi-right-hand-side solve took tens of
-seconds. Larger ones use a sparse Cholesky of the interior block (MUMPS via PETSc) and a dense
-Schur complement on the surface. Groups applied by sparse solves never form S."""
+"""``GeneralisedInverse`` "auto" factorises densely up to this many dofs (LAPACK Cholesky,
+BLAS-3), beyond by the Schur complement of a sparse interior factor: the reference the tests
+and benchmarks compare with. ``SubdomainSolvers`` forms every S by MUMPS's Schur complement
+("partial": at level 1 half the set-up and 0.1 GB less than the dense factor)."""
 
 KPLUS_METHODS = ("auto", "dense", "sparse", "schur")
 """The ``kplus`` option: "dense" S for every group, "sparse" solves for every group, "schur"
@@ -197,7 +199,6 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
     setup = schur_setup(factor_entries, n_b)
     s_bytes = 8 * n_gamma**2
     factor_bytes = 8 * int(factor_entries)
-    dense_factor = 8 * n_dofs**2 if n_dofs <= DENSE_MAX_DOFS else factor_bytes
     if method == "auto":
         if m > 1:
             fits = s_bytes <= min(m * factor_bytes, DENSE_MAX_BYTES)
@@ -208,7 +209,7 @@ def kplus_cost(n_dofs: int, n_gamma: int, members: int, factor_entries: int,
                     and factor_entries >= SCHUR_MIN_ENTRIES)
             method = "schur" if fits and pays else "sparse"
     return KplusCost(int(n_dofs), int(n_gamma), m, int(factor_entries), t_dense, t_sparse,
-                     s_bytes + dense_factor, factor_bytes, method, int(n_b), t_schur,
+                     s_bytes + factor_bytes, factor_bytes, method, int(n_b), t_schur,
                      8 * n_b**2 + factor_bytes, setup)
 
 
@@ -644,6 +645,14 @@ def coupled_positions(decomp: Decomposition, loads, members: list[int] | None = 
     return out
 
 
+def _dense_method(n_dofs: int, n_gamma: int) -> str:
+    """How a group that keeps S on all of Γ forms it: "partial" (MUMPS's Schur complement)
+    where the interior has at least as many dofs as Γ (the lattice's cube: 2,187 against
+    1,806), else "dense" (LAPACK on all of A: n³/3 flops, at most 8x the inverse of S's n_Γ³;
+    MUMPS refused a Schur block of all dofs, a one-cell subdomain)."""
+    return "partial" if n_dofs - n_gamma >= n_gamma else "dense"
+
+
 def _check_kplus(kplus: str) -> str:
     if kplus not in KPLUS_METHODS:
         raise ValueError(f"kplus: expected one of {list(KPLUS_METHODS)}, got {kplus!r}")
@@ -820,10 +829,10 @@ class SubdomainSolvers:
         MUMPS with the ``coupled`` dofs as Schur block for S, then by CHOLMOD for the solves
         (``GeneralisedInverse`` "partial"), "sparse" by CHOLMOD alone. A group of several
         members is factorised sparse first (the cost model needs the factor's entries), that
-        factor kept where sparse solves win;
-        where "dense" wins, K + ρEEᵀ is factorised as before (``GeneralisedInverse`` "auto":
-        dense, or the Schur complement beyond ``DENSE_MAX_DOFS``) with the surface dofs last,
-        S = (K⁺)_ΓΓ from its trailing block.
+        factor kept where sparse solves win and, where "dense" wins, for the solves beside S
+        on all of Γ from MUMPS's Schur complement ("partial" with ``factor``; before, a dense
+        LAPACK factor of K + ρEEᵀ: 8 n² bytes, twice the set-up at level 1). ``kplus``
+        "dense" forms S the same way for every group.
         """
         grp = self.decomp.groups[g]
         k, lift = group_stiffness(self.decomp, grp, self.loads)
@@ -846,10 +855,11 @@ class SubdomainSolvers:
                 return (kplus, *ops, None, cost, *kept, None)
             # "dense" (S on all of Γ, one GEMM over the members): S by MUMPS's Schur
             # complement, the sparse factor kept for the solves
-            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs, "partial",
-                                       factor=kplus)
+            kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs,
+                                       _dense_method(grp.n_dofs, n_gamma), factor=kplus)
             return (kplus, *ops, kplus.surface_block(), cost, *kept, None)
-        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs)  # "dense", forced
+        kplus = GeneralisedInverse(k, grp.kernel, grp.surface_dofs,  # forced "dense"
+                                   _dense_method(grp.n_dofs, n_gamma))
         return (kplus, *ops, kplus.surface_block(), cost, *kept, None)
 
     def _lift_fixed(self) -> dict[int, np.ndarray]:
