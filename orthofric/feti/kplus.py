@@ -278,16 +278,13 @@ class GeneralisedInverse:
 
     - "dense": A = L Lᵀ (LAPACK); the trailing block L_ΓΓ of L gives
       S = (A⁻¹)_ΓΓ = (L_ΓΓ L_ΓΓᵀ)⁻¹ (``dpotri``), and K⁺ b = L⁻ᵀ L⁻¹ b;
-    - "schur": a Cholesky of A_II (MUMPS), the Schur complement C = A_ΓΓ - A_ΓI A_II⁻¹ A_IΓ
-      (dense, by multi-right-hand-side solves) and its Cholesky; S = C⁻¹, and K⁺ b by block
-      elimination with the same two factors;
     - "sparse": a sparse Cholesky of the whole A (``SPARSE_SOLVER``), no S: F applies K⁺ on Γ
       by ``solve_surface``, and ``surface_block`` forms S by solves only when asked;
     - "partial": S from MUMPS's factorisation of A with the ``surface`` dofs as its Schur
       block (``_SparseCholesky`` with ``schur``: S is the inverted Schur complement), then
       MUMPS freed and the solves by a sparse Cholesky as "sparse" (``kplus`` "schur", where
       ``surface`` is the part of Γ that B touches);
-    - "auto": "dense" up to ``DENSE_MAX_DOFS`` dofs, else "schur" (S is formed).
+    - "auto": "dense" up to ``DENSE_MAX_DOFS`` dofs, else "partial" (S is formed).
 
     Args:
         stiffness: K (n x n, sparse, symmetric positive semidefinite).
@@ -295,12 +292,12 @@ class GeneralisedInverse:
             Dirichlet dofs were eliminated from K so that it no longer floats (K is SPD).
         surface: dofs whose block S = (K⁺)[surface, surface] is wanted (``surface_block``),
             or on which ``solve_surface`` acts; S rows are in this order.
-        method: "dense", "schur", "sparse", "partial" or "auto".
+        method: "dense", "sparse", "partial" or "auto".
         factor: a "sparse" K⁺ of the same K whose factor "partial" keeps for its solves
             instead of factorising again.
     """
 
-    METHODS = ("auto", "dense", "schur", "sparse", "partial")
+    METHODS = ("auto", "dense", "sparse", "partial")
 
     def __init__(self, stiffness: sp.spmatrix, kernel: np.ndarray,
                  surface: np.ndarray | None = None, method: str = "auto",
@@ -321,7 +318,7 @@ class GeneralisedInverse:
             raise ValueError("surface: dofs must be distinct")
         self._interior = np.flatnonzero(~is_surface)
         self._perm = np.concatenate([self._interior, self.surface])
-        self.method = ("dense" if n <= DENSE_MAX_DOFS else "schur") if method == "auto" \
+        self.method = ("dense" if n <= DENSE_MAX_DOFS else "partial") if method == "auto" \
             else method
         self._schur_inv: np.ndarray | None = None
         m = len(self.surface)
@@ -352,20 +349,6 @@ class GeneralisedInverse:
             if m:
                 s, info = scipy.linalg.lapack.dpotri(self._chol[n - m:, n - m:], lower=1)
                 self._schur_inv = s
-        else:
-            ii = a[self._interior][:, self._interior].tocsr()
-            self._a_gi = a[self.surface][:, self._interior].tocsr()
-            self._interior_factor = _SparseCholesky(ii)
-            self.factor_bytes = 8 * self._interior_factor.entries + 8 * m * m
-            if m:
-                c = a[self.surface][:, self.surface].toarray()
-                chunk = max(1, min(m, 2**27 // max(1, 8 * len(self._interior))))
-                for j in range(0, m, chunk):  # C -= A_ΓI A_II⁻¹ A_IΓ, a block of columns at a time
-                    x = self._interior_factor.solve(self._a_gi[j:j + chunk].T.toarray())
-                    c[:, j:j + chunk] -= self._a_gi @ x
-                c = 0.5 * (c + c.T)
-                self._schur_chol = scipy.linalg.cho_factor(c, lower=True)
-                self._schur_inv = scipy.linalg.cho_solve(self._schur_chol, np.eye(m))
         if m:
             s = np.tril(self._schur_inv)
             self._schur_inv = s + np.tril(s, -1).T  # full symmetric (dpotri fills one triangle)
@@ -375,18 +358,8 @@ class GeneralisedInverse:
         b = np.asarray(rhs, dtype=float)
         if self.method in ("sparse", "partial"):
             return self._factor.solve(b)
-        bp = b[self._perm]
-        if self.method == "dense":
-            xp, info = scipy.linalg.lapack.dpotrs(self._chol, bp, lower=1)
-        else:
-            n_i = len(self._interior)
-            y = self._interior_factor.solve(bp[:n_i])
-            if len(self.surface):
-                xg = scipy.linalg.cho_solve(self._schur_chol, bp[n_i:] - self._a_gi @ y)
-                y = self._interior_factor.solve(bp[:n_i] - self._a_gi.T @ xg)
-                xp = np.concatenate([y, xg])
-            else:
-                xp = y
+        bp = b[self._perm]  # "dense"
+        xp, info = scipy.linalg.lapack.dpotrs(self._chol, bp, lower=1)
         out = np.empty_like(b)
         out[self._perm] = xp
         return out

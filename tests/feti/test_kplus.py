@@ -34,7 +34,7 @@ def test_generalised_inverse(tet, request):
 
 
 def test_generalised_inverse_methods_agree(model1_tet):
-    """Dense Cholesky, MUMPS interior + Schur and a sparse factor give the same K⁺ and
+    """Dense Cholesky, MUMPS's Schur complement and a sparse factor give the same K⁺ and
     S = (K⁺)_ΓΓ; S is the block of the solve (one consistent K⁺)."""
     config = get_configuration("A")
     decomp = model1_tet.decomp
@@ -42,7 +42,7 @@ def test_generalised_inverse_methods_agree(model1_tet):
     k = assemble_stiffness(decomp.cell_type, grp.points, grp.cells, config)
     dofs = grp.surface_dofs
     dense = GeneralisedInverse(k, grp.kernel, dofs, method="dense")
-    sparse = GeneralisedInverse(k, grp.kernel, dofs, method="schur")
+    sparse = GeneralisedInverse(k, grp.kernel, dofs, method="partial")
     solves = GeneralisedInverse(k, grp.kernel, dofs, method="sparse")
     s_dense, s_sparse = dense.surface_block(), sparse.surface_block()
     assert np.abs(s_dense - solves.surface_block()).max() <= 1e-10 * np.abs(s_dense).max()
