@@ -621,9 +621,14 @@ def coupled_positions(decomp: Decomposition, loads, members: list[int] | None = 
 def _dense_method(n_dofs: int, n_gamma: int) -> str:
     """How a group that keeps S on all of Γ forms it: "partial" (MUMPS's Schur complement)
     where the interior has at least as many dofs as Γ (the lattice's cube: 2,187 against
-    1,806), else "dense" (LAPACK on all of A: n³/3 flops, at most 8x the inverse of S's n_Γ³;
-    MUMPS refused a Schur block of all dofs, a one-cell subdomain)."""
-    return "partial" if n_dofs - n_gamma >= n_gamma else "dense"
+    1,806) or A is beyond ``DENSE_MAX_DOFS`` (its dense factor would be 8 n² bytes), else
+    "dense" (LAPACK on all of A: n³/3 flops, at most 8x the inverse of S's n_Γ³); "dense"
+    where Γ is every dof (MUMPS refused a Schur block of all dofs, a one-cell subdomain; S is
+    then all of A⁻¹ anyway)."""
+    interior = n_dofs - n_gamma
+    if interior == 0 or (interior < n_gamma and n_dofs <= DENSE_MAX_DOFS):
+        return "dense"
+    return "partial"
 
 
 def _check_kplus(kplus: str) -> str:
