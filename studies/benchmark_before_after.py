@@ -9,11 +9,12 @@ The older commit is checked out into a detached git worktree (``--out``/src-<rev
 the end unless ``--keep``); each run is that checkout's own ``studies/benchmark_scaling.py``
 in a fresh process with its own ``PYTHONPATH``, so each side runs its own code with its own
 defaults. Runs alternate (before, after) per level and rank count, so a drift of the
-machine's load hits both; ``--repeat N`` makes N such passes and adds the medians. Accuracy: a tight run (``--tight-rtol``, after's code, 1 rank) at
-the ``--tight-levels``; against it the relative error of max‖u‖ and of max u₃ of every run
-(the nodal maxima the scaling records keep; err_u of the whole field is in the calibration
-study), and between before and after at every level. Writes ``before_after.json`` and
-``before_after.md`` (the table for BENCHMARKS.md) to ``--out``, after every run. Not a test.
+machine's load hits both; ``--repeat N`` makes N such passes and adds the medians.
+Accuracy: a tight run (``--tight-rtol``, after's code, 1 rank) at the ``--tight-levels``;
+against it the relative error of max‖u‖ and of max u₃ of every run (the nodal maxima the
+scaling records keep; err_u of the whole field is in the calibration study), and between
+before and after at every level. Writes ``before_after.json`` and ``before_after.md`` (the
+table for BENCHMARKS.md) to ``--out``, after every run. Not a test.
 """
 
 from __future__ import annotations
