@@ -269,6 +269,19 @@ def partition_cells(graph: sp.csr_matrix, n_parts: int) -> np.ndarray:
     return np.asarray(parts.array, dtype=np.int64)
 
 
+def box_parts(centroids: np.ndarray, boxes: tuple[int, int, int], lo: np.ndarray,
+              hi: np.ndarray) -> np.ndarray:
+    """Part of each cell by the box of its centroid: the body's bounding box [lo, hi] cut
+    into nx x ny x nz equal boxes, numbered x fastest, empty boxes dropped and the rest
+    renumbered 0.. in that order. Deterministic; on a structured mesh whose cell faces lie on
+    the box boundaries the parts are translates of each other."""
+    n = np.asarray(boxes, dtype=np.int64)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    ijk = np.clip(np.floor((centroids - lo) / span * n).astype(np.int64), 0, n - 1)
+    flat = ijk[:, 0] + n[0] * (ijk[:, 1] + n[1] * ijk[:, 2])
+    return np.unique(flat, return_inverse=True)[1].ravel()
+
+
 def connected_parts(graph: sp.csr_matrix, parts: np.ndarray) -> np.ndarray:
     """Split every part into its face-connected pieces (a subdomain must be connected for
     its kernel to be the six rigid modes); parts renumbered 0.. in order of first vertex."""
@@ -303,8 +316,9 @@ class MeshRecord(SubdomainMesh):
 def mesh_record(model: GmshModel, body_groups: list[PhysicalGroup],
                 subdomains: list[int | str]) -> MeshRecord:
     """Cut each body (a physical volume) into subdomains: ``n`` parts by the graph
-    partitioner, or ``"mesh"``: one per geometric volume of the group; disconnected parts are
-    split. Cells of no body are left out (serial; call with the same data on every rank)."""
+    partitioner, ``"mesh"``: one per geometric volume of the group, or (nx, ny, nz): boxes of
+    the body's bounding box (``box_parts``); disconnected parts are split. Cells of no body
+    are left out (serial; call with the same data on every rank)."""
     cell_body = np.full(len(model.cells), -1, dtype=np.int64)
     for b, g in enumerate(body_groups):
         sel = model.group_cells[g.label]
@@ -323,6 +337,10 @@ def mesh_record(model: GmshModel, body_groups: list[PhysicalGroup],
         graph = _cell_graph(index, mask)
         if n == "mesh":
             parts = np.unique(entity[mask], return_inverse=True)[1].ravel()
+        elif isinstance(n, tuple):
+            corners = model.points[cells[mask]]
+            parts = box_parts(corners.mean(axis=1), n, corners.reshape(-1, 3).min(axis=0),
+                              corners.reshape(-1, 3).max(axis=0))
         else:
             if n > mask.sum():
                 raise ProblemError(f"body {body_groups[b].label!r}: subdomains: expected at "

@@ -103,14 +103,16 @@ class Body:
         group: the physical volume.
         E: Young's modulus (Pa), positive.
         nu: Poisson's ratio, in (-1, 0.5).
-        subdomains: number of subdomains (graph partitioner), or "mesh" (one per geometric
-            volume of the group in the file).
+        subdomains: number of subdomains (graph partitioner), "mesh" (one per geometric
+            volume of the group in the file), or [nx, ny, nz]: the body's bounding box cut
+            into nx x ny x nz equal boxes, each cell to the box of its centroid (on a
+            structured mesh the boxes are translates of each other, which share one K⁺).
     """
 
     group: Group
     E: float
     nu: float
-    subdomains: int | str = 1
+    subdomains: int | str | tuple[int, int, int] = 1
 
     def __post_init__(self) -> None:
         where = f"body {self.group!r}"
@@ -122,9 +124,15 @@ class Body:
             raise ProblemError(f"{where}: nu: expected a Poisson ratio in (-1, 0.5), "
                                f"got {self.nu!r}")
         s = self.subdomains
-        if s != "mesh" and (isinstance(s, bool) or not isinstance(s, int) or s < 1):
-            raise ProblemError(f"{where}: subdomains: expected a positive integer or \"mesh\", "
-                               f"got {s!r}")
+        if isinstance(s, (list, tuple)):
+            if len(s) != 3 or any(isinstance(n, bool) or not isinstance(n, int) or n < 1
+                                  for n in s):
+                raise ProblemError(f"{where}: subdomains: expected [nx, ny, nz], three "
+                                   f"positive integers (boxes along x, y, z), got {s!r}")
+            object.__setattr__(self, "subdomains", tuple(s))
+        elif s != "mesh" and (isinstance(s, bool) or not isinstance(s, int) or s < 1):
+            raise ProblemError(f"{where}: subdomains: expected a positive integer, \"mesh\" "
+                               f"or [nx, ny, nz], got {s!r}")
 
     @property
     def lame(self) -> tuple[float, float]:

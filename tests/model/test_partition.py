@@ -80,3 +80,47 @@ def test_ranks_hold_blocks_of_equal_estimated_cost():
                         strict=True):
         if pos is not None:  # a lone subdomain: the estimate's cost is the exact one's
             assert costs[grp.members[0]] == pytest.approx(subdomain_cost(grp.n_dofs, len(pos)))
+
+
+def test_boxes_make_translates_that_share_one_k_plus(tmp_path):
+    """``subdomains = [nx, ny, nz]``: the two beams as gmsh volumes cut into the lattice's
+    2 x 1 x 1 cubes per body (level 1) by their centroids: the same primal dofs as the lattice,
+    groups of identical translates (the floating cubes one group, each clamped end its own),
+    and the same displacement as the SCOTCH cut of the same mesh, to the solver's
+    tolerance."""
+    from orthofric.benchmarks.refined import general_two_beams
+    from orthofric.run import solve_model
+
+    problem_file = general_two_beams(tmp_path / "scotch", 1)
+    text = problem_file.read_text()
+    assert text.count("subdomains = 2\n") == 2
+    boxes_file = problem_file.with_name("boxes.toml")
+    boxes_file.write_text(text.replace("subdomains = 2\n", "subdomains = [2, 1, 1]\n"))
+    u = {}
+    for name, path in (("scotch", problem_file), ("boxes", boxes_file)):
+        model = discretise(read_problem(path), MPI.COMM_SELF)
+        d = model.decomp
+        if name == "boxes":
+            assert d.n_subdomains == 4 and d.n_primal_dofs == 15_972  # the lattice's level 1
+            assert sorted(len(g.members) for g in d.groups) == [1, 1, 2]
+            for s in range(4):  # each box is a 1 x 1 x 1 cube
+                x = d.points[np.searchsorted(d.nodes, np.unique(d.cells_of(s)))]
+                assert np.allclose(np.ptp(x, axis=0), 1.0)
+        run, _, _ = solve_model(model, MPI.COMM_SELF, monitor=False)
+        assert run.result.converged
+        u_all = run.dual.recover(run.lam)
+        x, body = d.replicate(d.points), d.replicate(d.node_body)
+        u[name] = u_all[np.lexsort((x[:, 0], x[:, 1], x[:, 2], body))]  # by body, position
+        run.lam.destroy()
+        run.dual.destroy()
+    scale = np.abs(u["scotch"]).max()
+    assert u["boxes"].shape == u["scotch"].shape and scale > 0
+    assert np.abs(u["boxes"] - u["scotch"]).max() <= 1e-3 * scale
+
+
+def test_refuses_bad_boxes():
+    from orthofric.model.problem import Body, ProblemError
+
+    for bad in ([2, 1], [2, 0, 1], [2, 1.5, 1], [True, 1, 1]):
+        with pytest.raises(ProblemError, match=r"body 'b': subdomains: expected \[nx, ny, nz\]"):
+            Body("b", 2.1e11, 0.3, subdomains=bad)
