@@ -11,6 +11,7 @@ other run gives the relative difference of its max|u| to the one-rank run.
     .venv/bin/python studies/benchmark_general.py --out output/benchmarks/general
     .venv/bin/python studies/benchmark_general.py --punch-n 12 --levels 2 --ranks 1
     .venv/bin/python studies/benchmark_general.py --kplus sparse auto --ranks 1
+    .venv/bin/python studies/benchmark_general.py --punch-n --levels 2 4 --partitions scotch boxes
 
 ``--kplus``: each general run once per solver.kplus, one after the other in the same run
 (the machine's load then weighs on both alike).
@@ -55,6 +56,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         choices=["auto", "dense", "sparse", "schur"],
                         help="solver.kplus of each general run, one after the other in the "
                         "same run (e.g. sparse auto: before and after the S of \"schur\")")
+    parser.add_argument("--partitions", nargs="+", default=["scotch"],
+                        choices=["scotch", "boxes"],
+                        help="how the gmsh two beams are cut: SCOTCH, and/or boxes of the "
+                        "lattice's cubes (subdomains = [2k, k, k]; translates share one K⁺)")
     parser.add_argument("--no-lattice", action="store_true",
                         help="leave out the lattice rows of the two beams")
     parser.add_argument("--timeout", type=float, default=3600.0, help="per run, s")
@@ -95,8 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     problems = [(f"punch n={n}", refined_punch(out / f"punch_n{n}", n)[0])
                 for n in args.punch_n]
-    problems += [(f"two beams L{k} (gmsh, SCOTCH)", general_two_beams(out / f"beams_L{k}", k))
-                 for k in args.levels]
+    label = {"scotch": "SCOTCH", "boxes": "boxes"}
+    problems += [(f"two beams L{k} (gmsh, {label[part]})",
+                  general_two_beams(out / (f"beams_L{k}" + ("" if part == "scotch"
+                                                            else "_boxes")), k, part))
+                 for k in args.levels for part in args.partitions]
     rows = []
     for name, problem in problems:
         first = None
@@ -128,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
                       f"{rec['solve_s']:.1f} s, {rec['f_applications']} F, "
                       f"{_ms_per_f(rec):.1f} ms per F, peak {rec['peak_gb']:.2f} GB/rank, "
                       f"error {rec.get('error_vs_tight', '-')}", flush=True)
-        if name.startswith("two beams") and not args.no_lattice:
+        last = name.endswith(f"({label[args.partitions[-1]]})")  # the lattice once per level
+        if name.startswith("two beams") and last and not args.no_lattice:
             level = int(name.split("L")[1].split()[0])
             for ranks in args.ranks:
                 rec = _lattice(level, ranks, out / f"lattice_L{level}_{ranks}r", args.law)

@@ -4,8 +4,8 @@
 - ``refined_punch``: examples/punch with the mesh size h = 0.2 / n (n = 12, 18, 22 give about
   0.2M, 0.55M and 1M primal dofs), subdomains raised with size;
 - ``general_two_beams``: the two beams at level k as two gmsh volumes, one per body (not the
-  lattice's cubes), 10 k Q1 cells per unit length, cut by SCOTCH into 2 k³ subdomains each:
-  the benchmark's problem through the path a user's own mesh takes;
+  lattice's cubes), 10 k Q1 cells per unit length, cut by SCOTCH (or into boxes) into 2 k³
+  subdomains each: the benchmark's problem through the path a user's own mesh takes;
 - ``with_solver``: a copy of a problem file with another law, rtol or ``solver.kplus``;
 - ``run_problem``: ``orthofric run`` on 1 or more ranks (``run_process``); the figures of its
   summary.json.
@@ -77,15 +77,21 @@ Transfinite Volume{{:}};
 """
 
 
-def general_two_beams(folder: Path, level: int) -> Path:
+def general_two_beams(folder: Path, level: int, partition: str = "scotch") -> Path:
     """The two beams (configuration B, Example 4: examples/two_beams) at ``level`` through the
-    general path: two gmsh volumes of 20k x 10k x 10k Q1 cells, 2 k³ SCOTCH subdomains each
-    (the lattice's count). Returns the problem file."""
+    general path: two gmsh volumes of 20k x 10k x 10k Q1 cells, 2 k³ subdomains each (the
+    lattice's count), by SCOTCH (``partition`` "scotch") or as 2k x k x k boxes ("boxes":
+    ``subdomains = [2k, k, k]``, translates of the lattice's cubes). Returns the problem
+    file."""
+    if partition not in ("scotch", "boxes"):
+        raise ValueError(f"partition: expected 'scotch' or 'boxes', got {partition!r}")
     folder.mkdir(parents=True, exist_ok=True)
     c = 10 * level
     (folder / "two_beams.geo").write_text(GENERAL_TWO_BEAMS_GEO.format(k=level, c=c, c2=2 * c))
     text = (TWO_BEAMS / "problem.toml").read_text()
-    text, count = re.subn(r'subdomains = "mesh"', f"subdomains = {2 * level ** 3}", text)
+    parts = (f"{2 * level ** 3}" if partition == "scotch"
+             else f"[{2 * level}, {level}, {level}]")
+    text, count = re.subn(r'subdomains = "mesh"', f"subdomains = {parts}", text)
     if count != 2:
         raise ValueError("examples/two_beams/problem.toml: expected two subdomains = \"mesh\"")
     (folder / "problem.toml").write_text(text)
