@@ -136,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{rec['solve_s']:.1f} s, {rec['f_applications']} F, "
                       f"{_ms_per_f(rec):.1f} ms per F, peak {rec['peak_gb']:.2f} GB/rank, "
                       f"error {rec.get('error_vs_tight', '-')}", flush=True)
-        last = name.endswith(f"({label[args.partitions[-1]]})")  # the lattice once per level
+        last = name.endswith(f"{label[args.partitions[-1]]})")  # the lattice once per level
         if name.startswith("two beams") and last and not args.no_lattice:
             level = int(name.split("L")[1].split()[0])
             for ranks in args.ranks:
