@@ -98,15 +98,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    problems = [(f"punch n={n}", refined_punch(out / f"punch_n{n}", n)[0])
+    # (name, problem file, the level whose lattice runs after it, or None)
+    problems = [(f"punch n={n}", refined_punch(out / f"punch_n{n}", n)[0], None)
                 for n in args.punch_n]
     label = {"scotch": "SCOTCH", "boxes": "boxes"}
     problems += [(f"two beams L{k} (gmsh, {label[part]})",
                   general_two_beams(out / (f"beams_L{k}" + ("" if part == "scotch"
-                                                            else "_boxes")), k, part))
+                                                            else "_boxes")), k, part),
+                  k if part == args.partitions[-1] else None)
                  for k in args.levels for part in args.partitions]
     rows = []
-    for name, problem in problems:
+    for name, problem, level in problems:
         first = None
         tight = None
         for kplus in args.kplus:
@@ -136,9 +138,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{rec['solve_s']:.1f} s, {rec['f_applications']} F, "
                       f"{_ms_per_f(rec):.1f} ms per F, peak {rec['peak_gb']:.2f} GB/rank, "
                       f"error {rec.get('error_vs_tight', '-')}", flush=True)
-        last = name.endswith(f"{label[args.partitions[-1]]})")  # the lattice once per level
-        if name.startswith("two beams") and last and not args.no_lattice:
-            level = int(name.split("L")[1].split()[0])
+        if level is not None and not args.no_lattice:
             for ranks in args.ranks:
                 rec = _lattice(level, ranks, out / f"lattice_L{level}_{ranks}r", args.law)
                 rec.update(problem=f"two beams L{level} (lattice)", path="lattice",

@@ -381,9 +381,11 @@ def _run_watched(cmd: list[str], env: dict, log_path: Path, timeout: float,
     return (None if why else proc.returncode), time.perf_counter() - t0, peak, why
 
 
-def _git_commit() -> str:
+def _git_commit(where: Path | None = None) -> str:
+    """The short commit of the checkout at ``where`` (default: this script's)."""
+    where = Path(__file__).resolve().parent if where is None else where
     try:
-        return subprocess.run(["git", "-C", str(Path(__file__).resolve().parent), "rev-parse",
+        return subprocess.run(["git", "-C", str(where), "rev-parse",
                                "--short", "HEAD"], capture_output=True, text=True,
                               timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):

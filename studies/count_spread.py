@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 from benchmark_before_after import _checkout
-from benchmark_scaling import _machine
+from benchmark_scaling import _git_commit, _machine
 
 ROOT = Path(__file__).resolve().parent.parent
 ROWS = {  # Table 1's rows: (label, case, constraints)
@@ -61,11 +61,6 @@ def count(src: Path, level: int, row: str, scale: float, config: str,
     return int(summary["hessian_multiplications"]) if summary.get("converged") else None
 
 
-def _commit(src: Path) -> str:
-    return subprocess.run(["git", "-C", str(src), "rev-parse", "--short", "HEAD"],
-                          capture_output=True, text=True).stdout.strip()
-
-
 def _stats(counts: list[int | None]) -> dict:
     ok = [c for c in counts if c is not None]
     return dict(counts=counts, first=counts[0], min=min(ok, default=None),
@@ -83,8 +78,9 @@ def _table(records: list[dict], meta: dict) -> str:
              "| k | row | side | F at p | min | median | max | all |", "|" + "---|" * 8]
     for r in records:
         s = r["stats"]
+        median = "-" if s["median"] is None else f"{s['median']:g}"  # None: none converged
         lines.append(f"| {r['level']} | {ROWS[r['row']][0]} | {r['side']} | {s['first']} | "
-                     f"{s['min']} | {s['median']:g} | {s['max']} | "
+                     f"{s['min']} | {median} | {s['max']} | "
                      f"{' '.join(str(c) for c in s['counts'])} |")
     return "\n".join(lines) + "\n"
 
@@ -110,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.before:
         sides.insert(0, ("before", _checkout(args.before, out / f"src-{args.before}")))
     meta = dict(machine=_machine(), config=args.config, scalings=args.scalings,
-                sides=[f"{name} {_commit(src)}" for name, src in sides])
+                sides=[f"{name} {_git_commit(src)}" for name, src in sides])
     records = []
     try:
         for level in args.levels:

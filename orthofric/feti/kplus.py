@@ -45,8 +45,8 @@ log = logging.getLogger(__name__)
 
 DENSE_MAX_DOFS = 6000
 """``GeneralisedInverse`` "auto" factorises densely up to this many dofs (LAPACK Cholesky,
-BLAS-3), beyond by the Schur complement of a sparse interior factor: the reference the tests
-and benchmarks compare with. ``SubdomainSolvers`` forms every S by MUMPS's Schur complement
+BLAS-3), beyond by MUMPS's Schur complement ("partial"): the dense one is the reference the
+tests and benchmarks compare with. ``SubdomainSolvers`` forms every S by MUMPS's Schur complement
 ("partial": at level 1 half the set-up and 0.1 GB less than the dense factor)."""
 
 KPLUS_METHODS = ("auto", "dense", "sparse", "schur")
@@ -666,7 +666,7 @@ def memory_estimate(decomp: Decomposition, kplus: str = "auto", loads=None,
                     precision: str = "double") -> float:
     """Estimated peak bytes of the busiest rank (collective), before any factorisation:
     ``BASE_BYTES``, the cost model's choice per group with the factor's entries from ``FILL``
-    (S and its dense factorisation where "dense", S and the factor where "schur", the sparse
+    (S and the sparse factor where "dense" or "schur", the sparse
     factor elsewhere), the float32 copies of S of mixed precision (``precision``, "auto"
     resolved on these costs: ``feti.precision``) and ``BYTES_PER_DOF`` per primal dof of the
     rank. Without the load case ``loads`` the S of "schur" is taken on all of Γ (an upper

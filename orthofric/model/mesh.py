@@ -338,9 +338,9 @@ def mesh_record(model: GmshModel, body_groups: list[PhysicalGroup],
         if n == "mesh":
             parts = np.unique(entity[mask], return_inverse=True)[1].ravel()
         elif isinstance(n, tuple):
-            corners = model.points[cells[mask]]
-            parts = box_parts(corners.mean(axis=1), n, corners.reshape(-1, 3).min(axis=0),
-                              corners.reshape(-1, 3).max(axis=0))
+            corners = model.points[cells[mask]]  # (cells, nodes per cell, 3)
+            parts = box_parts(corners.mean(axis=1), n, corners.min(axis=(0, 1)),
+                              corners.max(axis=(0, 1)))
         else:
             if n > mask.sum():
                 raise ProblemError(f"body {body_groups[b].label!r}: subdomains: expected at "
